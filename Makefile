@@ -1,0 +1,62 @@
+# Makefile - builds the shared C math, the host binding, the firmware (native and ARM) and runs tests/benchmarks.
+#
+# Components add themselves through their own fragment (shared/shared.mk,
+# host/host.mk, firmware/firmware.mk, hil/hil.mk). Each fragment appends its
+# C test programs to C_TESTS (built natively as build/native/tests/NAME and for
+# ARM as build/arm/tests/NAME, run under qemu-arm) and its benchmark targets
+# to BENCHES.
+
+BUILD        ?= build
+NATIVE       := $(BUILD)/native
+ARM          := $(BUILD)/arm
+CC           ?= cc
+CROSS_COMPILE ?= arm-linux-gnueabihf-
+ARM_CC       := $(CROSS_COMPILE)gcc
+QEMU_ARM     ?= qemu-arm-static
+VENV         ?= .venv
+PY           := $(VENV)/bin/python
+
+WARN         := -std=c11 -Wall -Wextra -Werror -Wshadow -Wdouble-promotion -Wstrict-prototypes
+CFLAGS_BASE  := $(WARN) -O2 -g -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE
+NATIVE_CFLAGS := $(CFLAGS_BASE) -fPIC
+# ATSAMA5D36: Cortex-A5 with NEON/VFPv4, hard float ABI. Static, so the same
+# binary runs on the board, under qemu-arm on a PC and inside the HIL guest.
+ARM_CFLAGS   := $(CFLAGS_BASE) -mcpu=cortex-a5 -mfpu=neon-vfpv4 -mfloat-abi=hard
+ARM_LDFLAGS  := -static
+LDLIBS       := -lm
+
+C_TESTS      :=
+BENCHES      :=
+
+.PHONY: all host firmware test test-c test-c-native test-c-arm test-py lint bench hil demo clean
+
+all: host firmware
+
+include shared/shared.mk
+include tests/tests.mk
+# Every other component's fragment (host/host.mk, firmware/firmware.mk, hil/hil.mk, shared/link/link.mk, ...).
+include $(filter-out shared/shared.mk tests/tests.mk,$(sort $(wildcard */*.mk */*/*.mk)))
+
+# Fast layers first: C natively, C for ARM under qemu-arm, Python (lint, types, pytest); the HIL rig last.
+test: test-c lint test-py $(HIL_TEST)
+
+test-c: test-c-native test-c-arm
+
+test-c-native: $(addprefix $(NATIVE)/tests/,$(C_TESTS))
+	@set -e; for t in $^; do echo "== native $$t"; $$t; done
+
+test-c-arm: $(addprefix $(ARM)/tests/,$(C_TESTS))
+	@set -e; for t in $^; do echo "== qemu-arm $$t"; $(QEMU_ARM) $$t; done
+
+lint: host
+	$(VENV)/bin/ruff check host hil tests
+	$(VENV)/bin/ruff format --check host hil tests
+	$(VENV)/bin/mypy
+
+test-py: host
+	$(VENV)/bin/pytest
+
+bench: $(BENCHES)
+
+clean:
+	rm -rf $(BUILD) host/_shared*.so

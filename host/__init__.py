@@ -1,0 +1,1 @@
+"""Host tools for OVF planning of a free-floating planar manipulator: planner, upload, plotting."""

@@ -1,0 +1,79 @@
+"""Builds the cffi API-mode extension host._shared from the C headers' cffi:begin/end sections."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import sys
+import sysconfig
+from pathlib import Path
+
+import cffi
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# Every C module the host binds: (header, sources). The header's text between
+# the cffi:begin and cffi:end markers is the one declaration of its API, used
+# by the C compiler and by cffi alike, so the two cannot drift apart.
+MODULES: list[tuple[str, list[str]]] = [
+    ("shared/ffd.h", sorted(str(p.relative_to(ROOT)) for p in (ROOT / "shared").glob("*.c"))),
+]
+# Optional modules of later components, bound when present.
+for header, pattern in [
+    ("host/chelper/ovf.h", "host/chelper/*.c"),
+    ("shared/link/link.h", "shared/link/*.c"),
+    ("firmware/traj.h", "firmware/traj.c"),
+]:
+    if (ROOT / header).exists():
+        MODULES.append((header, sorted(str(p.relative_to(ROOT)) for p in ROOT.glob(pattern))))
+
+_SECTION = re.compile(r"/\* cffi:begin \*/(.*?)/\* cffi:end \*/", re.S)
+
+
+def cdef_of(header: Path) -> str:
+    """The declarations between the cffi markers of one header."""
+    text = header.read_text()
+    found = _SECTION.findall(text)
+    if not found:
+        raise SystemExit(f"{header}: no /* cffi:begin */ ... /* cffi:end */ section")
+    return "\n".join(found)
+
+
+def make_builder() -> cffi.FFI:
+    ffi = cffi.FFI()
+    includes = []
+    sources: list[str] = []
+    include_dirs = {str(ROOT)}
+    for header, srcs in MODULES:
+        ffi.cdef(cdef_of(ROOT / header))
+        includes.append(f'#include "{header}"')
+        sources.extend(str(ROOT / s) for s in srcs)
+        include_dirs.add(str((ROOT / header).parent))
+    ffi.set_source(
+        "host._shared",
+        "\n".join(includes),
+        sources=sources,
+        include_dirs=sorted(include_dirs),
+        extra_compile_args=["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror",
+                            "-D_POSIX_C_SOURCE=200809L", "-D_DEFAULT_SOURCE",
+                            "-Wno-unused-parameter"],
+        libraries=["m"],
+    )
+    return ffi
+
+
+ffibuilder = make_builder()
+
+
+def main() -> None:
+    tmp = ROOT / "build" / "cffi"
+    tmp.mkdir(parents=True, exist_ok=True)
+    built = Path(ffibuilder.compile(tmpdir=str(tmp), verbose=False))
+    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    target = ROOT / "host" / f"_shared{suffix}"
+    shutil.copy2(built, target)
+    print(f"built {target.relative_to(ROOT)}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
