@@ -54,9 +54,16 @@ def make_builder() -> cffi.FFI:
         "\n".join(includes),
         sources=sources,
         include_dirs=sorted(include_dirs),
-        extra_compile_args=["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror",
-                            "-D_POSIX_C_SOURCE=200809L", "-D_DEFAULT_SOURCE",
-                            "-Wno-unused-parameter"],
+        extra_compile_args=[
+            "-std=c11",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-D_POSIX_C_SOURCE=200809L",
+            "-D_DEFAULT_SOURCE",
+            "-Wno-unused-parameter",
+        ],
         libraries=["m"],
     )
     return ffi
