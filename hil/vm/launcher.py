@@ -1,0 +1,441 @@
+"""run-on-vcan: runs a command where a SocketCAN vcan interface exists: on the host, or in a qemu guest."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import errno
+import os
+import shlex
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import IO
+
+from hil.vm import initramfs
+
+REPO = Path(__file__).resolve().parent.parent.parent
+DEFAULT_TIMEOUT_S = 20 * 60
+DEFAULT_MEM_MB = 1536
+DEFAULT_SMP = 2
+QEMU = "qemu-system-x86_64"
+
+# Exit statuses of run-on-vcan itself (the command's own status is passed through otherwise).
+RC_TIMEOUT = 124
+RC_GUEST_FAILED = 125
+
+# Host environment variables the guest gets when set, besides -e NAME and these prefixes.
+PASS_ENV = (
+    "PATH", "HOME", "USER", "LOGNAME", "LANG", "LC_ALL", "LC_CTYPE", "TERM", "TZ",
+    "VIRTUAL_ENV", "PYTHONPATH", "PYTHONHASHSEED", "PYTHONUNBUFFERED", "PYTEST_ADDOPTS",
+    "CI", "BUILD", "SOURCE_DATE_EPOCH",
+)
+PASS_ENV_PREFIXES = ("HIL_", "OVF_", "RUN_ON_VCAN_")
+# Set in the guest only: its root file system is the host's, read-only, with tmpfs on /tmp.
+GUEST_ENV = {
+    "PYTHONDONTWRITEBYTECODE": "1",
+    "TMPDIR": "/tmp",
+    "XDG_CACHE_HOME": "/tmp/.cache",
+    "MPLCONFIGDIR": "/tmp/.mplconfig",
+}
+
+
+def log(msg: str) -> None:
+    print(f"run-on-vcan: {msg}", file=sys.stderr, flush=True)
+
+
+@dataclass
+class Options:
+    """What to run and how."""
+
+    cmd: list[str]
+    mode: str = "auto"  # auto | direct | guest
+    iface: str = "vcan0"
+    cwd: Path = field(default_factory=Path.cwd)
+    timeout_s: float = DEFAULT_TIMEOUT_S
+    env: dict[str, str] = field(default_factory=dict)
+    rw: list[Path] = field(default_factory=list)
+    build_dir: Path = REPO / "build"
+    mem_mb: int = DEFAULT_MEM_MB
+    smp: int = DEFAULT_SMP
+    verbose: bool = False
+    keep: bool = False
+    host_cache: str = "loose"
+
+
+# ---------------------------------------------------------------------------------------------
+# Direct path
+# ---------------------------------------------------------------------------------------------
+
+def af_can_available() -> tuple[bool, str]:
+    """Whether this kernel lets us open a raw CAN socket (loading can-raw if we may)."""
+    for attempt in (0, 1):
+        try:
+            s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        except OSError as e:
+            if attempt == 0 and e.errno in (errno.EAFNOSUPPORT, errno.EPROTONOSUPPORT) and os.geteuid() == 0 \
+                    and shutil.which("modprobe"):
+                subprocess.run(["modprobe", "-q", "can-raw"], check=False,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                continue
+            return False, f"socket(AF_CAN) failed: {os.strerror(e.errno or 0)}"
+        except AttributeError:
+            return False, "this Python has no AF_CAN"
+        s.close()
+        return True, "AF_CAN ok"
+    return False, "socket(AF_CAN) failed"
+
+
+def _iface_up(iface: str) -> bool:
+    try:
+        flags = int(Path(f"/sys/class/net/{iface}/flags").read_text(), 16)
+    except (OSError, ValueError):
+        return False
+    return bool(flags & 0x1)  # IFF_UP
+
+
+def ensure_host_vcan(iface: str) -> tuple[bool, str]:
+    """Makes iface exist and be up on the host if we can; (ok, why not)."""
+    ip = shutil.which("ip") or "/sbin/ip"
+    if not Path(f"/sys/class/net/{iface}").exists():
+        if os.geteuid() != 0:
+            return False, (f"{iface} does not exist and we are not root; to use the direct path run: "
+                           f"sudo modprobe vcan && sudo ip link add dev {iface} type vcan && "
+                           f"sudo ip link set up {iface}")
+        if shutil.which("modprobe"):
+            subprocess.run(["modprobe", "-q", "vcan"], check=False,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        r = subprocess.run([ip, "link", "add", "dev", iface, "type", "vcan"], check=False,
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            return False, f"cannot create {iface}: {r.stderr.strip() or r.returncode}"
+    if not _iface_up(iface):
+        r = subprocess.run([ip, "link", "set", "up", iface], check=False, capture_output=True, text=True)
+        if r.returncode != 0 or not _iface_up(iface):
+            return False, f"{iface} is down and cannot be brought up: {r.stderr.strip()}"
+    return True, f"{iface} up"
+
+
+def child_env(opts: Options, mode: str) -> dict[str, str]:
+    """The environment the command gets, on either path."""
+    env: dict[str, str] = {}
+    for k, v in os.environ.items():
+        if k in PASS_ENV or k.startswith(PASS_ENV_PREFIXES):
+            env[k] = v
+    venv_bin = str(REPO / ".venv" / "bin")
+    path = env.get("PATH", "/usr/local/bin:/usr/bin:/bin:/usr/local/sbin:/usr/sbin:/sbin")
+    if Path(venv_bin).is_dir() and venv_bin not in path.split(":"):
+        path = f"{venv_bin}:{path}"
+    env["PATH"] = path
+    if mode == "guest":
+        env.update(GUEST_ENV)
+        env.setdefault("HOME", "/root")
+    env.update(opts.env)
+    env["RUN_ON_VCAN"] = mode
+    env["RUN_ON_VCAN_IFACE"] = opts.iface
+    return env
+
+
+class _Terminated(Exception):
+    """SIGTERM/SIGHUP arrived: clean up and exit."""
+
+
+def _raise_terminated(signum: int, _frame: FrameType | None) -> None:
+    raise _Terminated(signum)
+
+
+def _kill_group(proc: subprocess.Popen[bytes], grace_s: float = 3.0) -> None:
+    if proc.poll() is not None:
+        return
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(grace_s)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def _die_with_parent() -> None:
+    """preexec_fn: the child gets SIGKILL when run-on-vcan dies, however it dies (Linux prctl)."""
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def run_direct(opts: Options) -> int:
+    env = child_env(opts, "direct")
+    t0 = time.monotonic()
+    proc = subprocess.Popen(opts.cmd, cwd=opts.cwd, env=env, start_new_session=True,
+                            preexec_fn=_die_with_parent)
+    try:
+        rc = proc.wait(opts.timeout_s)
+    except subprocess.TimeoutExpired:
+        log(f"timeout after {opts.timeout_s:.0f} s, killing the command")
+        _kill_group(proc)
+        return RC_TIMEOUT
+    except (KeyboardInterrupt, _Terminated):
+        _kill_group(proc)
+        return 130
+    finally:
+        _kill_group(proc)
+    if opts.verbose:
+        log(f"command exited with {rc} after {time.monotonic() - t0:.1f} s")
+    return rc if rc >= 0 else 128 - rc
+
+
+# ---------------------------------------------------------------------------------------------
+# Guest path
+# ---------------------------------------------------------------------------------------------
+
+def guest_script(opts: Options, env: dict[str, str]) -> str:
+    """The job as the chroot's /bin/sh runs it: cd to the cwd, then exec CMD with exactly env."""
+    assigns = " ".join(shlex.quote(f"{k}={v}") for k, v in sorted(env.items()))
+    return (f"cd {shlex.quote(str(opts.cwd))} || exit {RC_GUEST_FAILED}\n"
+            f"exec /usr/bin/env -i {assigns} " + " ".join(shlex.quote(a) for a in opts.cmd) + "\n")
+
+
+def qemu_command(opts: Options, kernel: Path, initrd: Path, jobdir: Path, rw: list[Path]) -> list[str]:
+    smp = max(1, opts.smp)
+    accel = "tcg,thread=multi" if smp > 1 else "tcg"
+    append = " ".join([
+        "console=ttyS0", "quiet", "loglevel=3", "panic=-1", "rdinit=/init",
+        "i8042.noaux", "i8042.nokbd", "i8042.nopnp", "no_timer_check", "tsc=reliable", "mitigations=off",
+        "random.trust_cpu=on",
+    ])
+    cmd = [
+        QEMU, "-accel", accel, "-cpu", "max", "-m", str(opts.mem_mb), "-smp", str(smp),
+        "-nodefaults", "-no-user-config", "-display", "none", "-no-reboot",
+        "-serial", "stdio", "-nic", "none",
+        "-kernel", str(kernel), "-initrd", str(initrd), "-append", append,
+        "-virtfs", "local,path=/,mount_tag=host,security_model=passthrough,readonly=on,multidevs=remap",
+        "-virtfs", f"local,path={jobdir},mount_tag=job,security_model=none,multidevs=remap",
+    ]
+    for i, p in enumerate(rw):
+        cmd += ["-virtfs", f"local,path={p},mount_tag=rw{i},security_model=none,multidevs=remap"]
+    return cmd
+
+
+class _Tail:
+    """Copies what the guest appends to a file on a 9p share to one of our streams."""
+
+    def __init__(self, path: Path, out: IO[bytes]) -> None:
+        self.path = path
+        self.out = out
+        self.pos = 0
+
+    def pump(self) -> None:
+        try:
+            with self.path.open("rb") as f:
+                f.seek(self.pos)
+                data = f.read()
+        except FileNotFoundError:
+            return
+        if data:
+            self.pos += len(data)
+            self.out.write(data)
+            self.out.flush()
+
+
+def _console_reader(stream: IO[bytes], logf: IO[bytes], verbose: bool, booted: threading.Event,
+                    t0: float) -> None:
+    for raw in iter(stream.readline, b""):
+        logf.write(raw)
+        logf.flush()
+        line = raw.decode(errors="replace").rstrip("\r\n")
+        if line.startswith("run-on-vcan-guest: booted"):
+            booted.set()
+            log(f"guest booted in {time.monotonic() - t0:.1f} s wall "
+                f"({line.removeprefix('run-on-vcan-guest: booted in ')} guest uptime)")
+        elif verbose or "FATAL" in line or "Kernel panic" in line:
+            print(f"[guest] {line}", file=sys.stderr, flush=True)
+
+
+def run_guest(opts: Options) -> int:
+    t0 = time.monotonic()
+    if shutil.which(QEMU) is None:
+        log(f"{QEMU} not found: apt-get install qemu-system-x86")
+        return RC_GUEST_FAILED
+    vmdir = opts.build_dir / "hil" / "vm"
+    try:
+        initrd, kernel = initramfs.build(vmdir)
+    except (initramfs.BuildError, OSError) as e:
+        log(f"cannot build the guest initramfs: {e}")
+        return RC_GUEST_FAILED
+    if not os.access(kernel.image, os.R_OK):
+        log(f"{kernel.image} is not readable by this user (Debian makes it 0600); run as root or chmod it")
+        return RC_GUEST_FAILED
+
+    rw = [p.resolve() for p in (opts.rw or [opts.build_dir])]
+    for p in rw:
+        p.mkdir(parents=True, exist_ok=True)
+    jobs = vmdir / "jobs"
+    jobs.mkdir(parents=True, exist_ok=True)
+    jobdir = jobs / f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
+    jobdir.mkdir()
+    env = child_env(opts, "guest")
+    (jobdir / "cmd.sh").write_text(guest_script(opts, env))
+    (jobdir / "guest.env").write_text(
+        f"ROV_IFACE={shlex.quote(opts.iface)}\nROV_HOST_CACHE={shlex.quote(opts.host_cache)}\n")
+    (jobdir / "rw.list").write_text("".join(f"rw{i} {p}\n" for i, p in enumerate(rw)))
+    for name in ("stdout", "stderr"):
+        (jobdir / name).touch()
+
+    cmd = qemu_command(opts, kernel.image, initrd, jobdir, rw)
+    if opts.verbose:
+        log("qemu: " + " ".join(shlex.quote(c) for c in cmd))
+    log(f"booting guest (kernel {kernel.version}, {opts.smp} vCPU TCG, {opts.mem_mb} MiB), "
+        f"job {jobdir.relative_to(opts.build_dir) if jobdir.is_relative_to(opts.build_dir) else jobdir}")
+    console_path = jobdir / "console.log"
+    tails = [_Tail(jobdir / "stdout", sys.stdout.buffer), _Tail(jobdir / "stderr", sys.stderr.buffer)]
+    booted = threading.Event()
+    rc: int | None = None
+    timed_out = False
+    proc: subprocess.Popen[bytes] | None = None
+    old_handlers = {s: signal.signal(s, _raise_terminated) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        with console_path.open("wb") as logf:
+            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                    stderr=subprocess.STDOUT, start_new_session=True,
+                                    preexec_fn=_die_with_parent)
+            assert proc.stdout is not None
+            reader = threading.Thread(target=_console_reader,
+                                      args=(proc.stdout, logf, opts.verbose, booted, t0), daemon=True)
+            reader.start()
+            deadline = t0 + opts.timeout_s
+            t_boot: float | None = None
+            while proc.poll() is None:
+                for t in tails:
+                    t.pump()
+                if t_boot is None and booted.is_set():
+                    t_boot = time.monotonic()
+                if time.monotonic() > deadline:
+                    timed_out = True
+                    log(f"timeout after {opts.timeout_s:.0f} s, killing the guest")
+                    break
+                time.sleep(0.05)
+            _kill_group(proc)
+            reader.join(5)
+        for t in tails:
+            t.pump()
+        rcfile = jobdir / "rc"
+        if rcfile.is_file():
+            with contextlib.suppress(ValueError):
+                rc = int(rcfile.read_text().strip())
+    except (KeyboardInterrupt, _Terminated):
+        log("interrupted, killing the guest")
+        rc = 130
+    finally:
+        if proc is not None:
+            _kill_group(proc)
+        for s, h in old_handlers.items():
+            signal.signal(s, h)
+        with contextlib.suppress(OSError):
+            shutil.copyfile(console_path, vmdir / "last-console.log")
+
+    t_end = time.monotonic()
+    if timed_out:
+        rc = RC_TIMEOUT
+    elif rc is None:
+        log(f"the guest stopped without an exit status (qemu {proc.returncode if proc else '?'}); "
+            f"console: {vmdir / 'last-console.log'}")
+        with contextlib.suppress(OSError):
+            sys.stderr.write("".join(console_path.read_text(errors="replace").splitlines(True)[-20:]))
+        rc = RC_GUEST_FAILED
+    else:
+        log(f"command exited with {rc}; total {t_end - t0:.1f} s wall")
+    if not opts.keep and rc != RC_GUEST_FAILED:
+        shutil.rmtree(jobdir, ignore_errors=True)
+    return rc
+
+
+# ---------------------------------------------------------------------------------------------
+
+def choose_mode(opts: Options) -> tuple[str, str]:
+    """(direct|guest, why)."""
+    if opts.mode in ("direct", "guest"):
+        return opts.mode, "requested"
+    ok, why = af_can_available()
+    if not ok:
+        return "guest", why
+    ok, why2 = ensure_host_vcan(opts.iface)
+    if not ok:
+        return "guest", why2
+    return "direct", f"{why}, {why2}"
+
+
+def parse_args(argv: list[str]) -> Options:
+    ap = argparse.ArgumentParser(
+        prog="run-on-vcan",
+        description="Run CMD where a SocketCAN vcan interface is up: directly if this kernel has "
+                    "SocketCAN and vcan, otherwise inside a qemu TCG guest with the host's root "
+                    "file system (read-only) and the build directory (writable).",
+        epilog="Environment: RUN_ON_VCAN_MODE, RUN_ON_VCAN_TIMEOUT, RUN_ON_VCAN_SMP, RUN_ON_VCAN_MEM, "
+               "RUN_ON_VCAN_KERNEL. Exit status: CMD's, or 124 on timeout, 125 if the guest failed.")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--direct", dest="mode", action="store_const", const="direct",
+                   help="run on the host (fails if it has no usable vcan)")
+    g.add_argument("--guest", dest="mode", action="store_const", const="guest", help="always boot the guest")
+    ap.add_argument("--iface", default=os.environ.get("RUN_ON_VCAN_IFACE_NAME", "vcan0"))
+    ap.add_argument("-C", "--cwd", type=Path, default=Path.cwd(), help="working directory (default: cwd)")
+    ap.add_argument("--timeout", type=float, default=float(os.environ.get("RUN_ON_VCAN_TIMEOUT",
+                                                                          DEFAULT_TIMEOUT_S)),
+                    help=f"seconds, boot included (default {DEFAULT_TIMEOUT_S})")
+    ap.add_argument("-e", "--env", action="append", default=[], metavar="NAME[=VALUE]",
+                    help="pass NAME (from our environment) or set NAME=VALUE for the command")
+    ap.add_argument("--rw", action="append", type=Path, default=[], metavar="DIR",
+                    help="guest: share DIR writable at the same path (default: the build dir)")
+    ap.add_argument("--build-dir", type=Path, default=REPO / "build")
+    ap.add_argument("--mem", type=int, default=int(os.environ.get("RUN_ON_VCAN_MEM", DEFAULT_MEM_MB)),
+                    help="guest memory, MiB")
+    ap.add_argument("--smp", type=int, default=int(os.environ.get("RUN_ON_VCAN_SMP", DEFAULT_SMP)),
+                    help="guest vCPUs (>1: multi-threaded TCG)")
+    ap.add_argument("--host-cache", default="loose", choices=("none", "loose", "mmap"),
+                    help="9p cache mode of the read-only host root in the guest")
+    ap.add_argument("-v", "--verbose", action="store_true", help="show the guest console")
+    ap.add_argument("--keep", action="store_true", help="keep the job directory")
+    ap.add_argument("cmd", nargs=argparse.REMAINDER, help="-- CMD ARGS...")
+    a = ap.parse_args(argv)
+    cmd = list(a.cmd)
+    if cmd and cmd[0] == "--":
+        cmd = cmd[1:]
+    if not cmd:
+        ap.error("no command given (run-on-vcan [options] -- CMD ARGS...)")
+    env: dict[str, str] = {}
+    for item in a.env:
+        name, eq, value = item.partition("=")
+        if eq:
+            env[name] = value
+        elif name in os.environ:
+            env[name] = os.environ[name]
+    mode = a.mode or os.environ.get("RUN_ON_VCAN_MODE", "auto")
+    if mode not in ("auto", "direct", "guest"):
+        ap.error(f"RUN_ON_VCAN_MODE={mode!r}: expected auto, direct or guest")
+    return Options(cmd=cmd, mode=mode, iface=a.iface, cwd=a.cwd.resolve(), timeout_s=a.timeout, env=env,
+                   rw=list(a.rw), build_dir=a.build_dir.resolve(), mem_mb=a.mem, smp=a.smp,
+                   verbose=a.verbose, keep=a.keep, host_cache=a.host_cache)
+
+
+def main(argv: list[str] | None = None) -> int:
+    opts = parse_args(sys.argv[1:] if argv is None else argv)
+    mode, why = choose_mode(opts)
+    log(f"{mode} path ({why})")
+    if mode == "direct":
+        if opts.mode == "direct":
+            ok, why = af_can_available()
+            if ok:
+                ok, why = ensure_host_vcan(opts.iface)
+            if not ok:
+                log(f"--direct impossible: {why}")
+                return RC_GUEST_FAILED
+        return run_direct(opts)
+    return run_guest(opts)
