@@ -1,0 +1,184 @@
+/* mailbox.h - thread-safe interface between the real-time control loop and the non-real-time link (serial) thread. */
+#ifndef FW_MAILBOX_H
+#define FW_MAILBOX_H
+
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "traj.h"
+
+/*
+ * Threads and rules
+ * -----------------
+ *  - RT thread (the daemon's control loop): calls only the fw_mailbox_rt_*
+ *    functions. They never block: commands are one atomic word, the status
+ *    snapshot is published with pthread_mutex_trylock (skipped for one cycle
+ *    when the link thread holds the lock), the trajectory double buffer is
+ *    switched with atomics.
+ *  - Link thread (firmware/link_server.c, upload issue): calls every other
+ *    function; these may block briefly (mutex, 1 ms polling sleeps).
+ *  - Exactly one link thread posts commands (start/stop/reset) and replaces
+ *    trajectories. A trajectory is never replaced while executing:
+ *    fw_mailbox_traj_spare() returns NULL (errno EBUSY) unless the RT loop is
+ *    idle or faulted, and the RT loop only takes a new image over while idle.
+ *  - The link thread returns from link_server_run() soon (< 200 ms) after
+ *    fw_mailbox_exit_requested() becomes 1.
+ */
+
+#define FW_VERSION "ovf-fw 0.1.0"
+
+/* Firmware (RT loop) state, reported in fw_status.state. */
+enum fw_state {
+    FW_STATE_BOOT = 0,      /* NMT start sent, waiting for every drive's heartbeat and first TPDO */
+    FW_STATE_IDLE = 1,      /* drives switched on disabled, zero torque; trajectories may be replaced */
+    FW_STATE_ENABLING = 2,  /* CiA 402 sequence towards Operation enabled (start command accepted) */
+    FW_STATE_RUNNING = 3,   /* tracking the stored trajectory, eq. (23) + PID */
+    FW_STATE_HOLDING = 4,   /* trajectory ended: holding the final reference for hold_after_end_s */
+    FW_STATE_STOPPING = 5,  /* quick stop then disable voltage, back to IDLE */
+    FW_STATE_FAULT = 6,     /* fault reaction: quick stop + zero torque, latched until reset */
+    FW_STATE_SHUTDOWN = 7   /* SIGTERM/SIGINT: motors made safe, daemon exiting */
+};
+
+/* Latched fault bits (fw_status.faults). The reaction to every one is the
+ * same: every drive gets quick stop + zero target torque, the run ends,
+ * and the bit stays set until FW_CMD_RESET_FAULTS. */
+enum fw_fault {
+    FW_FAULT_HEARTBEAT = 1u << 0,      /* drive heartbeat missing > heartbeat_timeout_ms, or not operational */
+    FW_FAULT_EMCY = 1u << 1,           /* EMCY frame with error code != 0 from a drive */
+    FW_FAULT_CAN_BUS = 1u << 2,        /* controller bus-off or error-passive (CAN error frame) */
+    FW_FAULT_TPDO = 1u << 3,           /* TPDO missing for more than tpdo_max_missed_cycles */
+    FW_FAULT_VISION = 1u << 4,         /* vision stale beyond vision_timeout_ms */
+    FW_FAULT_NONFINITE = 1u << 5,      /* NaN/inf anywhere in the loop */
+    FW_FAULT_SINGULAR = 1u << 6,       /* cond(J_D) above jd_cond_max */
+    FW_FAULT_JOINT_POSITION = 1u << 7, /* joint outside [jointN_min_rad, jointN_max_rad] */
+    FW_FAULT_JOINT_VELOCITY = 1u << 8, /* |joint rate| above jointN_rate_max_rad_s */
+    FW_FAULT_TORQUE = 1u << 9,         /* torque demand saturated > torque_saturation_max_cycles */
+    FW_FAULT_TRACKING = 1u << 10,      /* gripper or joint tracking error beyond its limit */
+    FW_FAULT_SIGNAL = 1u << 11,        /* SIGTERM / SIGINT received */
+    FW_FAULT_DRIVE = 1u << 12,         /* drive statusword reports Fault, or left Operation enabled */
+    FW_FAULT_ENABLE_TIMEOUT = 1u << 13,/* drive did not reach Operation enabled within enable_timeout_ms */
+    FW_FAULT_CAN_TX = 1u << 14,        /* a frame could not be queued on the CAN socket */
+    FW_FAULT_OVERRUN = 1u << 15        /* more than overrun_max_consecutive deadline overruns in a row */
+};
+enum { FW_FAULT_COUNT = 16 };
+
+/* Commands from the link thread. */
+enum fw_cmd {
+    FW_CMD_NONE = 0,
+    FW_CMD_START = 1,        /* enable drives and execute the stored trajectory */
+    FW_CMD_STOP = 2,         /* abort: quick stop, disable, IDLE (not a fault) */
+    FW_CMD_RESET_FAULTS = 3  /* clear latched faults (FAULT -> IDLE); drives get a CiA 402 fault reset */
+};
+
+/* Result of a processed command (fw_status.cmd_result). */
+enum fw_cmd_result {
+    FW_CMD_OK = 0,
+    FW_CMD_E_STATE = 1,      /* not allowed in the current state (e.g. START while RUNNING) */
+    FW_CMD_E_NO_TRAJ = 2,    /* no valid trajectory stored */
+    FW_CMD_E_FAULTS = 3,     /* faults latched: reset first */
+    FW_CMD_E_START_POSE = 4, /* measured gripper pose too far from the trajectory's first sample */
+    FW_CMD_E_VISION = 5,     /* no fresh vision data */
+    FW_CMD_E_UNKNOWN = 6     /* unknown command code */
+};
+
+/* Status snapshot, published by the RT loop every status_period cycles. */
+struct fw_status {
+    char version[24];         /* FW_VERSION */
+    uint32_t state;           /* enum fw_state */
+    uint32_t faults;          /* latched enum fw_fault bits */
+    uint32_t first_fault;     /* the bit that latched first since the last reset (0: none) */
+    uint32_t fault_node;      /* CANopen node id concerned (0: not a drive fault) */
+    uint32_t fault_code;      /* EMCY error code, heartbeat NMT state, joint index, ... */
+    uint64_t fault_cycle;     /* cycle number at which first_fault latched */
+    int traj_loaded;          /* 1 if a valid trajectory is stored */
+    uint64_t traj_id;         /* traj_id(traj_hash) */
+    uint8_t traj_hash[32];
+    uint32_t traj_count;
+    uint32_t traj_rate_hz;
+    uint32_t rate_hz;         /* control rate */
+    uint64_t cycles;          /* cycles since start-up */
+    uint64_t overruns;        /* deadline overruns since start-up */
+    uint32_t max_late_us;     /* worst wake-up lateness seen, nominal microseconds */
+    uint32_t run_id;          /* current or last run (0: none yet) */
+    uint32_t sample_index;    /* trajectory sample being tracked */
+    uint32_t cmd_seq_done;    /* sequence number of the last processed command */
+    int32_t cmd_result;       /* enum fw_cmd_result of that command */
+    double tracking_error[3]; /* m, m, rad: reference minus measured gripper pose */
+    uint32_t vision_age_ms;   /* age of the newest valid vision datagram */
+    uint32_t vision_bad;      /* datagrams rejected (checksum, format, sequence) since start-up */
+};
+
+/* Allocated by the daemon's main; treat the members as private. */
+struct fw_mailbox {
+    atomic_uint cmd_word;        /* (seq << 4) | cmd, written by the link, read by RT */
+    unsigned cmd_seq;            /* link side only */
+    pthread_mutex_t cmd_lock;    /* link side only: serialises posters */
+    pthread_mutex_t status_lock; /* RT: trylock only */
+    struct fw_status status;
+    atomic_uint rt_state;        /* enum fw_state, lock-free mirror */
+    uint8_t *traj_buf[2];        /* two images of TRAJ_MAX_BYTES, allocated by fw_mailbox_init */
+    size_t traj_len[2];
+    atomic_int traj_active;      /* index used by the RT loop */
+    atomic_int traj_pending;     /* 1: the spare holds a new image for the RT loop to take over */
+    uint32_t rate_hz;
+    atomic_int exit_requested;
+    pthread_mutex_t log_lock;
+    char log_path[256];          /* telemetry CSV of the current/last run */
+    uint32_t log_run_id;
+    int log_complete;            /* 1 once the run ended and the file is closed */
+};
+
+/* ---- daemon main (start-up / shutdown, not real time) ---- */
+/* Allocates the trajectory buffers (the only heap use, at start-up). 0 or -1 with errno. */
+int fw_mailbox_init(struct fw_mailbox *mb, uint32_t rate_hz);
+void fw_mailbox_destroy(struct fw_mailbox *mb);
+/* Load the stored trajectory at start-up into the active buffer. */
+traj_status fw_mailbox_load_initial(struct fw_mailbox *mb, const char *traj_path);
+void fw_mailbox_request_exit(struct fw_mailbox *mb);
+/* Telemetry writer: the CSV of run run_id is at path (complete = 1 once closed). */
+void fw_mailbox_set_log(struct fw_mailbox *mb, const char *path, uint32_t run_id, int complete);
+
+/* ---- RT loop (never blocks) ---- */
+/* A command newer than done_seq (the last one the RT loop processed), with
+ * its sequence number in *seq; FW_CMD_NONE if there is none. The RT loop
+ * reports done_seq back in fw_status.cmd_seq_done. */
+enum fw_cmd fw_mailbox_rt_take_command(struct fw_mailbox *mb, uint32_t done_seq, uint32_t *seq);
+/* Publish a snapshot; returns 0 if the lock was busy (try again next cycle). */
+int fw_mailbox_rt_publish(struct fw_mailbox *mb, const struct fw_status *s);
+/* The image the RT loop executes (NULL if none); while idle it first takes
+ * over a committed replacement (*replaced = 1 then). idle = RT state allows it. */
+const uint8_t *fw_mailbox_rt_traj(struct fw_mailbox *mb, int idle, size_t *len, int *replaced);
+void fw_mailbox_rt_set_state(struct fw_mailbox *mb, enum fw_state st);
+
+/* ---- link thread ---- */
+/* Post a command; returns its sequence number (a later post overwrites an unprocessed one). */
+uint32_t fw_mailbox_post(struct fw_mailbox *mb, enum fw_cmd cmd);
+/* Wait up to timeout_ms for command seq to be processed. 0 and *result, or -1 (errno ETIMEDOUT). */
+int fw_mailbox_wait(struct fw_mailbox *mb, uint32_t seq, int timeout_ms, int32_t *result);
+/* Latest status snapshot. */
+void fw_mailbox_status(struct fw_mailbox *mb, struct fw_status *out);
+/* 1 if a trajectory may be replaced now (RT idle or faulted, no replacement pending). */
+int fw_mailbox_may_replace(struct fw_mailbox *mb);
+/* The spare buffer to receive a new image into (capacity TRAJ_MAX_BYTES), or
+ * NULL with errno EBUSY when replacing is not allowed now. */
+uint8_t *fw_mailbox_traj_spare(struct fw_mailbox *mb, size_t *capacity);
+/* The spare buffer holds a complete image of len bytes, already stored
+ * atomically at traj_path. Validates it (traj_validate with the control rate)
+ * and hands it to the RT loop. Returns TRAJ_OK, a traj_status, or -1 (errno
+ * EBUSY) if replacing is not allowed any more. */
+int fw_mailbox_traj_commit(struct fw_mailbox *mb, size_t len);
+/* Telemetry of the current/last run: path of its CSV (docs/firmware.md).
+ * 0, or -1 (errno ENOENT) if no run has been logged yet. */
+int fw_mailbox_log_info(struct fw_mailbox *mb, char *path, size_t cap, uint32_t *run_id, int *complete);
+int fw_mailbox_exit_requested(struct fw_mailbox *mb);
+
+/* ---- implemented by the upload issue in firmware/link_server.c ---- */
+/* Serial protocol server on serial_device; runs in its own (non-RT) thread
+ * started by the daemon when --serial / serial_device is given, uses only
+ * this header and traj.h, stores uploads atomically at traj_path. Returns 0
+ * after fw_mailbox_exit_requested(), or -1 on a fatal error (perror'd). */
+int link_server_run(const char *serial_device, struct fw_mailbox *mb, const char *traj_path);
+
+#endif /* FW_MAILBOX_H */
