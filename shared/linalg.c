@@ -113,23 +113,27 @@ static void sym3_eigenvalues(const double S[9], double ev[3])
     }
 }
 
-double ffd_cond3(const double A[9])
+/* Largest singular value of a 3x3 matrix: sqrt of the top eigenvalue of A^T A
+ * (the top eigenvalue of the closed form is accurate to rounding, the
+ * smallest is not, hence cond = sigma_max(A) sigma_max(A^-1)). */
+static double sigma_max3(const double A[9])
 {
-    /* sigma^2 are the eigenvalues of A^T A. */
     double S[9], ev[3];
     for (int r = 0; r < 3; r++) {
-        for (int c = 0; c < 3; c++) {
+        for (int c = 0; c < 3; c++)
             S[r * 3 + c] = A[0 * 3 + r] * A[0 * 3 + c] + A[1 * 3 + r] * A[1 * 3 + c] + A[2 * 3 + r] * A[2 * 3 + c];
-        }
-    }
-    for (int i = 0; i < 9; i++) {
-        if (!isfinite(S[i]))
-            return 1e300;
     }
     sym3_eigenvalues(S, ev);
-    if (!(ev[0] > 1e-300) || ev[2] <= 0.0)
+    return sqrt(fmax(ev[2], 0.0));
+}
+
+double ffd_cond3(const double A[9])
+{
+    double Ainv[9];
+    if (ffd_inv3(A, Ainv) != FFD_OK)
         return 1e300;
-    return sqrt(ev[2] / ev[0]);
+    const double c = sigma_max3(A) * sigma_max3(Ainv);
+    return isfinite(c) ? fmax(c, 1.0) : 1e300;
 }
 
 ffd_status ffd_pinv_2xn(const double J[6], int n, double Jp[6])

@@ -2,10 +2,10 @@
 SHARED_TESTS := $(patsubst tests/shared/%.c,%,$(wildcard tests/shared/test_*.c))
 C_TESTS += $(SHARED_TESTS)
 
-$(NATIVE)/tests/test_%: tests/shared/test_%.c tests/ctest.h $(NATIVE_LIBFFD)
+$(NATIVE)/tests/test_%: tests/shared/test_%.c tests/ctest.h tests/shared/testutil.h $(NATIVE_LIBFFD)
 	@mkdir -p $(@D)
 	$(CC) $(NATIVE_CFLAGS) -Ishared -Itests $< $(NATIVE_LIBFFD) $(LDLIBS) -o $@
 
-$(ARM)/tests/test_%: tests/shared/test_%.c tests/ctest.h $(ARM_LIBFFD)
+$(ARM)/tests/test_%: tests/shared/test_%.c tests/ctest.h tests/shared/testutil.h $(ARM_LIBFFD)
 	@mkdir -p $(@D)
 	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Itests $< $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
