@@ -130,7 +130,7 @@ def coriolis(p: Params, q: npt.ArrayLike, qd: npt.ArrayLike) -> Array:
     return out
 
 
-def forward_dynamics(p: Params, q: npt.ArrayLike, qd: npt.ArrayLike, Q: npt.ArrayLike) -> Array:  # noqa: N803
+def forward_dynamics(p: Params, q: npt.ArrayLike, qd: npt.ArrayLike, Q: npt.ArrayLike) -> Array:
     """qdd = M^-1 (Q - C qd), eq. (4)."""
     out, buf = _out(6)
     _check(lib.ffd_forward_dynamics(p.c, _in(q, 6, "q"), _in(qd, 6, "qd"), _in(Q, 6, "Q"), buf), "eq. (4)")
@@ -141,7 +141,7 @@ def rk4_step(
     p: Params,
     q: npt.ArrayLike,
     qd: npt.ArrayLike,
-    Q: npt.ArrayLike,  # noqa: N803
+    Q: npt.ArrayLike,
     h: float,
 ) -> tuple[Array, Array]:
     """One RK4 step of eq. (4) with Q constant; returns the new (q, qd)."""
@@ -187,14 +187,14 @@ def point_dynamic_jacobian(p: Params, q: npt.ArrayLike, link: int, s: float) -> 
     return out.reshape(2, 3)
 
 
-def pinv_2xn(J: npt.ArrayLike, n: int) -> Array:  # noqa: N803
+def pinv_2xn(J: npt.ArrayLike, n: int) -> Array:
     """Moore-Penrose pseudo-inverse (3 x 2) of the leading 2 x n block of a 2 x 3 matrix."""
     out, buf = _out(6)
     _check(lib.ffd_pinv_2xn(_in(J, 6, "J"), n, buf), "pseudo-inverse")
     return out.reshape(3, 2)
 
 
-def cond3(A: npt.ArrayLike) -> float:  # noqa: N803
+def cond3(A: npt.ArrayLike) -> float:
     """2-norm condition number of a 3 x 3 matrix (1e300 when singular)."""
     return float(lib.ffd_cond3(_in(A, 9, "A")))
 

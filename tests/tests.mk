@@ -9,3 +9,15 @@ $(NATIVE)/tests/test_%: tests/shared/test_%.c tests/ctest.h tests/shared/testuti
 $(ARM)/tests/test_%: tests/shared/test_%.c tests/ctest.h tests/shared/testutil.h $(ARM_LIBFFD)
 	@mkdir -p $(@D)
 	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Itests $< $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+
+# Benchmark: one RK4 step natively in C and through the cffi binding, measured in one run.
+BENCHES += bench-shared
+$(NATIVE)/bench/bench_rk4: tests/bench/bench_rk4.c $(NATIVE_LIBFFD)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) -Ishared $< $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+
+.PHONY: bench-shared
+bench-shared: $(NATIVE)/bench/bench_rk4 host
+	@echo "== bench-shared: RK4 step of eq. (4)"
+	@c_us=$$($(NATIVE)/bench/bench_rk4 | tee /dev/stderr | awk '/rk4_step_c_us/ {print $$2}'); \
+	  $(PY) tests/bench/bench_binding.py $$c_us
