@@ -37,8 +37,9 @@ include tests/tests.mk
 # Every other component's fragment (host/host.mk, firmware/firmware.mk, hil/hil.mk, shared/link/link.mk, ...).
 include $(filter-out shared/shared.mk tests/tests.mk,$(sort $(wildcard */*.mk */*/*.mk)))
 
-# Fast layers first: C natively, C for ARM under qemu-arm, Python (lint, types, pytest); the HIL rig last.
-test: test-c lint test-py $(HIL_TEST)
+# Fast layers first: C natively, C for ARM under qemu-arm, Python (lint, types, pytest), extra checks
+# of the components (TEST_EXTRA, e.g. a bounded fuzz run); the HIL rig (HIL_TEST) last.
+test: test-c lint test-py $(TEST_EXTRA) $(HIL_TEST)
 
 test-c: test-c-native test-c-arm
 
