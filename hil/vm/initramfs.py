@@ -1,4 +1,4 @@
-"""Builds (and caches) the run-on-vcan guest initramfs: busybox-static, CAN/9p/virtio modules, hil/vm/init.sh."""
+"""Builds (and caches) the run-on-vcan guest initramfs: static busybox, CAN/9p/virtio modules, init.sh."""
 
 from __future__ import annotations
 
@@ -76,7 +76,8 @@ def pick_kernel(explicit: str | None = None) -> Kernel:
         raise BuildError(f"kernel {want!r} not found (with vcan) in /boot + /lib/modules")
     if not kernels:
         raise BuildError(
-            "no kernel with vcan.ko found: install Debian's linux-image-amd64 (/boot/vmlinuz-*, /lib/modules/*)"
+            "no kernel with vcan.ko found: install Debian's linux-image-amd64 "
+            "(/boot/vmlinuz-*, /lib/modules/*)"
         )
     return kernels[0]
 

@@ -7,6 +7,7 @@ import contextlib
 import ctypes
 import errno
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -144,12 +145,12 @@ def child_env(opts: Options, mode: str) -> dict[str, str]:
     return env
 
 
-class _Terminated(Exception):
+class _TerminatedError(Exception):
     """SIGTERM/SIGHUP arrived: clean up and exit."""
 
 
 def _raise_terminated(signum: int, _frame: FrameType | None) -> None:
-    raise _Terminated(signum)
+    raise _TerminatedError(signum)
 
 
 def _kill_group(proc: subprocess.Popen[bytes], grace_s: float = 3.0) -> None:
@@ -183,7 +184,7 @@ def run_direct(opts: Options) -> int:
         log(f"timeout after {opts.timeout_s:.0f} s, killing the command")
         _kill_group(proc)
         return RC_TIMEOUT
-    except (KeyboardInterrupt, _Terminated):
+    except (KeyboardInterrupt, _TerminatedError):
         _kill_group(proc)
         return 130
     finally:
@@ -252,10 +253,11 @@ def _console_reader(stream: IO[bytes], logf: IO[bytes], verbose: bool, booted: t
         logf.write(raw)
         logf.flush()
         line = raw.decode(errors="replace").rstrip("\r\n")
-        if line.startswith("run-on-vcan-guest: booted"):
+        m = re.match(r"run-on-vcan-guest: booted in ([0-9.]+) s", line)
+        if m:
             booted.set()
-            log(f"guest booted in {time.monotonic() - t0:.1f} s wall "
-                f"({line.removeprefix('run-on-vcan-guest: booted in ')} guest uptime)")
+            log(f"guest booted in {time.monotonic() - t0:.1f} s (wall, qemu start to job start; "
+                f"guest kernel uptime {float(m.group(1)):.1f} s)")
         elif verbose or "FATAL" in line or "Kernel panic" in line:
             print(f"[guest] {line}", file=sys.stderr, flush=True)
 
@@ -331,7 +333,7 @@ def run_guest(opts: Options) -> int:
         if rcfile.is_file():
             with contextlib.suppress(ValueError):
                 rc = int(rcfile.read_text().strip())
-    except (KeyboardInterrupt, _Terminated):
+    except (KeyboardInterrupt, _TerminatedError):
         log("interrupted, killing the guest")
         rc = 130
     finally:
