@@ -1,0 +1,608 @@
+/* link_server.c - the firmware end of the serial upload/command link (non-real-time thread, see docs/link.md). */
+#include <errno.h>
+#include <fcntl.h>
+#include <math.h>
+#include <poll.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "../shared/link/link.h"
+#include "mailbox.h"
+#include "store.h"
+#include "traj.h"
+
+/*
+ * Runs in the daemon's link thread, never in the RT cycle: it only talks to
+ * the RT loop through mailbox.h (commands, status snapshot, spare trajectory
+ * buffer). Requests are processed strictly in sequence order; a duplicate is
+ * answered from the cached reply so that a retransmitted START never starts
+ * twice and a retransmitted COMMIT never commits twice.
+ *
+ * An upload is received into the mailbox's spare buffer (bounded by
+ * TRAJ_MAX_BYTES), its SHA-256 is computed on the fly, and on COMMIT the
+ * image is validated again (traj_validate at the control rate), written to
+ * <traj_path>.tmp, fsync'ed, read back and hashed, renamed over traj_path,
+ * the folder fsync'ed, and only then handed to the RT loop.
+ */
+
+enum {
+    POLL_MS = 100,             /* exit request noticed within this */
+    UPLOAD_IDLE_MS = 30000,    /* an upload without traffic for this long is dropped */
+    CMD_WAIT_MS = 1000,        /* wait for the RT loop to process start/stop/reset */
+    TX_WAIT_MS = 2000,         /* give up writing a reply after this */
+    RX_BUF = 4096
+};
+
+typedef struct {
+    int fd;
+    struct fw_mailbox *mb;
+    store st;
+    link_session sess;
+    link_decoder dec;
+    /* upload in progress */
+    int up_active;
+    uint32_t up_size, up_received;
+    uint8_t up_sha[32];
+    link_sha256 up_hash;
+    uint8_t *spare;
+    int64_t last_rx_ms;
+    /* telemetry file of the last LOG_INFO */
+    char log_path[256];
+    uint32_t log_run;
+    /* scratch */
+    link_frame frame;
+    link_msg in, out;
+    uint8_t tx[LINK_MAX_ENCODED];
+} server;
+
+static int64_t now_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
+}
+
+static speed_t baud_code(long baud)
+{
+    switch (baud) {
+    case 9600: return B9600;
+    case 19200: return B19200;
+    case 38400: return B38400;
+    case 57600: return B57600;
+    case 115200: return B115200;
+    case 230400: return B230400;
+    case 460800: return B460800;
+    case 921600: return B921600;
+    default: return 0;
+    }
+}
+
+/* "DEVICE" or "DEVICE@BAUD" (default 115200); raw 8N1, no flow control. */
+static int open_serial(const char *spec)
+{
+    char path[256];
+    long baud = 115200;
+    const char *at = strrchr(spec, '@');
+    size_t n = at ? (size_t)(at - spec) : strlen(spec);
+    if (n == 0 || n >= sizeof path) {
+        fprintf(stderr, "link: bad serial device '%s'\n", spec);
+        return -1;
+    }
+    memcpy(path, spec, n);
+    path[n] = '\0';
+    if (at)
+        baud = strtol(at + 1, NULL, 10);
+    speed_t sp = baud_code(baud);
+    if (sp == 0) {
+        fprintf(stderr, "link: unsupported baud rate %ld\n", baud);
+        return -1;
+    }
+    int fd = open(path, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0) {
+        fprintf(stderr, "link: open %s: %s\n", path, strerror(errno));
+        return -1;
+    }
+    struct termios tio;
+    if (tcgetattr(fd, &tio) == 0) {
+        cfmakeraw(&tio);
+        tio.c_cflag |= CLOCAL | CREAD;
+        tio.c_cflag &= (tcflag_t)~CRTSCTS;
+        tio.c_cc[VMIN] = 0;
+        tio.c_cc[VTIME] = 0;
+        cfsetispeed(&tio, sp);
+        cfsetospeed(&tio, sp);
+        if (tcsetattr(fd, TCSANOW, &tio) != 0) {
+            fprintf(stderr, "link: tcsetattr %s: %s\n", path, strerror(errno));
+            close(fd);
+            return -1;
+        }
+    }
+    return fd;
+}
+
+static void write_all(server *s, const uint8_t *p, size_t len)
+{
+    int64_t deadline = now_ms() + TX_WAIT_MS;
+    while (len > 0) {
+        ssize_t k = write(s->fd, p, len);
+        if (k > 0) {
+            p += k;
+            len -= (size_t)k;
+            continue;
+        }
+        if (k < 0 && errno != EAGAIN && errno != EINTR)
+            return; /* line gone: the host will time out and retry */
+        if (now_ms() > deadline)
+            return;
+        struct pollfd pfd = {s->fd, POLLOUT, 0};
+        (void)poll(&pfd, 1, 10);
+    }
+}
+
+static void upload_drop(server *s)
+{
+    s->up_active = 0;
+    s->up_received = 0;
+    s->spare = NULL;
+}
+
+static void reply_error(server *s, uint16_t code, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+
+static void reply_error(server *s, uint16_t code, const char *fmt, ...)
+{
+    s->out.type = LINK_T_ERROR;
+    s->out.u.error.code = code;
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(s->out.u.error.text, sizeof s->out.u.error.text, fmt, ap);
+    va_end(ap);
+}
+
+static uint8_t map_state(uint32_t st)
+{
+    switch (st) {
+    case FW_STATE_BOOT: return LINK_FW_BOOT;
+    case FW_STATE_IDLE: return LINK_FW_IDLE;
+    case FW_STATE_ENABLING: return LINK_FW_ENABLING;
+    case FW_STATE_RUNNING: return LINK_FW_RUNNING;
+    case FW_STATE_HOLDING: return LINK_FW_HOLDING;
+    case FW_STATE_STOPPING: return LINK_FW_STOPPING;
+    case FW_STATE_FAULT: return LINK_FW_FAULT;
+    default: return LINK_FW_SHUTDOWN;
+    }
+}
+
+static uint32_t control_rate(server *s)
+{
+    struct fw_status st;
+    fw_mailbox_status(s->mb, &st);
+    return st.rate_hz ? st.rate_hz : s->mb->rate_hz;
+}
+
+static void do_hello(server *s)
+{
+    if (s->up_active)
+        upload_drop(s);
+    if (s->in.u.hello.version != LINK_PROTO_VERSION) {
+        reply_error(s, LINK_E_VERSION, "firmware speaks link protocol %d, host sent %u", LINK_PROTO_VERSION,
+                    (unsigned)s->in.u.hello.version);
+        return;
+    }
+    link_hello_reply *h = &s->out.u.hello_reply;
+    s->out.type = LINK_T_HELLO_REPLY;
+    h->version = LINK_PROTO_VERSION;
+    h->chunk_max = LINK_CHUNK_MAX;
+    h->window = LINK_WINDOW;
+    h->max_traj_bytes = TRAJ_MAX_BYTES;
+    h->rate_hz = control_rate(s);
+    /* The mailbox does not publish the configured joint limits: NaN says
+     * "unknown" and the host checks against the configuration file. */
+    for (int i = 0; i < 3; i++) {
+        h->joint_min[i] = NAN;
+        h->joint_max[i] = NAN;
+        h->joint_vmax[i] = NAN;
+    }
+    snprintf(h->fw_version, sizeof h->fw_version, "%s", FW_VERSION);
+}
+
+static void do_status(server *s)
+{
+    struct fw_status st;
+    fw_mailbox_status(s->mb, &st);
+    link_status *o = &s->out.u.status;
+    s->out.type = LINK_T_STATUS;
+    o->state = map_state(st.state);
+    o->faults = st.faults;
+    o->first_fault = st.first_fault;
+    o->fault_node = st.fault_node;
+    o->fault_code = st.fault_code;
+    o->rate_hz = st.rate_hz ? st.rate_hz : s->mb->rate_hz;
+    o->cycles = st.cycles;
+    o->overruns = st.overruns;
+    o->max_late_us = st.max_late_us;
+    o->run_id = st.run_id;
+    o->sample_index = st.sample_index;
+    o->cmd_result = st.cmd_result;
+    o->has_traj = st.traj_loaded ? 1 : 0;
+    o->traj_id = st.traj_id;
+    o->traj_samples = st.traj_count;
+    o->traj_rate_hz = st.traj_rate_hz;
+    memcpy(o->traj_sha, st.traj_hash, 32);
+    for (int i = 0; i < 3; i++)
+        o->tracking_error[i] = st.tracking_error[i];
+    o->vision_age_ms = st.vision_age_ms;
+    o->upload_active = s->up_active ? 1 : 0;
+    o->upload_received = s->up_received;
+}
+
+static void do_begin(server *s)
+{
+    const link_upload_begin *b = &s->in.u.begin;
+    if (s->up_active)
+        upload_drop(s); /* a new BEGIN replaces an unfinished upload */
+    if (b->size > TRAJ_MAX_BYTES) {
+        reply_error(s, LINK_E_TOO_LARGE, "%u bytes > firmware maximum %u (%u samples)", (unsigned)b->size,
+                    (unsigned)TRAJ_MAX_BYTES, (unsigned)TRAJ_MAX_SAMPLES);
+        return;
+    }
+    if (b->size < TRAJ_HEADER_BYTES) {
+        reply_error(s, LINK_E_INVALID, "%u bytes is shorter than a trajectory header", (unsigned)b->size);
+        return;
+    }
+    size_t cap = 0;
+    uint8_t *spare = fw_mailbox_traj_spare(s->mb, &cap);
+    if (spare == NULL || cap < b->size) {
+        reply_error(s, LINK_E_BUSY, "trajectory executing or replacement pending: stop first");
+        return;
+    }
+    s->spare = spare;
+    s->up_active = 1;
+    s->up_size = b->size;
+    s->up_received = 0;
+    memcpy(s->up_sha, b->sha, 32);
+    link_sha256_init(&s->up_hash);
+    s->out.type = LINK_T_OK;
+}
+
+static void do_chunk(server *s)
+{
+    const link_chunk *c = &s->in.u.chunk;
+    if (!s->up_active) {
+        reply_error(s, LINK_E_NO_UPLOAD, "chunk without UPLOAD_BEGIN");
+        return;
+    }
+    if (c->offset != s->up_received) {
+        reply_error(s, LINK_E_OFFSET, "chunk at %u, expected %u", (unsigned)c->offset, (unsigned)s->up_received);
+        upload_drop(s);
+        return;
+    }
+    if ((uint64_t)c->offset + c->len > s->up_size) {
+        reply_error(s, LINK_E_TOO_LARGE, "chunk beyond the announced %u bytes", (unsigned)s->up_size);
+        upload_drop(s);
+        return;
+    }
+    memcpy(s->spare + c->offset, c->data, c->len);
+    link_sha256_update(&s->up_hash, c->data, c->len);
+    uint32_t before = s->up_received;
+    s->up_received += c->len;
+    if (before < TRAJ_HEADER_BYTES && s->up_received >= TRAJ_HEADER_BYTES) {
+        /* Early check of the header: a wrong rate or size fails now, not after the whole transfer. */
+        traj_header h;
+        traj_status ts = traj_parse_header(s->spare, s->up_received, control_rate(s), &h);
+        if (ts == TRAJ_OK && traj_image_size(h.count) != s->up_size)
+            ts = TRAJ_E_SIZE;
+        if (ts != TRAJ_OK) {
+            reply_error(s, LINK_E_INVALID, "header: %s (control rate %u Hz)", traj_status_str(ts),
+                        (unsigned)control_rate(s));
+            upload_drop(s);
+            return;
+        }
+    }
+    s->out.type = LINK_T_OK;
+}
+
+/* SHA-256 of the candidate file as it is on disk, read back in small blocks. */
+static int hash_file(const char *path, uint32_t expect_len, uint8_t out[32])
+{
+    int fd = open(path, O_RDONLY | O_CLOEXEC);
+    if (fd < 0)
+        return -1;
+    link_sha256 h;
+    link_sha256_init(&h);
+    uint8_t buf[4096];
+    uint32_t total = 0;
+    for (;;) {
+        ssize_t k = read(fd, buf, sizeof buf);
+        if (k < 0 && errno == EINTR)
+            continue;
+        if (k < 0) {
+            close(fd);
+            return -1;
+        }
+        if (k == 0)
+            break;
+        link_sha256_update(&h, buf, (size_t)k);
+        total += (uint32_t)k;
+    }
+    close(fd);
+    link_sha256_final(&h, out);
+    return total == expect_len ? 0 : -1;
+}
+
+static void do_commit(server *s)
+{
+    if (!s->up_active) {
+        reply_error(s, LINK_E_NO_UPLOAD, "commit without UPLOAD_BEGIN");
+        return;
+    }
+    if (s->up_received != s->up_size) {
+        reply_error(s, LINK_E_INCOMPLETE, "%u of %u bytes received", (unsigned)s->up_received,
+                    (unsigned)s->up_size);
+        upload_drop(s);
+        return;
+    }
+    uint8_t sha[32];
+    link_sha256_final(&s->up_hash, sha);
+    uint32_t size = s->up_size;
+    upload_drop(s);
+    if (memcmp(sha, s->up_sha, 32) != 0 || memcmp(sha, s->in.u.commit.sha, 32) != 0) {
+        reply_error(s, LINK_E_HASH, "SHA-256 of the %u received bytes differs from the host's", (unsigned)size);
+        return;
+    }
+    size_t cap = 0;
+    uint8_t *spare = fw_mailbox_traj_spare(s->mb, &cap);
+    if (spare == NULL) {
+        reply_error(s, LINK_E_BUSY, "trajectory started executing during the upload: stop first");
+        return;
+    }
+    traj_header h;
+    traj_status ts = traj_validate(spare, size, control_rate(s), &h);
+    if (ts != TRAJ_OK) {
+        reply_error(s, LINK_E_INVALID, "%s (control rate %u Hz)", traj_status_str(ts), (unsigned)control_rate(s));
+        return;
+    }
+    store_status ss = store_begin(&s->st, size);
+    if (ss == STORE_OK)
+        ss = store_write(&s->st, 0, spare, size);
+    if (ss == STORE_OK)
+        ss = store_flush(&s->st);
+    if (ss == STORE_OK) {
+        uint8_t disk[32];
+        if (hash_file(s->st.tmp, size, disk) != 0 || memcmp(disk, sha, 32) != 0) {
+            store_abort(&s->st);
+            reply_error(s, LINK_E_IO, "read-back of %s differs: storage faulty, previous kept", s->st.tmp);
+            return;
+        }
+    }
+    if (ss == STORE_OK)
+        ss = store_publish(&s->st);
+    if (ss != STORE_OK) {
+        int e = s->st.err;
+        const char *what = s->st.what ? s->st.what : "store";
+        store_abort(&s->st);
+        reply_error(s, LINK_E_IO, "%s: %s; previous trajectory kept", ss == STORE_E_IO ? what : store_status_str(ss),
+                    ss == STORE_E_IO ? strerror(e) : "");
+        return;
+    }
+    int rc = fw_mailbox_traj_commit(s->mb, size);
+    if (rc != TRAJ_OK) {
+        reply_error(s, LINK_E_IO, "stored, but the control loop refused it (%s): restart the firmware",
+                    rc < 0 ? "busy" : traj_status_str((traj_status)rc));
+        return;
+    }
+    s->out.type = LINK_T_COMMITTED;
+    s->out.u.committed.id = traj_id(h.hash);
+    s->out.u.committed.bytes = size;
+    memcpy(s->out.u.committed.sha, sha, 32);
+}
+
+static const char *cmd_result_str(int32_t r)
+{
+    switch (r) {
+    case FW_CMD_E_STATE: return "not allowed in the current state";
+    case FW_CMD_E_NO_TRAJ: return "no valid trajectory stored: upload one";
+    case FW_CMD_E_FAULTS: return "faults latched: check `host status`, then reset";
+    case FW_CMD_E_START_POSE: return "measured gripper pose too far from the trajectory's first sample";
+    case FW_CMD_E_VISION: return "no fresh vision data";
+    default: return "unknown command result";
+    }
+}
+
+static void do_command(server *s, enum fw_cmd cmd)
+{
+    if (cmd == FW_CMD_START && s->up_active) {
+        reply_error(s, LINK_E_STATE, "an upload is in progress: finish or abort it first");
+        return;
+    }
+    uint32_t seq = fw_mailbox_post(s->mb, cmd);
+    int32_t result = 0;
+    if (seq == 0 || fw_mailbox_wait(s->mb, seq, CMD_WAIT_MS, &result) != 0) {
+        reply_error(s, LINK_E_STATE, "control loop did not take the command within %d ms", CMD_WAIT_MS);
+        return;
+    }
+    if (result != FW_CMD_OK) {
+        reply_error(s, LINK_E_STATE, "%s", cmd_result_str(result));
+        return;
+    }
+    s->out.type = LINK_T_OK;
+}
+
+static int log_size(const char *path, uint32_t *size)
+{
+    struct stat sb;
+    if (stat(path, &sb) != 0)
+        return -1;
+    *size = sb.st_size > (off_t)UINT32_MAX ? UINT32_MAX : (uint32_t)sb.st_size;
+    return 0;
+}
+
+static void do_log_info(server *s)
+{
+    uint32_t run = 0, size = 0;
+    int complete = 0;
+    if (fw_mailbox_log_info(s->mb, s->log_path, sizeof s->log_path, &run, &complete) != 0 ||
+        log_size(s->log_path, &size) != 0) {
+        s->log_path[0] = '\0';
+        reply_error(s, LINK_E_NO_LOG, "no telemetry log yet: fly a trajectory first");
+        return;
+    }
+    s->log_run = run;
+    s->out.type = LINK_T_LOG_INFO_REPLY;
+    s->out.u.log_info.size = size;
+    s->out.u.log_info.id = run;
+}
+
+static void do_log_read(server *s)
+{
+    const link_log_read *r = &s->in.u.log_read;
+    if (s->log_path[0] == '\0') {
+        reply_error(s, LINK_E_NO_LOG, "LOG_INFO first");
+        return;
+    }
+    int fd = open(s->log_path, O_RDONLY | O_CLOEXEC);
+    if (fd < 0) {
+        reply_error(s, LINK_E_NO_LOG, "log %s: %s", s->log_path, strerror(errno));
+        return;
+    }
+    ssize_t k = pread(fd, s->out.u.chunk.data, r->len, (off_t)r->offset);
+    int e = errno;
+    close(fd);
+    if (k < 0) {
+        reply_error(s, LINK_E_IO, "read log: %s", strerror(e));
+        return;
+    }
+    if (k == 0) {
+        reply_error(s, LINK_E_RANGE, "offset %u is past the end of the log", (unsigned)r->offset);
+        return;
+    }
+    s->out.type = LINK_T_DATA;
+    s->out.u.chunk.offset = r->offset;
+    s->out.u.chunk.len = (uint16_t)k;
+}
+
+static void process(server *s)
+{
+    memset(&s->out, 0, sizeof s->out);
+    s->out.seq = s->in.seq;
+    switch (s->in.type) {
+    case LINK_T_HELLO: do_hello(s); break;
+    case LINK_T_GET_STATUS: do_status(s); break;
+    case LINK_T_UPLOAD_BEGIN: do_begin(s); break;
+    case LINK_T_UPLOAD_CHUNK: do_chunk(s); break;
+    case LINK_T_UPLOAD_COMMIT: do_commit(s); break;
+    case LINK_T_UPLOAD_ABORT:
+        upload_drop(s);
+        s->out.type = LINK_T_OK;
+        break;
+    case LINK_T_START: do_command(s, FW_CMD_START); break;
+    case LINK_T_STOP: do_command(s, FW_CMD_STOP); break;
+    case LINK_T_RESET: do_command(s, FW_CMD_RESET_FAULTS); break;
+    case LINK_T_LOG_INFO: do_log_info(s); break;
+    case LINK_T_LOG_READ: do_log_read(s); break;
+    default: reply_error(s, LINK_E_BAD_MSG, "request type 0x%02x not handled", (unsigned)s->in.type); break;
+    }
+}
+
+static void send_msg(server *s, int cache)
+{
+    size_t n = link_msg_encode(&s->out, s->tx, sizeof s->tx);
+    if (n == 0) { /* cannot happen with the messages built above; answer something decodable */
+        s->out.type = LINK_T_ERROR;
+        s->out.u.error.code = LINK_E_BAD_MSG;
+        snprintf(s->out.u.error.text, sizeof s->out.u.error.text, "firmware could not encode its reply");
+        n = link_msg_encode(&s->out, s->tx, sizeof s->tx);
+    }
+    if (cache)
+        link_session_store_reply(&s->sess, s->tx, n);
+    write_all(s, s->tx, n);
+}
+
+static void on_frame(server *s)
+{
+    if (s->frame.type >= 0x80)
+        return; /* a reply type: our own echo or line noise that passed the CRC; never answer it */
+    if (link_msg_decode(&s->frame, &s->in) != 0) {
+        memset(&s->out, 0, sizeof s->out);
+        s->out.seq = s->frame.seq;
+        reply_error(s, LINK_E_BAD_MSG, "malformed %s (%u bytes): host and firmware protocol differ?",
+                    link_type_name(s->frame.type), (unsigned)s->frame.len);
+        send_msg(s, 0);
+        return;
+    }
+    s->last_rx_ms = now_ms();
+    switch (link_session_classify(&s->sess, &s->in)) {
+    case LINK_SEQ_NEW:
+        process(s);
+        send_msg(s, 1);
+        break;
+    case LINK_SEQ_REPEAT:
+        write_all(s, s->sess.reply, s->sess.reply_len);
+        break;
+    case LINK_SEQ_GAP:
+        memset(&s->out, 0, sizeof s->out);
+        s->out.type = LINK_T_RESYNC;
+        s->out.seq = (uint16_t)(s->sess.expected - 1);
+        s->out.u.resync.expected = s->sess.expected;
+        send_msg(s, 0);
+        break;
+    default:
+        memset(&s->out, 0, sizeof s->out);
+        s->out.seq = s->in.seq;
+        reply_error(s, LINK_E_NO_SESSION, "send HELLO first (firmware restarted?)");
+        send_msg(s, 0);
+        break;
+    }
+}
+
+int link_server_run(const char *serial_device, struct fw_mailbox *mb, const char *traj_path)
+{
+    server s;
+    memset(&s, 0, sizeof s);
+    s.mb = mb;
+    link_session_init(&s.sess);
+    link_decoder_init(&s.dec);
+    store_status ss = store_init(&s.st, traj_path, TRAJ_MAX_BYTES);
+    if (ss != STORE_OK) {
+        fprintf(stderr, "link: storage %s: %s%s%s\n", traj_path, store_status_str(ss), ss == STORE_E_IO ? ": " : "",
+                ss == STORE_E_IO ? strerror(s.st.err) : "");
+        return -1;
+    }
+    s.fd = open_serial(serial_device);
+    if (s.fd < 0)
+        return -1;
+    uint8_t rx[RX_BUF];
+    while (!fw_mailbox_exit_requested(mb)) {
+        struct pollfd pfd = {s.fd, POLLIN, 0};
+        int pr = poll(&pfd, 1, POLL_MS);
+        if (s.up_active && now_ms() - s.last_rx_ms > UPLOAD_IDLE_MS)
+            upload_drop(&s); /* host vanished mid-upload: the stored trajectory was never touched */
+        if (pr <= 0)
+            continue;
+        if (pfd.revents & (POLLHUP | POLLERR) && !(pfd.revents & POLLIN)) {
+            struct timespec ts = {0, POLL_MS * 1000000L}; /* peer closed (pty) or adapter gone: wait */
+            nanosleep(&ts, NULL);
+            continue;
+        }
+        ssize_t k = read(s.fd, rx, sizeof rx);
+        if (k <= 0)
+            continue;
+        size_t off = 0;
+        while (off < (size_t)k) {
+            size_t used = 0;
+            int st = link_decoder_feed(&s.dec, rx + off, (size_t)k - off, &used, &s.frame);
+            off += used;
+            if (st == LINK_DEC_FRAME)
+                on_frame(&s);
+        }
+    }
+    if (s.up_active)
+        upload_drop(&s);
+    close(s.fd);
+    return 0;
+}

@@ -1,0 +1,162 @@
+/* fw_harness.c - test firmware: the real link_server/mailbox/store/traj code with a simulated RT loop instead of CAN. */
+#include <errno.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "../../firmware/mailbox.h"
+#include "../../firmware/traj.h"
+
+/*
+ * Usage: fw_harness DEVICE[@BAUD] TRAJ_PATH LOG_DIR [RATE_HZ]
+ * The RT thread is a stand-in for the daemon's control loop: it takes
+ * commands from the mailbox, "flies" the active trajectory 20x faster than
+ * real time, writes a telemetry CSV (reference plus a small deterministic
+ * tracking error) and publishes the status snapshot every millisecond.
+ * Used by tests/link (pty uploads, fault injection, power loss, bench); the
+ * CAN-driven daemon itself is tested by the firmware and HIL suites.
+ */
+
+typedef struct {
+    struct fw_mailbox *mb;
+    const char *log_dir;
+    volatile sig_atomic_t *stop;
+} rt_args;
+
+static volatile sig_atomic_t g_stop;
+static struct fw_mailbox g_mb; /* test program: the daemon owns its mailbox the same way */
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    g_stop = 1;
+    fw_mailbox_request_exit(&g_mb); /* one lock-free atomic store: async-signal-safe */
+}
+
+static void *rt_loop(void *arg)
+{
+    rt_args *a = arg;
+    struct fw_mailbox *mb = a->mb;
+    struct fw_status st;
+    memset(&st, 0, sizeof st);
+    snprintf(st.version, sizeof st.version, "%s", FW_VERSION);
+    st.rate_hz = mb->rate_hz;
+    st.state = FW_STATE_IDLE;
+    fw_mailbox_rt_set_state(mb, FW_STATE_IDLE);
+    uint32_t done = 0, sample = 0;
+    FILE *log = NULL;
+    char path[512] = "";
+    const struct timespec tick = {0, 1000000L};
+    while (!*a->stop && !fw_mailbox_exit_requested(mb)) {
+        int idle = st.state == FW_STATE_IDLE || st.state == FW_STATE_FAULT;
+        size_t len = 0;
+        int replaced = 0;
+        const uint8_t *img = fw_mailbox_rt_traj(mb, idle, &len, &replaced);
+        traj_header h;
+        st.traj_loaded = img && traj_validate(img, len, mb->rate_hz, &h) == TRAJ_OK;
+        if (st.traj_loaded) {
+            st.traj_id = traj_id(h.hash);
+            memcpy(st.traj_hash, h.hash, 32);
+            st.traj_count = h.count;
+            st.traj_rate_hz = h.rate_hz;
+        }
+        uint32_t seq = 0;
+        enum fw_cmd cmd = fw_mailbox_rt_take_command(mb, done, &seq);
+        if (cmd != FW_CMD_NONE) {
+            done = seq;
+            st.cmd_seq_done = seq;
+            st.cmd_result = FW_CMD_OK;
+            if (cmd == FW_CMD_START) {
+                if (st.state != FW_STATE_IDLE)
+                    st.cmd_result = st.faults ? FW_CMD_E_FAULTS : FW_CMD_E_STATE;
+                else if (!st.traj_loaded)
+                    st.cmd_result = FW_CMD_E_NO_TRAJ;
+                else {
+                    st.run_id++;
+                    snprintf(path, sizeof path, "%s/run-%u.csv", a->log_dir, (unsigned)st.run_id);
+                    log = fopen(path, "w");
+                    if (log)
+                        fprintf(log, "t,x_ref,y_ref,psi_ref,x,y,psi,theta1,theta2,theta3,x_ch,y_ch,psi_ch\n");
+                    fw_mailbox_set_log(mb, path, st.run_id, 0);
+                    sample = 0;
+                    st.state = FW_STATE_RUNNING;
+                }
+            } else if (cmd == FW_CMD_STOP) {
+                if (st.state == FW_STATE_RUNNING)
+                    st.state = FW_STATE_IDLE;
+            } else if (cmd == FW_CMD_RESET_FAULTS) {
+                st.faults = 0;
+                if (st.state == FW_STATE_FAULT)
+                    st.state = FW_STATE_IDLE;
+            } else {
+                st.cmd_result = FW_CMD_E_UNKNOWN;
+            }
+        }
+        if (st.state == FW_STATE_RUNNING) {
+            for (int k = 0; k < 20 && sample < st.traj_count; k++, sample++) {
+                double v[10];
+                traj_sample(img, sample, v);
+                double lag = 0.002 * (double)(st.traj_count - sample) / (double)st.traj_count;
+                if (log)
+                    fprintf(log, "%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f\n", v[0], v[1],
+                            v[2], v[3], v[1] - lag, v[2] + lag, v[3] + lag, v[4], v[5], v[6], v[7], v[8], v[9]);
+            }
+            st.sample_index = sample;
+            if (sample >= st.traj_count) {
+                if (log)
+                    fclose(log);
+                log = NULL;
+                fw_mailbox_set_log(mb, path, st.run_id, 1);
+                st.state = FW_STATE_IDLE;
+            }
+        }
+        if (st.state != FW_STATE_RUNNING && log) {
+            fclose(log);
+            log = NULL;
+            fw_mailbox_set_log(mb, path, st.run_id, 1);
+        }
+        fw_mailbox_rt_set_state(mb, (enum fw_state)st.state);
+        st.cycles++;
+        (void)fw_mailbox_rt_publish(mb, &st);
+        nanosleep(&tick, NULL);
+    }
+    if (log)
+        fclose(log);
+    return NULL;
+}
+
+int main(int argc, char **argv)
+{
+    if (argc < 4) {
+        fprintf(stderr, "usage: %s DEVICE[@BAUD] TRAJ_PATH LOG_DIR [RATE_HZ]\n", argv[0]);
+        return 2;
+    }
+    uint32_t rate = argc > 4 ? (uint32_t)strtoul(argv[4], NULL, 10) : 500;
+    if (fw_mailbox_init(&g_mb, rate) != 0) {
+        perror("fw_mailbox_init");
+        return 1;
+    }
+    traj_status ts = fw_mailbox_load_initial(&g_mb, argv[2]);
+    fprintf(stderr, "fw_harness: initial trajectory: %s\n", traj_status_str(ts));
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigaction(SIGTERM, &sa, NULL);
+    sigaction(SIGINT, &sa, NULL);
+    rt_args a = {&g_mb, argv[3], &g_stop};
+    pthread_t rt;
+    if (pthread_create(&rt, NULL, rt_loop, &a) != 0) {
+        perror("pthread_create");
+        return 1;
+    }
+    /* the link thread is the main thread here */
+    int rc = link_server_run(argv[1], &g_mb, argv[2]);
+    fw_mailbox_request_exit(&g_mb);
+    pthread_join(rt, NULL);
+    fw_mailbox_destroy(&g_mb);
+    return rc == 0 ? 0 : 1;
+}
