@@ -1,0 +1,493 @@
+/* ovf.c - the per-step loop of the OVF planner: eqs. (11)-(20) forces, eq. (21) rates, eq. (22) torques, RK4 of eq. (4). */
+#include "ovf.h"
+
+#include <math.h>
+#include <string.h>
+
+static const double OVF_PI = 3.14159265358979323846;
+
+/* Angle wrapped to (-pi, pi]. */
+static double wrap_angle(double a)
+{
+    double w = fmod(a + OVF_PI, 2.0 * OVF_PI);
+    if (w < 0.0) {
+        w += 2.0 * OVF_PI;
+    }
+    return w - OVF_PI;
+}
+
+int ovf_gamma(int z, int i)
+{
+    /* eq. (18): gamma_i = (-1)^floor((z + 2^(i-1) - 1) / 2^(i-1)) */
+    long p = 1L << (i - 1);
+    long e = ((long)z + p - 1) / p;
+    return (e % 2 == 0) ? 1 : -1;
+}
+
+static int finite_n(const double *v, int n)
+{
+    for (int i = 0; i < n; i++) {
+        if (!isfinite(v[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+double ovf_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_obstacles, const double q[6])
+{
+    double pts[8];
+    double best = 1e300;
+    ffd_joint_positions(p, q, pts);
+    for (int i = 0; i < n_obstacles; i++) {
+        for (int j = 0; j < 3; j++) {
+            double a[2], b[2];
+            a[0] = pts[2 * j];
+            a[1] = pts[2 * j + 1];
+            b[0] = pts[2 * j + 2];
+            b[1] = pts[2 * j + 3];
+            double on_seg[2], on_rect[2];
+            double d = ffd_segment_rect_closest(a, b, &obstacles[i], on_seg, on_rect);
+            if (d < best) {
+                best = d;
+            }
+        }
+    }
+    return best;
+}
+
+double ovf_path_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_obstacles,
+                          const double *q_rows, int n, int *worst_row)
+{
+    double best = 1e300;
+    int worst = 0;
+    for (int r = 0; r < n; r++) {
+        double d = ovf_clearance(p, obstacles, n_obstacles, &q_rows[6 * r]);
+        if (d < best) {
+            best = d;
+            worst = r;
+        }
+    }
+    if (worst_row != NULL) {
+        *worst_row = worst;
+    }
+    return best;
+}
+
+
+ovf_outcome ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const double q[6],
+                              double thd_des[3], ovf_forces *forces)
+{
+    const ovf_coeffs *k = &pr->k;
+    const ffd_params *p = &pr->params;
+    ovf_forces local;
+    ovf_forces *f = (forces != NULL) ? forces : &local;
+    memset(f, 0, sizeof *f);
+
+    double pts[8], pose[3];
+    ffd_joint_positions(p, q, pts);
+    ffd_gripper_pose(p, q, pose);
+    const double rg[2] = {pose[0], pose[1]};
+    const double pT[2] = {pr->target[0], pr->target[1]};
+    const double ex = pT[0] - rg[0], ey = pT[1] - rg[1];
+    const double e = hypot(ex, ey);                 /* ||p_T - r_g|| */
+    const double dpsi = wrap_angle(pr->target[2] - pose[2]);
+
+    /* Closest points (p_r)_i, (p_D)_i between the links and each obstacle
+     * (eq. 11); the link nearest to the obstacle carries the force (eq. 21). */
+    for (int i = 0; i < pr->n_obstacles; i++) {
+        double best = 1e300;
+        for (int j = 0; j < 3; j++) {
+            double a[2] = {pts[2 * j], pts[2 * j + 1]};
+            double b[2] = {pts[2 * j + 2], pts[2 * j + 3]};
+            double on_seg[2], on_rect[2];
+            double d = ffd_segment_rect_closest(a, b, &pr->obstacles[i], on_seg, on_rect);
+            if (d < best) {
+                best = d;
+                f->pr[i][0] = on_seg[0];
+                f->pr[i][1] = on_seg[1];
+                f->pD[i][0] = on_rect[0];
+                f->pD[i][1] = on_rect[1];
+                f->link[i] = j + 1;
+            }
+        }
+        f->d[i] = best;
+        f->blocked[i] = ffd_segment_rect_intersects(rg, pT, &pr->obstacles[i]);
+        /* eq. (11): no attraction while an obstacle within d_a lies on the way. */
+        if (best <= k->da && f->blocked[i]) {
+            f->attraction_off = 1;
+        }
+    }
+
+    /* Attraction, eqs. (12)-(13). */
+    if (!f->attraction_off) {
+        if (e > 0.0) {
+            const double mag = k->gA1 * (exp(-k->gA2 * e) + k->gA3);
+            f->FA[0] = mag * ex / e;
+            f->FA[1] = mag * ey / e;
+        }
+        if (dpsi != 0.0) {
+            /* eq. (13) prints only the magnitude; the torque acts to reduce
+             * the orientation error: sign of (psi_T - psi_g), wrapped. */
+            const double mag = k->gA1 * (exp(-k->gA4 * fabs(dpsi)) + k->gA5);
+            f->FA[2] = (dpsi > 0.0) ? mag : -mag;
+        }
+    }
+
+    /* eq. (21), attractive term: J_D^-1 g_v [F_A; tau_A], kept as the
+     * force and torque parts so the kinematic limit can bound its step. */
+    if (ffd_dynamic_jacobian(p, q, f->JD) != FFD_OK) {
+        return OVF_NUMERIC;
+    }
+    if (f->FA[0] != 0.0 || f->FA[1] != 0.0) {
+        const double w[3] = {k->gv * f->FA[0], k->gv * f->FA[1], 0.0};
+        if (ffd_solve(3, f->JD, w, f->th_force) != FFD_OK) {
+            return OVF_NUMERIC;
+        }
+    }
+    if (f->FA[2] != 0.0) {
+        const double w[3] = {0.0, 0.0, k->gv * f->FA[2]};
+        if (ffd_solve(3, f->JD, w, f->th_torque) != FFD_OK) {
+            return OVF_NUMERIC;
+        }
+    }
+    double *th = f->th_rep;
+
+    /* Repulsion, eqs. (14)-(20), and the repulsive terms of eq. (21). */
+    for (int i = 0; i < pr->n_obstacles; i++) {
+        const double d = f->d[i];
+        if (!(d > 0.0 && d < k->d0)) {
+            continue;                                   /* eq. (14): U_i = 0 */
+        }
+        const double inv = 1.0 / d - 1.0 / k->d0;
+        const double U = 0.5 * k->gP * inv * inv;       /* eq. (15) */
+        /* eqs. (16): the unit vector of the potential's gradient, taken as the
+         * text says pointing away from the obstacle, from (p_D)_i to (p_r)_i. */
+        const double eta[2] = {(f->pr[i][0] - f->pD[i][0]) / d, (f->pr[i][1] - f->pD[i][1]) / d};
+        /* eq. (17): zeta_i = T(gamma_i pi/2) eta_i, a +-90 degree rotation. */
+        const double g = (double)gamma[i];
+        const double zeta[2] = {-g * eta[1], g * eta[0]};
+        /* eq. (19) */
+        double c_eta = 1.0;
+        if (f->blocked[i]) {
+            c_eta = -atan(k->gw * (d - k->dv)) / (0.5 * OVF_PI);
+        }
+        double v[2] = {c_eta * eta[0] + k->gh * zeta[0], c_eta * eta[1] + k->gh * zeta[1]};
+        const double nv = hypot(v[0], v[1]);
+        if (!(nv > 0.0)) {
+            continue;
+        }
+        /* eq. (20) */
+        const double mag = k->gR1 * (-exp(-k->gR2 * e) + k->gR3) * U;
+        f->FR[i][0] = mag * v[0] / nv;
+        f->FR[i][1] = mag * v[1] / nv;
+        /* eq. (21): J_Di^# g_v T(phi_i) (F_R)_i. ffd returns J_Di in the
+         * inertial frame, where T(phi_i) is the identity (the pseudo-inverse is
+         * rotation-equivariant, so the product is frame independent). The
+         * point is treated as the end of link j: only joints 1..j move. */
+        const int j = f->link[i];
+        const double s = hypot(f->pr[i][0] - pts[2 * (j - 1)], f->pr[i][1] - pts[2 * (j - 1) + 1]);
+        double Jp[6], Jpinv[6];
+        if (ffd_point_dynamic_jacobian(p, q, j, s, Jp) != FFD_OK) {
+            return OVF_NUMERIC;
+        }
+        if (ffd_pinv_2xn(Jp, j, Jpinv) != FFD_OK) {
+            continue;                                   /* zero Jacobian: the point cannot move */
+        }
+        const double fr0 = k->gv * f->FR[i][0], fr1 = k->gv * f->FR[i][1];
+        for (int r = 0; r < 3; r++) {
+            th[r] += Jpinv[2 * r] * fr0 + Jpinv[2 * r + 1] * fr1;
+        }
+    }
+    for (int r = 0; r < 3; r++) {
+        thd_des[r] = f->th_force[r] + f->th_torque[r] + th[r];
+    }
+    if (!finite_n(thd_des, 3)) {
+        return OVF_NUMERIC;
+    }
+    return OVF_REACHED;
+}
+
+/* Kinematic-limit derivative: qdot = [chaser velocity from zero momentum; thd]. */
+static int kin_deriv(const ffd_params *p, const double q[6], const double thd[3], double qdot[6])
+{
+    double cv[3];
+    if (ffd_chaser_velocity(p, q, thd, cv) != FFD_OK) {
+        return 0;
+    }
+    qdot[0] = cv[0];
+    qdot[1] = cv[1];
+    qdot[2] = cv[2];
+    qdot[3] = thd[0];
+    qdot[4] = thd[1];
+    qdot[5] = thd[2];
+    return 1;
+}
+
+/* One RK4 step of the kinematic limit with thd held over the step. */
+static int kin_step(const ffd_params *p, double q[6], double qd[6], const double thd[3], double h)
+{
+    double k1[6], k2[6], k3[6], k4[6], qt[6];
+    if (!kin_deriv(p, q, thd, k1)) {
+        return 0;
+    }
+    for (int i = 0; i < 6; i++) {
+        qt[i] = q[i] + 0.5 * h * k1[i];
+    }
+    if (!kin_deriv(p, qt, thd, k2)) {
+        return 0;
+    }
+    for (int i = 0; i < 6; i++) {
+        qt[i] = q[i] + 0.5 * h * k2[i];
+    }
+    if (!kin_deriv(p, qt, thd, k3)) {
+        return 0;
+    }
+    for (int i = 0; i < 6; i++) {
+        qt[i] = q[i] + h * k3[i];
+    }
+    if (!kin_deriv(p, qt, thd, k4)) {
+        return 0;
+    }
+    for (int i = 0; i < 6; i++) {
+        q[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        qd[i] = k1[i];
+    }
+    return finite_n(q, 6);
+}
+
+/* The kinematic limit's step: the time step h_k is chosen so that the gripper
+ * moves at most step_pos and no joint or the gripper turns more than step_ang
+ * (the path then does not depend on g_v, which only sets its time scale).
+ * Within one step of the target the attractive terms are scaled down so the
+ * step lands on p_T / psi_T instead of jumping over it: the discrete form of
+ * the sliding motion that eqs. (12)-(13) produce at the target. thd_des is
+ * updated accordingly. Returns h_k (0 when nothing moves). */
+static double kinematic_step(const ovf_problem *pr, const ovf_forces *f, double thd_des[3], double epos,
+                             double epsi)
+{
+    double v[3];
+    for (int r = 0; r < 3; r++) {
+        v[r] = f->JD[3 * r] * thd_des[0] + f->JD[3 * r + 1] * thd_des[1] + f->JD[3 * r + 2] * thd_des[2];
+    }
+    const double speed = hypot(v[0], v[1]);
+    double ang = fabs(v[2]);
+    for (int r = 0; r < 3; r++) {
+        if (fabs(thd_des[r]) > ang) {
+            ang = fabs(thd_des[r]);
+        }
+    }
+    double rate = 0.0;                       /* 1 / h_k */
+    if (speed / pr->step_pos > rate) {
+        rate = speed / pr->step_pos;
+    }
+    if (ang / pr->step_ang > rate) {
+        rate = ang / pr->step_ang;
+    }
+    if (!(rate > 0.0) || !isfinite(rate)) {
+        return 0.0;
+    }
+    const double h = 1.0 / rate;
+    /* Attractive displacement per step is exactly g_v h F_A (J_D J_D^-1 = I). */
+    const double fa = hypot(f->FA[0], f->FA[1]);
+    double a_force = 1.0, a_torque = 1.0;
+    if (fa > 0.0 && pr->k.gv * h * fa > epos) {
+        a_force = epos / (pr->k.gv * h * fa);
+    }
+    if (f->FA[2] != 0.0 && pr->k.gv * h * fabs(f->FA[2]) > epsi) {
+        a_torque = epsi / (pr->k.gv * h * fabs(f->FA[2]));
+    }
+    for (int r = 0; r < 3; r++) {
+        thd_des[r] = a_force * f->th_force[r] + a_torque * f->th_torque[r] + f->th_rep[r];
+    }
+    return h;
+}
+
+static void store_row(const ffd_params *p, const double q[6], double *row, double pose[3])
+{
+    ffd_gripper_pose(p, q, pose);
+    memcpy(row, q, 6 * sizeof(double));
+    row[6] = pose[0];
+    row[7] = pose[1];
+    row[8] = pose[2];
+}
+
+ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[6], double *path,
+                     int path_rows, ovf_result *res)
+{
+    memset(res, 0, sizeof *res);
+    res->outcome = OVF_BAD_ARG;
+    res->min_clearance = 1e300;
+    res->best_pos_err = 1e300;
+    if (pr->n_obstacles < 0 || pr->n_obstacles > OVF_MAX_OBSTACLES || pr->max_steps < 0 ||
+        path_rows < pr->max_steps + 1 || ffd_params_check(&pr->params) != FFD_OK ||
+        (pr->mode == OVF_DYNAMIC && !(pr->h > 0.0)) ||
+        (pr->mode == OVF_KINEMATIC && !(pr->step_pos > 0.0 && pr->step_ang > 0.0)) ||
+        !finite_n(q0, 6) || (pr->mode != OVF_DYNAMIC && pr->mode != OVF_KINEMATIC)) {
+        return OVF_BAD_ARG;
+    }
+    const ffd_params *p = &pr->params;
+    double q[6], qd[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0}, pose[3];
+    memcpy(q, q0, sizeof q);
+    const double rho = 0.1;     /* m per rad: weight of orientation in the progress measure */
+    double best_metric = 1e300;
+    int since_best = 0;
+    ovf_outcome out = OVF_BUDGET;
+    int step = 0;
+    for (;;) {
+        store_row(p, q, &path[(long)OVF_ROW * step], pose);
+        const double clear = ovf_clearance(p, pr->obstacles, pr->n_obstacles, q);
+        if (clear < res->min_clearance) {
+            res->min_clearance = clear;
+        }
+        const double epos = hypot(pr->target[0] - pose[0], pr->target[1] - pose[1]);
+        const double epsi = fabs(wrap_angle(pr->target[2] - pose[2]));
+        if (epos < res->best_pos_err) {
+            res->best_pos_err = epos;
+            res->best_psi_err = epsi;
+        }
+        if (clear <= pr->margin) {
+            out = OVF_COLLISION;
+            break;
+        }
+        if (epos <= pr->tol_pos && epsi <= pr->tol_psi) {
+            out = OVF_REACHED;
+            break;
+        }
+        const double metric = epos + rho * epsi;
+        if (metric < 0.99 * best_metric) {
+            best_metric = metric;
+            since_best = 0;
+        } else if (pr->stall_steps > 0 && ++since_best >= pr->stall_steps) {
+            out = OVF_STALLED;
+            break;
+        }
+        if (step >= pr->max_steps) {
+            out = OVF_BUDGET;
+            break;
+        }
+        double thd_des[3];
+        ovf_forces f;
+        if (ovf_desired_rates(pr, gamma, q, thd_des, &f) != OVF_REACHED) {
+            out = OVF_NUMERIC;
+            break;
+        }
+        double h = pr->h;
+        if (pr->mode == OVF_KINEMATIC) {
+            h = kinematic_step(pr, &f, thd_des, epos, fabs(wrap_angle(pr->target[2] - pose[2])));
+            if (!(h > 0.0)) {
+                out = OVF_STALLED;      /* the field vanishes: nothing drives the arm */
+                break;
+            }
+        }
+        for (int i = 0; i < 3; i++) {
+            if (fabs(thd_des[i]) > res->max_rate) {
+                res->max_rate = fabs(thd_des[i]);
+            }
+        }
+        if (pr->mode == OVF_DYNAMIC) {
+            /* eq. (22): tau_m = g_u (thd_des - thd); no external forces on the chaser. */
+            double Q[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+            for (int i = 0; i < 3; i++) {
+                Q[3 + i] = pr->k.gu * (thd_des[i] - qd[3 + i]);
+            }
+            /* eq. (4) integrated with RK4, Q held over the step. */
+            if (ffd_rk4_step(p, q, qd, Q, h) != FFD_OK || !finite_n(q, 6) || !finite_n(qd, 6)) {
+                out = OVF_NUMERIC;
+                break;
+            }
+        } else if (!kin_step(p, q, qd, thd_des, h)) {
+            out = OVF_NUMERIC;
+            break;
+        }
+        res->plan_time += h;
+        step++;
+    }
+    res->outcome = out;
+    res->steps = step;
+    res->final_err[0] = pr->target[0] - pose[0];
+    res->final_err[1] = pr->target[1] - pose[1];
+    res->final_err[2] = wrap_angle(pr->target[2] - pose[2]);
+    return out;
+}
+
+/* Derivative of the reference-following simulation at one reference row. */
+static ffd_status follow_deriv(const ffd_params *p, const double q[6], const double ref[6], double k_fb,
+                               double qdot[6])
+{
+    double pose[3], JD[9], u[3], thd[3], cv[3];
+    ffd_gripper_pose(p, q, pose);
+    ffd_status st = ffd_dynamic_jacobian(p, q, JD);
+    if (st != FFD_OK) {
+        return st;
+    }
+    for (int i = 0; i < 3; i++) {
+        u[i] = ref[3 + i] + k_fb * (ref[i] - pose[i]);
+    }
+    st = ffd_solve(3, JD, u, thd);            /* eq. (10): thd = J_D^-1 [v_g; w_g] */
+    if (st != FFD_OK) {
+        return st;
+    }
+    st = ffd_chaser_velocity(p, q, thd, cv);  /* zero linear and angular momentum */
+    if (st != FFD_OK) {
+        return st;
+    }
+    qdot[0] = cv[0];
+    qdot[1] = cv[1];
+    qdot[2] = cv[2];
+    qdot[3] = thd[0];
+    qdot[4] = thd[1];
+    qdot[5] = thd[2];
+    return finite_n(qdot, 6) ? FFD_OK : FFD_NONFINITE;
+}
+
+ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, const double *ref,
+                      double k_fb, double *q_out)
+{
+    if (n < 0 || !(h > 0.0) || ffd_params_check(p) != FFD_OK || !finite_n(q0, 6)) {
+        return FFD_BAD_ARG;
+    }
+    double q[6];
+    memcpy(q, q0, sizeof q);
+    memcpy(q_out, q, sizeof q);
+    for (int j = 0; j < n; j++) {
+        const double *r0 = &ref[6L * (2 * j)];
+        const double *r1 = &ref[6L * (2 * j + 1)];
+        const double *r2 = &ref[6L * (2 * j + 2)];
+        double k1[6], k2[6], k3[6], k4[6], qt[6];
+        ffd_status st = follow_deriv(p, q, r0, k_fb, k1);
+        for (int i = 0; st == FFD_OK && i < 6; i++) {
+            qt[i] = q[i] + 0.5 * h * k1[i];
+        }
+        if (st == FFD_OK) {
+            st = follow_deriv(p, qt, r1, k_fb, k2);
+        }
+        for (int i = 0; st == FFD_OK && i < 6; i++) {
+            qt[i] = q[i] + 0.5 * h * k2[i];
+        }
+        if (st == FFD_OK) {
+            st = follow_deriv(p, qt, r1, k_fb, k3);
+        }
+        for (int i = 0; st == FFD_OK && i < 6; i++) {
+            qt[i] = q[i] + h * k3[i];
+        }
+        if (st == FFD_OK) {
+            st = follow_deriv(p, qt, r2, k_fb, k4);
+        }
+        if (st != FFD_OK) {
+            return st;
+        }
+        for (int i = 0; i < 6; i++) {
+            q[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        memcpy(&q_out[6L * (j + 1)], q, sizeof q);
+    }
+    return FFD_OK;
+}
+
+void ovf_gripper_poses(const ffd_params *p, const double *q_rows, int n, double *poses)
+{
+    for (int r = 0; r < n; r++) {
+        ffd_gripper_pose(p, &q_rows[6L * r], &poses[3L * r]);
+    }
+}

@@ -1,0 +1,54 @@
+"""`host plan SCENARIO.toml -o traj.csv [--rate HZ] [--plot out.png]`: the OVF planner (issue 3)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+from host.plan import config
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "plan",
+        help="plan a collision-free grasping trajectory with the OVF method",
+        description=(
+            "Plan a collision-free trajectory of the gripper to the target pose with the modified OVF "
+            "method (Rybus et al.), smooth and re-time it to the scenario's duration, simulate the "
+            "free-floating system following it and write the CSV."
+        ),
+    )
+    p.add_argument("scenario", help="scenario TOML file (see scenarios/paper.toml)")
+    p.add_argument("-o", "--output", required=True, help="CSV file to write")
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=config.DEFAULT_RATE_HZ,
+        help=f"output rate in Hz (default: the firmware control rate, {config.DEFAULT_RATE_HZ:g})",
+    )
+    p.add_argument("--plot", metavar="PNG", help="also draw the paper's figures (Figs. 2-5) into this PNG")
+    p.add_argument(
+        "--mode",
+        choices=("kinematic", "dynamic"),
+        help="planning loop: kinematic limit (default) or the dynamic loop of eqs. (21)-(22)-(4)",
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    # Imported here so `host --help` and other subcommands stay fast.
+    from host.plan import csvout, planner, report, scenario
+
+    t0 = time.perf_counter()
+    s = scenario.load(args.scenario)
+    result = planner.plan(s, rate=args.rate, mode=args.mode)
+    table = csvout.rows(result.flight.t, result.flight.reference, result.flight.q)
+    csvout.write(args.output, table)
+    if args.plot:
+        from host.plan import plot
+
+        plot.draw(result, args.plot)
+    total = time.perf_counter() - t0
+    print(report.summary(result, args.output, total, args.plot))
+    return 0

@@ -1,0 +1,35 @@
+"""Planner defaults in one place: output rate, tolerances, steps and the gain-scale search ladder."""
+
+from __future__ import annotations
+
+import math
+
+# The firmware's control rate (Hz): the default uniform rate of the CSV output.
+DEFAULT_RATE_HZ = 500.0
+
+# Termination tolerances of the planning loop (well below Table 2's reference
+# column: X 0.0008 m, Y 0.0018 m, psi 0.1319 deg).
+TOL_POSITION = 1e-4  # m
+TOL_ORIENTATION = math.radians(0.01)  # rad
+
+# Kinematic limit (default mode): largest gripper displacement and largest
+# gripper/joint rotation per integration step; see docs/planner.md.
+STEP_POSITION = 1e-3  # m
+STEP_ANGLE = 2e-3  # rad
+
+# Dynamic loop (eqs. 21-22-4): RK4 step and the default overall gain scale.
+DYNAMIC_STEP = 5e-3  # s
+DYNAMIC_GAIN_SCALE = 2e-4  # multiplies the printed g_v = 1
+
+# Budget of one planning attempt (integration steps) and the stall window.
+MAX_STEPS = 12000
+STALL_STEPS = 3000
+
+# Free-floating simulation of the smoothed reference: feedback gain (1/s) of
+# the gripper pose error added to the reference velocity (eq. 23 form).
+FOLLOW_GAIN = 20.0
+
+# Smoothing of the planned path: RMS deviation allowed to the smoothing
+# spline (m), and the metre-per-radian weight of orientation in arc length.
+SMOOTHING_RMS = 5e-4
+ORIENTATION_WEIGHT = 0.1

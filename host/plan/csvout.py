@@ -1,0 +1,48 @@
+"""Writes the planned trajectory CSV atomically (temporary file, then rename): t, gripper reference, simulated joints and chaser."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from host.errors import HostError
+
+Array = npt.NDArray[np.float64]
+
+HEADER = "t,x,y,psi,theta1,theta2,theta3,x_ch,y_ch,psi_ch"
+
+
+def rows(t: Array, reference: Array, q: Array) -> Array:
+    """The CSV columns: t, x, y, psi (reference), theta1..3, x_ch, y_ch, psi_ch (simulation), angles unwrapped."""
+    return np.column_stack((t, reference[:, :3], q[:, 3:6], q[:, 0:3]))
+
+
+def format_rows(table: Array) -> str:
+    """Fixed formatting (t to 1 ns, the rest to 12 significant digits), so equal plans give equal bytes."""
+    lines = [HEADER]
+    for r in table:
+        lines.append(f"{r[0]:.9f}," + ",".join(f"{v:.12g}" for v in r[1:]))
+    return "\n".join(lines) + "\n"
+
+
+def write(path: str | Path, table: Array) -> None:
+    """Writes the CSV next to its destination, then renames it into place."""
+    dest = Path(path)
+    text = format_rows(table)
+    directory = dest.parent if str(dest.parent) else Path(".")
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise HostError(f"cannot write {dest}: {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, "w", encoding="ascii", newline="\n") as f:
+            f.write(text)
+        os.replace(tmp, dest)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,169 @@
+"""Typed wrapper over the C OVF core (host/chelper/ovf.c): builds the problem and runs one planning attempt."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from host._shared import ffi, lib
+from host.plan import config
+from host.plan.scenario import OVF_KEYS, Obstacle, Scenario
+
+Array = npt.NDArray[np.float64]
+
+OUTCOMES = {
+    lib.OVF_REACHED: "reached the target",
+    lib.OVF_COLLISION: "a link hit an obstacle",
+    lib.OVF_BUDGET: "step budget exhausted",
+    lib.OVF_STALLED: "stalled (no progress towards the target)",
+    lib.OVF_NUMERIC: "singular dynamic Jacobian or non-finite state",
+    lib.OVF_BAD_ARG: "invalid problem",
+}
+
+
+def gamma_set(z: int, m: int) -> tuple[int, ...]:
+    """gamma_1..gamma_m of the z-th set, eq. (18)."""
+    return tuple(int(lib.ovf_gamma(z, i + 1)) for i in range(m))
+
+
+def c_params(s: Scenario) -> Any:
+    """The scenario's ffd_params (chaser and links)."""
+    p = ffi.new("ffd_params *")
+    p.mass, p.inertia = s.chaser_mass, s.chaser_inertia
+    p.mount = list(s.mount)
+    for i, link in enumerate(s.links):
+        p.link[i].length = link.length
+        p.link[i].mass = link.mass
+        p.link[i].com = list(link.com)
+        p.link[i].inertia = link.inertia
+    return p
+
+
+def _set_rect(r: Any, o: Obstacle) -> None:
+    r.center = list(o.center)
+    r.width, r.height, r.angle = o.width, o.height, o.angle
+
+
+def c_obstacles(s: Scenario) -> Any:
+    """ffd_rect[8] holding the scenario's obstacles."""
+    arr = ffi.new("ffd_rect[8]")
+    for i, o in enumerate(s.obstacles):
+        _set_rect(arr[i], o)
+    return arr
+
+
+def clearance_to(s: Scenario, q: tuple[float, ...] | Array, obstacle: Obstacle) -> float:
+    """Smallest distance between the three links at q and one obstacle."""
+    r = ffi.new("ffd_rect[1]")
+    _set_rect(r[0], obstacle)
+    qa = np.ascontiguousarray(q, dtype=np.float64)
+    return float(lib.ovf_clearance(c_params(s), r, 1, ffi.from_buffer("double[]", qa)))
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One point of the search: mode, overall gain scale (multiplies g_v) and step."""
+
+    mode: str  # "kinematic" or "dynamic"
+    gain_scale: float
+    h: float  # s, dynamic RK4 step
+    step_pos: float  # m, kinematic step
+    step_ang: float  # rad, kinematic step
+
+    def describe(self) -> str:
+        if self.mode == "kinematic":
+            return (
+                f"kinematic limit (g_u -> inf), step {self.step_pos * 1e3:g} mm / "
+                f"{self.step_ang * 1e3:g} mrad per step"
+            )
+        return f"dynamic loop eqs. (21)-(22)-(4), g_v = {self.gain_scale:g} x printed, RK4 step {self.h * 1e3:g} ms"
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """The result of one run of the planning loop for one gamma set and setting."""
+
+    z: int
+    gamma: tuple[int, ...]
+    setting: Setting
+    outcome: int
+    steps: int
+    path: Array  # (steps + 1) x 9: q[6], pose[3]
+    min_clearance: float
+    best_pos_err: float
+    best_psi_err: float
+    final_err: tuple[float, float, float]
+    plan_time: float
+
+    @property
+    def reached(self) -> bool:
+        return self.outcome == lib.OVF_REACHED
+
+    @property
+    def reason(self) -> str:
+        return str(OUTCOMES.get(self.outcome, f"outcome {self.outcome}"))
+
+
+def make_problem(s: Scenario, setting: Setting, max_steps: int, stall_steps: int) -> Any:
+    """The C ovf_problem for one attempt."""
+    pr = ffi.new("ovf_problem *")
+    pr.params = c_params(s)[0]
+    for key in OVF_KEYS:
+        setattr(pr.k, key, s.ovf[key])
+    pr.k.gv = s.ovf["gv"] * setting.gain_scale
+    pr.n_obstacles = len(s.obstacles)
+    for i, o in enumerate(s.obstacles):
+        _set_rect(pr.obstacles[i], o)
+    pr.target = [s.target_position[0], s.target_position[1], s.target_orientation]
+    pr.margin = s.margin
+    pr.tol_pos = s.tol_position
+    pr.tol_psi = s.tol_orientation
+    pr.h = setting.h
+    pr.step_pos = setting.step_pos
+    pr.step_ang = setting.step_ang
+    pr.max_steps = max_steps
+    pr.stall_steps = stall_steps
+    pr.mode = lib.OVF_KINEMATIC if setting.mode == "kinematic" else lib.OVF_DYNAMIC
+    return pr
+
+
+def run(
+    s: Scenario,
+    z: int,
+    setting: Setting,
+    max_steps: int = config.MAX_STEPS,
+    stall_steps: int = config.STALL_STEPS,
+) -> Attempt:
+    """Runs the planning loop (eqs. 11-22 and RK4) for gamma set z from the scenario's initial state."""
+    m = len(s.obstacles)
+    gamma = gamma_set(z, m)
+    pr = make_problem(s, setting, max_steps, stall_steps)
+    g = ffi.new("int[8]", list(gamma) + [1] * (8 - m))
+    q0 = np.ascontiguousarray(s.q0, dtype=np.float64)
+    path = np.empty((max_steps + 1, 9), dtype=np.float64)
+    res = ffi.new("ovf_result *")
+    lib.ovf_plan(pr, g, ffi.from_buffer("double[]", q0), ffi.from_buffer("double[]", path), max_steps + 1, res)
+    return Attempt(
+        z=z,
+        gamma=gamma,
+        setting=setting,
+        outcome=int(res.outcome),
+        steps=int(res.steps),
+        path=path[: res.steps + 1].copy(),
+        min_clearance=float(res.min_clearance) if m else math.inf,
+        best_pos_err=float(res.best_pos_err),
+        best_psi_err=float(res.best_psi_err),
+        final_err=(float(res.final_err[0]), float(res.final_err[1]), float(res.final_err[2])),
+        plan_time=float(res.plan_time),
+    )
+
+
+def point_in_obstacle(x: tuple[float, float], obstacle: Obstacle) -> bool:
+    """True when point x lies inside or on the rectangle."""
+    r = ffi.new("ffd_rect *")
+    _set_rect(r, obstacle)
+    return bool(lib.ffd_point_in_rect(list(x), r))

@@ -1,0 +1,34 @@
+"""The summary `host plan` prints: success, gamma set, steps, final errors (Table 2 style), clearance, timing."""
+
+from __future__ import annotations
+
+import math
+
+from host.plan.planner import Plan
+
+
+def summary(p: Plan, output: str, total_time: float, plot: str | None = None) -> str:
+    a, f, s = p.attempt, p.flight, p.scenario
+    ex, ey, epsi = f.final_err
+    px, py, ppsi = a.final_err
+    clear_plan = "no obstacles" if not s.obstacles else f"{a.min_clearance:.4f} m"
+    clear_sim = "no obstacles" if not s.obstacles else f"{f.min_clearance:.4f} m (at t = {f.worst_time:.2f} s)"
+    lines = [
+        "host plan: success, the gripper reaches the target collision-free",
+        f"  scenario:          {s.source}",
+        f"  gamma set:         z = {a.z} of {2 ** len(s.obstacles)}, gamma = {list(a.gamma)} (eq. 18)",
+        f"  planning loop:     {a.setting.describe()}",
+        f"  attempts:          {len(p.attempts)}",
+        f"  integration steps: {a.steps}",
+        f"  final error:       X {abs(ex):.2e} m, Y {abs(ey):.2e} m, psi {abs(math.degrees(epsi)):.2e} deg "
+        "(simulated system at t_f; Table 2 reference: 0.0008 m, 0.0018 m, 0.1319 deg)",
+        f"  planner stop:      X {abs(px):.2e} m, Y {abs(py):.2e} m, psi {abs(math.degrees(ppsi)):.2e} deg",
+        f"  min clearance:     {clear_sim} along the smoothed reference; {clear_plan} along the planned path",
+        f"  smoothing:         quintic spline, RMS {p.path.rms * 1e3:g} mm, largest deviation "
+        f"{p.path.max_deviation * 1e3:.2f} mm; tracking {f.tracking_err:.1e} m",
+        f"  trajectory:        {len(f.t)} rows at {p.rate:g} Hz, t_f = {f.t[-1]:g} s -> {output}",
+        f"  planning time:     {p.planning_time * 1e3:.1f} ms (command total {total_time * 1e3:.1f} ms)",
+    ]
+    if plot:
+        lines.append(f"  plot:              {plot}")
+    return "\n".join(lines)

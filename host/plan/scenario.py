@@ -1,0 +1,283 @@
+"""Loads and validates a scenario TOML file (chaser, links, initial state, target, obstacles, OVF coefficients)."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from host.errors import UsageError
+from host.plan import config
+
+# The OVF coefficients in the paper's names (section 4.2), in eq. order.
+OVF_KEYS = (
+    "gA1",
+    "gA2",
+    "gA3",
+    "gA4",
+    "gA5",
+    "da",
+    "gP",
+    "d0",
+    "gw",
+    "gh",
+    "dv",
+    "gR1",
+    "gR2",
+    "gR3",
+    "gv",
+    "gu",
+)
+# Coefficients that must be > 0 (the others must be >= 0).
+_OVF_POSITIVE = {"gA1", "d0", "gv", "gu"}
+MODES = ("kinematic", "dynamic")
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """One link of Table 1: length m, mass kg, CoM m in the link frame, inertia kg m^2."""
+
+    length: float
+    mass: float
+    com: tuple[float, float]
+    inertia: float
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A rectangle Gamma_i: centre p_Gamma m, width w and height h m along its own axes, alpha_i rad."""
+
+    center: tuple[float, float]
+    width: float
+    height: float
+    angle: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything one planning problem needs, in SI units and radians."""
+
+    source: str
+    chaser_mass: float
+    chaser_inertia: float
+    mount: tuple[float, float]
+    links: tuple[LinkSpec, LinkSpec, LinkSpec]
+    q0: tuple[float, float, float, float, float, float]  # x_ch, y_ch, psi_ch, theta1..3
+    target_position: tuple[float, float]
+    target_orientation: float
+    obstacles: tuple[Obstacle, ...]
+    ovf: dict[str, float]
+    duration: float
+    mode: str = "kinematic"
+    margin: float = 0.0
+    tol_position: float = config.TOL_POSITION
+    tol_orientation: float = config.TOL_ORIENTATION
+
+
+class _Table:
+    """A TOML table being read: remembers its dotted name and which keys were used."""
+
+    def __init__(self, where: str, name: str, data: Any) -> None:
+        self.where = where
+        self.name = name
+        if not isinstance(data, dict):
+            self.fail(name, "expected a table", data)
+        self.data: dict[str, Any] = data
+        self.used: set[str] = set()
+
+    def key(self, key: str) -> str:
+        return f"{self.name}.{key}" if self.name else key
+
+    def fail(self, key: str, expected: str, got: Any = None) -> None:
+        shown = "" if got is None else f", got {_show(got)}"
+        raise UsageError(f"{self.where}: {key}: {expected}{shown}")
+
+    def raw(self, key: str, required: bool = True) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if required:
+                self.fail(self.key(key), "missing")
+            return None
+        return self.data[key]
+
+    def number(self, key: str, what: str, *, positive: bool = False, nonneg: bool = False) -> float:
+        value = self.raw(key)
+        return _number(self, self.key(key), value, what, positive=positive, nonneg=nonneg)
+
+    def vector(self, key: str, n: int, what: str) -> tuple[float, ...]:
+        value = self.raw(key)
+        name = self.key(key)
+        if not isinstance(value, list) or len(value) != n:
+            self.fail(name, f"expected an array of {n} numbers ({what})", value)
+        return tuple(_number(self, f"{name}[{i}]", v, what) for i, v in enumerate(value))
+
+    def table(self, key: str) -> _Table:
+        return _Table(self.where, self.key(key), self.raw(key))
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            allowed = ", ".join(sorted(self.used))
+            self.fail(self.key(unknown[0]), f"unknown key (expected one of: {allowed})")
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _number(t: _Table, name: str, value: Any, what: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        t.fail(name, f"expected a number ({what})", value)
+    x = float(value)
+    if not math.isfinite(x):
+        t.fail(name, f"expected a finite number ({what})", value)
+    if positive and not x > 0.0:
+        t.fail(name, f"expected a number > 0 ({what})", value)
+    if nonneg and not x >= 0.0:
+        t.fail(name, f"expected a number >= 0 ({what})", value)
+    return x
+
+
+def _pair(v: tuple[float, ...]) -> tuple[float, float]:
+    return (v[0], v[1])
+
+
+def parse(data: dict[str, Any], where: str) -> Scenario:
+    """Validates the parsed TOML document; raises UsageError naming the first bad key."""
+    top = _Table(where, "", data)
+
+    chaser = top.table("chaser")
+    mass = chaser.number("mass", "kg", positive=True)
+    inertia = chaser.number("inertia", "kg m^2", positive=True)
+    mount = _pair(chaser.vector("mount", 2, "m, mounting point in the chaser frame"))
+    chaser.finish()
+
+    raw_links = top.raw("links")
+    if not isinstance(raw_links, list) or not all(isinstance(x, dict) for x in raw_links):
+        top.fail("links", "expected an array of three [[links]] tables", raw_links)
+    if len(raw_links) != 3:
+        top.fail("links", f"expected exactly 3 [[links]] tables (base outwards), got {len(raw_links)}")
+    links: list[LinkSpec] = []
+    for i, raw in enumerate(raw_links):
+        lt = _Table(where, f"links[{i}]", raw)
+        links.append(
+            LinkSpec(
+                length=lt.number("length", "m", positive=True),
+                mass=lt.number("mass", "kg", positive=True),
+                com=_pair(lt.vector("com", 2, "m, in the link frame")),
+                inertia=lt.number("inertia", "kg m^2", positive=True),
+            )
+        )
+        lt.finish()
+
+    initial = top.table("initial")
+    pos = initial.vector("chaser_position", 2, "m")
+    psi_ch = math.radians(initial.number("chaser_orientation_deg", "deg"))
+    joints = tuple(math.radians(a) for a in initial.vector("joints_deg", 3, "deg"))
+    initial.finish()
+
+    target = top.table("target")
+    tpos = _pair(target.vector("position", 2, "m"))
+    tpsi = math.radians(target.number("orientation_deg", "deg"))
+    target.finish()
+
+    obstacles: list[Obstacle] = []
+    raw_obs = top.raw("obstacles", required=False)
+    if raw_obs is not None:
+        if not isinstance(raw_obs, list) or not all(isinstance(x, dict) for x in raw_obs):
+            top.fail("obstacles", "expected an array of [[obstacles]] tables", raw_obs)
+        if len(raw_obs) > 8:
+            top.fail("obstacles", f"expected at most 8 obstacles, got {len(raw_obs)}")
+        for i, raw in enumerate(raw_obs):
+            ot = _Table(where, f"obstacles[{i}]", raw)
+            obstacles.append(
+                Obstacle(
+                    center=_pair(ot.vector("center", 2, "m")),
+                    width=ot.number("width", "m", positive=True),
+                    height=ot.number("height", "m", positive=True),
+                    angle=math.radians(ot.number("orientation_deg", "deg")),
+                )
+            )
+            ot.finish()
+
+    ovf_t = top.table("ovf")
+    ovf: dict[str, float] = {}
+    for key in OVF_KEYS:
+        ovf[key] = ovf_t.number(
+            key, "OVF coefficient, section 4.2", positive=key in _OVF_POSITIVE, nonneg=key not in _OVF_POSITIVE
+        )
+    ovf_t.finish()
+
+    traj = top.table("trajectory")
+    duration = traj.number("duration", "s, t_f", positive=True)
+    traj.finish()
+
+    mode, margin = "kinematic", 0.0
+    tol_pos, tol_psi = config.TOL_POSITION, config.TOL_ORIENTATION
+    if "planner" in data:
+        pl = top.table("planner")
+        if "mode" in pl.data:
+            mode = pl.raw("mode")
+            if mode not in MODES:
+                pl.fail(pl.key("mode"), f"expected one of {', '.join(repr(m) for m in MODES)}", mode)
+        if "margin" in pl.data:
+            margin = pl.number("margin", "m, safety margin around the obstacles", nonneg=True)
+        if "tolerance_position" in pl.data:
+            tol_pos = pl.number("tolerance_position", "m", positive=True)
+        if "tolerance_orientation_deg" in pl.data:
+            tol_psi = math.radians(pl.number("tolerance_orientation_deg", "deg", positive=True))
+        pl.used |= {"mode", "margin", "tolerance_position", "tolerance_orientation_deg"}
+        pl.finish()
+    top.finish()
+
+    return Scenario(
+        source=where,
+        chaser_mass=mass,
+        chaser_inertia=inertia,
+        mount=mount,
+        links=(links[0], links[1], links[2]),
+        q0=(pos[0], pos[1], psi_ch, joints[0], joints[1], joints[2]),
+        target_position=tpos,
+        target_orientation=tpsi,
+        obstacles=tuple(obstacles),
+        ovf=ovf,
+        duration=duration,
+        mode=str(mode),
+        margin=margin,
+        tol_position=tol_pos,
+        tol_orientation=tol_psi,
+    )
+
+
+def load(path: str | Path) -> Scenario:
+    """Reads, parses and validates a scenario file (geometry checks included)."""
+    where = str(path)
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise UsageError(f"{where}: no such scenario file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{where}: cannot read the scenario file ({exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"{where}: not valid TOML: {exc}") from None
+    scenario = parse(data, where)
+    check_geometry(scenario)
+    return scenario
+
+
+def check_geometry(s: Scenario) -> None:
+    """The start must be collision-free: no link may touch an obstacle (plus the margin)."""
+    from host.plan import ovf  # the C binding, imported late so parsing alone needs no extension
+
+    for i, obstacle in enumerate(s.obstacles):
+        d = ovf.clearance_to(s, s.q0, obstacle)
+        if d <= s.margin:
+            raise UsageError(
+                f"{s.source}: obstacles[{i}]: the arm at [initial] touches or lies inside this obstacle "
+                f"(clearance {d:.4f} m, margin {s.margin:g} m); the start must be collision-free"
+            )

@@ -1,0 +1,86 @@
+"""Free-floating simulation of the smoothed gripper reference (eq. 10, zero momentum) and its collision check, in C."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from host._shared import ffi, lib
+from host.errors import DynamicsError
+from host.plan import config, ovf, smoothing
+from host.plan.scenario import Scenario
+
+Array = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Flight:
+    """The simulated system at the output rate."""
+
+    t: Array  # (n + 1,)
+    reference: Array  # (n + 1) x 6: x, y, psi, vx, vy, omega of the gripper reference
+    q: Array  # (n + 1) x 6: x_ch, y_ch, psi_ch, theta1..3
+    min_clearance: float
+    worst_time: float
+    final_err: tuple[float, float, float]  # target - simulated gripper at t_f
+    tracking_err: float  # largest |FK(q) - reference| in position (m)
+
+
+def follow(s: Scenario, path: smoothing.SmoothPath, rate: float, n: int) -> Flight:
+    """Integrates thd = J_D^-1 ([v_g; w_g]_ref + k (pose_ref - pose)) with RK4 at the output rate."""
+    h = 1.0 / rate
+    t_f = n * h
+    t_half = np.arange(2 * n + 1, dtype=np.float64) * (0.5 * h)
+    ref_half = np.ascontiguousarray(smoothing.reference(path, t_half, t_f))
+    q_out = np.empty((n + 1, 6), dtype=np.float64)
+    params = ovf.c_params(s)
+    q0 = np.ascontiguousarray(s.q0, dtype=np.float64)
+    st = lib.ovf_follow(
+        params,
+        ffi.from_buffer("double[]", q0),
+        n,
+        h,
+        ffi.from_buffer("double[]", ref_half),
+        config.FOLLOW_GAIN,
+        ffi.from_buffer("double[]", q_out),
+    )
+    if st != lib.FFD_OK:
+        raise DynamicsError(
+            "the free-floating simulation of the smoothed reference failed "
+            "(dynamic Jacobian singular along the path)"
+        )
+    worst = ffi.new("int *")
+    m = len(s.obstacles)
+    clearance = float("inf")
+    if m:
+        clearance = float(
+            lib.ovf_path_clearance(
+                params, ovf.c_obstacles(s), m, ffi.from_buffer("double[]", q_out), n + 1, worst
+            )
+        )
+    reference = ref_half[::2]
+    poses = gripper_poses(s, q_out)
+    final = poses[-1]
+    err_psi = float(np.angle(np.exp(1j * (s.target_orientation - final[2]))))
+    track = float(np.max(np.hypot(poses[:, 0] - reference[:, 0], poses[:, 1] - reference[:, 1])))
+    return Flight(
+        t=t_half[::2],
+        reference=reference,
+        q=q_out,
+        min_clearance=clearance,
+        worst_time=float(worst[0]) * h,
+        final_err=(s.target_position[0] - final[0], s.target_position[1] - final[1], err_psi),
+        tracking_err=track,
+    )
+
+
+def gripper_poses(s: Scenario, q: Array) -> Array:
+    """Forward kinematics [x_g, y_g, psi_g] of every row of q (eqs. 7-8)."""
+    qa = np.ascontiguousarray(q, dtype=np.float64).reshape(-1, 6)
+    out = np.empty((len(qa), 3), dtype=np.float64)
+    lib.ovf_gripper_poses(
+        ovf.c_params(s), ffi.from_buffer("double[]", qa), len(qa), ffi.from_buffer("double[]", out)
+    )
+    return out
