@@ -1,0 +1,37 @@
+"""`host log -o run.csv`: fetch the telemetry CSV of the last run from the firmware."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from host.errors import HostError
+from host.link import ops
+from host.link.progress import Progress
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("log", help="fetch the telemetry of the last run to a CSV")
+    ops.add_link_args(p)
+    p.add_argument("-o", "--output", type=Path, default=Path("run.csv"), help="CSV to write (default run.csv)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    prog = Progress("log", quiet=args.quiet)
+    with ops.session_from(args) as c:
+        run_id, data = ops.fetch_log(c, prog)
+    prog.finish()
+    tmp = args.output.with_name(f".{args.output.name}.tmp")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, args.output)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise HostError(f"cannot write {args.output}: {exc.strerror or exc}") from None
+    print(f"run #{run_id}: {len(data)} bytes written to {args.output}", file=sys.stderr)
+    return 0

@@ -1,0 +1,57 @@
+"""`host upload traj.csv`: check the CSV against the robot, send it, and verify what the firmware stored."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from host._shared import lib
+from host.link import ops, trajcsv
+from host.link.errors import RejectedError
+from host.link.progress import Progress
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("upload", help="validate a trajectory CSV and store it on the firmware")
+    p.add_argument("csv", type=Path, help="trajectory CSV of `host plan` (t,x,y,psi,theta1..3,x_ch,y_ch,psi_ch)")
+    ops.add_link_args(p)
+    p.add_argument("--config", type=Path, default=None,
+                   help="firmware configuration with the joint limits (default firmware/ovf-fw.conf if present)")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    table = trajcsv.read_csv(args.csv)
+    rate = trajcsv.sample_rate(table, args.csv)
+    limits = trajcsv.load_limits(args.config)
+    with ops.session_from(args) as c:
+        info = c.info
+        if info["limits_known"]:
+            limits = trajcsv.Limits(
+                rate_hz=info["rate_hz"],
+                joint_min=tuple(info["joint_min"]),  # type: ignore[arg-type]
+                joint_max=tuple(info["joint_max"]),  # type: ignore[arg-type]
+                joint_vmax=tuple(info["joint_vmax"]),  # type: ignore[arg-type]
+                start_pos_max_m=limits.start_pos_max_m,
+                start_psi_max_rad=limits.start_psi_max_rad,
+                source=f"firmware {info['fw_version']}",
+            )
+        trajcsv.check_robot(table, rate, int(info["rate_hz"]), limits, args.csv)
+        image = trajcsv.encode_image(table, rate)
+        st = ops.status(c)
+        if st["state"] in (lib.LINK_FW_RUNNING, lib.LINK_FW_ENABLING, lib.LINK_FW_HOLDING):
+            raise RejectedError(
+                "a trajectory is executing: it cannot be replaced; abort it with `host stop` first",
+                lib.LINK_E_BUSY, "executing",
+            )
+        print(f"upload: {args.csv}: {table.shape[0]} samples at {rate} Hz, {len(image)} bytes, "
+              f"limits from {limits.source}; firmware {info['fw_version']} on {args.port}", file=sys.stderr)
+        prog = Progress("upload", quiet=args.quiet)
+        res = ops.upload(c, image, prog)
+        prog.finish()
+    print(f"stored trajectory {res.id:016x} ({res.bytes} bytes, hash {res.image_hash.hex()}) "
+          f"verified by read-back; {res.retransmissions} retransmissions")
+    return 0

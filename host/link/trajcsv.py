@@ -1,0 +1,209 @@
+"""Checks a planned trajectory CSV against the robot before anything is sent, and encodes the firmware's image."""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from host import dynamics
+from host._shared import ffi, lib
+from host.link.errors import TrajectoryError
+
+Array = npt.NDArray[np.float64]
+
+HEADER = ("t", "x", "y", "psi", "theta1", "theta2", "theta3", "x_ch", "y_ch", "psi_ch")
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "firmware" / "ovf-fw.conf"
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What the robot accepts (firmware/config.c defaults unless a configuration file says otherwise)."""
+
+    rate_hz: int = 500
+    joint_min: tuple[float, float, float] = (-2.9, -2.9, -2.9)
+    joint_max: tuple[float, float, float] = (2.9, 2.9, 2.9)
+    joint_vmax: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    start_pos_max_m: float = 0.03
+    start_psi_max_rad: float = 0.10
+    source: str = "firmware defaults (firmware/config.c)"
+
+
+_LINE = re.compile(r"^\s*([A-Za-z0-9_]+)\s*=\s*(.*?)\s*$")
+
+
+def load_limits(path: Path | None) -> Limits:
+    """The limits from the firmware configuration file (key = value, # comments); defaults where absent."""
+    if path is None:
+        if not DEFAULT_CONFIG.exists():
+            return Limits()
+        path = DEFAULT_CONFIG
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise TrajectoryError(f"cannot read robot configuration {path}: {exc.strerror or exc}") from None
+    d = Limits()
+    vals: dict[str, str] = {}
+    for n, line in enumerate(text.splitlines(), 1):
+        line = line.split("#", 1)[0]
+        if not line.strip():
+            continue
+        m = _LINE.match(line)
+        if not m:
+            raise TrajectoryError(f"{path}:{n}: expected 'key = value'")
+        vals[m.group(1)] = m.group(2)
+
+    def num(key: str, default: float) -> float:
+        if key not in vals:
+            return default
+        try:
+            v = float(vals[key])
+        except ValueError:
+            raise TrajectoryError(f"{path}: {key} = {vals[key]!r} is not a number") from None
+        if not math.isfinite(v):
+            raise TrajectoryError(f"{path}: {key} must be finite")
+        return v
+
+    def three(fmt: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
+        a, b, c = (num(fmt % (i + 1), default[i]) for i in range(3))
+        return (a, b, c)
+
+    return Limits(
+        rate_hz=int(num("rate_hz", d.rate_hz)),
+        joint_min=three("joint%d_min_rad", d.joint_min),
+        joint_max=three("joint%d_max_rad", d.joint_max),
+        joint_vmax=three("joint%d_rate_max_rad_s", d.joint_vmax),
+        start_pos_max_m=num("start_pos_max_m", d.start_pos_max_m),
+        start_psi_max_rad=num("start_psi_max_rad", d.start_psi_max_rad),
+        source=str(path),
+    )
+
+
+def read_csv(path: Path) -> Array:
+    """The table (n x 10); the header, the field count and every number are checked with their line."""
+    try:
+        f = path.open(newline="", encoding="utf-8")
+    except OSError as exc:
+        raise TrajectoryError(f"cannot read {path}: {exc.strerror or exc}") from None
+    rows: list[list[float]] = []
+    with f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None:
+            raise TrajectoryError(f"{path}: empty file; expected the header {','.join(HEADER)}")
+        if tuple(h.strip() for h in header) != HEADER:
+            raise TrajectoryError(f"{path}:1: header is {','.join(header)!r}; expected {','.join(HEADER)!r}")
+        for row in reader:
+            line = reader.line_num
+            if not row:
+                continue
+            if len(row) != len(HEADER):
+                raise TrajectoryError(f"{path}:{line}: {len(row)} fields, expected {len(HEADER)}")
+            try:
+                vals = [float(v) for v in row]
+            except ValueError:
+                raise TrajectoryError(f"{path}:{line}: not a number in {','.join(row)!r}") from None
+            bad = [HEADER[i] for i, v in enumerate(vals) if not math.isfinite(v)]
+            if bad:
+                raise TrajectoryError(f"{path}:{line}: non-finite {', '.join(bad)}")
+            rows.append(vals)
+    if len(rows) < 2:
+        raise TrajectoryError(f"{path}: {len(rows)} sample(s); a trajectory needs at least 2")
+    if len(rows) > lib.TRAJ_MAX_SAMPLES:
+        raise TrajectoryError(
+            f"{path}: {len(rows)} samples; the firmware stores at most {lib.TRAJ_MAX_SAMPLES} "
+            f"({lib.TRAJ_MAX_SAMPLES / 500:.0f} s at 500 Hz): shorten the manoeuvre"
+        )
+    return np.asarray(rows, dtype=np.float64)
+
+
+def sample_rate(table: Array, path: Path) -> int:
+    """Checks t: starts at 0, strictly increasing, uniform; returns the (integer) rate in Hz."""
+    t = table[:, 0]
+    if abs(t[0]) > 1e-6:
+        raise TrajectoryError(f"{path}:2: time starts at {t[0]:g} s; it must start at 0")
+    dt = np.diff(t)
+    k = int(np.argmin(dt))
+    if dt[k] <= 0:
+        raise TrajectoryError(f"{path}:{k + 3}: time is not increasing (t = {t[k]:.9g} then {t[k + 1]:.9g})")
+    step = (t[-1] - t[0]) / (len(t) - 1)
+    rate = round(1.0 / step)
+    if rate < 1 or abs(1.0 / rate - step) > 1e-9 * max(1.0, t[-1]) + 1e-12:
+        raise TrajectoryError(f"{path}: sample period {step:.9g} s is not 1/N s for an integer rate N")
+    err = np.abs(t - np.arange(len(t)) / rate)
+    k = int(np.argmax(err))
+    tol = lib.TRAJ_TIME_TOL_NS * 1e-9
+    if err[k] > tol:
+        raise TrajectoryError(
+            f"{path}:{k + 2}: time is not uniform: t = {t[k]:.9f} s, expected {k / rate:.9f} s at {rate} Hz "
+            f"(tolerance {tol * 1e6:g} us)"
+        )
+    return rate
+
+
+def check_robot(table: Array, rate: int, fw_rate: int, limits: Limits, path: Path,
+                params: dynamics.Params | None = None) -> None:
+    """Rate equals the firmware's, joints and joint rates within limits, start pose consistent."""
+    if rate != fw_rate:
+        raise TrajectoryError(
+            f"{path}: sampled at {rate} Hz but the firmware's control rate is {fw_rate} Hz: "
+            f"re-plan at {fw_rate} Hz (or change rate_hz in the firmware configuration)"
+        )
+    for j in range(3):
+        col = table[:, 4 + j]
+        lo, hi = limits.joint_min[j], limits.joint_max[j]
+        bad = np.nonzero((col < lo) | (col > hi))[0]
+        if bad.size:
+            i = int(bad[0])
+            raise TrajectoryError(
+                f"{path}:{i + 2}: theta{j + 1} = {col[i]:.4f} rad at t = {table[i, 0]:.3f} s is outside the joint "
+                f"limits [{lo:g}, {hi:g}] rad ({limits.source})"
+            )
+        v = np.abs(np.diff(col)) * rate
+        i = int(np.argmax(v))
+        if v[i] > limits.joint_vmax[j]:
+            raise TrajectoryError(
+                f"{path}:{i + 3}: theta{j + 1} moves at {v[i]:.3f} rad/s at t = {table[i + 1, 0]:.3f} s, above "
+                f"the limit {limits.joint_vmax[j]:g} rad/s ({limits.source}): re-plan with a longer duration"
+            )
+    p = params or dynamics.Params()
+    first = table[0]
+    q = [first[7], first[8], first[9], first[4], first[5], first[6]]
+    pose = dynamics.gripper_pose(p, q)
+    dpos = math.hypot(pose[0] - first[1], pose[1] - first[2])
+    dpsi = abs(math.remainder(pose[2] - first[3], 2 * math.pi))
+    if dpos > limits.start_pos_max_m or dpsi > limits.start_psi_max_rad:
+        raise TrajectoryError(
+            f"{path}:2: start pose inconsistent: the joints and chaser of the first sample put the gripper at "
+            f"({pose[0]:.4f}, {pose[1]:.4f}) m, {math.degrees(pose[2]):.2f} deg, the reference says "
+            f"({first[1]:.4f}, {first[2]:.4f}) m, {math.degrees(first[3]):.2f} deg "
+            f"(limits {limits.start_pos_max_m} m, {limits.start_psi_max_rad} rad): the firmware would refuse to start"
+        )
+
+
+def encode_image(table: Array, rate: int) -> bytes:
+    """The firmware's binary trajectory image (firmware/traj.c through cffi), validated as the firmware will."""
+    n = table.shape[0]
+    size = int(lib.traj_image_size(n))
+    samples = np.ascontiguousarray(table, dtype=np.float64)
+    out = ffi.new("uint8_t[]", size)
+    out_len = ffi.new("size_t *")
+    st = lib.traj_encode(rate, n, ffi.cast("double *", ffi.from_buffer(samples)), out, size, out_len)
+    if st != lib.TRAJ_OK:
+        raise TrajectoryError(f"cannot encode the trajectory: {ffi.string(lib.traj_status_str(st)).decode()}")
+    h = ffi.new("traj_header *")
+    st = lib.traj_validate(out, out_len[0], rate, h)
+    if st != lib.TRAJ_OK:
+        raise TrajectoryError(f"trajectory image invalid: {ffi.string(lib.traj_status_str(st)).decode()}")
+    return bytes(ffi.buffer(out, out_len[0]))
+
+
+def image_id(image: bytes) -> tuple[int, bytes]:
+    """(traj_id, embedded hash) of an image, as the firmware reports them."""
+    h = image[32:64]
+    return int(lib.traj_id(h)), h
