@@ -263,42 +263,59 @@ static int kin_step(const ffd_params *p, double q[6], double qd[6], const double
  * step lands on p_T / psi_T instead of jumping over it: the discrete form of
  * the sliding motion that eqs. (12)-(13) produce at the target. thd_des is
  * updated accordingly. Returns h_k (0 when nothing moves). */
-static double kinematic_step(const ovf_problem *pr, const ovf_forces *f, double thd_des[3], double epos,
-                             double epsi)
+/* Step h_k that moves the gripper at most step_pos and turns no joint and
+ * not the gripper by more than step_ang under the rates thd (0: no motion). */
+static double step_for_rates(const ovf_problem *pr, const double JD[9], const double thd[3])
 {
     double v[3];
     for (int r = 0; r < 3; r++) {
-        v[r] = f->JD[3 * r] * thd_des[0] + f->JD[3 * r + 1] * thd_des[1] + f->JD[3 * r + 2] * thd_des[2];
+        v[r] = JD[3 * r] * thd[0] + JD[3 * r + 1] * thd[1] + JD[3 * r + 2] * thd[2];
     }
-    const double speed = hypot(v[0], v[1]);
     double ang = fabs(v[2]);
     for (int r = 0; r < 3; r++) {
-        if (fabs(thd_des[r]) > ang) {
-            ang = fabs(thd_des[r]);
+        if (fabs(thd[r]) > ang) {
+            ang = fabs(thd[r]);
         }
     }
-    double rate = 0.0;                       /* 1 / h_k */
-    if (speed / pr->step_pos > rate) {
-        rate = speed / pr->step_pos;
-    }
-    if (ang / pr->step_ang > rate) {
-        rate = ang / pr->step_ang;
-    }
+    const double rate = fmax(hypot(v[0], v[1]) / pr->step_pos, ang / pr->step_ang); /* 1 / h_k */
     if (!(rate > 0.0) || !isfinite(rate)) {
         return 0.0;
     }
-    const double h = 1.0 / rate;
-    /* Attractive displacement per step is exactly g_v h F_A (J_D J_D^-1 = I). */
+    return 1.0 / rate;
+}
+
+/* The kinematic limit's step: the time step h_k is chosen so that the gripper
+ * moves at most step_pos and no joint or the gripper turns more than step_ang
+ * (the path then does not depend on g_v, which only sets its time scale).
+ * Within one step of the target the attractive terms are scaled down so the
+ * step lands on p_T / psi_T instead of jumping over it: the discrete form of
+ * the sliding motion that eqs. (12)-(13) produce at the target. Scaling the
+ * attraction lets h_k grow again, so h_k and the scale factors are iterated
+ * to their fixed point a few times. thd_des is updated. Returns h_k (0 when
+ * nothing moves). */
+static double kinematic_step(const ovf_problem *pr, const ovf_forces *f, double thd_des[3], double epos,
+                             double epsi)
+{
     const double fa = hypot(f->FA[0], f->FA[1]);
-    double a_force = 1.0, a_torque = 1.0;
-    if (fa > 0.0 && pr->k.gv * h * fa > epos) {
-        a_force = epos / (pr->k.gv * h * fa);
-    }
-    if (f->FA[2] != 0.0 && pr->k.gv * h * fabs(f->FA[2]) > epsi) {
-        a_torque = epsi / (pr->k.gv * h * fabs(f->FA[2]));
-    }
-    for (int r = 0; r < 3; r++) {
-        thd_des[r] = a_force * f->th_force[r] + a_torque * f->th_torque[r] + f->th_rep[r];
+    const double ta = fabs(f->FA[2]);
+    double h = step_for_rates(pr, f->JD, thd_des);
+    for (int it = 0; it < 6 && h > 0.0; it++) {
+        /* Attractive displacement per step is exactly g_v h F_A (J_D J_D^-1 = I). */
+        const double a_force = (fa > 0.0 && pr->k.gv * h * fa > epos) ? epos / (pr->k.gv * h * fa) : 1.0;
+        const double a_torque = (ta > 0.0 && pr->k.gv * h * ta > epsi) ? epsi / (pr->k.gv * h * ta) : 1.0;
+        double thd[3];
+        for (int r = 0; r < 3; r++) {
+            thd[r] = a_force * f->th_force[r] + a_torque * f->th_torque[r] + f->th_rep[r];
+        }
+        const double h_next = step_for_rates(pr, f->JD, thd);
+        if (!(h_next > 0.0) || h_next <= h * (1.0 + 1e-9) || it == 5) {
+            /* h_k no longer grows (or the last iteration): keep this pair. */
+            for (int r = 0; r < 3; r++) {
+                thd_des[r] = thd[r];
+            }
+            break;
+        }
+        h = h_next;
     }
     return h;
 }
