@@ -1,4 +1,4 @@
-"""Writes the planned trajectory CSV atomically (temporary file, then rename): t, gripper reference, simulated joints and chaser."""
+"""Writes the trajectory CSV atomically (temporary file, then rename): gripper reference, simulated state."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ HEADER = "t,x,y,psi,theta1,theta2,theta3,x_ch,y_ch,psi_ch"
 
 
 def rows(t: Array, reference: Array, q: Array) -> Array:
-    """The CSV columns: t, x, y, psi (reference), theta1..3, x_ch, y_ch, psi_ch (simulation), angles unwrapped."""
+    """CSV columns: t, x, y, psi (reference), theta1..3, x_ch, y_ch, psi_ch (simulation); unwrapped."""
     return np.column_stack((t, reference[:, :3], q[:, 3:6], q[:, 0:3]))
 
 

@@ -1,4 +1,4 @@
-"""Typed wrapper over the C OVF core (host/chelper/ovf.c): builds the problem and runs one planning attempt."""
+"""Typed wrapper over the C OVF core (host/chelper/ovf.c): builds the problem, runs one attempt."""
 
 from __future__ import annotations
 
@@ -80,7 +80,10 @@ class Setting:
                 f"kinematic limit (g_u -> inf), step {self.step_pos * 1e3:g} mm / "
                 f"{self.step_ang * 1e3:g} mrad per step"
             )
-        return f"dynamic loop eqs. (21)-(22)-(4), g_v = {self.gain_scale:g} x printed, RK4 step {self.h * 1e3:g} ms"
+        return (
+            f"dynamic loop eqs. (21)-(22)-(4), g_v = {self.gain_scale:g} x printed, "
+            f"RK4 step {self.h * 1e3:g} ms"
+        )
 
 
 @dataclass(frozen=True)
@@ -101,7 +104,7 @@ class Attempt:
 
     @property
     def reached(self) -> bool:
-        return self.outcome == lib.OVF_REACHED
+        return self.outcome == int(lib.OVF_REACHED)
 
     @property
     def reason(self) -> str:
@@ -146,7 +149,9 @@ def run(
     q0 = np.ascontiguousarray(s.q0, dtype=np.float64)
     path = np.empty((max_steps + 1, 9), dtype=np.float64)
     res = ffi.new("ovf_result *")
-    lib.ovf_plan(pr, g, ffi.from_buffer("double[]", q0), ffi.from_buffer("double[]", path), max_steps + 1, res)
+    lib.ovf_plan(
+        pr, g, ffi.from_buffer("double[]", q0), ffi.from_buffer("double[]", path), max_steps + 1, res
+    )
     return Attempt(
         z=z,
         gamma=gamma,
@@ -166,4 +171,4 @@ def point_in_obstacle(x: tuple[float, float], obstacle: Obstacle) -> bool:
     """True when point x lies inside or on the rectangle."""
     r = ffi.new("ffd_rect *")
     _set_rect(r, obstacle)
-    return bool(lib.ffd_point_in_rect(list(x), r))
+    return int(lib.ffd_point_in_rect(list(x), r)) != 0

@@ -1,4 +1,4 @@
-"""The planner's driver: gamma sets of eq. (18), the bounded gain/step search, smoothing, re-timing and simulation."""
+"""The planner's driver: gamma sets (eq. 18), the bounded gain/step search, smoothing, simulation."""
 
 from __future__ import annotations
 
@@ -20,7 +20,9 @@ def settings_for(mode: str) -> tuple[ovf.Setting, ...]:
     if mode == "kinematic":
         # The kinematic path does not depend on g_v; the step is the only knob.
         return tuple(
-            ovf.Setting("kinematic", 1.0, config.DYNAMIC_STEP, config.STEP_POSITION * f, config.STEP_ANGLE * f)
+            ovf.Setting(
+                "kinematic", 1.0, config.DYNAMIC_STEP, config.STEP_POSITION * f, config.STEP_ANGLE * f
+            )
             for f in (1.0, 0.5, 2.0, 0.25)
         )
     # Dynamic loop: the overall gain scale (times the printed g_v), halved and
@@ -31,7 +33,7 @@ def settings_for(mode: str) -> tuple[ovf.Setting, ...]:
     )
 
 
-class PlanningFailed(HostError):
+class PlanningError(HostError):
     """No gamma set reached the target collision-free within the search budget (exit status 1)."""
 
 
@@ -59,9 +61,9 @@ def samples(duration: float, rate: float) -> int:
     return n
 
 
-def _try_smoothing(s: Scenario, attempt: ovf.Attempt, rate: float, n: int) -> tuple[
-    smoothing.SmoothPath, simulate.Flight
-] | None:
+def _try_smoothing(
+    s: Scenario, attempt: ovf.Attempt, rate: float, n: int
+) -> tuple[smoothing.SmoothPath, simulate.Flight] | None:
     """Smooths the attempt's path and simulates it; None when every smoothing level collides."""
     poses = attempt.path[:, 6:9]
     for rms in SMOOTHING_LADDER:
@@ -73,7 +75,7 @@ def _try_smoothing(s: Scenario, attempt: ovf.Attempt, rate: float, n: int) -> tu
 
 
 def plan(s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = None) -> Plan:
-    """Plans the scenario; raises PlanningFailed (exit 1) with the best attempt's closest approach."""
+    """Plans the scenario; raises PlanningError (exit 1) with the best attempt's closest approach."""
     start = time.perf_counter()
     if not (math.isfinite(rate) and rate > 0.0):
         raise UsageError(f"--rate: expected a positive number of Hz, got {rate:g}")
@@ -81,7 +83,7 @@ def plan(s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = N
     mode = mode or s.mode
     for i, o in enumerate(s.obstacles):
         if ovf.point_in_obstacle(s.target_position, o):
-            raise PlanningFailed(
+            raise PlanningError(
                 f"the target {list(s.target_position)} lies inside obstacles[{i}]: "
                 "no collision-free trajectory can reach it"
             )
@@ -108,7 +110,7 @@ def plan(s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = N
             )
     best = min(attempts, key=lambda a: (a.best_pos_err, a.best_psi_err))
     reasons = sorted({a.reason for a in attempts})
-    raise PlanningFailed(
+    raise PlanningError(
         f"no gamma set reached the target collision-free ({len(attempts)} attempts over "
         f"{2**m} gamma set(s): {'; '.join(reasons)}); closest approach {best.best_pos_err:.4f} m "
         f"(orientation error {math.degrees(best.best_psi_err):.2f} deg) with gamma set z={best.z} "

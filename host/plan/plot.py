@@ -1,4 +1,4 @@
-"""The paper's figures of a plan (matplotlib, Agg): XY plane with arm snapshots (Fig. 2), x/y/psi (Figs. 3-4), joints (Fig. 5)."""
+"""The paper's figures of a plan (matplotlib Agg): XY plane (Fig. 2), x/y/psi (Figs. 3-4), joints (Fig. 5)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,8 @@ def _rect_corners(o: Obstacle) -> Array:
     c, s = math.cos(o.angle), math.sin(o.angle)
     hw, hh = o.width / 2.0, o.height / 2.0
     local = np.array([[-hw, -hh], [hw, -hh], [hw, hh], [-hw, hh], [-hw, -hh]])
-    return np.asarray(o.center) + local @ np.array([[c, s], [-s, c]])
+    corners: Array = np.asarray(o.center) + local @ np.array([[c, s], [-s, c]])
+    return corners
 
 
 def joint_points(s: Scenario, q: Array) -> Array:
@@ -29,7 +30,9 @@ def joint_points(s: Scenario, q: Array) -> Array:
 
     qa = np.ascontiguousarray(q, dtype=np.float64)
     pts = np.empty(8, dtype=np.float64)
-    lib.ffd_joint_positions(ovf.c_params(s), ffi.from_buffer("double[]", qa), ffi.from_buffer("double[]", pts))
+    lib.ffd_joint_positions(
+        ovf.c_params(s), ffi.from_buffer("double[]", qa), ffi.from_buffer("double[]", pts)
+    )
     return np.vstack((qa[:2], pts.reshape(4, 2)))
 
 
@@ -58,8 +61,14 @@ def draw(p: Plan, out: str | Path) -> None:
         ax.plot(pts[:2, 0], pts[:2, 1], ":", lw=0.8, color=(shade, 0.3, 1.0 - shade))
     tx, ty = s.target_position
     ax.plot([tx], [ty], "r*", ms=12, label="target $p_T$")
-    ax.arrow(tx, ty, 0.06 * math.cos(s.target_orientation), 0.06 * math.sin(s.target_orientation), color="r",
-             width=0.003)
+    ax.arrow(
+        tx,
+        ty,
+        0.06 * math.cos(s.target_orientation),
+        0.06 * math.sin(s.target_orientation),
+        color="r",
+        width=0.003,
+    )
     ax.set_aspect("equal")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
@@ -71,8 +80,13 @@ def draw(p: Plan, out: str | Path) -> None:
     panels = [
         (grid[0, 2], poses[:, 0], s.target_position[0], "gripper X [m]", "Gripper position X (Fig. 3)"),
         (grid[0, 3], poses[:, 1], s.target_position[1], "gripper Y [m]", "Gripper position Y (Fig. 3)"),
-        (grid[1, 2], np.degrees(poses[:, 2]), math.degrees(s.target_orientation), "psi_g [deg]",
-         "Gripper orientation (Fig. 4 left)"),
+        (
+            grid[1, 2],
+            np.degrees(poses[:, 2]),
+            math.degrees(s.target_orientation),
+            "psi_g [deg]",
+            "Gripper orientation (Fig. 4 left)",
+        ),
         (grid[1, 3], np.degrees(f.q[:, 2]), None, "psi_ch [deg]", "Chaser orientation (Fig. 4 right)"),
     ]
     for cell, values, desired, label, title in panels:

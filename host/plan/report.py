@@ -1,4 +1,4 @@
-"""The summary `host plan` prints: success, gamma set, steps, final errors (Table 2 style), clearance, timing."""
+"""The summary `host plan` prints: gamma set, steps, final errors (Table 2 style), clearance, timing."""
 
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ def summary(p: Plan, output: str, total_time: float, plot: str | None = None) ->
     ex, ey, epsi = f.final_err
     px, py, ppsi = a.final_err
     clear_plan = "no obstacles" if not s.obstacles else f"{a.min_clearance:.4f} m"
-    clear_sim = "no obstacles" if not s.obstacles else f"{f.min_clearance:.4f} m (at t = {f.worst_time:.2f} s)"
+    clear_sim = (
+        "no obstacles" if not s.obstacles else f"{f.min_clearance:.4f} m (at t = {f.worst_time:.2f} s)"
+    )
     lines = [
         "host plan: success, the gripper reaches the target collision-free",
         f"  scenario:          {s.source}",

@@ -1,4 +1,4 @@
-"""Loads and validates a scenario TOML file (chaser, links, initial state, target, obstacles, OVF coefficients)."""
+"""Loads and validates a scenario TOML file: chaser, links, initial state, target, obstacles, OVF."""
 
 from __future__ import annotations
 
@@ -128,7 +128,9 @@ def _show(value: Any) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
-def _number(t: _Table, name: str, value: Any, what: str, *, positive: bool = False, nonneg: bool = False) -> float:
+def _number(
+    t: _Table, name: str, value: Any, what: str, *, positive: bool = False, nonneg: bool = False
+) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         t.fail(name, f"expected a number ({what})", value)
     x = float(value)
@@ -207,7 +209,10 @@ def parse(data: dict[str, Any], where: str) -> Scenario:
     ovf: dict[str, float] = {}
     for key in OVF_KEYS:
         ovf[key] = ovf_t.number(
-            key, "OVF coefficient, section 4.2", positive=key in _OVF_POSITIVE, nonneg=key not in _OVF_POSITIVE
+            key,
+            "OVF coefficient, section 4.2",
+            positive=key in _OVF_POSITIVE,
+            nonneg=key not in _OVF_POSITIVE,
         )
     ovf_t.finish()
 

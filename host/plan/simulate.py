@@ -1,4 +1,4 @@
-"""Free-floating simulation of the smoothed gripper reference (eq. 10, zero momentum) and its collision check, in C."""
+"""Free-floating simulation of the smoothed gripper reference (eq. 10, zero momentum), collision check."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Smoothing and re-timing of the planned gripper path (section 3.4): smoothing spline in arc length, quintic time law."""
+"""Smoothing and re-timing of the planned path (section 3.4): spline in arc length, quintic time law."""
 
 from __future__ import annotations
 
@@ -44,7 +44,9 @@ def arc_length(poses: Array, rho: float) -> Array:
     return np.concatenate(([0.0], np.cumsum(ds)))
 
 
-def smooth(poses: Array, rms: float = config.SMOOTHING_RMS, rho: float = config.ORIENTATION_WEIGHT) -> SmoothPath:
+def smooth(
+    poses: Array, rms: float = config.SMOOTHING_RMS, rho: float = config.ORIENTATION_WEIGHT
+) -> SmoothPath:
     """Fits a quintic smoothing spline (FITPACK splprep, s = N rms^2) to the planned poses (N x 3).
 
     The end points are then held exactly by subtracting the spline's end offsets
@@ -93,7 +95,7 @@ def smooth(poses: Array, rms: float = config.SMOOTHING_RMS, rho: float = config.
 
 
 def time_law(t: Array, t_f: float) -> tuple[Array, Array]:
-    """u(t) = 10 tau^3 - 15 tau^4 + 6 tau^5 (tau = t / t_f) and du/dt: zero velocity and acceleration at both ends."""
+    """u = 10 tau^3 - 15 tau^4 + 6 tau^5 (tau = t / t_f) and du/dt: zero speed, acceleration at the ends."""
     tau = np.clip(t / t_f, 0.0, 1.0)
     u = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
     du = 30.0 * tau**2 * (1.0 - tau) ** 2 / t_f
