@@ -1,0 +1,162 @@
+/* canopen.c - CiA 301/402 frame packing, statusword decoding and joint unit scaling (docs/can.md). */
+#include "canopen.h"
+
+#include <math.h>
+#include <string.h>
+
+static const double two_pi = 6.28318530717958647692;
+
+static void put16(uint8_t *p, uint16_t v)
+{
+    p[0] = (uint8_t)v;
+    p[1] = (uint8_t)(v >> 8);
+}
+static uint16_t get16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
+
+void co_pack_rpdo(uint32_t cob_id, const struct co_rpdo *p, struct fw_can_frame *f)
+{
+    memset(f, 0, sizeof *f);
+    f->id = cob_id;
+    f->len = CO_RPDO_LEN;
+    put16(f->data, p->controlword);
+    put16(f->data + 2, (uint16_t)p->target_torque_pm);
+    f->data[4] = (uint8_t)p->mode;
+}
+
+int co_unpack_rpdo(const struct fw_can_frame *f, struct co_rpdo *p)
+{
+    if (f->len != CO_RPDO_LEN) return -1;
+    p->controlword = get16(f->data);
+    p->target_torque_pm = (int16_t)get16(f->data + 2);
+    p->mode = (int8_t)f->data[4];
+    return 0;
+}
+
+void co_pack_tpdo(uint32_t cob_id, const struct co_tpdo *p, struct fw_can_frame *f)
+{
+    memset(f, 0, sizeof *f);
+    f->id = cob_id;
+    f->len = CO_TPDO_LEN;
+    put16(f->data, p->statusword);
+    uint32_t pos = (uint32_t)p->position;
+    for (int i = 0; i < 4; i++) f->data[2 + i] = (uint8_t)(pos >> (8 * i));
+    put16(f->data + 6, (uint16_t)p->velocity);
+}
+
+int co_unpack_tpdo(const struct fw_can_frame *f, struct co_tpdo *p)
+{
+    if (f->len != CO_TPDO_LEN) return -1;
+    p->statusword = get16(f->data);
+    uint32_t pos = 0;
+    for (int i = 0; i < 4; i++) pos |= (uint32_t)f->data[2 + i] << (8 * i);
+    p->position = (int32_t)pos;
+    p->velocity = (int16_t)get16(f->data + 6);
+    return 0;
+}
+
+void co_nmt(uint8_t command, uint8_t node, struct fw_can_frame *f)
+{
+    memset(f, 0, sizeof *f);
+    f->id = CO_NMT_COB;
+    f->len = 2;
+    f->data[0] = command;
+    f->data[1] = node;
+}
+
+void co_sync(uint32_t cob_id, struct fw_can_frame *f)
+{
+    memset(f, 0, sizeof *f);
+    f->id = cob_id;
+}
+
+void co_heartbeat(uint8_t node, uint8_t state, struct fw_can_frame *f)
+{
+    memset(f, 0, sizeof *f);
+    f->id = CO_HEARTBEAT_BASE + node;
+    f->len = 1;
+    f->data[0] = state;
+}
+
+enum cia402_state cia402_decode(uint16_t sw)
+{
+    if ((sw & 0x4F) == 0x00) return CIA402_NOT_READY;
+    if ((sw & 0x4F) == 0x40) return CIA402_SWITCH_ON_DISABLED;
+    if ((sw & 0x6F) == 0x21) return CIA402_READY_TO_SWITCH_ON;
+    if ((sw & 0x6F) == 0x23) return CIA402_SWITCHED_ON;
+    if ((sw & 0x6F) == 0x27) return CIA402_OPERATION_ENABLED;
+    if ((sw & 0x6F) == 0x07) return CIA402_QUICK_STOP_ACTIVE;
+    if ((sw & 0x4F) == 0x0F) return CIA402_FAULT_REACTION_ACTIVE;
+    if ((sw & 0x4F) == 0x08) return CIA402_FAULT;
+    return CIA402_UNKNOWN;
+}
+
+const char *cia402_state_name(enum cia402_state s)
+{
+    switch (s) {
+    case CIA402_NOT_READY: return "not ready to switch on";
+    case CIA402_SWITCH_ON_DISABLED: return "switch on disabled";
+    case CIA402_READY_TO_SWITCH_ON: return "ready to switch on";
+    case CIA402_SWITCHED_ON: return "switched on";
+    case CIA402_OPERATION_ENABLED: return "operation enabled";
+    case CIA402_QUICK_STOP_ACTIVE: return "quick stop active";
+    case CIA402_FAULT_REACTION_ACTIVE: return "fault reaction active";
+    case CIA402_FAULT: return "fault";
+    case CIA402_UNKNOWN: break;
+    }
+    return "unknown";
+}
+
+uint16_t cia402_enable_controlword(enum cia402_state s)
+{
+    switch (s) {
+    case CIA402_SWITCH_ON_DISABLED: return CIA402_CW_SHUTDOWN;
+    case CIA402_READY_TO_SWITCH_ON: return CIA402_CW_SWITCH_ON;
+    case CIA402_SWITCHED_ON: return CIA402_CW_ENABLE_OPERATION;
+    case CIA402_OPERATION_ENABLED: return CIA402_CW_ENABLE_OPERATION;
+    /* Quick stop active goes to Switch on disabled with Disable voltage first. */
+    case CIA402_QUICK_STOP_ACTIVE:
+    case CIA402_NOT_READY:
+    case CIA402_FAULT_REACTION_ACTIVE:
+    case CIA402_FAULT:
+    case CIA402_UNKNOWN: break;
+    }
+    return CIA402_CW_DISABLE_VOLTAGE;
+}
+
+double co_joint_angle_rad(const struct fw_joint_config *jc, int32_t position)
+{
+    return (double)jc->direction * two_pi * ((double)position - jc->encoder_offset_counts) /
+           jc->encoder_counts_per_rev;
+}
+
+double co_joint_rate_rad_s(const struct fw_joint_config *jc, int16_t velocity)
+{
+    return (double)jc->direction * (double)velocity * jc->velocity_lsb_rpm * (two_pi / 60.0) / jc->gear_ratio;
+}
+
+static double sat(double v, double lim) { return v > lim ? lim : v < -lim ? -lim : v; }
+
+int16_t co_torque_to_pm(const struct fw_joint_config *jc, double tau_Nm)
+{
+    double pm = 1000.0 * (double)jc->direction * tau_Nm / (jc->gear_ratio * jc->rated_torque_mNm / 1000.0);
+    if (!isfinite(pm)) return 0;
+    return (int16_t)lrint(sat(pm, 32767.0));
+}
+
+int32_t co_joint_angle_to_position(const struct fw_joint_config *jc, double theta_rad)
+{
+    double p = (double)jc->direction * theta_rad / two_pi * jc->encoder_counts_per_rev + jc->encoder_offset_counts;
+    return (int32_t)lrint(sat(p, 2147483647.0));
+}
+
+int16_t co_joint_rate_to_velocity(const struct fw_joint_config *jc, double rate_rad_s)
+{
+    double v = (double)jc->direction * rate_rad_s * jc->gear_ratio / (two_pi / 60.0) / jc->velocity_lsb_rpm;
+    if (!isfinite(v)) return 0;
+    return (int16_t)lrint(sat(v, 32767.0));
+}
+
+double co_pm_to_torque_Nm(const struct fw_joint_config *jc, int16_t pm)
+{
+    return (double)jc->direction * (double)pm / 1000.0 * (jc->gear_ratio * jc->rated_torque_mNm / 1000.0);
+}

@@ -1,0 +1,109 @@
+/* canopen.h - CANopen CiA 301/402 frames of docs/can.md: PDO pack/unpack, NMT, SYNC, EMCY, heartbeat, CiA 402 states. */
+#ifndef FW_CANOPEN_H
+#define FW_CANOPEN_H
+
+#include <stdint.h>
+
+#include "config.h"
+
+/* A classic CAN frame as the control core sees it (the seam converts
+ * struct can_frame). flags: FW_CAN_ERROR for a SocketCAN error frame, whose
+ * id then holds the error class bits and data[] the details (linux/can/error.h). */
+struct fw_can_frame {
+    uint32_t id;
+    uint8_t len;
+    uint8_t flags;
+    uint8_t data[8];
+};
+enum { FW_CAN_ERROR = 1 };
+
+/* SocketCAN error-frame bits used (same values as linux/can/error.h; the seam asserts it). */
+enum {
+    FW_CAN_ERR_TX_TIMEOUT = 0x001,
+    FW_CAN_ERR_CRTL = 0x004,
+    FW_CAN_ERR_BUSOFF = 0x040,
+    FW_CAN_ERR_RESTARTED = 0x100,
+    FW_CAN_ERR_CRTL_RX_PASSIVE = 0x10,
+    FW_CAN_ERR_CRTL_TX_PASSIVE = 0x20
+};
+
+/* CiA 301 */
+enum {
+    CO_NMT_COB = 0x000,
+    CO_EMCY_BASE = 0x080,
+    CO_HEARTBEAT_BASE = 0x700,
+    CO_NMT_START = 0x01,
+    CO_NMT_STOP = 0x02,
+    CO_NMT_PRE_OPERATIONAL = 0x80,
+    CO_HB_BOOTUP = 0x00,
+    CO_HB_STOPPED = 0x04,
+    CO_HB_OPERATIONAL = 0x05,
+    CO_HB_PRE_OPERATIONAL = 0x7F,
+    CO_RPDO_LEN = 5,
+    CO_TPDO_LEN = 8
+};
+
+/* CiA 402 controlwords (docs/can.md, section 7) */
+enum {
+    CIA402_CW_DISABLE_VOLTAGE = 0x0000,
+    CIA402_CW_QUICK_STOP = 0x0002,
+    CIA402_CW_SHUTDOWN = 0x0006,
+    CIA402_CW_SWITCH_ON = 0x0007,
+    CIA402_CW_ENABLE_OPERATION = 0x000F,
+    CIA402_CW_FAULT_RESET = 0x0080,
+    CIA402_MODE_CST = 10
+};
+
+enum cia402_state {
+    CIA402_NOT_READY = 0,
+    CIA402_SWITCH_ON_DISABLED,
+    CIA402_READY_TO_SWITCH_ON,
+    CIA402_SWITCHED_ON,
+    CIA402_OPERATION_ENABLED,
+    CIA402_QUICK_STOP_ACTIVE,
+    CIA402_FAULT_REACTION_ACTIVE,
+    CIA402_FAULT,
+    CIA402_UNKNOWN
+};
+
+/* RPDO1: controlword, target torque (per mille of rated torque), mode 10. */
+struct co_rpdo {
+    uint16_t controlword;
+    int16_t target_torque_pm;
+    int8_t mode;
+};
+/* TPDO1: statusword, position actual (increments), 16-bit velocity (velocity_lsb_rpm units). */
+struct co_tpdo {
+    uint16_t statusword;
+    int32_t position;
+    int16_t velocity;
+};
+
+void co_pack_rpdo(uint32_t cob_id, const struct co_rpdo *p, struct fw_can_frame *f);
+/* 0, or -1 if the frame is not 5 bytes long. */
+int co_unpack_rpdo(const struct fw_can_frame *f, struct co_rpdo *p);
+void co_pack_tpdo(uint32_t cob_id, const struct co_tpdo *p, struct fw_can_frame *f);
+/* 0, or -1 if the frame is not 8 bytes long. */
+int co_unpack_tpdo(const struct fw_can_frame *f, struct co_tpdo *p);
+void co_nmt(uint8_t command, uint8_t node, struct fw_can_frame *f);
+void co_sync(uint32_t cob_id, struct fw_can_frame *f);
+void co_heartbeat(uint8_t node, uint8_t state, struct fw_can_frame *f);
+
+enum cia402_state cia402_decode(uint16_t statusword);
+const char *cia402_state_name(enum cia402_state s);
+/* Controlword that moves a drive in state s one transition towards
+ * Operation enabled (docs/can.md section 7); fault states get Disable voltage
+ * (a fault needs the explicit reset). */
+uint16_t cia402_enable_controlword(enum cia402_state s);
+
+/* Scaling of docs/can.md sections 4-5 for joint j's config. */
+double co_joint_angle_rad(const struct fw_joint_config *jc, int32_t position);
+double co_joint_rate_rad_s(const struct fw_joint_config *jc, int16_t velocity);
+/* Joint torque [N m] to target torque per mille, rounded and saturated to INTEGER16. */
+int16_t co_torque_to_pm(const struct fw_joint_config *jc, double tau_Nm);
+/* Inverses, for the simulated drives and the tests. */
+int32_t co_joint_angle_to_position(const struct fw_joint_config *jc, double theta_rad);
+int16_t co_joint_rate_to_velocity(const struct fw_joint_config *jc, double rate_rad_s);
+double co_pm_to_torque_Nm(const struct fw_joint_config *jc, int16_t pm);
+
+#endif /* FW_CANOPEN_H */

@@ -1,0 +1,65 @@
+/* control.h - closed-loop tracking law of section 3.5: eq. (23) with feed-forward, joint PID, pose estimator. */
+#ifndef FW_CONTROL_H
+#define FW_CONTROL_H
+
+#include "ffd.h"
+
+/*
+ * Pure functions of their arguments; all state lives in caller-owned structs.
+ * The cffi section is bound into host._shared (host/_ffi_build.py) so that
+ * the tests compare the C law with the same computation done in numpy.
+ */
+
+/* cffi:begin */
+/* Eq. (23) with optional reference-velocity feed-forward:
+ *   dtheta_cmd = J_D(q)^-1 ( g_c ([r_g,ref; psi_g,ref] - [r_g; psi_g]) + ff * v_ref )
+ * q: measured configuration [x_ch, y_ch, psi_ch, theta1..3] (eq. 1); pose,
+ * pose_ref: [x_g, y_g, psi_g]; vel_ref: reference gripper velocity
+ * [vx, vy, omega]; the orientation error is wrapped to (-pi, pi].
+ * Returns FFD_SINGULAR (dtheta_cmd zeroed) when cond(J_D) > cond_max or the
+ * solve fails, FFD_NONFINITE on a non-finite input or result. *cond receives
+ * cond(J_D) (2-norm). err_out (3) receives the pose error. */
+ffd_status fw_control_law(const ffd_params *p, const double q[6], const double pose[3], const double pose_ref[3],
+                          const double vel_ref[3], double g_c, int feedforward, double cond_max,
+                          double dtheta_cmd[3], double *cond, double err_out[3]);
+
+/* Per-joint PID tracking the integrated position set-point (section 3.5). */
+typedef struct {
+    double kp;          /* N m / rad */
+    double ki;          /* N m / (rad s) */
+    double kd;          /* N m s / rad */
+    double i_max;       /* N m, anti-windup bound of |ki * integral| */
+    double out_max;     /* N m, output limit */
+    double integral;    /* rad s, state */
+} fw_pid;
+
+/* tau = kp e + ki integral(e) + kd de, saturated to +-out_max; e = set-point
+ * minus measured angle, de = set-point rate minus measured rate. Anti-windup:
+ * the integral is clamped to +-i_max/ki and is not advanced while the output
+ * is saturated in the direction of e (conditional integration).
+ * *saturated = 1 when the output was clipped. */
+double fw_pid_step(fw_pid *pid, double e, double de, double dt, int *saturated);
+
+/* Angle wrapped to (-pi, pi]. */
+double fw_wrap_angle(double a);
+/* cffi:end */
+
+/* Gripper/chaser pose estimator: vision fixes, propagated between and during
+ * short dropouts from the encoders with zero-momentum chaser motion
+ * (ffd_chaser_velocity, eqs. 9-10) and the kinematics (ffd_gripper_pose). */
+typedef struct {
+    int have_fix;
+    double gripper_fix[3];   /* vision gripper pose at the last fix */
+    double fk_fix[3];        /* kinematic gripper pose at the last fix */
+    double chaser[3];        /* current chaser pose estimate */
+    double gripper[3];       /* current gripper pose estimate */
+} fw_estimator;
+
+/* A vision fix with the joint angles theta measured in the same cycle. */
+ffd_status fw_estimator_fix(fw_estimator *e, const ffd_params *p, const double gripper[3], const double chaser[3],
+                            const double theta[3]);
+/* Propagate one period dt with measured theta and dtheta (no fix this cycle). */
+ffd_status fw_estimator_propagate(fw_estimator *e, const ffd_params *p, const double theta[3],
+                                  const double dtheta[3], double dt);
+
+#endif /* FW_CONTROL_H */

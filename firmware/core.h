@@ -1,0 +1,141 @@
+/* core.h - the firmware's control core: one cycle as a pure function of (state, inputs) -> (state, outputs), no I/O. */
+#ifndef FW_CORE_H
+#define FW_CORE_H
+
+#include <stdint.h>
+
+#include "canopen.h"
+#include "config.h"
+#include "control.h"
+#include "ffd.h"
+#include "mailbox.h"
+
+enum { FW_IN_MAX_FRAMES = 64, FW_IN_MAX_DGRAMS = 8, FW_OUT_MAX_FRAMES = 16, FW_DGRAM_CAP = 80 };
+
+struct fw_dgram {
+    uint32_t len;
+    uint8_t data[FW_DGRAM_CAP];
+};
+
+/* Everything the hardware seam gathered for one tick. */
+struct fw_in {
+    uint64_t now_ns;                 /* nominal time of this tick (dilation removed) */
+    uint32_t n_frames;
+    struct fw_can_frame frames[FW_IN_MAX_FRAMES];
+    uint32_t n_dgrams;
+    struct fw_dgram dgrams[FW_IN_MAX_DGRAMS];
+    uint32_t overruns;               /* ticks missed before this one (0: on time) */
+    uint32_t late_us;                /* nominal wake-up lateness of this tick */
+    uint32_t tx_failed;              /* frames the socket refused in the previous cycle */
+    int signal;                      /* SIGTERM/SIGINT received */
+    enum fw_cmd cmd;                 /* command from the mailbox, FW_CMD_NONE if none */
+    uint32_t cmd_seq;
+    const uint8_t *traj;             /* validated trajectory image (NULL: none) */
+    uint32_t traj_count;
+};
+
+/* One telemetry record per cycle of a run (docs/firmware.md, "Telemetry"). */
+struct fw_telemetry {
+    uint64_t cycle;
+    double t_s;              /* nominal time since the run's start command */
+    uint32_t run_id;
+    uint32_t state;
+    uint32_t sample_index;
+    double ref[3];           /* r_g,ref, psi_g,ref */
+    double pose[3];          /* measured / propagated gripper pose */
+    uint32_t vision_age_ms;
+    double chaser[3];        /* chaser pose estimate */
+    double theta[3];         /* measured joint angles */
+    double dtheta[3];        /* measured joint rates */
+    double theta_set[3];     /* integrated eq. (23) set-points */
+    double dtheta_cmd[3];    /* eq. (23) joint rates */
+    double torque_Nm[3];     /* PID outputs sent */
+    double cond_jd;
+    uint32_t faults;
+    uint64_t overruns;
+};
+
+struct fw_out {
+    uint32_t n_frames;
+    struct fw_can_frame frames[FW_OUT_MAX_FRAMES];
+    int rec_valid;           /* rec holds this cycle's telemetry */
+    struct fw_telemetry rec;
+    int run_started;         /* a new run began this cycle (rec.run_id) */
+    int run_ended;           /* the current run's log is complete after rec */
+    int exit_now;            /* SHUTDOWN finished: motors safe, the daemon may exit */
+    int traj_locked;         /* 1 while a trajectory may not be replaced */
+};
+
+struct fw_drive {
+    int hb_seen;
+    uint8_t hb_state;
+    uint64_t last_hb_ns;
+    int tpdo_seen;
+    int tpdo_fresh;          /* a TPDO arrived since the previous tick */
+    uint32_t tpdo_missed;    /* consecutive ticks without one */
+    struct co_tpdo tpdo;
+    enum cia402_state cia;
+    uint64_t last_nmt_ns;
+    int nmt_due;
+};
+
+struct fw_core {
+    const struct fw_config *cfg;
+    ffd_params params;
+    double dt;                       /* s, 1 / rate_hz */
+    uint64_t period_ns;
+    enum fw_state state;
+    uint64_t cycle;
+    uint64_t state_since_ns;
+    struct fw_drive drive[FW_NJ];
+    /* faults */
+    uint32_t faults, first_fault, fault_node, fault_code;
+    uint64_t fault_cycle;
+    uint32_t reset_phase;
+    /* commands */
+    uint32_t cmd_seq_done;
+    int32_t cmd_result;
+    /* vision */
+    int vision_have;
+    uint32_t vision_seq;
+    uint64_t vision_ts_us;
+    uint64_t vision_rx_ns;
+    uint32_t vision_bad;
+    fw_estimator est;
+    /* measurements */
+    double theta[3], dtheta[3];
+    /* run */
+    const uint8_t *traj;
+    uint32_t traj_count;
+    uint32_t sample;
+    uint32_t run_id;
+    int run_active;
+    uint32_t log_tail;
+    uint64_t run_start_ns;
+    uint32_t hold_left;
+    double ref[3], err[3], cond;
+    double theta_set[3], dtheta_cmd[3], torque[3];
+    fw_pid pid[FW_NJ];
+    uint32_t sat_cycles[FW_NJ];
+    /* timing */
+    uint64_t overruns;
+    uint32_t overrun_streak;
+    uint32_t max_late_us;
+    uint64_t last_master_hb_ns;
+    int master_hb_sent;
+    uint32_t shutdown_cycles_done;
+    uint64_t now_ns;                 /* nominal time of the last step */
+    int run_new;                     /* a run was started in this step */
+};
+
+/* Set up for start-up (state BOOT). 0, or -1 if cfg fails fw_config_check. */
+int fw_core_init(struct fw_core *c, const struct fw_config *cfg, const ffd_params *p);
+/* One control cycle. No allocation, no I/O, no blocking. */
+void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out);
+/* Status snapshot for the mailbox. */
+void fw_core_status(const struct fw_core *c, const traj_header *traj, struct fw_status *s);
+/* Name of a fault bit (one bit), for logs. */
+const char *fw_fault_name(uint32_t bit);
+const char *fw_state_name(enum fw_state s);
+
+#endif /* FW_CORE_H */

@@ -1,0 +1,71 @@
+# firmware.mk - the ovf-fw daemon (ARM cross build and native build), its C unit tests and the control-cycle benchmark.
+FW_CORE_SRC := firmware/traj.c firmware/mailbox.c firmware/config.c firmware/canopen.c firmware/vision.c \
+               firmware/control.c firmware/core.c firmware/telemetry.c
+FW_HDR      := $(wildcard firmware/*.h) shared/ffd.h
+FW_CFLAGS   := -pthread -Ishared -Ifirmware
+# The link server (upload issue) is linked in when present.
+FW_LINK_SRC := $(wildcard firmware/link_server.c)
+ifneq ($(FW_LINK_SRC),)
+FW_LINK_SRC += firmware/store.c
+FW_DEFS     := -DFW_HAVE_LINK_SERVER
+FW_NATIVE_LINKLIB := $(NATIVE)/liblink.a   # built by shared/link/link.mk (included later)
+FW_ARM_LINKLIB    := $(ARM)/liblink.a
+endif
+FW_DAEMON_SRC := firmware/seam_linux.c firmware/main.c $(FW_LINK_SRC)
+
+FW_NATIVE_LIB := $(NATIVE)/firmware/libfw.a
+FW_ARM_LIB    := $(ARM)/firmware/libfw.a
+FW_NATIVE_BIN := $(NATIVE)/firmware/ovf-fw
+FW_ARM_BIN    := $(ARM)/firmware/ovf-fw
+
+FW_TESTS    := $(patsubst tests/firmware/%.c,%,$(wildcard tests/firmware/test_fw_*.c))
+C_TESTS     += $(FW_TESTS)
+BENCHES     += bench-fw
+
+$(NATIVE)/firmware/%.o: firmware/%.c $(FW_HDR)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) $(FW_CFLAGS) $(FW_DEFS) -c $< -o $@
+
+$(ARM)/firmware/%.o: firmware/%.c $(FW_HDR)
+	@mkdir -p $(@D)
+	$(ARM_CC) $(ARM_CFLAGS) $(FW_CFLAGS) $(FW_DEFS) -c $< -o $@
+
+$(FW_NATIVE_LIB): $(patsubst firmware/%.c,$(NATIVE)/firmware/%.o,$(FW_CORE_SRC))
+	rm -f $@ && ar rcs $@ $^
+
+$(FW_ARM_LIB): $(patsubst firmware/%.c,$(ARM)/firmware/%.o,$(FW_CORE_SRC))
+	rm -f $@ && $(CROSS_COMPILE)ar rcs $@ $^
+
+$(FW_NATIVE_BIN): $(patsubst firmware/%.c,$(NATIVE)/firmware/%.o,$(FW_DAEMON_SRC)) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD) $(FW_NATIVE_LINKLIB)
+	$(CC) -pthread $(filter %.o,$^) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD) $(FW_NATIVE_LINKLIB) $(LDLIBS) -o $@
+
+$(FW_ARM_BIN): $(patsubst firmware/%.c,$(ARM)/firmware/%.o,$(FW_DAEMON_SRC)) $(FW_ARM_LIB) $(ARM_LIBFFD) $(FW_ARM_LINKLIB)
+	$(ARM_CC) -pthread $(ARM_LDFLAGS) $(filter %.o,$^) $(FW_ARM_LIB) $(ARM_LIBFFD) $(FW_ARM_LINKLIB) $(LDLIBS) -o $@
+
+# C unit tests: tests/firmware/test_fw_NAME.c, natively and for ARM (run under qemu-arm by test-c-arm).
+$(NATIVE)/tests/test_fw_%: tests/firmware/test_fw_%.c tests/ctest.h $(wildcard tests/firmware/*.h) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) $(FW_CFLAGS) -Itests -Itests/firmware $< $(FW_NATIVE_LIB) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+
+$(ARM)/tests/test_fw_%: tests/firmware/test_fw_%.c tests/ctest.h $(wildcard tests/firmware/*.h) $(FW_ARM_LIB) $(ARM_LIBFFD)
+	@mkdir -p $(@D)
+	$(ARM_CC) $(ARM_CFLAGS) $(FW_CFLAGS) -Itests -Itests/firmware $< $(FW_ARM_LIB) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+
+firmware: $(FW_ARM_BIN) $(FW_NATIVE_BIN) $(ARM_LIBFFD) $(addprefix $(ARM)/tests/,$(FW_TESTS))
+
+firmware-native: $(FW_NATIVE_BIN)
+
+# Cost of one control cycle (fw_core_step while RUNNING, no I/O): native time, callgrind and qemu instruction counts.
+FW_BENCH_NATIVE := $(NATIVE)/firmware/bench_fw
+FW_BENCH_ARM    := $(ARM)/firmware/bench_fw
+
+$(FW_BENCH_NATIVE): tests/firmware/bench_fw.c $(wildcard tests/firmware/*.h) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD)
+	$(CC) $(NATIVE_CFLAGS) $(FW_CFLAGS) -Itests -Itests/firmware $< $(FW_NATIVE_LIB) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+
+$(FW_BENCH_ARM): tests/firmware/bench_fw.c $(wildcard tests/firmware/*.h) $(FW_ARM_LIB) $(ARM_LIBFFD)
+	$(ARM_CC) $(ARM_CFLAGS) $(FW_CFLAGS) -Itests -Itests/firmware $< $(FW_ARM_LIB) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+
+bench-fw: $(FW_BENCH_NATIVE) $(FW_BENCH_ARM)
+	$(PY) tests/firmware/bench_fw.py --native $(FW_BENCH_NATIVE) --arm $(FW_BENCH_ARM) --qemu $(QEMU_ARM)
+
+.PHONY: firmware firmware-native bench-fw

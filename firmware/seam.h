@@ -1,0 +1,43 @@
+/* seam.h - the hardware seam: CAN (SocketCAN raw), clock (absolute periodic ticks with time dilation), vision UDP. */
+#ifndef FW_SEAM_H
+#define FW_SEAM_H
+
+#include <stdint.h>
+#include <time.h>
+
+#include "canopen.h"
+#include "core.h"
+
+/* Everything the control core does not see. The serial device is only a
+ * path handed to link_server_run() (mailbox.h) in its own thread. */
+struct fw_seam {
+    int can_fd;
+    int udp_fd;
+    struct timespec next;      /* CLOCK_MONOTONIC wall time of the next tick */
+    uint64_t wall_period_ns;   /* nominal period x time dilation */
+    uint64_t nominal_period_ns;
+    uint64_t tick;             /* ticks elapsed (nominal time = tick x nominal period) */
+};
+
+/* Raw CAN socket on ifname: non-blocking, error frames enabled. 0 or -1 (perror'd). */
+int fw_seam_can_open(struct fw_seam *s, const char *ifname);
+/* Drain up to max received frames without blocking. Returns the count, or -1 on a socket error. */
+int fw_seam_can_recv(struct fw_seam *s, struct fw_can_frame *out, uint32_t max);
+/* Queue n frames without blocking; returns how many the socket refused. */
+uint32_t fw_seam_can_send(struct fw_seam *s, const struct fw_can_frame *f, uint32_t n);
+
+/* UDP socket bound to address:port, non-blocking. 0 or -1 (perror'd). */
+int fw_seam_udp_open(struct fw_seam *s, const char *address, uint32_t port);
+/* Drain up to max datagrams; returns the count (oversized ones are kept with len > FW_DGRAM_CAP truncated to 0). */
+int fw_seam_udp_recv(struct fw_seam *s, struct fw_dgram *out, uint32_t max);
+
+/* Start the periodic clock: the first tick is one wall period from now. */
+int fw_seam_clock_start(struct fw_seam *s, uint32_t rate_hz, double time_dilation);
+/* Sleep until the next tick (clock_nanosleep TIMER_ABSTIME). Missed ticks
+ * are skipped, not replayed: *overruns receives their number. *now_ns is the
+ * tick's nominal time, *late_us the nominal lateness of the wake-up. */
+int fw_seam_clock_wait(struct fw_seam *s, uint64_t *now_ns, uint32_t *overruns, uint32_t *late_us);
+
+void fw_seam_close(struct fw_seam *s);
+
+#endif /* FW_SEAM_H */

@@ -1,0 +1,199 @@
+/* seam_linux.c - Linux implementation of the hardware seam: SocketCAN raw socket, UDP socket, clock_nanosleep ticks. */
+#include "seam.h"
+
+#include <arpa/inet.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <linux/can.h>
+#include <linux/can/error.h>
+#include <linux/can/raw.h>
+#include <net/if.h>
+#include <netinet/in.h>
+#include <stdio.h>
+#include <string.h>
+#include <sys/ioctl.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+_Static_assert(FW_CAN_ERR_TX_TIMEOUT == CAN_ERR_TX_TIMEOUT && FW_CAN_ERR_CRTL == CAN_ERR_CRTL &&
+                   FW_CAN_ERR_BUSOFF == CAN_ERR_BUSOFF && FW_CAN_ERR_RESTARTED == CAN_ERR_RESTARTED &&
+                   FW_CAN_ERR_CRTL_RX_PASSIVE == CAN_ERR_CRTL_RX_PASSIVE &&
+                   FW_CAN_ERR_CRTL_TX_PASSIVE == CAN_ERR_CRTL_TX_PASSIVE,
+               "error-frame constants must match linux/can/error.h");
+
+int fw_seam_can_open(struct fw_seam *s, const char *ifname)
+{
+    s->can_fd = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK, CAN_RAW);
+    if (s->can_fd < 0) {
+        perror("ovf-fw: socket(PF_CAN)");
+        return -1;
+    }
+    struct ifreq ifr;
+    memset(&ifr, 0, sizeof ifr);
+    if (strlen(ifname) >= sizeof ifr.ifr_name) {
+        fprintf(stderr, "ovf-fw: CAN interface name too long: %s\n", ifname);
+        return -1;
+    }
+    memcpy(ifr.ifr_name, ifname, strlen(ifname) + 1);
+    if (ioctl(s->can_fd, SIOCGIFINDEX, &ifr) < 0) {
+        fprintf(stderr, "ovf-fw: CAN interface %s: %s\n", ifname, strerror(errno));
+        return -1;
+    }
+    can_err_mask_t mask = CAN_ERR_TX_TIMEOUT | CAN_ERR_CRTL | CAN_ERR_BUSOFF | CAN_ERR_RESTARTED;
+    if (setsockopt(s->can_fd, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &mask, sizeof mask) < 0) {
+        perror("ovf-fw: setsockopt(CAN_RAW_ERR_FILTER)");
+        return -1;
+    }
+    struct sockaddr_can addr;
+    memset(&addr, 0, sizeof addr);
+    addr.can_family = AF_CAN;
+    addr.can_ifindex = ifr.ifr_ifindex;
+    if (bind(s->can_fd, (struct sockaddr *)&addr, sizeof addr) < 0) {
+        perror("ovf-fw: bind(CAN)");
+        return -1;
+    }
+    return 0;
+}
+
+int fw_seam_can_recv(struct fw_seam *s, struct fw_can_frame *out, uint32_t max)
+{
+    uint32_t n = 0;
+    while (n < max) {
+        struct can_frame cf;
+        ssize_t r = recv(s->can_fd, &cf, sizeof cf, MSG_DONTWAIT);
+        if (r < 0) {
+            if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) break;
+            return -1;
+        }
+        if (r != (ssize_t)sizeof cf) continue;
+        if (cf.can_id & (CAN_RTR_FLAG | CAN_EFF_FLAG)) continue; /* not part of docs/can.md */
+        struct fw_can_frame *f = &out[n++];
+        memset(f, 0, sizeof *f);
+        if (cf.can_id & CAN_ERR_FLAG) {
+            f->flags = FW_CAN_ERROR;
+            f->id = cf.can_id & CAN_ERR_MASK;
+        } else {
+            f->id = cf.can_id & CAN_SFF_MASK;
+        }
+        f->len = cf.can_dlc > 8 ? 8 : cf.can_dlc;
+        memcpy(f->data, cf.data, 8);
+    }
+    return (int)n;
+}
+
+uint32_t fw_seam_can_send(struct fw_seam *s, const struct fw_can_frame *f, uint32_t n)
+{
+    uint32_t failed = 0;
+    for (uint32_t i = 0; i < n; i++) {
+        struct can_frame cf;
+        memset(&cf, 0, sizeof cf);
+        cf.can_id = f[i].id & CAN_SFF_MASK;
+        cf.can_dlc = f[i].len;
+        memcpy(cf.data, f[i].data, 8);
+        ssize_t r = send(s->can_fd, &cf, sizeof cf, MSG_DONTWAIT);
+        if (r != (ssize_t)sizeof cf) failed++;
+    }
+    return failed;
+}
+
+int fw_seam_udp_open(struct fw_seam *s, const char *address, uint32_t port)
+{
+    s->udp_fd = socket(AF_INET, SOCK_DGRAM | SOCK_NONBLOCK, 0);
+    if (s->udp_fd < 0) {
+        perror("ovf-fw: socket(UDP)");
+        return -1;
+    }
+    struct sockaddr_in a;
+    memset(&a, 0, sizeof a);
+    a.sin_family = AF_INET;
+    a.sin_port = htons((uint16_t)port);
+    if (inet_pton(AF_INET, address, &a.sin_addr) != 1) {
+        fprintf(stderr, "ovf-fw: vision_bind_address '%s' is not an IPv4 address\n", address);
+        return -1;
+    }
+    if (bind(s->udp_fd, (struct sockaddr *)&a, sizeof a) < 0) {
+        fprintf(stderr, "ovf-fw: bind(UDP %s:%u): %s\n", address, port, strerror(errno));
+        return -1;
+    }
+    return 0;
+}
+
+int fw_seam_udp_recv(struct fw_seam *s, struct fw_dgram *out, uint32_t max)
+{
+    uint32_t n = 0;
+    while (n < max) {
+        uint8_t buf[FW_DGRAM_CAP + 1];
+        ssize_t r = recv(s->udp_fd, buf, sizeof buf, MSG_DONTWAIT);
+        if (r < 0) {
+            if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) break;
+            return -1;
+        }
+        struct fw_dgram *g = &out[n++];
+        /* An oversized datagram is passed on with length 0 so that it is rejected and counted. */
+        g->len = r > FW_DGRAM_CAP ? 0 : (uint32_t)r;
+        memcpy(g->data, buf, g->len);
+    }
+    return (int)n;
+}
+
+static void ts_add(struct timespec *t, uint64_t ns)
+{
+    uint64_t total = (uint64_t)t->tv_nsec + ns;
+    t->tv_sec += (time_t)(total / 1000000000ull);
+    t->tv_nsec = (long)(total % 1000000000ull);
+}
+
+static int64_t ts_diff_ns(const struct timespec *a, const struct timespec *b)
+{
+    return (int64_t)(a->tv_sec - b->tv_sec) * 1000000000LL + (a->tv_nsec - b->tv_nsec);
+}
+
+int fw_seam_clock_start(struct fw_seam *s, uint32_t rate_hz, double time_dilation)
+{
+    s->nominal_period_ns = 1000000000ull / rate_hz;
+    s->wall_period_ns = (uint64_t)((double)s->nominal_period_ns * time_dilation);
+    s->tick = 0;
+    if (clock_gettime(CLOCK_MONOTONIC, &s->next) != 0) {
+        perror("ovf-fw: clock_gettime");
+        return -1;
+    }
+    return 0;
+}
+
+int fw_seam_clock_wait(struct fw_seam *s, uint64_t *now_ns, uint32_t *overruns, uint32_t *late_us)
+{
+    ts_add(&s->next, s->wall_period_ns);
+    s->tick++;
+    int r;
+    while ((r = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &s->next, NULL)) == EINTR) {
+    }
+    if (r != 0) {
+        errno = r;
+        perror("ovf-fw: clock_nanosleep");
+        return -1;
+    }
+    struct timespec now;
+    if (clock_gettime(CLOCK_MONOTONIC, &now) != 0) {
+        perror("ovf-fw: clock_gettime");
+        return -1;
+    }
+    int64_t late = ts_diff_ns(&now, &s->next);
+    if (late < 0) late = 0;
+    uint64_t missed = (uint64_t)late / s->wall_period_ns;
+    if (missed) {
+        ts_add(&s->next, missed * s->wall_period_ns);
+        s->tick += missed;
+    }
+    double nominal_late_us = (double)late * ((double)s->nominal_period_ns / (double)s->wall_period_ns) / 1000.0;
+    *late_us = nominal_late_us > 4e9 ? 4000000000u : (uint32_t)nominal_late_us;
+    *overruns = missed > 0xFFFFFFFFull ? 0xFFFFFFFFu : (uint32_t)missed;
+    *now_ns = s->tick * s->nominal_period_ns;
+    return 0;
+}
+
+void fw_seam_close(struct fw_seam *s)
+{
+    if (s->can_fd >= 0) (void)close(s->can_fd);
+    if (s->udp_fd >= 0) (void)close(s->udp_fd);
+    s->can_fd = s->udp_fd = -1;
+}

@@ -1,0 +1,60 @@
+/* telemetry.c - SPSC telemetry ring (acquire/release atomics) and CSV formatting of run logs. */
+#include "telemetry.h"
+
+#include <string.h>
+
+void fw_tlm_init(struct fw_tlm_ring *r)
+{
+    atomic_init(&r->head, 0u);
+    atomic_init(&r->tail, 0u);
+    atomic_init(&r->dropped, 0u);
+}
+
+int fw_tlm_push(struct fw_tlm_ring *r, const struct fw_telemetry *rec, uint32_t flags)
+{
+    unsigned h = atomic_load_explicit(&r->head, memory_order_relaxed);
+    unsigned t = atomic_load_explicit(&r->tail, memory_order_acquire);
+    if (h - t >= FW_TLM_RING) {
+        atomic_fetch_add_explicit(&r->dropped, 1u, memory_order_relaxed);
+        return -1;
+    }
+    struct fw_tlm_entry *e = &r->e[h & (FW_TLM_RING - 1)];
+    e->flags = flags;
+    e->rec = *rec;
+    atomic_store_explicit(&r->head, h + 1u, memory_order_release);
+    return 0;
+}
+
+int fw_tlm_pop(struct fw_tlm_ring *r, struct fw_tlm_entry *out)
+{
+    unsigned t = atomic_load_explicit(&r->tail, memory_order_relaxed);
+    unsigned h = atomic_load_explicit(&r->head, memory_order_acquire);
+    if (t == h) return 0;
+    *out = r->e[t & (FW_TLM_RING - 1)];
+    atomic_store_explicit(&r->tail, t + 1u, memory_order_release);
+    return 1;
+}
+
+int fw_tlm_write_header(FILE *f)
+{
+    return fprintf(f, "cycle,t,run_id,state,sample,x_ref,y_ref,psi_ref,x_g,y_g,psi_g,vision_age_ms,"
+                      "x_ch,y_ch,psi_ch,theta1,theta2,theta3,dtheta1,dtheta2,dtheta3,"
+                      "theta1_set,theta2_set,theta3_set,dtheta1_cmd,dtheta2_cmd,dtheta3_cmd,"
+                      "tau1,tau2,tau3,cond_jd,faults,overruns\n") < 0
+               ? -1
+               : 0;
+}
+
+int fw_tlm_write_record(FILE *f, const struct fw_telemetry *t)
+{
+    int n = fprintf(f,
+                    "%llu,%.6f,%u,%u,%u,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%u,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.6g,%.6g,%.6g,"
+                    "%.7g,%.7g,%.7g,%.6g,%.6g,%.6g,%.5g,%.5g,%.5g,%.5g,0x%04x,%llu\n",
+                    (unsigned long long)t->cycle, t->t_s, t->run_id, t->state, t->sample_index, t->ref[0],
+                    t->ref[1], t->ref[2], t->pose[0], t->pose[1], t->pose[2], t->vision_age_ms, t->chaser[0],
+                    t->chaser[1], t->chaser[2], t->theta[0], t->theta[1], t->theta[2], t->dtheta[0], t->dtheta[1],
+                    t->dtheta[2], t->theta_set[0], t->theta_set[1], t->theta_set[2], t->dtheta_cmd[0],
+                    t->dtheta_cmd[1], t->dtheta_cmd[2], t->torque_Nm[0], t->torque_Nm[1], t->torque_Nm[2],
+                    t->cond_jd, t->faults, (unsigned long long)t->overruns);
+    return n < 0 ? -1 : 0;
+}

@@ -1,0 +1,37 @@
+/* telemetry.h - lock-free single-producer ring of per-cycle telemetry records and the CSV run-log writer. */
+#ifndef FW_TELEMETRY_H
+#define FW_TELEMETRY_H
+
+#include <stdatomic.h>
+#include <stdint.h>
+#include <stdio.h>
+
+#include "core.h"
+
+enum { FW_TLM_RING = 8192 }; /* records, power of two: 16 s at 500 Hz */
+enum { FW_TLM_START = 1, FW_TLM_END = 2 };
+
+struct fw_tlm_entry {
+    uint32_t flags; /* FW_TLM_START: first record of a run, FW_TLM_END: last one */
+    struct fw_telemetry rec;
+};
+
+/* Written only by the RT loop (head) and read only by the writer thread (tail). */
+struct fw_tlm_ring {
+    atomic_uint head;
+    atomic_uint tail;
+    atomic_uint dropped;
+    struct fw_tlm_entry e[FW_TLM_RING];
+};
+
+void fw_tlm_init(struct fw_tlm_ring *r);
+/* RT side, never blocks: 0, or -1 (record dropped and counted) when full. */
+int fw_tlm_push(struct fw_tlm_ring *r, const struct fw_telemetry *rec, uint32_t flags);
+/* Writer side: 1 and *out if a record was available, else 0. */
+int fw_tlm_pop(struct fw_tlm_ring *r, struct fw_tlm_entry *out);
+
+/* CSV header line (with '\n') and one record line; docs/firmware.md lists the columns. */
+int fw_tlm_write_header(FILE *f);
+int fw_tlm_write_record(FILE *f, const struct fw_telemetry *t);
+
+#endif /* FW_TELEMETRY_H */
