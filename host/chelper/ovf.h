@@ -120,6 +120,13 @@ ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, 
 /* Smallest link-obstacle distance over n rows of q (stride 6); *worst_row gets its row. */
 double ovf_path_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_obstacles,
                           const double *q_rows, int n, int *worst_row);
+/* The planner's own zero-momentum kinematics, from one mass matrix: J_D
+ * (3x3), the chaser reaction R (chaser velocity = R dtheta) and the linear
+ * Jacobian (2x3) of point x moved by joints 1..n only (eq. 21). They equal
+ * ffd_dynamic_jacobian / ffd_chaser_velocity / ffd_point_dynamic_jacobian. */
+ffd_status ovf_zero_momentum(const ffd_params *p, const double q[6], const double x[2], int n, double JD[9],
+                             double reaction[9], double Jx[6]);
+
 /* Gripper poses (eqs. 7-8) of n rows of q (stride 6) into poses (stride 3). */
 void ovf_gripper_poses(const ffd_params *p, const double *q_rows, int n, double *poses);
 /* cffi:end */
