@@ -36,6 +36,7 @@ enum {
     UPLOAD_IDLE_MS = 30000,    /* an upload without traffic for this long is dropped */
     CMD_WAIT_MS = 1000,        /* wait for the RT loop to process start/stop/reset */
     TX_WAIT_MS = 2000,         /* give up writing a reply after this */
+    TAKEOVER_WAIT_MS = 500,    /* wait for the RT loop to show a committed image in its status */
     RX_BUF = 4096
 };
 
@@ -395,6 +396,16 @@ static void do_commit(server *s)
         reply_error(s, LINK_E_IO, "stored, but the control loop refused it (%s): restart the firmware",
                     rc < 0 ? "busy" : traj_status_str((traj_status)rc));
         return;
+    }
+    /* Reply once the RT loop took the image over (its status snapshot shows it), so that a STATUS
+     * right after COMMITTED reads the new trajectory back; bounded wait, the host re-reads anyway. */
+    struct fw_status now;
+    const struct timespec ms = {0, 1000000L};
+    for (int i = 0; i < TAKEOVER_WAIT_MS; i++) {
+        fw_mailbox_status(s->mb, &now);
+        if (now.traj_loaded && now.traj_id == traj_id(h.hash))
+            break;
+        nanosleep(&ms, NULL);
     }
     s->out.type = LINK_T_COMMITTED;
     s->out.u.committed.id = traj_id(h.hash);

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -12,7 +13,7 @@ from typing import Any
 from host._shared import lib
 from host.link import framing
 from host.link.client import Client, Progress
-from host.link.errors import IntegrityError, LinkError, ProtocolError
+from host.link.errors import IntegrityError, LinkError, NoAnswerError, ProtocolError
 from host.link.transport import SerialTransport
 
 DEFAULT_PORT = os.environ.get("OVF_PORT", "/dev/ttyUSB0")
@@ -74,20 +75,31 @@ def upload(c: Client, image: bytes, progress: Progress | None = None) -> UploadR
 
     try:
         c.pipeline([build(o) for o in offsets], "upload", progress, [len(image[o : o + chunk]) for o in offsets])
-        # validation, write, fsync, read-back and rename of up to 4.8 MB on the board
-        r = c.request(lambda s: framing.upload_commit(s, sha), "UPLOAD_COMMIT", extra_timeout=10.0)
     except LinkError:
         _abort_quietly(c)
         raise
+    want_id = int(lib.traj_id(image[32:64]))
+    try:
+        # validation, write, fsync, read-back and rename of up to 4.8 MB on the board
+        r = c.request(lambda s: framing.upload_commit(s, sha), "UPLOAD_COMMIT", extra_timeout=10.0)
+    except NoAnswerError:
+        raise NoAnswerError(
+            f"no answer to UPLOAD_COMMIT on {c.t.port}: the firmware holds either its previous trajectory or "
+            f"the new one ({want_id:016x}), never a mix; check with `host status`"
+        ) from None
     if r.type != lib.LINK_T_COMMITTED:
         raise ProtocolError(f"unexpected answer {r.name} to UPLOAD_COMMIT")
-    want_id = int(lib.traj_id(image[32:64]))
     if r.fields["sha"] != sha or r.fields["id"] != want_id or r.fields["bytes"] != len(image):
         raise IntegrityError(
             f"firmware committed id {r.fields['id']:016x} ({r.fields['bytes']} bytes), sent {want_id:016x} "
             f"({len(image)} bytes): run `host status` and upload again"
         )
+    # read-back: the control loop publishes the new image in its next status snapshot
+    deadline = time.monotonic() + 2.0
     st = status(c)
+    while not (st["has_traj"] and st["traj_id"] == want_id) and time.monotonic() < deadline:
+        time.sleep(0.02)
+        st = status(c)
     if not st["has_traj"] or st["traj_id"] != want_id or st["traj_sha"] != image[32:64]:
         raise IntegrityError(
             f"read-back mismatch: firmware reports trajectory {st['traj_id']:016x}, sent {want_id:016x}: "

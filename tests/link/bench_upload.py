@@ -1,0 +1,60 @@
+"""`make bench` upload throughput: host upload through a relay paced at 115200 / 921600 baud with 1 ms turnaround."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from host.link import ops, trajcsv  # noqa: E402
+from link import trajgen  # noqa: E402
+from link.relay import Relay  # noqa: E402
+
+
+def measure(harness: Path, baud: int, seconds: float, turnaround: float, work: Path) -> tuple[float, int, int]:
+    """(seconds, image bytes, retransmissions) of one upload from UPLOAD_BEGIN to the verified read-back."""
+    rows = trajgen.table(seconds)
+    image = trajcsv.encode_image(rows, 500)
+    with Relay(baud=baud, turnaround=turnaround) as relay:
+        fw = subprocess.Popen([str(harness), f"{relay.fw_path}@{baud}", str(work / "traj.bin"), str(work)],
+                              stderr=subprocess.DEVNULL)
+        try:
+            time.sleep(0.2)
+            with ops.session(relay.host_path, baud) as c:
+                t0 = time.monotonic()
+                res = ops.upload(c, image)
+                dt = time.monotonic() - t0
+        finally:
+            fw.terminate()
+            fw.wait(timeout=5)
+    return dt, res.bytes, res.retransmissions
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--harness", type=Path, default=ROOT / "build/native/link/fw_harness")
+    ap.add_argument("--seconds", type=float, default=2.0, help="trajectory duration at 500 Hz (default 2 s)")
+    ap.add_argument("--turnaround", type=float, default=0.001, help="adapter latency each way (default 1 ms)")
+    ap.add_argument("--target", type=float, default=0.85)
+    args = ap.parse_args()
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        for baud in (115200, 921600):
+            dt, n, retx = measure(args.harness, baud, args.seconds, args.turnaround, Path(tmp))
+            line = baud / 10.0
+            ratio = n / dt / line
+            ok &= ratio >= args.target
+            print(f"bench-upload: {baud:>6} baud: {n} B in {dt:.3f} s = {n / dt:,.0f} B/s, line {line:,.0f} B/s, "
+                  f"ratio {ratio * 100:.1f} % (target {args.target * 100:.0f} %), {retx} retransmissions")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,213 @@
+"""host upload/status/start/stop/log over real ptys against the firmware link server (native and qemu-arm)."""
+
+from __future__ import annotations
+
+import errno
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import serial
+from link import trajgen
+from link.conftest import QEMU, Firmware
+from link.relay import Relay
+
+from host._shared import lib
+from host.cli import main
+from host.link import framing, ops, trajcsv
+from host.link.client import Client
+from host.link.errors import NoAnswerError, PortError, RejectedError, VersionMismatchError
+from host.link.transport import SerialTransport
+
+
+def image_of(csv: Path) -> bytes:
+    """The image the host builds from a CSV (the CSV's rounding included)."""
+    return trajcsv.encode_image(trajcsv.read_csv(csv), 500)
+
+
+def _upload_cli(csv: Path, port: str, capsys: pytest.CaptureFixture[str], *extra: str) -> tuple[int, str]:
+    rc = main(["upload", str(csv), "--port", port, "--quiet", *extra])
+    out = capsys.readouterr()
+    return rc, out.out + out.err
+
+
+def test_upload_status_start_log_plot(firmware: Firmware, line: Relay, tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    rows = trajgen.table(1.0)
+    csv = trajgen.write(tmp_path / "t.csv", rows)
+    rc, out = _upload_cli(csv, line.host_path, capsys)
+    assert rc == 0, out
+    image = image_of(csv)
+    assert firmware.stored() == image  # byte for byte on "disk"
+    tid, _ = trajcsv.image_id(image)
+    assert f"stored trajectory {tid:016x}" in out
+    assert main(["status", "--port", line.host_path]) == 0
+    out = capsys.readouterr().out
+    assert f"{tid:016x}" in out and "state:       idle" in out and "faults:      none" in out
+    assert main(["start", "--port", line.host_path]) == 0
+    time.sleep(0.2)
+    log = tmp_path / "run.csv"
+    assert main(["log", "--port", line.host_path, "-o", str(log), "--quiet"]) == 0
+    text = log.read_text().splitlines()
+    assert text[0].startswith("t,x_ref,y_ref,psi_ref,x,y,psi")
+    assert len(text) == rows.shape[0] + 1
+    capsys.readouterr()
+    png = tmp_path / "run.png"
+    assert main(["plot", str(log), "--reference", str(csv), "-o", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert png.stat().st_size > 10000
+    assert "Position X" in out and "Orientation" in out
+    assert main(["stop", "--port", line.host_path]) == 0
+
+
+@pytest.mark.skipif(QEMU is None, reason="qemu-arm not installed")
+def test_upload_to_arm_build_under_qemu(harnesses: dict[str, Path], line: Relay, tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    fw = Firmware(harnesses["arm"], True, line.fw_path, tmp_path).start()
+    try:
+        rows = trajgen.table(1.0, phase=0.7)
+        csv = trajgen.write(tmp_path / "t.csv", rows)
+        rc, out = _upload_cli(csv, line.host_path, capsys)
+        assert rc == 0, out
+        assert fw.stored() == image_of(csv)
+    finally:
+        fw.stop()
+
+
+def _bad_csv(tmp_path: Path, rows: np.ndarray, name: str) -> Path:
+    return trajgen.write(tmp_path / f"{name}.csv", rows)
+
+
+def test_csv_rejected_before_sending(firmware: Firmware, line: Relay, tmp_path: Path,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    good = trajgen.table(0.5)
+    cases: dict[str, tuple[np.ndarray | str, str]] = {}
+    r = good.copy()
+    r[10, 0] = r[9, 0]
+    cases["monotonic"] = (r, "not increasing")
+    r = good.copy()
+    r[10, 0] += 1e-4
+    cases["uniform"] = (r, "not uniform")
+    r = good.copy()
+    r[5, 4] = np.nan
+    cases["finite"] = (r, "non-finite theta1")
+    cases["rate"] = (trajgen.table(0.5, rate=250), "250 Hz but the firmware's control rate is 500 Hz")
+    r = good.copy()
+    r[:, 6] -= 2.5
+    cases["limit"] = (r, "outside the joint limits")
+    cases["velocity"] = (trajgen.table(0.3, amplitude=0.6), "rad/s at t = ")
+    r = good.copy()
+    r[0, 1] += 0.1
+    cases["start"] = (r, "start pose inconsistent")
+    cases["header"] = ("t,x,y,psi,theta1,theta2,theta3,x_ch,y_ch\n0,1,2,3,4,5,6,7,8\n", "header is")
+    for name, (data, msg) in cases.items():
+        p = tmp_path / f"{name}.csv"
+        if isinstance(data, str):
+            p.write_text(data)
+        else:
+            trajgen.write(p, data)
+        rc, out = _upload_cli(p, line.host_path, capsys)
+        assert rc == 2, (name, out)
+        assert msg in out, (name, out)
+        assert firmware.stored() is None, name  # nothing was sent
+
+
+def test_firmware_revalidates(firmware: Firmware, line: Relay) -> None:
+    """An image that bypasses the host's checks (wrong rate) is refused by the firmware; nothing stored."""
+    image = trajcsv.encode_image(trajgen.table(0.5, rate=250), 250)
+    with ops.session(line.host_path, 115200) as c, pytest.raises(RejectedError) as exc:
+        ops.upload(c, image)
+    assert exc.value.code == lib.LINK_E_INVALID and "rate" in exc.value.reason
+    bad = bytearray(trajcsv.encode_image(trajgen.table(0.5), 500))
+    bad[200] ^= 1  # sample bytes changed after hashing: the image's own hash fails
+    with ops.session(line.host_path, 115200) as c, pytest.raises(RejectedError) as exc:
+        ops.upload(c, bytes(bad))
+    assert exc.value.code == lib.LINK_E_INVALID and "SHA" in exc.value.reason.upper()
+    assert firmware.stored() is None
+
+
+def test_not_replaced_while_executing(firmware: Firmware, line: Relay, tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    long = trajgen.table(40.0, amplitude=0.5)  # 20001 samples: ~1 s in the 20x harness
+    rc, out = _upload_cli(trajgen.write(tmp_path / "long.csv", long), line.host_path, capsys)
+    assert rc == 0, out
+    before = firmware.stored()
+    assert main(["start", "--port", line.host_path]) == 0
+    rc, out = _upload_cli(trajgen.write(tmp_path / "new.csv", trajgen.table(0.5)), line.host_path, capsys)
+    assert rc == 1 and "executing" in out and "host stop" in out, out
+    image = trajcsv.encode_image(trajgen.table(0.5), 500)
+    with ops.session(line.host_path, 115200) as c:  # the firmware itself refuses, too
+        with pytest.raises(RejectedError) as exc:
+            ops.upload(c, image)
+        assert exc.value.code == lib.LINK_E_BUSY
+    assert firmware.stored() == before
+    assert main(["stop", "--port", line.host_path]) == 0
+    rc, out = _upload_cli(tmp_path / "new.csv", line.host_path, capsys)
+    assert rc == 0, out
+
+
+def test_port_errors(line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    csv = trajgen.write(tmp_path / "t.csv", trajgen.table(0.5))
+    rc, out = _upload_cli(csv, "/dev/ttyNOSUCH7", capsys)
+    assert rc == 1 and "does not exist" in out and "plugged in" in out
+    with pytest.raises(PortError) as exc:
+        SerialTransport("/dev/ttyNOSUCH7")
+    assert exc.value.errno == errno.ENOENT
+    holder = serial.Serial(line.host_path, exclusive=True)
+    try:
+        rc, out = _upload_cli(csv, line.host_path, capsys)
+        assert rc == 1 and "busy" in out, out
+    finally:
+        holder.close()
+    # nobody at the other end: bounded retries, then advice
+    t0 = time.monotonic()
+    rc, out = _upload_cli(csv, line.host_path, capsys, "--retries", "2")
+    assert rc == 1 and "no answer from the firmware" in out, out
+    assert time.monotonic() - t0 < 5
+
+
+def test_version_mismatch(firmware: Firmware, line: Relay) -> None:
+    t = SerialTransport(line.host_path)
+    try:
+        c = Client(t)
+        seq = c._next_seq()
+        t.write(framing.hello(seq, 1234, version=framing.PROTO_VERSION + 1))
+        deadline = time.monotonic() + 2
+        replies = []
+        while not replies and time.monotonic() < deadline:
+            replies = c.dec.feed(t.read(0.1))
+        assert replies and replies[0].type == lib.LINK_T_ERROR
+        assert replies[0].fields["code"] == lib.LINK_E_VERSION
+        # and the client turns it into the actionable error
+        orig = framing.hello
+        try:
+            framing.hello = lambda s, n, version=framing.PROTO_VERSION + 1: orig(s, n, version)  # type: ignore[assignment]
+            with pytest.raises(VersionMismatchError) as exc:
+                Client(t).connect()
+            assert "update" in str(exc.value)
+        finally:
+            framing.hello = orig  # type: ignore[assignment]
+    finally:
+        t.close()
+
+
+def test_request_before_hello_and_after_restart(firmware: Firmware, line: Relay) -> None:
+    with ops.session(line.host_path, 115200) as c:
+        ops.status(c)
+        firmware.kill()
+        firmware.start()  # restarted firmware has no session: clear error, no silent misbehaviour
+        with pytest.raises(Exception) as exc:
+            ops.status(c)
+        assert "restarted" in str(exc.value)
+
+
+def test_no_session_leaks_tmp(firmware: Firmware, line: Relay, tmp_path: Path) -> None:
+    """A killed firmware leaves at most a candidate file, which the next start removes."""
+    cand = Path(str(firmware.traj) + ".tmp")
+    cand.write_bytes(b"half written")
+    firmware.kill()
+    firmware.start()
+    assert not cand.exists()
+    assert os.path.exists(firmware.work)
