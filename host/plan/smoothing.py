@@ -12,12 +12,15 @@ from host.plan import config
 
 Array = npt.NDArray[np.float64]
 
+# Largest number of planned points handed to the smoothing spline.
+MAX_POINTS = 400
+
 
 @dataclass(frozen=True)
 class SmoothPath:
     """pose(u), u in [0, 1] the normalised arc length of the planned path; x, y m and psi rad."""
 
-    tck: tuple[Array, list[Array], int]
+    spline: interpolate.BSpline  # of (x, y, rho psi) against u
     start: Array  # raw path end points, held exactly
     end: Array
     offset0: Array  # spline(0) - start and spline(1) - end, removed by a linear blend
@@ -28,7 +31,7 @@ class SmoothPath:
 
     def evaluate(self, u: Array, der: int = 0) -> Array:
         """Pose (der 0) or its derivatives with respect to u (der 1, 2), shape (len(u), 3)."""
-        values = np.array(interpolate.splev(u, self.tck, der=der)).T
+        values = np.array(self.spline(u, nu=der), dtype=np.float64)
         if der == 0:
             values = values - np.outer(1.0 - u, self.offset0) - np.outer(u, self.offset1)
         elif der == 1:
@@ -64,13 +67,20 @@ def smooth(
         s_cum = arc_length(pts, rho)
         total = max(float(s_cum[-1]), 1e-12)
     u = s_cum / total
+    if len(pts) > MAX_POINTS:
+        # Resample the polyline uniformly in arc length (linear interpolation;
+        # the planner's steps are ~1 mm, far below the smoothing scale).
+        u_new = np.linspace(0.0, 1.0, MAX_POINTS)
+        pts = np.column_stack([np.interp(u_new, u, pts[:, i]) for i in range(3)])
+        u = u_new
     scaled = pts.copy()
     scaled[:, 2] *= rho
     tck, _ = interpolate.splprep(scaled.T, u=u, k=5, s=len(pts) * rms**2)
+    spline = interpolate.BSpline(tck[0], np.array(tck[1]).T, tck[2])
     start, end = scaled[0], scaled[-1]
-    sp0 = np.array(interpolate.splev([0.0, 1.0], tck)).T
+    sp0 = np.array(spline([0.0, 1.0]), dtype=np.float64)
     path = SmoothPath(
-        tck=tck,
+        spline=spline,
         start=start,
         end=end,
         offset0=sp0[0] - start,
@@ -83,7 +93,7 @@ def smooth(
     fitted[:, 2] *= rho
     dev = float(np.max(np.linalg.norm(fitted - scaled, axis=1)))
     return SmoothPath(
-        tck=tck,
+        spline=spline,
         start=start,
         end=end,
         offset0=path.offset0,
