@@ -31,7 +31,7 @@ void fw_config_defaults(struct fw_config *c)
     c->vision_timeout_ms = 200;
     c->gc_per_s = 2.0;
     c->feedforward = 1;
-    c->jd_cond_max = 1000.0;
+    c->jd_cond_max = 100.0;
     c->tracking_pos_max_m = 0.10;
     c->tracking_psi_max_rad = 0.35;
     c->start_pos_max_m = 0.03;

@@ -1,0 +1,173 @@
+/* test_fw_control.c - eq. (23) control law, pose estimator and closed-loop tracking of the core on the simulated plant. */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "control.h"
+#include "ctest.h"
+#include "fw_sim.h"
+
+CTEST_STATE;
+
+static void test_law_identity(void)
+{
+    /* J_D dtheta_cmd must reproduce the commanded gripper velocity g_c e + v_ref (eq. 23). */
+    ffd_params p;
+    ffd_params_paper(&p);
+    double q[6];
+    sim_paper_q0(q);
+    double pose[3], ref[3], vref[3] = {0.01, -0.02, 0.03}, w[3], cond, err[3], JD[9];
+    ffd_gripper_pose(&p, q, pose);
+    ref[0] = pose[0] + 0.01;
+    ref[1] = pose[1] - 0.005;
+    ref[2] = pose[2] + 0.02;
+    CHECK(fw_control_law(&p, q, pose, ref, vref, 2.0, 1, 100.0, w, &cond, err) == FFD_OK);
+    CHECK(ffd_dynamic_jacobian(&p, q, JD) == FFD_OK);
+    for (int r = 0; r < 3; r++) {
+        double v = JD[3 * r] * w[0] + JD[3 * r + 1] * w[1] + JD[3 * r + 2] * w[2];
+        CHECK_NEAR(v, 2.0 * err[r] + vref[r], 1e-12);
+    }
+    CHECK_NEAR(err[0], 0.01, 1e-15);
+    CHECK_NEAR(err[2], 0.02, 1e-15);
+    CHECK_NEAR(cond, ffd_cond3(JD), 1e-12);
+    CHECK(cond > 5.0 && cond < 20.0);
+    /* feed-forward off: only the proportional part */
+    double w0[3];
+    CHECK(fw_control_law(&p, q, pose, ref, vref, 2.0, 0, 100.0, w0, &cond, err) == FFD_OK);
+    for (int r = 0; r < 3; r++) {
+        double v = JD[3 * r] * w0[0] + JD[3 * r + 1] * w0[1] + JD[3 * r + 2] * w0[2];
+        CHECK_NEAR(v, 2.0 * err[r], 1e-12);
+    }
+    /* zero error, zero reference velocity: zero joint rates */
+    CHECK(fw_control_law(&p, q, pose, pose, (double[3]){0, 0, 0}, 2.0, 1, 100.0, w, &cond, err) == FFD_OK);
+    CHECK(w[0] == 0.0 && w[1] == 0.0 && w[2] == 0.0);
+}
+
+static void test_law_wrap_singular_nonfinite(void)
+{
+    ffd_params p;
+    ffd_params_paper(&p);
+    double q[6], pose[3], ref[3], v0[3] = {0, 0, 0}, w[3], cond, err[3];
+    sim_paper_q0(q);
+    ffd_gripper_pose(&p, q, pose);
+    memcpy(ref, pose, sizeof ref);
+    /* orientation error across +-pi is the short way round */
+    pose[2] = 3.1;
+    ref[2] = -3.1;
+    CHECK(fw_control_law(&p, q, pose, ref, v0, 1.0, 1, 100.0, w, &cond, err) == FFD_OK);
+    CHECK_NEAR(err[2], 2.0 * 3.14159265358979323846 - 6.2, 1e-12);
+    CHECK_NEAR(fw_wrap_angle(3.0 * 3.14159265358979323846), 3.14159265358979323846, 1e-12);
+    CHECK_NEAR(fw_wrap_angle(-0.5), -0.5, 0);
+    /* near the dynamic singularity theta2 = -3 rad, cond(J_D) ~ 990 > 100 */
+    q[4] = -3.0;
+    w[0] = 1.0;
+    CHECK(fw_control_law(&p, q, pose, ref, v0, 1.0, 1, 100.0, w, &cond, err) == FFD_SINGULAR);
+    CHECK(cond > 100.0);
+    CHECK(w[0] == 0.0 && w[1] == 0.0 && w[2] == 0.0);
+    /* the same with a looser limit passes */
+    CHECK(fw_control_law(&p, q, pose, ref, v0, 1.0, 1, 2000.0, w, &cond, err) == FFD_OK);
+    /* non-finite measurement */
+    sim_paper_q0(q);
+    pose[0] = NAN;
+    CHECK(fw_control_law(&p, q, pose, ref, v0, 1.0, 1, 100.0, w, &cond, err) == FFD_NONFINITE);
+    pose[0] = 1e308;
+    CHECK(fw_control_law(&p, q, pose, ref, v0, 4.0, 1, 100.0, w, &cond, err) == FFD_NONFINITE);
+}
+
+static void test_estimator(void)
+{
+    /* Propagation from encoders + zero momentum follows the true free-floating motion. */
+    ffd_params p;
+    ffd_params_paper(&p);
+    double q[6], qd[6] = {0, 0, 0, 0, 0, 0}, g[3];
+    sim_paper_q0(q);
+    ffd_gripper_pose(&p, q, g);
+    fw_estimator e;
+    memset(&e, 0, sizeof e);
+    double dth[3] = {0, 0, 0};
+    CHECK(fw_estimator_propagate(&e, &p, q + 3, dth, 0.002) == FFD_BAD_ARG);
+    CHECK(fw_estimator_fix(&e, &p, g, q, q + 3) == FFD_OK);
+    /* joint rates (0.2, -0.3, 0.25) rad/s with zero momentum, 0.2 s = 100 cycles without vision */
+    double w[3] = {0.2, -0.3, 0.25}, vch[3];
+    for (int k = 0; k < 100; k++) {
+        CHECK(ffd_chaser_velocity(&p, q, w, vch) == FFD_OK || k > 0);
+        double Q[6] = {0, 0, 0, 0, 0, 0};
+        for (int i = 0; i < 3; i++) qd[i] = vch[i];
+        for (int i = 0; i < 3; i++) qd[3 + i] = w[i];
+        (void)Q;
+        /* exact kinematic integration of the true system (RK2 midpoint on the chaser) */
+        double qm[6];
+        memcpy(qm, q, sizeof qm);
+        for (int i = 0; i < 6; i++) qm[i] += 0.001 * qd[i];
+        double vm[3];
+        (void)ffd_chaser_velocity(&p, qm, w, vm);
+        for (int i = 0; i < 3; i++) q[i] += 0.002 * vm[i];
+        for (int i = 0; i < 3; i++) q[3 + i] += 0.002 * w[i];
+        CHECK(fw_estimator_propagate(&e, &p, q + 3, w, 0.002) == FFD_OK);
+    }
+    ffd_gripper_pose(&p, q, g);
+    CHECK_NEAR(e.gripper[0], g[0], 5e-4);
+    CHECK_NEAR(e.gripper[1], g[1], 5e-4);
+    CHECK_NEAR(e.gripper[2], g[2], 5e-4);
+    CHECK_NEAR(e.chaser[0], q[0], 5e-4);
+    CHECK_NEAR(e.chaser[2], q[2], 5e-4);
+    /* the chaser really moved (the reaction is not negligible) */
+    CHECK(fabs(q[2]) > 1e-3);
+}
+
+/* Closed loop: core + simulated drives + free-floating plant. Returns RMS and final gripper errors. */
+static int closed_loop(int feedforward, double *rms_m, double *final_m, double *final_psi)
+{
+    static struct sim s;
+    if (sim_init(&s) != 0) return -1;
+    s.cfg.feedforward = feedforward;
+    int r = sim_boot_and_run(&s);
+    if (r != 0) return r;
+    double sum = 0.0;
+    int n = 0;
+    while (s.core.state == FW_STATE_RUNNING || s.core.state == FW_STATE_HOLDING) {
+        sim_step(&s);
+        if (s.core.state == FW_STATE_RUNNING) {
+            double g[3];
+            ffd_gripper_pose(&s.p, s.q, g);
+            double ex = traj_value(s.traj, s.core.sample, TRAJ_COL_X) - g[0];
+            double ey = traj_value(s.traj, s.core.sample, TRAJ_COL_Y) - g[1];
+            sum += ex * ex + ey * ey;
+            n++;
+        }
+        if (n > 10000) break;
+    }
+    double g[3];
+    ffd_gripper_pose(&s.p, s.q, g);
+    uint32_t last = s.traj_count - 1;
+    *final_m = hypot(traj_value(s.traj, last, TRAJ_COL_X) - g[0], traj_value(s.traj, last, TRAJ_COL_Y) - g[1]);
+    *final_psi = fabs(fw_wrap_angle(traj_value(s.traj, last, TRAJ_COL_PSI) - g[2]));
+    *rms_m = sqrt(sum / (n ? n : 1));
+    int state = s.core.state, faults = (int)s.core.faults;
+    if (sim_run_until(&s, FW_STATE_IDLE, 200) < 0) state = -1;
+    sim_free(&s);
+    printf("closed loop feedforward=%d: %d cycles, rms %.3g mm, final %.3g mm %.3g deg, state %d faults 0x%x\n",
+           feedforward, n, *rms_m * 1e3, *final_m * 1e3, *final_psi / SIM_DEG, state, faults);
+    return faults ? -10 : 0;
+}
+
+static void test_closed_loop(void)
+{
+    double rms1, fin1, psi1, rms0, fin0, psi0;
+    CHECK(closed_loop(1, &rms1, &fin1, &psi1) == 0);
+    CHECK(closed_loop(0, &rms0, &fin0, &psi0) == 0);
+    CHECK(rms1 < 2e-3);      /* with feed-forward: mm-level tracking */
+    CHECK(fin1 < 1e-3);      /* after the hold */
+    CHECK(psi1 < 0.2 * SIM_DEG);
+    CHECK(fin0 < 2e-3);
+    CHECK(rms1 < 0.5 * rms0); /* feed-forward removes the proportional law's lag */
+}
+
+int main(void)
+{
+    test_law_identity();
+    test_law_wrap_singular_nonfinite();
+    test_estimator();
+    test_closed_loop();
+    return CTEST_END("test_fw_control");
+}
