@@ -1,0 +1,33 @@
+"""Determinism: two plans of one scenario give byte-identical CSV files (in-process and in a new process)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from plan_helpers import PAPER, ROOT, run_host
+
+
+def test_two_runs_give_identical_bytes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    a, b, c = tmp_path / "a.csv", tmp_path / "b.csv", tmp_path / "c.csv"
+    assert run_host(["plan", str(PAPER), "-o", str(a)], capsys)[0] == 0
+    assert run_host(["plan", str(PAPER), "-o", str(b)], capsys)[0] == 0
+    done = subprocess.run(
+        [sys.executable, "-m", "host.cli", "plan", str(PAPER), "-o", str(c)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert a.read_bytes() == b.read_bytes() == c.read_bytes()
+
+
+def test_rate_option_changes_only_the_sampling(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "r.csv"
+    assert run_host(["plan", str(PAPER), "-o", str(out), "--rate", "100"], capsys)[0] == 0
+    lines = out.read_text().splitlines()
+    assert len(lines) == 1 + 16 * 100 + 1
+    assert lines[-1].startswith("16.000000000,")
