@@ -56,6 +56,8 @@ struct sim {
     uint32_t vision_seq;
     double vision_gripper_offset[3];  /* added to the true gripper pose sent */
     double vision_override_x;         /* if non-zero: x_g sent */
+    int inject_dgram_on;              /* 1: inject_dgram is added to every tick's datagrams */
+    struct fw_dgram inject_dgram;
     enum fw_cmd cmd;
     uint32_t cmd_seq;
     uint8_t *traj;
@@ -95,6 +97,7 @@ static inline int sim_init_cfg(struct sim *s)
     s->vision_seq = 0;
     memset(s->vision_gripper_offset, 0, sizeof s->vision_gripper_offset);
     s->vision_override_x = 0.0;
+    s->inject_dgram_on = 0;
     s->cmd = FW_CMD_NONE;
     s->cmd_seq = 0;
     s->traj = NULL;
@@ -213,6 +216,7 @@ static inline void sim_step(struct sim *s)
         sim_vision_now(s, now);
         s->last_vision_ns = now;
     }
+    if (s->inject_dgram_on) s->in.dgrams[s->in.n_dgrams++] = s->inject_dgram;
     in->overruns = s->overruns;
     in->late_us = 0;
     in->tx_failed = s->tx_failed;
