@@ -55,7 +55,8 @@ def _rates(pr: Any, q: Array, gamma: list[int]) -> tuple[Array, Any]:
 
 
 def _gripper(q: Array) -> Array:
-    return joint_positions(P, q)[3]
+    tip: Array = joint_positions(P, q)[3]
+    return tip
 
 
 def test_free_space_rates_move_the_gripper_by_eqs_12_13() -> None:
