@@ -589,3 +589,14 @@ void ovf_gripper_poses(const ffd_params *p, const double *q_rows, int n, double 
         ffd_gripper_pose(p, &q_rows[6L * r], &poses[3L * r]);
     }
 }
+
+ffd_status ovf_rk4_steps(const ffd_params *p, double q[6], double qd[6], const double Q[6], double h, int n)
+{
+    for (int i = 0; i < n; i++) {
+        const ffd_status st = ffd_rk4_step(p, q, qd, Q, h);
+        if (st != FFD_OK) {
+            return st;
+        }
+    }
+    return FFD_OK;
+}

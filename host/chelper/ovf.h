@@ -129,6 +129,9 @@ ffd_status ovf_zero_momentum(const ffd_params *p, const double q[6], const doubl
 
 /* Gripper poses (eqs. 7-8) of n rows of q (stride 6) into poses (stride 3). */
 void ovf_gripper_poses(const ffd_params *p, const double *q_rows, int n, double *poses);
+/* n RK4 steps of eq. (4) under constant Q (ffd_rk4_step), for timing from
+ * Python without per-call overhead (make bench). */
+ffd_status ovf_rk4_steps(const ffd_params *p, double q[6], double qd[6], const double Q[6], double h, int n);
 /* cffi:end */
 
 #endif /* OVF_H */

@@ -29,7 +29,8 @@ STALL_STEPS = 3000
 # the gripper pose error added to the reference velocity (eq. 23 form).
 FOLLOW_GAIN = 20.0
 
-# Smoothing of the planned path: RMS deviation allowed to the smoothing
-# spline (m), and the metre-per-radian weight of orientation in arc length.
-SMOOTHING_RMS = 5e-4
+# Smoothing of the planned path: width (m of arc length) of the Gaussian
+# applied along the path, and the metre-per-radian weight of orientation in
+# arc length (about the length of link 3's lever).
+SMOOTHING_SIGMA = 0.01
 ORIENTATION_WEIGHT = 0.1

@@ -23,9 +23,9 @@ def rows(t: Array, reference: Array, q: Array) -> Array:
 
 def format_rows(table: Array) -> str:
     """Fixed formatting (t to 1 ns, the rest to 12 significant digits), so equal plans give equal bytes."""
+    fmt = "%.9f" + ",%.12g" * (table.shape[1] - 1)
     lines = [HEADER]
-    for r in table:
-        lines.append(f"{r[0]:.9f}," + ",".join(f"{v:.12g}" for v in r[1:]))
+    lines.extend(fmt % tuple(r) for r in table.tolist())
     return "\n".join(lines) + "\n"
 
 

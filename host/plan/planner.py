@@ -10,9 +10,9 @@ from host.errors import HostError, UsageError
 from host.plan import config, ovf, simulate, smoothing
 from host.plan.scenario import Scenario
 
-# Smoothing tolerances tried in order when the smoothed reference comes closer
-# to an obstacle than the planned path allows (m, RMS deviation).
-SMOOTHING_LADDER = (config.SMOOTHING_RMS, config.SMOOTHING_RMS / 5.0, config.SMOOTHING_RMS / 25.0)
+# Smoothing widths (m of arc length) tried in order when the smoothed
+# reference touches an obstacle (0: the planned path itself, splined).
+SMOOTHING_LADDER = (config.SMOOTHING_SIGMA, config.SMOOTHING_SIGMA / 3.0, config.SMOOTHING_SIGMA / 10.0, 0.0)
 
 
 def settings_for(mode: str) -> tuple[ovf.Setting, ...]:
@@ -66,8 +66,8 @@ def _try_smoothing(
 ) -> tuple[smoothing.SmoothPath, simulate.Flight] | None:
     """Smooths the attempt's path and simulates it; None when every smoothing level collides."""
     poses = attempt.path[:, 6:9]
-    for rms in SMOOTHING_LADDER:
-        path = smoothing.smooth(poses, rms=rms)
+    for sigma in SMOOTHING_LADDER:
+        path = smoothing.smooth(poses, sigma=sigma)
         flight = simulate.follow(s, path, rate, n)
         if not s.obstacles or flight.min_clearance > s.margin:
             return path, flight

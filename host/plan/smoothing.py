@@ -1,4 +1,4 @@
-"""Smoothing and re-timing of the planned path (section 3.4): spline in arc length, quintic time law."""
+"""Smoothing and re-timing of the planned path (section 3.4): Gaussian in arc length, spline, quintic law."""
 
 from __future__ import annotations
 
@@ -6,38 +6,42 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy import interpolate
 
 from host.plan import config
 
 Array = npt.NDArray[np.float64]
 
-# Largest number of planned points handed to the smoothing spline.
-MAX_POINTS = 400
+# Points the planned path is resampled to (uniform in arc length) before smoothing.
+POINTS = 400
 
 
 @dataclass(frozen=True)
 class SmoothPath:
-    """pose(u), u in [0, 1] the normalised arc length of the planned path; x, y m and psi rad."""
+    """pose(u), u in [0, 1] the normalised arc length of the planned path: a natural cubic spline in u."""
 
-    spline: interpolate.BSpline  # of (x, y, rho psi) against u
-    start: Array  # raw path end points, held exactly
-    end: Array
-    offset0: Array  # spline(0) - start and spline(1) - end, removed by a linear blend
-    offset1: Array
-    rho: float  # m per rad used to put psi on the same footing as x, y
-    rms: float  # requested RMS deviation (m)
-    max_deviation: float  # largest distance between the raw path and the smooth one (m, psi scaled by rho)
+    knots: Array  # (POINTS,) u values
+    values: Array  # (POINTS, 3) smoothed x, y, psi at the knots
+    second: Array  # (POINTS, 3) second derivatives d2/du2 at the knots
+    sigma: float  # m, width of the Gaussian in arc length (0: none)
+    length: float  # m, arc length of the planned path (psi weighted by rho)
+    max_deviation: float  # m, largest distance raw path - smooth path (psi weighted by rho)
 
     def evaluate(self, u: Array, der: int = 0) -> Array:
-        """Pose (der 0) or its derivatives with respect to u (der 1, 2), shape (len(u), 3)."""
-        values = np.array(self.spline(u, nu=der), dtype=np.float64)
+        """Pose (der 0) or d pose / du (der 1) at u, shape (len(u), 3)."""
+        k, y, m = self.knots, self.values, self.second
+        uc = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
+        i = np.clip(np.searchsorted(k, uc, side="right") - 1, 0, len(k) - 2)
+        h = (k[i + 1] - k[i])[:, None]
+        a = (k[i + 1][:, None] - uc[:, None]) / h
+        b = 1.0 - a
         if der == 0:
-            values = values - np.outer(1.0 - u, self.offset0) - np.outer(u, self.offset1)
-        elif der == 1:
-            values = values + self.offset0 - self.offset1
-        values[:, 2] /= self.rho
-        return values
+            out: Array = a * y[i] + b * y[i + 1] + ((a**3 - a) * m[i] + (b**3 - b) * m[i + 1]) * h**2 / 6.0
+            return out
+        if der == 1:
+            curv = ((1.0 - 3.0 * a**2) * m[i] + (3.0 * b**2 - 1.0) * m[i + 1]) * h / 6.0
+            d: Array = (y[i + 1] - y[i]) / h + curv
+            return d
+        raise ValueError("der must be 0 or 1")
 
 
 def arc_length(poses: Array, rho: float) -> Array:
@@ -47,61 +51,85 @@ def arc_length(poses: Array, rho: float) -> Array:
     return np.concatenate(([0.0], np.cumsum(ds)))
 
 
-def smooth(
-    poses: Array, rms: float = config.SMOOTHING_RMS, rho: float = config.ORIENTATION_WEIGHT
-) -> SmoothPath:
-    """Fits a quintic smoothing spline (FITPACK splprep, s = N rms^2) to the planned poses (N x 3).
+def _natural_second_derivatives(k: Array, y: Array) -> Array:
+    """Second derivatives of the natural cubic spline through (k, y) (tridiagonal solve, Thomas algorithm)."""
+    n = len(k)
+    m = np.zeros_like(y)
+    if n < 3:
+        return m
+    h = np.diff(k)
+    diag = 2.0 * (h[:-1] + h[1:])
+    rhs = 6.0 * ((y[2:] - y[1:-1]) / h[1:, None] - (y[1:-1] - y[:-2]) / h[:-1, None])
+    off = h[1:-1]
+    # Forward sweep.
+    c = np.empty(n - 2)
+    d = np.empty_like(rhs)
+    c[0] = off[0] / diag[0] if n > 3 else 0.0
+    d[0] = rhs[0] / diag[0]
+    for j in range(1, n - 2):
+        denom = diag[j] - h[j] * c[j - 1]
+        c[j] = off[j] / denom if j < n - 3 else 0.0
+        d[j] = (rhs[j] - h[j] * d[j - 1]) / denom
+    # Back substitution.
+    m[n - 2] = d[n - 3]
+    for j in range(n - 4, -1, -1):
+        m[j + 1] = d[j] - c[j] * m[j + 2]
+    return m
 
-    The end points are then held exactly by subtracting the spline's end offsets
-    with a linear blend, so the re-timed reference starts at the initial pose and
-    ends where the planner stopped (within its tolerance of the target).
+
+def _gaussian(values: Array, sigma_pts: float) -> Array:
+    """Gaussian smoothing along axis 0 with odd reflection at both ends (end points stay fixed)."""
+    if sigma_pts <= 0.0:
+        return values.copy()
+    half = max(1, int(np.ceil(4.0 * sigma_pts)))
+    half = min(half, len(values) - 1)
+    j = np.arange(-half, half + 1, dtype=np.float64)
+    w = np.exp(-0.5 * (j / sigma_pts) ** 2)
+    w /= w.sum()
+    head = 2.0 * values[0] - values[half:0:-1]
+    tail = 2.0 * values[-1] - values[-2 : -half - 2 : -1]
+    padded = np.vstack((head, values, tail))
+    out = np.empty_like(values)
+    for c in range(values.shape[1]):
+        out[:, c] = np.convolve(padded[:, c], w, mode="valid")
+    return out
+
+
+def smooth(
+    poses: Array, sigma: float = config.SMOOTHING_SIGMA, rho: float = config.ORIENTATION_WEIGHT
+) -> SmoothPath:
+    """Smooths the planned poses (N x 3) with a Gaussian of width sigma (m of arc length).
+
+    The path is resampled uniformly in arc length, smoothed with odd reflection
+    at its ends (so the first and last poses are kept exactly: the reference
+    starts at the initial pose and ends where the planner stopped, within its
+    tolerance of the target) and interpolated by a natural cubic spline, whose
+    velocity and acceleration are continuous.
     """
     s_cum = arc_length(poses, rho)
-    keep = np.concatenate(([True], np.diff(s_cum) > 1e-12))  # drop repeated points
-    pts = poses[keep]
-    s_cum = s_cum[keep]
     total = float(s_cum[-1])
-    if len(pts) < 7 or total <= 0.0:
-        # Too short to smooth: a straight segment from start to end.
-        pts = np.linspace(poses[0], poses[-1], 7)
-        s_cum = arc_length(pts, rho)
-        total = max(float(s_cum[-1]), 1e-12)
-    u = s_cum / total
-    if len(pts) > MAX_POINTS:
-        # Resample the polyline uniformly in arc length (linear interpolation;
-        # the planner's steps are ~1 mm, far below the smoothing scale).
-        u_new = np.linspace(0.0, 1.0, MAX_POINTS)
-        pts = np.column_stack([np.interp(u_new, u, pts[:, i]) for i in range(3)])
-        u = u_new
-    scaled = pts.copy()
+    scaled = poses.copy()
     scaled[:, 2] *= rho
-    tck, _ = interpolate.splprep(scaled.T, u=u, k=5, s=len(pts) * rms**2)
-    spline = interpolate.BSpline(tck[0], np.array(tck[1]).T, tck[2])
-    start, end = scaled[0], scaled[-1]
-    sp0 = np.array(spline([0.0, 1.0]), dtype=np.float64)
-    path = SmoothPath(
-        spline=spline,
-        start=start,
-        end=end,
-        offset0=sp0[0] - start,
-        offset1=sp0[1] - end,
-        rho=rho,
-        rms=rms,
-        max_deviation=0.0,
-    )
-    fitted = path.evaluate(u)
-    fitted[:, 2] *= rho
-    dev = float(np.max(np.linalg.norm(fitted - scaled, axis=1)))
-    return SmoothPath(
-        spline=spline,
-        start=start,
-        end=end,
-        offset0=path.offset0,
-        offset1=path.offset1,
-        rho=rho,
-        rms=rms,
-        max_deviation=dev,
-    )
+    u_knots = np.linspace(0.0, 1.0, POINTS)
+    if total <= 1e-12:
+        resampled = np.repeat(scaled[:1], POINTS, axis=0)
+    else:
+        u_raw = s_cum / total
+        keep = np.concatenate(([True], np.diff(u_raw) > 0.0))
+        resampled = np.column_stack([np.interp(u_knots, u_raw[keep], scaled[keep, c]) for c in range(3)])
+    spacing = total / (POINTS - 1) if total > 0.0 else 1.0
+    smoothed = _gaussian(resampled, sigma / spacing if total > 0.0 else 0.0)
+    values = smoothed.copy()
+    values[:, 2] /= rho
+    second = _natural_second_derivatives(u_knots, values)
+    path = SmoothPath(u_knots, values, second, sigma, total, 0.0)
+    if total > 0.0:
+        fitted = path.evaluate(s_cum / total)
+        fitted[:, 2] *= rho
+        dev = float(np.max(np.linalg.norm(fitted - scaled, axis=1)))
+    else:
+        dev = 0.0
+    return SmoothPath(u_knots, values, second, sigma, total, dev)
 
 
 def time_law(t: Array, t_f: float) -> tuple[Array, Array]:

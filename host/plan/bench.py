@@ -1,0 +1,102 @@
+"""`make bench-plan`: planning time of the paper scenario in-process and from a cold CLI, time per RK4 step."""
+
+from __future__ import annotations
+
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from host._shared import ffi, lib
+from host.plan import config, csvout, ovf, planner, scenario, simulate, smoothing
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = ROOT / "scenarios" / "paper.toml"
+
+
+def _ms(seconds: float) -> str:
+    return f"{seconds * 1e3:7.2f} ms"
+
+
+def main() -> int:
+    s = scenario.load(PAPER)
+    planner.plan(s)  # warm-up (imports, caches)
+    runs = []
+    for _ in range(15):
+        t0 = time.perf_counter()
+        p = planner.plan(s)
+        runs.append(time.perf_counter() - t0)
+    print(f"bench-plan: paper scenario, {p.attempt.steps} integration steps, gamma set z = {p.attempt.z}")
+    print(f"  in-process plan():         median {_ms(statistics.median(runs))}, best {_ms(min(runs))}")
+
+    # Its parts: planning loop, smoothing, simulation of the reference.
+    setting = planner.settings_for(s.mode)[0]
+    t0 = time.perf_counter()
+    for _ in range(10):
+        a = ovf.run(s, 1, setting)
+    t_loop = (time.perf_counter() - t0) / 10
+    t0 = time.perf_counter()
+    for _ in range(10):
+        path = smoothing.smooth(a.path[:, 6:9])
+    t_smooth = (time.perf_counter() - t0) / 10
+    n = planner.samples(s.duration, config.DEFAULT_RATE_HZ)
+    t0 = time.perf_counter()
+    for _ in range(5):
+        simulate.follow(s, path, config.DEFAULT_RATE_HZ, n)
+    t_follow = (time.perf_counter() - t0) / 5
+    print(f"    OVF loop (C):            {_ms(t_loop)} = {t_loop / a.steps * 1e6:.2f} us per step")
+    print(f"    smoothing + re-timing:   {_ms(t_smooth)}")
+    print(f"    simulation at {config.DEFAULT_RATE_HZ:g} Hz:   {_ms(t_follow)} ({n} RK4 steps)")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "paper.csv"
+        t0 = time.perf_counter()
+        csvout.write(out, csvout.rows(p.flight.t, p.flight.reference, p.flight.q))
+        print(f"    CSV write:               {_ms(time.perf_counter() - t0)}")
+        cold = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            done = subprocess.run(
+                [str(Path(sys.executable).parent / "host"), "plan", str(PAPER), "-o", str(out)],
+                capture_output=True,
+                text=True,
+                check=False,
+            )
+            cold.append(time.perf_counter() - t0)
+            if done.returncode != 0:
+                print(done.stderr, file=sys.stderr)
+                return 1
+    cold_ms = _ms(statistics.median(cold))
+    print(f"  cold CLI `host plan`:      median {cold_ms} (new process: imports + plan + CSV)")
+
+    # One RK4 step of eq. (4) (ffd_rk4_step) in a C loop, no Python per step.
+    params = ovf.c_params(s)
+    q = np.ascontiguousarray(s.q0, dtype=np.float64)
+    qd = np.zeros(6)
+    torque = np.array([0.0, 0.0, 0.0, 0.01, -0.01, 0.005])
+    steps = 100_000
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        st = lib.ovf_rk4_steps(
+            params,
+            ffi.from_buffer("double[]", q),
+            ffi.from_buffer("double[]", qd),
+            ffi.from_buffer("double[]", torque),
+            1e-3,
+            steps,
+        )
+        best = min(best, time.perf_counter() - t0)
+        if st != lib.FFD_OK:
+            print("bench-plan: RK4 step failed", file=sys.stderr)
+            return 1
+    print(f"  RK4 step of eq. (4):       {best / steps * 1e6:.3f} us (ffd_rk4_step, best of 5 x {steps})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
