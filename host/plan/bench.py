@@ -1,4 +1,4 @@
-"""`make bench-plan`: planning time of the paper scenario in-process and from a cold CLI, time per RK4 step."""
+"""`make bench-plan`: paper scenario planning time in-process and from a cold CLI, time per RK4 step."""
 
 from __future__ import annotations
 

@@ -26,7 +26,7 @@ def summary(p: Plan, output: str, total_time: float, plot: str | None = None) ->
         "(simulated system at t_f; Table 2 reference: 0.0008 m, 0.0018 m, 0.1319 deg)",
         f"  planner stop:      X {abs(px):.2e} m, Y {abs(py):.2e} m, psi {abs(math.degrees(ppsi)):.2e} deg",
         f"  min clearance:     {clear_sim} along the smoothed reference; {clear_plan} along the planned path",
-        f"  smoothing:         Gaussian {p.path.sigma * 1e3:g} mm (arc length), cubic spline, largest deviation "
+        f"  smoothing:         Gaussian {p.path.sigma * 1e3:g} mm (arc length), cubic spline, max deviation "
         f"{p.path.max_deviation * 1e3:.2f} mm; tracking {f.tracking_err:.1e} m",
         f"  trajectory:        {len(f.t)} rows at {p.rate:g} Hz, t_f = {f.t[-1]:g} s -> {output}",
         f"  planning time:     {p.planning_time * 1e3:.1f} ms (command total {total_time * 1e3:.1f} ms)",
