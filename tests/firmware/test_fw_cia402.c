@@ -1,0 +1,150 @@
+/* test_fw_cia402.c - CiA 402 statusword decoding, enable/disable sequences and fault reset, through the core. */
+#include <stdio.h>
+
+#include "canopen.h"
+#include "ctest.h"
+#include "fw_sim.h"
+
+CTEST_STATE;
+
+static struct sim s;
+
+static void test_decode(void)
+{
+    CHECK(cia402_decode(0x0000) == CIA402_NOT_READY);
+    CHECK(cia402_decode(0x0040) == CIA402_SWITCH_ON_DISABLED);
+    CHECK(cia402_decode(0x0250) == CIA402_SWITCH_ON_DISABLED); /* remote + voltage bits are don't care */
+    CHECK(cia402_decode(0x0021) == CIA402_READY_TO_SWITCH_ON);
+    CHECK(cia402_decode(0x0031) == CIA402_READY_TO_SWITCH_ON);
+    CHECK(cia402_decode(0x0023) == CIA402_SWITCHED_ON);
+    CHECK(cia402_decode(0x0027) == CIA402_OPERATION_ENABLED);
+    CHECK(cia402_decode(0x1637) == CIA402_OPERATION_ENABLED);
+    CHECK(cia402_decode(0x0007) == CIA402_QUICK_STOP_ACTIVE);
+    CHECK(cia402_decode(0x000F) == CIA402_FAULT_REACTION_ACTIVE);
+    CHECK(cia402_decode(0x0008) == CIA402_FAULT);
+    CHECK(cia402_decode(0x0028) == CIA402_FAULT);
+    CHECK(cia402_decode(0x0001) == CIA402_UNKNOWN);
+    CHECK(cia402_enable_controlword(CIA402_SWITCH_ON_DISABLED) == 0x0006);
+    CHECK(cia402_enable_controlword(CIA402_READY_TO_SWITCH_ON) == 0x0007);
+    CHECK(cia402_enable_controlword(CIA402_SWITCHED_ON) == 0x000F);
+    CHECK(cia402_enable_controlword(CIA402_OPERATION_ENABLED) == 0x000F);
+    CHECK(cia402_enable_controlword(CIA402_QUICK_STOP_ACTIVE) == 0x0000);
+    CHECK(cia402_enable_controlword(CIA402_FAULT) == 0x0000);
+}
+
+/* The controlword sequence seen by drive j from START to RUNNING. */
+static void test_enable_sequence(void)
+{
+    CHECK(sim_init(&s) == 0);
+    const double d[3] = {0.02, 0.0, 0.0};
+    CHECK(sim_make_traj(&s, 1.0, d) == 0);
+    /* boot: NMT start to each node, then BOOT -> IDLE with Disable voltage */
+    sim_step(&s);
+    int nmt = 0;
+    for (uint32_t i = 0; i < s.out.n_frames; i++)
+        if (s.out.frames[i].id == 0 && s.out.frames[i].data[0] == CO_NMT_START) nmt++;
+    CHECK(nmt == 3);
+    CHECK(s.core.state == FW_STATE_BOOT);
+    CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
+    for (int j = 0; j < FW_NJ; j++) CHECK(sim_last_cw(&s, j) == 0x0000 && s.d[j].operational);
+    sim_command(&s, FW_CMD_START);
+    uint16_t seq[16];
+    int n = 0;
+    for (int k = 0; k < 20 && s.core.state != FW_STATE_RUNNING; k++) {
+        sim_step(&s);
+        uint16_t cw = sim_last_cw(&s, 1);
+        if (n == 0 || seq[n - 1] != cw) seq[n++] = cw;
+    }
+    CHECK(s.core.state == FW_STATE_RUNNING);
+    CHECK(s.core.cmd_result == FW_CMD_OK);
+    CHECK(n == 3 && seq[0] == 0x0006 && seq[1] == 0x0007 && seq[2] == 0x000F);
+    for (int j = 0; j < FW_NJ; j++) CHECK(s.d[j].st == CIA402_OPERATION_ENABLED);
+    /* second START while running is refused */
+    sim_command(&s, FW_CMD_START);
+    sim_step(&s);
+    CHECK(s.core.cmd_result == FW_CMD_E_STATE && s.core.state == FW_STATE_RUNNING);
+    /* end of the trajectory: HOLDING, then STOPPING (quick stop) and IDLE (disable voltage) */
+    CHECK(sim_run_until(&s, FW_STATE_HOLDING, 1000) >= 0);
+    CHECK(sim_run_until(&s, FW_STATE_STOPPING, 2000) >= 0);
+    CHECK(sim_last_cw(&s, 0) == 0x0002 && sim_outputs_safe(&s));
+    CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
+    sim_step(&s);
+    for (int j = 0; j < FW_NJ; j++) {
+        CHECK(sim_last_cw(&s, j) == 0x0000);
+        CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);
+    }
+    CHECK(s.core.faults == 0);
+    sim_free(&s);
+}
+
+static void test_start_refusals(void)
+{
+    CHECK(sim_init(&s) == 0);
+    CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
+    sim_command(&s, FW_CMD_START); /* no trajectory */
+    sim_step(&s);
+    CHECK(s.core.cmd_result == FW_CMD_E_NO_TRAJ && s.core.state == FW_STATE_IDLE);
+    const double d[3] = {0.02, 0.0, 0.0};
+    CHECK(sim_make_traj(&s, 1.0, d) == 0);
+    s.vision_gripper_offset[1] = 0.05; /* gripper 5 cm from the first sample */
+    for (int k = 0; k < 10; k++) sim_step(&s);
+    sim_command(&s, FW_CMD_START);
+    sim_step(&s);
+    CHECK(s.core.cmd_result == FW_CMD_E_START_POSE && s.core.state == FW_STATE_IDLE);
+    s.vision_gripper_offset[1] = 0.0;
+    s.vision_enabled = 0;
+    for (int k = 0; k < 30; k++) sim_step(&s); /* 60 ms without vision > vision_stale_ms */
+    sim_command(&s, FW_CMD_START);
+    sim_step(&s);
+    CHECK(s.core.cmd_result == FW_CMD_E_VISION && s.core.state == FW_STATE_IDLE);
+    s.vision_enabled = 1;
+    for (int k = 0; k < 10; k++) sim_step(&s);
+    sim_command(&s, FW_CMD_START);
+    sim_step(&s);
+    CHECK(s.core.cmd_result == FW_CMD_OK && s.core.state == FW_STATE_ENABLING);
+    /* STOP during ENABLING: back to IDLE, not a fault */
+    sim_command(&s, FW_CMD_STOP);
+    CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
+    CHECK(s.core.faults == 0);
+    /* unknown command code */
+    s.cmd = (enum fw_cmd)9;
+    s.cmd_seq++;
+    sim_step(&s);
+    CHECK(s.core.cmd_result == FW_CMD_E_UNKNOWN);
+    sim_free(&s);
+}
+
+static void test_drive_leaves_operation(void)
+{
+    /* a drive dropping out of Operation enabled while running (e.g. its own quick stop) is a fault */
+    CHECK(sim_init(&s) == 0);
+    CHECK(sim_boot_and_run(&s) == 0);
+    s.d[0].st = CIA402_SWITCHED_ON;
+    s.d[0].refuse_enable = 1; /* stays out of Operation enabled */
+    sim_step(&s);
+    sim_step(&s);
+    CHECK(s.core.first_fault == FW_FAULT_DRIVE && s.core.fault_node == 1 && sim_outputs_safe(&s));
+    sim_free(&s);
+    /* a drive that reboots during IDLE gets NMT start again (boot-up message) */
+    CHECK(sim_init(&s) == 0);
+    CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
+    s.d[2].operational = 0;
+    struct fw_can_frame f = {0x703, 1, 0, {0}};
+    s.inject[s.ninject++] = f;
+    sim_step(&s);
+    int nmt = 0;
+    for (uint32_t i = 0; i < s.out.n_frames; i++)
+        if (s.out.frames[i].id == 0 && s.out.frames[i].data[0] == 1 && s.out.frames[i].data[1] == 3) nmt++;
+    CHECK(nmt == 1 && s.d[2].operational);
+    CHECK(s.core.faults & FW_FAULT_HEARTBEAT);
+    sim_free(&s);
+}
+
+int main(void)
+{
+    test_decode();
+    test_enable_sequence();
+    test_start_refusals();
+    test_drive_leaves_operation();
+    return CTEST_END("test_fw_cia402");
+}

@@ -1,0 +1,71 @@
+/* test_fw_pdo.c - PDO/NMT/SYNC/heartbeat byte layouts and the joint unit scaling of docs/can.md. */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "canopen.h"
+#include "config.h"
+#include "ctest.h"
+
+CTEST_STATE;
+
+int main(void)
+{
+    struct fw_can_frame f;
+    /* RPDO1: controlword 0x000F, target torque -500 per mille, mode 10, little-endian, DLC 5 */
+    struct co_rpdo r = {0x000F, -500, 10}, r2;
+    co_pack_rpdo(0x202, &r, &f);
+    const uint8_t rb[5] = {0x0F, 0x00, 0x0C, 0xFE, 0x0A};
+    CHECK(f.id == 0x202 && f.len == 5 && memcmp(f.data, rb, 5) == 0);
+    CHECK(f.data[5] == 0 && f.data[6] == 0 && f.data[7] == 0);
+    CHECK(co_unpack_rpdo(&f, &r2) == 0 && r2.controlword == 0x000F && r2.target_torque_pm == -500 && r2.mode == 10);
+    f.len = 4;
+    CHECK(co_unpack_rpdo(&f, &r2) == -1);
+    /* TPDO1: statusword 0x0627, position -123456 (0xFFFE1DC0), velocity -2 */
+    struct co_tpdo t = {0x0627, -123456, -2}, t2;
+    co_pack_tpdo(0x181, &t, &f);
+    const uint8_t tb[8] = {0x27, 0x06, 0xC0, 0x1D, 0xFE, 0xFF, 0xFE, 0xFF};
+    CHECK(f.id == 0x181 && f.len == 8 && memcmp(f.data, tb, 8) == 0);
+    CHECK(co_unpack_tpdo(&f, &t2) == 0 && t2.statusword == 0x0627 && t2.position == -123456 && t2.velocity == -2);
+    const uint8_t tb2[8] = {0x40, 0x00, 0x00, 0x00, 0x04, 0x00, 0xE8, 0x03};
+    memcpy(f.data, tb2, 8);
+    CHECK(co_unpack_tpdo(&f, &t2) == 0 && t2.statusword == 0x0040 && t2.position == 262144 && t2.velocity == 1000);
+    f.len = 7;
+    CHECK(co_unpack_tpdo(&f, &t2) == -1);
+    /* NMT, SYNC, heartbeat */
+    co_nmt(0x01, 3, &f);
+    CHECK(f.id == 0 && f.len == 2 && f.data[0] == 1 && f.data[1] == 3);
+    co_sync(0x080, &f);
+    CHECK(f.id == 0x080 && f.len == 0);
+    co_heartbeat(127, 5, &f);
+    CHECK(f.id == 0x77F && f.len == 1 && f.data[0] == 5);
+
+    /* scaling with the defaults: 524288 counts/rev, gear 100, 100 mN m rated, 1 rpm/LSB */
+    struct fw_config c;
+    fw_config_defaults(&c);
+    struct fw_joint_config *j = &c.joint[0];
+    const double pi = 3.14159265358979323846;
+    CHECK_NEAR(co_joint_angle_rad(j, 131072), pi / 2, 1e-12);
+    CHECK_NEAR(co_joint_angle_rad(j, -262144), -pi, 1e-12);
+    CHECK_NEAR(co_joint_rate_rad_s(j, 1000), 1000 * 2 * pi / 60 / 100, 1e-12);
+    CHECK(co_torque_to_pm(j, 5.0) == 500);   /* 5 N m / (100 * 0.1 N m) = 0.5 = 500 per mille */
+    CHECK(co_torque_to_pm(j, -0.0104) == -1); /* rounding */
+    CHECK(co_torque_to_pm(j, 1e9) == 32767);  /* saturation */
+    CHECK(co_torque_to_pm(j, -1e9) == -32767);
+    CHECK(co_torque_to_pm(j, NAN) == 0);
+    CHECK_NEAR(co_pm_to_torque_Nm(j, 500), 5.0, 1e-12);
+    CHECK(co_joint_rate_to_velocity(j, 40.0) == 32767);
+    /* direction and offset */
+    j->direction = -1;
+    j->encoder_offset_counts = 1000;
+    CHECK_NEAR(co_joint_angle_rad(j, 1000 + 131072), -pi / 2, 1e-12);
+    CHECK(co_joint_angle_to_position(j, -pi / 2) == 1000 + 131072);
+    CHECK_NEAR(co_joint_rate_rad_s(j, 100), -100 * 2 * pi / 60 / 100, 1e-12);
+    CHECK(co_torque_to_pm(j, 1.0) == -100);
+    /* round trips over the joint range: quantisation only */
+    for (double th = -2.9; th <= 2.9; th += 0.37) {
+        CHECK_NEAR(co_joint_angle_rad(j, co_joint_angle_to_position(j, th)), th, 2 * pi / 524288);
+        CHECK_NEAR(co_joint_rate_rad_s(j, co_joint_rate_to_velocity(j, th / 3)), th / 3, 2 * pi / 60 / 100);
+    }
+    return CTEST_END("test_fw_pdo");
+}
