@@ -21,9 +21,20 @@ STEP_ANGLE = 2e-3  # rad
 DYNAMIC_STEP = 5e-3  # s
 DYNAMIC_GAIN_SCALE = 2e-4  # multiplies the printed g_v = 1
 
-# Budget of one planning attempt (integration steps) and the stall window.
+# Kinematic limit: budget of one attempt (steps at STEP_POSITION; finer
+# steps get proportionally more) and the stall window (steps without a 1 %
+# improvement of the distance to the target).
 MAX_STEPS = 12000
 STALL_STEPS = 3000
+
+# Dynamic loop: budget and stall window in planning time (s), and its
+# termination tolerances: the loop's joint-rate lag (time constants of
+# M_eff / g_u up to 0.45 s) makes eqs. (12)-(13) chatter around the target
+# at the 0.1 mm level, like the paper's own reference errors (Table 2).
+DYNAMIC_MAX_TIME = 300.0
+DYNAMIC_STALL_TIME = 20.0
+DYNAMIC_TOL_POSITION = 5e-4  # m
+DYNAMIC_TOL_ORIENTATION = math.radians(0.05)  # rad
 
 # Free-floating simulation of the smoothed reference: feedback gain (1/s) of
 # the gripper pose error added to the reference velocity (eq. 23 form).

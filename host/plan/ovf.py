@@ -111,6 +111,14 @@ class Attempt:
         return str(OUTCOMES.get(self.outcome, f"outcome {self.outcome}"))
 
 
+def budget(setting: Setting) -> tuple[int, int]:
+    """(max_steps, stall_steps) of one attempt with this setting."""
+    if setting.mode == "kinematic":
+        f = config.STEP_POSITION / setting.step_pos
+        return round(config.MAX_STEPS * f), round(config.STALL_STEPS * f)
+    return round(config.DYNAMIC_MAX_TIME / setting.h), round(config.DYNAMIC_STALL_TIME / setting.h)
+
+
 def make_problem(s: Scenario, setting: Setting, max_steps: int, stall_steps: int) -> Any:
     """The C ovf_problem for one attempt."""
     pr = ffi.new("ovf_problem *")
@@ -125,6 +133,9 @@ def make_problem(s: Scenario, setting: Setting, max_steps: int, stall_steps: int
     pr.margin = s.margin
     pr.tol_pos = s.tol_position
     pr.tol_psi = s.tol_orientation
+    if setting.mode == "dynamic":
+        pr.tol_pos = max(s.tol_position, config.DYNAMIC_TOL_POSITION)
+        pr.tol_psi = max(s.tol_orientation, config.DYNAMIC_TOL_ORIENTATION)
     pr.h = setting.h
     pr.step_pos = setting.step_pos
     pr.step_ang = setting.step_ang
@@ -134,14 +145,11 @@ def make_problem(s: Scenario, setting: Setting, max_steps: int, stall_steps: int
     return pr
 
 
-def run(
-    s: Scenario,
-    z: int,
-    setting: Setting,
-    max_steps: int = config.MAX_STEPS,
-    stall_steps: int = config.STALL_STEPS,
-) -> Attempt:
+def run(s: Scenario, z: int, setting: Setting, max_steps: int = 0, stall_steps: int = -1) -> Attempt:
     """Runs the planning loop (eqs. 11-22 and RK4) for gamma set z from the scenario's initial state."""
+    default_max, default_stall = budget(setting)
+    max_steps = max_steps or default_max
+    stall_steps = default_stall if stall_steps < 0 else stall_steps
     m = len(s.obstacles)
     gamma = gamma_set(z, m)
     pr = make_problem(s, setting, max_steps, stall_steps)

@@ -25,11 +25,11 @@ def settings_for(mode: str) -> tuple[ovf.Setting, ...]:
             )
             for f in (1.0, 0.5, 2.0, 0.25)
         )
-    # Dynamic loop: the overall gain scale (times the printed g_v), halved and
-    # doubled around the default, with the RK4 step.
+    # Dynamic loop: the overall gain scale (times the printed g_v), doubled
+    # and halved around the default, with the RK4 step.
     return tuple(
         ovf.Setting("dynamic", config.DYNAMIC_GAIN_SCALE * f, h, config.STEP_POSITION, config.STEP_ANGLE)
-        for f, h in ((1.0, config.DYNAMIC_STEP), (0.5, config.DYNAMIC_STEP), (2.0, config.DYNAMIC_STEP / 2))
+        for f, h in ((1.0, config.DYNAMIC_STEP), (2.0, config.DYNAMIC_STEP), (0.5, config.DYNAMIC_STEP))
     )
 
 
