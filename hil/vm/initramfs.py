@@ -19,8 +19,9 @@ HERE = Path(__file__).resolve().parent
 INIT_SCRIPT = HERE / "init.sh"
 
 # What the guest needs; their dependencies come from modules.dep.
-# can/can-raw: AF_CAN sockets; vcan: the virtual bus; 9p/9pnet_virtio/virtio_pci: the host file shares.
-WANTED_MODULES = ("can", "can_raw", "vcan", "virtio_pci", "9pnet_virtio", "9p")
+# can/can-raw: AF_CAN sockets; vcan: the virtual bus; 9p/9pnet_virtio/virtio_pci: the host file shares
+# (virtio_mmio instead of virtio_pci with --machine microvm).
+WANTED_MODULES = ("can", "can_raw", "vcan", "virtio_pci", "virtio_mmio", "9pnet_virtio", "9p")
 
 BUSYBOX_CANDIDATES = ("/bin/busybox", "/usr/bin/busybox")
 
@@ -254,6 +255,46 @@ def build(outdir: Path, kernel: Kernel | None = None, *, force: bool = False,
         print(f"run-on-vcan: built {out} (kernel {kernel.version}, modules: {' '.join(names)})",
               file=sys.stderr)
     return out, kernel
+
+
+def extract_vmlinux(kernel: Kernel, outdir: Path) -> Path | None:
+    """The uncompressed ELF vmlinux inside a bzImage, cached in outdir; None if not possible.
+
+    qemu boots it through its PVH entry point (CONFIG_PVH), which skips the bzImage's
+    self-decompression: xz under TCG costs about 2 s of every boot, the stdlib does it once.
+    """
+    out = outdir / f"vmlinux-{kernel.version}"
+    stamp = out.with_suffix(".stamp")
+    st = kernel.image.stat()
+    key = f"{kernel.image}:{st.st_size}:{st.st_mtime_ns}"
+    if out.is_file() and stamp.is_file() and stamp.read_text() == key:
+        return out
+    data = kernel.image.read_bytes()
+    raw: bytes | None = None
+    for magic, decomp in ((b"\xfd7zXZ\x00", "xz"), (b"\x1f\x8b\x08", "gz")):
+        i = data.find(magic)
+        if i < 0:
+            continue
+        try:
+            if decomp == "xz":
+                raw = lzma.LZMADecompressor().decompress(data[i:])
+            else:
+                raw = gzip.GzipFile(fileobj=__import__("io").BytesIO(data[i:])).read()
+        except (lzma.LZMAError, OSError, EOFError):
+            raw = None
+        if raw and raw[:4] == b"\x7fELF":
+            break
+        raw = None
+    if raw is None or b"Xen\x00" not in raw:  # the PVH entry is a Xen ELF note
+        return None
+    outdir.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=outdir, prefix=".vmlinux-")
+    with os.fdopen(fd, "wb") as f:
+        f.write(raw)
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, out)
+    stamp.write_text(key)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -50,7 +50,8 @@ GUEST_ENV = {
 
 
 def log(msg: str) -> None:
-    print(f"run-on-vcan: {msg}", file=sys.stderr, flush=True)
+    with contextlib.suppress(OSError):  # a closed stderr must not stop the clean-up
+        print(f"run-on-vcan: {msg}", file=sys.stderr, flush=True)
 
 
 @dataclass
@@ -70,6 +71,9 @@ class Options:
     verbose: bool = False
     keep: bool = False
     host_cache: str = "loose"
+    machine: str = "pc"  # pc | qboot (pc with the qboot firmware) | microvm
+    pvh: bool = True  # boot the extracted ELF vmlinux (PVH) instead of the bzImage
+    tcg_thread: str = "multi"  # multi | single (with smp > 1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -207,22 +211,31 @@ def guest_script(opts: Options, env: dict[str, str]) -> str:
 
 def qemu_command(opts: Options, kernel: Path, initrd: Path, jobdir: Path, rw: list[Path]) -> list[str]:
     smp = max(1, opts.smp)
-    accel = "tcg,thread=multi" if smp > 1 else "tcg"
+    accel = f"tcg,thread={opts.tcg_thread}" if smp > 1 else "tcg"
     append = " ".join([
         "console=ttyS0", "quiet", "loglevel=3", "panic=-1", "rdinit=/init",
         "i8042.noaux", "i8042.nokbd", "i8042.nopnp", "no_timer_check", "tsc=reliable", "mitigations=off",
         "random.trust_cpu=on",
     ])
+    machine: list[str] = []
+    if opts.machine == "qboot":
+        machine = ["-M", "pc", "-bios", "qboot.rom"]
+    elif opts.machine == "microvm":
+        machine = ["-M", "microvm,x-option-roms=off,pit=off,pic=off,rtc=off"]
     cmd = [
-        QEMU, "-accel", accel, "-cpu", "max", "-m", str(opts.mem_mb), "-smp", str(smp),
+        QEMU, *machine, "-accel", accel, "-cpu", "max", "-m", str(opts.mem_mb), "-smp", str(smp),
         "-nodefaults", "-no-user-config", "-display", "none", "-no-reboot",
         "-serial", "stdio", "-nic", "none",
         "-kernel", str(kernel), "-initrd", str(initrd), "-append", append,
-        "-virtfs", "local,path=/,mount_tag=host,security_model=passthrough,readonly=on,multidevs=remap",
-        "-virtfs", f"local,path={jobdir},mount_tag=job,security_model=none,multidevs=remap",
     ]
-    for i, p in enumerate(rw):
-        cmd += ["-virtfs", f"local,path={p},mount_tag=rw{i},security_model=none,multidevs=remap"]
+    shares = [("host", Path("/"), "passthrough,readonly=on"), ("job", jobdir, "none")]
+    shares += [(f"rw{i}", p, "none") for i, p in enumerate(rw)]
+    for tag, path, model in shares:
+        if opts.machine == "microvm":  # virtio-mmio transport, no PCI
+            cmd += ["-fsdev", f"local,id=fs_{tag},path={path},security_model={model},multidevs=remap",
+                    "-device", f"virtio-9p-device,fsdev=fs_{tag},mount_tag={tag}"]
+        else:
+            cmd += ["-virtfs", f"local,path={path},mount_tag={tag},security_model={model},multidevs=remap"]
     return cmd
 
 
@@ -262,6 +275,21 @@ def _console_reader(stream: IO[bytes], logf: IO[bytes], verbose: bool, booted: t
             print(f"[guest] {line}", file=sys.stderr, flush=True)
 
 
+def _gc_jobs(jobs: Path, max_age_s: float = 3600.0) -> None:
+    """Removes job directories of runs that died (their pid is gone) over an hour ago."""
+    now = time.time()
+    for d in jobs.iterdir():
+        try:
+            pid = int(d.name.rsplit("-", 1)[-1])
+            if now - d.stat().st_mtime < max_age_s:
+                continue
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except (ValueError, OSError):
+            continue
+
+
 def run_guest(opts: Options) -> int:
     t0 = time.monotonic()
     if shutil.which(QEMU) is None:
@@ -282,6 +310,7 @@ def run_guest(opts: Options) -> int:
         p.mkdir(parents=True, exist_ok=True)
     jobs = vmdir / "jobs"
     jobs.mkdir(parents=True, exist_ok=True)
+    _gc_jobs(jobs)
     jobdir = jobs / f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
     jobdir.mkdir()
     env = child_env(opts, "guest")
@@ -292,7 +321,13 @@ def run_guest(opts: Options) -> int:
     for name in ("stdout", "stderr"):
         (jobdir / name).touch()
 
-    cmd = qemu_command(opts, kernel.image, initrd, jobdir, rw)
+    image = kernel.image
+    if opts.pvh:
+        try:
+            image = initramfs.extract_vmlinux(kernel, vmdir) or kernel.image
+        except OSError as e:
+            log(f"cannot extract vmlinux ({e}), booting the bzImage")
+    cmd = qemu_command(opts, image, initrd, jobdir, rw)
     if opts.verbose:
         log("qemu: " + " ".join(shlex.quote(c) for c in cmd))
     log(f"booting guest (kernel {kernel.version}, {opts.smp} vCPU TCG, {opts.mem_mb} MiB), "
@@ -403,6 +438,12 @@ def parse_args(argv: list[str]) -> Options:
                     help="guest vCPUs (>1: multi-threaded TCG)")
     ap.add_argument("--host-cache", default="loose", choices=("none", "loose", "mmap"),
                     help="9p cache mode of the read-only host root in the guest")
+    ap.add_argument("--machine", default=os.environ.get("RUN_ON_VCAN_MACHINE", "pc"),
+                    choices=("pc", "qboot", "microvm"), help="qemu machine / firmware")
+    ap.add_argument("--tcg-thread", default=os.environ.get("RUN_ON_VCAN_TCG_THREAD", "multi"),
+                    choices=("multi", "single"), help="TCG: one host thread per vCPU, or one for all")
+    ap.add_argument("--no-pvh", dest="pvh", action="store_false",
+                    help="boot the compressed bzImage instead of the extracted vmlinux")
     ap.add_argument("-v", "--verbose", action="store_true", help="show the guest console")
     ap.add_argument("--keep", action="store_true", help="keep the job directory")
     ap.add_argument("cmd", nargs=argparse.REMAINDER, help="-- CMD ARGS...")
@@ -424,7 +465,8 @@ def parse_args(argv: list[str]) -> Options:
         ap.error(f"RUN_ON_VCAN_MODE={mode!r}: expected auto, direct or guest")
     return Options(cmd=cmd, mode=mode, iface=a.iface, cwd=a.cwd.resolve(), timeout_s=a.timeout, env=env,
                    rw=list(a.rw), build_dir=a.build_dir.resolve(), mem_mb=a.mem, smp=a.smp,
-                   verbose=a.verbose, keep=a.keep, host_cache=a.host_cache)
+                   verbose=a.verbose, keep=a.keep, host_cache=a.host_cache,
+                   machine=a.machine, pvh=a.pvh, tcg_thread=a.tcg_thread)
 
 
 def main(argv: list[str] | None = None) -> int:
