@@ -19,9 +19,8 @@ HERE = Path(__file__).resolve().parent
 INIT_SCRIPT = HERE / "init.sh"
 
 # What the guest needs; their dependencies come from modules.dep.
-# can/can-raw: AF_CAN sockets; vcan: the virtual bus; 9p/9pnet_virtio/virtio_pci: the host file shares
-# (virtio_mmio instead of virtio_pci with --machine microvm).
-WANTED_MODULES = ("can", "can_raw", "vcan", "virtio_pci", "virtio_mmio", "9pnet_virtio", "9p")
+# can/can-raw: AF_CAN sockets; vcan: the virtual bus; 9p/9pnet_virtio/virtio_pci: the host file shares.
+WANTED_MODULES = ("can", "can_raw", "vcan", "virtio_pci", "9pnet_virtio", "9p")
 
 BUSYBOX_CANDIDATES = ("/bin/busybox", "/usr/bin/busybox")
 

@@ -71,7 +71,7 @@ class Options:
     verbose: bool = False
     keep: bool = False
     host_cache: str = "loose"
-    machine: str = "pc"  # pc | qboot (pc with the qboot firmware) | microvm
+    machine: str = "pc"  # pc | qboot (pc with the small qboot firmware instead of SeaBIOS)
     pvh: bool = True  # boot the extracted ELF vmlinux (PVH) instead of the bzImage
     tcg_thread: str = "multi"  # multi | single (with smp > 1)
 
@@ -220,8 +220,6 @@ def qemu_command(opts: Options, kernel: Path, initrd: Path, jobdir: Path, rw: li
     machine: list[str] = []
     if opts.machine == "qboot":
         machine = ["-M", "pc", "-bios", "qboot.rom"]
-    elif opts.machine == "microvm":
-        machine = ["-M", "microvm,x-option-roms=off,pit=off,pic=off,rtc=off"]
     cmd = [
         QEMU, *machine, "-accel", accel, "-cpu", "max", "-m", str(opts.mem_mb), "-smp", str(smp),
         "-nodefaults", "-no-user-config", "-display", "none", "-no-reboot",
@@ -231,11 +229,7 @@ def qemu_command(opts: Options, kernel: Path, initrd: Path, jobdir: Path, rw: li
     shares = [("host", Path("/"), "passthrough,readonly=on"), ("job", jobdir, "none")]
     shares += [(f"rw{i}", p, "none") for i, p in enumerate(rw)]
     for tag, path, model in shares:
-        if opts.machine == "microvm":  # virtio-mmio transport, no PCI
-            cmd += ["-fsdev", f"local,id=fs_{tag},path={path},security_model={model},multidevs=remap",
-                    "-device", f"virtio-9p-device,fsdev=fs_{tag},mount_tag={tag}"]
-        else:
-            cmd += ["-virtfs", f"local,path={path},mount_tag={tag},security_model={model},multidevs=remap"]
+        cmd += ["-virtfs", f"local,path={path},mount_tag={tag},security_model={model},multidevs=remap"]
     return cmd
 
 
@@ -439,7 +433,7 @@ def parse_args(argv: list[str]) -> Options:
     ap.add_argument("--host-cache", default="loose", choices=("none", "loose", "mmap"),
                     help="9p cache mode of the read-only host root in the guest")
     ap.add_argument("--machine", default=os.environ.get("RUN_ON_VCAN_MACHINE", "pc"),
-                    choices=("pc", "qboot", "microvm"), help="qemu machine / firmware")
+                    choices=("pc", "qboot"), help="qemu machine / firmware")
     ap.add_argument("--tcg-thread", default=os.environ.get("RUN_ON_VCAN_TCG_THREAD", "multi"),
                     choices=("multi", "single"), help="TCG: one host thread per vCPU, or one for all")
     ap.add_argument("--no-pvh", dest="pvh", action="store_false",
