@@ -19,7 +19,7 @@ STEP_ANGLE = 2e-3  # rad
 
 # Dynamic loop (eqs. 21-22-4): RK4 step and the default overall gain scale.
 DYNAMIC_STEP = 5e-3  # s
-DYNAMIC_GAIN_SCALE = 2e-4  # multiplies the printed g_v = 1
+DYNAMIC_GAIN_SCALE = 4e-4  # multiplies the printed g_v = 1
 
 # Kinematic limit: budget of one attempt (steps at STEP_POSITION; finer
 # steps get proportionally more) and the stall window (steps without a 1 %

@@ -29,7 +29,7 @@ def settings_for(mode: str) -> tuple[ovf.Setting, ...]:
     # and halved around the default, with the RK4 step.
     return tuple(
         ovf.Setting("dynamic", config.DYNAMIC_GAIN_SCALE * f, h, config.STEP_POSITION, config.STEP_ANGLE)
-        for f, h in ((1.0, config.DYNAMIC_STEP), (2.0, config.DYNAMIC_STEP), (0.5, config.DYNAMIC_STEP))
+        for f, h in ((1.0, config.DYNAMIC_STEP), (0.5, config.DYNAMIC_STEP), (2.0, config.DYNAMIC_STEP / 2))
     )
 
 
