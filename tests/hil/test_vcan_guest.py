@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -95,6 +96,26 @@ def test_child_env_has_venv_and_mode(monkeypatch: pytest.MonkeyPatch) -> None:
     assert env["TMPDIR"] == "/tmp"
 
 
+def test_auto_mode_picks_direct_when_host_has_vcan(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(launcher, "af_can_available", lambda: (True, "ok"))
+    monkeypatch.setattr(launcher, "ensure_host_vcan", lambda iface: (True, f"{iface} up"))
+    assert launcher.choose_mode(launcher.Options(cmd=["true"]))[0] == "direct"
+    monkeypatch.setattr(launcher, "af_can_available", lambda: (False, "EAFNOSUPPORT"))
+    assert launcher.choose_mode(launcher.Options(cmd=["true"]))[0] == "guest"
+    assert launcher.choose_mode(launcher.Options(cmd=["true"], mode="direct"))[0] == "direct"
+
+
+def test_direct_path_status_cwd_env_and_timeout(tmp_path: Path) -> None:
+    script = "import os, sys; open('seen', 'w').write(os.environ['RUN_ON_VCAN']); sys.exit(5)"
+    opts = launcher.Options(cmd=[sys.executable, "-c", script], cwd=tmp_path, timeout_s=60)
+    assert launcher.run_direct(opts) == 5
+    assert (tmp_path / "seen").read_text() == "direct"
+    t0 = time.monotonic()
+    slow = launcher.Options(cmd=["sleep", "30"], cwd=tmp_path, timeout_s=0.5)
+    assert launcher.run_direct(slow) == launcher.RC_TIMEOUT
+    assert time.monotonic() - t0 < 10
+
+
 def test_real_kernel_modules_resolve() -> None:
     try:
         kernel = initramfs.pick_kernel()
@@ -107,6 +128,16 @@ def test_real_kernel_modules_resolve() -> None:
 
 
 # ------------------------------------------------------------------------------------------ hil
+
+def _bench_us(cmd: list[str]) -> float | None:
+    """us per iteration printed by `cansmoke --bench`, run here on the host (None if it cannot run)."""
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    m = re.search(r"([0-9.]+) us/iter", out)
+    return float(m.group(1)) if m else None
+
 
 @pytest.fixture(scope="module")
 def smoke() -> dict[str, Any]:
@@ -135,8 +166,12 @@ def smoke() -> dict[str, Any]:
     for ln in r.stderr.splitlines():
         if "guest booted in" in ln:
             res["boot_line"] = ln
+    host_bench = {"host_native_us": _bench_us([str(NATIVE_SMOKE), "--bench", "2000000"]),
+                  "host_qemu_arm_us": _bench_us(["qemu-arm-static", str(ARM_SMOKE), "--bench", "200000"])}
     timings = {"mode": res["mode"], "total_wall_s": res["wall_s"], "boot": res.get("boot_line"),
-               "bench_us_per_iter": res["bench"], "python_can_import_s": res["python_can"].get("import_s"),
+               "bench_us_per_iter": {**host_bench, "vcan_side_native_us": res["bench"]["native_us"],
+                                     "vcan_side_qemu_arm_us": res["bench"]["qemu_arm_us"]},
+               "python_can_import_s": res["python_can"].get("import_s"),
                "arm_c_wall_s": res["arm_c"]["wall_s"], "native_c_wall_s": res["native_c"]["wall_s"]}
     (BUILD / "hil" / "vm" / "smoke-timings.json").write_text(json.dumps(timings, indent=1))
     print("\nrun-on-vcan smoke timings:", json.dumps(timings, indent=1))
