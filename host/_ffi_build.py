@@ -23,6 +23,7 @@ for header, pattern in [
     ("host/chelper/ovf.h", "host/chelper/*.c"),
     ("shared/link/link.h", "shared/link/*.c"),
     ("firmware/traj.h", "firmware/traj.c"),
+    ("firmware/control.h", "firmware/control.c"),
 ]:
     if (ROOT / header).exists():
         MODULES.append((header, sorted(str(p.relative_to(ROOT)) for p in ROOT.glob(pattern))))
