@@ -101,8 +101,9 @@ def parse_modules_dep(text: str) -> dict[str, tuple[str, list[str]]]:
     return out
 
 
-def resolve_modules(dep: dict[str, tuple[str, list[str]]], wanted: tuple[str, ...],
-                    builtin: set[str]) -> list[str]:
+def resolve_modules(
+    dep: dict[str, tuple[str, list[str]]], wanted: tuple[str, ...], builtin: set[str]
+) -> list[str]:
     """Relative module paths to insmod, dependencies before their users, each once.
 
     Builtin modules are skipped. modules.dep already lists the full transitive closure of
@@ -153,7 +154,7 @@ def find_busybox() -> Path:
     for cand in BUSYBOX_CANDIDATES:
         p = Path(cand)
         if p.is_file():
-            head = p.read_bytes()[:4096 * 16]
+            head = p.read_bytes()[: 4096 * 16]
             # A dynamic executable names its ELF interpreter; a static one does not.
             if b"/ld-linux" in head or b"ld-linux-x86-64" in head:
                 continue
@@ -171,7 +172,19 @@ class Cpio:
     def _entry(self, name: str, mode: int, data: bytes = b"", rdev: tuple[int, int] = (0, 0)) -> None:
         self._ino += 1
         fields = [
-            self._ino, mode, 0, 0, 1, 0, len(data), 0, 0, rdev[0], rdev[1], len(name) + 1, 0,
+            self._ino,
+            mode,
+            0,
+            0,
+            1,
+            0,
+            len(data),
+            0,
+            0,
+            rdev[0],
+            rdev[1],
+            len(name) + 1,
+            0,
         ]
         hdr = b"070701" + b"".join(b"%08X" % f for f in fields)
         blob = hdr + name.encode() + b"\0"
@@ -208,8 +221,9 @@ def _inputs_digest(kernel: Kernel, busybox: Path, modules: list[str]) -> str:
     return h.hexdigest()
 
 
-def build(outdir: Path, kernel: Kernel | None = None, *, force: bool = False,
-          log: bool = True) -> tuple[Path, Kernel]:
+def build(
+    outdir: Path, kernel: Kernel | None = None, *, force: bool = False, log: bool = True
+) -> tuple[Path, Kernel]:
     """Builds outdir/initramfs-<kver>.cpio unless an up-to-date one is there; returns (path, kernel)."""
     kernel = kernel or pick_kernel()
     busybox = find_busybox()
@@ -228,8 +242,23 @@ def build(outdir: Path, kernel: Kernel | None = None, *, force: bool = False,
             pass
 
     cp = Cpio()
-    for d in ("bin", "sbin", "usr", "usr/bin", "usr/sbin", "dev", "proc", "sys", "host", "job",
-              "tmp", "run", "etc", "lib", "lib/modules"):
+    for d in (
+        "bin",
+        "sbin",
+        "usr",
+        "usr/bin",
+        "usr/sbin",
+        "dev",
+        "proc",
+        "sys",
+        "host",
+        "job",
+        "tmp",
+        "run",
+        "etc",
+        "lib",
+        "lib/modules",
+    ):
         cp.dir(d)
     cp.chardev("dev/console", 5, 1)
     cp.chardev("dev/null", 1, 3, 0o666)
@@ -251,8 +280,9 @@ def build(outdir: Path, kernel: Kernel | None = None, *, force: bool = False,
     os.replace(tmp, out)
     stamp.write_text(json.dumps({"digest": digest, "kernel": kernel.version, "modules": modules}, indent=1))
     if log:
-        print(f"run-on-vcan: built {out} (kernel {kernel.version}, modules: {' '.join(names)})",
-              file=sys.stderr)
+        print(
+            f"run-on-vcan: built {out} (kernel {kernel.version}, modules: {' '.join(names)})", file=sys.stderr
+        )
     return out, kernel
 
 
@@ -298,8 +328,12 @@ def extract_vmlinux(kernel: Kernel, outdir: Path) -> Path | None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", type=Path, default=HERE.parent.parent / "build" / "hil" / "vm",
-                    help="output directory (default: build/hil/vm of the repo)")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=HERE.parent.parent / "build" / "hil" / "vm",
+        help="output directory (default: build/hil/vm of the repo)",
+    )
     ap.add_argument("--kernel", help="kernel version to use (default: newest with vcan)")
     ap.add_argument("--force", action="store_true", help="rebuild even if up to date")
     args = ap.parse_args(argv)

@@ -35,9 +35,23 @@ RC_GUEST_FAILED = 125
 
 # Host environment variables the guest gets when set, besides -e NAME and these prefixes.
 PASS_ENV = (
-    "PATH", "HOME", "USER", "LOGNAME", "LANG", "LC_ALL", "LC_CTYPE", "TERM", "TZ",
-    "VIRTUAL_ENV", "PYTHONPATH", "PYTHONHASHSEED", "PYTHONUNBUFFERED", "PYTEST_ADDOPTS",
-    "CI", "BUILD", "SOURCE_DATE_EPOCH",
+    "PATH",
+    "HOME",
+    "USER",
+    "LOGNAME",
+    "LANG",
+    "LC_ALL",
+    "LC_CTYPE",
+    "TERM",
+    "TZ",
+    "VIRTUAL_ENV",
+    "PYTHONPATH",
+    "PYTHONHASHSEED",
+    "PYTHONUNBUFFERED",
+    "PYTEST_ADDOPTS",
+    "CI",
+    "BUILD",
+    "SOURCE_DATE_EPOCH",
 )
 PASS_ENV_PREFIXES = ("HIL_", "OVF_", "RUN_ON_VCAN_")
 # Set in the guest only: its root file system is the host's, read-only, with tmpfs on /tmp.
@@ -80,16 +94,25 @@ class Options:
 # Direct path
 # ---------------------------------------------------------------------------------------------
 
+
 def af_can_available() -> tuple[bool, str]:
     """Whether this kernel lets us open a raw CAN socket (loading can-raw if we may)."""
     for attempt in (0, 1):
         try:
             s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
         except OSError as e:
-            if attempt == 0 and e.errno in (errno.EAFNOSUPPORT, errno.EPROTONOSUPPORT) and os.geteuid() == 0 \
-                    and shutil.which("modprobe"):
-                subprocess.run(["modprobe", "-q", "can-raw"], check=False,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            if (
+                attempt == 0
+                and e.errno in (errno.EAFNOSUPPORT, errno.EPROTONOSUPPORT)
+                and os.geteuid() == 0
+                and shutil.which("modprobe")
+            ):
+                subprocess.run(
+                    ["modprobe", "-q", "can-raw"],
+                    check=False,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
                 continue
             return False, f"socket(AF_CAN) failed: {os.strerror(e.errno or 0)}"
         except AttributeError:
@@ -112,14 +135,18 @@ def ensure_host_vcan(iface: str) -> tuple[bool, str]:
     ip = shutil.which("ip") or "/sbin/ip"
     if not Path(f"/sys/class/net/{iface}").exists():
         if os.geteuid() != 0:
-            return False, (f"{iface} does not exist and we are not root; to use the direct path run: "
-                           f"sudo modprobe vcan && sudo ip link add dev {iface} type vcan && "
-                           f"sudo ip link set up {iface}")
+            return False, (
+                f"{iface} does not exist and we are not root; to use the direct path run: "
+                f"sudo modprobe vcan && sudo ip link add dev {iface} type vcan && "
+                f"sudo ip link set up {iface}"
+            )
         if shutil.which("modprobe"):
-            subprocess.run(["modprobe", "-q", "vcan"], check=False,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        r = subprocess.run([ip, "link", "add", "dev", iface, "type", "vcan"], check=False,
-                           capture_output=True, text=True)
+            subprocess.run(
+                ["modprobe", "-q", "vcan"], check=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+            )
+        r = subprocess.run(
+            [ip, "link", "add", "dev", iface, "type", "vcan"], check=False, capture_output=True, text=True
+        )
         if r.returncode != 0:
             return False, f"cannot create {iface}: {r.stderr.strip() or r.returncode}"
     if not _iface_up(iface):
@@ -180,8 +207,9 @@ def _die_with_parent() -> None:
 def run_direct(opts: Options) -> int:
     env = child_env(opts, "direct")
     t0 = time.monotonic()
-    proc = subprocess.Popen(opts.cmd, cwd=opts.cwd, env=env, start_new_session=True,
-                            preexec_fn=_die_with_parent)
+    proc = subprocess.Popen(
+        opts.cmd, cwd=opts.cwd, env=env, start_new_session=True, preexec_fn=_die_with_parent
+    )
     try:
         rc = proc.wait(opts.timeout_s)
     except subprocess.TimeoutExpired:
@@ -202,29 +230,64 @@ def run_direct(opts: Options) -> int:
 # Guest path
 # ---------------------------------------------------------------------------------------------
 
+
 def guest_script(opts: Options, env: dict[str, str]) -> str:
     """The job as the chroot's /bin/sh runs it: cd to the cwd, then exec CMD with exactly env."""
     assigns = " ".join(shlex.quote(f"{k}={v}") for k, v in sorted(env.items()))
-    return (f"cd {shlex.quote(str(opts.cwd))} || exit {RC_GUEST_FAILED}\n"
-            f"exec /usr/bin/env -i {assigns} " + " ".join(shlex.quote(a) for a in opts.cmd) + "\n")
+    return (
+        f"cd {shlex.quote(str(opts.cwd))} || exit {RC_GUEST_FAILED}\n"
+        f"exec /usr/bin/env -i {assigns} " + " ".join(shlex.quote(a) for a in opts.cmd) + "\n"
+    )
 
 
 def qemu_command(opts: Options, kernel: Path, initrd: Path, jobdir: Path, rw: list[Path]) -> list[str]:
     smp = max(1, opts.smp)
     accel = f"tcg,thread={opts.tcg_thread}" if smp > 1 else "tcg"
-    append = " ".join([
-        "console=ttyS0", "quiet", "loglevel=3", "panic=-1", "rdinit=/init",
-        "i8042.noaux", "i8042.nokbd", "i8042.nopnp", "no_timer_check", "tsc=reliable", "mitigations=off",
-        "random.trust_cpu=on",
-    ])
+    append = " ".join(
+        [
+            "console=ttyS0",
+            "quiet",
+            "loglevel=3",
+            "panic=-1",
+            "rdinit=/init",
+            "i8042.noaux",
+            "i8042.nokbd",
+            "i8042.nopnp",
+            "no_timer_check",
+            "tsc=reliable",
+            "mitigations=off",
+            "random.trust_cpu=on",
+        ]
+    )
     machine: list[str] = []
     if opts.machine == "qboot":
         machine = ["-M", "pc", "-bios", "qboot.rom"]
     cmd = [
-        QEMU, *machine, "-accel", accel, "-cpu", "max", "-m", str(opts.mem_mb), "-smp", str(smp),
-        "-nodefaults", "-no-user-config", "-display", "none", "-no-reboot",
-        "-serial", "stdio", "-nic", "none",
-        "-kernel", str(kernel), "-initrd", str(initrd), "-append", append,
+        QEMU,
+        *machine,
+        "-accel",
+        accel,
+        "-cpu",
+        "max",
+        "-m",
+        str(opts.mem_mb),
+        "-smp",
+        str(smp),
+        "-nodefaults",
+        "-no-user-config",
+        "-display",
+        "none",
+        "-no-reboot",
+        "-serial",
+        "stdio",
+        "-nic",
+        "none",
+        "-kernel",
+        str(kernel),
+        "-initrd",
+        str(initrd),
+        "-append",
+        append,
     ]
     shares = [("host", Path("/"), "passthrough,readonly=on"), ("job", jobdir, "none")]
     shares += [(f"rw{i}", p, "none") for i, p in enumerate(rw)]
@@ -254,8 +317,9 @@ class _Tail:
             self.out.flush()
 
 
-def _console_reader(stream: IO[bytes], logf: IO[bytes], verbose: bool, booted: threading.Event,
-                    t0: float) -> None:
+def _console_reader(
+    stream: IO[bytes], logf: IO[bytes], verbose: bool, booted: threading.Event, t0: float
+) -> None:
     for raw in iter(stream.readline, b""):
         logf.write(raw)
         logf.flush()
@@ -263,8 +327,10 @@ def _console_reader(stream: IO[bytes], logf: IO[bytes], verbose: bool, booted: t
         m = re.match(r"run-on-vcan-guest: booted in ([0-9.]+) s", line)
         if m:
             booted.set()
-            log(f"guest booted in {time.monotonic() - t0:.1f} s (wall, qemu start to job start; "
-                f"guest kernel uptime {float(m.group(1)):.1f} s)")
+            log(
+                f"guest booted in {time.monotonic() - t0:.1f} s (wall, qemu start to job start; "
+                f"guest kernel uptime {float(m.group(1)):.1f} s)"
+            )
         elif verbose or "FATAL" in line or "Kernel panic" in line:
             print(f"[guest] {line}", file=sys.stderr, flush=True)
 
@@ -310,7 +376,8 @@ def run_guest(opts: Options) -> int:
     env = child_env(opts, "guest")
     (jobdir / "cmd.sh").write_text(guest_script(opts, env))
     (jobdir / "guest.env").write_text(
-        f"ROV_IFACE={shlex.quote(opts.iface)}\nROV_HOST_CACHE={shlex.quote(opts.host_cache)}\n")
+        f"ROV_IFACE={shlex.quote(opts.iface)}\nROV_HOST_CACHE={shlex.quote(opts.host_cache)}\n"
+    )
     (jobdir / "rw.list").write_text("".join(f"rw{i} {p}\n" for i, p in enumerate(rw)))
     for name in ("stdout", "stderr"):
         (jobdir / name).touch()
@@ -324,8 +391,10 @@ def run_guest(opts: Options) -> int:
     cmd = qemu_command(opts, image, initrd, jobdir, rw)
     if opts.verbose:
         log("qemu: " + " ".join(shlex.quote(c) for c in cmd))
-    log(f"booting guest (kernel {kernel.version}, {opts.smp} vCPU TCG, {opts.mem_mb} MiB), "
-        f"job {jobdir.relative_to(opts.build_dir) if jobdir.is_relative_to(opts.build_dir) else jobdir}")
+    log(
+        f"booting guest (kernel {kernel.version}, {opts.smp} vCPU TCG, {opts.mem_mb} MiB), "
+        f"job {jobdir.relative_to(opts.build_dir) if jobdir.is_relative_to(opts.build_dir) else jobdir}"
+    )
     console_path = jobdir / "console.log"
     tails = [_Tail(jobdir / "stdout", sys.stdout.buffer), _Tail(jobdir / "stderr", sys.stderr.buffer)]
     booted = threading.Event()
@@ -335,12 +404,18 @@ def run_guest(opts: Options) -> int:
     old_handlers = {s: signal.signal(s, _raise_terminated) for s in (signal.SIGTERM, signal.SIGHUP)}
     try:
         with console_path.open("wb") as logf:
-            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                    stderr=subprocess.STDOUT, start_new_session=True,
-                                    preexec_fn=_die_with_parent)
+            proc = subprocess.Popen(
+                cmd,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                preexec_fn=_die_with_parent,
+            )
             assert proc.stdout is not None
-            reader = threading.Thread(target=_console_reader,
-                                      args=(proc.stdout, logf, opts.verbose, booted, t0), daemon=True)
+            reader = threading.Thread(
+                target=_console_reader, args=(proc.stdout, logf, opts.verbose, booted, t0), daemon=True
+            )
             reader.start()
             deadline = t0 + opts.timeout_s
             t_boot: float | None = None
@@ -377,8 +452,10 @@ def run_guest(opts: Options) -> int:
     if timed_out:
         rc = RC_TIMEOUT
     elif rc is None:
-        log(f"the guest stopped without an exit status (qemu {proc.returncode if proc else '?'}); "
-            f"console: {vmdir / 'last-console.log'}")
+        log(
+            f"the guest stopped without an exit status (qemu {proc.returncode if proc else '?'}); "
+            f"console: {vmdir / 'last-console.log'}"
+        )
         with contextlib.suppress(OSError):
             sys.stderr.write("".join(console_path.read_text(errors="replace").splitlines(True)[-20:]))
         rc = RC_GUEST_FAILED
@@ -390,6 +467,7 @@ def run_guest(opts: Options) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
+
 
 def choose_mode(opts: Options) -> tuple[str, str]:
     """(direct|guest, why)."""
@@ -408,36 +486,81 @@ def parse_args(argv: list[str]) -> Options:
     ap = argparse.ArgumentParser(
         prog="run-on-vcan",
         description="Run CMD where a SocketCAN vcan interface is up: directly if this kernel has "
-                    "SocketCAN and vcan, otherwise inside a qemu TCG guest with the host's root "
-                    "file system (read-only) and the build directory (writable).",
+        "SocketCAN and vcan, otherwise inside a qemu TCG guest with the host's root "
+        "file system (read-only) and the build directory (writable).",
         epilog="Environment: RUN_ON_VCAN_MODE, RUN_ON_VCAN_TIMEOUT, RUN_ON_VCAN_SMP, RUN_ON_VCAN_MEM, "
-               "RUN_ON_VCAN_KERNEL. Exit status: CMD's, or 124 on timeout, 125 if the guest failed.")
+        "RUN_ON_VCAN_KERNEL. Exit status: CMD's, or 124 on timeout, 125 if the guest failed.",
+    )
     g = ap.add_mutually_exclusive_group()
-    g.add_argument("--direct", dest="mode", action="store_const", const="direct",
-                   help="run on the host (fails if it has no usable vcan)")
+    g.add_argument(
+        "--direct",
+        dest="mode",
+        action="store_const",
+        const="direct",
+        help="run on the host (fails if it has no usable vcan)",
+    )
     g.add_argument("--guest", dest="mode", action="store_const", const="guest", help="always boot the guest")
     ap.add_argument("--iface", default=os.environ.get("RUN_ON_VCAN_IFACE_NAME", "vcan0"))
     ap.add_argument("-C", "--cwd", type=Path, default=Path.cwd(), help="working directory (default: cwd)")
-    ap.add_argument("--timeout", type=float, default=float(os.environ.get("RUN_ON_VCAN_TIMEOUT",
-                                                                          DEFAULT_TIMEOUT_S)),
-                    help=f"seconds, boot included (default {DEFAULT_TIMEOUT_S})")
-    ap.add_argument("-e", "--env", action="append", default=[], metavar="NAME[=VALUE]",
-                    help="pass NAME (from our environment) or set NAME=VALUE for the command")
-    ap.add_argument("--rw", action="append", type=Path, default=[], metavar="DIR",
-                    help="guest: share DIR writable at the same path (default: the build dir)")
+    ap.add_argument(
+        "--timeout",
+        type=float,
+        default=float(os.environ.get("RUN_ON_VCAN_TIMEOUT", DEFAULT_TIMEOUT_S)),
+        help=f"seconds, boot included (default {DEFAULT_TIMEOUT_S})",
+    )
+    ap.add_argument(
+        "-e",
+        "--env",
+        action="append",
+        default=[],
+        metavar="NAME[=VALUE]",
+        help="pass NAME (from our environment) or set NAME=VALUE for the command",
+    )
+    ap.add_argument(
+        "--rw",
+        action="append",
+        type=Path,
+        default=[],
+        metavar="DIR",
+        help="guest: share DIR writable at the same path (default: the build dir)",
+    )
     ap.add_argument("--build-dir", type=Path, default=REPO / "build")
-    ap.add_argument("--mem", type=int, default=int(os.environ.get("RUN_ON_VCAN_MEM", DEFAULT_MEM_MB)),
-                    help="guest memory, MiB")
-    ap.add_argument("--smp", type=int, default=int(os.environ.get("RUN_ON_VCAN_SMP", DEFAULT_SMP)),
-                    help="guest vCPUs (>1: multi-threaded TCG)")
-    ap.add_argument("--host-cache", default="loose", choices=("none", "loose", "mmap"),
-                    help="9p cache mode of the read-only host root in the guest")
-    ap.add_argument("--machine", default=os.environ.get("RUN_ON_VCAN_MACHINE", "pc"),
-                    choices=("pc", "qboot"), help="qemu machine / firmware")
-    ap.add_argument("--tcg-thread", default=os.environ.get("RUN_ON_VCAN_TCG_THREAD", "multi"),
-                    choices=("multi", "single"), help="TCG: one host thread per vCPU, or one for all")
-    ap.add_argument("--no-pvh", dest="pvh", action="store_false",
-                    help="boot the compressed bzImage instead of the extracted vmlinux")
+    ap.add_argument(
+        "--mem",
+        type=int,
+        default=int(os.environ.get("RUN_ON_VCAN_MEM", DEFAULT_MEM_MB)),
+        help="guest memory, MiB",
+    )
+    ap.add_argument(
+        "--smp",
+        type=int,
+        default=int(os.environ.get("RUN_ON_VCAN_SMP", DEFAULT_SMP)),
+        help="guest vCPUs (>1: multi-threaded TCG)",
+    )
+    ap.add_argument(
+        "--host-cache",
+        default="loose",
+        choices=("none", "loose", "mmap"),
+        help="9p cache mode of the read-only host root in the guest",
+    )
+    ap.add_argument(
+        "--machine",
+        default=os.environ.get("RUN_ON_VCAN_MACHINE", "pc"),
+        choices=("pc", "qboot"),
+        help="qemu machine / firmware",
+    )
+    ap.add_argument(
+        "--tcg-thread",
+        default=os.environ.get("RUN_ON_VCAN_TCG_THREAD", "multi"),
+        choices=("multi", "single"),
+        help="TCG: one host thread per vCPU, or one for all",
+    )
+    ap.add_argument(
+        "--no-pvh",
+        dest="pvh",
+        action="store_false",
+        help="boot the compressed bzImage instead of the extracted vmlinux",
+    )
     ap.add_argument("-v", "--verbose", action="store_true", help="show the guest console")
     ap.add_argument("--keep", action="store_true", help="keep the job directory")
     ap.add_argument("cmd", nargs=argparse.REMAINDER, help="-- CMD ARGS...")
@@ -457,10 +580,24 @@ def parse_args(argv: list[str]) -> Options:
     mode = a.mode or os.environ.get("RUN_ON_VCAN_MODE", "auto")
     if mode not in ("auto", "direct", "guest"):
         ap.error(f"RUN_ON_VCAN_MODE={mode!r}: expected auto, direct or guest")
-    return Options(cmd=cmd, mode=mode, iface=a.iface, cwd=a.cwd.resolve(), timeout_s=a.timeout, env=env,
-                   rw=list(a.rw), build_dir=a.build_dir.resolve(), mem_mb=a.mem, smp=a.smp,
-                   verbose=a.verbose, keep=a.keep, host_cache=a.host_cache,
-                   machine=a.machine, pvh=a.pvh, tcg_thread=a.tcg_thread)
+    return Options(
+        cmd=cmd,
+        mode=mode,
+        iface=a.iface,
+        cwd=a.cwd.resolve(),
+        timeout_s=a.timeout,
+        env=env,
+        rw=list(a.rw),
+        build_dir=a.build_dir.resolve(),
+        mem_mb=a.mem,
+        smp=a.smp,
+        verbose=a.verbose,
+        keep=a.keep,
+        host_cache=a.host_cache,
+        machine=a.machine,
+        pvh=a.pvh,
+        tcg_thread=a.tcg_thread,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

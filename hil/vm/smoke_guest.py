@@ -22,8 +22,13 @@ def _run(cmd: list[str], timeout: float = 120.0) -> dict[str, Any]:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
     except (OSError, subprocess.TimeoutExpired) as e:
         return {"cmd": cmd, "rc": -1, "out": "", "err": str(e), "wall_s": time.monotonic() - t0}
-    return {"cmd": cmd, "rc": r.returncode, "out": r.stdout.strip(), "err": r.stderr.strip(),
-            "wall_s": round(time.monotonic() - t0, 4)}
+    return {
+        "cmd": cmd,
+        "rc": r.returncode,
+        "out": r.stdout.strip(),
+        "err": r.stderr.strip(),
+        "wall_s": round(time.monotonic() - t0, 4),
+    }
 
 
 def _us_per_iter(res: dict[str, Any]) -> float | None:
@@ -39,17 +44,31 @@ def python_can_roundtrip(iface: str) -> dict[str, Any]:
     t_import = time.monotonic() - t0
     payload = bytes([0xCA, 0xFE, 0x00, 0x42])
     t1 = time.monotonic()
-    with can.Bus(interface="socketcan", channel=iface,
-                 can_filters=[{"can_id": 0x321, "can_mask": 0x7FF, "extended": False}]) as rx, \
-            can.Bus(interface="socketcan", channel=iface) as tx:
+    with (
+        can.Bus(
+            interface="socketcan",
+            channel=iface,
+            can_filters=[{"can_id": 0x321, "can_mask": 0x7FF, "extended": False}],
+        ) as rx,
+        can.Bus(interface="socketcan", channel=iface) as tx,
+    ):
         tx.send(can.Message(arbitration_id=0x321, data=payload, is_extended_id=False))
         msg = rx.recv(timeout=2.0)
     dt = time.monotonic() - t1
-    ok = (msg is not None and msg.arbitration_id == 0x321 and bytes(msg.data) == payload
-          and not msg.is_extended_id)
+    ok = (
+        msg is not None
+        and msg.arbitration_id == 0x321
+        and bytes(msg.data) == payload
+        and not msg.is_extended_id
+    )
     got = None if msg is None else f"{msg.arbitration_id:03X}#{bytes(msg.data).hex()}"
-    return {"ok": ok, "received": got,
-            "import_s": round(t_import, 3), "roundtrip_s": round(dt, 4), "version": can.__version__}
+    return {
+        "ok": ok,
+        "received": got,
+        "import_s": round(t_import, 3),
+        "roundtrip_s": round(dt, 4),
+        "version": can.__version__,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,14 +77,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--native", type=Path, required=True, help="native cansmoke")
     ap.add_argument("--bench-native", type=int, default=2_000_000)
     ap.add_argument("--bench-arm", type=int, default=20_000)
-    ap.add_argument("--exit-code", type=int, default=0,
-                    help="exit with this status when all checks pass (to test status propagation)")
+    ap.add_argument(
+        "--exit-code",
+        type=int,
+        default=0,
+        help="exit with this status when all checks pass (to test status propagation)",
+    )
     args = ap.parse_args(argv)
     iface = os.environ.get("RUN_ON_VCAN_IFACE", "vcan0")
     qemu_arm = shutil.which("qemu-arm-static") or "qemu-arm-static"
 
-    result: dict[str, Any] = {"mode": os.environ.get("RUN_ON_VCAN", "?"), "iface": iface,
-                              "cwd": os.getcwd(), "path_has_venv": ".venv/bin" in os.environ.get("PATH", "")}
+    result: dict[str, Any] = {
+        "mode": os.environ.get("RUN_ON_VCAN", "?"),
+        "iface": iface,
+        "cwd": os.getcwd(),
+        "path_has_venv": ".venv/bin" in os.environ.get("PATH", ""),
+    }
     result["arm_c"] = _run([qemu_arm, str(args.arm), iface])
     result["native_c"] = _run([str(args.native), iface])
     try:
@@ -74,8 +101,12 @@ def main(argv: list[str] | None = None) -> int:
         result["python_can"] = {"ok": False, "error": repr(e)}
     bn = _run([str(args.native), "--bench", str(args.bench_native)])
     ba = _run([qemu_arm, str(args.arm), "--bench", str(args.bench_arm)])
-    result["bench"] = {"native_us": _us_per_iter(bn), "qemu_arm_us": _us_per_iter(ba),
-                       "native_out": bn["out"], "arm_out": ba["out"]}
+    result["bench"] = {
+        "native_us": _us_per_iter(bn),
+        "qemu_arm_us": _us_per_iter(ba),
+        "native_out": bn["out"],
+        "arm_out": ba["out"],
+    }
     # A file in the build directory proves the writable share (guest) works.
     out = Path(os.environ.get("HIL_SMOKE_OUT", "build/hil/vm/smoke-result.json"))
     try:

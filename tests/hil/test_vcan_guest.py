@@ -66,19 +66,27 @@ def test_cpio_is_readable_by_cpio(tmp_path: Path) -> None:
     cp.symlink("etc/link", "hello")
     archive = tmp_path / "a.cpio"
     archive.write_bytes(cp.finish())
-    listing = subprocess.run(["cpio", "-it"], stdin=archive.open("rb"), capture_output=True, text=True,
-                             check=True).stdout.split()
+    listing = subprocess.run(
+        ["cpio", "-it"], stdin=archive.open("rb"), capture_output=True, text=True, check=True
+    ).stdout.split()
     assert listing == ["etc", "etc/hello", "etc/link"]
 
 
 def test_guest_script_quotes_and_sets_exact_environment(tmp_path: Path) -> None:
     weird = "a b'c\"$HOME;\n`x`"
-    opts = launcher.Options(cmd=[sys.executable, "-c",
-                                 "import os, sys; print(repr(sys.argv[1])); print(os.getcwd());"
-                                 "print(sorted(os.environ))", weird], cwd=tmp_path)
+    opts = launcher.Options(
+        cmd=[
+            sys.executable,
+            "-c",
+            "import os, sys; print(repr(sys.argv[1])); print(os.getcwd());print(sorted(os.environ))",
+            weird,
+        ],
+        cwd=tmp_path,
+    )
     env = {"PATH": os.environ["PATH"], "LC_ALL": "C.UTF-8", "X_WEIRD": weird}  # C.UTF-8: no coercion
-    r = subprocess.run(["/bin/sh", "-c", launcher.guest_script(opts, env)], capture_output=True, text=True,
-                       check=True)
+    r = subprocess.run(
+        ["/bin/sh", "-c", launcher.guest_script(opts, env)], capture_output=True, text=True, check=True
+    )
     argv1, cwd, names = r.stdout.splitlines()
     assert argv1 == repr(weird)
     assert Path(cwd) == tmp_path
@@ -129,6 +137,7 @@ def test_real_kernel_modules_resolve() -> None:
 
 # ------------------------------------------------------------------------------------------ hil
 
+
 def _bench_us(cmd: list[str]) -> float | None:
     """us per iteration printed by `cansmoke --bench`, run here on the host (None if it cannot run)."""
     try:
@@ -142,17 +151,38 @@ def _bench_us(cmd: list[str]) -> float | None:
 @pytest.fixture(scope="module")
 def smoke() -> dict[str, Any]:
     """One run-on-vcan invocation (one guest boot at most) doing every check; its parsed result."""
-    mk = subprocess.run(["make", "--no-print-directory", "-s", str(ARM_SMOKE.relative_to(REPO)),
-                         str(NATIVE_SMOKE.relative_to(REPO))], cwd=REPO, capture_output=True, text=True,
-                        check=False)
+    mk = subprocess.run(
+        [
+            "make",
+            "--no-print-directory",
+            "-s",
+            str(ARM_SMOKE.relative_to(REPO)),
+            str(NATIVE_SMOKE.relative_to(REPO)),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert mk.returncode == 0, f"building cansmoke failed:\n{mk.stdout}\n{mk.stderr}"
     out_json = BUILD / "hil" / "vm" / "smoke-result.json"
     out_json.unlink(missing_ok=True)
     py = REPO / ".venv" / "bin" / "python"
-    cmd = [str(RUN_ON_VCAN), "--timeout", os.environ.get("HIL_VM_SMOKE_TIMEOUT", "300"), "--",
-           str(py if py.exists() else sys.executable), "-m", "hil.vm.smoke_guest",
-           "--arm", str(ARM_SMOKE.relative_to(REPO)), "--native", str(NATIVE_SMOKE.relative_to(REPO)),
-           "--exit-code", str(EXIT_CODE)]
+    cmd = [
+        str(RUN_ON_VCAN),
+        "--timeout",
+        os.environ.get("HIL_VM_SMOKE_TIMEOUT", "300"),
+        "--",
+        str(py if py.exists() else sys.executable),
+        "-m",
+        "hil.vm.smoke_guest",
+        "--arm",
+        str(ARM_SMOKE.relative_to(REPO)),
+        "--native",
+        str(NATIVE_SMOKE.relative_to(REPO)),
+        "--exit-code",
+        str(EXIT_CODE),
+    ]
     t0 = time.monotonic()
     r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
     wall = time.monotonic() - t0
@@ -166,13 +196,23 @@ def smoke() -> dict[str, Any]:
     for ln in r.stderr.splitlines():
         if "guest booted in" in ln:
             res["boot_line"] = ln
-    host_bench = {"host_native_us": _bench_us([str(NATIVE_SMOKE), "--bench", "2000000"]),
-                  "host_qemu_arm_us": _bench_us(["qemu-arm-static", str(ARM_SMOKE), "--bench", "200000"])}
-    timings = {"mode": res["mode"], "total_wall_s": res["wall_s"], "boot": res.get("boot_line"),
-               "bench_us_per_iter": {**host_bench, "vcan_side_native_us": res["bench"]["native_us"],
-                                     "vcan_side_qemu_arm_us": res["bench"]["qemu_arm_us"]},
-               "python_can_import_s": res["python_can"].get("import_s"),
-               "arm_c_wall_s": res["arm_c"]["wall_s"], "native_c_wall_s": res["native_c"]["wall_s"]}
+    host_bench = {
+        "host_native_us": _bench_us([str(NATIVE_SMOKE), "--bench", "2000000"]),
+        "host_qemu_arm_us": _bench_us(["qemu-arm-static", str(ARM_SMOKE), "--bench", "200000"]),
+    }
+    timings = {
+        "mode": res["mode"],
+        "total_wall_s": res["wall_s"],
+        "boot": res.get("boot_line"),
+        "bench_us_per_iter": {
+            **host_bench,
+            "vcan_side_native_us": res["bench"]["native_us"],
+            "vcan_side_qemu_arm_us": res["bench"]["qemu_arm_us"],
+        },
+        "python_can_import_s": res["python_can"].get("import_s"),
+        "arm_c_wall_s": res["arm_c"]["wall_s"],
+        "native_c_wall_s": res["native_c"]["wall_s"],
+    }
     (BUILD / "hil" / "vm" / "smoke-timings.json").write_text(json.dumps(timings, indent=1))
     print("\nrun-on-vcan smoke timings:", json.dumps(timings, indent=1))
     return res
