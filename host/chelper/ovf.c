@@ -539,46 +539,88 @@ static ffd_status follow_deriv(const ffd_params *p, const double q[6], const dou
     return finite_n(qdot, 6) ? FFD_OK : FFD_NONFINITE;
 }
 
+/* One RK4 step of length H of the reference-following ODE from q (updated),
+ * with the reference rows at its middle (r1) and end (r2); k1 is the
+ * derivative at the start. */
+static ffd_status follow_step(const ffd_params *p, double q[6], double H, const double *r1, const double *r2,
+                              double k_fb, const double k1[6])
+{
+    double k2[6], k3[6], k4[6], qt[6];
+    for (int i = 0; i < 6; i++) {
+        qt[i] = q[i] + 0.5 * H * k1[i];
+    }
+    ffd_status st = follow_deriv(p, qt, r1, k_fb, k2);
+    if (st != FFD_OK) {
+        return st;
+    }
+    for (int i = 0; i < 6; i++) {
+        qt[i] = q[i] + 0.5 * H * k2[i];
+    }
+    st = follow_deriv(p, qt, r1, k_fb, k3);
+    if (st != FFD_OK) {
+        return st;
+    }
+    for (int i = 0; i < 6; i++) {
+        qt[i] = q[i] + H * k3[i];
+    }
+    st = follow_deriv(p, qt, r2, k_fb, k4);
+    if (st != FFD_OK) {
+        return st;
+    }
+    for (int i = 0; i < 6; i++) {
+        q[i] += H / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+    return finite_n(q, 6) ? FFD_OK : FFD_NONFINITE;
+}
+
+/*
+ * RK4 steps of two output intervals (H = 2h); the output row between two
+ * nodes is their cubic Hermite interpolant (q0 + q2)/2 + H/8 (qd0 - qd2),
+ * with the ODE's own derivatives at the nodes (error O(H^4), ~1e-12 rad on
+ * these smooth references). An odd last interval gets one RK4 step of h.
+ */
 ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, const double *ref,
                       double k_fb, double *q_out)
 {
     if (n < 0 || !(h > 0.0) || ffd_params_check(p) != FFD_OK || !finite_n(q0, 6)) {
         return FFD_BAD_ARG;
     }
-    double q[6];
+    const double H = 2.0 * h;
+    double q[6], d[6], d_prev[6];
     memcpy(q, q0, sizeof q);
     memcpy(q_out, q, sizeof q);
-    for (int j = 0; j < n; j++) {
-        const double *r0 = &ref[6L * (2 * j)];
-        const double *r1 = &ref[6L * (2 * j + 1)];
-        const double *r2 = &ref[6L * (2 * j + 2)];
-        double k1[6], k2[6], k3[6], k4[6], qt[6];
-        ffd_status st = follow_deriv(p, q, r0, k_fb, k1);
-        for (int i = 0; st == FFD_OK && i < 6; i++) {
-            qt[i] = q[i] + 0.5 * h * k1[i];
+    int j = 0;                                   /* output index of the current node */
+    int last_big = 0;                            /* the step into node j was of length H */
+    for (;;) {
+        ffd_status st = follow_deriv(p, q, &ref[6L * (2 * j)], k_fb, d);
+        if (st != FFD_OK) {
+            return st;
         }
-        if (st == FFD_OK) {
-            st = follow_deriv(p, qt, r1, k_fb, k2);
+        if (last_big) {
+            /* Fill the row between the previous node (j - 2) and this one. */
+            const double *qa = &q_out[6L * (j - 2)];
+            double *mid = &q_out[6L * (j - 1)];
+            for (int i = 0; i < 6; i++) {
+                mid[i] = 0.5 * (qa[i] + q[i]) + H / 8.0 * (d_prev[i] - d[i]);
+            }
         }
-        for (int i = 0; st == FFD_OK && i < 6; i++) {
-            qt[i] = q[i] + 0.5 * h * k2[i];
+        if (j >= n) {
+            break;
         }
-        if (st == FFD_OK) {
-            st = follow_deriv(p, qt, r1, k_fb, k3);
-        }
-        for (int i = 0; st == FFD_OK && i < 6; i++) {
-            qt[i] = q[i] + h * k3[i];
-        }
-        if (st == FFD_OK) {
-            st = follow_deriv(p, qt, r2, k_fb, k4);
+        memcpy(d_prev, d, sizeof d);
+        if (j + 2 <= n) {
+            st = follow_step(p, q, H, &ref[6L * (2 * j + 2)], &ref[6L * (2 * j + 4)], k_fb, d);
+            j += 2;
+            last_big = 1;
+        } else {
+            st = follow_step(p, q, h, &ref[6L * (2 * j + 1)], &ref[6L * (2 * j + 2)], k_fb, d);
+            j += 1;
+            last_big = 0;
         }
         if (st != FFD_OK) {
             return st;
         }
-        for (int i = 0; i < 6; i++) {
-            q[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        }
-        memcpy(&q_out[6L * (j + 1)], q, sizeof q);
+        memcpy(&q_out[6L * j], q, sizeof q);
     }
     return FFD_OK;
 }

@@ -39,6 +39,11 @@ DYNAMIC_TOL_ORIENTATION = math.radians(0.05)  # rad
 # Free-floating simulation of the smoothed reference: feedback gain (1/s) of
 # the gripper pose error added to the reference velocity (eq. 23 form).
 FOLLOW_GAIN = 20.0
+# Largest internal RK4 interval of that simulation (s); lower output rates
+# are sub-stepped. The simulated gripper must stay within FOLLOW_TOLERANCE
+# (m; orientation weighted by ORIENTATION_WEIGHT) of the reference.
+FOLLOW_MAX_STEP = 0.01
+FOLLOW_TOLERANCE = 1e-6
 
 # Smoothing of the planned path: width (m of arc length) of the Gaussian
 # applied along the path, and the metre-per-radian weight of orientation in

@@ -6,7 +6,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
-from host.errors import HostError, UsageError
+from host.errors import DynamicsError, HostError, UsageError
 from host.plan import config, ovf, simulate, smoothing
 from host.plan.scenario import Scenario
 
@@ -69,6 +69,11 @@ def _try_smoothing(
     for sigma in SMOOTHING_LADDER:
         path = smoothing.smooth(poses, sigma=sigma)
         flight = simulate.follow(s, path, rate, n)
+        if flight.tracking_err > config.FOLLOW_TOLERANCE:
+            raise DynamicsError(
+                f"the free-floating simulation does not follow the smoothed reference "
+                f"(deviation {flight.tracking_err:.3g} m): the path passes too close to a dynamic singularity"
+            )
         if not s.obstacles or flight.min_clearance > s.margin:
             return path, flight
     return None

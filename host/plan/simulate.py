@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,44 +30,56 @@ class Flight:
 
 
 def follow(s: Scenario, path: smoothing.SmoothPath, rate: float, n: int) -> Flight:
-    """Integrates thd = J_D^-1 ([v_g; w_g]_ref + k (pose_ref - pose)) with RK4 at the output rate."""
-    h = 1.0 / rate
-    t_f = n * h
-    t_half = np.arange(2 * n + 1, dtype=np.float64) * (0.5 * h)
+    """Integrates thd = J_D^-1 ([v_g; w_g]_ref + k (pose_ref - pose)) with RK4 and samples it at the output rate.
+
+    The internal step is the output interval divided by the smallest whole
+    number that brings it to config.FOLLOW_MAX_STEP or below (RK4 of the
+    feedback term needs k h < 2.8), so low output rates stay stable.
+    """
+    sub = max(1, math.ceil((1.0 / rate) / config.FOLLOW_MAX_STEP - 1e-9))
+    n_int = n * sub
+    h = 1.0 / (rate * sub)
+    t_f = n / rate
+    t_half = np.arange(2 * n_int + 1, dtype=np.float64) * (0.5 * h)
     ref_half = np.ascontiguousarray(smoothing.reference(path, t_half, t_f))
-    q_out = np.empty((n + 1, 6), dtype=np.float64)
+    q_int = np.empty((n_int + 1, 6), dtype=np.float64)
     params = ovf.c_params(s)
     q0 = np.ascontiguousarray(s.q0, dtype=np.float64)
     st = lib.ovf_follow(
         params,
         ffi.from_buffer("double[]", q0),
-        n,
+        n_int,
         h,
         ffi.from_buffer("double[]", ref_half),
         config.FOLLOW_GAIN,
-        ffi.from_buffer("double[]", q_out),
+        ffi.from_buffer("double[]", q_int),
     )
     if st != lib.FFD_OK:
         raise DynamicsError(
             "the free-floating simulation of the smoothed reference failed "
             "(dynamic Jacobian singular along the path)"
         )
+    q_out = np.ascontiguousarray(q_int[::sub])
+    reference = ref_half[:: 2 * sub]
+    # Collisions are checked on every internal row, not only the output rows.
     worst = ffi.new("int *")
     m = len(s.obstacles)
     clearance = float("inf")
     if m:
         clearance = float(
             lib.ovf_path_clearance(
-                params, ovf.c_obstacles(s), m, ffi.from_buffer("double[]", q_out), n + 1, worst
+                params, ovf.c_obstacles(s), m, ffi.from_buffer("double[]", q_int), n_int + 1, worst
             )
         )
-    reference = ref_half[::2]
     poses = gripper_poses(s, q_out)
     final = poses[-1]
     err_psi = float(np.angle(np.exp(1j * (s.target_orientation - final[2]))))
     track = float(np.max(np.hypot(poses[:, 0] - reference[:, 0], poses[:, 1] - reference[:, 1])))
+    track = max(track, float(np.max(np.abs(poses[:, 2] - reference[:, 2]))) * config.ORIENTATION_WEIGHT)
+    if not math.isfinite(track):
+        track = math.inf
     return Flight(
-        t=t_half[::2],
+        t=np.arange(n + 1, dtype=np.float64) / rate,
         reference=reference,
         q=q_out,
         min_clearance=clearance,

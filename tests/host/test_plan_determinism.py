@@ -31,3 +31,16 @@ def test_rate_option_changes_only_the_sampling(tmp_path: Path, capsys: pytest.Ca
     lines = out.read_text().splitlines()
     assert len(lines) == 1 + 16 * 100 + 1
     assert lines[-1].startswith("16.000000000,")
+
+
+@pytest.mark.parametrize("rate", ["1", "7", "2000"])
+def test_low_and_high_rates_stay_accurate(rate: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Low output rates are sub-stepped internally: the last row is still the target."""
+    out = tmp_path / "r.csv"
+    status, stdout, stderr = run_host(["plan", str(PAPER), "-o", str(out), "--rate", rate], capsys)
+    assert status == 0, stderr
+    rows = out.read_text().splitlines()
+    assert len(rows) == 2 + 16 * int(rate)
+    last = [float(v) for v in rows[-1].split(",")]
+    assert last[0] == 16.0
+    assert abs(last[1] - 1.35) < 2e-4 and abs(last[2] - 0.55) < 2e-4
