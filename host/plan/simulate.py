@@ -30,7 +30,7 @@ class Flight:
 
 
 def follow(s: Scenario, path: smoothing.SmoothPath, rate: float, n: int) -> Flight:
-    """Integrates thd = J_D^-1 ([v_g; w_g]_ref + k (pose_ref - pose)) with RK4 and samples it at the output rate.
+    """Integrates thd = J_D^-1 ([v_g; w_g]_ref + k (pose_ref - pose)) with RK4, sampled at the output rate.
 
     The internal step is the output interval divided by the smallest whole
     number that brings it to config.FOLLOW_MAX_STEP or below (RK4 of the

@@ -34,10 +34,12 @@ def test_rate_option_changes_only_the_sampling(tmp_path: Path, capsys: pytest.Ca
 
 
 @pytest.mark.parametrize("rate", ["1", "7", "2000"])
-def test_low_and_high_rates_stay_accurate(rate: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_low_and_high_rates_stay_accurate(
+    rate: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """Low output rates are sub-stepped internally: the last row is still the target."""
     out = tmp_path / "r.csv"
-    status, stdout, stderr = run_host(["plan", str(PAPER), "-o", str(out), "--rate", rate], capsys)
+    status, _, stderr = run_host(["plan", str(PAPER), "-o", str(out), "--rate", rate], capsys)
     assert status == 0, stderr
     rows = out.read_text().splitlines()
     assert len(rows) == 2 + 16 * int(rate)
