@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from plan_helpers import paper_data, write_scenario
+from plan_helpers import ROOT, paper_data, write_scenario
 
 from host.plan import ovf, planner, scenario
 
@@ -66,3 +66,11 @@ def test_gamma_sets_follow_eq_18() -> None:
     assert [ovf.gamma_set(z, 2) for z in range(1, 5)] == [(-1, -1), (1, -1), (-1, 1), (1, 1)]
     sets = {ovf.gamma_set(z, 3) for z in range(1, 9)}
     assert len(sets) == 8
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "scenarios").glob("*.toml")), ids=lambda p: p.stem)
+def test_every_shipped_scenario_plans(path: Path) -> None:
+    s = scenario.load(path)
+    p = planner.plan(s)
+    assert math.hypot(*p.flight.final_err[:2]) < 2e-4
+    assert not s.obstacles or p.flight.min_clearance > 0.002
