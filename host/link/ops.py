@@ -18,6 +18,8 @@ from host.link.transport import SerialTransport
 
 DEFAULT_PORT = os.environ.get("OVF_PORT", "/dev/ttyUSB0")
 DEFAULT_BAUD = int(os.environ.get("OVF_BAUD", "115200"))
+# Slowest expected storage on the board (SD card: write + fsync + read-back + validation), for the COMMIT timeout.
+COMMIT_BYTES_PER_S = 200_000
 
 
 def add_link_args(p: argparse.ArgumentParser) -> None:
@@ -81,7 +83,8 @@ def upload(c: Client, image: bytes, progress: Progress | None = None) -> UploadR
     want_id = int(lib.traj_id(image[32:64]))
     try:
         # validation, write, fsync, read-back and rename of up to 4.8 MB on the board
-        r = c.request(lambda s: framing.upload_commit(s, sha), "UPLOAD_COMMIT", extra_timeout=10.0)
+        r = c.request(lambda s: framing.upload_commit(s, sha), "UPLOAD_COMMIT",
+                      extra_timeout=0.5 + len(image) / COMMIT_BYTES_PER_S)
     except NoAnswerError:
         raise NoAnswerError(
             f"no answer to UPLOAD_COMMIT on {c.t.port}: the firmware holds either its previous trajectory or "

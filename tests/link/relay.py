@@ -46,6 +46,7 @@ class _Direction(threading.Thread):
         self.pending = b""
         self.held: bytes | None = None
         self.bytes_in = 0
+        self.lost = 0
 
     def _mangle(self, unit: bytes) -> bytes:
         f, rng = self.faults, self.rng
@@ -138,11 +139,17 @@ class _Direction(threading.Thread):
                 f.hit("stall") if "stall" not in f.counts else None
 
     def _write(self, data: bytes) -> None:
+        """Delivers to the receiving pty; if its peer has not read for 0.2 s (dead), the bytes are lost,
+        as on a real line, where a powered-off receiver exerts no back-pressure."""
+        give_up = time.monotonic() + 0.2
         while data and not self.relay.stopping:
             try:
                 k = os.write(self.dst, data)
                 data = data[k:]
             except BlockingIOError:
+                if time.monotonic() > give_up:
+                    self.lost += len(data)
+                    return
                 select.select([], [self.dst], [], 0.01)
             except OSError:
                 return
