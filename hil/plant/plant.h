@@ -1,0 +1,112 @@
+/* plant.h - HIL plant core: eq. (4) through shared/ffd.h plus the drives' and the table's imperfections, one call per SYNC. */
+#ifndef HILP_PLANT_H
+#define HILP_PLANT_H
+
+#include <stdint.h>
+
+#include "ffd.h"
+
+/*
+ * The simulated free-floating chaser + 3-link arm of the HIL rig (issue 6), in C so that the
+ * per-SYNC work costs one foreign call. Physics never looks at the wall clock: hilp_sync()
+ * advances the state by the nominal period it is given.
+ *
+ * Model, per joint j (all joint side, SI):
+ *   command     tau_c,j = d_j * target_j * G_j * T_r,j / 1e6        (docs/can.md section 4, per mille
+ *                                                                      of the rated torque 0x6076)
+ *               clipped to +-torque_limit_Nm                           [HILP_TORQUE_LIMIT]
+ *   delivered   tau_j' = (tau_c,j - tau_j) / current_lag_s             [HILP_CURRENT_LAG]
+ *               (solved exactly over each sub-step; off: tau_j = tau_c,j)
+ *   friction    f_j = coulomb_Nm * tanh(dtheta_j / friction_vel_rad_s) + viscous_Nm_s * dtheta_j
+ *               (harmonic drive, opposes the joint rate)               [HILP_FRICTION]
+ *   chaser      F = tilt_force_N * [cos, sin](tilt_direction_rad)     [HILP_TILT]
+ *               (imperfectly levelled table: constant, inertial frame, at the chaser CoM)
+ *   eq. (4)     qdd = M^-1 (Q - C qd),  Q = [F, 0, tau - f]            (ffd_forward_dynamics)
+ * integrated by classical RK4 with friction and the lagged torque evaluated at every stage,
+ * in n equal sub-steps of at most substep_s (and short enough for the friction's stiffness).
+ *
+ * Measurement (sampled at the SYNC instant, before the plant moves on; docs/can.md section 5):
+ *   position    0x6064 = offset + d_j * theta_j * counts_per_rev / 2 pi, rounded down to a multiple
+ *               of encoder_step_counts [HILP_ENCODER_STEP] (off: 1 count), wrapped to int32
+ *   velocity    0x2C01 = sat16(round(d_j * dtheta_j * G_j * 60 / 2 pi / velocity_lsb_rpm))
+ *
+ * Defaults (hilp_config_default): the paper's Table 1 / section 4.1 body (ffd_params_paper), the
+ * drives of docs/can.md / firmware/ovf-fw.conf (G 100, T_r 100 mN m, d +1, 2^19 counts/rev,
+ * offset 0, 1 rpm/LSB), and the effects of hil/disturb.py: lag 2 ms, limit 4 N m, Coulomb
+ * 0.08 N m over 0.01 rad/s, viscous 0.05 N m s, encoder step 4 counts, tilt 3 mN at 30 deg;
+ * every effect on. A cleared bit in `effects` switches that effect off, whatever its value.
+ *
+ * No heap, no globals, no I/O.
+ */
+
+/* cffi:begin */
+enum {
+    HILP_CURRENT_LAG = 1,
+    HILP_TORQUE_LIMIT = 2,
+    HILP_FRICTION = 4,
+    HILP_ENCODER_STEP = 8,
+    HILP_TILT = 16,
+    HILP_ALL_EFFECTS = 31
+};
+
+typedef struct {
+    double gear_ratio;         /* G_j, motor turns per joint turn */
+    double rated_torque_mNm;   /* T_r,j, motor rated torque (object 0x6076), mN m */
+    int direction;             /* d_j, +1 or -1 */
+    double counts_per_rev;     /* encoder increments per joint revolution (output side) */
+    double offset_counts;      /* increment count at theta_j = 0 */
+    double velocity_lsb_rpm;   /* motor rpm per LSB of the 16-bit velocity object 0x2C01 */
+} hilp_drive;
+
+typedef struct {
+    ffd_params body;
+    hilp_drive drive[3];
+    unsigned effects;          /* HILP_* bits; a cleared bit switches the effect off */
+    double current_lag_s;      /* first-order current (torque) loop time constant */
+    double torque_limit_Nm;    /* drive torque limit, joint side, symmetric */
+    double coulomb_Nm;         /* harmonic-drive Coulomb friction, joint side */
+    double viscous_Nm_s;       /* viscous friction, N m per rad/s */
+    double friction_vel_rad_s; /* Coulomb term smoothed by tanh over this rate (> 0) */
+    int encoder_step_counts;   /* effective encoder resolution, increments (>= 1) */
+    double tilt_force_N;       /* constant force on the chaser CoM from the table tilt */
+    double tilt_direction_rad; /* its direction in the inertial frame */
+    double substep_s;          /* longest RK4 sub-step */
+} hilp_config;
+
+typedef struct {
+    double q[6];               /* eq. (1) */
+    double qd[6];              /* eq. (2) */
+    double tau[3];             /* torque the current loops deliver now, joint side, N m */
+    double tau_cmd[3];         /* commanded joint torque after the limit, N m */
+    double t;                  /* nominal time since hilp_init, s */
+    long syncs;                /* hilp_sync calls */
+    long substeps;             /* RK4 sub-steps taken */
+    double inertia_min;        /* smallest effective joint inertia 1/max_j (M^-1)_jj at init, kg m^2 */
+} hilp_state;
+
+/* The documented defaults (see above). */
+void hilp_config_default(hilp_config *c);
+/* FFD_OK if the configuration is physical (positive ratios, counts, limits, times; direction +-1). */
+ffd_status hilp_config_check(const hilp_config *c);
+/* State at rest at q0, no torque. FFD_BAD_ARG for a bad config, FFD_SINGULAR/NONFINITE from M(q0). */
+ffd_status hilp_init(hilp_state *s, const hilp_config *c, const double q0[6]);
+
+/* Joint torque (N m) a drive target torque (per mille of 0x6076) stands for, before the limit. */
+double hilp_torque_of_target(const hilp_config *c, int joint, int target_permille);
+/* The inverse, rounded and saturated to int16, as the firmware encodes it (docs/can.md section 4). */
+int hilp_target_of_torque(const hilp_config *c, int joint, double tau_Nm);
+/* Encoder readings of joint (0..2) for the current state. */
+void hilp_measure(const hilp_state *s, const hilp_config *c, int joint, int32_t *position,
+                  int16_t *velocity);
+/* Advances by h seconds with the joint torque commands tau_Nm (joint side, before the limit). */
+ffd_status hilp_step(hilp_state *s, const hilp_config *c, const double tau_Nm[3], double h);
+
+/* One SYNC of all three drives: joint j's command is target_permille[j] if enabled[j] (drive in
+ * Operation enabled), else 0; the encoders are sampled (position, velocity: the TPDO contents of
+ * this SYNC), then the plant advances by the nominal period h. On error the state is unchanged
+ * and the readings are still those of the current state. */
+ffd_status hilp_sync(hilp_state *s, const hilp_config *c, const int16_t target_permille[3],
+                     const int enabled[3], double h, int32_t position[3], int16_t velocity[3]);
+/* cffi:end */
+
+#endif /* HILP_PLANT_H */

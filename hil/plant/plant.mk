@@ -1,0 +1,28 @@
+# plant.mk - HIL plant core (hil/plant): static library natively and for ARM, and its C unit test in C_TESTS.
+PLANT_SRC := $(wildcard hil/plant/*.c)
+PLANT_HDR := $(wildcard hil/plant/*.h)
+NATIVE_LIBPLANT := $(NATIVE)/hil/plant/libhilplant.a
+ARM_LIBPLANT := $(ARM)/hil/plant/libhilplant.a
+C_TESTS += test_hil_plant
+
+$(NATIVE)/hil/plant/%.o: hil/plant/%.c $(PLANT_HDR) $(SHARED_HDR)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) -Ishared -Ihil/plant -c $< -o $@
+
+$(ARM)/hil/plant/%.o: hil/plant/%.c $(PLANT_HDR) $(SHARED_HDR)
+	@mkdir -p $(@D)
+	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Ihil/plant -c $< -o $@
+
+$(NATIVE_LIBPLANT): $(patsubst hil/plant/%.c,$(NATIVE)/hil/plant/%.o,$(PLANT_SRC))
+	rm -f $@ && ar rcs $@ $^
+
+$(ARM_LIBPLANT): $(patsubst hil/plant/%.c,$(ARM)/hil/plant/%.o,$(PLANT_SRC))
+	rm -f $@ && $(CROSS_COMPILE)ar rcs $@ $^
+
+$(NATIVE)/tests/test_hil_plant: tests/hil/test_plant.c tests/ctest.h $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) -Ishared -Ihil/plant -Itests $< $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+
+$(ARM)/tests/test_hil_plant: tests/hil/test_plant.c tests/ctest.h $(ARM_LIBPLANT) $(ARM_LIBFFD)
+	@mkdir -p $(@D)
+	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Ihil/plant -Itests $< $(ARM_LIBPLANT) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
