@@ -57,6 +57,7 @@ PASS_ENV_PREFIXES = ("HIL_", "OVF_", "RUN_ON_VCAN_")
 # Set in the guest only: its root file system is the host's, read-only, with tmpfs on /tmp.
 GUEST_ENV = {
     "PYTHONDONTWRITEBYTECODE": "1",
+    "PYTHONUNBUFFERED": "1",  # stdout is a file on the 9p share there: no block buffering of progress
     "TMPDIR": "/tmp",
     "XDG_CACHE_HOME": "/tmp/.cache",
     "MPLCONFIGDIR": "/tmp/.mplconfig",
