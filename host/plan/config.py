@@ -27,6 +27,10 @@ DYNAMIC_GAIN_SCALE = 4e-4  # multiplies the printed g_v = 1
 MAX_STEPS = 12000
 STALL_STEPS = 3000
 
+# Total integration steps of one search over all gamma sets and settings
+# (a step budget, not a time limit, so the outcome is deterministic).
+SEARCH_STEPS = 250_000
+
 # Dynamic loop: budget and stall window in planning time (s), and its
 # termination tolerances: the loop's joint-rate lag (time constants of
 # M_eff / g_u up to 0.45 s) makes eqs. (12)-(13) chatter around the target

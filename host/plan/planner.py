@@ -16,7 +16,7 @@ SMOOTHING_LADDER = (config.SMOOTHING_SIGMA, config.SMOOTHING_SIGMA / 3.0, config
 
 
 def settings_for(mode: str) -> tuple[ovf.Setting, ...]:
-    """The bounded, deterministic search order of one gamma set (default first)."""
+    """The settings of the bounded, deterministic search, default first."""
     if mode == "kinematic":
         # The kinematic path does not depend on g_v; the step is the only knob.
         return tuple(
@@ -94,10 +94,18 @@ def plan(s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = N
             )
     attempts: list[ovf.Attempt] = []
     m = len(s.obstacles)
-    for z in range(1, 2**m + 1):
-        for setting in settings_for(mode):
+    spent = 0
+    exhausted = False
+    # Every gamma set at the default setting first (eq. 18 order), then the
+    # next setting of the ladder, until the total step budget is spent.
+    for setting in settings_for(mode):
+        for z in range(1, 2**m + 1):
+            if spent >= config.SEARCH_STEPS:
+                exhausted = True
+                break
             attempt = ovf.run(s, z, setting)
             attempts.append(attempt)
+            spent += attempt.steps
             if not attempt.reached:
                 continue
             smoothed = _try_smoothing(s, attempt, rate, n)
@@ -113,11 +121,14 @@ def plan(s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = N
                 attempts=attempts,
                 planning_time=time.perf_counter() - start,
             )
+        if exhausted:
+            break
     best = min(attempts, key=lambda a: (a.best_pos_err, a.best_psi_err))
     reasons = sorted({a.reason for a in attempts})
+    budget = f", search budget of {config.SEARCH_STEPS} steps spent" if exhausted else ""
     raise PlanningError(
         f"no gamma set reached the target collision-free ({len(attempts)} attempts over "
-        f"{2**m} gamma set(s): {'; '.join(reasons)}); closest approach {best.best_pos_err:.4f} m "
+        f"{2**m} gamma set(s){budget}: {'; '.join(reasons)}); closest approach {best.best_pos_err:.4f} m "
         f"(orientation error {math.degrees(best.best_psi_err):.2f} deg) with gamma set z={best.z} "
         f"{list(best.gamma)}, {best.setting.describe()}"
     )
