@@ -156,8 +156,8 @@ double ovf_path_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_
 }
 
 
-ovf_outcome ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const double q[6],
-                              double thd_des[3], ovf_forces *forces)
+ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const double q[6],
+                             double thd_des[3], ovf_forces *forces)
 {
     const ovf_coeffs *k = &pr->k;
     const ffd_params *p = &pr->params;
@@ -167,7 +167,7 @@ ovf_outcome ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const d
 
     zm_state z;
     if (zm_eval(p, q, &z) != FFD_OK) {
-        return OVF_NUMERIC;
+        return FFD_SINGULAR;
     }
     const double *pts = z.pts;
     double pose[3];
@@ -225,13 +225,13 @@ ovf_outcome ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const d
     if (f->FA[0] != 0.0 || f->FA[1] != 0.0) {
         const double w[3] = {k->gv * f->FA[0], k->gv * f->FA[1], 0.0};
         if (ffd_solve(3, f->JD, w, f->th_force) != FFD_OK) {
-            return OVF_NUMERIC;
+            return FFD_SINGULAR;
         }
     }
     if (f->FA[2] != 0.0) {
         const double w[3] = {0.0, 0.0, k->gv * f->FA[2]};
         if (ffd_solve(3, f->JD, w, f->th_torque) != FFD_OK) {
-            return OVF_NUMERIC;
+            return FFD_SINGULAR;
         }
     }
     double *th = f->th_rep;
@@ -283,9 +283,9 @@ ovf_outcome ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const d
         thd_des[r] = f->th_force[r] + f->th_torque[r] + th[r];
     }
     if (!finite_n(thd_des, 3)) {
-        return OVF_NUMERIC;
+        return FFD_NONFINITE;
     }
-    return OVF_REACHED;
+    return FFD_OK;
 }
 
 /* Kinematic-limit derivative: qdot = [chaser velocity from zero momentum; thd]. */
@@ -467,7 +467,7 @@ ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[
         }
         double thd_des[3];
         ovf_forces f;
-        if (ovf_desired_rates(pr, gamma, q, thd_des, &f) != OVF_REACHED) {
+        if (ovf_desired_rates(pr, gamma, q, thd_des, &f) != FFD_OK) {
             out = OVF_NUMERIC;
             break;
         }

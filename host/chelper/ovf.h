@@ -95,9 +95,10 @@ typedef struct {
 int ovf_gamma(int z, int i);
 
 /* Evaluates eqs. (11)-(21) at state q: the desired joint rates thd_des.
- * gamma[i] in {-1, +1} for each obstacle. `forces` may be NULL. */
-ovf_outcome ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const double q[6],
-                              double thd_des[3], ovf_forces *forces);
+ * gamma[i] in {-1, +1} for each obstacle. `forces` may be NULL. FFD_OK, or
+ * FFD_SINGULAR / FFD_NONFINITE when J_D cannot be inverted. */
+ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const double q[6], double thd_des[3],
+                             ovf_forces *forces);
 
 /* Smallest distance between the three links and the obstacles at q (1e300 without obstacles). */
 double ovf_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_obstacles, const double q[6]);

@@ -50,7 +50,7 @@ def _rates(pr: Any, q: Array, gamma: list[int]) -> tuple[Array, Any]:
     g = ffi.new("int[8]", gamma + [1] * (8 - len(gamma)))
     qa = np.ascontiguousarray(q, dtype=np.float64)
     out = lib.ovf_desired_rates(pr, g, ffi.from_buffer("double[]", qa), ffi.from_buffer("double[]", th), f)
-    assert out == lib.OVF_REACHED
+    assert out == lib.FFD_OK
     return th, f
 
 
