@@ -107,6 +107,106 @@ ffd_status hilp_step(hilp_state *s, const hilp_config *c, const double tau_Nm[3]
  * and the readings are still those of the current state. */
 ffd_status hilp_sync(hilp_state *s, const hilp_config *c, const int16_t target_permille[3],
                      const int enabled[3], double h, int32_t position[3], int16_t velocity[3]);
+
+/* --- CiA 301/402 drive emulation on the bus (drive.c), docs/can.md sections 2-7 ---
+ * Three simulated drives (nodes 1..3 by default) as pure state machines: the rig hands them
+ * every frame the firmware sent, in bus order, with the nominal time, and sends what they
+ * return. On a SYNC each drive applies its latched RPDO (transmission type 1: CiA 402 state
+ * machine, target torque in CST), samples its encoder and sends TPDO1, and then the plant
+ * advances by the nominal period under the new torques, so one hilp_bus_rx call per SYNC does
+ * a whole control cycle of the plant side. Heartbeats (0x1017) and the consumer of the
+ * firmware's heartbeat (0x1016) run on the nominal time passed in; call hilp_bus_rx with no
+ * frames to let time pass on a quiet bus. Faults raise EMCY, then Fault reaction active for
+ * one SYNC, then Fault, with zero torque; Quick stop (option code 2) ramps the torque to zero
+ * over quick_stop_ramp_s, then Switch on disabled. */
+enum {
+    HILP_NMT_BOOTUP = 0,
+    HILP_NMT_STOPPED = 4,
+    HILP_NMT_OPERATIONAL = 5,
+    HILP_NMT_PRE_OPERATIONAL = 127
+};
+
+typedef enum {
+    HILP_NOT_READY = 0,
+    HILP_SWITCH_ON_DISABLED = 1,
+    HILP_READY_TO_SWITCH_ON = 2,
+    HILP_SWITCHED_ON = 3,
+    HILP_OPERATION_ENABLED = 4,
+    HILP_QUICK_STOP_ACTIVE = 5,
+    HILP_FAULT_REACTION = 6,
+    HILP_FAULT = 7
+} hilp_cia402;
+
+/* Fault injection / drills (hilp_drive_emu.inject bits). */
+enum {
+    HILP_INJ_NO_HEARTBEAT = 1,  /* the drive stops producing heartbeats */
+    HILP_INJ_NO_TPDO = 2,       /* the drive stops answering SYNC */
+    HILP_INJ_ENCODER_STUCK = 4  /* position and velocity freeze at their last values */
+};
+
+typedef struct {
+    uint32_t id;               /* 11-bit COB-id */
+    uint8_t dlc;
+    uint8_t data[8];
+} hilp_frame;
+
+typedef struct {
+    int node_id;               /* 1..127 */
+    uint32_t rpdo_cob_id;      /* 0x200 + node */
+    uint32_t tpdo_cob_id;      /* 0x180 + node */
+    int heartbeat_ms;          /* 0x1017 producer heartbeat time, 100 */
+    int consumer_node;         /* 0x1016: the firmware's node id, 127 */
+    int consumer_timeout_ms;   /* 0x1016 consumer heartbeat time, 300; 0 = off */
+    double quick_stop_ramp_s;  /* quick stop deceleration: torque ramp to zero, 0.01 */
+    uint16_t emcy_inject_code; /* code used by hilp_bus_fault (0x2310 continuous over current) */
+
+    int nmt;                   /* HILP_NMT_* */
+    hilp_cia402 state;
+    int booted;
+    uint16_t cw;               /* latched controlword (last RPDO) */
+    uint16_t cw_prev;          /* controlword applied at the previous SYNC */
+    int16_t target;            /* latched target torque, per mille */
+    int8_t mode;               /* latched modes of operation */
+    double torque_Nm;          /* joint torque command after this SYNC (before the drive's limit) */
+    int master_hb_seen;
+    double last_master_hb;
+    double last_hb_sent;
+    double qs_started;
+    double qs_torque_Nm;
+    uint16_t emcy_code;        /* last EMCY error code sent (0 after a fault reset) */
+    unsigned inject;           /* HILP_INJ_* */
+    int32_t last_position;
+    int16_t last_velocity;
+    long emcy_sent;
+    long tpdo_sent;
+} hilp_drive_emu;
+
+typedef struct {
+    hilp_drive_emu drive[3];
+    uint32_t sync_cob_id;      /* 0x080 */
+    double now;                /* nominal time of the last call, s */
+    long syncs;
+    long frames_in;
+    long frames_ignored;       /* not for any drive (other ids, wrong DLC SYNC...) */
+    long out_overflow;         /* frames that did not fit into out */
+} hilp_bus;
+
+/* Drives of nodes 1, 2, 3 with the docs/can.md defaults, powered off. */
+void hilp_bus_default(hilp_bus *b);
+/* Power on at nominal time now: each drive sends its boot-up message (0x700 + n, 0x00), enters
+ * pre-operational and Switch on disabled. Returns the number of frames written to out. */
+int hilp_bus_power_on(hilp_bus *b, double now, hilp_frame *out, int max_out);
+/* Processes the frames in[0..n_in) received at nominal time now (NMT, RPDOs, the firmware's
+ * heartbeat, SYNC); on each SYNC also advances the plant s by period (see above). Writes the
+ * drives' frames (TPDOs, heartbeats, EMCY, boot-up) to out and returns how many (frames beyond
+ * max_out are dropped and counted in out_overflow; 16 is always enough for one SYNC).
+ * *status gets the first non-OK status of the plant (left at its last good state then). */
+int hilp_bus_rx(hilp_bus *b, hilp_state *s, const hilp_config *c, const hilp_frame *in, int n_in, double now,
+                double period, hilp_frame *out, int max_out, ffd_status *status);
+/* Injects a drive fault in joint j (0..2): EMCY with emcy_inject_code, Fault reaction, Fault. */
+int hilp_bus_fault(hilp_bus *b, int joint, hilp_frame *out, int max_out);
+/* Statusword (0x6041) the drive of joint j shows, remote bit 9 set as real drives do. */
+uint16_t hilp_statusword(const hilp_bus *b, int joint);
 /* cffi:end */
 
 #endif /* HILP_PLANT_H */

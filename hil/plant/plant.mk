@@ -26,3 +26,13 @@ $(NATIVE)/tests/test_hil_plant: tests/hil/test_plant.c tests/ctest.h $(NATIVE_LI
 $(ARM)/tests/test_hil_plant: tests/hil/test_plant.c tests/ctest.h $(ARM_LIBPLANT) $(ARM_LIBFFD)
 	@mkdir -p $(@D)
 	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Ihil/plant -Itests $< $(ARM_LIBPLANT) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+
+C_TESTS += test_hil_drive
+
+$(NATIVE)/tests/test_hil_drive: tests/hil/test_drive.c tests/ctest.h $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) -Ishared -Ihil/plant -Itests $< $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+
+$(ARM)/tests/test_hil_drive: tests/hil/test_drive.c tests/ctest.h $(ARM_LIBPLANT) $(ARM_LIBFFD)
+	@mkdir -p $(@D)
+	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Ihil/plant -Itests $< $(ARM_LIBPLANT) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
