@@ -155,7 +155,6 @@ double ovf_path_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_
     return best;
 }
 
-
 ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const double q[6],
                              double thd_des[3], ovf_forces *forces)
 {
@@ -244,7 +243,7 @@ ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const do
         }
         const double inv = 1.0 / d - 1.0 / k->d0;
         const double U = 0.5 * k->gP * inv * inv;       /* eq. (15) */
-        /* eqs. (16): the unit vector of the potential's gradient, taken as the
+        /* eq. (16): the unit vector of the potential's gradient, taken as the
          * text says pointing away from the obstacle, from (p_D)_i to (p_r)_i. */
         const double eta[2] = {(f->pr[i][0] - f->pD[i][0]) / d, (f->pr[i][1] - f->pD[i][1]) / d};
         /* eq. (17): zeta_i = T(gamma_i pi/2) eta_i, a +-90 degree rotation. */

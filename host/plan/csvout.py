@@ -43,6 +43,9 @@ def write(path: str | Path, table: Array) -> None:
         with os.fdopen(fd, "w", encoding="ascii", newline="\n") as f:
             f.write(text)
         os.replace(tmp, dest)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise HostError(f"cannot write {dest}: {exc.strerror or exc}") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
