@@ -200,9 +200,13 @@ def parse(data: dict[str, Any], where: str) -> Scenario:
                     center=_pair(ot.vector("center", 2, "m")),
                     width=ot.number("width", "m", positive=True),
                     height=ot.number("height", "m", positive=True),
-                    angle=math.radians(ot.number("orientation_deg", "deg")),
+                    # Optional: an obstacle without it is axis-aligned.
+                    angle=math.radians(ot.number("orientation_deg", "deg"))
+                    if "orientation_deg" in ot.data
+                    else 0.0,
                 )
             )
+            ot.used.add("orientation_deg")
             ot.finish()
 
     ovf_t = top.table("ovf")

@@ -139,3 +139,14 @@ def test_existing_output_untouched_on_error(tmp_path: Path, capsys: pytest.Captu
     status, _, _ = run_host(["plan", str(src), "-o", str(out)], capsys)
     assert status == 2
     assert out.read_text() == "old\n"
+
+
+def test_obstacle_orientation_is_optional(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = paper_data()
+    del data["obstacles"][0]["orientation_deg"]
+    src = tmp_path / "ok.toml"
+    src.write_text(to_toml(data))
+    out = tmp_path / "o.csv"
+    status, _, stderr = run_host(["plan", str(src), "-o", str(out), "--rate", "10"], capsys)
+    assert status == 0, stderr
+    assert out.exists()
