@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from host.plan.planner import Plan
 
 
@@ -15,6 +17,8 @@ def summary(p: Plan, output: str, total_time: float, plot: str | None = None) ->
     clear_sim = (
         "no obstacles" if not s.obstacles else f"{f.min_clearance:.4f} m (at t = {f.worst_time:.2f} s)"
     )
+    theta = f.q[:, 3:6]
+    rates = np.abs(np.diff(theta, axis=0)) * p.rate if len(theta) > 1 else np.zeros((1, 3))
     lines = [
         "host plan: success, the gripper reaches the target collision-free",
         f"  scenario:          {s.source}",
@@ -28,6 +32,8 @@ def summary(p: Plan, output: str, total_time: float, plot: str | None = None) ->
         f"  min clearance:     {clear_sim} along the smoothed reference; {clear_plan} along the planned path",
         f"  smoothing:         Gaussian {p.path.sigma * 1e3:g} mm (arc length), cubic spline, max deviation "
         f"{p.path.max_deviation * 1e3:.2f} mm; tracking {f.tracking_err:.1e} m",
+        f"  joints:            range [{theta.min():.3f}, {theta.max():.3f}] rad, "
+        f"largest rate {rates.max():.3f} rad/s",
         f"  trajectory:        {len(f.t)} rows at {p.rate:g} Hz, t_f = {f.t[-1]:g} s -> {output}",
         f"  planning time:     {p.planning_time * 1e3:.1f} ms (command total {total_time * 1e3:.1f} ms)",
     ]
