@@ -169,8 +169,7 @@ ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const do
         return FFD_SINGULAR;
     }
     const double *pts = z.pts;
-    double pose[3];
-    ffd_gripper_pose(p, q, pose);
+    const double pose[3] = {pts[6], pts[7], q[2] + q[3] + q[4] + q[5]};   /* eqs. (7)-(8) */
     const double rg[2] = {pose[0], pose[1]};
     const double pT[2] = {pr->target[0], pr->target[1]};
     const double ex = pT[0] - rg[0], ey = pT[1] - rg[1];
@@ -519,7 +518,9 @@ static ffd_status follow_deriv(const ffd_params *p, const double q[6], const dou
     if (st != FFD_OK) {
         return st;
     }
-    ffd_gripper_pose(p, q, pose);
+    pose[0] = z.pts[6];                        /* eqs. (7)-(8) from the same evaluation */
+    pose[1] = z.pts[7];
+    pose[2] = q[2] + q[3] + q[4] + q[5];
     zm_dynamic_jacobian(&z, JD);
     for (int i = 0; i < 3; i++) {
         u[i] = ref[3 + i] + k_fb * (ref[i] - pose[i]);
