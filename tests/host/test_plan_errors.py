@@ -8,6 +8,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from plan_helpers import PAPER, paper_data, run_host, to_toml
 
 Edit = Callable[[dict[str, Any]], None]
@@ -150,3 +152,45 @@ def test_obstacle_orientation_is_optional(tmp_path: Path, capsys: pytest.Capture
     status, _, stderr = run_host(["plan", str(src), "-o", str(out), "--rate", "10"], capsys)
     assert status == 0, stderr
     assert out.exists()
+
+
+_LEAVES = [
+    ("chaser", "mass"),
+    ("chaser", "inertia"),
+    ("chaser", "mount"),
+    ("initial", "chaser_position"),
+    ("initial", "chaser_orientation_deg"),
+    ("initial", "joints_deg"),
+    ("target", "position"),
+    ("target", "orientation_deg"),
+    ("ovf", "gA1"),
+    ("ovf", "dv"),
+    ("trajectory", "duration"),
+]
+_JUNK = st.one_of(
+    st.text(alphabet="abcxyz019 .-", max_size=5),
+    st.booleans(),
+    st.just(math.nan),
+    st.just(-math.inf),
+    st.floats(max_value=0.0, allow_nan=False, allow_infinity=False),
+    st.lists(st.integers(-3, 3), max_size=4),
+    st.lists(st.text(alphabet="ab1", max_size=2), min_size=1, max_size=3),
+)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(leaf=st.sampled_from(_LEAVES), junk=_JUNK)
+def test_any_junk_value_is_a_clean_error(
+    leaf: tuple[str, str], junk: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Whatever goes into a key: exit 0 (if still valid), 1 or 2 with one line, never a traceback."""
+    data = paper_data()
+    data[leaf[0]][leaf[1]] = junk
+    status, _, stderr, out = _run(tmp_path, to_toml(data), capsys)
+    assert status in (0, 1, 2)
+    if status != 0:
+        assert stderr.count("\n") == 1 and stderr.startswith("host plan: error:")
+        assert not out.exists()
+    if status == 2:
+        assert f"{leaf[0]}.{leaf[1]}" in stderr or leaf[0] in stderr
+    out.unlink(missing_ok=True)
