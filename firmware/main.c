@@ -334,13 +334,25 @@ int main(int argc, char **argv)
             st.vision_bad = core->vision_bad;
             (void)fw_mailbox_rt_publish(mb, &st);
         }
-        if (out->exit_now) break;
+        if (out->exit_now) {
+            /* The last frames (disable voltage, NMT pre-operational) must get out: retry refused sends. */
+            const struct timespec ms = {0, 1000000L};
+            for (int k = 0; k < 20 && tx_failed; k++) {
+                (void)nanosleep(&ms, NULL);
+                tx_failed = fw_seam_can_send(&seam, out->frames, out->n_frames);
+            }
+            if (tx_failed) fprintf(stderr, "ovf-fw: %u final frames refused by the CAN socket\n", tx_failed);
+            break;
+        }
     }
 
     /* ---- shutdown: the motors are already safe (quick stop, disable, NMT pre-operational sent) ---- */
-    fprintf(stderr, "ovf-fw: stopping (%s), %llu cycles, %llu overruns, faults 0x%04x, telemetry dropped %u\n",
+    fprintf(stderr,
+            "ovf-fw: stopping (%s), %llu cycles, %llu overruns, faults 0x%04x (first %s, node %u, code 0x%x, "
+            "cycle %llu), telemetry dropped %u\n",
             stop_signal ? "signal" : "error", (unsigned long long)core->cycle, (unsigned long long)core->overruns,
-            core->faults, atomic_load(&ring->dropped));
+            core->faults, core->first_fault ? fw_fault_name(core->first_fault) : "none", core->fault_node,
+            core->fault_code, (unsigned long long)core->fault_cycle, atomic_load(&ring->dropped));
     fw_mailbox_request_exit(mb);
     atomic_store(&lg.quit, 1);
     if ((e = pthread_join(logger_thread, NULL)) != 0) {

@@ -41,8 +41,15 @@ int fw_seam_can_open(struct fw_seam *s, const char *ifname)
     }
     can_err_mask_t mask = CAN_ERR_TX_TIMEOUT | CAN_ERR_CRTL | CAN_ERR_BUSOFF | CAN_ERR_RESTARTED;
     if (setsockopt(s->can_fd, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &mask, sizeof mask) < 0) {
-        perror("ovf-fw: setsockopt(CAN_RAW_ERR_FILTER)");
-        return -1;
+        if (errno != ENOPROTOOPT) {
+            perror("ovf-fw: setsockopt(CAN_RAW_ERR_FILTER)");
+            return -1;
+        }
+        /* qemu-user (HIL rig) does not forward SOL_CAN_RAW options; a board kernel always has them.
+         * Bus-off then still shows as refused sends (FW_FAULT_CAN_TX) and heartbeat/TPDO timeouts. */
+        fprintf(stderr, "ovf-fw: warning: CAN error frames unavailable (%s): bus-off/error-passive are detected "
+                        "only through refused sends and heartbeat/TPDO timeouts\n",
+                strerror(errno));
     }
     struct sockaddr_can addr;
     memset(&addr, 0, sizeof addr);
