@@ -16,7 +16,7 @@ die() {
     say "FATAL: $*"
     [ -d /job/. ] && echo 125 > /job/rc.tmp && mv /job/rc.tmp /job/rc
     sync
-    poweroff -f
+    reboot -f
     sleep 5
 }
 
@@ -68,5 +68,5 @@ rc=$?
 echo "$rc" > /job/rc.tmp && mv /job/rc.tmp /job/rc
 sync
 say "job exited with $rc after $(cut -d' ' -f1 /proc/uptime) s uptime"
-poweroff -f
+reboot -f
 sleep 5

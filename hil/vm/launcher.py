@@ -26,7 +26,7 @@ from hil.vm import initramfs
 REPO = Path(__file__).resolve().parent.parent.parent
 DEFAULT_TIMEOUT_S = 20 * 60
 DEFAULT_MEM_MB = 1536
-DEFAULT_SMP = 2
+DEFAULT_SMP = 1  # see docs/hil-vm.md: boots in half the CPU time; the rig's two sides take turns anyway
 QEMU = "qemu-system-x86_64"
 
 # Exit statuses of run-on-vcan itself (the command's own status is passed through otherwise).
@@ -258,8 +258,19 @@ def qemu_command(opts: Options, kernel: Path, initrd: Path, jobdir: Path, rw: li
             "tsc=reliable",
             "mitigations=off",
             "random.trust_cpu=on",
+            # The crypto self-tests and the W+X check cost ~1 s of CPU under TCG.
+            "cryptomgr.notests",
+            "rodata=off",
         ]
     )
+    if smp == 1:
+        # ACPI (interpreter, PCI link IRQs) is another ~1.5 s; without it the kernel takes the
+        # CPUs from SeaBIOS's MP table, which lists one, so only for one vCPU. There is no S5
+        # power-off then: init ends with reboot -f, which -no-reboot turns into qemu's exit.
+        append += " acpi=off"
+    extra = os.environ.get("RUN_ON_VCAN_APPEND", "")  # for debugging, e.g. "loglevel=7 initcall_debug"
+    if extra:
+        append += " " + extra
     machine: list[str] = []
     if opts.machine == "qboot":
         machine = ["-M", "pc", "-bios", "qboot.rom"]
