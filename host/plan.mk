@@ -12,3 +12,14 @@ demo: host
 # Planning time in-process and from a cold CLI start, time per RK4 step.
 bench-plan: host
 	$(PY) -m host.plan.bench
+
+# C unit test of the planner core, natively and for ARM (qemu-arm) with the shared library.
+C_TESTS += test_ovf
+
+$(NATIVE)/tests/test_ovf: tests/host/test_ovf.c host/chelper/ovf.c host/chelper/ovf.h tests/ctest.h $(NATIVE_LIBFFD)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) -Ishared -Ihost/chelper -Itests $< host/chelper/ovf.c $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+
+$(ARM)/tests/test_ovf: tests/host/test_ovf.c host/chelper/ovf.c host/chelper/ovf.h tests/ctest.h $(ARM_LIBFFD)
+	@mkdir -p $(@D)
+	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Ihost/chelper -Itests $< host/chelper/ovf.c $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@

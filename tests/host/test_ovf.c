@@ -1,0 +1,144 @@
+/* test_ovf.c - C unit test of the planner core (host/chelper/ovf.c): eq. 18, eqs. 12-13/21, the loop on the paper scenario. */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "ctest.h"
+#include "ffd.h"
+#include "ovf.h"
+
+CTEST_STATE;
+
+static const double PI = 3.14159265358979323846;
+
+static void paper_problem(ovf_problem *pr)
+{
+    memset(pr, 0, sizeof *pr);
+    ffd_params_paper(&pr->params);
+    const ovf_coeffs k = {100.0, 70.0, 2.5, 70.0, 2.5, 0.1, 0.005, 10.0, 1e4, 1.5, 0.02, 5.0, 50.0, 1.0, 1.0, 3.125};
+    pr->k = k;
+    pr->n_obstacles = 1;
+    pr->obstacles[0].center[0] = 1.2;
+    pr->obstacles[0].center[1] = 0.55;
+    pr->obstacles[0].width = 0.12;
+    pr->obstacles[0].height = 0.22;
+    pr->obstacles[0].angle = 0.0;
+    pr->target[0] = 1.35;
+    pr->target[1] = 0.55;
+    pr->target[2] = -PI / 2.0;
+    pr->margin = 0.0;
+    pr->tol_pos = 1e-4;
+    pr->tol_psi = 0.01 * PI / 180.0;
+    pr->h = 5e-3;
+    pr->step_pos = 1e-3;
+    pr->step_ang = 2e-3;
+    pr->max_steps = 12000;
+    pr->stall_steps = 3000;
+    pr->mode = OVF_KINEMATIC;
+}
+
+static const double Q0[6] = {0.2, 0.7, 0.0, 80.50 * PI / 180.0, -119.51 * PI / 180.0, -51.00 * PI / 180.0};
+
+static void test_gamma(void)
+{
+    /* eq. (18), m = 2: z = 1..4 -> (-1,-1), (1,-1), (-1,1), (1,1) */
+    const int expect[4][2] = {{-1, -1}, {1, -1}, {-1, 1}, {1, 1}};
+    for (int z = 1; z <= 4; z++) {
+        CHECK(ovf_gamma(z, 1) == expect[z - 1][0]);
+        CHECK(ovf_gamma(z, 2) == expect[z - 1][1]);
+    }
+}
+
+static void test_free_space_rates(void)
+{
+    /* Without obstacles J_D thd_des = g_v [F_a; tau_a] (eqs. 12, 13, 21). */
+    ovf_problem pr;
+    paper_problem(&pr);
+    pr.n_obstacles = 0;
+    double pose[3];
+    ffd_gripper_pose(&pr.params, Q0, pose);
+    pr.target[0] = pose[0] + 0.2;
+    pr.target[1] = pose[1] + 0.1;
+    pr.target[2] = pose[2] - 0.3;
+    pr.k.gv = 1e-3;
+    const int gamma[8] = {1, 1, 1, 1, 1, 1, 1, 1};
+    double thd[3], JD[9];
+    ovf_forces f;
+    CHECK(ovf_desired_rates(&pr, gamma, Q0, thd, &f) == FFD_OK);
+    CHECK(ffd_dynamic_jacobian(&pr.params, Q0, JD) == FFD_OK);
+    const double e = hypot(0.2, 0.1);
+    const double mag = 100.0 * (exp(-70.0 * e) + 2.5);
+    const double expect[3] = {1e-3 * mag * 0.2 / e, 1e-3 * mag * 0.1 / e,
+                              -1e-3 * 100.0 * (exp(-70.0 * 0.3) + 2.5)};
+    for (int r = 0; r < 3; r++) {
+        const double v = JD[3 * r] * thd[0] + JD[3 * r + 1] * thd[1] + JD[3 * r + 2] * thd[2];
+        CHECK_NEAR(v, expect[r], 1e-9);
+    }
+    CHECK(f.attraction_off == 0);
+}
+
+static void test_paper_plan(void)
+{
+    /* The paper scenario: gamma set z = 1 goes over the obstacle and reaches the target. */
+    static double path[(12000 + 1) * OVF_ROW];
+    ovf_problem pr;
+    paper_problem(&pr);
+    int gamma[8] = {1, 1, 1, 1, 1, 1, 1, 1};
+    gamma[0] = ovf_gamma(1, 1);
+    ovf_result res;
+    const ovf_outcome out = ovf_plan(&pr, gamma, Q0, path, 12000 + 1, &res);
+    CHECK(out == OVF_REACHED);
+    CHECK(res.min_clearance > 0.002);
+    CHECK(hypot(res.final_err[0], res.final_err[1]) <= 1e-4);
+    CHECK(fabs(res.final_err[2]) <= 0.01 * PI / 180.0);
+    CHECK(res.steps > 100 && res.steps < 12000);
+    /* The gripper passes above the obstacle's top edge (y = 0.66 m) over its width. */
+    int over = 0, below = 0;
+    for (int i = 0; i <= res.steps; i++) {
+        const double *row = &path[(long)OVF_ROW * i];
+        if (row[6] > 1.14 && row[6] < 1.26) {
+            over++;
+            below += row[7] <= 0.66;
+        }
+    }
+    CHECK(over > 0 && below == 0);
+    /* Zero momentum along the path: the system CoM does not move. */
+    double c0[2], c1[2];
+    ffd_system_com(&pr.params, Q0, c0);
+    ffd_system_com(&pr.params, &path[(long)OVF_ROW * res.steps], c1);
+    CHECK_NEAR(c1[0], c0[0], 1e-9);
+    CHECK_NEAR(c1[1], c0[1], 1e-9);
+}
+
+static void test_collision_detected(void)
+{
+    /* No repulsion and no cut-off: attraction drives link 3 into a wall on the way. */
+    static double path[(2000 + 1) * OVF_ROW];
+    ovf_problem pr;
+    paper_problem(&pr);
+    pr.k.gR1 = 0.0;
+    pr.k.da = 0.0;
+    pr.max_steps = 2000;
+    double pose[3];
+    ffd_gripper_pose(&pr.params, Q0, pose);
+    pr.obstacles[0].center[0] = pose[0] + 0.15;
+    pr.obstacles[0].center[1] = pose[1];
+    pr.obstacles[0].width = 0.05;
+    pr.obstacles[0].height = 0.4;
+    pr.target[0] = pose[0] + 0.3;
+    pr.target[1] = pose[1];
+    const int gamma[8] = {-1, 1, 1, 1, 1, 1, 1, 1};
+    ovf_result res;
+    CHECK(ovf_plan(&pr, gamma, Q0, path, 2000 + 1, &res) == OVF_COLLISION);
+    CHECK(res.min_clearance <= 0.0);
+    CHECK(ovf_plan(&pr, gamma, Q0, path, 10, &res) == OVF_BAD_ARG); /* path too short for the budget */
+}
+
+int main(void)
+{
+    test_gamma();
+    test_free_space_rates();
+    test_paper_plan();
+    test_collision_detected();
+    return CTEST_END("test_ovf");
+}
