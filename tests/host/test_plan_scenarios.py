@@ -31,6 +31,20 @@ CASES: list[tuple[str, list[float], float, list[dict[str, Any]]]] = [
     ("two obstacles", [1.35, 0.45], -90.0, [PAPER_OBSTACLE, _obstacle([1.45, 0.7], 0.1, 0.1, 0.0)]),
     ("large orientation change", [1.0, 0.9], 45.0, [PAPER_OBSTACLE]),
     ("half turn, free space", [0.9, 0.9], 90.0, []),
+    ("behind, lower", [1.35, 0.45], -90.0, [PAPER_OBSTACLE]),
+    ("behind, higher", [1.35, 0.65], -90.0, [PAPER_OBSTACLE]),
+    ("behind, rotated -30 deg", [1.38, 0.55], -90.0, [_obstacle([1.2, 0.55], 0.12, 0.22, -30.0)]),
+    ("behind, rotated 90 deg", [1.38, 0.55], -90.0, [_obstacle([1.2, 0.55], 0.12, 0.22, 90.0)]),
+    ("above, near the right edge", [1.25, 0.78], -90.0, [PAPER_OBSTACLE]),
+    ("above, tilted", [1.2, 0.8], -60.0, [PAPER_OBSTACLE]),
+    (
+        "two stacked",
+        [1.35, 0.55],
+        -90.0,
+        [_obstacle([1.2, 0.5], 0.12, 0.12, 0.0), _obstacle([1.2, 0.35], 0.12, 0.12, 0.0)],
+    ),
+    ("two, one high above", [1.35, 0.55], -90.0, [PAPER_OBSTACLE, _obstacle([1.2, 1.15], 0.3, 0.1, 0.0)]),
+    ("behind, turned 20 deg", [1.36, 0.6], -60.0, [PAPER_OBSTACLE]),
 ]
 
 
