@@ -303,14 +303,14 @@ static void track(struct fw_core *c, int hold, uint64_t now)
         if (w > jc->rate_cmd_max_rad_s) w = jc->rate_cmd_max_rad_s;
         if (w < -jc->rate_cmd_max_rad_s) w = -jc->rate_cmd_max_rad_s;
         c->dtheta_cmd[j] = w;
-        c->theta_set[j] += w * c->dt;
+        c->theta_set[j] += w * c->step_dt;
         double e = c->theta_set[j] - c->theta[j];
         if (fabs(e) > jc->track_max_rad) {
             latch(c, FW_FAULT_TRACKING, jc->node_id, (uint32_t)(j + 1), now);
             return;
         }
         int sat = 0;
-        c->torque[j] = fw_pid_step(&c->pid[j], e, w - c->dtheta[j], c->dt, &sat);
+        c->torque[j] = fw_pid_step(&c->pid[j], e, w - c->dtheta[j], c->step_dt, &sat);
         if (!isfinite(c->torque[j])) {
             latch(c, FW_FAULT_NONFINITE, jc->node_id, 2, now);
             return;
@@ -388,7 +388,11 @@ void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
     c->cycle++;
     if (c->cycle == 1) c->state_since_ns = now;
 
-    /* Timing: overrun counting, fault on a streak (the loop cannot keep its period). */
+    /* Timing: overrun counting, fault on a streak (the loop cannot keep its period). After missed
+     * ticks the integration step and the trajectory index advance by the elapsed periods, so the
+     * reference stays on time. */
+    c->step_ticks = 1u + (in->overruns < 1000u ? in->overruns : 1000u);
+    c->step_dt = c->dt * (double)c->step_ticks;
     c->overruns += in->overruns;
     c->overrun_streak = in->overruns ? c->overrun_streak + 1 : 0;
     if (in->late_us > c->max_late_us) c->max_late_us = in->late_us;
@@ -435,7 +439,7 @@ void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
     if (got)
         es = fw_estimator_fix(&c->est, &c->params, best.gripper, best.chaser, c->theta);
     else if (c->est.have_fix)
-        es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->dt);
+        es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->step_dt);
     if (es != FFD_OK && is_active(c->state)) latch(c, FW_FAULT_NONFINITE, 0, 3, now);
 
     /* 5. Commands and signals. */
@@ -491,7 +495,7 @@ void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
         break;
     case FW_STATE_RUNNING:
         track(c, 0, now);
-        if (c->state == FW_STATE_RUNNING && ++c->sample >= c->traj_count) {
+        if (c->state == FW_STATE_RUNNING && (c->sample += c->step_ticks) >= c->traj_count) {
             c->sample = c->traj_count - 1;
             c->hold_left = (uint32_t)lround(cfg->hold_after_end_s * (double)cfg->rate_hz);
             set_state(c, FW_STATE_HOLDING, now);
@@ -499,7 +503,10 @@ void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
         break;
     case FW_STATE_HOLDING:
         track(c, 1, now);
-        if (c->state == FW_STATE_HOLDING && c->hold_left-- == 0) set_state(c, FW_STATE_STOPPING, now);
+        if (c->state == FW_STATE_HOLDING) {
+            if (c->hold_left <= c->step_ticks) set_state(c, FW_STATE_STOPPING, now);
+            else c->hold_left -= c->step_ticks;
+        }
         break;
     case FW_STATE_STOPPING:
         if (!any_drive(c, CIA402_OPERATION_ENABLED)) {

@@ -83,6 +83,8 @@ struct fw_core {
     const struct fw_config *cfg;
     ffd_params params;
     double dt;                       /* s, 1 / rate_hz */
+    uint32_t step_ticks;             /* periods since the previous executed tick: 1 + missed ticks */
+    double step_dt;                  /* s, step_ticks * dt: integration step of this cycle */
     uint64_t period_ns;
     enum fw_state state;
     uint64_t cycle;

@@ -25,61 +25,6 @@ static void on_signal(int sig) { stop_signal = sig; }
 
 enum { EXIT_OK = 0, EXIT_RUNTIME = 1, EXIT_USAGE = 2, EXIT_CONFIG = 3, EXIT_SETUP = 4 };
 
-struct logger {
-    struct fw_tlm_ring *ring;
-    struct fw_mailbox *mb;
-    const char *dir;
-    atomic_int quit;
-    int failed;
-};
-
-/* Telemetry writer thread (not real time): one CSV per run, <log_dir>/run-NNNNNN.csv. */
-static void *logger_main(void *arg)
-{
-    struct logger *lg = arg;
-    FILE *f = NULL;
-    char path[320] = "";
-    uint32_t run = 0;
-    struct fw_tlm_entry e;
-    const struct timespec pause = {0, 20000000L};
-    for (;;) {
-        int any = 0;
-        while (fw_tlm_pop(lg->ring, &e)) {
-            any = 1;
-            if (e.flags & FW_TLM_START) {
-                if (f && fclose(f) != 0) perror("ovf-fw: telemetry fclose");
-                run = e.rec.run_id;
-                (void)snprintf(path, sizeof path, "%s/run-%06u.csv", lg->dir, run);
-                f = fopen(path, "w");
-                if (!f || fw_tlm_write_header(f) != 0) {
-                    fprintf(stderr, "ovf-fw: telemetry %s: %s\n", path, strerror(errno));
-                    if (f) (void)fclose(f);
-                    f = NULL;
-                    lg->failed = 1;
-                }
-                fw_mailbox_set_log(lg->mb, path, run, 0);
-            }
-            if (f && e.rec.run_id == run && fw_tlm_write_record(f, &e.rec) != 0) {
-                perror("ovf-fw: telemetry write");
-                lg->failed = 1;
-            }
-            if ((e.flags & FW_TLM_END) && f) {
-                if (fflush(f) != 0 || fsync(fileno(f)) != 0) perror("ovf-fw: telemetry flush");
-                if (fclose(f) != 0) perror("ovf-fw: telemetry fclose");
-                f = NULL;
-                fw_mailbox_set_log(lg->mb, path, run, 1);
-            }
-        }
-        if (!any && atomic_load(&lg->quit)) break;
-        if (!any) (void)nanosleep(&pause, NULL);
-    }
-    if (f) {
-        if (fclose(f) != 0) perror("ovf-fw: telemetry fclose");
-        fw_mailbox_set_log(lg->mb, path, run, 1);
-    }
-    return NULL;
-}
-
 #ifdef FW_HAVE_LINK_SERVER
 struct link_args {
     const char *device;
@@ -255,10 +200,10 @@ int main(int argc, char **argv)
         perror("ovf-fw: pthread_sigmask");
         return EXIT_SETUP;
     }
-    struct logger lg = {.ring = ring, .mb = mb, .dir = cfg.log_dir, .failed = 0};
-    atomic_init(&lg.quit, 0);
+    struct fw_tlm_writer lg;
+    fw_tlm_writer_init(&lg, ring, mb, cfg.log_dir);
     pthread_t logger_thread;
-    if ((e = pthread_create(&logger_thread, NULL, logger_main, &lg)) != 0) {
+    if ((e = pthread_create(&logger_thread, NULL, fw_tlm_writer_main, &lg)) != 0) {
         errno = e;
         perror("ovf-fw: pthread_create(logger)");
         return EXIT_SETUP;

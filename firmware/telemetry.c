@@ -1,7 +1,10 @@
 /* telemetry.c - SPSC telemetry ring (acquire/release atomics) and CSV formatting of run logs. */
 #include "telemetry.h"
 
+#include <errno.h>
 #include <string.h>
+#include <time.h>
+#include <unistd.h>
 
 void fw_tlm_init(struct fw_tlm_ring *r)
 {
@@ -57,4 +60,71 @@ int fw_tlm_write_record(FILE *f, const struct fw_telemetry *t)
                     t->dtheta_cmd[1], t->dtheta_cmd[2], t->torque_Nm[0], t->torque_Nm[1], t->torque_Nm[2],
                     t->cond_jd, t->faults, (unsigned long long)t->overruns);
     return n < 0 ? -1 : 0;
+}
+
+void fw_tlm_writer_init(struct fw_tlm_writer *w, struct fw_tlm_ring *ring, struct fw_mailbox *mb, const char *dir)
+{
+    memset(w, 0, sizeof *w);
+    w->ring = ring;
+    w->mb = mb;
+    w->dir = dir;
+    atomic_init(&w->quit, 0);
+}
+
+static void writer_close(struct fw_tlm_writer *w)
+{
+    if (!w->f) return;
+    if (fflush(w->f) != 0 || fsync(fileno(w->f)) != 0) {
+        perror("ovf-fw: telemetry flush");
+        w->failed = 1;
+    }
+    if (fclose(w->f) != 0) {
+        perror("ovf-fw: telemetry fclose");
+        w->failed = 1;
+    }
+    w->f = NULL;
+    if (w->mb) fw_mailbox_set_log(w->mb, w->path, w->run, 1);
+}
+
+int fw_tlm_writer_drain(struct fw_tlm_writer *w)
+{
+    struct fw_tlm_entry e;
+    int n = 0;
+    while (fw_tlm_pop(w->ring, &e)) {
+        n++;
+        if (e.flags & FW_TLM_START) {
+            writer_close(w);
+            w->run = e.rec.run_id;
+            (void)snprintf(w->path, sizeof w->path, "%s/run-%06u.csv", w->dir, w->run);
+            w->f = fopen(w->path, "w");
+            if (!w->f || fw_tlm_write_header(w->f) != 0) {
+                fprintf(stderr, "ovf-fw: telemetry %s: %s\n", w->path, strerror(errno));
+                if (w->f) (void)fclose(w->f);
+                w->f = NULL;
+                w->failed = 1;
+            }
+            if (w->mb) fw_mailbox_set_log(w->mb, w->path, w->run, 0);
+        }
+        if (w->f && e.rec.run_id == w->run && fw_tlm_write_record(w->f, &e.rec) != 0) {
+            perror("ovf-fw: telemetry write");
+            w->failed = 1;
+        }
+        if (e.flags & FW_TLM_END) writer_close(w);
+    }
+    return n;
+}
+
+void *fw_tlm_writer_main(void *arg)
+{
+    struct fw_tlm_writer *w = arg;
+    const struct timespec pause = {0, 20000000L};
+    for (;;) {
+        int quit = atomic_load(&w->quit);
+        if (fw_tlm_writer_drain(w) == 0) {
+            if (quit) break;
+            (void)nanosleep(&pause, NULL);
+        }
+    }
+    writer_close(w);
+    return NULL;
 }

@@ -7,6 +7,7 @@
 #include <stdio.h>
 
 #include "core.h"
+#include "mailbox.h"
 
 enum { FW_TLM_RING = 8192 }; /* records, power of two: 16 s at 500 Hz */
 enum { FW_TLM_START = 1, FW_TLM_END = 2 };
@@ -33,5 +34,24 @@ int fw_tlm_pop(struct fw_tlm_ring *r, struct fw_tlm_entry *out);
 /* CSV header line (with '\n') and one record line; docs/firmware.md lists the columns. */
 int fw_tlm_write_header(FILE *f);
 int fw_tlm_write_record(FILE *f, const struct fw_telemetry *t);
+
+/* Run-log writer (not real time): one CSV per run, <dir>/run-NNNNNN.csv, fsync'ed when the
+ * run ends; reports the current file to the link thread through fw_mailbox_set_log. */
+struct fw_tlm_writer {
+    struct fw_tlm_ring *ring;
+    struct fw_mailbox *mb;
+    const char *dir;
+    atomic_int quit;     /* set to 1: drain what is left, close, return */
+    int failed;          /* a file could not be created or written (perror'd) */
+    FILE *f;
+    char path[320];
+    uint32_t run;
+};
+
+void fw_tlm_writer_init(struct fw_tlm_writer *w, struct fw_tlm_ring *ring, struct fw_mailbox *mb, const char *dir);
+/* Write every record available now; returns how many. */
+int fw_tlm_writer_drain(struct fw_tlm_writer *w);
+/* Thread body: drain every 20 ms until quit, then close the open file. arg: struct fw_tlm_writer *. */
+void *fw_tlm_writer_main(void *arg);
 
 #endif /* FW_TELEMETRY_H */

@@ -435,10 +435,19 @@ static void test_can_tx(void)
 static void test_overrun(void)
 {
     CHECK(setup_run() == 0);
+    /* a late tick advances the reference by the elapsed periods (it stays on time) */
+    uint32_t before = s.core.sample;
+    s.overruns = 2;
+    sim_step(&s);
+    CHECK(s.core.sample == before + 3 && s.core.step_ticks == 3);
+    CHECK_NEAR(s.core.step_dt, 0.006, 1e-15);
+    s.overruns = 0;
+    sim_step(&s);
+    CHECK(s.core.sample == before + 4 && s.core.faults == 0);
     s.overruns = 1; /* one missed tick before every tick */
     int k = react(FW_FAULT_OVERRUN, 20);
     CHECK(k == 5); /* overrun_max_consecutive = 5: the 6th late tick */
-    CHECK(s.core.overruns == 6);
+    CHECK(s.core.overruns == 8);
     report("overrun", k, "late ticks in a row beyond overrun_max_consecutive = 5");
     s.overruns = 0;
     check_latched_and_reset(FW_FAULT_OVERRUN, "overrun");
