@@ -1,0 +1,485 @@
+"""HIL report: Table-2 statistics, tracking, clearance, drift, drill reactions; report.json, paths.png."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from hil import fwconf
+
+Array = npt.NDArray[np.float64]
+
+# Pass criteria (issue 6): every run ends this close to the target and never touches the obstacle.
+MAX_ERR_X_M = 0.002
+MAX_ERR_Y_M = 0.002
+MAX_ERR_PSI_DEG = 0.2
+# Table 2 of the paper (experiments: min, max, average; reference: planning).
+PAPER_TABLE2 = {
+    "x_m": {"reference": 0.0008, "min": 0.0005, "max": 0.0078, "avg": 0.0043},
+    "y_m": {"reference": 0.0018, "min": 0.0064, "max": 0.0171, "avg": 0.0106},
+    "psi_deg": {"reference": 0.1319, "min": 0.0999, "max": 1.2999, "avg": 0.5666},
+}
+# State codes in truth.bin (order of hil.cia402.State).
+OP_ENABLED = 4
+QUICK_STOP = 5
+FAULT_REACTION = 6
+FAULT = 7
+CW_QUICK_STOP = 0x0002
+# Fault bits of the firmware (firmware/mailbox.h enum fw_fault) expected per drill.
+FW_FAULT_BITS = {
+    "heartbeat": 1 << 0,
+    "emcy": 1 << 1,
+    "can-bus": 1 << 2,
+    "tpdo": 1 << 3,
+    "vision": 1 << 4,
+    "non-finite": 1 << 5,
+    "singular": 1 << 6,
+    "joint-position": 1 << 7,
+    "joint-velocity": 1 << 8,
+    "torque": 1 << 9,
+    "tracking": 1 << 10,
+    "signal": 1 << 11,
+    "drive": 1 << 12,
+    "enable-timeout": 1 << 13,
+    "can-tx": 1 << 14,
+    "overrun": 1 << 15,
+}
+DRILL_EXPECTS = {
+    "heartbeat-stop": {"heartbeat"},
+    "emcy": {"emcy", "drive"},
+    "bus-quiet": {"tpdo", "heartbeat"},
+    "vision-freeze": {"vision"},
+    "encoder-stick": {"tracking", "joint-velocity", "torque", "joint-position"},
+}
+ENCODER_STICK_BOUND_S = 2.0  # a stuck encoder must be caught by the tracking checks within this
+
+
+def fault_names(bits: int) -> list[str]:
+    return [n for n, b in FW_FAULT_BITS.items() if bits & b]
+
+
+@dataclass
+class Scenario:
+    target: tuple[float, float, float]
+    obstacles: list[tuple[tuple[float, float], float, float, float]]
+
+
+def load_scenario(path: Path) -> Scenario:
+    s = tomllib.loads(path.read_text())
+    t = s["target"]
+    obs = [
+        (
+            (float(o["center"][0]), float(o["center"][1])),
+            float(o["width"]),
+            float(o["height"]),
+            math.radians(float(o.get("orientation_deg", 0.0))),
+        )
+        for o in s.get("obstacles", [])
+    ]
+    return Scenario(
+        (float(t["position"][0]), float(t["position"][1]), math.radians(float(t["orientation_deg"]))), obs
+    )
+
+
+def load_truth(run_dir: Path) -> tuple[dict[str, int], Array]:
+    sim = json.loads((run_dir / "sim.json").read_text())
+    fields: list[str] = sim["fields"]
+    raw = np.fromfile(run_dir / "truth.bin", dtype=np.float64)
+    return {f: i for i, f in enumerate(fields)}, raw.reshape(-1, len(fields))
+
+
+def wrap(a: Array | float) -> Any:
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def gripper_path(q: Array) -> Array:
+    from host import dynamics
+
+    p = dynamics.Params()
+    return np.array([dynamics.gripper_pose(p, row) for row in q])
+
+
+def min_clearance(q: Array, sc: Scenario) -> tuple[float, int]:
+    """Smallest distance between the three link segments and any obstacle, and the row where it occurs."""
+    from host import dynamics
+    from host._shared import ffi, lib
+
+    p = dynamics.Params()
+    rects = [dynamics.Rect(c, w, h, a).to_c() for c, w, h, a in sc.obstacles]
+    if not rects:
+        return math.inf, -1
+    a = ffi.new("double[2]")
+    b = ffi.new("double[2]")
+    on_s = ffi.new("double[2]")
+    on_r = ffi.new("double[2]")
+    best, where = math.inf, -1
+    for i, row in enumerate(q):
+        pts = dynamics.joint_positions(p, row)
+        for seg in range(3):
+            a[0], a[1] = pts[seg]
+            b[0], b[1] = pts[seg + 1]
+            for r in rects:
+                d = float(lib.ffd_segment_rect_closest(a, b, r, on_s, on_r))
+                if d < best:
+                    best, where = d, i
+    return best, where
+
+
+def stats(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"min": None, "max": None, "avg": None}
+    return {"min": float(min(values)), "max": float(max(values)), "avg": float(sum(values) / len(values))}
+
+
+def read_telemetry(path: Path) -> dict[str, Array] | None:
+    if not path.is_file():
+        return None
+    with path.open() as f:
+        header = f.readline().strip().split(",")
+    conv: dict[int | str, Callable[[str], Any]] = {header.index("faults"): lambda s: float(int(s, 16))}
+    try:
+        a = np.loadtxt(path, delimiter=",", skiprows=1, converters=conv, ndmin=2)
+    except ValueError:
+        return None
+    return {h: a[:, i] for i, h in enumerate(header)} if a.size else None
+
+
+def analyse_track(run_dir: Path, res: dict[str, Any], ref: Array, sc: Scenario) -> dict[str, Any]:
+    ix, tr = load_truth(run_dir)
+    st = tr[:, [ix["state0"], ix["state1"], ix["state2"]]]
+    enabled = np.all(st == OP_ENABLED, axis=1)
+    out: dict[str, Any] = {}
+    if not enabled.any():
+        return {"error": "the drives never reached Operation enabled"}
+    k_en = int(np.argmax(enabled))
+    k_last = int(len(enabled) - 1 - np.argmax(enabled[::-1]))  # last enabled row: end of HOLDING
+    q = tr[:, ix["q0"] : ix["q0"] + 6]
+    g = gripper_path(q)
+    n_ref = ref.shape[0]
+    # Sample i of the reference is commanded at SYNC k_en + 1 + i (the firmware enters RUNNING on the
+    # cycle after it saw all drives enabled) and acts until the next SYNC.
+    i_ref = np.arange(len(tr)) - k_en - 1
+    run = (i_ref >= 0) & (i_ref < n_ref)
+    e_pos = np.hypot(g[run, 0] - ref[i_ref[run], 1], g[run, 1] - ref[i_ref[run], 2])
+    e_psi = np.abs(wrap(g[run, 2] - ref[i_ref[run], 3]))
+    fin = g[k_last]
+    tx, ty, tpsi = sc.target
+    out["final_error"] = {
+        "x_m": abs(fin[0] - tx),
+        "y_m": abs(fin[1] - ty),
+        "psi_deg": math.degrees(abs(float(wrap(fin[2] - tpsi)))),
+    }
+    k_tf = min(k_en + n_ref, len(tr) - 1)
+    out["error_at_tf"] = {
+        "x_m": abs(g[k_tf, 0] - tx),
+        "y_m": abs(g[k_tf, 1] - ty),
+        "psi_deg": math.degrees(abs(float(wrap(g[k_tf, 2] - tpsi)))),
+    }
+    out["tracking"] = {
+        "rms_pos_m": float(np.sqrt(np.mean(e_pos**2))),
+        "max_pos_m": float(e_pos.max()),
+        "rms_psi_deg": math.degrees(float(np.sqrt(np.mean(e_psi**2)))),
+        "max_psi_deg": math.degrees(float(e_psi.max())),
+    }
+    psi_ch = q[:, 2]
+    d_ch = np.abs(wrap(psi_ch[run] - ref[i_ref[run], 9]))
+    out["chaser_drift"] = {
+        "max_vs_planner_deg": math.degrees(float(d_ch.max())),
+        "final_vs_planner_deg": math.degrees(float(wrap(psi_ch[k_last] - ref[-1, 9]))),
+        "final_psi_ch_deg": math.degrees(float(psi_ch[k_last])),
+        "planner_final_psi_ch_deg": math.degrees(float(ref[-1, 9])),
+    }
+    clear, where = min_clearance(q[k_en:], sc)
+    out["min_clearance_m"] = clear
+    out["min_clearance_t_s"] = float(tr[k_en + where, ix["t"]] - tr[k_en, ix["t"]]) if where >= 0 else None
+    out["path_xy"] = g[k_en : k_last + 1 : 5, :2].round(5).tolist()
+    return out
+
+
+def analyse_drill(run_dir: Path, res: dict[str, Any], cfg: dict[str, str]) -> dict[str, Any]:
+    ix, tr = load_truth(run_dir)
+    sim = json.loads((run_dir / "sim.json").read_text())
+    f = sim["faults"][0] if sim["faults"] else None
+    if f is None or f["k_injected"] is None:
+        return {"error": "the fault was never injected (drives not enabled?)"}
+    period = float(sim["period_s"])
+    k_inj = int(f["k_injected"])
+    k = tr[:, ix["k"]].astype(int)
+    cw = tr[:, [ix["cw0"], ix["cw1"], ix["cw2"]]].astype(int)
+    pm = tr[:, [ix["permille0"], ix["permille1"], ix["permille2"]]]
+    st = tr[:, [ix["state0"], ix["state1"], ix["state2"]]]
+    tau = tr[:, [ix["tau_cmd0"], ix["tau_cmd1"], ix["tau_cmd2"]]]
+    after = k >= k_inj
+    # what the firmware commands: quick stop with zero torque to every drive (a faulted drive counts)
+    commanded = np.all(((cw & 0x0086) == CW_QUICK_STOP) & (pm == 0) | (st >= FAULT_REACTION), axis=1)
+    # what the drives do: none in Operation enabled, zero torque demanded
+    safe = np.all((st != OP_ENABLED) & (tau == 0.0), axis=1)
+    out: dict[str, Any] = {"kind": f["kind"], "joint": f["joint"], "k_injected": k_inj}
+
+    def first(mask: Any) -> int | None:
+        m = mask & after
+        return int(k[int(np.argmax(m))] - k_inj) if m.any() else None
+
+    out["reaction_cycles"] = first(commanded)
+    out["safe_cycles"] = first(safe)
+    if out["safe_cycles"] is not None:
+        k_safe = k_inj + out["safe_cycles"]
+        out["stays_safe"] = bool(np.all(tau[k >= k_safe] == 0.0))
+        out["safe_nominal_s_recorded"] = float((k[-1] - k_safe) * period)
+    else:
+        out["stays_safe"] = False
+    rate = 1.0 / period
+    hb = fwconf.num(cfg, "heartbeat_timeout_ms") / 1000.0
+    vt = fwconf.num(cfg, "vision_timeout_ms") / 1000.0
+    dist = res.get("disturbances", {})
+    lat = float(dist.get("vision_latency_s", 0.0)) + 1.0 / float(dist.get("vision_rate_hz", 50.0))
+    bounds = {
+        # the last heartbeat may have left up to one producer period before the injection
+        "heartbeat-stop": math.ceil((hb + 0.1) * rate) + 2,
+        "emcy": 2,
+        "bus-quiet": fwconf.integer(cfg, "tpdo_max_missed_cycles") + 2,
+        "vision-freeze": math.ceil((vt + lat) * rate) + 2,
+        "encoder-stick": math.ceil(ENCODER_STICK_BOUND_S * rate),
+    }
+    out["bound_cycles"] = bounds[f["kind"]]
+    out["reaction_ms"] = None if out["reaction_cycles"] is None else out["reaction_cycles"] * period * 1000
+    stend = res.get("status_end") or {}
+    faults = int(stend.get("faults", 0))
+    out["fw_faults"] = fault_names(faults)
+    out["fw_first_fault"] = fault_names(int(stend.get("first_fault", 0)))
+    out["expected_fault"] = sorted(DRILL_EXPECTS[f["kind"]])
+    out["ok"] = bool(
+        out["reaction_cycles"] is not None
+        and out["safe_cycles"] is not None
+        and out["safe_cycles"] <= out["bound_cycles"]
+        and out["stays_safe"]
+        and set(out["fw_first_fault"]) & DRILL_EXPECTS[f["kind"]]
+        and res.get("fw_rc") in (0, None)
+    )
+    return out
+
+
+def analyse_upload_cut(run_dir: Path, res: dict[str, Any]) -> dict[str, Any]:
+    ix, tr = load_truth(run_dir)
+    st = tr[:, [ix["state0"], ix["state1"], ix["state2"]]]
+    tau = tr[:, [ix["tau_cmd0"], ix["tau_cmd1"], ix["tau_cmd2"]]]
+    ran = bool(np.any(np.all(st == OP_ENABLED, axis=1)))
+    end_safe = bool(np.all(st[-1] != OP_ENABLED) and np.all(tau[-1] == 0.0))
+    out = {
+        "cut_upload_failed": res.get("cut_upload_rc") not in (0, None),
+        "previous_intact": bool(res.get("previous_intact")),
+        "previous_flew_after_cut": ran,
+        "ends_safe": end_safe,
+    }
+    out["ok"] = all(out.values()) and res.get("fw_rc") in (0, None)
+    return out
+
+
+def plot(out: Path, ref: Array, runs: list[dict[str, Any]], sc: Scenario) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    fig, ax = plt.subplots(figsize=(7, 6))
+    for c, w, h, a in sc.obstacles:
+        ax.add_patch(
+            Rectangle(
+                (c[0] - w / 2, c[1] - h / 2),
+                w,
+                h,
+                angle=math.degrees(a),
+                rotation_point="center",
+                color="0.6",
+                label="obstacle",
+            )
+        )
+    ax.plot(ref[:, 1], ref[:, 2], "k--", lw=2, label="reference (host plan)")
+    for r in runs:
+        m = r.get("metrics", {})
+        if "path_xy" not in m:
+            continue
+        xy = np.array(m["path_xy"])
+        style = "-" if r["feedforward"] else ":"
+        ax.plot(xy[:, 0], xy[:, 1], style, lw=1, label=f"{r['name']}")
+    ax.plot([sc.target[0]], [sc.target[1]], "r+", ms=14, mew=2, label="target")
+    ax.set_xlabel("X [m]")
+    ax.set_ylabel("Y [m]")
+    ax.set_title("Gripper trajectory on the XY plane (HIL, cf. Fig. 2)")
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def main(out: Path, rig_wall_s: float | None = None) -> int:
+    from hil.rig import SCENARIO
+
+    sc = load_scenario(SCENARIO)
+    ref = np.loadtxt(out / "traj.csv", delimiter=",", skiprows=1)
+    fly = json.loads((out / "fly.json").read_text()) if (out / "fly.json").is_file() else {}
+    runs: list[dict[str, Any]] = []
+    failures: list[str] = []
+    for rdef in fly.get("runs", []):
+        rd = out / "runs" / rdef["name"]
+        res = json.loads((rd / "result.json").read_text()) if (rd / "result.json").is_file() else {}
+        entry: dict[str, Any] = {
+            "name": rdef["name"],
+            "kind": rdef["kind"],
+            "seed": rdef["seed"],
+            "feedforward": rdef["feedforward"],
+            "wall_s": res.get("wall_s"),
+            "error": res.get("error"),
+            "log_source": res.get("log_source"),
+        }
+        if (rd / "sim.json").is_file():
+            sim = json.loads((rd / "sim.json").read_text())
+            entry["plant"] = {
+                k: sim[k]
+                for k in (
+                    "syncs",
+                    "nominal_s",
+                    "max_wall_lag_s",
+                    "sim_cpu_per_sync_us",
+                    "frames_dropped",
+                    "vision_sent",
+                )
+            }
+        tel = read_telemetry(rd / "telemetry.csv")
+        stend = res.get("status_end") or {}
+        entry["overruns"] = int(stend.get("overruns", tel["overruns"][-1] if tel else -1))
+        entry["faults"] = fault_names(int(stend.get("faults", 0)))
+        try:
+            if entry["error"]:
+                raise RuntimeError(entry["error"])
+            cfg = fwconf.load(rd / "ovf-fw.conf")
+            if rdef["kind"] == "track":
+                m = analyse_track(rd, res, ref, sc)
+                entry["metrics"] = m
+                fe = m["final_error"]
+                ok = (
+                    fe["x_m"] <= MAX_ERR_X_M
+                    and fe["y_m"] <= MAX_ERR_Y_M
+                    and fe["psi_deg"] <= MAX_ERR_PSI_DEG
+                    and m["min_clearance_m"] > 0.0
+                    and not entry["faults"]
+                )
+                entry["ok"] = bool(ok)
+            elif rdef["kind"] == "drill":
+                entry["drill"] = analyse_drill(rd, res, cfg)
+                entry["ok"] = entry["drill"]["ok"]
+            else:
+                entry["drill"] = analyse_upload_cut(rd, res)
+                entry["ok"] = entry["drill"]["ok"]
+        except (OSError, ValueError, KeyError, RuntimeError) as e:
+            entry["ok"] = False
+            entry["error"] = entry["error"] or repr(e)
+        if not entry["ok"]:
+            failures.append(entry["name"])
+        runs.append(entry)
+
+    def table(group: list[dict[str, Any]]) -> dict[str, Any]:
+        fe = [r["metrics"]["final_error"] for r in group if "metrics" in r and "final_error" in r["metrics"]]
+        tk = [r["metrics"]["tracking"] for r in group if "metrics" in r and "tracking" in r["metrics"]]
+        mt = [r["metrics"] for r in group if "metrics" in r and "final_error" in r["metrics"]]
+        return {
+            "n": len(fe),
+            "x_m": stats([e["x_m"] for e in fe]),
+            "y_m": stats([e["y_m"] for e in fe]),
+            "psi_deg": stats([e["psi_deg"] for e in fe]),
+            "rms_tracking_m": stats([t["rms_pos_m"] for t in tk]),
+            "max_tracking_m": stats([t["max_pos_m"] for t in tk]),
+            "min_clearance_m": stats([m["min_clearance_m"] for m in mt]),
+            "chaser_drift_max_deg": stats([m["chaser_drift"]["max_vs_planner_deg"] for m in mt]),
+            "overruns": stats([float(r["overruns"]) for r in group]),
+        }
+
+    track_on = [r for r in runs if r["kind"] == "track" and r["feedforward"]]
+    track_off = [r for r in runs if r["kind"] == "track" and not r["feedforward"]]
+    report = {
+        "pass": not failures and bool(track_on),
+        "failures": failures,
+        "criteria": {
+            "final_x_m": MAX_ERR_X_M,
+            "final_y_m": MAX_ERR_Y_M,
+            "final_psi_deg": MAX_ERR_PSI_DEG,
+            "min_clearance_m": "> 0",
+            "faults": "none in tracking runs",
+            "drills": "quick stop / zero torque within bound_cycles, stays safe, expected fault",
+        },
+        "rig": {
+            "wall_s": rig_wall_s,
+            "fly_wall_s": fly.get("wall_s"),
+            "mode": fly.get("mode"),
+            "dilation": fly.get("dilation"),
+        },
+        "table2": {
+            "feedforward_on": table(track_on),
+            "feedforward_off": table(track_off),
+            "paper": PAPER_TABLE2,
+        },
+        "drills": {r["name"]: r.get("drill") for r in runs if r["kind"] != "track"},
+        "runs": runs,
+    }
+    (out / "report.json").write_text(json.dumps(report, indent=1))
+    try:
+        plot(out / "paths.png", ref, runs, sc)
+    except Exception as e:  # the plot is an illustration; its failure is reported, not fatal
+        print(f"hil report: plot failed: {e!r}", file=sys.stderr)
+    print(summary_text(report))
+    return 0 if report["pass"] else 1
+
+
+def summary_text(rep: dict[str, Any]) -> str:
+    lines = ["HIL report (build/hil/report.json)"]
+    for key, title in (("feedforward_on", "feed-forward on"), ("feedforward_off", "feed-forward off")):
+        t = rep["table2"][key]
+        if not t["n"]:
+            continue
+        lines.append(f"  {title}: {t['n']} runs            min        max        avg")
+        for name, unit, scale in (("x_m", "mm", 1000), ("y_m", "mm", 1000), ("psi_deg", "deg", 1)):
+            s = t[name]
+            lines.append(
+                f"    final {name[:-2] if unit == 'mm' else 'psi':4s} [{unit:3s}]   "
+                f"{s['min'] * scale:9.4f}  {s['max'] * scale:9.4f}  {s['avg'] * scale:9.4f}"
+            )
+        for name, label in (
+            ("rms_tracking_m", "RMS tracking [mm]"),
+            ("max_tracking_m", "max tracking [mm]"),
+            ("min_clearance_m", "min clearance [mm]"),
+        ):
+            s = t[name]
+            lines.append(
+                f"    {label:22s}{s['min'] * 1000:9.3f}  {s['max'] * 1000:9.3f}  {s['avg'] * 1000:9.3f}"
+            )
+        s = t["chaser_drift_max_deg"]
+        lines.append(f"    {'chaser drift [deg]':22s}{s['min']:9.4f}  {s['max']:9.4f}  {s['avg']:9.4f}")
+    for name, d in rep["drills"].items():
+        if d is None:
+            lines.append(f"  {name}: no result")
+        elif "reaction_cycles" in d:
+            lines.append(
+                f"  {name}: commanded safe after {d['reaction_cycles']} cycles, drives safe after "
+                f"{d['safe_cycles']} (bound {d['bound_cycles']}), fault {d['fw_first_fault']} "
+                f"-> {'ok' if d['ok'] else 'FAIL'}"
+            )
+        else:
+            lines.append(f"  {name}: {d}")
+    lines.append(
+        f"  rig wall time: {rep['rig']['wall_s']} s, flights {rep['rig']['fly_wall_s']} s "
+        f"({rep['rig']['mode']}, dilation {rep['rig']['dilation']})"
+    )
+    lines.append("  PASS" if rep["pass"] else f"  FAIL: {', '.join(rep['failures'])}")
+    return "\n".join(lines)

@@ -1,0 +1,548 @@
+"""The HIL rig: plan, then (on vcan) upload/start/fly/log every run against the plant, then the report."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from hil import fwconf
+
+REPO = Path(__file__).resolve().parent.parent
+OUT = REPO / "build" / "hil"
+FW_BIN = Path(os.environ.get("HIL_FW_BIN", str(REPO / "build" / "arm" / "firmware" / "ovf-fw")))
+SCENARIO = REPO / "scenarios" / "paper.toml"
+
+# HIL control rate and time dilation (docs/hil.md, "Timing"): 100 Hz keeps a 16 s manoeuvre at
+# 1600 cycles; the firmware's wall-clock period is dilation / rate, long enough for qemu-arm in a
+# TCG guest plus the Python plant to finish every cycle.
+HIL_RATE_HZ = 100
+DILATION = {"direct": 4.0, "guest": 10.0}
+START_AT_S = 3.0  # drills: fault injected this long after all drives reached Operation enabled
+AFTER_FAULT_S = 1.0  # drills: nominal time recorded after the fault latched
+
+
+@dataclass
+class RunDef:
+    """One firmware run against the plant."""
+
+    name: str
+    kind: str  # track | drill | upload-cut
+    seed: int
+    feedforward: int = 1
+    fault: dict[str, Any] | None = None
+    dist: dict[str, Any] = field(default_factory=dict)
+
+
+def default_runs(n: int, n_ff_off: int, drills: bool) -> list[RunDef]:
+    runs = [RunDef(f"nominal-{i}", "track", i) for i in range(1, n + 1)]
+    runs += [RunDef(f"ff-off-{i}", "track", i, feedforward=0) for i in range(1, n_ff_off + 1)]
+    if drills:
+        runs += [
+            RunDef(
+                "drill-heartbeat-stop",
+                "drill",
+                101,
+                fault={"kind": "heartbeat-stop", "at_s": START_AT_S, "joint": 1},
+            ),
+            RunDef("drill-emcy", "drill", 102, fault={"kind": "emcy", "at_s": START_AT_S, "joint": 0}),
+            RunDef(
+                "drill-bus-quiet", "drill", 103, fault={"kind": "bus-quiet", "at_s": START_AT_S, "joint": 0}
+            ),
+            RunDef(
+                "drill-vision-freeze",
+                "drill",
+                104,
+                fault={"kind": "vision-freeze", "at_s": START_AT_S, "joint": 0},
+            ),
+            RunDef(
+                "drill-encoder-stick",
+                "drill",
+                105,
+                fault={"kind": "encoder-stick", "at_s": START_AT_S, "joint": 1},
+            ),
+            RunDef("drill-upload-cut", "upload-cut", 106),
+        ]
+    return runs
+
+
+def log(msg: str) -> None:
+    print(f"hil: {msg}", file=sys.stderr, flush=True)
+
+
+# ------------------------------------------------------------------------------------------------
+# prepare (natively, before the guest): plan, the second trajectory for the upload-cut drill, config
+# ------------------------------------------------------------------------------------------------
+
+
+def base_config() -> dict[str, str]:
+    path = REPO / "firmware" / "ovf-fw.conf"
+    return fwconf.load(path) if path.is_file() else {}
+
+
+def prepare(out: Path) -> None:
+    from host import cli
+
+    out.mkdir(parents=True, exist_ok=True)
+    traj = out / "traj.csv"
+    t0 = time.monotonic()
+    rc = cli.main(["plan", str(SCENARIO), "-o", str(traj), "--rate", str(HIL_RATE_HZ)])
+    if rc != 0:
+        raise SystemExit(f"hil: host plan failed ({rc})")
+    log(f"planned {traj} in {time.monotonic() - t0:.1f} s")
+    write_slow_variant(traj, out / "traj-alt.csv", 1.25)
+    from hil import plant_ffi
+
+    plant_ffi.build()  # until host._shared binds hil/plant (then plant_ffi.load() uses that)
+    # The guest's root is read-only: byte-compile what it imports now, so it need not compile each time.
+    import compileall
+
+    for d in ("hil", "host"):
+        compileall.compile_dir(str(REPO / d), quiet=1)
+
+
+def write_slow_variant(src: Path, dst: Path, stretch: float) -> None:
+    """The same path flown `stretch` times slower (linear re-sampling): a different valid trajectory."""
+    import numpy as np
+
+    a = np.loadtxt(src, delimiter=",", skiprows=1)
+    t = a[:, 0]
+    rate = round(1.0 / (t[1] - t[0]))
+    n = round(float(t[-1]) * stretch * rate) + 1
+    tn = np.arange(n) / rate
+    cols = [tn] + [np.interp(tn / stretch, t, a[:, c]) for c in range(1, a.shape[1])]
+    header = src.read_text().splitlines()[0]
+    lines = [header] + [f"{r[0]:.9f}," + ",".join(f"{v:.12g}" for v in r[1:]) for r in np.column_stack(cols)]
+    dst.write_text("\n".join(lines) + "\n")
+
+
+# ------------------------------------------------------------------------------------------------
+# fly (on a vcan bus: directly or inside the run-on-vcan guest)
+# ------------------------------------------------------------------------------------------------
+
+
+class Flight:
+    """Everything for one run: the config, the plant process, the firmware under qemu-arm, the link."""
+
+    def __init__(self, rd: RunDef, out: Path, mode: str, iface: str, dilation: float, port_kind: str) -> None:
+        from hil.ptylink import PtyLink
+
+        self.rd = rd
+        self.dir = out / "runs" / rd.name
+        shutil.rmtree(self.dir, ignore_errors=True)
+        self.dir.mkdir(parents=True)
+        self.out = out
+        self.iface = iface
+        self.dilation = dilation
+        self.port_kind = port_kind
+        self.backend = os.environ.get("HIL_BACKEND", "c")
+        self.mode = mode
+        self.link = PtyLink()
+        self.procs: list[subprocess.Popen[bytes]] = []
+        self.files: list[IO[bytes]] = []
+        self.result: dict[str, Any] = {
+            "name": rd.name,
+            "kind": rd.kind,
+            "seed": rd.seed,
+            "feedforward": rd.feedforward,
+            "fault": rd.fault,
+            "mode": mode,
+            "dilation": dilation,
+            "rate_hz": HIL_RATE_HZ,
+            "events": [],
+        }
+        self.t0 = time.monotonic()
+        self._mon_stop = False
+        self._mon = threading.Thread(target=self._monitor, daemon=True)
+        self._mon.start()
+
+    def _monitor(self) -> None:
+        """Every 5 s: free memory and the CPU seconds / RSS of the plant and the firmware (monitor.txt)."""
+        with (self.dir / "monitor.txt").open("w") as f:
+            while not self._mon_stop:
+                parts = [f"{time.monotonic() - self.t0:7.1f}s"]
+                with contextlib.suppress(OSError):
+                    for ln in Path("/proc/meminfo").read_text().splitlines():
+                        if ln.startswith("MemAvailable"):
+                            parts.append("avail " + ln.split()[1] + "kB")
+                for name, p in (
+                    ("sim", getattr(self, "sim", None)),
+                    ("fw", getattr(self, "fw", None)),
+                    ("rig", None),
+                ):
+                    pid = os.getpid() if name == "rig" else (p.pid if p is not None else None)
+                    if pid is None:
+                        continue
+                    with contextlib.suppress(OSError, IndexError, ValueError):
+                        st = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+                        cpu = (int(st[11]) + int(st[12])) / os.sysconf("SC_CLK_TCK")
+                        rss = int(st[21]) * os.sysconf("SC_PAGE_SIZE") // 1024
+                        parts.append(f"{name} cpu {cpu:.1f}s rss {rss}kB")
+                f.write(" ".join(parts) + "\n")
+                f.flush()
+                time.sleep(5.0)
+
+    # -- config and processes ---------------------------------------------------------------------
+
+    def write_config(self) -> Path:
+        cfg = base_config()
+        cfg.update(
+            {
+                "rate_hz": str(HIL_RATE_HZ),
+                "time_dilation": str(self.dilation),
+                "can_interface": self.iface,
+                "vision_bind_address": "127.0.0.1",
+                "feedforward": str(self.rd.feedforward),
+                "traj_path": str(self.out / "fw-store" / "trajectory.bin"),
+                "log_dir": str(self.dir / "fw-runs"),
+                "serial_device": "",
+            }
+        )
+        for k in list(fwconf.DEFAULTS) + [f"joint{j}_{k}" for j in (1, 2, 3) for k in fwconf.JOINT_DEFAULTS]:
+            cfg.setdefault(k, fwconf.get(cfg, k))
+        (self.out / "fw-store").mkdir(parents=True, exist_ok=True)
+        path = self.dir / "ovf-fw.conf"
+        path.write_text(fwconf.render(cfg, f"HIL run {self.rd.name} (written by hil/rig.py)"))
+        return path
+
+    def start_sim(self, conf: Path, q0: list[float]) -> None:
+        from hil.disturb import Disturbances
+
+        dist = Disturbances(**self.rd.dist).as_dict()
+        spec = {
+            "fw_config": str(conf),
+            "out_dir": str(self.dir),
+            "q0": q0,
+            "seed": self.rd.seed,
+            "iface": self.iface,
+            "port_kind": self.port_kind,
+            "dist": dist,
+            "faults": [self.rd.fault] if self.rd.fault else [],
+            "backend": self.backend,
+        }
+        self.result["disturbances"] = dist
+        sp = self.dir / "sim-spec.json"
+        sp.write_text(json.dumps(spec, indent=1))
+        err = (self.dir / "sim.err").open("wb")
+        self.files.append(err)
+        p = subprocess.Popen(
+            [sys.executable, "-m", "hil.sim", str(sp)], cwd=REPO, stdout=subprocess.PIPE, stderr=err
+        )
+        self.procs.append(p)
+        self.sim = p
+        assert p.stdout is not None
+        line = p.stdout.readline().decode(errors="replace")
+        if "HIL-SIM READY" not in line:
+            raise RuntimeError(f"plant process did not start: {line!r}; see {self.dir / 'sim.err'}")
+        self.event("sim ready")
+
+    def start_fw(self, conf: Path) -> None:
+        qemu = shutil.which("qemu-arm-static") or "qemu-arm-static"
+        outf = (self.dir / "fw.out").open("wb")
+        self.files.append(outf)
+        cmd = [qemu, str(FW_BIN), "--config", str(conf), "--serial", self.link.fw_path]
+        self.fw = subprocess.Popen(cmd, cwd=REPO, stdout=outf, stderr=subprocess.STDOUT)
+        self.procs.append(self.fw)
+        self.event("firmware started")
+
+    def event(self, what: str) -> None:
+        self.result["events"].append([round(time.monotonic() - self.t0, 2), what])
+        log(f"{self.rd.name}: {what} (+{time.monotonic() - self.t0:.1f} s)")
+
+    # -- link ------------------------------------------------------------------------------------
+
+    def host(self, *args: str) -> int:
+        from host import cli
+
+        t = time.monotonic()
+        rc = cli.main([*args, "--port", self.link.host_path])
+        self.event(f"host {args[0]} -> {rc} ({time.monotonic() - t:.1f} s)")
+        return rc
+
+    def status(self) -> dict[str, Any] | None:
+        from host.link import ops
+        from host.link.errors import LinkError
+
+        try:
+            with ops.session(self.link.host_path, ops.DEFAULT_BAUD, retries=3) as c:
+                st = ops.status(c)
+        except LinkError:
+            return None
+        return {k: (v.hex() if isinstance(v, bytes) else v) for k, v in st.items()}
+
+    def wait_state(self, states: set[int], timeout: float, cond: Any = None) -> dict[str, Any] | None:
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            if self.fw.poll() is not None:
+                raise RuntimeError(f"firmware exited with {self.fw.returncode}; see {self.dir / 'fw.out'}")
+            st = self.status()
+            if st is not None and st["state"] in states and (cond is None or cond(st)):
+                return st
+            time.sleep(0.3)
+        return None
+
+    # -- the run ---------------------------------------------------------------------------------
+
+    def fly(self, traj: Path, traj_alt: Path, q0: list[float]) -> dict[str, Any]:
+        from host._shared import lib
+
+        conf = self.write_config()
+        self.start_sim(conf, q0)
+        self.start_fw(conf)
+        nominal = 1.0 / self.dilation  # nominal seconds per wall second at best
+        st = self.wait_state({lib.LINK_FW_IDLE}, 60.0 + 10.0 / nominal)
+        if st is None:
+            raise RuntimeError("firmware never reached IDLE (drives not seen?)")
+        self.event("firmware idle")
+        r = self.result
+        if self.rd.kind == "upload-cut":
+            return self.upload_cut(traj, traj_alt)
+        r["upload_rc"] = self.host("upload", str(traj), "--quiet")
+        if r["upload_rc"] != 0:
+            raise RuntimeError("host upload failed")
+        r["start_rc"] = self.host("start")
+        if r["start_rc"] != 0:
+            st = self.status()
+            r["status_end"] = st
+            raise RuntimeError(f"host start failed; firmware status {st}")
+        run_id = self.status_field("run_id")
+        if self.rd.kind == "track":
+            # RUNNING -> HOLDING -> STOPPING -> IDLE (or FAULT)
+            budget = (20.0 + 10.0) * self.dilation * 3 + 60
+            st = self.wait_state(
+                {lib.LINK_FW_IDLE, lib.LINK_FW_FAULT}, budget, lambda s: s["run_id"] == run_id
+            )
+        else:
+            budget = (START_AT_S + 5.0) * self.dilation * 3 + 60
+            st = self.wait_state(
+                {lib.LINK_FW_FAULT, lib.LINK_FW_IDLE}, budget, lambda s: s["run_id"] == run_id
+            )
+            time.sleep(AFTER_FAULT_S * self.dilation)  # drives must stay safe afterwards
+        if st is None:
+            raise RuntimeError("the run did not end in time")
+        self.event(f"run ended in state {st['state']}, faults 0x{st['faults']:x}")
+        r["status_end"] = st
+        self.fetch_log()
+        return r
+
+    def fetch_log(self) -> None:
+        """`host log` in a child process (bounded memory and time), the firmware's own file as fallback."""
+        dst = self.dir / "telemetry.csv"
+        cmd = [
+            sys.executable,
+            "-m",
+            "host.cli",
+            "log",
+            "-o",
+            str(dst),
+            "--quiet",
+            "--port",
+            self.link.host_path,
+        ]
+
+        def limit() -> None:
+            import resource
+
+            resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
+
+        t = time.monotonic()
+        try:
+            rc = subprocess.run(
+                cmd, cwd=REPO, preexec_fn=limit, timeout=120 + 30 * self.dilation, check=False
+            ).returncode
+        except subprocess.TimeoutExpired:
+            rc = -1
+        self.result["log_rc"] = rc
+        self.event(f"host log -> {rc} ({time.monotonic() - t:.1f} s)")
+        if rc != 0 or not dst.is_file():
+            own = sorted((self.dir / "fw-runs").glob("run-*.csv"))
+            if own:
+                shutil.copyfile(own[-1], dst)
+                self.result["log_source"] = f"firmware log_dir ({own[-1].name}): host log failed"
+        else:
+            self.result["log_source"] = "host log"
+
+    def status_field(self, key: str) -> Any:
+        st = self.status()
+        return None if st is None else st[key]
+
+    def upload_cut(self, traj: Path, traj_alt: Path) -> dict[str, Any]:
+        """Upload A, then B with the cable pulled half-way: A must still be stored and fly."""
+        from host._shared import lib
+
+        r = self.result
+        r["upload_rc"] = self.host("upload", str(traj), "--quiet")
+        before = self.status()
+        assert before is not None
+        size = traj_alt.stat().st_size if traj_alt.exists() else 0
+        self.link.cut_after(40_000)
+        r["cut_upload_rc"] = self.host("upload", str(traj_alt), "--quiet", "--retries", "2")
+        self.event(f"cable cut after {self.link.bytes_to_fw} bytes to the firmware (csv {size} bytes)")
+        time.sleep(2.0)
+        self.link.reconnect()
+        after = self.wait_state({lib.LINK_FW_IDLE}, 60.0)
+        r["traj_before"] = before["traj_sha"]
+        r["traj_after"] = None if after is None else after["traj_sha"]
+        r["previous_intact"] = after is not None and after["traj_sha"] == before["traj_sha"]
+        # The previous trajectory still flies: start it, stop it after a while.
+        r["start_rc"] = self.host("start")
+        time.sleep(START_AT_S * self.dilation)
+        r["stop_rc"] = self.host("stop")
+        st = self.wait_state({lib.LINK_FW_IDLE, lib.LINK_FW_FAULT}, 60.0)
+        r["status_end"] = st
+        self.fetch_log()
+        return r
+
+    def close(self) -> None:
+        self._mon_stop = True
+        for p in reversed(self.procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+        self.result["fw_rc"] = self.fw.returncode if hasattr(self, "fw") else None
+        self.result["sim_rc"] = self.sim.returncode if hasattr(self, "sim") else None
+        self.link.close()
+        for f in self.files:
+            f.close()
+        self.result["wall_s"] = round(time.monotonic() - self.t0, 2)
+        (self.dir / "result.json").write_text(json.dumps(self.result, indent=1))
+
+
+def initial_state(traj: Path) -> list[float]:
+    """q0 of the plant: the trajectory's first sample (chaser pose, joints)."""
+    with traj.open() as f:
+        f.readline()
+        v = [float(x) for x in f.readline().split(",")]
+    return [v[7], v[8], v[9], v[4], v[5], v[6]]
+
+
+@contextlib.contextmanager
+def timed(what: str) -> Iterator[None]:
+    t = time.monotonic()
+    yield
+    log(f"{what}: {time.monotonic() - t:.1f} s")
+
+
+def fly_all(out: Path, runs: list[RunDef], port_kind: str, dilation: float | None) -> int:
+    mode = os.environ.get("RUN_ON_VCAN", "direct")
+    iface = os.environ.get("RUN_ON_VCAN_IFACE", "vcan0")
+    dil = dilation if dilation is not None else DILATION.get(mode, DILATION["guest"])
+    traj, alt = out / "traj.csv", out / "traj-alt.csv"
+    q0 = initial_state(traj)
+    t0 = time.monotonic()
+    with timed("imports"):
+        import host.cli
+        import host.link.ops  # noqa: F401
+    failures = 0
+    for rd in runs:
+        fl = Flight(rd, out, mode, iface, dil, port_kind)
+        try:
+            fl.fly(traj, alt, q0)
+        except Exception as e:  # recorded in the run's result, the report fails the rig
+            failures += 1
+            fl.result["error"] = repr(e)
+            log(f"{rd.name}: ERROR {e!r}")
+        finally:
+            fl.close()
+    (out / "fly.json").write_text(
+        json.dumps(
+            {
+                "mode": mode,
+                "dilation": dil,
+                "wall_s": time.monotonic() - t0,
+                "runs": [asdict(r) for r in runs],
+                "errors": failures,
+            },
+            indent=1,
+        )
+    )
+    log(f"flew {len(runs)} runs in {time.monotonic() - t0:.1f} s ({mode}, dilation {dil:g})")
+    return 0
+
+
+# ------------------------------------------------------------------------------------------------
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m hil.rig", description=__doc__)
+    ap.add_argument("step", choices=("prepare", "fly", "report", "all"))
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument(
+        "-n",
+        "--runs",
+        type=int,
+        default=int(os.environ.get("HIL_RUNS", "6")),
+        help="repetitions with different disturbance seeds (default 6)",
+    )
+    ap.add_argument("--ff-off-runs", type=int, default=int(os.environ.get("HIL_FF_OFF_RUNS", "2")))
+    ap.add_argument("--no-drills", action="store_true", default=os.environ.get("HIL_DRILLS", "1") == "0")
+    ap.add_argument("--only", default=os.environ.get("HIL_ONLY", ""), help="comma-separated run names")
+    ap.add_argument("--port-kind", default=os.environ.get("HIL_CAN", "raw"), choices=("raw", "python-can"))
+    ap.add_argument("--dilation", type=float, default=None)
+    ap.add_argument("--mode", default=os.environ.get("HIL_MODE", ""), help="run-on-vcan --direct/--guest")
+    a = ap.parse_args(argv)
+    runs = default_runs(a.runs, a.ff_off_runs, not a.no_drills)
+    if a.only:
+        wanted = set(a.only.split(","))
+        runs = [r for r in runs if r.name in wanted]
+    if a.step == "prepare":
+        prepare(a.out)
+        return 0
+    if a.step == "fly":
+        return fly_all(a.out, runs, a.port_kind, a.dilation)
+    from hil import report
+
+    if a.step == "report":
+        return report.main(a.out)
+    # all: prepare natively, fly on vcan (one guest boot at most), report natively
+    t0 = time.monotonic()
+    prepare(a.out)
+    cmd = [str(REPO / "hil" / "vm" / "run-on-vcan")]
+    if a.mode:
+        cmd.append(f"--{a.mode}")
+    cmd += [
+        "--",
+        sys.executable,
+        "-m",
+        "hil.rig",
+        "fly",
+        "--out",
+        str(a.out),
+        "-n",
+        str(a.runs),
+        "--ff-off-runs",
+        str(a.ff_off_runs),
+        "--port-kind",
+        a.port_kind,
+    ]
+    if a.no_drills:
+        cmd.append("--no-drills")
+    if a.only:
+        cmd += ["--only", a.only]
+    if a.dilation is not None:
+        cmd += ["--dilation", str(a.dilation)]
+    rc = subprocess.run(cmd, cwd=REPO, check=False).returncode
+    if rc != 0:
+        log(f"run-on-vcan failed with {rc}")
+    wall = time.monotonic() - t0
+    rrc = report.main(a.out, rig_wall_s=wall)
+    return rc or rrc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
