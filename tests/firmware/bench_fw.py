@@ -49,11 +49,25 @@ def callgrind_insns(binary: str, cycles: int) -> float | None:
     return None
 
 
-def qemu_insns(qemu: str, binary: str, cycles: int) -> float | None:
-    """Guest instructions executed inside replay(): qemu's translation log gives each
-    translation block's size, the execution log (-d exec,nochain) every block run."""
+def _entry_pc(binary: str, symbol: str) -> int | None:
+    """Address of symbol in the ARM binary (Thumb bit cleared), from nm."""
+    nm = shutil.which("arm-linux-gnueabihf-nm") or shutil.which("nm")
+    if not nm:
+        return None
+    out = subprocess.run([nm, binary], check=True, capture_output=True, text=True).stdout
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[2] == symbol:
+            return int(parts[0], 16) & ~1
+    return None
+
+
+def qemu_insns(qemu: str, binary: str, cycles: int) -> tuple[float, int] | None:
+    """Guest instructions executed inside replay() (mean per cycle) and the largest single
+    fw_core_step: qemu's translation log gives each block's size, -d exec,nochain every block run."""
     if not shutil.which(qemu):
         return None
+    step_pc = _entry_pc(binary, "fw_core_step")
     proc = subprocess.Popen(
         [qemu, "-d", "in_asm,exec,nochain", binary, str(cycles), "0"],
         stdout=subprocess.DEVNULL,
@@ -67,6 +81,7 @@ def qemu_insns(qemu: str, binary: str, cycles: int) -> float | None:
     counting = False
     done = False
     total = 0
+    per_step: list[int] = []
     for line in proc.stderr:
         if line.startswith("IN:"):
             cur_pc = -1
@@ -87,10 +102,15 @@ def qemu_insns(qemu: str, binary: str, cycles: int) -> float | None:
             elif counting and name == "main":
                 done = True
             if counting and not done:
-                total += tb_size.get(pc, 0)
+                n = tb_size.get(pc, 0)
+                total += n
+                if pc == step_pc:
+                    per_step.append(0)
+                if per_step:
+                    per_step[-1] += n
     if proc.wait() != 0 or not done:
         return None
-    return total / cycles
+    return total / cycles, max(per_step) if per_step else 0
 
 
 def main() -> None:
@@ -109,9 +129,13 @@ def main() -> None:
         print(f"bench-fw: callgrind (x86-64 native build) {cg:,.0f} instructions/cycle")
         worst = max(worst, cg)
     if a.arm:
-        qi = qemu_insns(a.qemu, a.arm, a.qemu_cycles)
-        if qi is not None:
-            print(f"bench-fw: qemu-arm (Cortex-A5 build, Thumb-2/VFPv4) {qi:,.0f} instructions/cycle")
+        q = qemu_insns(a.qemu, a.arm, a.qemu_cycles)
+        if q is not None:
+            qi, qmax = q
+            print(
+                f"bench-fw: qemu-arm (Cortex-A5 build, Thumb-2/VFPv4) {qi:,.0f} instructions/cycle "
+                f"(mean of {a.qemu_cycles}), worst cycle {qmax:,}"
+            )
             worst = max(worst, qi)
             print(
                 f"bench-fw: at 536 MHz and ~1 instruction/cycle: {qi / 536e6 * 1e6:.0f} us/cycle, "
