@@ -200,10 +200,14 @@ int main(int argc, char **argv)
         perror("ovf-fw: pthread_sigmask");
         return EXIT_SETUP;
     }
-    struct fw_tlm_writer lg;
-    fw_tlm_writer_init(&lg, ring, mb, cfg.log_dir);
+    struct fw_tlm_writer *lg = malloc(sizeof *lg); /* 64 KiB line buffer: start-up allocation */
+    if (!lg) {
+        perror("ovf-fw: malloc");
+        return EXIT_SETUP;
+    }
+    fw_tlm_writer_init(lg, ring, mb, cfg.log_dir);
     pthread_t logger_thread;
-    if ((e = pthread_create(&logger_thread, NULL, fw_tlm_writer_main, &lg)) != 0) {
+    if ((e = pthread_create(&logger_thread, NULL, fw_tlm_writer_main, lg)) != 0) {
         errno = e;
         perror("ovf-fw: pthread_create(logger)");
         return EXIT_SETUP;
@@ -299,7 +303,7 @@ int main(int argc, char **argv)
             core->faults, core->first_fault ? fw_fault_name(core->first_fault) : "none", core->fault_node,
             core->fault_code, (unsigned long long)core->fault_cycle, atomic_load(&ring->dropped));
     fw_mailbox_request_exit(mb);
-    atomic_store(&lg.quit, 1);
+    atomic_store(&lg->quit, 1);
     if ((e = pthread_join(logger_thread, NULL)) != 0) {
         errno = e;
         perror("ovf-fw: pthread_join(logger)");
@@ -320,6 +324,7 @@ int main(int argc, char **argv)
     free(core);
     free(ring);
     free(mb);
-    if (lg.failed && rc == EXIT_OK) rc = EXIT_RUNTIME;
+    if (lg->failed && rc == EXIT_OK) rc = EXIT_RUNTIME;
+    free(lg);
     return rc;
 }

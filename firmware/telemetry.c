@@ -2,6 +2,9 @@
 #include "telemetry.h"
 
 #include <errno.h>
+#include <fcntl.h>
+#include <stddef.h>
+#include <stdio.h>
 #include <string.h>
 #include <time.h>
 #include <unistd.h>
@@ -38,51 +41,86 @@ int fw_tlm_pop(struct fw_tlm_ring *r, struct fw_tlm_entry *out)
     return 1;
 }
 
-int fw_tlm_write_header(FILE *f)
+int fw_tlm_format_header(char *buf, size_t cap)
 {
-    return fprintf(f, "cycle,t,run_id,state,sample,x_ref,y_ref,psi_ref,x_g,y_g,psi_g,vision_age_ms,"
-                      "x_ch,y_ch,psi_ch,theta1,theta2,theta3,dtheta1,dtheta2,dtheta3,"
-                      "theta1_set,theta2_set,theta3_set,dtheta1_cmd,dtheta2_cmd,dtheta3_cmd,"
-                      "tau1,tau2,tau3,cond_jd,faults,overruns\n") < 0
-               ? -1
-               : 0;
+    int n = snprintf(buf, cap, "cycle,t,run_id,state,sample,x_ref,y_ref,psi_ref,x_g,y_g,psi_g,vision_age_ms,"
+                               "x_ch,y_ch,psi_ch,theta1,theta2,theta3,dtheta1,dtheta2,dtheta3,"
+                               "theta1_set,theta2_set,theta3_set,dtheta1_cmd,dtheta2_cmd,dtheta3_cmd,"
+                               "tau1,tau2,tau3,cond_jd,faults,overruns\n");
+    return n < 0 || (size_t)n >= cap ? -1 : n;
 }
 
-int fw_tlm_write_record(FILE *f, const struct fw_telemetry *t)
+int fw_tlm_format_record(char *buf, size_t cap, const struct fw_telemetry *t)
 {
-    int n = fprintf(f,
-                    "%llu,%.6f,%u,%u,%u,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%u,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.6g,%.6g,%.6g,"
-                    "%.7g,%.7g,%.7g,%.6g,%.6g,%.6g,%.5g,%.5g,%.5g,%.5g,0x%04x,%llu\n",
-                    (unsigned long long)t->cycle, t->t_s, t->run_id, t->state, t->sample_index, t->ref[0],
-                    t->ref[1], t->ref[2], t->pose[0], t->pose[1], t->pose[2], t->vision_age_ms, t->chaser[0],
-                    t->chaser[1], t->chaser[2], t->theta[0], t->theta[1], t->theta[2], t->dtheta[0], t->dtheta[1],
-                    t->dtheta[2], t->theta_set[0], t->theta_set[1], t->theta_set[2], t->dtheta_cmd[0],
-                    t->dtheta_cmd[1], t->dtheta_cmd[2], t->torque_Nm[0], t->torque_Nm[1], t->torque_Nm[2],
-                    t->cond_jd, t->faults, (unsigned long long)t->overruns);
-    return n < 0 ? -1 : 0;
+    int n = snprintf(buf, cap,
+                     "%llu,%.6f,%u,%u,%u,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%u,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.6g,%.6g,%.6g,"
+                     "%.7g,%.7g,%.7g,%.6g,%.6g,%.6g,%.5g,%.5g,%.5g,%.5g,0x%04x,%llu\n",
+                     (unsigned long long)t->cycle, t->t_s, t->run_id, t->state, t->sample_index, t->ref[0],
+                     t->ref[1], t->ref[2], t->pose[0], t->pose[1], t->pose[2], t->vision_age_ms, t->chaser[0],
+                     t->chaser[1], t->chaser[2], t->theta[0], t->theta[1], t->theta[2], t->dtheta[0], t->dtheta[1],
+                     t->dtheta[2], t->theta_set[0], t->theta_set[1], t->theta_set[2], t->dtheta_cmd[0],
+                     t->dtheta_cmd[1], t->dtheta_cmd[2], t->torque_Nm[0], t->torque_Nm[1], t->torque_Nm[2],
+                     t->cond_jd, t->faults, (unsigned long long)t->overruns);
+    return n < 0 || (size_t)n >= cap ? -1 : n;
 }
 
 void fw_tlm_writer_init(struct fw_tlm_writer *w, struct fw_tlm_ring *ring, struct fw_mailbox *mb, const char *dir)
 {
-    memset(w, 0, sizeof *w);
+    memset(w, 0, offsetof(struct fw_tlm_writer, buf));
     w->ring = ring;
     w->mb = mb;
     w->dir = dir;
+    w->fd = -1;
     atomic_init(&w->quit, 0);
+}
+
+/* Write the buffered lines; on an error the run's log is abandoned (perror'd). */
+static void writer_flush(struct fw_tlm_writer *w)
+{
+    size_t off = 0;
+    while (w->fd >= 0 && off < w->used) {
+        ssize_t r = write(w->fd, w->buf + off, w->used - off);
+        if (r < 0 && errno == EINTR) continue;
+        if (r <= 0) {
+            perror("ovf-fw: telemetry write");
+            w->failed = 1;
+            (void)close(w->fd);
+            w->fd = -1;
+            break;
+        }
+        off += (size_t)r;
+    }
+    w->used = 0;
+}
+
+static void writer_append(struct fw_tlm_writer *w, const struct fw_telemetry *t, int header)
+{
+    if (w->fd < 0) return;
+    for (int attempt = 0; attempt < 2; attempt++) {
+        char *p = w->buf + w->used;
+        size_t cap = sizeof w->buf - w->used;
+        int n = header ? fw_tlm_format_header(p, cap) : fw_tlm_format_record(p, cap, t);
+        if (n >= 0) {
+            w->used += (size_t)n;
+            return;
+        }
+        writer_flush(w);
+    }
 }
 
 static void writer_close(struct fw_tlm_writer *w)
 {
-    if (!w->f) return;
-    if (fflush(w->f) != 0 || fsync(fileno(w->f)) != 0) {
-        perror("ovf-fw: telemetry flush");
+    if (w->fd < 0) return;
+    writer_flush(w);
+    if (w->fd >= 0 && fsync(w->fd) != 0) {
+        perror("ovf-fw: telemetry fsync");
         w->failed = 1;
     }
-    if (fclose(w->f) != 0) {
-        perror("ovf-fw: telemetry fclose");
+    if (w->fd >= 0 && close(w->fd) != 0) {
+        perror("ovf-fw: telemetry close");
         w->failed = 1;
     }
-    w->f = NULL;
+    w->fd = -1;
     if (w->mb) fw_mailbox_set_log(w->mb, w->path, w->run, 1);
 }
 
@@ -96,21 +134,19 @@ int fw_tlm_writer_drain(struct fw_tlm_writer *w)
             writer_close(w);
             w->run = e.rec.run_id;
             (void)snprintf(w->path, sizeof w->path, "%s/run-%06u.csv", w->dir, w->run);
-            w->f = fopen(w->path, "w");
-            if (!w->f || fw_tlm_write_header(w->f) != 0) {
+            w->fd = open(w->path, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+            if (w->fd < 0) {
                 fprintf(stderr, "ovf-fw: telemetry %s: %s\n", w->path, strerror(errno));
-                if (w->f) (void)fclose(w->f);
-                w->f = NULL;
                 w->failed = 1;
             }
+            w->used = 0;
+            writer_append(w, NULL, 1);
             if (w->mb) fw_mailbox_set_log(w->mb, w->path, w->run, 0);
         }
-        if (w->f && e.rec.run_id == w->run && fw_tlm_write_record(w->f, &e.rec) != 0) {
-            perror("ovf-fw: telemetry write");
-            w->failed = 1;
-        }
+        if (e.rec.run_id == w->run) writer_append(w, &e.rec, 0);
         if (e.flags & FW_TLM_END) writer_close(w);
     }
+    writer_flush(w);
     return n;
 }
 

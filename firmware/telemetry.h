@@ -4,7 +4,7 @@
 
 #include <stdatomic.h>
 #include <stdint.h>
-#include <stdio.h>
+#include <stddef.h>
 
 #include "core.h"
 #include "mailbox.h"
@@ -31,21 +31,25 @@ int fw_tlm_push(struct fw_tlm_ring *r, const struct fw_telemetry *rec, uint32_t 
 /* Writer side: 1 and *out if a record was available, else 0. */
 int fw_tlm_pop(struct fw_tlm_ring *r, struct fw_tlm_entry *out);
 
-/* CSV header line (with '\n') and one record line; docs/firmware.md lists the columns. */
-int fw_tlm_write_header(FILE *f);
-int fw_tlm_write_record(FILE *f, const struct fw_telemetry *t);
+/* CSV header line (with '\n') and one record line into buf; the length, or -1 if cap is too
+ * small. docs/firmware.md lists the columns. */
+int fw_tlm_format_header(char *buf, size_t cap);
+int fw_tlm_format_record(char *buf, size_t cap, const struct fw_telemetry *t);
 
-/* Run-log writer (not real time): one CSV per run, <dir>/run-NNNNNN.csv, fsync'ed when the
- * run ends; reports the current file to the link thread through fw_mailbox_set_log. */
+/* Run-log writer (not real time, no heap: POSIX open/write from its own buffer): one CSV per
+ * run, <dir>/run-NNNNNN.csv, fsync'ed when the run ends; reports the current file to the link
+ * thread through fw_mailbox_set_log. */
 struct fw_tlm_writer {
     struct fw_tlm_ring *ring;
     struct fw_mailbox *mb;
     const char *dir;
     atomic_int quit;     /* set to 1: drain what is left, close, return */
     int failed;          /* a file could not be created or written (perror'd) */
-    FILE *f;
+    int fd;              /* open run file, -1 if none */
     char path[320];
     uint32_t run;
+    size_t used;
+    char buf[65536];     /* lines not yet written */
 };
 
 void fw_tlm_writer_init(struct fw_tlm_writer *w, struct fw_tlm_ring *ring, struct fw_mailbox *mb, const char *dir);

@@ -152,13 +152,13 @@ int main(void)
     }
     CHECK(n == FW_TLM_RING && order);
     char line[1024];
-    FILE *f = fmemopen(line, sizeof line, "w");
-    CHECK(f != NULL);
     t.cycle = 42;
     t.ref[0] = 1.25;
     t.faults = 0x10;
-    CHECK(fw_tlm_write_header(f) == 0 && fw_tlm_write_record(f, &t) == 0);
-    CHECK(fclose(f) == 0);
+    int hl = fw_tlm_format_header(line, sizeof line);
+    CHECK(hl > 0 && fw_tlm_format_record(line + hl, sizeof line - (size_t)hl, &t) > 0);
+    CHECK(fw_tlm_format_record(line, 20, &t) == -1); /* too small: refused, not truncated silently */
+    CHECK(fw_tlm_format_header(line, sizeof line) == hl && fw_tlm_format_record(line + hl, sizeof line - (size_t)hl, &t) > 0);
     CHECK(strncmp(line, "cycle,t,run_id,state,sample,x_ref", 33) == 0);
     char *rec = strchr(line, '\n') + 1;
     CHECK(strncmp(rec, "42,0.000000,0,0,0,1.25,", 23) == 0);

@@ -45,7 +45,7 @@ int main(void)
     CHECK(mkdtemp(dir) != NULL);
     fw_tlm_init(&ring);
     CHECK(fw_mailbox_init(&mb, 500) == 0);
-    struct fw_tlm_writer w;
+    static struct fw_tlm_writer w;
     fw_tlm_writer_init(&w, &ring, &mb, dir);
 
     CHECK(sim_init(&s) == 0);
@@ -70,7 +70,7 @@ int main(void)
     } while (s.core.state != FW_STATE_IDLE && cycles < 5000);
     CHECK(s.core.state == FW_STATE_IDLE && s.core.faults == 0);
     (void)fw_tlm_writer_drain(&w);
-    CHECK(w.failed == 0 && w.f == NULL);
+    CHECK(w.failed == 0 && w.fd == -1);
     CHECK(fw_mailbox_log_info(&mb, path, sizeof path, &run, &complete) == 0);
     CHECK(run == 1 && complete == 1);
     char expect[400];
