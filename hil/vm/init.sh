@@ -39,11 +39,6 @@ ROV_HOST_CACHE=loose
 
 mount -t 9p -o "trans=virtio,version=9p2000.L,ro,msize=$ROV_MSIZE,cache=$ROV_HOST_CACHE" host /host \
     || die "cannot mount the host root share"
-while read -r tag path; do
-    [ -n "$tag" ] || continue
-    mount -t 9p -o "trans=virtio,version=9p2000.L,msize=$ROV_MSIZE" "$tag" "/host$path" \
-        || die "cannot mount writable share $tag on $path"
-done < /job/rw.list
 
 ip link set lo up || die "cannot bring up lo"
 # busybox ip knows "type vcan" (it only passes the kind on); the host's iproute2 is the fallback.
@@ -60,6 +55,14 @@ mount -o bind /dev/shm /host/dev/shm
 mount -t tmpfs -o mode=1777 tmpfs /host/tmp
 [ -d /host/run ] && mount -t tmpfs -o mode=755 tmpfs /host/run
 [ -d /host/var/tmp ] && mount -t tmpfs -o mode=1777 tmpfs /host/var/tmp
+# The writable shares last: one may lie under /tmp (a pytest tmp_path, say), then its mount
+# point is created in the tmpfs just mounted there.
+while read -r tag path; do
+    [ -n "$tag" ] || continue
+    [ -d "/host$path" ] || mkdir -p "/host$path" 2>/dev/null
+    mount -t 9p -o "trans=virtio,version=9p2000.L,msize=$ROV_MSIZE" "$tag" "/host$path" \
+        || die "cannot mount writable share $tag on $path"
+done < /job/rw.list
 
 say "booted in $(cut -d' ' -f1 /proc/uptime) s (kernel $(uname -r), $ROV_IFACE up)"
 echo booted > /job/booted

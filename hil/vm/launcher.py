@@ -29,6 +29,9 @@ DEFAULT_MEM_MB = 1536
 DEFAULT_SMP = 1  # see docs/hil-vm.md: boots in half the CPU time; the rig's two sides take turns anyway
 QEMU = "qemu-system-x86_64"
 
+# Directories the guest mounts fresh tmpfs on (init.sh).
+TMPFS_DIRS = (Path("/tmp"), Path("/run"), Path("/var/tmp"), Path("/dev/shm"))
+
 # Exit statuses of run-on-vcan itself (the command's own status is passed through otherwise).
 RC_TIMEOUT = 124
 RC_GUEST_FAILED = 125
@@ -315,8 +318,11 @@ class _Tail:
         self.path = path
         self.out = out
         self.pos = 0
+        self.dead = False
 
     def pump(self) -> None:
+        if self.dead:
+            return
         try:
             with self.path.open("rb") as f:
                 f.seek(self.pos)
@@ -325,16 +331,20 @@ class _Tail:
             return
         if data:
             self.pos += len(data)
-            self.out.write(data)
-            self.out.flush()
+            try:
+                self.out.write(data)
+                self.out.flush()
+            except (BrokenPipeError, ValueError):  # reader went away (`| head`): keep running, stop copying
+                self.dead = True
 
 
 def _console_reader(
     stream: IO[bytes], logf: IO[bytes], verbose: bool, booted: threading.Event, t0: float
 ) -> None:
     for raw in iter(stream.readline, b""):
-        logf.write(raw)
-        logf.flush()
+        with contextlib.suppress(ValueError, OSError):  # the log is closed once qemu is gone
+            logf.write(raw)
+            logf.flush()
         line = raw.decode(errors="replace").rstrip("\r\n")
         m = re.match(r"run-on-vcan-guest: booted in ([0-9.]+) s", line)
         if m:
@@ -378,6 +388,10 @@ def run_guest(opts: Options) -> int:
         return RC_GUEST_FAILED
 
     rw = [p.resolve() for p in (opts.rw or [opts.build_dir])]
+    # The guest has fresh tmpfs on these: a cwd there must be shared (writable) to exist at all.
+    if any(opts.cwd.is_relative_to(d) for d in TMPFS_DIRS):
+        if not any(opts.cwd.is_relative_to(p) for p in rw):
+            rw.append(opts.cwd)
     for p in rw:
         p.mkdir(parents=True, exist_ok=True)
     jobs = vmdir / "jobs"

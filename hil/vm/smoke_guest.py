@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--native", type=Path, required=True, help="native cansmoke")
     ap.add_argument("--bench-native", type=int, default=2_000_000)
     ap.add_argument("--bench-arm", type=int, default=20_000)
+    ap.add_argument("--out", type=Path, action="append", default=[], help="write the result here too")
     ap.add_argument(
         "--exit-code",
         type=int,
@@ -107,14 +108,15 @@ def main(argv: list[str] | None = None) -> int:
         "native_out": bn["out"],
         "arm_out": ba["out"],
     }
-    # A file in the build directory proves the writable share (guest) works.
-    out = Path(os.environ.get("HIL_SMOKE_OUT", "build/hil/vm/smoke-result.json"))
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=1))
-        result["wrote"] = str(out)
-    except OSError as e:
-        result["wrote"] = f"failed: {e}"
+    # Files written back prove the writable shares work (the build dir, a cwd under /tmp).
+    result["wrote"] = {}
+    for out in args.out:
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(json.dumps(result, indent=1))
+            result["wrote"][str(out)] = "ok"
+        except OSError as e:
+            result["wrote"][str(out)] = f"failed: {e}"
     print(MARK + json.dumps(result), flush=True)
     ok = result["arm_c"]["rc"] == 0 and result["native_c"]["rc"] == 0 and result["python_can"].get("ok")
     return args.exit_code if ok else 1

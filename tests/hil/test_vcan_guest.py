@@ -149,7 +149,7 @@ def _bench_us(cmd: list[str]) -> float | None:
 
 
 @pytest.fixture(scope="module")
-def smoke() -> dict[str, Any]:
+def smoke(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """One run-on-vcan invocation (one guest boot at most) doing every check; its parsed result."""
     mk = subprocess.run(
         [
@@ -167,24 +167,33 @@ def smoke() -> dict[str, Any]:
     assert mk.returncode == 0, f"building cansmoke failed:\n{mk.stdout}\n{mk.stderr}"
     out_json = BUILD / "hil" / "vm" / "smoke-result.json"
     out_json.unlink(missing_ok=True)
+    # Run from a directory under /tmp: the guest has its own tmpfs there, so run-on-vcan must
+    # share the cwd by itself; the result written there must come back.
+    cwd = tmp_path_factory.mktemp("vcan-smoke")
     py = REPO / ".venv" / "bin" / "python"
     cmd = [
         str(RUN_ON_VCAN),
         "--timeout",
         os.environ.get("HIL_VM_SMOKE_TIMEOUT", "300"),
+        "-e",
+        f"PYTHONPATH={REPO}",
         "--",
         str(py if py.exists() else sys.executable),
         "-m",
         "hil.vm.smoke_guest",
         "--arm",
-        str(ARM_SMOKE.relative_to(REPO)),
+        str(ARM_SMOKE),
         "--native",
-        str(NATIVE_SMOKE.relative_to(REPO)),
+        str(NATIVE_SMOKE),
+        "--out",
+        str(out_json),
+        "--out",
+        "smoke-result.json",
         "--exit-code",
         str(EXIT_CODE),
     ]
     t0 = time.monotonic()
-    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
+    r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False)
     wall = time.monotonic() - t0
     sys.stderr.write(r.stderr)
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("SMOKE-JSON: ")]
@@ -193,6 +202,8 @@ def smoke() -> dict[str, Any]:
     res["rc"] = r.returncode
     res["wall_s"] = round(wall, 2)
     res["out_json_exists"] = out_json.is_file()
+    res["tmp_json_exists"] = (cwd / "smoke-result.json").is_file()
+    res["expected_cwd"] = str(cwd)
     for ln in r.stderr.splitlines():
         if "guest booted in" in ln:
             res["boot_line"] = ln
@@ -243,8 +254,9 @@ def test_python_can_frame_round_trip(smoke: dict[str, Any]) -> None:
 
 
 @pytest.mark.hil
-def test_same_cwd_venv_and_writable_build_dir(smoke: dict[str, Any]) -> None:
-    assert Path(smoke["cwd"]) == REPO
+def test_same_cwd_venv_and_writable_build_and_tmp_dirs(smoke: dict[str, Any]) -> None:
+    assert smoke["cwd"] == smoke["expected_cwd"]
+    assert smoke["tmp_json_exists"], smoke["wrote"]
     assert smoke["path_has_venv"]
     assert smoke["out_json_exists"], smoke["wrote"]
 
