@@ -574,52 +574,52 @@ static ffd_status follow_step(const ffd_params *p, double q[6], double H, const 
 }
 
 /*
- * RK4 steps of two output intervals (H = 2h); the output row between two
- * nodes is their cubic Hermite interpolant (q0 + q2)/2 + H/8 (qd0 - qd2),
- * with the ODE's own derivatives at the nodes (error O(H^4), ~1e-12 rad on
- * these smooth references). An odd last interval gets one RK4 step of h.
+ * RK4 steps of m output intervals (H = m h); the rows in between are the
+ * cubic Hermite interpolant of the two nodes with the ODE's own derivatives
+ * there (error O(H^4): below 1e-8 m on these smooth references at H = 10 ms).
+ * A shorter last step takes the intervals that remain. The midpoint of every
+ * step lies on the half-interval grid of ref.
  */
-ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, const double *ref,
+ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, int m, const double *ref,
                       double k_fb, double *q_out)
 {
-    if (n < 0 || !(h > 0.0) || ffd_params_check(p) != FFD_OK || !finite_n(q0, 6)) {
+    if (n < 0 || m < 1 || !(h > 0.0) || ffd_params_check(p) != FFD_OK || !finite_n(q0, 6)) {
         return FFD_BAD_ARG;
     }
-    const double H = 2.0 * h;
     double q[6], d[6], d_prev[6];
     memcpy(q, q0, sizeof q);
     memcpy(q_out, q, sizeof q);
     int j = 0;                                   /* output index of the current node */
-    int last_big = 0;                            /* the step into node j was of length H */
+    int last = 0;                                /* intervals of the step into node j */
     for (;;) {
         ffd_status st = follow_deriv(p, q, &ref[6L * (2 * j)], k_fb, d);
         if (st != FFD_OK) {
             return st;
         }
-        if (last_big) {
-            /* Fill the row between the previous node (j - 2) and this one. */
-            const double *qa = &q_out[6L * (j - 2)];
-            double *mid = &q_out[6L * (j - 1)];
-            for (int i = 0; i < 6; i++) {
-                mid[i] = 0.5 * (qa[i] + q[i]) + H / 8.0 * (d_prev[i] - d[i]);
+        if (last > 1) {
+            /* Rows between the previous node (j - last) and this one. */
+            const double H = last * h;
+            const double *qa = &q_out[6L * (j - last)];
+            for (int k = 1; k < last; k++) {
+                const double u = (double)k / (double)last;
+                const double h00 = (2.0 * u - 3.0) * u * u + 1.0, h10 = ((u - 2.0) * u + 1.0) * u;
+                const double h01 = (3.0 - 2.0 * u) * u * u, h11 = (u - 1.0) * u * u;
+                double *row = &q_out[6L * (j - last + k)];
+                for (int i = 0; i < 6; i++) {
+                    row[i] = h00 * qa[i] + h10 * H * d_prev[i] + h01 * q[i] + h11 * H * d[i];
+                }
             }
         }
         if (j >= n) {
             break;
         }
         memcpy(d_prev, d, sizeof d);
-        if (j + 2 <= n) {
-            st = follow_step(p, q, H, &ref[6L * (2 * j + 2)], &ref[6L * (2 * j + 4)], k_fb, d);
-            j += 2;
-            last_big = 1;
-        } else {
-            st = follow_step(p, q, h, &ref[6L * (2 * j + 1)], &ref[6L * (2 * j + 2)], k_fb, d);
-            j += 1;
-            last_big = 0;
-        }
+        last = (n - j < m) ? n - j : m;
+        st = follow_step(p, q, last * h, &ref[6L * (2 * j + last)], &ref[6L * (2 * (j + last))], k_fb, d);
         if (st != FFD_OK) {
             return st;
         }
+        j += last;
         memcpy(&q_out[6L * j], q, sizeof q);
     }
     return FFD_OK;

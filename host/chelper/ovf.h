@@ -112,11 +112,11 @@ ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[
 
 /* Free-floating simulation of a gripper reference (section 3.4 / eq. 10):
  * thd = J_D^-1 ([v_g; w_g]_ref + k_fb (pose_ref - pose)), chaser velocity from
- * zero momentum, over n output intervals of h: RK4 steps of 2h, the rows in
- * between by cubic Hermite interpolation. ref has 2n + 1 rows of 6 doubles
- * [x, y, psi, vx, vy, w] at times j h / 2. q_out gets n + 1 rows of 6.
+ * zero momentum, over n output intervals of h: RK4 steps of m intervals, the
+ * rows in between by cubic Hermite interpolation. ref has 2n + 1 rows of 6
+ * doubles [x, y, psi, vx, vy, w] at times j h / 2. q_out gets n + 1 rows of 6.
  * Returns FFD_OK or the first ffd failure. */
-ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, const double *ref,
+ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, int m, const double *ref,
                       double k_fb, double *q_out);
 
 /* Smallest link-obstacle distance over n rows of q (stride 6); *worst_row gets its row. */

@@ -32,16 +32,24 @@ class Flight:
 def follow(s: Scenario, path: smoothing.SmoothPath, rate: float, n: int) -> Flight:
     """Integrates thd = J_D^-1 ([v_g; w_g]_ref + k (pose_ref - pose)) with RK4, sampled at the output rate.
 
-    The internal step is the output interval divided by the smallest whole
-    number that brings it to config.FOLLOW_MAX_STEP or below (RK4 of the
-    feedback term needs k h < 2.8), so low output rates stay stable.
+    RK4 steps of at most config.FOLLOW_MAX_STEP (RK4 of the feedback term
+    needs k h < 2.8): several output intervals per step at high rates (rows in
+    between by cubic Hermite interpolation), output intervals split at low ones.
     """
     sub = max(1, math.ceil((1.0 / rate) / config.FOLLOW_MAX_STEP - 1e-9))
     n_int = n * sub
     h = 1.0 / (rate * sub)
+    per_step = max(1, math.floor(config.FOLLOW_MAX_STEP / h + 1e-9))  # intervals per RK4 step
     t_f = n / rate
-    t_half = np.arange(2 * n_int + 1, dtype=np.float64) * (0.5 * h)
-    ref_half = np.ascontiguousarray(smoothing.reference(path, t_half, t_f))
+    # The reference on the half-interval grid, only where the C loop reads it:
+    # every interval end, and the midpoints of the RK4 steps (per_step intervals).
+    ref_half = np.full((2 * n_int + 1, 6), np.nan)
+    ref_half[::2] = smoothing.reference(path, np.arange(n_int + 1, dtype=np.float64) * h, t_f)
+    starts = np.arange(0, n_int, per_step)
+    mids = 2 * starts + np.minimum(per_step, n_int - starts)
+    odd = mids[mids % 2 == 1]
+    if odd.size:
+        ref_half[odd] = smoothing.reference(path, odd * (0.5 * h), t_f)
     q_int = np.empty((n_int + 1, 6), dtype=np.float64)
     params = ovf.c_params(s)
     q0 = np.ascontiguousarray(s.q0, dtype=np.float64)
@@ -50,6 +58,7 @@ def follow(s: Scenario, path: smoothing.SmoothPath, rate: float, n: int) -> Flig
         ffi.from_buffer("double[]", q0),
         n_int,
         h,
+        per_step,
         ffi.from_buffer("double[]", ref_half),
         config.FOLLOW_GAIN,
         ffi.from_buffer("double[]", q_int),
@@ -60,7 +69,7 @@ def follow(s: Scenario, path: smoothing.SmoothPath, rate: float, n: int) -> Flig
             "(dynamic Jacobian singular along the path)"
         )
     q_out = np.ascontiguousarray(q_int[::sub])
-    reference = ref_half[:: 2 * sub]
+    reference = np.ascontiguousarray(ref_half[:: 2 * sub])
     # Collisions are checked on every internal row, not only the output rows.
     worst = ffi.new("int *")
     m = len(s.obstacles)

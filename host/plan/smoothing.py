@@ -28,20 +28,22 @@ class SmoothPath:
 
     def evaluate(self, u: Array, der: int = 0) -> Array:
         """Pose (der 0) or d pose / du (der 1) at u, shape (len(u), 3)."""
+        if der not in (0, 1):
+            raise ValueError("der must be 0 or 1")
+        return self.evaluate_both(u)[der]
+
+    def evaluate_both(self, u: Array) -> tuple[Array, Array]:
+        """(pose, d pose / du) at u, each (len(u), 3): one interval search for both."""
         k, y, m = self.knots, self.values, self.second
         uc = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
         i = np.clip(np.searchsorted(k, uc, side="right") - 1, 0, len(k) - 2)
         h = (k[i + 1] - k[i])[:, None]
         a = (k[i + 1][:, None] - uc[:, None]) / h
         b = 1.0 - a
-        if der == 0:
-            out: Array = a * y[i] + b * y[i + 1] + ((a**3 - a) * m[i] + (b**3 - b) * m[i + 1]) * h**2 / 6.0
-            return out
-        if der == 1:
-            curv = ((1.0 - 3.0 * a**2) * m[i] + (3.0 * b**2 - 1.0) * m[i + 1]) * h / 6.0
-            d: Array = (y[i + 1] - y[i]) / h + curv
-            return d
-        raise ValueError("der must be 0 or 1")
+        y0, y1, m0, m1 = y[i], y[i + 1], m[i], m[i + 1]
+        pose: Array = a * y0 + b * y1 + ((a**3 - a) * m0 + (b**3 - b) * m1) * (h**2 / 6.0)
+        slope: Array = (y1 - y0) / h + ((1.0 - 3.0 * a**2) * m0 + (3.0 * b**2 - 1.0) * m1) * (h / 6.0)
+        return pose, slope
 
 
 def arc_length(poses: Array, rho: float) -> Array:
@@ -143,6 +145,5 @@ def time_law(t: Array, t_f: float) -> tuple[Array, Array]:
 def reference(path: SmoothPath, t: Array, t_f: float) -> Array:
     """Gripper reference at times t: rows [x, y, psi, vx, vy, omega]."""
     u, du = time_law(t, t_f)
-    pose = path.evaluate(u)
-    vel = path.evaluate(u, der=1) * du[:, None]
-    return np.hstack((pose, vel))
+    pose, slope = path.evaluate_both(u)
+    return np.hstack((pose, slope * du[:, None]))
