@@ -16,7 +16,9 @@ from host.link.progress import Progress
 def register(sub: Any) -> None:
     p = sub.add_parser("log", help="fetch the telemetry of the last run to a CSV")
     ops.add_link_args(p)
-    p.add_argument("-o", "--output", type=Path, default=Path("run.csv"), help="CSV to write (default run.csv)")
+    p.add_argument(
+        "-o", "--output", type=Path, default=Path("run.csv"), help="CSV to write (default run.csv)"
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run)
 

@@ -1,4 +1,4 @@
-"""`host plot run.csv`: telemetry against the reference like the paper's Figs. 2-5, final errors like Table 2."""
+"""`host plot run.csv`: telemetry vs reference like the paper's Figs. 2-5, final errors like Table 2."""
 
 from __future__ import annotations
 
@@ -48,8 +48,15 @@ def read_table(path: Path) -> dict[str, Array]:
     if len(rows) < 2:
         raise UsageError(f"{path}: no samples")
     header = [h.strip() for h in rows[0]]
+
+    def num(v: str) -> float:
+        try:
+            return float(v)
+        except ValueError:
+            return float(int(v, 16))  # hex bit masks such as the faults column
+
     try:
-        data = np.array([[float(v) for v in r] for r in rows[1:] if r], dtype=np.float64)
+        data = np.array([[num(v) for v in r] for r in rows[1:] if r], dtype=np.float64)
     except ValueError:
         raise UsageError(f"{path}: not a numeric CSV below its header") from None
     if data.ndim != 2 or data.shape[1] != len(header):
@@ -89,7 +96,10 @@ def run(args: argparse.Namespace) -> int:
     ref = read_table(args.reference) if args.reference else None
     t = column(log, "t", args.log)
     assert t is not None
-    get = {k: column(log, k, args.log, required=k in ("x_ref", "y_ref", "psi_ref", "x", "y", "psi")) for k in ALIASES}
+    get = {
+        k: column(log, k, args.log, required=k in ("x_ref", "y_ref", "psi_ref", "x", "y", "psi"))
+        for k in ALIASES
+    }
     fig, ax = plt.subplots(3, 2, figsize=(11, 12))
     a = ax[0, 0]
     a.plot(get["x_ref"], get["y_ref"], "k--", label="reference")
@@ -97,7 +107,10 @@ def run(args: argparse.Namespace) -> int:
     a.plot([get["x_ref"][-1]], [get["y_ref"][-1]], "r+", ms=12, label="desired")  # type: ignore[index]
     a.set(xlabel="X [m]", ylabel="Y [m]", title="Fig. 2: gripper trajectory on the XY plane", aspect="equal")
     a.legend()
-    for a, k, title in ((ax[0, 1], "x", "Fig. 3: gripper position X"), (ax[1, 0], "y", "Fig. 3: gripper position Y")):
+    for a, k, title in (
+        (ax[0, 1], "x", "Fig. 3: gripper position X"),
+        (ax[1, 0], "y", "Fig. 3: gripper position Y"),
+    ):
         a.plot(t, get[f"{k}_ref"], "k--", label="reference")
         a.plot(t, get[k], "b", label="measured")
         a.axhline(float(get[f"{k}_ref"][-1]), color="r", lw=0.8, label="desired")  # type: ignore[index]

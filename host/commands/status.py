@@ -25,23 +25,32 @@ def run(args: argparse.Namespace) -> int:
         st = ops.status(c)
         info = c.info
     print(f"firmware:    {info['fw_version']} (link protocol {info['version']}) on {args.port}")
-    print(f"state:       {framing.STATE_NAMES.get(st['state'], str(st['state']))}, control rate {st['rate_hz']} Hz, "
-          f"{st['overruns']} overruns (worst {st['max_late_us']} us late)")
+    print(
+        f"state:       {framing.STATE_NAMES.get(st['state'], str(st['state']))}, "
+        f"control rate {st['rate_hz']} Hz, "
+        f"{st['overruns']} overruns (worst {st['max_late_us']} us late)"
+    )
     if st["has_traj"]:
-        print(f"trajectory:  {st['traj_id']:016x}, {st['traj_samples']} samples at {st['traj_rate_hz']} Hz "
-              f"({st['traj_samples'] / max(st['traj_rate_hz'], 1):.2f} s), hash {st['traj_sha'].hex()}")
+        print(
+            f"trajectory:  {st['traj_id']:016x}, {st['traj_samples']} samples at {st['traj_rate_hz']} Hz "
+            f"({st['traj_samples'] / max(st['traj_rate_hz'], 1):.2f} s), hash {st['traj_sha'].hex()}"
+        )
     else:
         print("trajectory:  none stored (host upload)")
     if st["faults"]:
         first = fault_names(st["first_fault"])
-        print(f"faults:      {', '.join(fault_names(st['faults']))} latched (first: {', '.join(first) or '-'}, "
-              f"node {st['fault_node']}, code 0x{st['fault_code']:x}); clear with `host stop --reset-faults`")
+        print(
+            f"faults:      {', '.join(fault_names(st['faults']))} latched (first: {', '.join(first) or '-'}, "
+            f"node {st['fault_node']}, code 0x{st['fault_code']:x}); clear with `host stop --reset-faults`"
+        )
     else:
         print("faults:      none")
     if st["run_id"]:
         e = st["tracking_error"]
-        print(f"last run:    #{st['run_id']}, sample {st['sample_index']}, tracking error "
-              f"({e[0]:.4f} m, {e[1]:.4f} m, {e[2]:.4f} rad)")
+        print(
+            f"last run:    #{st['run_id']}, sample {st['sample_index']}, tracking error "
+            f"({e[0]:.4f} m, {e[1]:.4f} m, {e[2]:.4f} rad)"
+        )
     if st["upload_active"]:
         print(f"upload:      in progress, {st['upload_received']} bytes received")
     return 0

@@ -12,7 +12,9 @@ from host.link import framing, ops
 def register(sub: Any) -> None:
     p = sub.add_parser("stop", help="abort execution of the trajectory (motors safe)")
     ops.add_link_args(p)
-    p.add_argument("--reset-faults", action="store_true", help="then clear latched faults (after fixing them)")
+    p.add_argument(
+        "--reset-faults", action="store_true", help="then clear latched faults (after fixing them)"
+    )
     p.set_defaults(func=run)
 
 

@@ -15,10 +15,16 @@ from host.link.progress import Progress
 
 def register(sub: Any) -> None:
     p = sub.add_parser("upload", help="validate a trajectory CSV and store it on the firmware")
-    p.add_argument("csv", type=Path, help="trajectory CSV of `host plan` (t,x,y,psi,theta1..3,x_ch,y_ch,psi_ch)")
+    p.add_argument(
+        "csv", type=Path, help="trajectory CSV of `host plan` (t,x,y,psi,theta1..3,x_ch,y_ch,psi_ch)"
+    )
     ops.add_link_args(p)
-    p.add_argument("--config", type=Path, default=None,
-                   help="firmware configuration with the joint limits (default firmware/ovf-fw.conf if present)")
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="firmware configuration with the joint limits (default firmware/ovf-fw.conf if present)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=run)
 
@@ -32,9 +38,9 @@ def run(args: argparse.Namespace) -> int:
         if info["limits_known"]:
             limits = trajcsv.Limits(
                 rate_hz=info["rate_hz"],
-                joint_min=tuple(info["joint_min"]),  # type: ignore[arg-type]
-                joint_max=tuple(info["joint_max"]),  # type: ignore[arg-type]
-                joint_vmax=tuple(info["joint_vmax"]),  # type: ignore[arg-type]
+                joint_min=tuple(info["joint_min"]),
+                joint_max=tuple(info["joint_max"]),
+                joint_vmax=tuple(info["joint_vmax"]),
                 start_pos_max_m=limits.start_pos_max_m,
                 start_psi_max_rad=limits.start_psi_max_rad,
                 source=f"firmware {info['fw_version']}",
@@ -45,13 +51,19 @@ def run(args: argparse.Namespace) -> int:
         if st["state"] in (lib.LINK_FW_RUNNING, lib.LINK_FW_ENABLING, lib.LINK_FW_HOLDING):
             raise RejectedError(
                 "a trajectory is executing: it cannot be replaced; abort it with `host stop` first",
-                lib.LINK_E_BUSY, "executing",
+                lib.LINK_E_BUSY,
+                "executing",
             )
-        print(f"upload: {args.csv}: {table.shape[0]} samples at {rate} Hz, {len(image)} bytes, "
-              f"limits from {limits.source}; firmware {info['fw_version']} on {args.port}", file=sys.stderr)
+        print(
+            f"upload: {args.csv}: {table.shape[0]} samples at {rate} Hz, {len(image)} bytes, "
+            f"limits from {limits.source}; firmware {info['fw_version']} on {args.port}",
+            file=sys.stderr,
+        )
         prog = Progress("upload", quiet=args.quiet)
         res = ops.upload(c, image, prog)
         prog.finish()
-    print(f"stored trajectory {res.id:016x} ({res.bytes} bytes, hash {res.image_hash.hex()}) "
-          f"verified by read-back; {res.retransmissions} retransmissions")
+    print(
+        f"stored trajectory {res.id:016x} ({res.bytes} bytes, hash {res.image_hash.hex()}) "
+        f"verified by read-back; {res.retransmissions} retransmissions"
+    )
     return 0

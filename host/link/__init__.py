@@ -1,1 +1,1 @@
-"""The host end of the serial link: framing over the shared C protocol, transport, client, CSV checks, progress."""
+"""Host end of the serial link: framing over the shared C protocol, transport, client, CSV checks."""

@@ -1,4 +1,4 @@
-"""Link client: protocol version first, then requests with sequence numbers, a sliding window and bounded retries."""
+"""Link client: protocol version first, then sequenced requests, a sliding window and bounded retries."""
 
 from __future__ import annotations
 
@@ -95,7 +95,9 @@ class Client:
                         return r
                     if r.type == lib.LINK_T_RESYNC and r.fields["expected"] == seq:
                         deadline = 0.0  # firmware missed it: resend now
-        raise NoAnswerError(f"no answer to {what} from the firmware on {self.t.port} after {self.retries + 1} tries")
+        raise NoAnswerError(
+            f"no answer to {what} from the firmware on {self.t.port} after {self.retries + 1} tries"
+        )
 
     def request(self, build: Callable[[int], bytes], what: str, extra_timeout: float = 0.0) -> Reply:
         """One request, stop-and-wait; an ERROR reply raises RejectedError."""
@@ -108,20 +110,29 @@ class Client:
         if r.type == lib.LINK_T_ERROR:
             code = int(r.fields["code"])
             if code == lib.LINK_E_NO_SESSION:
-                raise ProtocolError(f"the firmware restarted during {what} (no session): run the command again")
+                raise ProtocolError(
+                    f"the firmware restarted during {what} (no session): run the command again"
+                )
             raise RejectedError(
-                f"firmware refused {what}: {r.fields['text']} [{framing.error_name(code)}]", code, r.fields["text"]
+                f"firmware refused {what}: {r.fields['text']} [{framing.error_name(code)}]",
+                code,
+                r.fields["text"],
             )
         return r
 
     # -- pipelined requests -----------------------------------------------------------
-    def pipeline(self, builds: Sequence[Callable[[int], bytes]], what: str, progress: Progress | None = None,
-                 sizes: Sequence[int] | None = None) -> list[Reply]:
+    def pipeline(
+        self,
+        builds: Sequence[Callable[[int], bytes]],
+        what: str,
+        progress: Progress | None = None,
+        sizes: Sequence[int] | None = None,
+    ) -> list[Reply]:
         """Sends the requests with up to `window` outstanding (go-back-N on loss); replies in order."""
         n = len(builds)
         s0 = self.seq
         self.seq = (self.seq + n) & 0xFFFF
-        frames = [b(((s0 + i) & 0xFFFF)) for i, b in enumerate(builds)]
+        frames = [b((s0 + i) & 0xFFFF) for i, b in enumerate(builds)]
         replies: list[Reply | None] = [None] * n
         base = nxt = 0
         tries = 0

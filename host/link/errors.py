@@ -1,4 +1,4 @@
-"""Exceptions of the link: port problems keep their errno, firmware refusals keep the firmware's code and reason."""
+"""Link exceptions: port problems keep their errno, firmware refusals keep its code and reason."""
 
 from __future__ import annotations
 

@@ -18,13 +18,16 @@ from host.link.transport import SerialTransport
 
 DEFAULT_PORT = os.environ.get("OVF_PORT", "/dev/ttyUSB0")
 DEFAULT_BAUD = int(os.environ.get("OVF_BAUD", "115200"))
-# Slowest expected storage on the board (SD card: write + fsync + read-back + validation), for the COMMIT timeout.
+# Slowest expected storage on the board (SD card: write, fsync, read-back, validation):
+# sets the COMMIT timeout.
 COMMIT_BYTES_PER_S = 200_000
 
 
 def add_link_args(p: argparse.ArgumentParser) -> None:
     """--port/--baud/--retries, shared by every command that talks to the firmware."""
-    p.add_argument("--port", default=DEFAULT_PORT, help=f"serial device (default $OVF_PORT or {DEFAULT_PORT})")
+    p.add_argument(
+        "--port", default=DEFAULT_PORT, help=f"serial device (default $OVF_PORT or {DEFAULT_PORT})"
+    )
     p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help=f"baud rate (default {DEFAULT_BAUD})")
     p.add_argument("--retries", type=int, default=8, help="retransmissions before giving up (default 8)")
 
@@ -56,8 +59,8 @@ def status(c: Client) -> dict[str, Any]:
 @dataclass(frozen=True)
 class UploadResult:
     id: int
-    sha: bytes           # SHA-256 of the transferred file
-    image_hash: bytes    # the image's embedded hash, as read back from the status
+    sha: bytes  # SHA-256 of the transferred file
+    image_hash: bytes  # the image's embedded hash, as read back from the status
     bytes: int
     retransmissions: int
 
@@ -76,15 +79,20 @@ def upload(c: Client, image: bytes, progress: Progress | None = None) -> UploadR
         return lambda s: framing.upload_chunk(s, o, image[o : o + chunk])
 
     try:
-        c.pipeline([build(o) for o in offsets], "upload", progress, [len(image[o : o + chunk]) for o in offsets])
+        c.pipeline(
+            [build(o) for o in offsets], "upload", progress, [len(image[o : o + chunk]) for o in offsets]
+        )
     except LinkError:
         _abort_quietly(c)
         raise
     want_id = int(lib.traj_id(image[32:64]))
     try:
         # validation, write, fsync, read-back and rename of up to 4.8 MB on the board
-        r = c.request(lambda s: framing.upload_commit(s, sha), "UPLOAD_COMMIT",
-                      extra_timeout=0.5 + len(image) / COMMIT_BYTES_PER_S)
+        r = c.request(
+            lambda s: framing.upload_commit(s, sha),
+            "UPLOAD_COMMIT",
+            extra_timeout=0.5 + len(image) / COMMIT_BYTES_PER_S,
+        )
     except NoAnswerError:
         raise NoAnswerError(
             f"no answer to UPLOAD_COMMIT on {c.t.port}: the firmware holds either its previous trajectory or "
@@ -136,8 +144,9 @@ def fetch_log(c: Client, progress: Progress | None = None) -> tuple[int, bytes]:
     def build(o: int) -> Callable[[int], bytes]:
         return lambda s: framing.log_read(s, o, min(chunk, size - o))
 
-    replies = c.pipeline([build(o) for o in offsets], "log download", progress,
-                         [min(chunk, size - o) for o in offsets])
+    replies = c.pipeline(
+        [build(o) for o in offsets], "log download", progress, [min(chunk, size - o) for o in offsets]
+    )
     parts: dict[int, bytes] = {}
     for rep in replies:
         if rep.type == lib.LINK_T_DATA:

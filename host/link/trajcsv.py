@@ -1,4 +1,4 @@
-"""Checks a planned trajectory CSV against the robot before anything is sent, and encodes the firmware's image."""
+"""Checks a trajectory CSV against the robot before anything is sent; encodes the firmware's image."""
 
 from __future__ import annotations
 
@@ -132,7 +132,7 @@ def sample_rate(table: Array, path: Path) -> int:
     if dt[k] <= 0:
         raise TrajectoryError(f"{path}:{k + 3}: time is not increasing (t = {t[k]:.9g} then {t[k + 1]:.9g})")
     step = (t[-1] - t[0]) / (len(t) - 1)
-    rate = round(1.0 / step)
+    rate = int(np.rint(1.0 / step))
     if rate < 1 or abs(1.0 / rate - step) > 1e-9 * max(1.0, t[-1]) + 1e-12:
         raise TrajectoryError(f"{path}: sample period {step:.9g} s is not 1/N s for an integer rate N")
     err = np.abs(t - np.arange(len(t)) / rate)
@@ -146,8 +146,9 @@ def sample_rate(table: Array, path: Path) -> int:
     return rate
 
 
-def check_robot(table: Array, rate: int, fw_rate: int, limits: Limits, path: Path,
-                params: dynamics.Params | None = None) -> None:
+def check_robot(
+    table: Array, rate: int, fw_rate: int, limits: Limits, path: Path, params: dynamics.Params | None = None
+) -> None:
     """Rate equals the firmware's, joints and joint rates within limits, start pose consistent."""
     if rate != fw_rate:
         raise TrajectoryError(
@@ -161,14 +162,16 @@ def check_robot(table: Array, rate: int, fw_rate: int, limits: Limits, path: Pat
         if bad.size:
             i = int(bad[0])
             raise TrajectoryError(
-                f"{path}:{i + 2}: theta{j + 1} = {col[i]:.4f} rad at t = {table[i, 0]:.3f} s is outside the joint "
+                f"{path}:{i + 2}: theta{j + 1} = {col[i]:.4f} rad at t = {table[i, 0]:.3f} s "
+                f"is outside the joint "
                 f"limits [{lo:g}, {hi:g}] rad ({limits.source})"
             )
         v = np.abs(np.diff(col)) * rate
         i = int(np.argmax(v))
         if v[i] > limits.joint_vmax[j]:
             raise TrajectoryError(
-                f"{path}:{i + 3}: theta{j + 1} moves at {v[i]:.3f} rad/s at t = {table[i + 1, 0]:.3f} s, above "
+                f"{path}:{i + 3}: theta{j + 1} moves at {v[i]:.3f} rad/s at t = {table[i + 1, 0]:.3f} s, "
+                f"above "
                 f"the limit {limits.joint_vmax[j]:g} rad/s ({limits.source}): re-plan with a longer duration"
             )
     p = params or dynamics.Params()
@@ -179,15 +182,17 @@ def check_robot(table: Array, rate: int, fw_rate: int, limits: Limits, path: Pat
     dpsi = abs(math.remainder(pose[2] - first[3], 2 * math.pi))
     if dpos > limits.start_pos_max_m or dpsi > limits.start_psi_max_rad:
         raise TrajectoryError(
-            f"{path}:2: start pose inconsistent: the joints and chaser of the first sample put the gripper at "
+            f"{path}:2: start pose inconsistent: the joints and chaser of the first sample "
+            f"put the gripper at "
             f"({pose[0]:.4f}, {pose[1]:.4f}) m, {math.degrees(pose[2]):.2f} deg, the reference says "
             f"({first[1]:.4f}, {first[2]:.4f}) m, {math.degrees(first[3]):.2f} deg "
-            f"(limits {limits.start_pos_max_m} m, {limits.start_psi_max_rad} rad): the firmware would refuse to start"
+            f"(limits {limits.start_pos_max_m} m, {limits.start_psi_max_rad} rad): "
+            "the firmware would refuse to start"
         )
 
 
 def encode_image(table: Array, rate: int) -> bytes:
-    """The firmware's binary trajectory image (firmware/traj.c through cffi), validated as the firmware will."""
+    """The firmware's binary trajectory image (firmware/traj.c via cffi), validated as the firmware will."""
     n = table.shape[0]
     size = int(lib.traj_image_size(n))
     samples = np.ascontiguousarray(table, dtype=np.float64)

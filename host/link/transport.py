@@ -49,7 +49,13 @@ class SerialTransport:
         self.baud = baud
         try:
             self._ser = serial.Serial(
-                port, baud, timeout=0, write_timeout=write_timeout, exclusive=True, rtscts=False, xonxoff=False
+                port,
+                baud,
+                timeout=0,
+                write_timeout=write_timeout,
+                exclusive=True,
+                rtscts=False,
+                xonxoff=False,
             )
         except serial.SerialException as exc:
             raise _open_error(port, exc) from None
@@ -68,7 +74,9 @@ class SerialTransport:
                 f"could not send on {self.port}: the line is stalled (peer not reading, or flow control on)"
             ) from None
         except (serial.SerialException, OSError) as exc:
-            raise PortError(f"write to {self.port} failed: {exc} (adapter unplugged?)", getattr(exc, "errno", None)) from None
+            raise PortError(
+                f"write to {self.port} failed: {exc} (adapter unplugged?)", getattr(exc, "errno", None)
+            ) from None
 
     def read(self, timeout: float) -> bytes:
         """Whatever arrives within timeout seconds (b'' if nothing)."""
@@ -89,7 +97,9 @@ class SerialTransport:
                         # readable without data: hang-up of a pty peer; behave like silence
                         time.sleep(min(left, 0.01))
         except (serial.SerialException, OSError) as exc:
-            raise PortError(f"read from {self.port} failed: {exc} (adapter unplugged?)", getattr(exc, "errno", None)) from None
+            raise PortError(
+                f"read from {self.port} failed: {exc} (adapter unplugged?)", getattr(exc, "errno", None)
+            ) from None
 
     def close(self) -> None:
         try:

@@ -1,4 +1,4 @@
-"""`make bench` upload throughput: host upload through a relay paced at 115200 / 921600 baud with 1 ms turnaround."""
+"""`make bench` upload throughput through a relay paced at 115200 / 921600 baud, 1 ms turnaround."""
 
 from __future__ import annotations
 
@@ -18,13 +18,17 @@ from link import trajgen  # noqa: E402
 from link.relay import Relay  # noqa: E402
 
 
-def measure(harness: Path, baud: int, seconds: float, turnaround: float, work: Path) -> tuple[float, int, int]:
+def measure(
+    harness: Path, baud: int, seconds: float, turnaround: float, work: Path
+) -> tuple[float, int, int]:
     """(seconds, image bytes, retransmissions) of one upload from UPLOAD_BEGIN to the verified read-back."""
     rows = trajgen.table(seconds)
     image = trajcsv.encode_image(rows, 500)
     with Relay(baud=baud, turnaround=turnaround) as relay:
-        fw = subprocess.Popen([str(harness), f"{relay.fw_path}@{baud}", str(work / "traj.bin"), str(work)],
-                              stderr=subprocess.DEVNULL)
+        fw = subprocess.Popen(
+            [str(harness), f"{relay.fw_path}@{baud}", str(work / "traj.bin"), str(work)],
+            stderr=subprocess.DEVNULL,
+        )
         try:
             time.sleep(0.2)
             with ops.session(relay.host_path, baud) as c:
@@ -51,8 +55,11 @@ def main() -> int:
             line = baud / 10.0
             ratio = n / dt / line
             ok &= ratio >= args.target
-            print(f"bench-upload: {baud:>6} baud: {n} B in {dt:.3f} s = {n / dt:,.0f} B/s, line {line:,.0f} B/s, "
-                  f"ratio {ratio * 100:.1f} % (target {args.target * 100:.0f} %), {retx} retransmissions")
+            print(
+                f"bench-upload: {baud:>6} baud: {n} B in {dt:.3f} s = {n / dt:,.0f} B/s, "
+                f"line {line:,.0f} B/s, "
+                f"ratio {ratio * 100:.1f} % (target {args.target * 100:.0f} %), {retx} retransmissions"
+            )
     return 0 if ok else 1
 
 

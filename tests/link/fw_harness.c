@@ -80,7 +80,8 @@ static void *rt_loop(void *arg)
                     snprintf(path, sizeof path, "%s/run-%u.csv", a->log_dir, (unsigned)st.run_id);
                     log = fopen(path, "w");
                     if (log)
-                        fprintf(log, "t,x_ref,y_ref,psi_ref,x,y,psi,theta1,theta2,theta3,x_ch,y_ch,psi_ch\n");
+                        fprintf(log, "cycle,t,sample,x_ref,y_ref,psi_ref,x_g,y_g,psi_g,x_ch,y_ch,psi_ch,"
+                                     "theta1,theta2,theta3,faults\n");
                     fw_mailbox_set_log(mb, path, st.run_id, 0);
                     sample = 0;
                     st.state = FW_STATE_RUNNING;
@@ -102,8 +103,9 @@ static void *rt_loop(void *arg)
                 traj_sample(img, sample, v);
                 double lag = 0.002 * (double)(st.traj_count - sample) / (double)st.traj_count;
                 if (log)
-                    fprintf(log, "%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f\n", v[0], v[1],
-                            v[2], v[3], v[1] - lag, v[2] + lag, v[3] + lag, v[4], v[5], v[6], v[7], v[8], v[9]);
+                    fprintf(log, "%u,%.6f,%u,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,0x%x\n",
+                            (unsigned)sample, v[0], (unsigned)sample, v[1], v[2], v[3], v[1] - lag, v[2] + lag,
+                            v[3] + lag, v[7], v[8], v[9], v[4], v[5], v[6], (unsigned)st.faults);
             }
             st.sample_index = sample;
             if (sample >= st.traj_count) {

@@ -1,4 +1,4 @@
-"""A serial line between two ptys: paces bytes at a baud rate, adds adapter turnaround, injects byte-stream faults."""
+"""A serial line between two ptys: paced at a baud rate, adapter turnaround, byte-stream faults."""
 
 from __future__ import annotations
 
@@ -18,19 +18,26 @@ SLICE = 64  # bytes per USB packet of a serial adapter
 class Faults:
     """Probabilities per frame (delimited by 0x00) or per byte, for one direction of the line."""
 
-    bitflip: float = 0.0      # per byte: flip one bit
-    drop: float = 0.0         # per byte: lose it
-    dup: float = 0.0          # per byte: deliver it twice
-    truncate: float = 0.0     # per frame: cut it short (the rest is lost)
-    garbage: float = 0.0      # per frame: random bytes before it
-    reorder: float = 0.0      # per frame: swap it with the next one
+    bitflip: float = 0.0  # per byte: flip one bit
+    drop: float = 0.0  # per byte: lose it
+    dup: float = 0.0  # per byte: deliver it twice
+    truncate: float = 0.0  # per frame: cut it short (the rest is lost)
+    garbage: float = 0.0  # per frame: random bytes before it
+    reorder: float = 0.0  # per frame: swap it with the next one
     stall_after: float | None = None  # seconds after start: stop delivering for stall_for seconds
     stall_for: float = 0.0
     counts: dict[str, int] = field(default_factory=dict)
 
     def any(self) -> bool:
-        return bool(self.bitflip or self.drop or self.dup or self.truncate or self.garbage or self.reorder
-                    or self.stall_after is not None)
+        return bool(
+            self.bitflip
+            or self.drop
+            or self.dup
+            or self.truncate
+            or self.garbage
+            or self.reorder
+            or self.stall_after is not None
+        )
 
     def hit(self, name: str) -> None:
         self.counts[name] = self.counts.get(name, 0) + 1
@@ -130,8 +137,10 @@ class _Direction(threading.Thread):
                             if self.held is not None:
                                 self._schedule(self.held, now)
                                 self.held = None
-            stalled = (f.stall_after is not None and self.relay.t0 + f.stall_after <= now
-                       < self.relay.t0 + f.stall_after + f.stall_for)
+            stalled = (
+                f.stall_after is not None
+                and self.relay.t0 + f.stall_after <= now < self.relay.t0 + f.stall_after + f.stall_for
+            )
             while self.queue and self.queue[0][0] <= now and not stalled:
                 _, _, part = heapq.heappop(self.queue)
                 self._write(part)
@@ -158,8 +167,14 @@ class _Direction(threading.Thread):
 class Relay:
     """Two pty pairs joined by a paced, optionally faulty line. host_path and fw_path are the tty names."""
 
-    def __init__(self, baud: int | None = None, turnaround: float = 0.0, to_fw: Faults | None = None,
-                 to_host: Faults | None = None, seed: int = 0) -> None:
+    def __init__(
+        self,
+        baud: int | None = None,
+        turnaround: float = 0.0,
+        to_fw: Faults | None = None,
+        to_host: Faults | None = None,
+        seed: int = 0,
+    ) -> None:
         self.baud = baud
         self.turnaround = turnaround
         self.stopping = False

@@ -1,4 +1,4 @@
-"""Fault injection on the byte stream: every upload ends with the exact trajectory stored or a clear error, old kept."""
+"""Fault injection on the byte stream: exact trajectory stored, or a clear error with the old one kept."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import time
 from pathlib import Path
 
 import pytest
-from link import trajgen
-from link.conftest import Firmware
-from link.relay import Faults, Relay
 
 from host.link import ops, trajcsv
 from host.link.errors import LinkError
+from link import trajgen
+from link.conftest import Firmware
+from link.relay import Faults, Relay
 
 TRIALS = int(os.environ.get("LINK_FAULT_TRIALS", "6"))
 

@@ -1,4 +1,4 @@
-"""Power loss: SIGKILL the firmware at random points of uploads and commits; one complete, valid version survives."""
+"""Power loss: SIGKILL the firmware at random points of uploads and commits; one valid version survives."""
 
 from __future__ import annotations
 
@@ -8,13 +8,12 @@ import threading
 import time
 from pathlib import Path
 
-from link import trajgen
-from link.conftest import Firmware
-from link.relay import Relay
-
 from host._shared import ffi, lib
 from host.link import framing, ops, trajcsv
 from host.link.errors import LinkError
+from link import trajgen
+from link.conftest import Firmware
+from link.relay import Relay
 
 TRIALS = int(os.environ.get("LINK_POWERLOSS_TRIALS", "24"))
 
@@ -43,7 +42,7 @@ def test_sigkill_during_upload_and_commit(harnesses: dict[str, Path], tmp_path: 
             committed_at.append(time.monotonic())
             return orig_commit(seq, sha)
 
-        framing.upload_commit = spy  # type: ignore[assignment]
+        framing.upload_commit = spy
         try:
             for trial in range(TRIALS):
                 new = images[1] if current == images[0] else images[0]
@@ -83,7 +82,7 @@ def test_sigkill_during_upload_and_commit(harnesses: dict[str, Path], tmp_path: 
                 assert st["has_traj"] and st["traj_sha"] == on_disk[32:64]
                 current = on_disk
         finally:
-            framing.upload_commit = orig_commit  # type: ignore[assignment]
+            framing.upload_commit = orig_commit
             fw.stop()
     print(f"power loss: {TRIALS} SIGKILLs, survivors {outcomes}")
     assert outcomes["old"] > 0 and outcomes["new"] > 0  # kills landed both before and after the rename

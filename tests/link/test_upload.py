@@ -10,16 +10,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import serial
-from link import trajgen
-from link.conftest import QEMU, Firmware
-from link.relay import Relay
 
 from host._shared import lib
 from host.cli import main
 from host.link import framing, ops, trajcsv
 from host.link.client import Client
-from host.link.errors import NoAnswerError, PortError, RejectedError, VersionMismatchError
+from host.link.errors import PortError, RejectedError, VersionMismatchError
+from host.link.framing import Reply
 from host.link.transport import SerialTransport
+from link import trajgen
+from link.conftest import QEMU, Firmware
+from link.relay import Relay
 
 
 def image_of(csv: Path) -> bytes:
@@ -33,8 +34,9 @@ def _upload_cli(csv: Path, port: str, capsys: pytest.CaptureFixture[str], *extra
     return rc, out.out + out.err
 
 
-def test_upload_status_start_log_plot(firmware: Firmware, line: Relay, tmp_path: Path,
-                                      capsys: pytest.CaptureFixture[str]) -> None:
+def test_upload_status_start_log_plot(
+    firmware: Firmware, line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     rows = trajgen.table(1.0)
     csv = trajgen.write(tmp_path / "t.csv", rows)
     rc, out = _upload_cli(csv, line.host_path, capsys)
@@ -51,7 +53,7 @@ def test_upload_status_start_log_plot(firmware: Firmware, line: Relay, tmp_path:
     log = tmp_path / "run.csv"
     assert main(["log", "--port", line.host_path, "-o", str(log), "--quiet"]) == 0
     text = log.read_text().splitlines()
-    assert text[0].startswith("t,x_ref,y_ref,psi_ref,x,y,psi")
+    assert text[0].startswith("cycle,t,sample,x_ref,y_ref,psi_ref,x_g,y_g,psi_g")
     assert len(text) == rows.shape[0] + 1
     capsys.readouterr()
     png = tmp_path / "run.png"
@@ -63,8 +65,9 @@ def test_upload_status_start_log_plot(firmware: Firmware, line: Relay, tmp_path:
 
 
 @pytest.mark.skipif(QEMU is None, reason="qemu-arm not installed")
-def test_upload_to_arm_build_under_qemu(harnesses: dict[str, Path], line: Relay, tmp_path: Path,
-                                        capsys: pytest.CaptureFixture[str]) -> None:
+def test_upload_to_arm_build_under_qemu(
+    harnesses: dict[str, Path], line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     fw = Firmware(harnesses["arm"], True, line.fw_path, tmp_path).start()
     try:
         rows = trajgen.table(1.0, phase=0.7)
@@ -80,8 +83,9 @@ def _bad_csv(tmp_path: Path, rows: np.ndarray, name: str) -> Path:
     return trajgen.write(tmp_path / f"{name}.csv", rows)
 
 
-def test_csv_rejected_before_sending(firmware: Firmware, line: Relay, tmp_path: Path,
-                                     capsys: pytest.CaptureFixture[str]) -> None:
+def test_csv_rejected_before_sending(
+    firmware: Firmware, line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     good = trajgen.table(0.5)
     cases: dict[str, tuple[np.ndarray | str, str]] = {}
     r = good.copy()
@@ -128,8 +132,9 @@ def test_firmware_revalidates(firmware: Firmware, line: Relay) -> None:
     assert firmware.stored() is None
 
 
-def test_not_replaced_while_executing(firmware: Firmware, line: Relay, tmp_path: Path,
-                                      capsys: pytest.CaptureFixture[str]) -> None:
+def test_not_replaced_while_executing(
+    firmware: Firmware, line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     long = trajgen.table(40.0, amplitude=0.5)  # 20001 samples: ~1 s in the 20x harness
     rc, out = _upload_cli(trajgen.write(tmp_path / "long.csv", long), line.host_path, capsys)
     assert rc == 0, out
@@ -175,7 +180,7 @@ def test_version_mismatch(firmware: Firmware, line: Relay) -> None:
         seq = c._next_seq()
         t.write(framing.hello(seq, 1234, version=framing.PROTO_VERSION + 1))
         deadline = time.monotonic() + 2
-        replies = []
+        replies: list[Reply] = []
         while not replies and time.monotonic() < deadline:
             replies = c.dec.feed(t.read(0.1))
         assert replies and replies[0].type == lib.LINK_T_ERROR
@@ -188,7 +193,7 @@ def test_version_mismatch(firmware: Firmware, line: Relay) -> None:
                 Client(t).connect()
             assert "update" in str(exc.value)
         finally:
-            framing.hello = orig  # type: ignore[assignment]
+            framing.hello = orig
     finally:
         t.close()
 

@@ -1,4 +1,4 @@
-"""Synthetic but physically consistent trajectory CSVs for the link tests (gripper pose = FK of joints + chaser)."""
+"""Synthetic, physically consistent trajectory CSVs for the link tests (gripper pose = FK of q)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ Q0 = (0.2, 0.7, 0.0, math.radians(80.50), math.radians(-119.51), math.radians(-5
 def table(duration: float = 2.0, rate: int = 500, amplitude: float = 0.2, phase: float = 0.0) -> np.ndarray:
     """Joints move by a smooth cosine bump; the chaser drifts slightly; gripper from forward kinematics."""
     p = dynamics.Params()
-    n = int(round(duration * rate)) + 1
+    n = round(duration * rate) + 1
     t = np.arange(n) / rate
     s = 0.5 - 0.5 * np.cos(np.pi * t / duration)
     rows = np.empty((n, 10))
