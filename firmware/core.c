@@ -575,6 +575,23 @@ void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
                        c->state == FW_STATE_HOLDING || c->state == FW_STATE_STOPPING;
 }
 
+void fw_core_emergency_frames(const struct fw_core *c, struct fw_out *out)
+{
+    struct fw_can_frame f;
+    out->n_frames = 0;
+    for (int j = 0; j < FW_NJ; j++) {
+        struct co_rpdo r = {CIA402_CW_QUICK_STOP, 0, CIA402_MODE_CST};
+        co_pack_rpdo(c->cfg->joint[j].rpdo_cob_id, &r, &f);
+        emit(out, &f);
+    }
+    co_sync(c->cfg->sync_cob_id, &f);
+    emit(out, &f);
+    for (int j = 0; j < FW_NJ; j++) {
+        co_nmt(CO_NMT_PRE_OPERATIONAL, (uint8_t)c->cfg->joint[j].node_id, &f);
+        emit(out, &f);
+    }
+}
+
 void fw_core_status(const struct fw_core *c, const traj_header *traj, struct fw_status *s)
 {
     memset(s, 0, sizeof *s);

@@ -134,6 +134,9 @@ struct fw_core {
 int fw_core_init(struct fw_core *c, const struct fw_config *cfg, const ffd_params *p);
 /* One control cycle. No allocation, no I/O, no blocking. */
 void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out);
+/* Last-resort frames when the loop itself fails (e.g. the clock): quick stop with zero torque
+ * to every drive, then NMT enter pre-operational. Fills out->frames only. */
+void fw_core_emergency_frames(const struct fw_core *c, struct fw_out *out);
 /* Status snapshot for the mailbox. */
 void fw_core_status(const struct fw_core *c, const traj_header *traj, struct fw_status *s);
 /* Name of a fault bit (one bit), for logs. */

@@ -295,7 +295,16 @@ int main(int argc, char **argv)
         }
     }
 
-    /* ---- shutdown: the motors are already safe (quick stop, disable, NMT pre-operational sent) ---- */
+    if (rc != EXIT_OK) {
+        /* The loop failed: last-resort quick stop + zero torque, then NMT pre-operational. */
+        fw_core_emergency_frames(core, out);
+        const struct timespec ms = {0, 2000000L};
+        for (int k = 0; k < 5; k++) {
+            if (fw_seam_can_send(&seam, out->frames, out->n_frames) != 0) perror("ovf-fw: emergency stop frames");
+            (void)nanosleep(&ms, NULL);
+        }
+    }
+    /* ---- shutdown: the motors are safe (quick stop, disable, NMT pre-operational sent) ---- */
     fprintf(stderr,
             "ovf-fw: stopping (%s), %llu cycles, %llu overruns, faults 0x%04x (first %s, node %u, code 0x%x, "
             "cycle %llu), telemetry dropped %u\n",

@@ -464,6 +464,19 @@ static void test_boot_timeout(void)
     sim_free(&s);
 }
 
+static void test_emergency_frames(void)
+{
+    CHECK(setup_run() == 0);
+    fw_core_emergency_frames(&s.core, &s.out);
+    CHECK(sim_outputs_safe(&s));
+    for (int j = 0; j < FW_NJ; j++) CHECK(sim_last_cw(&s, j) == CIA402_CW_QUICK_STOP);
+    int nmt = 0;
+    for (uint32_t i = 0; i < s.out.n_frames; i++)
+        nmt += s.out.frames[i].id == 0 && s.out.frames[i].data[0] == CO_NMT_PRE_OPERATIONAL;
+    CHECK(nmt == 3);
+    sim_free(&s);
+}
+
 static void test_idle_faults_and_stop(void)
 {
     /* faults are supervised in IDLE too (drives unpowered): EMCY latches and blocks START */
@@ -505,5 +518,6 @@ int main(void)
     test_overrun();
     test_boot_timeout();
     test_idle_faults_and_stop();
+    test_emergency_frames();
     return CTEST_END("test_fw_faults");
 }
