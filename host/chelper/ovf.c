@@ -115,20 +115,34 @@ ffd_status ovf_zero_momentum(const ffd_params *p, const double q[6], const doubl
     return FFD_OK;
 }
 
-double ovf_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_obstacles, const double q[6])
+/* Distance from point c to segment a-b. */
+static double point_segment_distance(const double c[2], const double a[2], const double b[2])
+{
+    const double dx = b[0] - a[0], dy = b[1] - a[1];
+    const double len2 = dx * dx + dy * dy;
+    double t = len2 > 0.0 ? ((c[0] - a[0]) * dx + (c[1] - a[1]) * dy) / len2 : 0.0;
+    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+    return hypot(a[0] + t * dx - c[0], a[1] + t * dy - c[1]);
+}
+
+/* Smallest link-obstacle distance at q if it is below `best`, else a value
+ * >= best: a segment farther from the rectangle's centre than best plus its
+ * half-diagonal cannot be closer than best, so the exact test is skipped. */
+static double clearance_below(const ffd_params *p, const ffd_rect *obstacles, int n_obstacles, const double q[6],
+                              double best)
 {
     double pts[8];
-    double best = 1e300;
     ffd_joint_positions(p, q, pts);
     for (int i = 0; i < n_obstacles; i++) {
+        const double half_diag = 0.5 * hypot(obstacles[i].width, obstacles[i].height);
         for (int j = 0; j < 3; j++) {
-            double a[2], b[2];
-            a[0] = pts[2 * j];
-            a[1] = pts[2 * j + 1];
-            b[0] = pts[2 * j + 2];
-            b[1] = pts[2 * j + 3];
+            const double a[2] = {pts[2 * j], pts[2 * j + 1]};
+            const double b[2] = {pts[2 * j + 2], pts[2 * j + 3]};
+            if (point_segment_distance(obstacles[i].center, a, b) - half_diag >= best) {
+                continue;
+            }
             double on_seg[2], on_rect[2];
-            double d = ffd_segment_rect_closest(a, b, &obstacles[i], on_seg, on_rect);
+            const double d = ffd_segment_rect_closest(a, b, &obstacles[i], on_seg, on_rect);
             if (d < best) {
                 best = d;
             }
@@ -137,13 +151,18 @@ double ovf_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_obsta
     return best;
 }
 
+double ovf_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_obstacles, const double q[6])
+{
+    return clearance_below(p, obstacles, n_obstacles, q, 1e300);
+}
+
 double ovf_path_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_obstacles,
                           const double *q_rows, int n, int *worst_row)
 {
     double best = 1e300;
     int worst = 0;
     for (int r = 0; r < n; r++) {
-        double d = ovf_clearance(p, obstacles, n_obstacles, &q_rows[6 * r]);
+        const double d = clearance_below(p, obstacles, n_obstacles, &q_rows[6L * r], best);
         if (d < best) {
             best = d;
             worst = r;
@@ -433,7 +452,19 @@ ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[
     int step = 0;
     for (;;) {
         store_row(p, q, &path[(long)OVF_ROW * step], pose);
-        const double clear = ovf_clearance(p, pr->obstacles, pr->n_obstacles, q);
+        /* The forces of this state; their closest distances d_i are also the
+         * collision check (min over obstacles of the link-obstacle distance). */
+        double thd_des[3];
+        ovf_forces f;
+        const ffd_status rates = ovf_desired_rates(pr, gamma, q, thd_des, &f);
+        double clear = 1e300;
+        if (rates == FFD_OK) {
+            for (int i = 0; i < pr->n_obstacles; i++) {
+                clear = fmin(clear, f.d[i]);
+            }
+        } else {
+            clear = ovf_clearance(p, pr->obstacles, pr->n_obstacles, q);
+        }
         if (clear < res->min_clearance) {
             res->min_clearance = clear;
         }
@@ -463,9 +494,7 @@ ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[
             out = OVF_BUDGET;
             break;
         }
-        double thd_des[3];
-        ovf_forces f;
-        if (ovf_desired_rates(pr, gamma, q, thd_des, &f) != FFD_OK) {
+        if (rates != FFD_OK) {
             out = OVF_NUMERIC;
             break;
         }
@@ -641,4 +670,63 @@ ffd_status ovf_rk4_steps(const ffd_params *p, double q[6], double qd[6], const d
         }
     }
     return FFD_OK;
+}
+
+void ovf_spline_second(int n, const double *u, const double *y, double *m, double *work)
+{
+    for (int i = 0; i < 3 * n; i++) {
+        m[i] = 0.0;
+    }
+    if (n < 3) {
+        return;
+    }
+    /* Rows k = 1..n-2: h_{k-1} m_{k-1} + 2 (h_{k-1} + h_k) m_k + h_k m_{k+1}
+     * = 6 ((y_{k+1} - y_k) / h_k - (y_k - y_{k-1}) / h_{k-1}), m_0 = m_{n-1} = 0.
+     * Thomas algorithm: work[k] holds the modified super-diagonal, m the
+     * modified right-hand side, then back substitution in place. */
+    for (int k = 1; k <= n - 2; k++) {
+        const double hl = u[k] - u[k - 1], hr = u[k + 1] - u[k];
+        const double denom = 2.0 * (hl + hr) - (k > 1 ? hl * work[k - 1] : 0.0);
+        work[k] = hr / denom;
+        for (int c = 0; c < 3; c++) {
+            const double rhs = 6.0 * ((y[3 * (k + 1) + c] - y[3 * k + c]) / hr - (y[3 * k + c] - y[3 * (k - 1) + c]) / hl);
+            m[3 * k + c] = (rhs - (k > 1 ? hl * m[3 * (k - 1) + c] : 0.0)) / denom;
+        }
+    }
+    for (int k = n - 3; k >= 1; k--) {
+        for (int c = 0; c < 3; c++) {
+            m[3 * k + c] -= work[k] * m[3 * (k + 1) + c];
+        }
+    }
+}
+
+void ovf_spline_reference(int n, const double *u, const double *y, const double *m, double t_f, const double *t,
+                          int nt, double *out)
+{
+    for (int r = 0; r < nt; r++) {
+        double tau = t[r] / t_f;
+        tau = tau < 0.0 ? 0.0 : (tau > 1.0 ? 1.0 : tau);
+        const double uu = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau));
+        const double du = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / t_f;
+        /* Interval i with u[i] <= uu < u[i + 1] (the last one for uu = 1). */
+        int lo = 0, hi = n - 1;
+        while (hi - lo > 1) {
+            const int mid = (lo + hi) / 2;
+            if (u[mid] <= uu) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        const double h = u[lo + 1] - u[lo];
+        const double a = (u[lo + 1] - uu) / h, b = 1.0 - a;
+        double *o = &out[6L * r];
+        for (int c = 0; c < 3; c++) {
+            const double y0 = y[3 * lo + c], y1 = y[3 * (lo + 1) + c];
+            const double m0 = m[3 * lo + c], m1 = m[3 * (lo + 1) + c];
+            o[c] = a * y0 + b * y1 + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * (h * h / 6.0);
+            const double slope = (y1 - y0) / h + ((1.0 - 3.0 * a * a) * m0 + (3.0 * b * b - 1.0) * m1) * (h / 6.0);
+            o[3 + c] = slope * du;
+        }
+    }
 }

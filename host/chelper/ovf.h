@@ -129,6 +129,17 @@ double ovf_path_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_
 ffd_status ovf_zero_momentum(const ffd_params *p, const double q[6], const double x[2], int n, double JD[9],
                              double reaction[9], double Jx[6]);
 
+/* Second derivatives m (n x 3) at the knots u[0..n) of the natural cubic
+ * spline through the rows y (n x 3); work holds n doubles (n >= 2). */
+void ovf_spline_second(int n, const double *u, const double *y, double *m, double *work);
+
+/* The re-timed gripper reference at the times t[0..nt): pose(u(t)) of that
+ * spline and its time derivative, with the time law u = 10 tau^3 - 15 tau^4
+ * + 6 tau^5, tau = t / t_f (zero speed and acceleration at both ends). out
+ * rows: x, y, psi, vx, vy, omega. */
+void ovf_spline_reference(int n, const double *u, const double *y, const double *m, double t_f, const double *t,
+                          int nt, double *out);
+
 /* Gripper poses (eqs. 7-8) of n rows of q (stride 6) into poses (stride 3). */
 void ovf_gripper_poses(const ffd_params *p, const double *q_rows, int n, double *poses);
 /* n RK4 steps of eq. (4) under constant Q (ffd_rk4_step), for timing from

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from host._shared import ffi, lib
 from host.plan import config
 
 Array = npt.NDArray[np.float64]
@@ -54,28 +55,18 @@ def arc_length(poses: Array, rho: float) -> Array:
 
 
 def _natural_second_derivatives(k: Array, y: Array) -> Array:
-    """Second derivatives of the natural cubic spline through (k, y) (tridiagonal solve, Thomas algorithm)."""
-    n = len(k)
-    m = np.zeros_like(y)
-    if n < 3:
-        return m
-    h = np.diff(k)
-    diag = 2.0 * (h[:-1] + h[1:])
-    rhs = 6.0 * ((y[2:] - y[1:-1]) / h[1:, None] - (y[1:-1] - y[:-2]) / h[:-1, None])
-    off = h[1:-1]
-    # Forward sweep.
-    c = np.empty(n - 2)
-    d = np.empty_like(rhs)
-    c[0] = off[0] / diag[0] if n > 3 else 0.0
-    d[0] = rhs[0] / diag[0]
-    for j in range(1, n - 2):
-        denom = diag[j] - h[j] * c[j - 1]
-        c[j] = off[j] / denom if j < n - 3 else 0.0
-        d[j] = (rhs[j] - h[j] * d[j - 1]) / denom
-    # Back substitution.
-    m[n - 2] = d[n - 3]
-    for j in range(n - 4, -1, -1):
-        m[j + 1] = d[j] - c[j] * m[j + 2]
+    """Second derivatives of the natural cubic spline through (k, y) (tridiagonal solve in C)."""
+    kk = np.ascontiguousarray(k, dtype=np.float64)
+    yy = np.ascontiguousarray(y, dtype=np.float64)
+    m = np.zeros_like(yy)
+    work = np.zeros(len(kk))
+    lib.ovf_spline_second(
+        len(kk),
+        ffi.from_buffer("double[]", kk),
+        ffi.from_buffer("double[]", yy),
+        ffi.from_buffer("double[]", m),
+        ffi.from_buffer("double[]", work),
+    )
     return m
 
 
@@ -143,7 +134,17 @@ def time_law(t: Array, t_f: float) -> tuple[Array, Array]:
 
 
 def reference(path: SmoothPath, t: Array, t_f: float) -> Array:
-    """Gripper reference at times t: rows [x, y, psi, vx, vy, omega]."""
-    u, du = time_law(t, t_f)
-    pose, slope = path.evaluate_both(u)
-    return np.hstack((pose, slope * du[:, None]))
+    """Gripper reference at times t: rows [x, y, psi, vx, vy, omega] (time_law and the spline, in C)."""
+    tt = np.ascontiguousarray(t, dtype=np.float64)
+    out = np.empty((len(tt), 6), dtype=np.float64)
+    lib.ovf_spline_reference(
+        len(path.knots),
+        ffi.from_buffer("double[]", np.ascontiguousarray(path.knots)),
+        ffi.from_buffer("double[]", np.ascontiguousarray(path.values)),
+        ffi.from_buffer("double[]", np.ascontiguousarray(path.second)),
+        t_f,
+        ffi.from_buffer("double[]", tt),
+        len(tt),
+        ffi.from_buffer("double[]", out),
+    )
+    return out

@@ -22,7 +22,7 @@ from host.dynamics import (
     segment_rect_closest,
 )
 from host.dynamics import Rect as FfdRect
-from host.plan import config, ovf, scenario
+from host.plan import config, ovf, scenario, smoothing
 
 Array = npt.NDArray[np.float64]
 P = Params()
@@ -194,3 +194,49 @@ def test_gamma_of_eq_18() -> None:
             assert g == expect
             seen.add(g)
         assert len(seen) == 2**m
+
+
+def test_spline_reference_in_c_matches_the_numpy_spline() -> None:
+    """smoothing.reference (C) = pose(u(t)) of SmoothPath.evaluate (numpy) and its chain-rule velocity."""
+    setting = ovf.Setting("kinematic", 1.0, config.DYNAMIC_STEP, config.STEP_POSITION, config.STEP_ANGLE)
+    a = ovf.run(S, 1, setting)
+    path = smoothing.smooth(a.path[:, 6:9])
+    t = np.linspace(-1.0, 17.0, 2001)
+    ref = smoothing.reference(path, t, 16.0)
+    u, du = smoothing.time_law(t, 16.0)
+    pose, slope = path.evaluate_both(u)
+    assert np.allclose(ref[:, :3], pose, atol=1e-12)
+    assert np.allclose(ref[:, 3:], slope * du[:, None], atol=1e-12)
+    # Zero speed at both ends, ends held exactly.
+    assert np.allclose(ref[[0, -1], 3:], 0.0, atol=1e-15)
+    assert np.allclose(ref[0, :3], a.path[0, 6:9], atol=1e-12)
+    assert np.allclose(ref[-1, :3], a.path[-1, 6:9], atol=1e-12)
+    # Velocity is the time derivative of the pose (central differences).
+    tc = np.linspace(0.5, 15.5, 301)
+    dt = 1e-5
+    num = (
+        smoothing.reference(path, tc + dt, 16.0)[:, :3] - smoothing.reference(path, tc - dt, 16.0)[:, :3]
+    ) / (2 * dt)
+    assert np.allclose(smoothing.reference(path, tc, 16.0)[:, 3:], num, atol=1e-6)
+
+
+def test_natural_spline_interpolates_and_is_natural() -> None:
+    u = np.linspace(0.0, 1.0, 50) ** 1.3
+    y = np.column_stack((np.sin(3 * u), np.cos(2 * u), u**3))
+    m = smoothing._natural_second_derivatives(u, y)
+    path = smoothing.SmoothPath(u, y, m, 0.0, 1.0, 0.0)
+    assert np.allclose(path.evaluate(u), y, atol=1e-13)
+    assert np.allclose(m[[0, -1]], 0.0)
+    # C2: second derivative continuous means the tridiagonal equations hold;
+    # check against a dense solve of the same system.
+    n = len(u)
+    h = np.diff(u)
+    a = np.zeros((n - 2, n - 2))
+    for k in range(n - 2):
+        a[k, k] = 2 * (h[k] + h[k + 1])
+        if k > 0:
+            a[k, k - 1] = h[k]
+        if k < n - 3:
+            a[k, k + 1] = h[k + 1]
+    rhs = 6 * ((y[2:] - y[1:-1]) / h[1:, None] - (y[1:-1] - y[:-2]) / h[:-1, None])
+    assert np.allclose(m[1:-1], np.linalg.solve(a, rhs), rtol=1e-9, atol=1e-9)
