@@ -467,6 +467,7 @@ static void do_log_info(server *s)
     s->out.type = LINK_T_LOG_INFO_REPLY;
     s->out.u.log_info.size = size;
     s->out.u.log_info.id = run;
+    s->out.u.log_info.complete = complete ? 1 : 0;
 }
 
 static void do_log_read(server *s)

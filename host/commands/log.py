@@ -26,7 +26,7 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     prog = Progress("log", quiet=args.quiet)
     with ops.session_from(args) as c:
-        run_id, data = ops.fetch_log(c, prog)
+        run_id, data, complete = ops.fetch_log(c, prog)
     prog.finish()
     tmp = args.output.with_name(f".{args.output.name}.tmp")
     try:
@@ -36,4 +36,10 @@ def run(args: argparse.Namespace) -> int:
         tmp.unlink(missing_ok=True)
         raise HostError(f"cannot write {args.output}: {exc.strerror or exc}") from None
     print(f"run #{run_id}: {len(data)} bytes written to {args.output}", file=sys.stderr)
+    if not complete:
+        print(
+            f"host log: warning: run #{run_id} is still in progress: the log is partial; fetch it again "
+            "after the run ends",
+            file=sys.stderr,
+        )
     return 0

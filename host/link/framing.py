@@ -173,7 +173,11 @@ def _reply_of(m: Any) -> Reply:
     elif t == lib.LINK_T_ERROR:
         f = {"code": int(m.u.error.code), "text": ffi.string(m.u.error.text).decode(errors="replace")}
     elif t == lib.LINK_T_LOG_INFO_REPLY:
-        f = {"size": int(m.u.log_info.size), "id": int(m.u.log_info.id)}
+        f = {
+            "size": int(m.u.log_info.size),
+            "id": int(m.u.log_info.id),
+            "complete": bool(m.u.log_info.complete),
+        }
     elif t == lib.LINK_T_DATA:
         c = m.u.chunk
         f = {"offset": int(c.offset), "data": bytes(ffi.buffer(c.data, c.len))}

@@ -134,10 +134,10 @@ def command(c: Client, t: int, what: str) -> None:
     c.request(lambda s: framing.simple(t, s), what, extra_timeout=1.5)
 
 
-def fetch_log(c: Client, progress: Progress | None = None) -> tuple[int, bytes]:
-    """(run id, bytes) of the telemetry CSV of the last run."""
+def fetch_log(c: Client, progress: Progress | None = None) -> tuple[int, bytes, bool]:
+    """(run id, bytes, complete) of the telemetry CSV of the last run (complete: the run has ended)."""
     r = c.request(lambda s: framing.simple(lib.LINK_T_LOG_INFO, s), "LOG_INFO")
-    size, run = int(r.fields["size"]), int(r.fields["id"])
+    size, run, complete = int(r.fields["size"]), int(r.fields["id"]), bool(r.fields["complete"])
     chunk = framing.CHUNK_MAX
     offsets = list(range(0, size, chunk))
 
@@ -159,4 +159,4 @@ def fetch_log(c: Client, progress: Progress | None = None) -> tuple[int, bytes]:
     data = b"".join(parts[o] for o in offsets)
     if len(data) != size:
         raise ProtocolError(f"log download: got {len(data)} of {size} bytes (log changed during download?)")
-    return run, data
+    return run, data, complete

@@ -163,7 +163,7 @@ typedef struct { uint32_t offset; uint16_t len; uint8_t data[1024]; } link_chunk
 typedef struct { uint8_t sha[32]; } link_commit;
 typedef struct { uint64_t id; uint32_t bytes; uint8_t sha[32]; } link_committed;
 typedef struct { uint16_t code; char text[64]; } link_error;
-typedef struct { uint32_t size; uint64_t id; } link_log_info;  /* id: trajectory the run flew */
+typedef struct { uint32_t size; uint64_t id; uint8_t complete; } link_log_info;  /* id: run id; complete: run ended */
 typedef struct { uint32_t offset; uint16_t len; } link_log_read;
 typedef struct { uint16_t expected; } link_resync;
 

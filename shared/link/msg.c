@@ -245,6 +245,7 @@ long link_msg_encode_payload(const link_msg *m, uint8_t *out, size_t cap)
     case LINK_T_LOG_INFO_REPLY:
         put_u32(&w, m->u.log_info.size);
         put_u64(&w, m->u.log_info.id);
+        put_bool(&w, m->u.log_info.complete);
         break;
     case LINK_T_LOG_READ:
         if (m->u.log_read.len == 0 || m->u.log_read.len > LINK_CHUNK_MAX)
@@ -360,6 +361,7 @@ int link_msg_decode(const link_frame *f, link_msg *m)
     case LINK_T_LOG_INFO_REPLY:
         m->u.log_info.size = get_u32(&r);
         m->u.log_info.id = get_u64(&r);
+        m->u.log_info.complete = get_bool(&r);
         break;
     case LINK_T_LOG_READ:
         m->u.log_read.offset = get_u32(&r);

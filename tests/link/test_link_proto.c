@@ -213,6 +213,12 @@ static void test_messages(void)
         roundtrip(&m);
     }
     memset(&m, 0, sizeof m);
+    m.type = LINK_T_LOG_INFO_REPLY;
+    m.u.log_info.size = 123456;
+    m.u.log_info.id = 7;
+    m.u.log_info.complete = 1;
+    roundtrip(&m);
+    memset(&m, 0, sizeof m);
     m.type = LINK_T_LOG_READ;
     m.u.log_read.len = 0; /* zero-length reads are not a message */
     CHECK(link_msg_encode(&m, wire, sizeof wire) == 0);

@@ -140,6 +140,9 @@ def test_not_replaced_while_executing(
     assert rc == 0, out
     before = firmware.stored()
     assert main(["start", "--port", line.host_path]) == 0
+    capsys.readouterr()
+    assert main(["log", "--port", line.host_path, "-o", str(tmp_path / "partial.csv"), "--quiet"]) == 0
+    assert "still in progress" in capsys.readouterr().err
     rc, out = _upload_cli(trajgen.write(tmp_path / "new.csv", trajgen.table(0.5)), line.host_path, capsys)
     assert rc == 1 and "executing" in out and "host stop" in out, out
     image = trajcsv.encode_image(trajgen.table(0.5), 500)
