@@ -1,7 +1,13 @@
 /* drive.c - the HIL rig's three simulated CiA 301/402 joint drives (docs/can.md): NMT, state machine, PDOs, heartbeat, EMCY. */
+#include <linux/can.h>
+#include <stddef.h>
 #include <string.h>
 
 #include "plant.h"
+
+_Static_assert(sizeof(hilp_frame) == sizeof(struct can_frame), "hilp_frame must be a struct can_frame");
+_Static_assert(offsetof(hilp_frame, data) == offsetof(struct can_frame, data), "hilp_frame data offset");
+_Static_assert(offsetof(hilp_frame, dlc) == offsetof(struct can_frame, len), "hilp_frame dlc offset");
 
 #define COB_NMT 0x000u
 #define COB_EMCY 0x080u

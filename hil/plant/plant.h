@@ -144,9 +144,15 @@ enum {
     HILP_INJ_ENCODER_STUCK = 4  /* position and velocity freeze at their last values */
 };
 
+/* Byte for byte the layout of Linux's struct can_frame (16 bytes, data at offset 8), so a raw
+ * AF_CAN socket reads into / writes from an array of these directly (recv_into a cffi buffer).
+ * Frames with the EFF/RTR/ERR flag bits set in id match no COB-id and are ignored. */
 typedef struct {
-    uint32_t id;               /* 11-bit COB-id */
-    uint8_t dlc;
+    uint32_t id;               /* 11-bit COB-id (can_id) */
+    uint8_t dlc;               /* len */
+    uint8_t pad;
+    uint8_t res0;
+    uint8_t len8_dlc;
     uint8_t data[8];
 } hilp_frame;
 
@@ -207,6 +213,16 @@ int hilp_bus_rx(hilp_bus *b, hilp_state *s, const hilp_config *c, const hilp_fra
 int hilp_bus_fault(hilp_bus *b, int joint, hilp_frame *out, int max_out);
 /* Statusword (0x6041) the drive of joint j shows, remote bit 9 set as real drives do. */
 uint16_t hilp_statusword(const hilp_bus *b, int joint);
+
+/* --- SocketCAN pump (canio.c): the whole plant side of one cycle in one call, no Python per frame ---
+ * fd is a bound raw AF_CAN socket (or any socket carrying struct can_frame sized datagrams).
+ * Waits up to timeout_ms for frames from the firmware and collects them until a SYNC is among
+ * them (or the time is up), hands them to hilp_bus_rx at nominal time now, and sends what the
+ * drives answer. Each frame, in either direction, is lost with probability loss (a xorshift
+ * generator on *rng, seed it non-zero). Returns 1 if a SYNC was processed, 0 on timeout (time
+ * still passed for heartbeats), -1 on a socket error (errno set). *status as hilp_bus_rx. */
+int hilp_bus_pump(int fd, hilp_bus *b, hilp_state *s, const hilp_config *c, double now, double period,
+                  int timeout_ms, double loss, uint64_t *rng, ffd_status *status);
 /* cffi:end */
 
 #endif /* HILP_PLANT_H */

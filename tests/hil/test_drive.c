@@ -2,6 +2,8 @@
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
 #include "ctest.h"
 #include "plant.h"
@@ -281,8 +283,58 @@ static void test_reset_node_and_ignored(void)
     CHECK(n == 1 && bus.out_overflow >= 1);
 }
 
+/* hilp_bus_pump over a datagram socket pair standing in for vcan0: a whole enable sequence. */
+static void test_pump(void)
+{
+    setup();
+    int sv[2];
+    CHECK(socketpair(AF_UNIX, SOCK_SEQPACKET, 0, sv) == 0);
+    int fw = sv[0], pl = sv[1];
+    uint64_t rng = 12345;
+    ffd_status st;
+    uint8_t start[2] = {0x01, 0};
+    hilp_frame f = frame(0x000, 2, start);
+    CHECK(write(fw, &f, sizeof f) == (ssize_t)sizeof f);
+    CHECK(hilp_bus_pump(pl, &bus, &plant, &cfg, now, PERIOD, 20, 0.0, &rng, &st) == 0); /* no SYNC: timeout */
+    CHECK(bus.drive[0].nmt == HILP_NMT_OPERATIONAL);
+    uint16_t cws[4] = {0x0006, 0x0007, 0x000F, 0x000F};
+    uint16_t sw = 0;
+    for (int k = 0; k < 4; k++) {
+        for (int j = 0; j < 3; j++) {
+            uint8_t d[5] = {(uint8_t)cws[k], 0, 50, 0, 10};
+            f = frame(0x201u + (uint32_t)j, 5, d);
+            CHECK(write(fw, &f, sizeof f) == (ssize_t)sizeof f);
+        }
+        f = frame(0x080, 0, NULL);
+        CHECK(write(fw, &f, sizeof f) == (ssize_t)sizeof f);
+        CHECK(hilp_bus_pump(pl, &bus, &plant, &cfg, now, PERIOD, 1000, 0.0, &rng, &st) == 1);
+        CHECK(st == FFD_OK);
+        now += PERIOD;
+        int tpdos = 0;
+        hilp_frame r;
+        while (recv(fw, &r, sizeof r, MSG_DONTWAIT) == (ssize_t)sizeof r)
+            if (r.id >= 0x181 && r.id <= 0x183) {
+                tpdos++;
+                if (r.id == 0x181)
+                    sw = (uint16_t)(r.data[0] | (r.data[1] << 8));
+            }
+        CHECK(tpdos == 3);
+    }
+    CHECK(sw == 0x0227);
+    CHECK(plant.tau_cmd[0] == 0.5);
+    /* With loss 1 nothing gets through either way. */
+    f = frame(0x080, 0, NULL);
+    CHECK(write(fw, &f, sizeof f) == (ssize_t)sizeof f);
+    long syncs = bus.syncs;
+    CHECK(hilp_bus_pump(pl, &bus, &plant, &cfg, now, PERIOD, 10, 1.0, &rng, &st) == 0);
+    CHECK(bus.syncs == syncs);
+    close(fw);
+    close(pl);
+}
+
 int main(void)
 {
+    test_pump();
     test_boot_and_enable();
     test_torque_and_quick_stop();
     test_faults();
