@@ -50,7 +50,11 @@ def main() -> int:
     t_follow = (time.perf_counter() - t0) / 5
     print(f"    OVF loop (C):            {_ms(t_loop)} = {t_loop / a.steps * 1e6:.2f} us per step")
     print(f"    smoothing + re-timing:   {_ms(t_smooth)}")
-    print(f"    simulation at {config.DEFAULT_RATE_HZ:g} Hz:   {_ms(t_follow)} ({n} RK4 steps)")
+    per = max(1, int(config.FOLLOW_MAX_STEP * config.DEFAULT_RATE_HZ + 1e-9))
+    print(
+        f"    simulation at {config.DEFAULT_RATE_HZ:g} Hz:   {_ms(t_follow)} "
+        f"({n} rows, RK4 steps of {per} rows + Hermite rows, collision check)"
+    )
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "paper.csv"
