@@ -640,3 +640,7 @@ def main(argv: list[str] | None = None) -> int:
                 return RC_GUEST_FAILED
         return run_direct(opts)
     return run_guest(opts)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

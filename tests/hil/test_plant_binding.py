@@ -114,3 +114,43 @@ def test_drive_sequence_through_cffi() -> None:
         seen.append(tpdo[0].data[0] | tpdo[0].data[1] << 8)
     assert seen == [0x0221, 0x0223, 0x0227, 0x0227]
     assert list(st.tau_cmd) == [1.0, 1.0, 1.0]
+
+
+def test_frame_is_a_struct_can_frame_and_pump_over_socketpair() -> None:
+    """hilp_frame has struct can_frame's layout; hilp_bus_pump runs a cycle on a datagram socket."""
+    import socket
+    import struct
+
+    assert ffi.sizeof("hilp_frame") == 16
+    assert ffi.offsetof("hilp_frame", "data") == 8
+    cfg, st = _plant()
+    bus = ffi.new("hilp_bus *")
+    lib.hilp_bus_default(bus)
+    out = ffi.new("hilp_frame[8]")
+    status = ffi.new("ffd_status *")
+    rng = ffi.new("uint64_t *", 1)
+    lib.hilp_bus_power_on(bus, 0.0, out, 8)
+    fw, pl = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    with fw, pl:
+
+        def frame(cob: int, data: bytes) -> bytes:
+            return struct.pack("=IB3x8s", cob, len(data), data)
+
+        fw.send(frame(0x000, bytes([0x01, 0])))
+        assert lib.hilp_bus_pump(pl.fileno(), bus, st, cfg, 0.0, 0.002, 20, 0.0, rng, status) == 0
+        for k, cw in enumerate([0x06, 0x07, 0x0F]):
+            for j in range(3):
+                fw.send(frame(0x201 + j, bytes([cw, 0, 100, 0, 10])))
+            fw.send(frame(0x080, b""))
+            t = 0.002 * (k + 1)
+            assert lib.hilp_bus_pump(pl.fileno(), bus, st, cfg, t, 0.002, 1000, 0.0, rng, status) == 1
+        got = []
+        fw.setblocking(False)
+        try:
+            while True:
+                got.append(fw.recv(16))
+        except BlockingIOError:
+            pass
+    last = [g for g in got if struct.unpack_from("=I", g)[0] == 0x181][-1]
+    assert struct.unpack_from("<H", last, 8)[0] == 0x0227
+    assert list(st.tau_cmd) == [1.0, 1.0, 1.0]
