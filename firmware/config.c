@@ -63,6 +63,7 @@ void fw_config_defaults(struct fw_config *c)
         jc->integral_max_Nm = 2.0;
         jc->track_max_rad = 0.2;
     }
+    ffd_params_paper(&c->robot);
 }
 
 /* ---- key table ---- */
@@ -89,6 +90,14 @@ static const struct key global_keys[] = {
     KU(vision_timeout_ms), KD(gc_per_s), KI(feedforward), KD(jd_cond_max), KD(tracking_pos_max_m),
     KD(tracking_psi_max_rad), KD(start_pos_max_m), KD(start_psi_max_rad), KU(torque_saturation_max_cycles),
     KD(hold_after_end_s), KU(status_period_cycles), KS(traj_path), KS(log_dir), KS(serial_device),
+#define KR(name, f) {name, K_F64, offsetof(struct fw_config, robot.f), 0}
+    KR("robot_chaser_mass_kg", mass), KR("robot_chaser_inertia_kgm2", inertia), KR("robot_mount_x_m", mount[0]),
+    KR("robot_mount_y_m", mount[1]),
+#define KL(n, i)                                                                                          \
+    KR("robot_link" #n "_length_m", link[i].length), KR("robot_link" #n "_mass_kg", link[i].mass),         \
+        KR("robot_link" #n "_com_x_m", link[i].com[0]), KR("robot_link" #n "_com_y_m", link[i].com[1]),    \
+        KR("robot_link" #n "_inertia_kgm2", link[i].inertia)
+    KL(1, 0), KL(2, 1), KL(3, 2),
 };
 
 #define JU(f) {#f, K_U32, offsetof(struct fw_joint_config, f), 0}
@@ -327,6 +336,17 @@ int fw_config_check(const struct fw_config *c, char *err, size_t err_cap)
         REQ(jc->integral_max_Nm >= 0.0 && jc->integral_max_Nm <= jc->torque_max_Nm,
             "joint%d_integral_max_Nm must be in [0, torque_max_Nm]", n);
         REQ(jc->track_max_rad > 0.0 && jc->track_max_rad <= 1.0, "joint%d_track_max_rad must be in (0, 1]", n);
+    }
+    const ffd_params *r = &c->robot;
+    REQ(ffd_params_check(r) == FFD_OK, "robot_*: masses, inertias and lengths must be finite and > 0");
+    REQ(r->mass <= 1000.0 && r->inertia <= 1000.0, "robot_chaser_mass_kg / _inertia_kgm2 implausible (> 1000)");
+    REQ(fabs(r->mount[0]) <= 2.0 && fabs(r->mount[1]) <= 2.0, "robot_mount_*_m must be within 2 m");
+    for (int i = 0; i < FW_NJ; i++) {
+        const ffd_link *l = &r->link[i];
+        REQ(l->length <= 2.0 && l->mass <= 100.0 && l->inertia <= 100.0,
+            "robot_link%d: length <= 2 m, mass <= 100 kg, inertia <= 100 kg m^2", i + 1);
+        REQ(fabs(l->com[0]) <= l->length && fabs(l->com[1]) <= l->length,
+            "robot_link%d_com_*_m must lie within one link length", i + 1);
     }
     for (int a = 0; a < nids; a++)
         for (int b = 0; b < a; b++) REQ(ids[a] != ids[b], "COB-id 0x%03X is used twice", ids[a]);

@@ -5,6 +5,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "ffd.h"
+
 enum { FW_NJ = 3 };
 
 /* One joint drive (CiA 402 node) and its joint controller. */
@@ -62,6 +64,7 @@ struct fw_config {
     char log_dir[256];
     char serial_device[128];         /* empty: no link server */
     struct fw_joint_config joint[FW_NJ];
+    ffd_params robot;                /* mass properties for J_D and the momentum model (default: paper, Table 1) */
 };
 
 /* Defaults documented in docs/firmware.md and firmware/ovf-fw.conf. */

@@ -142,8 +142,6 @@ int main(int argc, char **argv)
 #endif
 
     /* ---- start-up: all allocation happens here ---- */
-    ffd_params params;
-    ffd_params_paper(&params);
     struct fw_mailbox *mb = malloc(sizeof *mb);
     struct fw_tlm_ring *ring = malloc(sizeof *ring);
     struct fw_core *core = malloc(sizeof *core);
@@ -161,7 +159,7 @@ int main(int argc, char **argv)
         perror("ovf-fw: mailbox");
         return EXIT_SETUP;
     }
-    if (fw_core_init(core, &cfg, &params) != 0) {
+    if (fw_core_init(core, &cfg, &cfg.robot) != 0) {
         fprintf(stderr, "ovf-fw: control core rejected the configuration or robot parameters\n");
         return EXIT_CONFIG;
     }

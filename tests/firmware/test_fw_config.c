@@ -72,6 +72,12 @@ int main(void)
     rejects("feedforward = 2\n", "feedforward");
     rejects("sched_fifo_priority = 100\n", "sched_fifo_priority");
     rejects("sync_cob_id = 0x081\n", "used twice"); /* EMCY of node 1 */
+    rejects("robot_link2_mass_kg = 0\n", "robot_");
+    rejects("robot_chaser_mass_kg = 5000\n", "implausible");
+    rejects("robot_link3_com_x_m = 0.5\n", "robot_link3_com");
+    fw_config_defaults(&c);
+    CHECK(fw_config_parse(&c, "robot_link1_mass_kg = 3.1\nrobot_mount_y_m = 0.002\n", err, sizeof err) == 0);
+    CHECK(c.robot.link[0].mass == 3.1 && c.robot.mount[1] == 0.002 && c.robot.link[1].mass == 2.82);
     char longline[700];
     memset(longline, 'a', sizeof longline - 1);
     longline[sizeof longline - 1] = '\0';
