@@ -96,6 +96,15 @@ def main(argv: list[str] | None = None) -> int:
     }
     result["arm_c"] = _run([qemu_arm, str(args.arm), iface])
     result["native_c"] = _run([str(args.native), iface])
+    if result["mode"] == "guest":
+        # Inside the guest the kernel has SocketCAN and we are root: run-on-vcan's direct path for
+        # real, including creating an interface (vcan1) that does not exist yet.
+        launcher = Path(__file__).resolve().parent / "run-on-vcan"
+        nested = _run(
+            [sys.executable, str(launcher), "--direct", "--iface", "vcan1", "--", str(args.native), "vcan1"]
+        )
+        nested["vcan1_exists"] = Path("/sys/class/net/vcan1").exists()
+        result["nested_direct"] = nested
     try:
         result["python_can"] = python_can_roundtrip(iface)
     except Exception as e:  # reported, asserted by the test

@@ -266,3 +266,14 @@ def test_loop_timings_reported(smoke: dict[str, Any]) -> None:
     b = smoke["bench"]
     assert b["native_us"] is not None and b["qemu_arm_us"] is not None, b
     assert b["qemu_arm_us"] > b["native_us"] > 0
+
+
+@pytest.mark.hil
+def test_direct_path_inside_the_guest_creates_vcan1(smoke: dict[str, Any]) -> None:
+    """The guest's kernel has SocketCAN: a nested run-on-vcan takes the direct path and creates vcan1."""
+    if smoke["mode"] != "guest":
+        pytest.skip("the host ran the smoke directly")
+    n = smoke["nested_direct"]
+    assert n["rc"] == 0, n
+    assert "direct path" in n["err"] and n["vcan1_exists"], n
+    assert "cansmoke: OK vcan1" in n["out"], n
