@@ -90,6 +90,23 @@ void ffd_momentum(const ffd_params *p, const double q[6], const double qd[6], do
 double ffd_kinetic_energy(const ffd_params *p, const double q[6], const double qd[6]);
 
 /* --- zero-momentum (generalised) Jacobians (jacobian.c), eqs. (9)-(10) --- */
+/* Everything the zero-momentum Jacobians of one configuration need, from one
+ * mass matrix: callers that want several Jacobians at the same q (the
+ * planner's loop, the firmware's estimator) prepare it once. */
+typedef struct {
+    double reaction[9];    /* d[v_ch; omega_ch]/d dtheta under zero momentum, 3x3 row-major */
+    double pts[8];         /* kinematic pairs as ffd_joint_positions */
+    double chaser[2];      /* chaser CoM */
+} ffd_zero_momentum;
+ffd_status ffd_zero_momentum_prepare(const ffd_params *p, const double q[6], ffd_zero_momentum *z);
+/* Linear Jacobian (2x3) of the inertial point x carried by link `link`
+ * (1..3): joints 1..link move it, columns link+1..3 are zero (eq. 21). */
+ffd_status ffd_zero_momentum_point_jacobian(const ffd_zero_momentum *z, const double x[2], int link, double J[6]);
+/* J_D (3x3) of the gripper (eq. 10). */
+void ffd_zero_momentum_dynamic_jacobian(const ffd_zero_momentum *z, double JD[9]);
+/* The chaser's reaction [vx, vy, omega] to the joint rates dtheta. */
+void ffd_zero_momentum_chaser_velocity(const ffd_zero_momentum *z, const double dtheta[3], double chaser_vel[3]);
+
 /* Chaser velocity [vx, vy, omega] that keeps zero linear and angular momentum
  * for the joint rates dtheta (the free-floating base's reaction). */
 ffd_status ffd_chaser_velocity(const ffd_params *p, const double q[6], const double dtheta[3],

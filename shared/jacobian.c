@@ -1,72 +1,83 @@
 /* jacobian.c - zero-momentum (generalised) Jacobians: the chaser's reaction and the dynamic Jacobian J_D (eqs. 9-10, 21). */
 #include <math.h>
 
-#include "chain.h"
 #include "ffd.h"
 
 /*
  * With zero linear and angular momentum the first three rows of M qd vanish
  * (they are the generalised momenta of x_ch, y_ch, psi_ch), so
- *   [v_ch; omega_ch] = -M_ch^-1 M_ch/m dtheta              (eq. 6 blocks)
- * and any point velocity J_ch [v_ch; omega_ch] + J_m dtheta becomes
- *   (J_m - J_ch M_ch^-1 M_ch/m) dtheta = J_D dtheta         (eq. 10).
- * reaction[r*3 + j] = d(chaser velocity r)/d(dtheta_j).
+ *   [v_ch; omega_ch] = -M_ch^-1 M_ch/m dtheta = R dtheta      (eq. 6 blocks)
+ * and the velocity of a point x carried by link n,
+ *   v = v_ch + omega_ch S (x - r_ch) + sum_{j<=n} dtheta_j S (x - p_j)   (eq. 9,
+ * S the 90 degree rotation, p_j joint j), becomes J dtheta with
+ *   J[:, j] = S (x - p_j) + [e_x e_y S (x - r_ch)] R[:, j]          (eq. 10).
  */
-static ffd_status chaser_reaction(const ffd_params *p, const double q[6], double reaction[9])
+ffd_status ffd_zero_momentum_prepare(const ffd_params *p, const double q[6], ffd_zero_momentum *z)
 {
     double M[36], Mch[9], Mchm[9];
     ffd_mass_matrix(p, q, M);
     for (int r = 0; r < 3; r++) {
-        for (int s = 0; s < 3; s++) {
-            Mch[r * 3 + s] = M[r * 6 + s];
-            Mchm[r * 3 + s] = -M[r * 6 + 3 + s];
+        for (int c = 0; c < 3; c++) {
+            Mch[r * 3 + c] = M[r * 6 + c];
+            Mchm[r * 3 + c] = -M[r * 6 + 3 + c];
         }
     }
-    return ffd_solve_multi(3, 3, Mch, Mchm, reaction);
+    ffd_joint_positions(p, q, z->pts);
+    z->chaser[0] = q[0];
+    z->chaser[1] = q[1];
+    return ffd_solve_multi(3, 3, Mch, Mchm, z->reaction);
+}
+
+ffd_status ffd_zero_momentum_point_jacobian(const ffd_zero_momentum *z, const double x[2], int link, double J[6])
+{
+    if (link < 1 || link > FFD_NJ || !isfinite(x[0]) || !isfinite(x[1]))
+        return FFD_BAD_ARG;
+    const double sx = -(x[1] - z->chaser[1]), sy = x[0] - z->chaser[0]; /* S (x - r_ch) */
+    for (int j = 0; j < 3; j++) {
+        double jx = 0.0, jy = 0.0;
+        if (j < link) {
+            jx = -(x[1] - z->pts[2 * j + 1]) + z->reaction[j] + sx * z->reaction[6 + j];
+            jy = (x[0] - z->pts[2 * j]) + z->reaction[3 + j] + sy * z->reaction[6 + j];
+        }
+        J[j] = jx;
+        J[3 + j] = jy;
+    }
+    return FFD_OK;
+}
+
+void ffd_zero_momentum_dynamic_jacobian(const ffd_zero_momentum *z, double JD[9])
+{
+    (void)ffd_zero_momentum_point_jacobian(z, &z->pts[6], 3, JD); /* link 3 is in range */
+    /* omega_g = omega_ch + sum dtheta (eq. 8 differentiated). */
+    for (int j = 0; j < 3; j++)
+        JD[6 + j] = 1.0 + z->reaction[6 + j];
+}
+
+void ffd_zero_momentum_chaser_velocity(const ffd_zero_momentum *z, const double dtheta[3], double chaser_vel[3])
+{
+    for (int r = 0; r < 3; r++)
+        chaser_vel[r] = z->reaction[r * 3 + 0] * dtheta[0] + z->reaction[r * 3 + 1] * dtheta[1] +
+                        z->reaction[r * 3 + 2] * dtheta[2];
 }
 
 ffd_status ffd_chaser_velocity(const ffd_params *p, const double q[6], const double dtheta[3],
                                double chaser_vel[3])
 {
-    double reaction[9];
-    const ffd_status st = chaser_reaction(p, q, reaction);
+    ffd_zero_momentum z;
+    const ffd_status st = ffd_zero_momentum_prepare(p, q, &z);
     if (st != FFD_OK)
         return st;
-    for (int r = 0; r < 3; r++)
-        chaser_vel[r] = reaction[r * 3 + 0] * dtheta[0] + reaction[r * 3 + 1] * dtheta[1] +
-                        reaction[r * 3 + 2] * dtheta[2];
+    ffd_zero_momentum_chaser_velocity(&z, dtheta, chaser_vel);
     return FFD_OK;
-}
-
-/* Zero-momentum Jacobian rows of a point with linear Jacobian Jv (2x6). */
-static void reduce(const double Jv[12], const double reaction[9], double out[6])
-{
-    for (int r = 0; r < 2; r++) {
-        for (int j = 0; j < 3; j++) {
-            double v = Jv[r * 6 + 3 + j];
-            for (int k = 0; k < 3; k++)
-                v += Jv[r * 6 + k] * reaction[k * 3 + j];
-            out[r * 3 + j] = v;
-        }
-    }
 }
 
 ffd_status ffd_dynamic_jacobian(const ffd_params *p, const double q[6], double JD[9])
 {
-    double reaction[9], Jv[12], lin[6];
-    const ffd_status st = chaser_reaction(p, q, reaction);
+    ffd_zero_momentum z;
+    const ffd_status st = ffd_zero_momentum_prepare(p, q, &z);
     if (st != FFD_OK)
         return st;
-    const double tip[2] = {p->link[2].length, 0.0};
-    ffd_chain c;
-    ffd_chain_of(p, q, 3, tip, &c);
-    ffd_chain_jacobian(&c, Jv);
-    reduce(Jv, reaction, lin);
-    for (int i = 0; i < 6; i++)
-        JD[i] = lin[i];
-    /* omega_g = omega_ch + sum dtheta (eq. 8 differentiated). */
-    for (int j = 0; j < 3; j++)
-        JD[6 + j] = 1.0 + reaction[2 * 3 + j];
+    ffd_zero_momentum_dynamic_jacobian(&z, JD);
     for (int i = 0; i < 9; i++) {
         if (!isfinite(JD[i]))
             return FFD_NONFINITE;
@@ -79,20 +90,13 @@ ffd_status ffd_point_dynamic_jacobian(const ffd_params *p, const double q[6], in
 {
     if (link < 1 || link > FFD_NJ || !isfinite(s))
         return FFD_BAD_ARG;
-    double reaction[9], Jv[12];
-    const ffd_status st = chaser_reaction(p, q, reaction);
+    ffd_zero_momentum z;
+    const ffd_status st = ffd_zero_momentum_prepare(p, q, &z);
     if (st != FFD_OK)
         return st;
-    const double local[2] = {s, 0.0};
-    ffd_chain c;
-    ffd_chain_of(p, q, link, local, &c);
-    ffd_chain_jacobian(&c, Jv);
-    reduce(Jv, reaction, J);
-    /* Eq. (21): the point is treated as the end of link `link`, so only joints
-     * 1..link move it (and, through momentum, the chaser). */
-    for (int r = 0; r < 2; r++) {
-        for (int j = link; j < 3; j++)
-            J[r * 3 + j] = 0.0;
-    }
-    return FFD_OK;
+    /* The point s metres along link `link` from its joint (eq. 21). */
+    const double *a = &z.pts[2 * (link - 1)], *b = &z.pts[2 * link];
+    const double f = s / p->link[link - 1].length;
+    const double x[2] = {a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])};
+    return ffd_zero_momentum_point_jacobian(&z, x, link, J);
 }
