@@ -136,10 +136,14 @@ static void put_u32(uint8_t *p, uint32_t v)
 }
 static double get_f64(const uint8_t *p)
 {
+    double d;
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+    memcpy(&d, p, sizeof d); /* the image is little-endian like the host: one load */
+#else
     uint64_t u = 0;
     for (int i = 0; i < 8; i++) u |= (uint64_t)p[i] << (8 * i);
-    double d;
     memcpy(&d, &u, sizeof d);
+#endif
     return d;
 }
 static void put_f64(uint8_t *p, double d)
