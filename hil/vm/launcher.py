@@ -444,12 +444,9 @@ def run_guest(opts: Options) -> int:
             )
             reader.start()
             deadline = t0 + opts.timeout_s
-            t_boot: float | None = None
             while proc.poll() is None:
                 for t in tails:
                     t.pump()
-                if t_boot is None and booted.is_set():
-                    t_boot = time.monotonic()
                 if time.monotonic() > deadline:
                     timed_out = True
                     log(f"timeout after {opts.timeout_s:.0f} s, killing the guest")

@@ -277,3 +277,31 @@ def test_direct_path_inside_the_guest_creates_vcan1(smoke: dict[str, Any]) -> No
     assert n["rc"] == 0, n
     assert "direct path" in n["err"] and n["vcan1_exists"], n
     assert "cansmoke: OK vcan1" in n["out"], n
+
+
+@pytest.mark.hil
+def test_guest_timeout_kills_qemu(tmp_path: Path) -> None:
+    """A command that outlives --timeout: status 124, quickly, and no qemu left behind."""
+    t0 = time.monotonic()
+    r = subprocess.run(
+        [str(RUN_ON_VCAN), "--guest", "--timeout", "8", "--", "sleep", "300"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+    )
+    assert r.returncode == launcher.RC_TIMEOUT, r.stderr
+    assert time.monotonic() - t0 < 40
+    m = re.search(r"job (\S+)", r.stderr)
+    assert m, r.stderr
+    job = m.group(1)
+    left = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                if job in (p / "cmdline").read_bytes().decode(errors="replace"):
+                    left.append(p.name)
+            except OSError:
+                continue
+    assert not left, f"qemu still running: {left}"
