@@ -79,7 +79,7 @@ static void test_estimator(void)
     /* Propagation from encoders + zero momentum follows the true free-floating motion. */
     ffd_params p;
     ffd_params_paper(&p);
-    double q[6], qd[6] = {0, 0, 0, 0, 0, 0}, g[3];
+    double q[6], g[3];
     sim_paper_q0(q);
     ffd_gripper_pose(&p, q, g);
     fw_estimator e;
@@ -89,22 +89,20 @@ static void test_estimator(void)
     CHECK(fw_estimator_fix(&e, &p, g, q, q + 3) == FFD_OK);
     /* joint rates (0.2, -0.3, 0.25) rad/s with zero momentum, 0.2 s = 100 cycles without vision */
     double w[3] = {0.2, -0.3, 0.25}, vch[3];
+    int ok = 1;
     for (int k = 0; k < 100; k++) {
-        CHECK(ffd_chaser_velocity(&p, q, w, vch) == FFD_OK || k > 0);
-        double Q[6] = {0, 0, 0, 0, 0, 0};
-        for (int i = 0; i < 3; i++) qd[i] = vch[i];
-        for (int i = 0; i < 3; i++) qd[3 + i] = w[i];
-        (void)Q;
-        /* exact kinematic integration of the true system (RK2 midpoint on the chaser) */
-        double qm[6];
+        /* the true system: joints at w, chaser by zero momentum, integrated with the midpoint rule */
+        ok &= ffd_chaser_velocity(&p, q, w, vch) == FFD_OK;
+        double qm[6], vm[3];
         memcpy(qm, q, sizeof qm);
-        for (int i = 0; i < 6; i++) qm[i] += 0.001 * qd[i];
-        double vm[3];
-        (void)ffd_chaser_velocity(&p, qm, w, vm);
+        for (int i = 0; i < 3; i++) qm[i] += 0.001 * vch[i];
+        for (int i = 0; i < 3; i++) qm[3 + i] += 0.001 * w[i];
+        ok &= ffd_chaser_velocity(&p, qm, w, vm) == FFD_OK;
         for (int i = 0; i < 3; i++) q[i] += 0.002 * vm[i];
         for (int i = 0; i < 3; i++) q[3 + i] += 0.002 * w[i];
-        CHECK(fw_estimator_propagate(&e, &p, q + 3, w, 0.002) == FFD_OK);
+        ok &= fw_estimator_propagate(&e, &p, q + 3, w, 0.002) == FFD_OK;
     }
+    CHECK(ok);
     ffd_gripper_pose(&p, q, g);
     CHECK_NEAR(e.gripper[0], g[0], 5e-4);
     CHECK_NEAR(e.gripper[1], g[1], 5e-4);
