@@ -30,8 +30,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--plot", metavar="PNG", help="also draw the paper's figures (Figs. 2-5) into this PNG")
     p.add_argument(
         "--mode",
-        choices=("kinematic", "dynamic"),
-        help="planning loop: kinematic limit (default) or the dynamic loop of eqs. (21)-(22)-(4)",
+        choices=("auto", "kinematic", "dynamic"),
+        help=(
+            "planning loop: auto (default: the kinematic limit, then the dynamic loop of eqs. (21)-(22)-(4) "
+            "as a last resort), kinematic or dynamic only"
+        ),
     )
     p.set_defaults(func=run)
 

@@ -29,13 +29,13 @@ STALL_STEPS = 3000
 
 # Total integration steps of one search over all gamma sets and settings
 # (a step budget, not a time limit, so the outcome is deterministic).
-SEARCH_STEPS = 250_000
+SEARCH_STEPS = 200_000
 
 # Dynamic loop: budget and stall window in planning time (s), and its
 # termination tolerances: the loop's joint-rate lag (time constants of
 # M_eff / g_u up to 0.45 s) makes eqs. (12)-(13) chatter around the target
 # at the 0.1 mm level, like the paper's own reference errors (Table 2).
-DYNAMIC_MAX_TIME = 300.0
+DYNAMIC_MAX_TIME = 150.0
 DYNAMIC_STALL_TIME = 20.0
 DYNAMIC_TOL_POSITION = 5e-4  # m
 DYNAMIC_TOL_ORIENTATION = math.radians(0.05)  # rad

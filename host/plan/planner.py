@@ -15,22 +15,34 @@ from host.plan.scenario import Scenario
 SMOOTHING_LADDER = (config.SMOOTHING_SIGMA, config.SMOOTHING_SIGMA / 3.0, config.SMOOTHING_SIGMA / 10.0, 0.0)
 
 
-def settings_for(mode: str) -> tuple[ovf.Setting, ...]:
-    """The settings of the bounded, deterministic search, default first."""
-    if mode == "kinematic":
-        # The kinematic path does not depend on g_v; the step is the only knob.
-        return tuple(
-            ovf.Setting(
-                "kinematic", 1.0, config.DYNAMIC_STEP, config.STEP_POSITION * f, config.STEP_ANGLE * f
-            )
-            for f in (1.0, 0.5, 2.0, 0.25)
-        )
-    # Dynamic loop: the overall gain scale (times the printed g_v), doubled
-    # and halved around the default, with the RK4 step.
+def _kinematic() -> tuple[ovf.Setting, ...]:
+    # The kinematic path does not depend on g_v; the step is the only knob.
+    return tuple(
+        ovf.Setting("kinematic", 1.0, config.DYNAMIC_STEP, config.STEP_POSITION * f, config.STEP_ANGLE * f)
+        for f in (1.0, 0.5, 2.0, 0.25)
+    )
+
+
+def _dynamic() -> tuple[ovf.Setting, ...]:
+    # Dynamic loop: the overall gain scale (times the printed g_v), halved
+    # and doubled around the default, with the RK4 step.
     return tuple(
         ovf.Setting("dynamic", config.DYNAMIC_GAIN_SCALE * f, h, config.STEP_POSITION, config.STEP_ANGLE)
         for f, h in ((1.0, config.DYNAMIC_STEP), (0.5, config.DYNAMIC_STEP), (2.0, config.DYNAMIC_STEP / 2))
     )
+
+
+def settings_for(mode: str) -> tuple[ovf.Setting, ...]:
+    """The settings of the bounded, deterministic search, default first.
+
+    "auto" (the default): the kinematic limit at its steps, then the dynamic
+    loop at its gain scales as a last resort; "kinematic" / "dynamic": one only.
+    """
+    if mode == "kinematic":
+        return _kinematic()
+    if mode == "dynamic":
+        return _dynamic()
+    return _kinematic() + _dynamic()
 
 
 class PlanningError(HostError):
@@ -103,7 +115,8 @@ def plan(s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = N
             if spent >= config.SEARCH_STEPS:
                 exhausted = True
                 break
-            attempt = ovf.run(s, z, setting)
+            default_max, _ = ovf.budget(setting)
+            attempt = ovf.run(s, z, setting, max_steps=min(default_max, config.SEARCH_STEPS - spent))
             attempts.append(attempt)
             spent += attempt.steps
             if not attempt.reached:

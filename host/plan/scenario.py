@@ -32,7 +32,7 @@ OVF_KEYS = (
 )
 # Coefficients that must be > 0 (the others must be >= 0).
 _OVF_POSITIVE = {"gA1", "d0", "gv", "gu"}
-MODES = ("kinematic", "dynamic")
+MODES = ("auto", "kinematic", "dynamic")
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ class Scenario:
     obstacles: tuple[Obstacle, ...]
     ovf: dict[str, float]
     duration: float
-    mode: str = "kinematic"
+    mode: str = "auto"
     margin: float = 0.0
     tol_position: float = config.TOL_POSITION
     tol_orientation: float = config.TOL_ORIENTATION
@@ -224,7 +224,7 @@ def parse(data: dict[str, Any], where: str) -> Scenario:
     duration = traj.number("duration", "s, t_f", positive=True)
     traj.finish()
 
-    mode, margin = "kinematic", 0.0
+    mode, margin = "auto", 0.0
     tol_pos, tol_psi = config.TOL_POSITION, config.TOL_ORIENTATION
     if "planner" in data:
         pl = top.table("planner")
