@@ -154,3 +154,21 @@ def test_frame_is_a_struct_can_frame_and_pump_over_socketpair() -> None:
     last = [g for g in got if struct.unpack_from("=I", g)[0] == 0x181][-1]
     assert struct.unpack_from("<H", last, 8)[0] == 0x0227
     assert list(st.tau_cmd) == [1.0, 1.0, 1.0]
+
+
+def test_cplant_is_a_drop_in_for_hil_physics_plant() -> None:
+    from hil import plant as cplant
+
+    disturb = pytest.importorskip("hil.disturb")
+    physics = pytest.importorskip("hil.physics")
+    d = disturb.Disturbances()
+    assert cplant.config(d).effects == lib.HILP_ALL_EFFECTS
+    off = cplant.config(d.without(*disturb.SWITCHES))
+    assert off.effects == 0
+    a, b = cplant.CPlant(list(Q0), d), physics.Plant(list(Q0), d)
+    for k in range(500):
+        a.step(_torques(0.002 * k), 0.002)
+        b.step(_torques(0.002 * k), 0.002)
+    assert a.t == pytest.approx(b.t)
+    assert all(abs(x - y) < 1e-3 for x, y in zip(a.gripper_pose(), b.gripper_pose(), strict=True))
+    assert len(a.state()) == 12 and a.theta(0) == a.state()[3]
