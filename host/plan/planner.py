@@ -75,20 +75,26 @@ def samples(duration: float, rate: float) -> int:
 
 def _try_smoothing(
     s: Scenario, attempt: ovf.Attempt, rate: float, n: int
-) -> tuple[smoothing.SmoothPath, simulate.Flight] | None:
-    """Smooths the attempt's path and simulates it; None when every smoothing level collides."""
+) -> tuple[smoothing.SmoothPath, simulate.Flight] | str:
+    """Smooths the attempt's path and simulates it; the reason instead when no smoothing level works."""
     poses = attempt.path[:, 6:9]
+    reason = "the smoothed reference touches an obstacle"
     for sigma in SMOOTHING_LADDER:
         path = smoothing.smooth(poses, sigma=sigma)
-        flight = simulate.follow(s, path, rate, n)
+        try:
+            flight = simulate.follow(s, path, rate, n)
+        except DynamicsError:
+            reason = "the free-floating simulation of the smoothed reference meets a dynamic singularity"
+            continue
         if flight.tracking_err > config.FOLLOW_TOLERANCE:
-            raise DynamicsError(
-                f"the free-floating simulation does not follow the smoothed reference "
-                f"(deviation {flight.tracking_err:.3g} m): the path passes too close to a dynamic singularity"
+            reason = (
+                f"the free-floating simulation departs from the smoothed reference by "
+                f"{flight.tracking_err:.3g} m (near a dynamic singularity)"
             )
+            continue
         if not s.obstacles or flight.min_clearance > s.margin:
             return path, flight
-    return None
+    return reason
 
 
 def plan(s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = None) -> Plan:
@@ -105,6 +111,7 @@ def plan(s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = N
                 "no collision-free trajectory can reach it"
             )
     attempts: list[ovf.Attempt] = []
+    rejected: set[str] = set()  # why attempts that reached the target were not used
     m = len(s.obstacles)
     spent = 0
     exhausted = False
@@ -122,7 +129,8 @@ def plan(s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = N
             if not attempt.reached:
                 continue
             smoothed = _try_smoothing(s, attempt, rate, n)
-            if smoothed is None:
+            if isinstance(smoothed, str):
+                rejected.add(smoothed)
                 continue
             path, flight = smoothed
             return Plan(
@@ -137,7 +145,7 @@ def plan(s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = N
         if exhausted:
             break
     best = min(attempts, key=lambda a: (a.best_pos_err, a.best_psi_err))
-    reasons = sorted({a.reason for a in attempts})
+    reasons = sorted({a.reason for a in attempts if not a.reached} | rejected)
     budget = f", search budget of {config.SEARCH_STEPS} steps spent" if exhausted else ""
     raise PlanningError(
         f"no gamma set reached the target collision-free ({len(attempts)} attempts over "
