@@ -131,8 +131,8 @@ void hilp_measure(const hilp_state *s, const hilp_config *c, int joint, int32_t 
     double v = round(rpm / d->velocity_lsb_rpm);
     if (!(v <= 32767.0))
         v = isnan(v) ? 0.0 : 32767.0;
-    if (v < -32768.0)
-        v = -32768.0;
+    if (v < -32767.0)
+        v = -32767.0;
     *velocity = (int16_t)v;
 }
 

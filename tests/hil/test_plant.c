@@ -97,7 +97,7 @@ static void test_encoder(void)
     CHECK(vel == 10);
     s.qd[4] = 1e6; /* saturation */
     hilp_measure(&s, &c, 1, &pos, &vel);
-    CHECK(vel == -32768);
+    CHECK(vel == -32767);
 }
 
 static void test_rest_stays_at_rest(void)
