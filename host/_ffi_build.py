@@ -24,6 +24,7 @@ for header, pattern in [
     ("shared/link/link.h", "shared/link/*.c"),
     ("firmware/traj.h", "firmware/traj.c"),
     ("firmware/control.h", "firmware/control.c"),
+    ("hil/plant/plant.h", "hil/plant/*.c"),
 ]:
     if (ROOT / header).exists():
         MODULES.append((header, sorted(str(p.relative_to(ROOT)) for p in ROOT.glob(pattern))))
