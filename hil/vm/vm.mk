@@ -19,3 +19,6 @@ hil-vm-initramfs:
 # One guest boot (or the direct path on a host with vcan): C frame under qemu-arm, python-can frame, timings.
 hil-vm-smoke: $(NATIVE)/hil/vm/cansmoke $(ARM)/hil/vm/cansmoke hil-vm-initramfs
 	$(PY) -m pytest -m hil -p no:cacheprovider tests/hil/test_vcan_guest.py -s
+
+# make test: the vcan smoke test runs just before the HIL rig (it proves the bus the rig stands on).
+TEST_EXTRA += hil-vm-smoke
