@@ -94,27 +94,28 @@ class _Table:
         shown = "" if got is None else f", got {_show(got)}"
         raise UsageError(f"{self.where}: {key}: {expected}{shown}")
 
-    def raw(self, key: str, required: bool = True) -> Any:
+    def raw(self, key: str, required: bool = True, expected: str = "a value") -> Any:
         self.used.add(key)
         if key not in self.data:
             if required:
-                self.fail(self.key(key), "missing")
+                self.fail(self.key(key), f"missing, expected {expected}")
             return None
         return self.data[key]
 
     def number(self, key: str, what: str, *, positive: bool = False, nonneg: bool = False) -> float:
-        value = self.raw(key)
+        bound = " > 0" if positive else (" >= 0" if nonneg else "")
+        value = self.raw(key, expected=f"a number{bound} ({what})")
         return _number(self, self.key(key), value, what, positive=positive, nonneg=nonneg)
 
     def vector(self, key: str, n: int, what: str) -> tuple[float, ...]:
-        value = self.raw(key)
+        value = self.raw(key, expected=f"an array of {n} numbers ({what})")
         name = self.key(key)
         if not isinstance(value, list) or len(value) != n:
             self.fail(name, f"expected an array of {n} numbers ({what})", value)
         return tuple(_number(self, f"{name}[{i}]", v, what) for i, v in enumerate(value))
 
     def table(self, key: str) -> _Table:
-        return _Table(self.where, self.key(key), self.raw(key))
+        return _Table(self.where, self.key(key), self.raw(key, expected=f"a [{self.key(key)}] table"))
 
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self.used)
@@ -157,7 +158,7 @@ def parse(data: dict[str, Any], where: str) -> Scenario:
     mount = _pair(chaser.vector("mount", 2, "m, mounting point in the chaser frame"))
     chaser.finish()
 
-    raw_links = top.raw("links")
+    raw_links = top.raw("links", expected="three [[links]] tables (base outwards)")
     if not isinstance(raw_links, list) or not all(isinstance(x, dict) for x in raw_links):
         top.fail("links", "expected an array of three [[links]] tables", raw_links)
     if len(raw_links) != 3:
