@@ -20,9 +20,9 @@ QEMU = shutil.which("qemu-arm-static") or shutil.which("qemu-arm")
 
 @pytest.fixture(scope="session")
 def harnesses() -> dict[str, Path]:
-    subprocess.run(
-        ["make", "-s", "-C", str(ROOT), str(NATIVE.relative_to(ROOT)), str(ARM.relative_to(ROOT))], check=True
-    )
+    if (ROOT / "Makefile").exists():  # (a copied tree for long runs brings its binaries along)
+        targets = [str(NATIVE.relative_to(ROOT)), str(ARM.relative_to(ROOT))]
+        subprocess.run(["make", "-s", "-C", str(ROOT), *targets], check=True)
     return {"native": NATIVE, "arm": ARM}
 
 

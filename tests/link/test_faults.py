@@ -11,7 +11,7 @@ import pytest
 from host.link import ops, trajcsv
 from host.link.errors import LinkError
 from link import trajgen
-from link.conftest import Firmware
+from link.conftest import QEMU, Firmware
 from link.relay import Faults, Relay
 
 TRIALS = int(os.environ.get("LINK_FAULT_TRIALS", "6"))
@@ -105,3 +105,31 @@ def test_stalled_peer_gives_clear_error(firmware: Firmware, line: Relay) -> None
     assert "no acknowledgement" in str(exc.value) or "no answer" in str(exc.value)
     assert time.monotonic() - t0 < 15  # bounded
     assert firmware.stored() == old
+
+
+@pytest.mark.skipif(QEMU is None, reason="qemu-arm not installed")
+def test_arm_build_under_faults(harnesses: dict[str, Path], line: Relay, tmp_path: Path) -> None:
+    """The cross-built link server under qemu-arm behind the same noisy line."""
+    fw = Firmware(harnesses["arm"], True, line.fw_path, tmp_path).start()
+    try:
+        images = [trajcsv.encode_image(trajgen.table(0.5, phase=0.2 * i), 500) for i in range(2)]
+        _clean_upload(line, images[0])
+        stored = 0
+        for trial in range(3):
+            new = images[(trial + 1) % 2]
+            _set(line.to_fw, KINDS["mixed"])
+            _set(line.to_host, KINDS["mixed"])
+            try:
+                with ops.session(line.host_path, 115200, retries=6) as c:
+                    ops.upload(c, new)
+                stored += 1
+                assert fw.stored() == new
+            except LinkError:
+                assert fw.stored() in (images[trial % 2], new)
+            _set(line.to_fw, {})
+            _set(line.to_host, {})
+            if fw.stored() != new:
+                _clean_upload(line, new)
+        assert stored >= 2
+    finally:
+        fw.stop()

@@ -77,6 +77,10 @@ def test_sigkill_during_upload_and_commit(harnesses: dict[str, Path], tmp_path: 
                 assert not Path(str(fw.traj) + ".tmp").exists()
                 th.join(timeout=30)  # the rebooted firmware answers "no session": the host gives up quickly
                 assert not th.is_alive()
+                # (a kill during the HELLO lets the retried HELLO reach the rebooted firmware, which then
+                # legitimately receives the whole upload: read the disk again)
+                on_disk = fw.stored()
+                assert on_disk is not None and _valid(on_disk) and on_disk in (current, new)
                 with ops.session(line.host_path, 921600) as c:
                     st = ops.status(c)
                 assert st["has_traj"] and st["traj_sha"] == on_disk[32:64]
