@@ -28,7 +28,7 @@ SCENARIO = REPO / "scenarios" / "paper.toml"
 # 1600 cycles; the firmware's wall-clock period is dilation / rate, long enough for qemu-arm in a
 # TCG guest plus the Python plant to finish every cycle.
 HIL_RATE_HZ = 100
-DILATION = {"direct": 4.0, "guest": 10.0}
+DILATION = {"direct": 4.0, "guest": 8.0}
 START_AT_S = 3.0  # drills: fault injected this long after all drives reached Operation enabled
 AFTER_FAULT_S = 1.0  # drills: nominal time recorded after the fault latched
 
@@ -75,6 +75,12 @@ def default_runs(n: int, n_ff_off: int, drills: bool) -> list[RunDef]:
             RunDef("drill-upload-cut", "upload-cut", 106),
         ]
     return runs
+
+
+def _realtime_child() -> None:
+    """preexec_fn of the plant and the firmware: ahead of the orchestrator (root in the guest only)."""
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, -5)
 
 
 def log(msg: str) -> None:
@@ -135,7 +141,9 @@ def write_slow_variant(src: Path, dst: Path, stretch: float) -> None:
 class Flight:
     """Everything for one run: the config, the plant process, the firmware under qemu-arm, the link."""
 
-    def __init__(self, rd: RunDef, out: Path, mode: str, iface: str, dilation: float, port_kind: str) -> None:
+    def __init__(
+        self, rd: RunDef, out: Path, mode: str, iface: str, dilation: float, port_kind: str, slot: int = 0
+    ) -> None:
         from hil.ptylink import PtyLink
 
         self.rd = rd
@@ -146,6 +154,7 @@ class Flight:
         self.iface = iface
         self.dilation = dilation
         self.port_kind = port_kind
+        self.slot = slot
         self.backend = os.environ.get("HIL_BACKEND", "c")
         self.mode = mode
         self.link = PtyLink()
@@ -204,14 +213,15 @@ class Flight:
                 "can_interface": self.iface,
                 "vision_bind_address": "127.0.0.1",
                 "feedforward": str(self.rd.feedforward),
-                "traj_path": str(self.out / "fw-store" / "trajectory.bin"),
+                "traj_path": str(self.dir / "fw-store" / "trajectory.bin"),
+                "vision_udp_port": str(5005 + self.slot),
                 "log_dir": str(self.dir / "fw-runs"),
                 "serial_device": "",
             }
         )
         for k in list(fwconf.DEFAULTS) + [f"joint{j}_{k}" for j in (1, 2, 3) for k in fwconf.JOINT_DEFAULTS]:
             cfg.setdefault(k, fwconf.get(cfg, k))
-        (self.out / "fw-store").mkdir(parents=True, exist_ok=True)
+        (self.dir / "fw-store").mkdir(parents=True, exist_ok=True)
         path = self.dir / "ovf-fw.conf"
         path.write_text(fwconf.render(cfg, f"HIL run {self.rd.name} (written by hil/rig.py)"))
         return path
@@ -237,7 +247,11 @@ class Flight:
         err = (self.dir / "sim.err").open("wb")
         self.files.append(err)
         p = subprocess.Popen(
-            [sys.executable, "-m", "hil.sim", str(sp)], cwd=REPO, stdout=subprocess.PIPE, stderr=err
+            [sys.executable, "-m", "hil.sim", str(sp)],
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=err,
+            preexec_fn=_realtime_child,
         )
         self.procs.append(p)
         self.sim = p
@@ -252,7 +266,9 @@ class Flight:
         outf = (self.dir / "fw.out").open("wb")
         self.files.append(outf)
         cmd = [qemu, str(FW_BIN), "--config", str(conf), "--serial", self.link.fw_path]
-        self.fw = subprocess.Popen(cmd, cwd=REPO, stdout=outf, stderr=subprocess.STDOUT)
+        self.fw = subprocess.Popen(
+            cmd, cwd=REPO, stdout=outf, stderr=subprocess.STDOUT, preexec_fn=_realtime_child
+        )
         self.procs.append(self.fw)
         self.event("firmware started")
 
@@ -337,41 +353,35 @@ class Flight:
         return r
 
     def fetch_log(self) -> None:
-        """`host log` in a child process (bounded memory and time), the firmware's own file as fallback."""
+        """`host log` of the run; the firmware's own file from its log_dir if the link cannot deliver it."""
+        from host._shared import lib
+        from host.link import framing, ops
+        from host.link.errors import LinkError
+
         dst = self.dir / "telemetry.csv"
-        cmd = [
-            sys.executable,
-            "-m",
-            "host.cli",
-            "log",
-            "-o",
-            str(dst),
-            "--quiet",
-            "--port",
-            self.link.host_path,
-        ]
-
-        def limit() -> None:
-            import resource
-
-            resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
-
-        t = time.monotonic()
+        size: int | None = None
         try:
-            rc = subprocess.run(
-                cmd, cwd=REPO, preexec_fn=limit, timeout=120 + 30 * self.dilation, check=False
-            ).returncode
-        except subprocess.TimeoutExpired:
-            rc = -1
-        self.result["log_rc"] = rc
-        self.event(f"host log -> {rc} ({time.monotonic() - t:.1f} s)")
-        if rc != 0 or not dst.is_file():
-            own = sorted((self.dir / "fw-runs").glob("run-*.csv"))
-            if own:
-                shutil.copyfile(own[-1], dst)
-                self.result["log_source"] = f"firmware log_dir ({own[-1].name}): host log failed"
+            with ops.session(self.link.host_path, ops.DEFAULT_BAUD, retries=3) as c:
+                r = c.request(lambda s: framing.simple(lib.LINK_T_LOG_INFO, s), "LOG_INFO")
+                size = int(r.fields["size"])
+        except LinkError as e:
+            self.result["log_error"] = str(e)
+        if size is not None and size < 0xFFFFFFFF:
+            self.result["log_rc"] = self.host("log", "-o", str(dst), "--quiet")
         else:
+            # The ARM build under qemu-arm reports 0xFFFFFFFF (firmware/link_server.c log_size compares
+            # with (off_t)UINT32_MAX, which is -1 with a 32-bit off_t); `host log` would then try to
+            # allocate 4 GiB of requests.
+            self.result["log_rc"] = None
+            self.result["log_error"] = f"LOG_INFO size {size}: host log not attempted"
+            self.event(f"host log skipped: LOG_INFO reports size {size}")
+        if self.result["log_rc"] == 0 and dst.is_file():
             self.result["log_source"] = "host log"
+            return
+        own = sorted((self.dir / "fw-runs").glob("run-*.csv"))
+        if own:
+            shutil.copyfile(own[-1], dst)
+            self.result["log_source"] = f"firmware log_dir ({own[-1].name}), host log failed"
 
     def status_field(self, key: str) -> Any:
         st = self.status()
@@ -438,40 +448,103 @@ def timed(what: str) -> Iterator[None]:
     log(f"{what}: {time.monotonic() - t:.1f} s")
 
 
-def fly_all(out: Path, runs: list[RunDef], port_kind: str, dilation: float | None) -> int:
+def make_iface(name: str) -> bool:
+    """A further vcan interface for a parallel slot (root only, as in the guest)."""
+    if Path(f"/sys/class/net/{name}").exists():
+        return True
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        return False
+    ok = subprocess.run(["ip", "link", "add", "dev", name, "type", "vcan"], check=False).returncode == 0
+    return ok and subprocess.run(["ip", "link", "set", "up", name], check=False).returncode == 0
+
+
+def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int) -> int:
+    """One run in this process (a slot of fly_all): its own vcan interface, UDP port and ptys."""
     mode = os.environ.get("RUN_ON_VCAN", "direct")
-    iface = os.environ.get("RUN_ON_VCAN_IFACE", "vcan0")
-    dil = dilation if dilation is not None else DILATION.get(mode, DILATION["guest"])
     traj, alt = out / "traj.csv", out / "traj-alt.csv"
-    q0 = initial_state(traj)
+    if os.geteuid() == 0:
+        # `host upload` and the status polls must not starve the plant and the firmware: this
+        # process runs at nice 10, the plant and the firmware at -5.
+        os.nice(10)
+    fl = Flight(rd, out, mode, iface, dil, port_kind, slot)
+    try:
+        fl.fly(traj, alt, initial_state(traj))
+        rc = 0
+    except Exception as e:  # recorded in the run's result; the report fails the rig
+        fl.result["error"] = repr(e)
+        log(f"{rd.name}: ERROR {e!r}")
+        rc = 1
+    finally:
+        fl.close()
+    return rc
+
+
+def fly_all(out: Path, runs: list[RunDef], port_kind: str, dilation: float | None, parallel: int) -> int:
+    """Every run, up to `parallel` at a time (each on its own vcan interface), one process per run."""
+    mode = os.environ.get("RUN_ON_VCAN", "direct")
+    iface0 = os.environ.get("RUN_ON_VCAN_IFACE", "vcan0")
+    dil = dilation if dilation is not None else DILATION.get(mode, DILATION["guest"])
     t0 = time.monotonic()
-    with timed("imports"):
-        import host.cli
-        import host.link.ops  # noqa: F401
-    failures = 0
-    for rd in runs:
-        fl = Flight(rd, out, mode, iface, dil, port_kind)
-        try:
-            fl.fly(traj, alt, q0)
-        except Exception as e:  # recorded in the run's result, the report fails the rig
-            failures += 1
-            fl.result["error"] = repr(e)
-            log(f"{rd.name}: ERROR {e!r}")
-        finally:
-            fl.close()
+    ifaces = [iface0]
+    for i in range(1, parallel):
+        if not make_iface(f"vcan{i}" if iface0 != f"vcan{i}" else f"vcanx{i}"):
+            break
+        ifaces.append(f"vcan{i}" if iface0 != f"vcan{i}" else f"vcanx{i}")
+    log(f"{len(runs)} runs, {len(ifaces)} at a time on {', '.join(ifaces)} ({mode}, dilation {dil:g})")
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    pending = list(runs)
+    running: dict[int, tuple[subprocess.Popen[bytes], RunDef, float]] = {}
+    walls: dict[str, float] = {}
+    errors = 0
+    while pending or running:
+        for slot, iface in enumerate(ifaces):
+            if slot in running or not pending:
+                continue
+            rd = pending.pop(0)
+            spec = out / "runs" / f".{rd.name}.json"
+            spec.write_text(json.dumps(asdict(rd)))
+            cmd = [
+                sys.executable,
+                "-m",
+                "hil.rig",
+                "fly-one",
+                "--out",
+                str(out),
+                "--run-spec",
+                str(spec),
+                "--port-kind",
+                port_kind,
+                "--dilation",
+                str(dil),
+                "--iface",
+                iface,
+                "--slot",
+                str(slot),
+            ]
+            running[slot] = (subprocess.Popen(cmd, cwd=REPO), rd, time.monotonic())
+            time.sleep(2.0)  # stagger the start-ups (imports, firmware boot) a little
+        for slot, (p, rd, ts) in list(running.items()):
+            if p.poll() is not None:
+                errors += p.returncode != 0
+                walls[rd.name] = round(time.monotonic() - ts, 1)
+                del running[slot]
+        time.sleep(0.5)
+    wall = time.monotonic() - t0
     (out / "fly.json").write_text(
         json.dumps(
             {
                 "mode": mode,
                 "dilation": dil,
-                "wall_s": time.monotonic() - t0,
+                "parallel": len(ifaces),
+                "wall_s": wall,
+                "run_wall_s": walls,
                 "runs": [asdict(r) for r in runs],
-                "errors": failures,
+                "errors": errors,
             },
             indent=1,
         )
     )
-    log(f"flew {len(runs)} runs in {time.monotonic() - t0:.1f} s ({mode}, dilation {dil:g})")
+    log(f"flew {len(runs)} runs in {wall:.1f} s ({mode}, dilation {dil:g}, {len(ifaces)} in parallel)")
     return 0
 
 
@@ -480,7 +553,7 @@ def fly_all(out: Path, runs: list[RunDef], port_kind: str, dilation: float | Non
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m hil.rig", description=__doc__)
-    ap.add_argument("step", choices=("prepare", "fly", "report", "all"))
+    ap.add_argument("step", choices=("prepare", "fly", "fly-one", "report", "all"))
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument(
         "-n",
@@ -495,8 +568,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port-kind", default=os.environ.get("HIL_CAN", "raw"), choices=("raw", "python-can"))
     ap.add_argument("--dilation", type=float, default=None)
     ap.add_argument("--mode", default=os.environ.get("HIL_MODE", ""), help="run-on-vcan --direct/--guest")
+    ap.add_argument(
+        "--without",
+        default=os.environ.get("HIL_WITHOUT", ""),
+        help="comma-separated disturbances to switch off (hil/disturb.py SWITCHES, or 'all')",
+    )
+    ap.add_argument(
+        "--parallel",
+        type=int,
+        default=int(os.environ.get("HIL_PARALLEL", "4")),
+        help="runs flown at the same time, each on its own vcan (default 4; 1 without root)",
+    )
+    ap.add_argument("--run-spec", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--iface", default="vcan0", help=argparse.SUPPRESS)
+    ap.add_argument("--slot", type=int, default=0, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.step == "fly-one":
+        rd = RunDef(**json.loads(a.run_spec.read_text()))
+        return fly_one(a.out, rd, a.port_kind, a.dilation, a.iface, a.slot)
     runs = default_runs(a.runs, a.ff_off_runs, not a.no_drills)
+    if a.without:
+        from hil.disturb import SWITCHES, Disturbances
+
+        names = list(SWITCHES) if a.without == "all" else a.without.split(",")
+        off = Disturbances().without(*names).as_dict()
+        for r in runs:
+            r.dist = off
     if a.only:
         wanted = set(a.only.split(","))
         runs = [r for r in runs if r.name in wanted]
@@ -504,7 +601,7 @@ def main(argv: list[str] | None = None) -> int:
         prepare(a.out)
         return 0
     if a.step == "fly":
-        return fly_all(a.out, runs, a.port_kind, a.dilation)
+        return fly_all(a.out, runs, a.port_kind, a.dilation, a.parallel)
     from hil import report
 
     if a.step == "report":
@@ -534,9 +631,14 @@ def main(argv: list[str] | None = None) -> int:
         cmd.append("--no-drills")
     if a.only:
         cmd += ["--only", a.only]
+    if a.without:
+        cmd += ["--without", a.without]
     if a.dilation is not None:
         cmd += ["--dilation", str(a.dilation)]
-    rc = subprocess.run(cmd, cwd=REPO, check=False).returncode
+    cmd += ["--parallel", str(a.parallel)]
+    env = dict(os.environ)
+    env.setdefault("RUN_ON_VCAN_SMP", "2")  # the runs fly in parallel: give the guest both vCPUs
+    rc = subprocess.run(cmd, cwd=REPO, check=False, env=env).returncode
     if rc != 0:
         log(f"run-on-vcan failed with {rc}")
     wall = time.monotonic() - t0

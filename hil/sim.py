@@ -17,7 +17,7 @@ from types import FrameType
 from typing import Any
 
 from hil import fwconf
-from hil.canbus import Port, open_port
+from hil.canbus import Port, RawPort, open_port
 from hil.cia402 import EMCY_OVERCURRENT, ERROR_REGISTER_CURRENT, NMT_OPERATIONAL, Drive, State
 from hil.disturb import Disturbances
 from hil.physics import Plant
@@ -387,6 +387,11 @@ class CSim(Sim):
         self.pose = ffi.new("double[3]")
         self.n_in = 0
         self.rpdo_ids = set(self.by_rpdo)
+        self.raw = self.port.sock if isinstance(self.port, RawPort) else None
+        self.inbufs = [ffi.buffer(self.inb + i, 16) for i in range(64)]
+        self.outbufs = [ffi.buffer(self.outb + i, 16) for i in range(32)]
+        self._timeout: float | None = None
+        self.tx_errors = 0
 
     def plant_t(self) -> float:
         return float(self.s.t)
@@ -395,14 +400,40 @@ class CSim(Sim):
         return [list(State)[int(self.b.drive[j].state)].value for j in range(3)]
 
     def send_out(self, n: int) -> None:
-        ffi, outb = self.ffi, self.outb
+        ffi, outb, raw = self.ffi, self.outb, self.raw
         for i in range(n):
-            f = outb[i]
             if self.quiet or self.lose():
                 self.dropped += 1
                 continue
-            self.port.send(f.id, ffi.buffer(f.data)[0 : f.dlc])
+            if raw is not None:  # hilp_frame is a struct can_frame: straight from the C buffer
+                try:
+                    raw.send(self.outbufs[i])
+                except OSError:
+                    self.tx_errors += 1
+            else:
+                f = outb[i]
+                self.port.send(f.id, ffi.buffer(f.data)[0 : f.dlc])
             self.frames_out += 1
+
+    def recv(self, timeout: float) -> int | None:
+        """Receives one frame into inb[n_in]; its COB-id, or None on timeout."""
+        if self.raw is None:
+            fr = self.port.recv(timeout)
+            if fr is None:
+                return None
+            cob, data = fr
+            f = self.inb[self.n_in]
+            f.id, f.dlc = cob, len(data)
+            self.ffi.memmove(f.data, data, len(data))
+            return cob
+        if timeout != self._timeout:
+            self.raw.settimeout(timeout)
+            self._timeout = timeout
+        try:
+            self.raw.recv_into(self.inbufs[self.n_in], 16)
+        except TimeoutError:
+            return None
+        return int(self.inb[self.n_in].id) & 0x7FF
 
     def rx(self) -> None:
         """The collected frames (possibly none) at the current nominal time."""
@@ -419,11 +450,10 @@ class CSim(Sim):
         grace = 4 * self.period * self.dilation
         wall_mark = time.monotonic()
         print("HIL-SIM READY", flush=True)
-        ffi, inb = self.ffi, self.inb
         while not self.stopping:
-            fr = self.port.recv(min(grace, 0.05))
+            cob = self.recv(min(grace, 0.05))
             wall = time.monotonic()
-            if fr is None:
+            if cob is None:
                 if wall - wall_mark > grace:
                     self.tdev += (wall - wall_mark) / self.dilation
                     wall_mark = wall
@@ -435,12 +465,8 @@ class CSim(Sim):
                         self.vision.poll(self.tdev)
                 continue
             self.frames_in += 1
-            cob, data = fr
             if cob != self.sync_id and (cob in self.rpdo_ids or cob == self.master_hb_id) and self.lose():
                 continue
-            f = inb[self.n_in]
-            f.id, f.dlc = cob, len(data)
-            ffi.memmove(f.data, data, len(data))
             self.n_in += 1
             if cob == self.sync_id:
                 self.tdev += self.period
