@@ -29,13 +29,13 @@ def harnesses() -> dict[str, Path]:
 class Firmware:
     """One harness process serving fw_path; its trajectory file and log folder live in work."""
 
-    def __init__(self, exe: Path, arm: bool, device: str, work: Path) -> None:
-        self.exe, self.arm, self.device, self.work = exe, arm, device, work
+    def __init__(self, exe: Path, arm: bool, device: str, work: Path, extra: tuple[str, ...] = ()) -> None:
+        self.exe, self.arm, self.device, self.work, self.extra = exe, arm, device, work, extra
         self.traj = work / "traj.bin"
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self) -> Firmware:
-        cmd = [str(self.exe), self.device, str(self.traj), str(self.work)]
+        cmd = [str(self.exe), self.device, str(self.traj), str(self.work), *self.extra]
         if self.arm:
             assert QEMU, "qemu-arm not installed"
             cmd.insert(0, QEMU)

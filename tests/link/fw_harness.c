@@ -12,7 +12,8 @@
 #include "../../firmware/traj.h"
 
 /*
- * Usage: fw_harness DEVICE[@BAUD] TRAJ_PATH LOG_DIR [RATE_HZ]
+ * Usage: fw_harness DEVICE[@BAUD] TRAJ_PATH LOG_DIR [RATE_HZ [FAULT_BITS]]
+ * FAULT_BITS (e.g. 0x10) latches those faults at start-up (state FAULT until RESET).
  * The RT thread is a stand-in for the daemon's control loop: it takes
  * commands from the mailbox, "flies" the active trajectory 20x faster than
  * real time, writes a telemetry CSV (reference plus a small deterministic
@@ -24,6 +25,7 @@
 typedef struct {
     struct fw_mailbox *mb;
     const char *log_dir;
+    uint32_t faults;
     volatile sig_atomic_t *stop;
 } rt_args;
 
@@ -45,8 +47,10 @@ static void *rt_loop(void *arg)
     memset(&st, 0, sizeof st);
     snprintf(st.version, sizeof st.version, "%s", FW_VERSION);
     st.rate_hz = mb->rate_hz;
-    st.state = FW_STATE_IDLE;
-    fw_mailbox_rt_set_state(mb, FW_STATE_IDLE);
+    st.faults = a->faults;
+    st.first_fault = a->faults & -a->faults;
+    st.state = a->faults ? FW_STATE_FAULT : FW_STATE_IDLE;
+    fw_mailbox_rt_set_state(mb, (enum fw_state)st.state);
     uint32_t done = 0, sample = 0;
     FILE *log = NULL;
     char path[512] = "";
@@ -91,6 +95,7 @@ static void *rt_loop(void *arg)
                     st.state = FW_STATE_IDLE;
             } else if (cmd == FW_CMD_RESET_FAULTS) {
                 st.faults = 0;
+                st.first_fault = 0;
                 if (st.state == FW_STATE_FAULT)
                     st.state = FW_STATE_IDLE;
             } else {
@@ -134,7 +139,7 @@ static void *rt_loop(void *arg)
 int main(int argc, char **argv)
 {
     if (argc < 4) {
-        fprintf(stderr, "usage: %s DEVICE[@BAUD] TRAJ_PATH LOG_DIR [RATE_HZ]\n", argv[0]);
+        fprintf(stderr, "usage: %s DEVICE[@BAUD] TRAJ_PATH LOG_DIR [RATE_HZ [FAULT_BITS]]\n", argv[0]);
         return 2;
     }
     uint32_t rate = argc > 4 ? (uint32_t)strtoul(argv[4], NULL, 10) : 500;
@@ -149,7 +154,7 @@ int main(int argc, char **argv)
     sa.sa_handler = on_signal;
     sigaction(SIGTERM, &sa, NULL);
     sigaction(SIGINT, &sa, NULL);
-    rt_args a = {&g_mb, argv[3], &g_stop};
+    rt_args a = {&g_mb, argv[3], argc > 5 ? (uint32_t)strtoul(argv[5], NULL, 0) : 0u, &g_stop};
     pthread_t rt;
     if (pthread_create(&rt, NULL, rt_loop, &a) != 0) {
         perror("pthread_create");

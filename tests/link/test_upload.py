@@ -219,3 +219,28 @@ def test_no_session_leaks_tmp(firmware: Firmware, line: Relay, tmp_path: Path) -
     firmware.start()
     assert not cand.exists()
     assert os.path.exists(firmware.work)
+
+
+def test_latched_faults_block_start_until_reset(
+    harnesses: dict[str, Path], line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fw = Firmware(harnesses["native"], False, line.fw_path, tmp_path, ("500", "0x110")).start()
+    try:
+        csv = trajgen.write(tmp_path / "t.csv", trajgen.table(0.5))
+        rc, out = _upload_cli(csv, line.host_path, capsys)  # replacing is allowed while faulted
+        assert rc == 0, out
+        assert main(["status", "--port", line.host_path]) == 0
+        out = capsys.readouterr().out
+        assert (
+            "state:       fault" in out
+            and "vision, joint-velocity latched" in out
+            and "--reset-faults" in out
+        )
+        assert main(["start", "--port", line.host_path]) == 1
+        err = capsys.readouterr().err
+        assert "firmware refused START" in err and "reset" in err, err
+        assert main(["stop", "--port", line.host_path, "--reset-faults"]) == 0
+        assert "state idle" in capsys.readouterr().out
+        assert main(["start", "--port", line.host_path]) == 0
+    finally:
+        fw.stop()
