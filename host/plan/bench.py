@@ -7,6 +7,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,15 @@ def _ms(seconds: float) -> str:
     return f"{seconds * 1e3:7.2f} ms"
 
 
+def _median_time(fn: Callable[[], object], repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
 def main() -> int:
     s = scenario.load(PAPER)
     planner.plan(s)  # warm-up (imports, caches)
@@ -33,21 +43,14 @@ def main() -> int:
     print(f"bench-plan: paper scenario, {p.attempt.steps} integration steps, gamma set z = {p.attempt.z}")
     print(f"  in-process plan():         median {_ms(statistics.median(runs))}, best {_ms(min(runs))}")
 
-    # Its parts: planning loop, smoothing, simulation of the reference.
+    # Its parts (medians): planning loop, smoothing, simulation of the reference.
     setting = planner.settings_for(s.mode)[0]
-    t0 = time.perf_counter()
-    for _ in range(10):
-        a = ovf.run(s, 1, setting)
-    t_loop = (time.perf_counter() - t0) / 10
-    t0 = time.perf_counter()
-    for _ in range(10):
-        path = smoothing.smooth(a.path[:, 6:9])
-    t_smooth = (time.perf_counter() - t0) / 10
+    a = ovf.run(s, 1, setting)
+    path = smoothing.smooth(a.path[:, 6:9])
     n = planner.samples(s.duration, config.DEFAULT_RATE_HZ)
-    t0 = time.perf_counter()
-    for _ in range(5):
-        simulate.follow(s, path, config.DEFAULT_RATE_HZ, n)
-    t_follow = (time.perf_counter() - t0) / 5
+    t_loop = _median_time(lambda: ovf.run(s, 1, setting), 9)
+    t_smooth = _median_time(lambda: smoothing.smooth(a.path[:, 6:9]), 9)
+    t_follow = _median_time(lambda: simulate.follow(s, path, config.DEFAULT_RATE_HZ, n), 9)
     print(f"    OVF loop (C):            {_ms(t_loop)} = {t_loop / a.steps * 1e6:.2f} us per step")
     print(f"    smoothing + re-timing:   {_ms(t_smooth)}")
     per = max(1, int(config.FOLLOW_MAX_STEP * config.DEFAULT_RATE_HZ + 1e-9))
@@ -58,11 +61,10 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "paper.csv"
-        t0 = time.perf_counter()
-        csvout.write(out, csvout.rows(p.flight.t, p.flight.reference, p.flight.q))
-        print(f"    CSV write:               {_ms(time.perf_counter() - t0)}")
+        table = csvout.rows(p.flight.t, p.flight.reference, p.flight.q)
+        print(f"    CSV write:               {_ms(_median_time(lambda: csvout.write(out, table), 5))}")
         cold = []
-        for _ in range(3):
+        for _ in range(5):
             t0 = time.perf_counter()
             done = subprocess.run(
                 [str(Path(sys.executable).parent / "host"), "plan", str(PAPER), "-o", str(out)],
