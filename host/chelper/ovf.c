@@ -4,7 +4,7 @@
 #include <math.h>
 #include <string.h>
 
-static const double OVF_PI = 3.14159265358979323846;
+#define OVF_PI 3.14159265358979323846
 
 /* Angle wrapped to (-pi, pi]. */
 static double wrap_angle(double a)
