@@ -69,7 +69,7 @@ def draw(p: Plan, out: str | Path) -> None:
         color="r",
         width=0.003,
     )
-    ax.set_aspect("equal")
+    ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.set_title(f"Gripper trajectory on the XY plane (gamma set z = {p.attempt.z})")
