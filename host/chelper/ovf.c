@@ -34,87 +34,6 @@ static int finite_n(const double *v, int n)
     return 1;
 }
 
-/*
- * One evaluation of the zero-momentum kinematics at q, sharing a single mass
- * matrix: the chaser's reaction R (chaser velocity = R dtheta, from the first
- * three rows of M qd = 0, eq. 6 blocks) and the kinematic pairs. ffd.h gives
- * the same quantities one function at a time (each forming M again); the
- * per-step loop needs several of them per state, so they are assembled here.
- * tests/host/test_plan_c.py checks them against ffd_dynamic_jacobian,
- * ffd_point_dynamic_jacobian and ffd_chaser_velocity.
- */
-typedef struct {
-    double reaction[9];        /* d(chaser velocity)/d(dtheta), row-major 3x3 */
-    double pts[8];             /* mount, joint 2, joint 3, gripper */
-    double rch[2];             /* chaser CoM */
-} zm_state;
-
-static ffd_status zm_eval(const ffd_params *p, const double q[6], zm_state *z)
-{
-    double M[36], Mch[9], Mchm[9];
-    ffd_mass_matrix(p, q, M);
-    for (int r = 0; r < 3; r++) {
-        for (int c = 0; c < 3; c++) {
-            Mch[r * 3 + c] = M[r * 6 + c];
-            Mchm[r * 3 + c] = -M[r * 6 + 3 + c];
-        }
-    }
-    ffd_joint_positions(p, q, z->pts);
-    z->rch[0] = q[0];
-    z->rch[1] = q[1];
-    return ffd_solve_multi(3, 3, Mch, Mchm, z->reaction);
-}
-
-/* Linear zero-momentum Jacobian (2x3) of point x moved by joints 1..n:
- * column j = perp(x - p_j) + [e_x e_y perp(x - r_ch)] R[:, j] (eq. 9 with
- * the chaser's reaction, eq. 10). */
-static void zm_point_jacobian(const zm_state *z, const double x[2], int n, double J[6])
-{
-    const double cx = -(x[1] - z->rch[1]), cy = x[0] - z->rch[0];  /* d x / d psi_ch */
-    for (int j = 0; j < 3; j++) {
-        double jx = 0.0, jy = 0.0;
-        if (j < n) {
-            jx = -(x[1] - z->pts[2 * j + 1]) + z->reaction[j] + cx * z->reaction[6 + j];
-            jy = (x[0] - z->pts[2 * j]) + z->reaction[3 + j] + cy * z->reaction[6 + j];
-        }
-        J[j] = jx;
-        J[3 + j] = jy;
-    }
-}
-
-/* The dynamic Jacobian J_D (3x3) of the gripper, eq. (10). */
-static void zm_dynamic_jacobian(const zm_state *z, double JD[9])
-{
-    zm_point_jacobian(z, &z->pts[6], 3, JD);
-    for (int j = 0; j < 3; j++) {
-        JD[6 + j] = 1.0 + z->reaction[6 + j];   /* omega_g = omega_ch + sum dtheta */
-    }
-}
-
-static void zm_chaser_velocity(const zm_state *z, const double thd[3], double cv[3])
-{
-    for (int r = 0; r < 3; r++) {
-        cv[r] = z->reaction[3 * r] * thd[0] + z->reaction[3 * r + 1] * thd[1] + z->reaction[3 * r + 2] * thd[2];
-    }
-}
-
-ffd_status ovf_zero_momentum(const ffd_params *p, const double q[6], const double x[2], int n, double JD[9],
-                             double reaction[9], double Jx[6])
-{
-    if (n < 1 || n > 3) {
-        return FFD_BAD_ARG;
-    }
-    zm_state z;
-    const ffd_status st = zm_eval(p, q, &z);
-    if (st != FFD_OK) {
-        return st;
-    }
-    zm_dynamic_jacobian(&z, JD);
-    memcpy(reaction, z.reaction, sizeof z.reaction);
-    zm_point_jacobian(&z, x, n, Jx);
-    return FFD_OK;
-}
-
 /* Distance from point c to segment a-b. */
 static double point_segment_distance(const double c[2], const double a[2], const double b[2])
 {
@@ -183,8 +102,9 @@ ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const do
     ovf_forces *f = (forces != NULL) ? forces : &local;
     memset(f, 0, sizeof *f);
 
-    zm_state z;
-    if (zm_eval(p, q, &z) != FFD_OK) {
+    /* One mass matrix per state gives J_D, the point Jacobians and the chaser reaction. */
+    ffd_zero_momentum z;
+    if (ffd_zero_momentum_prepare(p, q, &z) != FFD_OK) {
         return FFD_SINGULAR;
     }
     const double *pts = z.pts;
@@ -238,7 +158,7 @@ ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const do
 
     /* eq. (21), attractive term: J_D^-1 g_v [F_A; tau_A], kept as the
      * force and torque parts so the kinematic limit can bound its step. */
-    zm_dynamic_jacobian(&z, f->JD);
+    ffd_zero_momentum_dynamic_jacobian(&z, f->JD);
     if (f->FA[0] != 0.0 || f->FA[1] != 0.0) {
         const double w[3] = {k->gv * f->FA[0], k->gv * f->FA[1], 0.0};
         if (ffd_solve(3, f->JD, w, f->th_force) != FFD_OK) {
@@ -287,7 +207,9 @@ ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const do
          * point is treated as the end of link j: only joints 1..j move. */
         const int j = f->link[i];
         double Jp[6], Jpinv[6];
-        zm_point_jacobian(&z, f->pr[i], j, Jp);
+        if (ffd_zero_momentum_point_jacobian(&z, f->pr[i], j, Jp) != FFD_OK) {
+            return FFD_BAD_ARG;
+        }
         if (ffd_pinv_2xn(Jp, j, Jpinv) != FFD_OK) {
             continue;                                   /* zero Jacobian: the point cannot move */
         }
@@ -309,11 +231,11 @@ ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const do
 static int kin_deriv(const ffd_params *p, const double q[6], const double thd[3], double qdot[6])
 {
     double cv[3];
-    zm_state z;
-    if (zm_eval(p, q, &z) != FFD_OK) {
+    ffd_zero_momentum z;
+    if (ffd_zero_momentum_prepare(p, q, &z) != FFD_OK) {
         return 0;
     }
-    zm_chaser_velocity(&z, thd, cv);
+    ffd_zero_momentum_chaser_velocity(&z, thd, cv);
     qdot[0] = cv[0];
     qdot[1] = cv[1];
     qdot[2] = cv[2];
@@ -542,15 +464,15 @@ static ffd_status follow_deriv(const ffd_params *p, const double q[6], const dou
                                double qdot[6])
 {
     double pose[3], JD[9], u[3], thd[3], cv[3];
-    zm_state z;
-    ffd_status st = zm_eval(p, q, &z);
+    ffd_zero_momentum z;
+    ffd_status st = ffd_zero_momentum_prepare(p, q, &z);
     if (st != FFD_OK) {
         return st;
     }
     pose[0] = z.pts[6];                        /* eqs. (7)-(8) from the same evaluation */
     pose[1] = z.pts[7];
     pose[2] = q[2] + q[3] + q[4] + q[5];
-    zm_dynamic_jacobian(&z, JD);
+    ffd_zero_momentum_dynamic_jacobian(&z, JD);
     for (int i = 0; i < 3; i++) {
         u[i] = ref[3 + i] + k_fb * (ref[i] - pose[i]);
     }
@@ -558,7 +480,7 @@ static ffd_status follow_deriv(const ffd_params *p, const double q[6], const dou
     if (st != FFD_OK) {
         return st;
     }
-    zm_chaser_velocity(&z, thd, cv);          /* zero linear and angular momentum */
+    ffd_zero_momentum_chaser_velocity(&z, thd, cv); /* zero linear and angular momentum */
     qdot[0] = cv[0];
     qdot[1] = cv[1];
     qdot[2] = cv[2];

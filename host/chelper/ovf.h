@@ -122,13 +122,6 @@ ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, 
 /* Smallest link-obstacle distance over n rows of q (stride 6); *worst_row gets its row. */
 double ovf_path_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_obstacles,
                           const double *q_rows, int n, int *worst_row);
-/* The planner's own zero-momentum kinematics, from one mass matrix: J_D
- * (3x3), the chaser reaction R (chaser velocity = R dtheta) and the linear
- * Jacobian (2x3) of point x moved by joints 1..n only (eq. 21). They equal
- * ffd_dynamic_jacobian / ffd_chaser_velocity / ffd_point_dynamic_jacobian. */
-ffd_status ovf_zero_momentum(const ffd_params *p, const double q[6], const double x[2], int n, double JD[9],
-                             double reaction[9], double Jx[6]);
-
 /* Second derivatives m (n x 3) at the knots u[0..n) of the natural cubic
  * spline through the rows y (n x 3); work holds n doubles (n >= 2). */
 void ovf_spline_second(int n, const double *u, const double *y, double *m, double *work);

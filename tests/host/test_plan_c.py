@@ -8,14 +8,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from plan_helpers import PAPER
 
 from host._shared import ffi, lib
 from host.dynamics import (
     Params,
-    chaser_velocity,
     dynamic_jacobian,
     joint_positions,
     point_dynamic_jacobian,
@@ -128,26 +125,6 @@ def test_repulsive_force_follows_eqs_14_to_20(gamma: int, blocked: bool) -> None
     expected = np.zeros(3)
     expected[:link] = np.linalg.pinv(jd) @ (K["gv"] * fr)
     assert np.allclose(list(f.th_rep), expected, rtol=1e-7, atol=1e-9)
-
-
-@settings(max_examples=60, deadline=None)
-@given(
-    q=st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6),
-    link=st.integers(1, 3),
-    frac=st.floats(0.0, 1.0),
-)
-def test_one_mass_matrix_kinematics_equal_ffd(q: list[float], link: int, frac: float) -> None:
-    qa = np.array(q)
-    pts = joint_positions(P, qa)
-    s = frac * P.links[link - 1].length
-    x = pts[link - 1] + s * (pts[link] - pts[link - 1]) / P.links[link - 1].length
-    jd, reaction, jx = np.zeros(9), np.zeros(9), np.zeros(6)
-    buf = [ffi.from_buffer("double[]", a) for a in (qa, x, jd, reaction, jx)]
-    assert lib.ovf_zero_momentum(P.c, buf[0], buf[1], link, buf[2], buf[3], buf[4]) == lib.FFD_OK
-    assert np.allclose(jd.reshape(3, 3), dynamic_jacobian(P, qa), atol=1e-12)
-    th = np.array([0.3, -0.2, 0.7])
-    assert np.allclose(reaction.reshape(3, 3) @ th, chaser_velocity(P, qa, th), atol=1e-12)
-    assert np.allclose(jx.reshape(2, 3), point_dynamic_jacobian(P, qa, link, s), atol=1e-12)
 
 
 def test_kinematic_step_lands_on_the_target() -> None:
