@@ -1,5 +1,6 @@
 /* config.c - firmware configuration defaults, table-driven "key = value" parser, value checks. */
 #include "config.h"
+#include "traj.h"
 
 #include <errno.h>
 #include <math.h>
@@ -11,7 +12,7 @@
 void fw_config_defaults(struct fw_config *c)
 {
     memset(c, 0, sizeof *c);
-    c->rate_hz = 500;
+    c->rate_hz = TRAJ_DEFAULT_RATE_HZ;
     c->time_dilation = 1.0;
     c->sched_fifo_priority = 0;
     snprintf(c->can_interface, sizeof c->can_interface, "can0");

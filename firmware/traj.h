@@ -50,7 +50,10 @@ enum {
     TRAJ_MAX_SAMPLES = 60000,
     TRAJ_MAX_BYTES = 4800064,   /* TRAJ_HEADER_BYTES + TRAJ_SAMPLE_BYTES * TRAJ_MAX_SAMPLES */
     TRAJ_MAX_RATE_HZ = 2000,
-    TRAJ_TIME_TOL_NS = 1000     /* |t_i - i/rate| tolerance, 1 us */
+    TRAJ_TIME_TOL_NS = 1000,    /* |t_i - i/rate| tolerance, 1 us */
+    /* The firmware's default control rate (config rate_hz; docs/can.md for
+     * the bus load): the one definition the host's planner and upload read. */
+    TRAJ_DEFAULT_RATE_HZ = 500
 };
 
 /* Column indices within one sample. */

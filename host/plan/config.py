@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import math
 
-# The firmware's control rate (Hz): the default uniform rate of the CSV output.
-DEFAULT_RATE_HZ = 500.0
+from host._shared import lib
+
+# The firmware's default control rate (Hz, firmware/traj.h): the default uniform rate of the CSV output.
+DEFAULT_RATE_HZ = float(lib.TRAJ_DEFAULT_RATE_HZ)
 
 # Termination tolerances of the planning loop (well below Table 2's reference
 # column: X 0.0008 m, Y 0.0018 m, psi 0.1319 deg).
