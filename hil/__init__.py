@@ -1,1 +1,1 @@
-"""HIL rig: a simulated free-floating plant playing the CAN drives and the vision system against the firmware."""
+"""HIL rig: a simulated free-floating plant that plays the CAN drives and the vision system."""
