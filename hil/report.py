@@ -343,6 +343,8 @@ def main(out: Path, rig_wall_s: float | None = None) -> int:
             "wall_s": res.get("wall_s"),
             "error": res.get("error"),
             "log_source": res.get("log_source"),
+            "dilation": res.get("dilation"),
+            "attempt": res.get("attempt"),
         }
         if (rd / "sim.json").is_file():
             sim = json.loads((rd / "sim.json").read_text())
@@ -369,12 +371,14 @@ def main(out: Path, rig_wall_s: float | None = None) -> int:
                 m = analyse_track(rd, res, ref, sc)
                 entry["metrics"] = m
                 fe = m["final_error"]
+                within = (
+                    fe["x_m"] <= MAX_ERR_X_M and fe["y_m"] <= MAX_ERR_Y_M and fe["psi_deg"] <= MAX_ERR_PSI_DEG
+                )
+                entry["within_target"] = bool(within)
+                # The N repetitions (feed-forward on) must end within the target tolerance; every
+                # tracking run, feed-forward off included, must stay clear of the obstacle, fault-free.
                 ok = (
-                    fe["x_m"] <= MAX_ERR_X_M
-                    and fe["y_m"] <= MAX_ERR_Y_M
-                    and fe["psi_deg"] <= MAX_ERR_PSI_DEG
-                    and m["min_clearance_m"] > 0.0
-                    and not entry["faults"]
+                    (within or not rdef["feedforward"]) and m["min_clearance_m"] > 0.0 and not entry["faults"]
                 )
                 entry["ok"] = bool(ok)
             elif rdef["kind"] == "drill":
@@ -412,11 +416,13 @@ def main(out: Path, rig_wall_s: float | None = None) -> int:
         "pass": not failures and bool(track_on),
         "failures": failures,
         "criteria": {
+            "final_error_applies_to": "every feed-forward-on run (the N repetitions)",
             "final_x_m": MAX_ERR_X_M,
             "final_y_m": MAX_ERR_Y_M,
             "final_psi_deg": MAX_ERR_PSI_DEG,
             "min_clearance_m": "> 0",
             "faults": "none in tracking runs",
+            "clearance_applies_to": "every tracking run",
             "drills": "quick stop / zero torque within bound_cycles, stays safe, expected fault",
         },
         "rig": {

@@ -29,6 +29,15 @@ SCENARIO = REPO / "scenarios" / "paper.toml"
 # TCG guest plus the Python plant to finish every cycle.
 HIL_RATE_HZ = 100
 DILATION = {"direct": 4.0, "guest": 8.0}
+# Joint PID gains for the HIL rate (the firmware's defaults are starting values for 500 Hz; at 100 Hz,
+# with one period of measurement and one of command delay, joints 1-2 oscillate at ~8 rad/s and the
+# gripper ends 10-25 mm off). Per joint kp = I w^2, kd = 2 zeta I w, ki = 0.3 kp with the effective
+# joint inertias I ~ (0.6, 0.3, 0.06) kg m^2 of the paper's arm, w = 10 rad/s, zeta ~ 1.4 (docs/hil.md).
+HIL_GAINS = {
+    "joint1_kp_Nm_per_rad": "60", "joint1_kd_Nm_s_per_rad": "16", "joint1_ki_Nm_per_rad_s": "18",
+    "joint2_kp_Nm_per_rad": "30", "joint2_kd_Nm_s_per_rad": "8", "joint2_ki_Nm_per_rad_s": "9",
+    "joint3_kp_Nm_per_rad": "6", "joint3_kd_Nm_s_per_rad": "1.6", "joint3_ki_Nm_per_rad_s": "1.8",
+}  # fmt: skip
 START_AT_S = 3.0  # drills: fault injected this long after all drives reached Operation enabled
 AFTER_FAULT_S = 1.0  # drills: nominal time recorded after the fault latched
 
@@ -219,6 +228,8 @@ class Flight:
                 "serial_device": "",
             }
         )
+        if os.environ.get("HIL_FW_GAINS", "hil") == "hil":  # HIL_FW_GAINS=firmware: keep ovf-fw.conf's
+            cfg.update(HIL_GAINS)
         for k in list(fwconf.DEFAULTS) + [f"joint{j}_{k}" for j in (1, 2, 3) for k in fwconf.JOINT_DEFAULTS]:
             cfg.setdefault(k, fwconf.get(cfg, k))
         (self.dir / "fw-store").mkdir(parents=True, exist_ok=True)
@@ -282,9 +293,23 @@ class Flight:
         from host import cli
 
         t = time.monotonic()
-        rc = cli.main([*args, "--port", self.link.host_path])
+        with self.upload_lock() if args[0] == "upload" else contextlib.nullcontext():
+            rc = cli.main([*args, "--port", self.link.host_path])
         self.event(f"host {args[0]} -> {rc} ({time.monotonic() - t:.1f} s)")
         return rc
+
+    @contextlib.contextmanager
+    def upload_lock(self) -> Iterator[None]:
+        """One upload at a time across the parallel runs: it is the most CPU-hungry step (Python link
+        client) and would starve the other runs' firmware and plant in the guest."""
+        import fcntl
+
+        with (self.out / "runs" / ".upload.lock").open("w") as f:
+            fcntl.flock(f, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(f, fcntl.LOCK_UN)
 
     def status(self) -> dict[str, Any] | None:
         from host.link import ops
@@ -305,7 +330,7 @@ class Flight:
             st = self.status()
             if st is not None and st["state"] in states and (cond is None or cond(st)):
                 return st
-            time.sleep(0.3)
+            time.sleep(1.0)
         return None
 
     # -- the run ---------------------------------------------------------------------------------
@@ -396,9 +421,11 @@ class Flight:
         before = self.status()
         assert before is not None
         size = traj_alt.stat().st_size if traj_alt.exists() else 0
+        sent0 = self.link.bytes_to_fw
         self.link.cut_after(40_000)
         r["cut_upload_rc"] = self.host("upload", str(traj_alt), "--quiet", "--retries", "2")
-        self.event(f"cable cut after {self.link.bytes_to_fw} bytes to the firmware (csv {size} bytes)")
+        r["cut_after_bytes"] = self.link.bytes_to_fw - sent0
+        self.event(f"cable cut after {r['cut_after_bytes']} bytes of the second upload (csv {size} bytes)")
         time.sleep(2.0)
         self.link.reconnect()
         after = self.wait_state({lib.LINK_FW_IDLE}, 60.0)
@@ -466,16 +493,25 @@ def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot:
         # `host upload` and the status polls must not starve the plant and the firmware: this
         # process runs at nice 10, the plant and the firmware at -5.
         os.nice(10)
-    fl = Flight(rd, out, mode, iface, dil, port_kind, slot)
-    try:
-        fl.fly(traj, alt, initial_state(traj))
-        rc = 0
-    except Exception as e:  # recorded in the run's result; the report fails the rig
-        fl.result["error"] = repr(e)
-        log(f"{rd.name}: ERROR {e!r}")
-        rc = 1
-    finally:
-        fl.close()
+    rc = 1
+    for attempt in range(2):
+        fl = Flight(rd, out, mode, iface, dil, port_kind, slot)
+        fl.result["attempt"] = attempt + 1
+        try:
+            fl.fly(traj, alt, initial_state(traj))
+            rc = 0
+        except Exception as e:  # recorded in the run's result; the report fails the rig
+            fl.result["error"] = repr(e)
+            log(f"{rd.name}: ERROR {e!r}")
+        finally:
+            fl.close()
+        st = fl.result.get("status_end") or {}
+        # Faults latched before the run was even started (run_id 0: the firmware was idle, no physics
+        # involved) mean the machine could not keep up with the wall-clock period: once more, slower.
+        if rc == 0 or fl.result.get("start_rc") in (None, 0) or st.get("run_id", 1) != 0:
+            break
+        dil *= 1.5
+        log(f"{rd.name}: overload before the start (faults {st.get('faults')}); again with dilation {dil:g}")
     return rc
 
 
@@ -522,7 +558,7 @@ def fly_all(out: Path, runs: list[RunDef], port_kind: str, dilation: float | Non
                 str(slot),
             ]
             running[slot] = (subprocess.Popen(cmd, cwd=REPO), rd, time.monotonic())
-            time.sleep(2.0)  # stagger the start-ups (imports, firmware boot) a little
+            time.sleep(5.0)  # stagger the start-ups (imports, firmware boot, upload)
         for slot, (p, rd, ts) in list(running.items()):
             if p.poll() is not None:
                 errors += p.returncode != 0
@@ -576,10 +612,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--parallel",
         type=int,
-        default=int(os.environ.get("HIL_PARALLEL", "4")),
-        help="runs flown at the same time, each on its own vcan (default 4; 1 without root)",
+        default=int(os.environ.get("HIL_PARALLEL", "3")),
+        help="runs flown at the same time, each on its own vcan (default 3; 1 without root)",
     )
     ap.add_argument("--run-spec", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--rig-wall", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--iface", default="vcan0", help=argparse.SUPPRESS)
     ap.add_argument("--slot", type=int, default=0, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -605,7 +642,7 @@ def main(argv: list[str] | None = None) -> int:
     from hil import report
 
     if a.step == "report":
-        return report.main(a.out)
+        return report.main(a.out, rig_wall_s=a.rig_wall)
     # all: prepare natively, fly on vcan (one guest boot at most), report natively
     t0 = time.monotonic()
     prepare(a.out)
@@ -642,7 +679,23 @@ def main(argv: list[str] | None = None) -> int:
     if rc != 0:
         log(f"run-on-vcan failed with {rc}")
     wall = time.monotonic() - t0
-    rrc = report.main(a.out, rig_wall_s=wall)
+    # The report in its own process (numpy, matplotlib, the shared C geometry), natively.
+    rrc = subprocess.run(
+        [
+            sys.executable,
+            "-X",
+            "faulthandler",
+            "-m",
+            "hil.rig",
+            "report",
+            "--out",
+            str(a.out),
+            "--rig-wall",
+            f"{wall:.1f}",
+        ],
+        cwd=REPO,
+        check=False,
+    ).returncode
     return rc or rrc
 
 
