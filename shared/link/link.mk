@@ -86,7 +86,7 @@ fuzz-link-ci: $(addprefix $(FUZZ_DIR)/fuzz_,$(FUZZERS))
 	    -artifact_prefix=$(FUZZ_DIR)/crash-$$f- $(FUZZ_DIR)/corpus-$$f >$(FUZZ_DIR)/ci-$$f.log 2>&1 \
 	    || { tail -n 40 $(FUZZ_DIR)/ci-$$f.log; exit 1; }; tail -n 3 $(FUZZ_DIR)/ci-$$f.log; done
 
-bench-upload: host $(LINK_HARNESS_NATIVE)
-	$(PY) tests/link/bench_upload.py --harness $(LINK_HARNESS_NATIVE)
+bench-upload: host $(LINK_HARNESS_NATIVE) $(LINK_HARNESS_ARM)
+	$(PY) tests/link/bench_upload.py --harness $(LINK_HARNESS_NATIVE) --arm $(LINK_HARNESS_ARM)
 
 .PHONY: link-harness fuzz fuzz-link-ci bench-upload

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -19,18 +20,16 @@ from link.relay import Relay  # noqa: E402
 
 
 def measure(
-    harness: Path, baud: int, seconds: float, turnaround: float, work: Path
+    harness: list[str], baud: int, seconds: float, turnaround: float, work: Path
 ) -> tuple[float, int, int]:
     """(seconds, image bytes, retransmissions) of one upload from UPLOAD_BEGIN to the verified read-back."""
     rows = trajgen.table(seconds)
     image = trajcsv.encode_image(rows, 500)
     with Relay(baud=baud, turnaround=turnaround) as relay:
-        fw = subprocess.Popen(
-            [str(harness), f"{relay.fw_path}@{baud}", str(work / "traj.bin"), str(work)],
-            stderr=subprocess.DEVNULL,
-        )
+        cmd = [*harness, f"{relay.fw_path}@{baud}", str(work / "traj.bin"), str(work)]
+        fw = subprocess.Popen(cmd, stderr=subprocess.DEVNULL)
         try:
-            time.sleep(0.2)
+            time.sleep(0.5)
             with ops.session(relay.host_path, baud) as c:
                 t0 = time.monotonic()
                 res = ops.upload(c, image)
@@ -44,22 +43,28 @@ def measure(
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--harness", type=Path, default=ROOT / "build/native/link/fw_harness")
+    ap.add_argument("--arm", type=Path, help="also the ARM build of the harness, run under qemu-arm")
     ap.add_argument("--seconds", type=float, default=2.0, help="trajectory duration at 500 Hz (default 2 s)")
     ap.add_argument("--turnaround", type=float, default=0.001, help="adapter latency each way (default 1 ms)")
     ap.add_argument("--target", type=float, default=0.85)
     args = ap.parse_args()
+    runs: list[tuple[str, list[str]]] = [("native", [str(args.harness)])]
+    qemu = shutil.which("qemu-arm-static") or shutil.which("qemu-arm")
+    if args.arm and qemu:
+        runs.append(("arm/qemu", [qemu, str(args.arm)]))
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
-        for baud in (115200, 921600):
-            dt, n, retx = measure(args.harness, baud, args.seconds, args.turnaround, Path(tmp))
-            line = baud / 10.0
-            ratio = n / dt / line
-            ok &= ratio >= args.target
-            print(
-                f"bench-upload: {baud:>6} baud: {n} B in {dt:.3f} s = {n / dt:,.0f} B/s, "
-                f"line {line:,.0f} B/s, "
-                f"ratio {ratio * 100:.1f} % (target {args.target * 100:.0f} %), {retx} retransmissions"
-            )
+        for name, harness in runs:
+            for baud in (115200, 921600):
+                dt, n, retx = measure(harness, baud, args.seconds, args.turnaround, Path(tmp))
+                line = baud / 10.0
+                ratio = n / dt / line
+                ok &= ratio >= args.target
+                print(
+                    f"bench-upload: {name:>8} {baud:>6} baud: {n} B in {dt:.3f} s = {n / dt:,.0f} B/s, "
+                    f"line {line:,.0f} B/s, ratio {ratio * 100:.1f} % (target {args.target * 100:.0f} %), "
+                    f"{retx} retransmissions"
+                )
     return 0 if ok else 1
 
 
