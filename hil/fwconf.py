@@ -21,6 +21,7 @@ DEFAULTS: dict[str, str] = {
     "vision_udp_port": "5005",
     "vision_timeout_ms": "200",
     "vision_stale_ms": "50",
+    "tracking_pos_max_m": "0.10",
     "feedforward": "1",
 }
 JOINT_DEFAULTS: dict[str, str] = {

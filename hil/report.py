@@ -60,7 +60,12 @@ DRILL_EXPECTS = {
     "vision-freeze": {"vision"},
     "encoder-stick": {"tracking", "joint-velocity", "torque", "joint-position"},
 }
-ENCODER_STICK_BOUND_S = 2.0  # a stuck encoder must be caught by the tracking checks within this
+# A stuck encoder is not a fault of its own in docs/firmware.md: it is caught by the tracking checks
+# (joint set-point error > jointN_track_max_rad, gripper error > tracking_pos_max_m), i.e. when the
+# motion has made the error large enough, so the bound is a sanity limit in time plus the real
+# criterion: the true gripper never strays more than tracking_pos_max_m from the reference before
+# the drives are safe, and never touches the obstacle.
+ENCODER_STICK_BOUND_S = 5.0
 
 
 def fault_names(bits: int) -> list[str]:
@@ -205,7 +210,13 @@ def analyse_track(run_dir: Path, res: dict[str, Any], ref: Array, sc: Scenario) 
     return out
 
 
-def analyse_drill(run_dir: Path, res: dict[str, Any], cfg: dict[str, str]) -> dict[str, Any]:
+def analyse_drill(
+    run_dir: Path,
+    res: dict[str, Any],
+    cfg: dict[str, str],
+    ref: Array | None = None,
+    sc: Scenario | None = None,
+) -> dict[str, Any]:
     ix, tr = load_truth(run_dir)
     sim = json.loads((run_dir / "sim.json").read_text())
     f = sim["faults"][0] if sim["faults"] else None
@@ -257,6 +268,24 @@ def analyse_drill(run_dir: Path, res: dict[str, Any], cfg: dict[str, str]) -> di
     out["fw_faults"] = fault_names(faults)
     out["fw_first_fault"] = fault_names(int(stend.get("first_fault", 0)))
     out["expected_fault"] = sorted(DRILL_EXPECTS[f["kind"]])
+    # How far the true gripper strayed from the reference until the drives were safe, and clearance.
+    q = tr[:, ix["q0"] : ix["q0"] + 6]
+    enabled = np.all(st == OP_ENABLED, axis=1)
+    out["max_deviation_m"] = None
+    out["min_clearance_m"] = None
+    if ref is not None and sc is not None and enabled.any():
+        k_en = int(np.argmax(enabled))
+        k_end = (
+            len(tr)
+            if out["safe_cycles"] is None
+            else min(len(tr), k_inj + out["safe_cycles"] - int(k[0]) + 1)
+        )
+        rows = np.arange(k_en + 1, max(k_en + 2, k_end))
+        i_ref = np.clip(rows - k_en - 1, 0, ref.shape[0] - 1)
+        g = gripper_path(q[rows])
+        out["max_deviation_m"] = float(np.max(np.hypot(g[:, 0] - ref[i_ref, 1], g[:, 1] - ref[i_ref, 2])))
+        out["min_clearance_m"], _ = min_clearance(q[k_en:], sc)
+    dev_ok = out["max_deviation_m"] is None or out["max_deviation_m"] <= fwconf.num(cfg, "tracking_pos_max_m")
     out["ok"] = bool(
         out["reaction_cycles"] is not None
         and out["safe_cycles"] is not None
@@ -264,6 +293,8 @@ def analyse_drill(run_dir: Path, res: dict[str, Any], cfg: dict[str, str]) -> di
         and out["stays_safe"]
         and set(out["fw_first_fault"]) & DRILL_EXPECTS[f["kind"]]
         and res.get("fw_rc") in (0, None)
+        and dev_ok
+        and (out["min_clearance_m"] is None or out["min_clearance_m"] > 0.0)
     )
     return out
 
@@ -362,6 +393,8 @@ def main(out: Path, rig_wall_s: float | None = None) -> int:
         tel = read_telemetry(rd / "telemetry.csv")
         stend = res.get("status_end") or {}
         entry["overruns"] = int(stend.get("overruns", tel["overruns"][-1] if tel else -1))
+        # overruns while the run itself was flown (the count above is since the daemon's start)
+        entry["overruns_in_run"] = int(tel["overruns"][-1] - tel["overruns"][0]) if tel else None
         entry["faults"] = fault_names(int(stend.get("faults", 0)))
         try:
             if entry["error"]:
@@ -382,7 +415,7 @@ def main(out: Path, rig_wall_s: float | None = None) -> int:
                 )
                 entry["ok"] = bool(ok)
             elif rdef["kind"] == "drill":
-                entry["drill"] = analyse_drill(rd, res, cfg)
+                entry["drill"] = analyse_drill(rd, res, cfg, ref, sc)
                 entry["ok"] = entry["drill"]["ok"]
             else:
                 entry["drill"] = analyse_upload_cut(rd, res)
@@ -408,6 +441,9 @@ def main(out: Path, rig_wall_s: float | None = None) -> int:
             "min_clearance_m": stats([m["min_clearance_m"] for m in mt]),
             "chaser_drift_max_deg": stats([m["chaser_drift"]["max_vs_planner_deg"] for m in mt]),
             "overruns": stats([float(r["overruns"]) for r in group]),
+            "overruns_in_run": stats(
+                [float(r["overruns_in_run"]) for r in group if r["overruns_in_run"] is not None]
+            ),
         }
 
     track_on = [r for r in runs if r["kind"] == "track" and r["feedforward"]]
