@@ -36,6 +36,13 @@ def register(sub: Any) -> None:
     p.add_argument("log", type=Path, help="telemetry CSV of `host log`")
     p.add_argument("--reference", type=Path, help="the uploaded trajectory CSV (joints and chaser reference)")
     p.add_argument("-o", "--output", type=Path, help="PNG to write (default: the log's name with .png)")
+    p.add_argument(
+        "--target",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "PSI_DEG"),
+        help="desired gripper pose p_T, psi_T (scenario [target]); default: the final reference",
+    )
     p.set_defaults(func=run)
 
 
@@ -73,16 +80,24 @@ def column(table: dict[str, Array], name: str, path: Path, required: bool = True
     return None
 
 
-def final_errors(log: dict[str, Array], path: Path) -> dict[str, float]:
-    """|reference - measured| at the end of the run: position X, Y (m), orientation (deg)."""
+def final_errors(
+    log: dict[str, Array], path: Path, target: tuple[float, float, float] | None
+) -> dict[str, tuple[float, float]]:
+    """Table 2: |desired - final| of the reference (planning) and of the run, X, Y (m), orientation (deg).
+    The desired pose is `target` (x, y, psi in rad) or, without it, the final reference sample."""
     xr, yr, pr = (column(log, k, path) for k in ("x_ref", "y_ref", "psi_ref"))
     x, y, p = (column(log, k, path) for k in ("x", "y", "psi"))
     assert xr is not None and yr is not None and pr is not None and x is not None and y is not None
     assert p is not None
+    tx, ty, tp = target if target is not None else (float(xr[-1]), float(yr[-1]), float(pr[-1]))
+
+    def deg(a: float) -> float:
+        return abs(math.degrees(math.remainder(a, 2 * math.pi)))
+
     return {
-        "Position X [m]": abs(float(xr[-1] - x[-1])),
-        "Position Y [m]": abs(float(yr[-1] - y[-1])),
-        "Orientation [deg]": abs(math.degrees(math.remainder(float(pr[-1] - p[-1]), 2 * math.pi))),
+        "Position X [m]": (abs(float(xr[-1]) - tx), abs(float(x[-1]) - tx)),
+        "Position Y [m]": (abs(float(yr[-1]) - ty), abs(float(y[-1]) - ty)),
+        "Orientation [deg]": (deg(float(pr[-1]) - tp), deg(float(p[-1]) - tp)),
     }
 
 
@@ -144,10 +159,14 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise HostError(f"cannot write {out}: {exc.strerror or exc}") from None
     plt.close(fig)
-    errs = final_errors(log, args.log)
-    print(f"Table 2: gripper final positioning errors (absolute values), {args.log}")
-    print(f"{'Parameter':<20}{'Value':>12}")
-    for k, v in errs.items():
-        print(f"{k:<20}{v:>12.4f}")
+    target = None
+    if args.target is not None:
+        target = (args.target[0], args.target[1], math.radians(args.target[2]))
+    errs = final_errors(log, args.log, target)
+    desired = "the target" if target is not None else "the final reference"
+    print(f"Table 2: gripper final positioning errors (absolute values, vs {desired}), {args.log}")
+    print(f"{'Parameter':<20}{'Reference':>12}{'Run':>12}")
+    for k, (ref_err, run_err) in errs.items():
+        print(f"{k:<20}{ref_err:>12.4f}{run_err:>12.4f}")
     print(f"plot written to {out}")
     return 0
