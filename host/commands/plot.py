@@ -115,11 +115,18 @@ def run(args: argparse.Namespace) -> int:
         k: column(log, k, args.log, required=k in ("x_ref", "y_ref", "psi_ref", "x", "y", "psi"))
         for k in ALIASES
     }
+    target = None
+    if args.target is not None:
+        target = (args.target[0], args.target[1], math.radians(args.target[2]))
+    want = {
+        "x": target[0] if target else float(get["x_ref"][-1]),  # type: ignore[index]
+        "y": target[1] if target else float(get["y_ref"][-1]),  # type: ignore[index]
+    }
     fig, ax = plt.subplots(3, 2, figsize=(11, 12))
     a = ax[0, 0]
     a.plot(get["x_ref"], get["y_ref"], "k--", label="reference")
     a.plot(get["x"], get["y"], "b", label="measured")
-    a.plot([get["x_ref"][-1]], [get["y_ref"][-1]], "r+", ms=12, label="desired")  # type: ignore[index]
+    a.plot([want["x"]], [want["y"]], "r+", ms=12, label="desired")
     a.set(xlabel="X [m]", ylabel="Y [m]", title="Fig. 2: gripper trajectory on the XY plane", aspect="equal")
     a.legend()
     for a, k, title in (
@@ -128,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     ):
         a.plot(t, get[f"{k}_ref"], "k--", label="reference")
         a.plot(t, get[k], "b", label="measured")
-        a.axhline(float(get[f"{k}_ref"][-1]), color="r", lw=0.8, label="desired")  # type: ignore[index]
+        a.axhline(want[k], color="r", lw=0.8, label="desired")
         a.set(xlabel="t [s]", ylabel=f"{k.upper()} [m]", title=title)
         a.legend()
     a = ax[1, 1]
@@ -159,9 +166,6 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise HostError(f"cannot write {out}: {exc.strerror or exc}") from None
     plt.close(fig)
-    target = None
-    if args.target is not None:
-        target = (args.target[0], args.target[1], math.radians(args.target[2]))
     errs = final_errors(log, args.log, target)
     desired = "the target" if target is not None else "the final reference"
     print(f"Table 2: gripper final positioning errors (absolute values, vs {desired}), {args.log}")
