@@ -5,6 +5,8 @@ from __future__ import annotations
 import errno
 import os
 import time
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -283,3 +285,39 @@ def test_plot_reads_the_firmware_telemetry_format(tmp_path: Path, capsys: pytest
     assert table["PositionX"] == ["0.0000", "0.0040"]
     assert table["PositionY"] == ["0.0020", "0.0120"]
     assert (tmp_path / "p.png").stat().st_size > 10000
+
+
+def test_firmware_refuses_protocol_violations(firmware: Firmware, line: Relay) -> None:
+    """The firmware's own checks, driven below the host's safeguards: size, offsets, completeness, hash."""
+    image = image_of(trajgen.write(firmware.work / "t.csv", trajgen.table(0.5)))
+    sha = framing.sha256(image)
+
+    def refused(c: Client, build: Callable[[int], bytes], code: int) -> str:
+        with pytest.raises(RejectedError) as exc:
+            c.request(build, "test")
+        assert exc.value.code == code, exc.value
+        return exc.value.reason
+
+    with ops.session(line.host_path, 115200) as c:
+        too_big = lib.TRAJ_MAX_BYTES + 1
+        assert "maximum" in refused(c, lambda s: framing.upload_begin(s, too_big, sha), lib.LINK_E_TOO_LARGE)
+        refused(c, lambda s: framing.upload_chunk(s, 0, image[:100]), lib.LINK_E_NO_UPLOAD)
+        c.request(lambda s: framing.upload_begin(s, len(image), sha), "BEGIN")
+        c.request(lambda s: framing.upload_chunk(s, 0, image[:1024]), "CHUNK")
+        assert "expected 1024" in refused(
+            c, lambda s: framing.upload_chunk(s, 2048, image[2048:3072]), lib.LINK_E_OFFSET
+        )
+        c.request(lambda s: framing.upload_begin(s, len(image), sha), "BEGIN")
+        c.request(lambda s: framing.upload_chunk(s, 0, image[:1024]), "CHUNK")
+        assert "of" in refused(c, lambda s: framing.upload_commit(s, sha), lib.LINK_E_INCOMPLETE)
+        wrong = bytes(32)
+        c.request(lambda s: framing.upload_begin(s, len(image), wrong), "BEGIN")
+        for o in range(0, len(image), 1024):
+            piece = image[o : o + 1024]
+            c.request(partial(framing.upload_chunk, offset=o, data=piece), "CHUNK")
+        refused(c, lambda s: framing.upload_commit(s, wrong), lib.LINK_E_HASH)
+        c.request(lambda s: framing.simple(lib.LINK_T_UPLOAD_ABORT, s), "ABORT")
+        refused(c, lambda s: framing.upload_commit(s, sha), lib.LINK_E_NO_UPLOAD)
+        st = ops.status(c)
+        assert not st["has_traj"] and not st["upload_active"]
+    assert firmware.stored() is None
