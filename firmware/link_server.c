@@ -242,6 +242,18 @@ static void do_status(server *s)
     o->upload_received = s->up_received;
 }
 
+/* Why the spare buffer is not available: executing, or the previous upload not taken over yet. */
+static void busy_reason(server *s)
+{
+    struct fw_status st;
+    fw_mailbox_status(s->mb, &st);
+    if (st.state == FW_STATE_IDLE || st.state == FW_STATE_FAULT || st.state == FW_STATE_BOOT)
+        reply_error(s, LINK_E_BUSY, "previous upload not yet taken over by the control loop (state %s): retry",
+                    st.state == FW_STATE_BOOT ? "boot" : st.state == FW_STATE_FAULT ? "fault" : "idle");
+    else
+        reply_error(s, LINK_E_BUSY, "trajectory executing: abort it with host stop first");
+}
+
 static void do_begin(server *s)
 {
     const link_upload_begin *b = &s->in.u.begin;
@@ -259,7 +271,7 @@ static void do_begin(server *s)
     size_t cap = 0;
     uint8_t *spare = fw_mailbox_traj_spare(s->mb, &cap);
     if (spare == NULL || cap < b->size) {
-        reply_error(s, LINK_E_BUSY, "trajectory executing or replacement pending: stop first");
+        busy_reason(s);
         return;
     }
     s->spare = spare;
@@ -359,7 +371,7 @@ static void do_commit(server *s)
     size_t cap = 0;
     uint8_t *spare = fw_mailbox_traj_spare(s->mb, &cap);
     if (spare == NULL) {
-        reply_error(s, LINK_E_BUSY, "trajectory started executing during the upload: stop first");
+        busy_reason(s);
         return;
     }
     traj_header h;

@@ -62,6 +62,13 @@ def run(args: argparse.Namespace) -> int:
         prog = Progress("upload", quiet=args.quiet)
         res = ops.upload(c, image, prog)
         prog.finish()
+    if res.pending:
+        print(
+            f"stored trajectory {res.id:016x} ({res.bytes} bytes, hash {res.image_hash.hex()}), confirmed by "
+            "the firmware; its control loop is still booting and takes it over once the drives are up "
+            "(check with `host status`)"
+        )
+        return 0
     print(
         f"stored trajectory {res.id:016x} ({res.bytes} bytes, hash {res.image_hash.hex()}) "
         f"verified by read-back; {res.retransmissions} retransmissions"

@@ -63,6 +63,7 @@ class UploadResult:
     image_hash: bytes  # the image's embedded hash, as read back from the status
     bytes: int
     retransmissions: int
+    pending: bool = False  # stored, but the control loop (still booting) has not taken it over yet
 
 
 def upload(c: Client, image: bytes, progress: Progress | None = None) -> UploadResult:
@@ -111,7 +112,11 @@ def upload(c: Client, image: bytes, progress: Progress | None = None) -> UploadR
     while not (st["has_traj"] and st["traj_id"] == want_id) and time.monotonic() < deadline:
         time.sleep(0.02)
         st = status(c)
-    if not st["has_traj"] or st["traj_id"] != want_id or st["traj_sha"] != image[32:64]:
+    taken_over = st["has_traj"] and st["traj_id"] == want_id and st["traj_sha"] == image[32:64]
+    if not taken_over and st["state"] == lib.LINK_FW_BOOT:
+        # stored and confirmed by COMMITTED (id + SHA-256); the loop takes images over once the drives are up
+        return UploadResult(want_id, sha, image[32:64], len(image), c.retransmissions, pending=True)
+    if not taken_over:
         raise IntegrityError(
             f"read-back mismatch: firmware reports trajectory {st['traj_id']:016x}, sent {want_id:016x}: "
             "upload again; if it persists the firmware's storage is faulty"

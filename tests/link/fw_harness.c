@@ -13,7 +13,8 @@
 
 /*
  * Usage: fw_harness DEVICE[@BAUD] TRAJ_PATH LOG_DIR [RATE_HZ [FAULT_BITS]]
- * FAULT_BITS (e.g. 0x10) latches those faults at start-up (state FAULT until RESET).
+ * FAULT_BITS (e.g. 0x10) latches those faults at start-up (state FAULT until RESET);
+ * "boot=MS" instead keeps the loop in BOOT (drives not up: no image taken over) for MS ms.
  * The RT thread is a stand-in for the daemon's control loop: it takes
  * commands from the mailbox, "flies" the active trajectory 20x faster than
  * real time, writes a telemetry CSV (reference plus a small deterministic
@@ -26,6 +27,7 @@ typedef struct {
     struct fw_mailbox *mb;
     const char *log_dir;
     uint32_t faults;
+    uint32_t boot_ms;
     volatile sig_atomic_t *stop;
 } rt_args;
 
@@ -49,13 +51,15 @@ static void *rt_loop(void *arg)
     st.rate_hz = mb->rate_hz;
     st.faults = a->faults;
     st.first_fault = a->faults & -a->faults;
-    st.state = a->faults ? FW_STATE_FAULT : FW_STATE_IDLE;
+    st.state = a->faults ? FW_STATE_FAULT : a->boot_ms ? FW_STATE_BOOT : FW_STATE_IDLE;
     fw_mailbox_rt_set_state(mb, (enum fw_state)st.state);
     uint32_t done = 0, sample = 0;
     FILE *log = NULL;
     char path[512] = "";
     const struct timespec tick = {0, 1000000L};
     while (!*a->stop && !fw_mailbox_exit_requested(mb)) {
+        if (st.state == FW_STATE_BOOT && st.cycles >= a->boot_ms)
+            st.state = FW_STATE_IDLE;
         int idle = st.state == FW_STATE_IDLE || st.state == FW_STATE_FAULT;
         size_t len = 0;
         int replaced = 0;
@@ -154,7 +158,12 @@ int main(int argc, char **argv)
     sa.sa_handler = on_signal;
     sigaction(SIGTERM, &sa, NULL);
     sigaction(SIGINT, &sa, NULL);
-    rt_args a = {&g_mb, argv[3], argc > 5 ? (uint32_t)strtoul(argv[5], NULL, 0) : 0u, &g_stop};
+    uint32_t faults = 0, boot_ms = 0;
+    if (argc > 5 && strncmp(argv[5], "boot=", 5) == 0)
+        boot_ms = (uint32_t)strtoul(argv[5] + 5, NULL, 10);
+    else if (argc > 5)
+        faults = (uint32_t)strtoul(argv[5], NULL, 0);
+    rt_args a = {&g_mb, argv[3], faults, boot_ms, &g_stop};
     pthread_t rt;
     if (pthread_create(&rt, NULL, rt_loop, &a) != 0) {
         perror("pthread_create");

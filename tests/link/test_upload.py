@@ -321,3 +321,25 @@ def test_firmware_refuses_protocol_violations(firmware: Firmware, line: Relay) -
         st = ops.status(c)
         assert not st["has_traj"] and not st["upload_active"]
     assert firmware.stored() is None
+
+
+def test_upload_while_the_loop_boots(
+    harnesses: dict[str, Path], line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Drives not up yet: the image is stored and confirmed, and taken over by the loop once it is idle."""
+    fw = Firmware(harnesses["native"], False, line.fw_path, tmp_path, ("500", "boot=2500")).start()
+    try:
+        csv = trajgen.write(tmp_path / "t.csv", trajgen.table(0.5))
+        rc, out = _upload_cli(csv, line.host_path, capsys)
+        assert rc == 0 and "still booting" in out, out
+        assert fw.stored() == image_of(csv)
+        rc, out = _upload_cli(
+            trajgen.write(tmp_path / "u.csv", trajgen.table(0.5, phase=1)), line.host_path, capsys
+        )
+        assert rc == 1 and "not yet taken over" in out, out
+        time.sleep(2.6)
+        assert main(["status", "--port", line.host_path]) == 0
+        tid, _ = trajcsv.image_id(image_of(csv))
+        assert f"{tid:016x}" in capsys.readouterr().out
+    finally:
+        fw.stop()
