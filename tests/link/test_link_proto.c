@@ -118,11 +118,8 @@ static void test_frames(void)
         copy[bit / 8] ^= (uint8_t)(1u << (bit % 8));
         link_decoder_init(&d);
         errors = 0;
-        int got = feed_all(&d, copy, n, &f, &errors);
-        if (got && f.len == LINK_MAX_PAYLOAD && memcmp(f.payload, payload, f.len) == 0 && f.seq == 0xBEEF)
-            undetected += 0; /* the flip hit a delimiter and split the frame: still never a wrong frame */
-        else if (got)
-            undetected++;
+        if (feed_all(&d, copy, n, &f, &errors) > 0)
+            undetected++; /* any frame out of a damaged one is a miss */
     }
     CHECK(undetected == 0);
     /* garbage, a truncated frame and an oversized run before a good frame: the good one still comes out */
