@@ -87,9 +87,16 @@ def default_runs(n: int, n_ff_off: int, drills: bool) -> list[RunDef]:
 
 
 def _realtime_child() -> None:
-    """preexec_fn of the plant and the firmware: ahead of the orchestrator (root in the guest only)."""
-    with contextlib.suppress(OSError):
+    """preexec_fn of the plant and the firmware: ahead of the orchestrator and the uploads.
+
+    As root (the guest) SCHED_FIFO priority 10 (both block between cycles: the plant on its socket,
+    the firmware on its timer; the kernel's RT throttling leaves 5 % to the rest), else nice -5.
+    """
+    with contextlib.suppress(OSError, AttributeError):
         os.setpriority(os.PRIO_PROCESS, 0, -5)
+    if os.environ.get("HIL_FIFO", "1") == "1":
+        with contextlib.suppress(OSError, AttributeError):
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
 
 
 def log(msg: str) -> None:
@@ -485,6 +492,27 @@ def make_iface(name: str) -> bool:
     return ok and subprocess.run(["ip", "link", "set", "up", name], check=False).returncode == 0
 
 
+def overload(fl: Flight, rd: RunDef, rc: int, st: dict[str, Any]) -> str | None:
+    """Why a run failed for the machine rather than for the system under test, or None.
+
+    Faults latched before the start command (run_id 0: firmware idle, no physics) or, in a tracking
+    run, a communication fault (heartbeat, TPDO, overrun) while the plant process lagged the nominal
+    schedule by more than two wall-clock periods: the machine did not keep up with the dilation.
+    """
+    if rc != 0 and fl.result.get("start_rc") not in (None, 0) and st.get("run_id", 1) == 0:
+        return f"overload before the start (faults 0x{int(st.get('faults', 0)):x})"
+    if rd.kind != "track" or not st:
+        return None
+    comm = int(st.get("faults", 0)) & ((1 << 0) | (1 << 3) | (1 << 15))
+    try:
+        lag = float(json.loads((fl.dir / "sim.json").read_text())["max_wall_lag_s"])
+    except (OSError, ValueError, KeyError):
+        return None
+    if comm and lag > 2.0 / HIL_RATE_HZ * fl.dilation:
+        return f"communication fault 0x{comm:x} while the plant lagged {lag:.2f} s behind the wall clock"
+    return None
+
+
 def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int) -> int:
     """One run in this process (a slot of fly_all): its own vcan interface, UDP port and ptys."""
     mode = os.environ.get("RUN_ON_VCAN", "direct")
@@ -506,12 +534,14 @@ def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot:
         finally:
             fl.close()
         st = fl.result.get("status_end") or {}
-        # Faults latched before the run was even started (run_id 0: the firmware was idle, no physics
-        # involved) mean the machine could not keep up with the wall-clock period: once more, slower.
-        if rc == 0 or fl.result.get("start_rc") in (None, 0) or st.get("run_id", 1) != 0:
+        why = overload(fl, rd, rc, st)
+        if why is None:
             break
+        fl.result["retried_because"] = why
+        (fl.dir / "result.json").write_text(json.dumps(fl.result, indent=1))
+        shutil.move(str(fl.dir), str(fl.dir.with_name(f"{fl.dir.name}.attempt{attempt + 1}")))
         dil *= 1.5
-        log(f"{rd.name}: overload before the start (faults {st.get('faults')}); again with dilation {dil:g}")
+        log(f"{rd.name}: {why}; once more with dilation {dil:g}")
     return rc
 
 
@@ -639,13 +669,22 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a.step == "fly":
         return fly_all(a.out, runs, a.port_kind, a.dilation, a.parallel)
-    from hil import report
-
     if a.step == "report":
+        from hil import report
+
         return report.main(a.out, rig_wall_s=a.rig_wall)
     # all: prepare natively, fly on vcan (one guest boot at most), report natively
+    # Each step in its own process: this one only orchestrates (stdlib), so nothing that a step loaded
+    # (cffi modules, the compiler, numpy, matplotlib) is torn down here.
     t0 = time.monotonic()
-    prepare(a.out)
+    prc = subprocess.run(
+        [sys.executable, "-X", "faulthandler", "-m", "hil.rig", "prepare", "--out", str(a.out)],
+        cwd=REPO,
+        check=False,
+    ).returncode
+    if prc != 0:
+        log(f"prepare failed with {prc}")
+        return prc
     cmd = [str(REPO / "hil" / "vm" / "run-on-vcan")]
     if a.mode:
         cmd.append(f"--{a.mode}")

@@ -1,0 +1,105 @@
+"""HIL rig, small parts: firmware config reader, disturbance switches, the cuttable pty cable, run list."""
+
+from __future__ import annotations
+
+import os
+import time
+import tty
+
+import pytest
+
+from hil import fwconf, rig
+from hil.disturb import NONE, SWITCHES, Disturbances
+from hil.ptylink import PtyLink
+
+
+def test_config_parse_comments_defaults_and_errors() -> None:
+    cfg = fwconf.parse("rate_hz = 100   # HIL\n\n# comment\njoint2_node_id = 0x0A\njoint2_gear_ratio=50\n")
+    assert fwconf.integer(cfg, "rate_hz") == 100
+    assert fwconf.get(cfg, "joint2_rpdo_cob_id") == hex(0x200 + 10)  # follows the node id
+    assert fwconf.num(cfg, "sync_cob_id") == 0x80 and fwconf.num(cfg, "heartbeat_timeout_ms") == 300
+    p = fwconf.drive_params(cfg, 2, 4.0)
+    assert (p.node_id, p.tpdo_cob_id, p.gear_ratio, p.max_torque_nm) == (10, 0x18A, 50.0, 4.0)
+    assert p.nm_per_permille == pytest.approx(50 * 0.1 / 1000)
+    with pytest.raises(ValueError, match="line 2"):
+        fwconf.parse("a = 1\nno equals sign\n")
+    with pytest.raises(KeyError):
+        fwconf.get(cfg, "no_such_key")
+
+
+def test_config_round_trip_through_render() -> None:
+    cfg = {"rate_hz": "100", "can_interface": "vcan1"}
+    assert fwconf.parse(fwconf.render(cfg, "two\nlines")) == cfg
+
+
+def test_disturbance_switches_turn_each_effect_off() -> None:
+    d = Disturbances()
+    assert d.without("friction").coulomb_nm == 0.0 and d.without("friction").viscous_nms == 0.0
+    assert d.without("encoder").encoder_step_counts == 1
+    assert NONE.frame_loss == 0.0 and NONE.tilt_force_n == 0.0 and NONE.vision_noise_m == 0.0
+    assert set(SWITCHES) >= {
+        "lag",
+        "torque-limit",
+        "friction",
+        "encoder",
+        "vision-noise",
+        "vision-latency",
+        "tilt",
+        "frame-loss",
+    }
+    with pytest.raises(ValueError, match="unknown disturbance"):
+        d.without("gravity")
+
+
+def _open(path: str) -> int:
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    tty.setraw(fd)
+    return fd
+
+
+def _read(fd: int, n: int, timeout: float = 2.0) -> bytes:
+    got = b""
+    t_end = time.monotonic() + timeout
+    while len(got) < n and time.monotonic() < t_end:
+        try:
+            got += os.read(fd, n - len(got))
+        except BlockingIOError:
+            time.sleep(0.01)
+    return got
+
+
+def test_pty_cable_passes_bytes_both_ways_and_can_be_cut() -> None:
+    link = PtyLink()
+    fw, host = _open(link.fw_path), _open(link.host_path)
+    try:
+        os.write(host, bytes(range(256)))
+        assert _read(fw, 256) == bytes(range(256))
+        os.write(fw, b"\x00ack\n")
+        assert _read(host, 5) == b"\x00ack\n"
+        link.cut_after(10)
+        os.write(host, b"0123456789abcdef")
+        assert _read(fw, 16, timeout=0.5) == b"0123456789"
+        os.write(fw, b"lost")
+        assert _read(host, 4, timeout=0.3) == b""
+        link.reconnect()
+        os.write(host, b"back")
+        assert _read(fw, 4) == b"back"
+    finally:
+        os.close(fw)
+        os.close(host)
+        link.close()
+
+
+def test_default_run_list() -> None:
+    runs = rig.default_runs(6, 2, True)
+    names = [r.name for r in runs]
+    assert names[:6] == [f"nominal-{i}" for i in range(1, 7)] and len({r.seed for r in runs[:6]}) == 6
+    assert [r.feedforward for r in runs if r.name.startswith("ff-off")] == [0, 0]
+    assert {r.fault["kind"] for r in runs if r.fault} == {
+        "heartbeat-stop",
+        "emcy",
+        "bus-quiet",
+        "vision-freeze",
+        "encoder-stick",
+    }
+    assert "drill-upload-cut" in names
