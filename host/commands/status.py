@@ -14,12 +14,6 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def fault_names(bits: int) -> list[str]:
-    return [n for i, n in enumerate(framing.FAULT_NAMES) if bits & (1 << i)] + (
-        [f"bit{i}" for i in range(len(framing.FAULT_NAMES), 32) if bits & (1 << i)]
-    )
-
-
 def run(args: argparse.Namespace) -> int:
     with ops.session_from(args) as c:
         st = ops.status(c)
@@ -38,9 +32,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         print("trajectory:  none stored (host upload)")
     if st["faults"]:
-        first = fault_names(st["first_fault"])
+        first = ", ".join(framing.fault_names(st["first_fault"])) or "-"
+        latched = ", ".join(framing.fault_names(st["faults"]))
         print(
-            f"faults:      {', '.join(fault_names(st['faults']))} latched (first: {', '.join(first) or '-'}, "
+            f"faults:      {latched} latched (first: {first}, "
             f"node {st['fault_node']}, code 0x{st['fault_code']:x}); clear with `host stop --reset-faults`"
         )
     else:
