@@ -17,7 +17,7 @@ from host._shared import lib
 from host.cli import main
 from host.link import framing, ops, trajcsv
 from host.link.client import Client
-from host.link.errors import PortError, RejectedError, VersionMismatchError
+from host.link.errors import PortError, RejectedError, TrajectoryError, VersionMismatchError
 from host.link.framing import Reply
 from host.link.transport import SerialTransport
 from link import trajgen
@@ -343,3 +343,17 @@ def test_upload_while_the_loop_boots(
         assert f"{tid:016x}" in capsys.readouterr().out
     finally:
         fw.stop()
+
+
+def test_largest_trajectory(firmware: Firmware, line: Relay) -> None:
+    """TRAJ_MAX_SAMPLES samples (4.8 MB, 120 s at 500 Hz) go through; the host refuses one sample more."""
+    rows = trajgen.table((lib.TRAJ_MAX_SAMPLES - 1) / 500, amplitude=0.5)
+    assert rows.shape[0] == lib.TRAJ_MAX_SAMPLES
+    image = trajcsv.encode_image(rows, 500)
+    assert len(image) == lib.TRAJ_MAX_BYTES
+    with ops.session(line.host_path, 921600) as c:
+        ops.upload(c, image)
+    assert firmware.stored() == image
+    big = trajgen.write(firmware.work / "big.csv", trajgen.table(lib.TRAJ_MAX_SAMPLES / 500, amplitude=0.5))
+    with pytest.raises(TrajectoryError, match="at most 60000"):
+        trajcsv.read_csv(big)
