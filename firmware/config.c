@@ -35,6 +35,11 @@ void fw_config_defaults(struct fw_config *c)
     c->jd_cond_max = 100.0;
     c->tracking_pos_max_m = 0.10;
     c->tracking_psi_max_rad = 0.35;
+    /* Vision noise (sub-mm) and its latency against the encoders (gripper
+     * speed x latency, ~1 mm) stay well below; a stuck or slipped encoder
+     * crosses it after ~0.02 rad of joint error. */
+    c->encoder_vision_max_m = 0.010;
+    c->encoder_vision_max_rad = 0.05;
     c->start_pos_max_m = 0.03;
     c->start_psi_max_rad = 0.10;
     c->torque_saturation_max_cycles = 250;
@@ -89,7 +94,7 @@ static const struct key global_keys[] = {
     KU(enable_timeout_ms), KU(stop_timeout_ms), KU(tpdo_max_missed_cycles), KU(shutdown_cycles),
     KU(overrun_max_consecutive), KU(vision_udp_port), KS(vision_bind_address), KU(vision_stale_ms),
     KU(vision_timeout_ms), KD(gc_per_s), KI(feedforward), KD(jd_cond_max), KD(tracking_pos_max_m),
-    KD(tracking_psi_max_rad), KD(start_pos_max_m), KD(start_psi_max_rad), KU(torque_saturation_max_cycles),
+    KD(tracking_psi_max_rad), KD(encoder_vision_max_m), KD(encoder_vision_max_rad), KD(start_pos_max_m), KD(start_psi_max_rad), KU(torque_saturation_max_cycles),
     KD(hold_after_end_s), KU(status_period_cycles), KS(traj_path), KS(log_dir), KS(serial_device),
 #define KR(name, f) {name, K_F64, offsetof(struct fw_config, robot.f), 0}
     KR("robot_chaser_mass_kg", mass), KR("robot_chaser_inertia_kgm2", inertia), KR("robot_mount_x_m", mount[0]),
@@ -282,6 +287,10 @@ int fw_config_check(const struct fw_config *c, char *err, size_t err_cap)
     REQ(c->jd_cond_max >= 2.0 && c->jd_cond_max <= 1e6, "jd_cond_max must be 2..1e6");
     REQ(c->tracking_pos_max_m > 0.0 && c->tracking_pos_max_m <= 1.0, "tracking_pos_max_m must be in (0, 1]");
     REQ(c->tracking_psi_max_rad > 0.0 && c->tracking_psi_max_rad <= pi, "tracking_psi_max_rad must be in (0, pi]");
+    REQ(c->encoder_vision_max_m > 0.0 && c->encoder_vision_max_m <= c->tracking_pos_max_m,
+        "encoder_vision_max_m must be in (0, tracking_pos_max_m]");
+    REQ(c->encoder_vision_max_rad > 0.0 && c->encoder_vision_max_rad <= c->tracking_psi_max_rad,
+        "encoder_vision_max_rad must be in (0, tracking_psi_max_rad]");
     REQ(c->start_pos_max_m > 0.0 && c->start_pos_max_m <= c->tracking_pos_max_m,
         "start_pos_max_m must be in (0, tracking_pos_max_m]");
     REQ(c->start_psi_max_rad > 0.0 && c->start_psi_max_rad <= c->tracking_psi_max_rad,

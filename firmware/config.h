@@ -55,6 +55,8 @@ struct fw_config {
     double jd_cond_max;              /* condition number limit of J_D */
     double tracking_pos_max_m;       /* |r_g,ref - r_g| limit (fault) */
     double tracking_psi_max_rad;     /* |psi_g,ref - psi_g| limit (fault) */
+    double encoder_vision_max_m;     /* |FK(vision chaser, encoders) - vision gripper| limit at each fix (fault) */
+    double encoder_vision_max_rad;   /* same for the gripper orientation (fault) */
     double start_pos_max_m;          /* start refused when farther from sample 0 */
     double start_psi_max_rad;
     uint32_t torque_saturation_max_cycles;

@@ -9,45 +9,6 @@
 
 static const uint64_t ms_ns = 1000000ull;
 
-const char *fw_fault_name(uint32_t bit)
-{
-    switch (bit) {
-    case FW_FAULT_HEARTBEAT: return "heartbeat";
-    case FW_FAULT_EMCY: return "emcy";
-    case FW_FAULT_CAN_BUS: return "can_bus";
-    case FW_FAULT_TPDO: return "tpdo";
-    case FW_FAULT_VISION: return "vision";
-    case FW_FAULT_NONFINITE: return "nonfinite";
-    case FW_FAULT_SINGULAR: return "singular";
-    case FW_FAULT_JOINT_POSITION: return "joint_position";
-    case FW_FAULT_JOINT_VELOCITY: return "joint_velocity";
-    case FW_FAULT_TORQUE: return "torque";
-    case FW_FAULT_TRACKING: return "tracking";
-    case FW_FAULT_SIGNAL: return "signal";
-    case FW_FAULT_DRIVE: return "drive";
-    case FW_FAULT_ENABLE_TIMEOUT: return "enable_timeout";
-    case FW_FAULT_CAN_TX: return "can_tx";
-    case FW_FAULT_OVERRUN: return "overrun";
-    default: break;
-    }
-    return "unknown";
-}
-
-const char *fw_state_name(enum fw_state s)
-{
-    switch (s) {
-    case FW_STATE_BOOT: return "boot";
-    case FW_STATE_IDLE: return "idle";
-    case FW_STATE_ENABLING: return "enabling";
-    case FW_STATE_RUNNING: return "running";
-    case FW_STATE_HOLDING: return "holding";
-    case FW_STATE_STOPPING: return "stopping";
-    case FW_STATE_FAULT: return "fault";
-    case FW_STATE_SHUTDOWN: return "shutdown";
-    }
-    return "unknown";
-}
-
 int fw_core_init(struct fw_core *c, const struct fw_config *cfg, const ffd_params *p)
 {
     if (fw_config_check(cfg, NULL, 0) != 0 || ffd_params_check(p) != FFD_OK) return -1;
@@ -441,6 +402,17 @@ void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
     else if (c->est.have_fix)
         es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->step_dt);
     if (es != FFD_OK && is_active(c->state)) latch(c, FW_FAULT_NONFINITE, 0, 3, now);
+    /* Encoders against vision: at a fix, the forward kinematics of the
+     * encoders from the seen chaser pose (eqs. 7-8) must land on the seen
+     * gripper. A stuck or slipped encoder has no other check of its own:
+     * eq. (23) tracks the vision pose, so the arm would stray unseen. */
+    if (got && es == FFD_OK) {
+        c->encoder_vision_err[0] = hypot(c->est.gripper_fix[0] - c->est.fk_fix[0], c->est.gripper_fix[1] - c->est.fk_fix[1]);
+        c->encoder_vision_err[1] = fabs(fw_wrap_angle(c->est.gripper_fix[2] - c->est.fk_fix[2]));
+        if (is_active(c->state) &&
+            (c->encoder_vision_err[0] > cfg->encoder_vision_max_m || c->encoder_vision_err[1] > cfg->encoder_vision_max_rad))
+            latch(c, FW_FAULT_ENCODER, 0, (uint32_t)fmin(c->encoder_vision_err[0] * 1e6, 4e9), now);
+    }
 
     /* 5. Commands and signals. */
     handle_command(c, in);

@@ -104,6 +104,7 @@ struct fw_core {
     uint64_t vision_rx_ns;
     uint32_t vision_bad;
     fw_estimator est;
+    double encoder_vision_err[2];    /* m, rad: |FK(vision chaser, encoders) - vision gripper| at the last fix */
     /* measurements */
     double theta[3], dtheta[3];
     /* run */
@@ -139,8 +140,5 @@ void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
 void fw_core_emergency_frames(const struct fw_core *c, struct fw_out *out);
 /* Status snapshot for the mailbox. */
 void fw_core_status(const struct fw_core *c, const traj_header *traj, struct fw_status *s);
-/* Name of a fault bit (one bit), for logs. */
-const char *fw_fault_name(uint32_t bit);
-const char *fw_state_name(enum fw_state s);
 
 #endif /* FW_CORE_H */

@@ -22,6 +22,7 @@ MODULES: list[tuple[str, list[str]]] = [
 for header, pattern in [
     ("host/chelper/ovf.h", "host/chelper/*.c"),
     ("shared/link/link.h", "shared/link/*.c"),
+    ("firmware/faults.h", "firmware/faults.c"),
     ("firmware/traj.h", "firmware/traj.c"),
     ("firmware/control.h", "firmware/control.c"),
     ("hil/plant/plant.h", "hil/plant/*.c"),

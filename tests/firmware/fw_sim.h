@@ -33,6 +33,9 @@ struct sim_drive {
     int tpdo_enabled;       /* 0: TPDO stops */
     int refuse_enable;      /* 1: stays in Switch on disabled */
     int blocked;            /* 1: joint mechanically blocked (rate forced to 0) */
+    int stuck;              /* 1: encoder stuck: TPDO repeats the position/velocity of the moment it stuck */
+    int32_t stuck_position;
+    int16_t stuck_velocity;
     uint64_t last_hb_ns;
 };
 
@@ -54,8 +57,8 @@ struct sim {
     uint64_t vision_period_ns;
     uint64_t last_vision_ns;
     uint32_t vision_seq;
-    double vision_gripper_offset[3];  /* added to the true gripper pose sent */
-    double vision_override_x;         /* if non-zero: x_g sent */
+    double vision_gripper_offset[3];  /* added to the true gripper pose sent (inconsistent with the encoders) */
+    double vision_scene_offset[2];    /* added to the gripper and chaser positions sent (consistent) */
     int inject_dgram_on;              /* 1: inject_dgram is added to every tick's datagrams */
     struct fw_dgram inject_dgram;
     enum fw_cmd cmd;
@@ -86,7 +89,7 @@ static inline int sim_init_cfg(struct sim *s)
     sim_paper_q0(s->q);
     memset(s->qd, 0, sizeof s->qd);
     for (int j = 0; j < FW_NJ; j++) {
-        s->d[j] = (struct sim_drive){CIA402_SWITCH_ON_DISABLED, 0, 0, 0, 1, 1, 0, 0, 0};
+        s->d[j] = (struct sim_drive){CIA402_SWITCH_ON_DISABLED, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0};
     }
     s->tick = 0;
     s->period_ns = 1000000000ull / s->cfg.rate_hz;
@@ -96,7 +99,7 @@ static inline int sim_init_cfg(struct sim *s)
     s->last_vision_ns = 0;
     s->vision_seq = 0;
     memset(s->vision_gripper_offset, 0, sizeof s->vision_gripper_offset);
-    s->vision_override_x = 0.0;
+    memset(s->vision_scene_offset, 0, sizeof s->vision_scene_offset);
     s->inject_dgram_on = 0;
     s->cmd = FW_CMD_NONE;
     s->cmd_seq = 0;
@@ -183,7 +186,10 @@ static inline void sim_vision_now(struct sim *s, uint64_t now)
         v.gripper[i] = g[i] + s->vision_gripper_offset[i];
         v.chaser[i] = s->q[i];
     }
-    if (s->vision_override_x != 0.0) v.gripper[0] = s->vision_override_x;
+    for (int i = 0; i < 2; i++) {
+        v.gripper[i] += s->vision_scene_offset[i];
+        v.chaser[i] += s->vision_scene_offset[i];
+    }
     struct fw_dgram *d = &s->in.dgrams[s->in.n_dgrams++];
     fw_vision_encode(&v, d->data);
     d->len = FW_VISION_LEN;
@@ -262,6 +268,13 @@ static inline void sim_step(struct sim *s)
             if (!s->d[j].operational || !s->d[j].tpdo_enabled) continue;
             struct co_tpdo t = {sim_statusword(s->d[j].st), co_joint_angle_to_position(&s->cfg.joint[j], s->q[3 + j]),
                                 co_joint_rate_to_velocity(&s->cfg.joint[j], s->qd[3 + j])};
+            if (s->d[j].stuck) {
+                t.position = s->d[j].stuck_position;
+                t.velocity = s->d[j].stuck_velocity;
+            } else {
+                s->d[j].stuck_position = t.position;
+                s->d[j].stuck_velocity = t.velocity;
+            }
             struct fw_can_frame f;
             co_pack_tpdo(s->cfg.joint[j].tpdo_cob_id, &t, &f);
             sim_push(s, &f);

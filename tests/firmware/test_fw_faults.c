@@ -249,12 +249,14 @@ static void test_vision_rejects(void)
 static void test_nonfinite(void)
 {
     CHECK(setup_run() == 0);
-    s.vision_override_x = 1e308; /* finite on the wire, overflows in g_c * error */
+    /* The whole scene seen at x = 1e308: finite on the wire and consistent
+     * with the encoders, but g_c * error overflows in eq. (23). */
+    s.vision_scene_offset[0] = 1e308;
     force_vision();
     int k = react(FW_FAULT_NONFINITE, 10);
     CHECK(k == 0 && s.core.first_fault == FW_FAULT_NONFINITE);
     report("nonfinite", k, "overflow in eq. (23), same cycle");
-    s.vision_override_x = 0.0;
+    s.vision_scene_offset[0] = 0.0;
     check_latched_and_reset(FW_FAULT_NONFINITE, "nonfinite");
     sim_free(&s);
 }
@@ -344,12 +346,12 @@ static void test_torque(void)
 static void test_tracking(void)
 {
     CHECK(setup_run() == 0);
-    s.vision_gripper_offset[0] = 0.15; /* gripper seen 15 cm off the reference */
+    s.vision_scene_offset[0] = 0.15; /* arm seen 15 cm off the reference, consistent with its encoders */
     force_vision();
     int k = react(FW_FAULT_TRACKING, 10);
     CHECK(k == 0 && s.core.first_fault == FW_FAULT_TRACKING);
     report("tracking", k, "gripper error > tracking_pos_max_m, same cycle");
-    s.vision_gripper_offset[0] = 0.0;
+    s.vision_scene_offset[0] = 0.0;
     check_latched_and_reset(FW_FAULT_TRACKING, "tracking");
     sim_free(&s);
 
@@ -361,6 +363,44 @@ static void test_tracking(void)
     s.d[2].blocked = 1;
     for (k = 0; k < 3000 && !s.core.faults; k++) sim_step(&s);
     CHECK(s.core.first_fault == FW_FAULT_TRACKING && s.core.fault_code == 3 && sim_outputs_safe(&s));
+    sim_free(&s);
+}
+
+static void test_encoder(void)
+{
+    /* The seen gripper off the forward kinematics of the encoders (from the
+     * seen chaser pose) by more than encoder_vision_max_m: fault at that fix. */
+    CHECK(setup_run() == 0);
+    s.vision_gripper_offset[1] = 0.012;
+    force_vision();
+    int k = react(FW_FAULT_ENCODER, 10);
+    CHECK(k == 0 && s.core.first_fault == FW_FAULT_ENCODER);
+    report("encoder", k, "vision gripper 12 mm off FK(encoders), same cycle as the fix");
+    s.vision_gripper_offset[1] = 0.0;
+    check_latched_and_reset(FW_FAULT_ENCODER, "encoder");
+    sim_free(&s);
+
+    /* Below the limit (vision noise, latency) nothing happens. */
+    CHECK(setup_run() == 0);
+    s.vision_gripper_offset[0] = 0.008;
+    for (int i = 0; i < 200; i++) sim_step(&s);
+    CHECK(s.core.faults == 0 && s.core.state == FW_STATE_RUNNING);
+    CHECK(s.core.encoder_vision_err[0] > 0.007 && s.core.encoder_vision_err[0] < 0.009);
+    s.vision_gripper_offset[0] = 0.0;
+    sim_free(&s);
+
+    /* A stuck encoder (joint 2 repeats its last position): eq. (23) keeps
+     * tracking the vision pose while the arm strays; the check stops it. */
+    CHECK(setup_run() == 0);
+    for (int i = 0; i < 20; i++) sim_step(&s);
+    s.d[1].stuck = 1;
+    k = react(FW_FAULT_ENCODER, 3000);
+    CHECK(k > 0 && s.core.first_fault == FW_FAULT_ENCODER);
+    report("encoder-stuck", k, "joint 2 encoder stuck on a moving arm, until the mismatch passes 10 mm");
+    double g[3];
+    ffd_gripper_pose(&s.p, s.q, g);
+    printf("encoder stuck: arm stopped with the gripper %.1f mm off FK(encoders)\n", s.core.encoder_vision_err[0] * 1e3);
+    s.d[1].stuck = 0;
     sim_free(&s);
 }
 
@@ -511,6 +551,7 @@ int main(void)
     test_joint_velocity();
     test_torque();
     test_tracking();
+    test_encoder();
     test_signal();
     test_drive_fault();
     test_enable_timeout();
