@@ -24,39 +24,10 @@ STATE_NAMES = {
     lib.LINK_FW_SHUTDOWN: "shutdown",
 }
 
-# Fault bit names of docs/firmware.md (enum fw_fault), used only while the cffi binding lacks the
-# firmware's own fw_fault_name() (firmware/faults.h).
-FAULT_NAMES = [
-    "heartbeat",
-    "emcy",
-    "can-bus",
-    "tpdo",
-    "vision",
-    "non-finite",
-    "singular",
-    "joint-position",
-    "joint-velocity",
-    "torque",
-    "tracking",
-    "signal",
-    "drive",
-    "enable-timeout",
-    "can-tx",
-    "overrun",
-    "encoder",
-]
-
 
 def fault_names(bits: int) -> list[str]:
-    """Names of the set fault bits, from the firmware's own table when the binding has it."""
-    out = []
-    for i in range(32):
-        if bits & (1 << i):
-            if hasattr(lib, "fw_fault_name"):
-                out.append(str(ffi.string(lib.fw_fault_name(1 << i)).decode()))
-            else:
-                out.append(FAULT_NAMES[i] if i < len(FAULT_NAMES) else f"bit{i}")
-    return out
+    """Names of the set fault bits, by the firmware's own table (fw_fault_name, firmware/faults.h)."""
+    return [str(ffi.string(lib.fw_fault_name(1 << i)).decode()) for i in range(32) if bits & (1 << i)]
 
 
 def error_name(code: int) -> str:

@@ -235,7 +235,7 @@ def test_latched_faults_block_start_until_reset(
         out = capsys.readouterr().out
         assert (
             "state:       fault" in out
-            and "vision, joint-velocity latched" in out
+            and "vision, joint_velocity latched" in out
             and "--reset-faults" in out
         )
         assert main(["start", "--port", line.host_path]) == 1
