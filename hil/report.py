@@ -423,6 +423,13 @@ def main(out: Path, rig_wall_s: float | None = None) -> int:
         except (OSError, ValueError, KeyError, RuntimeError) as e:
             entry["ok"] = False
             entry["error"] = entry["error"] or repr(e)
+        # nothing may crash: the firmware exits 0 after its SIGTERM shutdown, the plant process too
+        entry["fw_rc"], entry["sim_rc"] = res.get("fw_rc"), res.get("sim_rc")
+        if entry["fw_rc"] != 0 or entry["sim_rc"] != 0:
+            entry["ok"] = False
+            entry["error"] = (
+                entry["error"] or f"exit status firmware {entry['fw_rc']}, plant {entry['sim_rc']}"
+            )
         if not entry["ok"]:
             failures.append(entry["name"])
         runs.append(entry)

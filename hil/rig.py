@@ -89,12 +89,13 @@ def default_runs(n: int, n_ff_off: int, drills: bool) -> list[RunDef]:
 def _realtime_child() -> None:
     """preexec_fn of the plant and the firmware: ahead of the orchestrator and the uploads.
 
-    As root (the guest) SCHED_FIFO priority 10 (both block between cycles: the plant on its socket,
-    the firmware on its timer; the kernel's RT throttling leaves 5 % to the rest), else nice -5.
+    nice -5 (root only, as in the guest); HIL_FIFO=1 also makes them SCHED_FIFO priority 10. Not by
+    default: with three runs on two vCPUs, FIFO tasks of equal priority do not share a CPU, and one
+    firmware's non-real-time threads (logger, link) then held the others' plant off for ~1 s.
     """
     with contextlib.suppress(OSError, AttributeError):
         os.setpriority(os.PRIO_PROCESS, 0, -5)
-    if os.environ.get("HIL_FIFO", "1") == "1":
+    if os.environ.get("HIL_FIFO", "0") == "1":
         with contextlib.suppress(OSError, AttributeError):
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
 
