@@ -17,7 +17,8 @@ VENV         ?= .venv
 PY           := $(VENV)/bin/python
 
 WARN         := -std=c11 -Wall -Wextra -Werror -Wshadow -Wdouble-promotion -Wstrict-prototypes
-CFLAGS_BASE  := $(WARN) -O2 -g -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE
+# 64-bit off_t on 32-bit ARM too (telemetry logs and trajectories are sized with stat()).
+CFLAGS_BASE  := $(WARN) -O2 -g -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE -D_FILE_OFFSET_BITS=64
 NATIVE_CFLAGS := $(CFLAGS_BASE) -fPIC
 # ATSAMA5D36: Cortex-A5 with NEON/VFPv4, hard float ABI. Static, so the same
 # binary runs on the board, under qemu-arm on a PC and inside the HIL guest.

@@ -461,7 +461,11 @@ static int log_size(const char *path, uint32_t *size)
     struct stat sb;
     if (stat(path, &sb) != 0)
         return -1;
-    *size = sb.st_size > (off_t)UINT32_MAX ? UINT32_MAX : (uint32_t)sb.st_size;
+    /* Compare in 64 bits: with a 32-bit off_t (ARM without large-file
+     * support) (off_t)UINT32_MAX is -1 and every size would read as 4 GiB. */
+    if (sb.st_size < 0)
+        return -1;
+    *size = (uint64_t)sb.st_size > UINT32_MAX ? UINT32_MAX : (uint32_t)sb.st_size;
     return 0;
 }
 

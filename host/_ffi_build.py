@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import sys
@@ -81,7 +82,11 @@ def main() -> None:
     built = Path(ffibuilder.compile(tmpdir=str(tmp), verbose=False))
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
     target = ROOT / "host" / f"_shared{suffix}"
-    shutil.copy2(built, target)
+    # Copy beside the target, then rename over it: a process that has the old
+    # module mapped keeps its (unlinked) file instead of seeing it rewritten.
+    tmp_target = target.with_name(f".{target.name}.tmp")
+    shutil.copy2(built, tmp_target)
+    os.replace(tmp_target, target)
     print(f"built {target.relative_to(ROOT)}", file=sys.stderr)
 
 
