@@ -50,7 +50,7 @@ typedef struct {
     int up_active;
     uint32_t up_size, up_received;
     uint8_t up_sha[32];
-    link_sha256 up_hash;
+    traj_sha256_ctx up_hash;
     uint8_t *spare;
     int64_t last_rx_ms;
     /* telemetry file of the last LOG_INFO */
@@ -279,7 +279,7 @@ static void do_begin(server *s)
     s->up_size = b->size;
     s->up_received = 0;
     memcpy(s->up_sha, b->sha, 32);
-    link_sha256_init(&s->up_hash);
+    traj_sha256_init(&s->up_hash);
     s->out.type = LINK_T_OK;
 }
 
@@ -301,7 +301,7 @@ static void do_chunk(server *s)
         return;
     }
     memcpy(s->spare + c->offset, c->data, c->len);
-    link_sha256_update(&s->up_hash, c->data, c->len);
+    traj_sha256_update(&s->up_hash, c->data, c->len);
     uint32_t before = s->up_received;
     s->up_received += c->len;
     if (before < TRAJ_HEADER_BYTES && s->up_received >= TRAJ_HEADER_BYTES) {
@@ -326,8 +326,8 @@ static int hash_file(const char *path, uint32_t expect_len, uint8_t out[32])
     int fd = open(path, O_RDONLY | O_CLOEXEC);
     if (fd < 0)
         return -1;
-    link_sha256 h;
-    link_sha256_init(&h);
+    traj_sha256_ctx h;
+    traj_sha256_init(&h);
     uint8_t buf[4096];
     uint32_t total = 0;
     for (;;) {
@@ -340,11 +340,11 @@ static int hash_file(const char *path, uint32_t expect_len, uint8_t out[32])
         }
         if (k == 0)
             break;
-        link_sha256_update(&h, buf, (size_t)k);
+        traj_sha256_update(&h, buf, (size_t)k);
         total += (uint32_t)k;
     }
     close(fd);
-    link_sha256_final(&h, out);
+    traj_sha256_final(&h, out);
     return total == expect_len ? 0 : -1;
 }
 
@@ -361,7 +361,7 @@ static void do_commit(server *s)
         return;
     }
     uint8_t sha[32];
-    link_sha256_final(&s->up_hash, sha);
+    traj_sha256_final(&s->up_hash, sha);
     uint32_t size = s->up_size;
     upload_drop(s);
     if (memcmp(sha, s->up_sha, 32) != 0 || memcmp(sha, s->in.u.commit.sha, 32) != 0) {

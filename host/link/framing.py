@@ -203,10 +203,7 @@ class Decoder:
 
 
 def sha256(data: bytes) -> bytes:
-    """SHA-256 by the shared C code (the one the firmware uses to check an upload)."""
-    s = ffi.new("link_sha256 *")
+    """SHA-256 by the firmware's own code (firmware/traj.c: trajectory ids and upload checks)."""
     out = ffi.new("uint8_t[32]")
-    lib.link_sha256_init(s)
-    lib.link_sha256_update(s, ffi.from_buffer(data), len(data))
-    lib.link_sha256_final(s, out)
+    lib.traj_sha256(ffi.from_buffer(data), len(data), out)
     return bytes(ffi.buffer(out, 32))

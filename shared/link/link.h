@@ -194,19 +194,9 @@ typedef struct {
     uint8_t reply[1046];
 } link_session;
 
-typedef struct {
-    uint32_t h[8];
-    uint64_t total;
-    uint8_t block[64];
-    uint32_t fill;
-} link_sha256;
-
-/* --- checks (crc.c, sha256.c) --- */
+/* --- checks (crc.c; the SHA-256 is the trajectory format's, firmware/traj.h) --- */
 uint32_t link_crc32(const uint8_t *data, size_t len);
 uint32_t link_crc32_update(uint32_t crc, const uint8_t *data, size_t len);  /* start with 0 */
-void link_sha256_init(link_sha256 *s);
-void link_sha256_update(link_sha256 *s, const uint8_t *data, size_t len);
-void link_sha256_final(link_sha256 *s, uint8_t digest[32]);
 
 /* --- COBS and frames (frame.c) --- */
 /* Encoded length, or 0 if it does not fit in cap. */

@@ -2,6 +2,7 @@
 #include <string.h>
 
 #include "../../shared/link/link.h"
+#include "../../firmware/traj.h"
 #include "ctest.h"
 
 CTEST_STATE;
@@ -19,13 +20,13 @@ static void test_checks(void)
                                       0xc8, 0x99, 0x6f, 0xb9, 0x24, 0x27, 0xae, 0x41, 0xe4, 0x64, 0x9b,
                                       0x93, 0x4c, 0xa4, 0x95, 0x99, 0x1b, 0x78, 0x52, 0xb8, 0x55};
     uint8_t d[32];
-    link_sha256 s;
-    link_sha256_init(&s);
-    link_sha256_update(&s, (const uint8_t *)"abc", 3);
-    link_sha256_final(&s, d);
+    traj_sha256_ctx s;
+    traj_sha256_init(&s);
+    traj_sha256_update(&s, (const uint8_t *)"abc", 3);
+    traj_sha256_final(&s, d);
     CHECK(memcmp(d, abc, 32) == 0);
-    link_sha256_init(&s);
-    link_sha256_final(&s, d);
+    traj_sha256_init(&s);
+    traj_sha256_final(&s, d);
     CHECK(memcmp(d, empty, 32) == 0);
     /* 1,000,000 x 'a' fed in odd pieces: FIPS 180-2 appendix B.3 */
     static const uint8_t million[32] = {0xcd, 0xc7, 0x6e, 0x5c, 0x99, 0x14, 0xfb, 0x92, 0x81, 0xa1, 0xc7,
@@ -33,14 +34,14 @@ static void test_checks(void)
                                         0x20, 0x0e, 0x04, 0x6d, 0x39, 0xcc, 0xc7, 0x11, 0x2c, 0xd0};
     uint8_t a[997];
     memset(a, 'a', sizeof a);
-    link_sha256_init(&s);
+    traj_sha256_init(&s);
     size_t left = 1000000;
     while (left) {
         size_t k = left < sizeof a ? left : sizeof a;
-        link_sha256_update(&s, a, k);
+        traj_sha256_update(&s, a, k);
         left -= k;
     }
-    link_sha256_final(&s, d);
+    traj_sha256_final(&s, d);
     CHECK(memcmp(d, million, 32) == 0);
 }
 
