@@ -52,13 +52,14 @@ FW_FAULT_BITS = {
     "enable-timeout": 1 << 13,
     "can-tx": 1 << 14,
     "overrun": 1 << 15,
+    "encoder": 1 << 16,
 }
 DRILL_EXPECTS = {
     "heartbeat-stop": {"heartbeat"},
     "emcy": {"emcy", "drive"},
     "bus-quiet": {"tpdo", "heartbeat"},
     "vision-freeze": {"vision"},
-    "encoder-stick": {"tracking", "joint-velocity", "torque", "joint-position"},
+    "encoder-stick": {"encoder", "tracking", "joint-velocity", "torque", "joint-position"},
 }
 # A stuck encoder is not a fault of its own in docs/firmware.md: it is caught by the tracking checks
 # (joint set-point error > jointN_track_max_rad, gripper error > tracking_pos_max_m), i.e. when the
@@ -473,6 +474,10 @@ def main(out: Path, rig_wall_s: float | None = None) -> int:
             "fly_wall_s": fly.get("wall_s"),
             "mode": fly.get("mode"),
             "dilation": fly.get("dilation"),
+            "parallel": fly.get("parallel"),
+            "firmware_sha256": (out / "ovf-fw.sha256").read_text().split()[0]
+            if (out / "ovf-fw.sha256").is_file()
+            else None,
         },
         "table2": {
             "feedforward_on": table(track_on),

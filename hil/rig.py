@@ -125,6 +125,17 @@ def prepare(out: Path) -> None:
         raise SystemExit(f"hil: host plan failed ({rc})")
     log(f"planned {traj} in {time.monotonic() - t0:.1f} s")
     write_slow_variant(traj, out / "traj-alt.csv", 1.25)
+    # The binary under test, frozen for this rig run (the build tree may be rebuilt meanwhile).
+    import hashlib
+
+    if not FW_BIN.is_file():
+        raise SystemExit(f"hil: {FW_BIN} not built (make firmware)")
+    shutil.copy2(FW_BIN, out / "ovf-fw")
+    digest = hashlib.sha256((out / "ovf-fw").read_bytes()).hexdigest()
+    (out / "ovf-fw.sha256").write_text(
+        f"{digest}  {FW_BIN.relative_to(REPO) if FW_BIN.is_relative_to(REPO) else FW_BIN}\n"
+    )
+    log(f"firmware under test: {FW_BIN} sha256 {digest[:16]}...")
     from hil import plant_ffi
 
     plant_ffi.build()  # until host._shared binds hil/plant (then plant_ffi.load() uses that)
@@ -284,7 +295,8 @@ class Flight:
         qemu = shutil.which("qemu-arm-static") or "qemu-arm-static"
         outf = (self.dir / "fw.out").open("wb")
         self.files.append(outf)
-        cmd = [qemu, str(FW_BIN), "--config", str(conf), "--serial", self.link.fw_path]
+        fw = self.out / "ovf-fw" if (self.out / "ovf-fw").is_file() else FW_BIN
+        cmd = [qemu, str(fw), "--config", str(conf), "--serial", self.link.fw_path]
         self.fw = subprocess.Popen(
             cmd, cwd=REPO, stdout=outf, stderr=subprocess.STDOUT, preexec_fn=_realtime_child
         )
