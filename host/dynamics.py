@@ -89,10 +89,14 @@ class Rect:
     height: float
     angle: float = 0.0
 
-    def to_c(self) -> Any:
-        r = ffi.new("ffd_rect *")
+    def fill_c(self, r: Any) -> None:
+        """Writes this rectangle into an ffd_rect (e.g. an element of an ffd_rect array)."""
         r.center = list(self.center)
         r.width, r.height, r.angle = self.width, self.height, self.angle
+
+    def to_c(self) -> Any:
+        r = ffi.new("ffd_rect *")
+        self.fill_c(r)
         return r
 
 

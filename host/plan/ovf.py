@@ -32,34 +32,21 @@ def gamma_set(z: int, m: int) -> tuple[int, ...]:
 
 def c_params(s: Scenario) -> Any:
     """The scenario's ffd_params (chaser and links)."""
-    p = ffi.new("ffd_params *")
-    p.mass, p.inertia = s.chaser_mass, s.chaser_inertia
-    p.mount = list(s.mount)
-    for i, link in enumerate(s.links):
-        p.link[i].length = link.length
-        p.link[i].mass = link.mass
-        p.link[i].com = list(link.com)
-        p.link[i].inertia = link.inertia
-    return p
-
-
-def _set_rect(r: Any, o: Obstacle) -> None:
-    r.center = list(o.center)
-    r.width, r.height, r.angle = o.width, o.height, o.angle
+    return s.params().c
 
 
 def c_obstacles(s: Scenario) -> Any:
     """ffd_rect[8] holding the scenario's obstacles."""
     arr = ffi.new("ffd_rect[8]")
     for i, o in enumerate(s.obstacles):
-        _set_rect(arr[i], o)
+        o.fill_c(arr[i])
     return arr
 
 
 def clearance_to(s: Scenario, q: tuple[float, ...] | Array, obstacle: Obstacle) -> float:
     """Smallest distance between the three links at q and one obstacle."""
     r = ffi.new("ffd_rect[1]")
-    _set_rect(r[0], obstacle)
+    obstacle.fill_c(r[0])
     qa = np.ascontiguousarray(q, dtype=np.float64)
     return float(lib.ovf_clearance(c_params(s), r, 1, ffi.from_buffer("double[]", qa)))
 
@@ -128,7 +115,7 @@ def make_problem(s: Scenario, setting: Setting, max_steps: int, stall_steps: int
     pr.k.gv = s.ovf["gv"] * setting.gain_scale
     pr.n_obstacles = len(s.obstacles)
     for i, o in enumerate(s.obstacles):
-        _set_rect(pr.obstacles[i], o)
+        o.fill_c(pr.obstacles[i])
     pr.target = [s.target_position[0], s.target_position[1], s.target_orientation]
     pr.margin = s.margin
     pr.tol_pos = s.tol_position
@@ -178,5 +165,5 @@ def run(s: Scenario, z: int, setting: Setting, max_steps: int = 0, stall_steps: 
 def point_in_obstacle(x: tuple[float, float], obstacle: Obstacle) -> bool:
     """True when point x lies inside or on the rectangle."""
     r = ffi.new("ffd_rect *")
-    _set_rect(r, obstacle)
+    obstacle.fill_c(r)
     return int(lib.ffd_point_in_rect(list(x), r)) != 0

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from host.dynamics import Link, Params, Rect
 from host.errors import UsageError
 from host.plan import config
 
@@ -35,24 +36,9 @@ _OVF_POSITIVE = {"gA1", "d0", "gv", "gu"}
 MODES = ("auto", "kinematic", "dynamic")
 
 
-@dataclass(frozen=True)
-class LinkSpec:
-    """One link of Table 1: length m, mass kg, CoM m in the link frame, inertia kg m^2."""
-
-    length: float
-    mass: float
-    com: tuple[float, float]
-    inertia: float
-
-
-@dataclass(frozen=True)
-class Obstacle:
-    """A rectangle Gamma_i: centre p_Gamma m, width w and height h m along its own axes, alpha_i rad."""
-
-    center: tuple[float, float]
-    width: float
-    height: float
-    angle: float
+# A link of Table 1 and a rectangle Gamma_i are the shared model's own types.
+LinkSpec = Link
+Obstacle = Rect
 
 
 @dataclass(frozen=True)
@@ -74,6 +60,10 @@ class Scenario:
     margin: float = 0.0
     tol_position: float = config.TOL_POSITION
     tol_orientation: float = config.TOL_ORIENTATION
+
+    def params(self) -> Params:
+        """The chaser and its arm as the shared dynamics' model parameters."""
+        return Params(mass=self.chaser_mass, inertia=self.chaser_inertia, mount=self.mount, links=self.links)
 
 
 class _Table:
