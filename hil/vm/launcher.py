@@ -388,7 +388,13 @@ def run_guest(opts: Options) -> int:
         return RC_GUEST_FAILED
 
     rw = [p.resolve() for p in (opts.rw or [opts.build_dir])]
-    # The guest has fresh tmpfs on these: a cwd there must be shared (writable) to exist at all.
+    # The guest mounts fresh tmpfs on TMPFS_DIRS. A checkout under one of them
+    # (CI may clone into /tmp) is not seen through the read-only root share:
+    # share the whole checkout (its venv, sources, build dir) instead.
+    repo = REPO.resolve()
+    if any(repo.is_relative_to(d) for d in TMPFS_DIRS):
+        rw = [p for p in rw if not p.is_relative_to(repo)] + [repo]
+    # Likewise a cwd there must be shared (writable) to exist at all.
     if any(opts.cwd.is_relative_to(d) for d in TMPFS_DIRS):
         if not any(opts.cwd.is_relative_to(p) for p in rw):
             rw.append(opts.cwd)
