@@ -138,7 +138,10 @@ def prepare(out: Path) -> None:
     log(f"firmware under test: {FW_BIN} sha256 {digest[:16]}...")
     from hil import plant_ffi
 
-    plant_ffi.build()  # until host._shared binds hil/plant (then plant_ffi.load() uses that)
+    try:
+        plant_ffi.load()  # host._shared binds hil/plant: nothing to build
+    except ImportError:
+        plant_ffi.build()
     # The guest's root is read-only: byte-compile what it imports now, so it need not compile each time.
     import compileall
 
