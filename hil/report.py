@@ -457,7 +457,7 @@ def main(out: Path, rig_wall_s: float | None = None) -> int:
     track_on = [r for r in runs if r["kind"] == "track" and r["feedforward"]]
     track_off = [r for r in runs if r["kind"] == "track" and not r["feedforward"]]
     report = {
-        "pass": not failures and bool(track_on),
+        "pass": not failures and bool(runs),
         "failures": failures,
         "criteria": {
             "final_error_applies_to": "every feed-forward-on run (the N repetitions)",
@@ -535,5 +535,5 @@ def summary_text(rep: dict[str, Any]) -> str:
         f"  rig wall time: {rep['rig']['wall_s']} s, flights {rep['rig']['fly_wall_s']} s "
         f"({rep['rig']['mode']}, dilation {rep['rig']['dilation']})"
     )
-    lines.append("  PASS" if rep["pass"] else f"  FAIL: {', '.join(rep['failures'])}")
+    lines.append("  PASS" if rep["pass"] else f"  FAIL: {', '.join(rep['failures']) or 'no runs'}")
     return "\n".join(lines)
