@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hil import fwconf
+from host.link import framing
 
 Array = npt.NDArray[np.float64]
 
@@ -34,43 +35,24 @@ QUICK_STOP = 5
 FAULT_REACTION = 6
 FAULT = 7
 CW_QUICK_STOP = 0x0002
-# Fault bits of the firmware (firmware/mailbox.h enum fw_fault) expected per drill.
-FW_FAULT_BITS = {
-    "heartbeat": 1 << 0,
-    "emcy": 1 << 1,
-    "can-bus": 1 << 2,
-    "tpdo": 1 << 3,
-    "vision": 1 << 4,
-    "non-finite": 1 << 5,
-    "singular": 1 << 6,
-    "joint-position": 1 << 7,
-    "joint-velocity": 1 << 8,
-    "torque": 1 << 9,
-    "tracking": 1 << 10,
-    "signal": 1 << 11,
-    "drive": 1 << 12,
-    "enable-timeout": 1 << 13,
-    "can-tx": 1 << 14,
-    "overrun": 1 << 15,
-    "encoder": 1 << 16,
-}
+# Faults (the firmware's own names, firmware/faults.h) that may end each drill.
 DRILL_EXPECTS = {
     "heartbeat-stop": {"heartbeat"},
     "emcy": {"emcy", "drive"},
     "bus-quiet": {"tpdo", "heartbeat"},
     "vision-freeze": {"vision"},
-    "encoder-stick": {"encoder", "tracking", "joint-velocity", "torque", "joint-position"},
+    "encoder-stick": {"encoder", "tracking", "joint_velocity", "torque", "joint_position"},
 }
-# A stuck encoder is not a fault of its own in docs/firmware.md: it is caught by the tracking checks
-# (joint set-point error > jointN_track_max_rad, gripper error > tracking_pos_max_m), i.e. when the
-# motion has made the error large enough, so the bound is a sanity limit in time plus the real
-# criterion: the true gripper never strays more than tracking_pos_max_m from the reference before
-# the drives are safe, and never touches the obstacle.
+# A stuck encoder is caught by the encoder/vision consistency check (FW_FAULT_ENCODER, at the next
+# vision fix once the mismatch passes encoder_vision_max_m) or, failing that, by the tracking checks;
+# the bound is a sanity limit in time plus the real criterion: the true gripper never strays more
+# than tracking_pos_max_m from the reference before the drives are safe, and never touches the obstacle.
 ENCODER_STICK_BOUND_S = 5.0
 
 
 def fault_names(bits: int) -> list[str]:
-    return [n for n, b in FW_FAULT_BITS.items() if bits & b]
+    """Names of the set fault bits, from the firmware's own table."""
+    return framing.fault_names(bits)
 
 
 @dataclass
