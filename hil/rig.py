@@ -136,12 +136,6 @@ def prepare(out: Path) -> None:
         f"{digest}  {FW_BIN.relative_to(REPO) if FW_BIN.is_relative_to(REPO) else FW_BIN}\n"
     )
     log(f"firmware under test: {FW_BIN} sha256 {digest[:16]}...")
-    from hil import plant_ffi
-
-    try:
-        plant_ffi.load()  # host._shared binds hil/plant: nothing to build
-    except ImportError:
-        plant_ffi.build()
     # The guest's root is read-only: byte-compile what it imports now, so it need not compile each time.
     import compileall
 

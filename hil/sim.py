@@ -330,10 +330,9 @@ class CSim(Sim):
     backend = "c"
 
     def __init__(self, spec: Spec, port: Port | None = None) -> None:
-        from hil import plant_ffi
+        from host._shared import ffi, lib  # binds hil/plant/plant.h (host/_ffi_build.py)
 
         super().__init__(spec, port)
-        ffi, lib = plant_ffi.load()
         self.ffi, self.lib = ffi, lib
         d = self.dist
         c = ffi.new("hilp_config *")

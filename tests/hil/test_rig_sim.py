@@ -11,19 +11,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hil import cia402, fwconf, plant_ffi
+from hil import cia402, fwconf
 from hil.report import load_truth
 from hil.sim import CSim, Sim, Spec
-
-
-@pytest.fixture(scope="module", autouse=True)
-def c_plant() -> None:
-    """The C plant core for Python: host._shared when it binds hil/plant, else built here (a few s)."""
-    try:
-        plant_ffi.load()
-    except ImportError:
-        plant_ffi.build()
-
 
 Q0 = [0.2, 0.7, 0.0, math.radians(80.5), math.radians(-119.51), math.radians(-51.0)]
 
