@@ -1,8 +1,8 @@
 # link.mk - the serial link: protocol library, firmware-side test harness, C tests, fuzzers and the upload bench.
 LINK_SRC     := $(wildcard shared/link/*.c)
 LINK_HDR     := shared/link/link.h
-# Firmware sources the link server needs (compiled here into our own object dirs).
-LINK_FW_SRC  := firmware/link_server.c firmware/store.c firmware/mailbox.c firmware/traj.c
+# The firmware's own objects for the link server and its store (firmware/firmware.mk builds them,
+# with the firmware's flags); mailbox, traj and faults come from its libfw.a.
 LINK_FW_HDR  := $(wildcard firmware/*.h) $(LINK_HDR)
 LINK_TESTS   := $(patsubst tests/link/%.c,%,$(wildcard tests/link/test_link_*.c))
 C_TESTS      += $(LINK_TESTS)
@@ -28,16 +28,8 @@ $(NATIVE_LIBLINK): $(patsubst shared/link/%.c,$(NATIVE)/link/%.o,$(LINK_SRC))
 $(ARM_LIBLINK): $(patsubst shared/link/%.c,$(ARM)/link/%.o,$(LINK_SRC))
 	rm -f $@ && $(CROSS_COMPILE)ar rcs $@ $^
 
-$(NATIVE)/link-fw/%.o: firmware/%.c $(LINK_FW_HDR)
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -pthread -Ishared/link -Ifirmware -c $< -o $@
-
-$(ARM)/link-fw/%.o: firmware/%.c $(LINK_FW_HDR)
-	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) -pthread -Ishared/link -Ifirmware -c $< -o $@
-
-LINK_FW_NATIVE_OBJ := $(patsubst firmware/%.c,$(NATIVE)/link-fw/%.o,$(LINK_FW_SRC))
-LINK_FW_ARM_OBJ    := $(patsubst firmware/%.c,$(ARM)/link-fw/%.o,$(LINK_FW_SRC))
+LINK_FW_NATIVE_OBJ := $(NATIVE)/firmware/link_server.o $(NATIVE)/firmware/store.o $(FW_NATIVE_LIB)
+LINK_FW_ARM_OBJ    := $(ARM)/firmware/link_server.o $(ARM)/firmware/store.o $(FW_ARM_LIB)
 
 $(LINK_HARNESS_NATIVE): tests/link/fw_harness.c $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(LINK_FW_HDR)
 	@mkdir -p $(@D)
