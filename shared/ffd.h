@@ -61,6 +61,11 @@ void ffd_params_paper(ffd_params *p);
 ffd_status ffd_params_check(const ffd_params *p);
 
 /* --- kinematics (kinematics.c), eqs. (7)-(8) --- */
+/* Angle a wrapped to the half-open interval (-pi, pi]: pi stays pi, -pi becomes pi.
+ * The one wrapping convention of the project (errors of eq. 23, the planner's psi error). */
+double ffd_wrap_angle(double a);
+/* q of eq. (1) from the chaser pose [x_ch, y_ch, psi_ch] and the joint angles theta[0..2]. */
+void ffd_q_from_pose(const double chaser[3], const double theta[3], double q[6]);
 /* Absolute angles: phi[0] = psi_ch, phi[1..3] = link angles. */
 void ffd_body_angles(const double q[6], double phi[4]);
 /* Kinematic pairs: pts[0..1] mounting point (joint 1), pts[2..3] joint 2,

@@ -134,3 +134,22 @@ void ffd_system_com(const ffd_params *p, const double q[6], double com[2])
     com[0] /= total;
     com[1] /= total;
 }
+
+double ffd_wrap_angle(double a)
+{
+    static const double pi = 3.14159265358979323846;
+    if (a > pi || a <= -pi) {
+        a = fmod(a + pi, 2.0 * pi); /* (-2 pi, 2 pi), the sign of a + pi */
+        if (a <= 0.0) a += 2.0 * pi; /* (0, 2 pi] */
+        a -= pi;                     /* (-pi, pi] */
+    }
+    return a;
+}
+
+void ffd_q_from_pose(const double chaser[3], const double theta[3], double q[6])
+{
+    for (int i = 0; i < 3; i++) {
+        q[i] = chaser[i];
+        q[3 + i] = theta[i];
+    }
+}

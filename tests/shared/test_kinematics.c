@@ -23,6 +23,31 @@ int main(void)
     CHECK_NEAR(pose[1], 0.55, 5e-3);
     CHECK_NEAR(pose[2] * 180.0 / M_PI, -90.0, 0.5);
 
+    /* ffd_wrap_angle: one convention, (-pi, pi]; same direction as the input. */
+    CHECK(ffd_wrap_angle(M_PI) == M_PI);
+    CHECK(ffd_wrap_angle(-M_PI) == M_PI);
+    CHECK(ffd_wrap_angle(3.0 * M_PI) == M_PI);
+    CHECK_NEAR(ffd_wrap_angle(-3.0 * M_PI), M_PI, 1e-12);
+    CHECK(ffd_wrap_angle(0.25) == 0.25);
+    CHECK(ffd_wrap_angle(-0.25) == -0.25);
+    CHECK_NEAR(ffd_wrap_angle(nextafter(-M_PI, 0.0)), -M_PI, 1e-15);
+    CHECK(ffd_wrap_angle(nextafter(-M_PI, 0.0)) > -M_PI);
+    CHECK(isnan(ffd_wrap_angle(NAN)));
+    uint64_t ws = 7;
+    for (int trial = 0; trial < 1000; trial++) {
+        double a = rnd_uniform(&ws, -100.0, 100.0);
+        double w = ffd_wrap_angle(a);
+        CHECK(w > -M_PI && w <= M_PI);
+        CHECK_NEAR(sin(w), sin(a), 1e-12);
+        CHECK_NEAR(cos(w), cos(a), 1e-12);
+    }
+    {
+        const double chaser[3] = {0.1, 0.2, 0.3}, theta[3] = {0.4, 0.5, 0.6};
+        double qq[6];
+        ffd_q_from_pose(chaser, theta, qq);
+        CHECK(qq[0] == 0.1 && qq[1] == 0.2 && qq[2] == 0.3 && qq[3] == 0.4 && qq[4] == 0.5 && qq[5] == 0.6);
+    }
+
     /* Joint positions: link i has the length of Table 1, the chain starts at r_m. */
     uint64_t s = 42;
     for (int trial = 0; trial < 200; trial++) {
