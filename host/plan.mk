@@ -14,12 +14,14 @@ bench-plan: host
 	$(PY) -m host.plan.bench
 
 # C unit test of the planner core, natively and for ARM (qemu-arm) with the shared library.
+OVF_SRC := $(sort $(wildcard host/chelper/*.c))
+OVF_HDR := $(wildcard host/chelper/*.h)
 C_TESTS += test_ovf
 
-$(NATIVE)/tests/test_ovf: tests/host/test_ovf.c host/chelper/ovf.c host/chelper/ovf.h tests/ctest.h $(NATIVE_LIBFFD)
+$(NATIVE)/tests/test_ovf: tests/host/test_ovf.c $(OVF_SRC) $(OVF_HDR) tests/ctest.h $(NATIVE_LIBFFD)
 	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -Ishared -Ihost/chelper -Itests $< host/chelper/ovf.c $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+	$(CC) $(NATIVE_CFLAGS) -Ishared -Ihost/chelper -Itests $< $(OVF_SRC) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
 
-$(ARM)/tests/test_ovf: tests/host/test_ovf.c host/chelper/ovf.c host/chelper/ovf.h tests/ctest.h $(ARM_LIBFFD)
+$(ARM)/tests/test_ovf: tests/host/test_ovf.c $(OVF_SRC) $(OVF_HDR) tests/ctest.h $(ARM_LIBFFD)
 	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Ihost/chelper -Itests $< host/chelper/ovf.c $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Ihost/chelper -Itests $< $(OVF_SRC) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
