@@ -8,16 +8,6 @@
 
 #define OVF_PI 3.14159265358979323846
 
-/* Angle wrapped to [-pi, pi). */
-static double wrap_angle(double a)
-{
-    double w = fmod(a + OVF_PI, 2.0 * OVF_PI);
-    if (w < 0.0) {
-        w += 2.0 * OVF_PI;
-    }
-    return w - OVF_PI;
-}
-
 int ovf_gamma(int z, int i)
 {
     /* eq. (18): gamma_i = (-1)^floor((z + 2^(i-1) - 1) / 2^(i-1)) */
@@ -171,7 +161,7 @@ ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const do
     const double pT[2] = {pr->target[0], pr->target[1]};
     const double ex = pT[0] - rg[0], ey = pT[1] - rg[1];
     const double e = hypot(ex, ey);                 /* ||p_T - r_g|| */
-    const double dpsi = wrap_angle(pr->target[2] - pose[2]);
+    const double dpsi = ffd_wrap_angle(pr->target[2] - pose[2]);
 
     closest_points(pr, pts, rg, pT, f);
     ffd_zero_momentum_dynamic_jacobian(&z, f->JD);
@@ -338,7 +328,7 @@ static int stop_reason(const ovf_problem *pr, const double q[6], const double po
         res->min_clearance = clear;
     }
     const double epos = hypot(pr->target[0] - pose[0], pr->target[1] - pose[1]);
-    const double epsi = fabs(wrap_angle(pr->target[2] - pose[2]));
+    const double epsi = fabs(ffd_wrap_angle(pr->target[2] - pose[2]));
     if (epos < res->best_pos_err) {
         res->best_pos_err = epos;
         res->best_psi_err = epsi;
@@ -405,7 +395,7 @@ ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[
         double h = pr->h;
         if (pr->mode == OVF_KINEMATIC) {
             const double epos = hypot(pr->target[0] - pose[0], pr->target[1] - pose[1]);
-            h = kinematic_step(pr, &f, thd_des, epos, fabs(wrap_angle(pr->target[2] - pose[2])));
+            h = kinematic_step(pr, &f, thd_des, epos, fabs(ffd_wrap_angle(pr->target[2] - pose[2])));
             if (!(h > 0.0)) {
                 out = OVF_STALLED;      /* the field vanishes: nothing drives the arm */
                 break;
@@ -427,6 +417,6 @@ ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[
     res->steps = step;
     res->final_err[0] = pr->target[0] - pose[0];
     res->final_err[1] = pr->target[1] - pose[1];
-    res->final_err[2] = wrap_angle(pr->target[2] - pose[2]);
+    res->final_err[2] = ffd_wrap_angle(pr->target[2] - pose[2]);
     return (ovf_outcome)out;
 }
