@@ -43,14 +43,6 @@ def c_obstacles(s: Scenario) -> Any:
     return arr
 
 
-def clearance_to(s: Scenario, q: tuple[float, ...] | Array, obstacle: Obstacle) -> float:
-    """Smallest distance between the three links at q and one obstacle."""
-    r = ffi.new("ffd_rect[1]")
-    obstacle.fill_c(r[0])
-    qa = np.ascontiguousarray(q, dtype=np.float64)
-    return float(lib.ovf_clearance(c_params(s), r, 1, ffi.from_buffer("double[]", qa)))
-
-
 @dataclass(frozen=True)
 class Setting:
     """One point of the search: mode, overall gain scale (multiplies g_v) and step."""

@@ -10,7 +10,7 @@ from typing import Any
 
 from host.dynamics import Link, Params, Rect
 from host.errors import UsageError
-from host.plan import config
+from host.plan import collision, config
 
 # The OVF coefficients in the paper's names (section 4.2), in eq. order.
 OVF_KEYS = (
@@ -138,24 +138,32 @@ def _pair(v: tuple[float, ...]) -> tuple[float, float]:
     return (v[0], v[1])
 
 
-def parse(data: dict[str, Any], where: str) -> Scenario:
-    """Validates the parsed TOML document; raises UsageError naming the first bad key."""
-    top = _Table(where, "", data)
-
+def _chaser(top: _Table) -> tuple[float, float, tuple[float, float]]:
     chaser = top.table("chaser")
     mass = chaser.number("mass", "kg", positive=True)
     inertia = chaser.number("inertia", "kg m^2", positive=True)
     mount = _pair(chaser.vector("mount", 2, "m, mounting point in the chaser frame"))
     chaser.finish()
+    return mass, inertia, mount
 
-    raw_links = top.raw("links", expected="three [[links]] tables (base outwards)")
-    if not isinstance(raw_links, list) or not all(isinstance(x, dict) for x in raw_links):
-        top.fail("links", "expected an array of three [[links]] tables", raw_links)
+
+def _tables(top: _Table, key: str, expected: str, required: bool = True) -> list[Any]:
+    """An array of tables ([[key]]); empty when optional and absent."""
+    raw = top.raw(key, required=required, expected=expected)
+    if raw is None:
+        return []
+    if not isinstance(raw, list) or not all(isinstance(x, dict) for x in raw):
+        top.fail(key, f"expected an array of {expected}", raw)
+    return list(raw)
+
+
+def _links(top: _Table) -> tuple[LinkSpec, LinkSpec, LinkSpec]:
+    raw_links = _tables(top, "links", "three [[links]] tables (base outwards)")
     if len(raw_links) != 3:
         top.fail("links", f"expected exactly 3 [[links]] tables (base outwards), got {len(raw_links)}")
     links: list[LinkSpec] = []
     for i, raw in enumerate(raw_links):
-        lt = _Table(where, f"links[{i}]", raw)
+        lt = _Table(top.where, f"links[{i}]", raw)
         links.append(
             LinkSpec(
                 length=lt.number("length", "m", positive=True),
@@ -165,41 +173,50 @@ def parse(data: dict[str, Any], where: str) -> Scenario:
             )
         )
         lt.finish()
+    return links[0], links[1], links[2]
 
+
+def _initial(top: _Table) -> tuple[float, float, float, float, float, float]:
     initial = top.table("initial")
     pos = initial.vector("chaser_position", 2, "m")
     psi_ch = math.radians(initial.number("chaser_orientation_deg", "deg"))
     joints = tuple(math.radians(a) for a in initial.vector("joints_deg", 3, "deg"))
     initial.finish()
+    return (pos[0], pos[1], psi_ch, joints[0], joints[1], joints[2])
 
+
+def _target(top: _Table) -> tuple[tuple[float, float], float]:
     target = top.table("target")
     tpos = _pair(target.vector("position", 2, "m"))
     tpsi = math.radians(target.number("orientation_deg", "deg"))
     target.finish()
+    return tpos, tpsi
 
+
+def _obstacles(top: _Table) -> tuple[Obstacle, ...]:
+    raw_obs = _tables(top, "obstacles", "[[obstacles]] tables", required=False)
+    if len(raw_obs) > 8:
+        top.fail("obstacles", f"expected at most 8 obstacles, got {len(raw_obs)}")
     obstacles: list[Obstacle] = []
-    raw_obs = top.raw("obstacles", required=False)
-    if raw_obs is not None:
-        if not isinstance(raw_obs, list) or not all(isinstance(x, dict) for x in raw_obs):
-            top.fail("obstacles", "expected an array of [[obstacles]] tables", raw_obs)
-        if len(raw_obs) > 8:
-            top.fail("obstacles", f"expected at most 8 obstacles, got {len(raw_obs)}")
-        for i, raw in enumerate(raw_obs):
-            ot = _Table(where, f"obstacles[{i}]", raw)
-            obstacles.append(
-                Obstacle(
-                    center=_pair(ot.vector("center", 2, "m")),
-                    width=ot.number("width", "m", positive=True),
-                    height=ot.number("height", "m", positive=True),
-                    # Optional: an obstacle without it is axis-aligned.
-                    angle=math.radians(ot.number("orientation_deg", "deg"))
-                    if "orientation_deg" in ot.data
-                    else 0.0,
-                )
+    for i, raw in enumerate(raw_obs):
+        ot = _Table(top.where, f"obstacles[{i}]", raw)
+        obstacles.append(
+            Obstacle(
+                center=_pair(ot.vector("center", 2, "m")),
+                width=ot.number("width", "m", positive=True),
+                height=ot.number("height", "m", positive=True),
+                # Optional: an obstacle without it is axis-aligned.
+                angle=math.radians(ot.number("orientation_deg", "deg"))
+                if "orientation_deg" in ot.data
+                else 0.0,
             )
-            ot.used.add("orientation_deg")
-            ot.finish()
+        )
+        ot.used.add("orientation_deg")
+        ot.finish()
+    return tuple(obstacles)
 
+
+def _ovf(top: _Table) -> dict[str, float]:
     ovf_t = top.table("ovf")
     ovf: dict[str, float] = {}
     for key in OVF_KEYS:
@@ -210,45 +227,64 @@ def parse(data: dict[str, Any], where: str) -> Scenario:
             nonneg=key not in _OVF_POSITIVE,
         )
     ovf_t.finish()
+    return ovf
 
+
+def _duration(top: _Table) -> float:
     traj = top.table("trajectory")
     duration = traj.number("duration", "s, t_f", positive=True)
     traj.finish()
+    return duration
 
-    mode, margin = "auto", 0.0
-    tol_pos, tol_psi = config.TOL_POSITION, config.TOL_ORIENTATION
-    if "planner" in data:
-        pl = top.table("planner")
-        if "mode" in pl.data:
-            mode = pl.raw("mode")
-            if mode not in MODES:
-                pl.fail(pl.key("mode"), f"expected one of {', '.join(repr(m) for m in MODES)}", mode)
-        if "margin" in pl.data:
-            margin = pl.number("margin", "m, safety margin around the obstacles", nonneg=True)
-        if "tolerance_position" in pl.data:
-            tol_pos = pl.number("tolerance_position", "m", positive=True)
-        if "tolerance_orientation_deg" in pl.data:
-            tol_psi = math.radians(pl.number("tolerance_orientation_deg", "deg", positive=True))
-        pl.used |= {"mode", "margin", "tolerance_position", "tolerance_orientation_deg"}
-        pl.finish()
+
+def _planner(top: _Table) -> dict[str, Any]:
+    """The optional [planner] table: the Scenario fields it sets (absent keys keep their defaults)."""
+    out: dict[str, Any] = {}
+    if "planner" not in top.data:
+        top.used.add("planner")
+        return out
+    pl = top.table("planner")
+    if "mode" in pl.data:
+        mode = pl.raw("mode")
+        if mode not in MODES:
+            pl.fail(pl.key("mode"), f"expected one of {', '.join(repr(m) for m in MODES)}", mode)
+        out["mode"] = str(mode)
+    if "margin" in pl.data:
+        out["margin"] = pl.number("margin", "m, safety margin around the obstacles", nonneg=True)
+    if "tolerance_position" in pl.data:
+        out["tol_position"] = pl.number("tolerance_position", "m", positive=True)
+    if "tolerance_orientation_deg" in pl.data:
+        out["tol_orientation"] = math.radians(pl.number("tolerance_orientation_deg", "deg", positive=True))
+    pl.used |= {"mode", "margin", "tolerance_position", "tolerance_orientation_deg"}
+    pl.finish()
+    return out
+
+
+def parse(data: dict[str, Any], where: str) -> Scenario:
+    """Validates the parsed TOML document; raises UsageError naming the first bad key."""
+    top = _Table(where, "", data)
+    mass, inertia, mount = _chaser(top)
+    links = _links(top)
+    q0 = _initial(top)
+    tpos, tpsi = _target(top)
+    obstacles = _obstacles(top)
+    ovf = _ovf(top)
+    duration = _duration(top)
+    planner = _planner(top)
     top.finish()
-
     return Scenario(
         source=where,
         chaser_mass=mass,
         chaser_inertia=inertia,
         mount=mount,
-        links=(links[0], links[1], links[2]),
-        q0=(pos[0], pos[1], psi_ch, joints[0], joints[1], joints[2]),
+        links=links,
+        q0=q0,
         target_position=tpos,
         target_orientation=tpsi,
-        obstacles=tuple(obstacles),
+        obstacles=obstacles,
         ovf=ovf,
         duration=duration,
-        mode=str(mode),
-        margin=margin,
-        tol_position=tol_pos,
-        tol_orientation=tol_psi,
+        **planner,
     )
 
 
@@ -272,10 +308,8 @@ def load(path: str | Path) -> Scenario:
 
 def check_geometry(s: Scenario) -> None:
     """The start must be collision-free: no link may touch an obstacle (plus the margin)."""
-    from host.plan import ovf  # the C binding, imported late so parsing alone needs no extension
-
     for i, obstacle in enumerate(s.obstacles):
-        d = ovf.clearance_to(s, s.q0, obstacle)
+        d = collision.clearance_to(s.params(), s.q0, obstacle)
         if d <= s.margin:
             raise UsageError(
                 f"{s.source}: obstacles[{i}]: the arm at [initial] touches or lies inside this obstacle "

@@ -8,7 +8,7 @@ import math
 from plan_helpers import PAPER
 
 from host._shared import lib
-from host.plan import config, ovf, planner, scenario
+from host.plan import collision, config, ovf, planner, scenario
 
 
 def test_printed_gain_collides_within_tens_of_ms() -> None:
@@ -20,7 +20,7 @@ def test_printed_gain_collides_within_tens_of_ms() -> None:
             assert not a.reached
             # Within a millimetre of the obstacle (or through it) in the first 60 ms.
             first = a.path[: int(0.06 / h) + 1]
-            clear = min(ovf.clearance_to(s, q, s.obstacles[0]) for q in first[:, :6])
+            clear = min(collision.clearance_to(s.params(), q, s.obstacles[0]) for q in first[:, :6])
             assert clear < 1e-3, (z, h, clear)
             assert a.outcome in (lib.OVF_COLLISION, lib.OVF_NUMERIC) or a.min_clearance < 1e-3
 

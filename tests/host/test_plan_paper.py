@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from plan_helpers import PAPER, run_host
 
-from host.plan import csvout, ovf, planner, scenario, simulate
+from host.plan import collision, csvout, planner, scenario, simulate
 
 # Table 2, reference (planning) column.
 TABLE2_X, TABLE2_Y, TABLE2_PSI_DEG = 0.0008, 0.0018, 0.1319
@@ -37,7 +37,7 @@ def test_paper_scenario_is_collision_free_with_clearance(paper_plan: planner.Pla
     assert paper_plan.flight.min_clearance > 0.002
     # Independent check on every output row, link by link.
     (obstacle,) = s.obstacles
-    worst = min(ovf.clearance_to(s, q, obstacle) for q in paper_plan.flight.q[::5])
+    worst = min(collision.clearance_to(s.params(), q, obstacle) for q in paper_plan.flight.q[::5])
     assert worst >= paper_plan.flight.min_clearance - 1e-12
     assert worst > 0.002
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from plan_helpers import ROOT, paper_data, write_scenario
 
-from host.plan import ovf, planner, scenario
+from host.plan import collision, ovf, planner, scenario
 
 
 def _obstacle(center: list[float], w: float, h: float, deg: float) -> dict[str, Any]:
@@ -69,7 +69,7 @@ def test_plans_collision_free_to_the_target(
     if obstacles:
         assert p.flight.min_clearance > 0.0, name
         for o in s.obstacles:
-            assert min(ovf.clearance_to(s, q, o) for q in p.flight.q[::4]) > 0.0
+            assert min(collision.clearance_to(s.params(), q, o) for q in p.flight.q[::4]) > 0.0
     # The output starts at the initial state and ends at rest.
     assert np.allclose(p.flight.q[0], s.q0)
     assert np.allclose(p.flight.reference[-1, 3:], 0.0, atol=1e-12)
