@@ -67,7 +67,8 @@ static void boot(hilp_bus *b, hilp_drive_emu *d, double now, hilp_frame *out, in
     d->master_hb_seen = 0;
     d->last_hb_sent = now;
     uint8_t zero = HILP_NMT_BOOTUP;
-    emit(b, out, max_out, n, COB_HEARTBEAT + (uint32_t)d->node_id, 1, &zero);
+    if (!(d->inject & HILP_INJ_NO_HEARTBEAT))
+        emit(b, out, max_out, n, COB_HEARTBEAT + (uint32_t)d->node_id, 1, &zero);
 }
 
 int hilp_bus_power_on(hilp_bus *b, double now, hilp_frame *out, int max_out)
@@ -92,8 +93,9 @@ static void raise_fault(hilp_bus *b, hilp_drive_emu *d, uint16_t code, uint8_t r
     d->emcy_sent++;
 }
 
-/* One CiA 402 transition for controlword cw (cw_prev: the one applied at the previous SYNC). */
-static hilp_cia402 next_state(hilp_cia402 st, uint16_t cw, uint16_t cw_prev)
+/* One CiA 402 transition for controlword cw (cw_prev: the one applied at the previous SYNC);
+ * refuse: the drive takes none of the transitions towards Operation enabled (2, 3, 4). */
+static hilp_cia402 next_state(hilp_cia402 st, uint16_t cw, uint16_t cw_prev, int refuse)
 {
     if (st == HILP_FAULT)
         return ((cw & 0x80) && !(cw_prev & 0x80)) ? HILP_SWITCH_ON_DISABLED : st; /* 15, rising edge */
@@ -106,6 +108,11 @@ static hilp_cia402 next_state(hilp_cia402 st, uint16_t cw, uint16_t cw_prev)
     int shutdown = (cw & 0x0007) == 0x0006;
     int switch_on = (cw & 0x000F) == 0x0007;
     int enable = (cw & 0x000F) == 0x000F;
+    if (refuse) { /* transitions 2, 3, 4 only; the way down stays open */
+        shutdown = shutdown && st != HILP_SWITCH_ON_DISABLED;
+        switch_on = switch_on && st != HILP_READY_TO_SWITCH_ON;
+        enable = enable && st != HILP_READY_TO_SWITCH_ON && st != HILP_SWITCHED_ON;
+    }
     switch (st) {
     case HILP_SWITCH_ON_DISABLED:
         return shutdown ? HILP_READY_TO_SWITCH_ON : st; /* 2 */
@@ -151,6 +158,15 @@ uint16_t hilp_statusword(const hilp_bus *b, int joint)
     return (uint16_t)((st < 8 ? STATUSWORD[st] : 0) | REMOTE_BIT);
 }
 
+const char *hilp_state_name(hilp_cia402 st)
+{
+    static const char *const NAMES[8] = {"not ready to switch on", "switch on disabled", "ready to switch on",
+                                         "switched on", "operation enabled", "quick stop active",
+                                         "fault reaction active", "fault"};
+    unsigned i = (unsigned)st;
+    return i < 8 ? NAMES[i] : "?";
+}
+
 /* Time-driven duties: heartbeat production and the consumer of the firmware's heartbeat. */
 static void tick(hilp_bus *b, hilp_drive_emu *d, double now, hilp_frame *out, int max_out, int *n)
 {
@@ -182,7 +198,7 @@ static void on_sync(hilp_bus *b, hilp_drive_emu *d, const hilp_state *s, const h
         d->state = HILP_FAULT; /* the reaction (torque off) takes one cycle */
     } else {
         hilp_cia402 prev = d->state;
-        d->state = next_state(d->state, d->cw, d->cw_prev);
+        d->state = next_state(d->state, d->cw, d->cw_prev, (d->inject & HILP_INJ_REFUSE_ENABLE) != 0);
         if (d->state == HILP_QUICK_STOP_ACTIVE && prev != HILP_QUICK_STOP_ACTIVE) {
             d->qs_started = now;
             d->qs_torque_Nm = d->torque_Nm;

@@ -136,9 +136,43 @@ void hilp_measure(const hilp_state *s, const hilp_config *c, int joint, int32_t 
     *velocity = (int16_t)v;
 }
 
+/* v += M^-1 E lambda with E the columns of the blocked joints and lambda such that v_j = 0 for every
+ * blocked j: the joint constraint torque (on qdd) or the inelastic-lock impulse (on qd). Both are
+ * joint-space generalized forces, internal to the system, so momentum stays conserved. */
+static ffd_status constrain(const ffd_params *p, const double q[6], unsigned blocked, double v[6])
+{
+    int idx[3], nb = 0;
+    for (int j = 0; j < 3; j++)
+        if (blocked & (1u << j))
+            idx[nb++] = 3 + j;
+    if (nb == 0)
+        return FFD_OK;
+    double M[36], E[18], X[18], A[9], r[3], lam[3];
+    ffd_mass_matrix(p, q, M);
+    memset(E, 0, sizeof E);
+    for (int k = 0; k < nb; k++)
+        E[idx[k] * 3 + k] = 1.0;
+    ffd_status st = ffd_solve_multi(6, 3, M, E, X); /* X = M^-1 E (6 x 3, columns past nb unused) */
+    if (st != FFD_OK)
+        return st;
+    for (int a = 0; a < nb; a++) {
+        r[a] = -v[idx[a]];
+        for (int b = 0; b < nb; b++)
+            A[a * nb + b] = X[idx[a] * 3 + b];
+    }
+    if ((st = ffd_solve(nb, A, r, lam)) != FFD_OK)
+        return st;
+    for (int i = 0; i < 6; i++)
+        for (int k = 0; k < nb; k++)
+            v[i] += X[i * 3 + k] * lam[k];
+    for (int k = 0; k < nb; k++)
+        v[idx[k]] = 0.0; /* exactly, not to rounding */
+    return FFD_OK;
+}
+
 /* Derivatives of (q, qd) with the joint torque tau (delivered, before friction). */
-static ffd_status deriv(const hilp_config *c, const double q[6], const double qd[6], const double tau[3],
-                        double dq[6], double dqd[6])
+static ffd_status deriv(const hilp_config *c, unsigned blocked, const double q[6], const double qd[6],
+                        const double tau[3], double dq[6], double dqd[6])
 {
     double Q[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
     if (c->effects & HILP_TILT) {
@@ -152,7 +186,8 @@ static ffd_status deriv(const hilp_config *c, const double q[6], const double qd
         Q[3 + j] = tau[j] - f;
     }
     memcpy(dq, qd, 6 * sizeof(double));
-    return ffd_forward_dynamics(&c->body, q, qd, Q, dqd);
+    ffd_status st = ffd_forward_dynamics(&c->body, q, qd, Q, dqd);
+    return st == FFD_OK ? constrain(&c->body, q, blocked, dqd) : st;
 }
 
 /* Delivered torque t seconds into a sub-step that started at tau0 with command cmd. */
@@ -164,34 +199,34 @@ static void lagged(const hilp_config *c, const double tau0[3], const double cmd[
         out[j] = cmd[j] + (tau0[j] - cmd[j]) * k;
 }
 
-static ffd_status rk4(const hilp_config *c, double q[6], double qd[6], double tau[3], const double cmd[3],
-                      double h)
+static ffd_status rk4(const hilp_config *c, unsigned blocked, double q[6], double qd[6], double tau[3],
+                      const double cmd[3], double h)
 {
     double k1q[6], k1v[6], k2q[6], k2v[6], k3q[6], k3v[6], k4q[6], k4v[6], tq[6], tv[6];
     double ta[3], tm[3], tb[3];
     lagged(c, tau, cmd, 0.0, ta);
     lagged(c, tau, cmd, 0.5 * h, tm);
     lagged(c, tau, cmd, h, tb);
-    ffd_status st = deriv(c, q, qd, ta, k1q, k1v);
+    ffd_status st = deriv(c, blocked, q, qd, ta, k1q, k1v);
     if (st != FFD_OK)
         return st;
     for (int i = 0; i < 6; i++) {
         tq[i] = q[i] + 0.5 * h * k1q[i];
         tv[i] = qd[i] + 0.5 * h * k1v[i];
     }
-    if ((st = deriv(c, tq, tv, tm, k2q, k2v)) != FFD_OK)
+    if ((st = deriv(c, blocked, tq, tv, tm, k2q, k2v)) != FFD_OK)
         return st;
     for (int i = 0; i < 6; i++) {
         tq[i] = q[i] + 0.5 * h * k2q[i];
         tv[i] = qd[i] + 0.5 * h * k2v[i];
     }
-    if ((st = deriv(c, tq, tv, tm, k3q, k3v)) != FFD_OK)
+    if ((st = deriv(c, blocked, tq, tv, tm, k3q, k3v)) != FFD_OK)
         return st;
     for (int i = 0; i < 6; i++) {
         tq[i] = q[i] + h * k3q[i];
         tv[i] = qd[i] + h * k3v[i];
     }
-    if ((st = deriv(c, tq, tv, tb, k4q, k4v)) != FFD_OK)
+    if ((st = deriv(c, blocked, tq, tv, tb, k4q, k4v)) != FFD_OK)
         return st;
     for (int i = 0; i < 6; i++) {
         q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i]);
@@ -232,8 +267,11 @@ ffd_status hilp_step(hilp_state *s, const hilp_config *c, const double tau_Nm[3]
     memcpy(tau, s->tau, sizeof tau);
     double hs = h / n;
     long steps = (long)n;
+    unsigned blocked = s->blocked & 7u;
     for (long i = 0; i < steps && h > 0.0; i++) {
-        ffd_status st = rk4(c, q, qd, tau, cmd, hs);
+        ffd_status st = constrain(&c->body, q, blocked, qd); /* lock impact; then rounding only */
+        if (st == FFD_OK)
+            st = rk4(c, blocked, q, qd, tau, cmd, hs);
         if (st != FFD_OK)
             return st;
     }

@@ -7,8 +7,8 @@
 #include "ffd.h"
 
 /*
- * The simulated free-floating chaser + 3-link arm of the HIL rig (issue 6), in C so that the
- * per-SYNC work costs one foreign call. Physics never looks at the wall clock: hilp_sync()
+ * The simulated free-floating chaser + 3-link arm of the HIL rig and of the firmware's bus-less
+ * unit tests (tests/firmware/fw_sim.h), in C so that the per-SYNC work costs one foreign call. Physics never looks at the wall clock: hilp_sync()
  * advances the state by the nominal period it is given.
  *
  * Model, per joint j (all joint side, SI):
@@ -24,6 +24,10 @@
  *   eq. (4)     qdd = M^-1 (Q - C qd),  Q = [F, 0, tau - f]            (ffd_forward_dynamics)
  * integrated by classical RK4 with friction and the lagged torque evaluated at every stage,
  * in n equal sub-steps of at most substep_s (and short enough for the friction's stiffness).
+ *   blocked     a joint in hilp_state.blocked is mechanically locked (drill): qd_j = qdd_j = 0 by
+ *               an internal joint constraint torque, so momentum stays conserved; locking a moving
+ *               joint is a perfectly inelastic impact (the velocity projection qd+ = qd - M^-1 e_j
+ *               qd_j / (M^-1)_jj, which conserves momentum too).
  *
  * Measurement (sampled at the SYNC instant, before the plant moves on; docs/can.md section 5):
  *   position    0x6064 = offset + d_j * theta_j * counts_per_rev / 2 pi, rounded down to a multiple
@@ -82,6 +86,7 @@ typedef struct {
     long syncs;                /* hilp_sync calls */
     long substeps;             /* RK4 sub-steps taken */
     double inertia_min;        /* smallest effective joint inertia 1/max_j (M^-1)_jj at init, kg m^2 */
+    unsigned blocked;          /* bit j: joint j mechanically blocked (drill), set by the user */
 } hilp_state;
 
 /* The documented defaults (see above). */
@@ -139,9 +144,11 @@ typedef enum {
 
 /* Fault injection / drills (hilp_drive_emu.inject bits). */
 enum {
-    HILP_INJ_NO_HEARTBEAT = 1,  /* the drive stops producing heartbeats */
+    HILP_INJ_NO_HEARTBEAT = 1,  /* NMT error control silent: no heartbeat, no boot-up message */
     HILP_INJ_NO_TPDO = 2,       /* the drive stops answering SYNC */
-    HILP_INJ_ENCODER_STUCK = 4  /* position and velocity freeze at their last values */
+    HILP_INJ_ENCODER_STUCK = 4, /* position and velocity freeze at their last values */
+    HILP_INJ_REFUSE_ENABLE = 8  /* the drive ignores Shutdown / Switch on / Enable operation
+                                   (e.g. its enable input is open): stays where it is */
 };
 
 /* Byte for byte the layout of Linux's struct can_frame (16 bytes, data at offset 8), so a raw
@@ -213,6 +220,8 @@ int hilp_bus_rx(hilp_bus *b, hilp_state *s, const hilp_config *c, const hilp_fra
 int hilp_bus_fault(hilp_bus *b, int joint, hilp_frame *out, int max_out);
 /* Statusword (0x6041) the drive of joint j shows, remote bit 9 set as real drives do. */
 uint16_t hilp_statusword(const hilp_bus *b, int joint);
+/* Name of a CiA 402 state as CiA 402 spells it, lower case ("operation enabled"); "?" if unknown. */
+const char *hilp_state_name(hilp_cia402 st);
 
 /* --- SocketCAN pump (canio.c): the whole plant side of one cycle in one call, no Python per frame ---
  * fd is a bound raw AF_CAN socket (or any socket carrying struct can_frame sized datagrams).

@@ -141,6 +141,37 @@ static void test_boot_and_enable(void)
     CHECK(bus.drive[1].nmt == HILP_NMT_PRE_OPERATIONAL && bus.drive[0].nmt == HILP_NMT_OPERATIONAL);
 }
 
+/* Injections that a drill needs: a drive that refuses to enable, one whose error control is silent. */
+static void test_refuse_and_silent(void)
+{
+    hilp_config_default(&cfg);
+    const double d2r = 3.14159265358979323846 / 180.0;
+    double q0[6] = {0.2, 0.7, 0.0, 80.50 * d2r, -119.51 * d2r, -51.00 * d2r};
+    CHECK(hilp_init(&plant, &cfg, q0) == FFD_OK);
+    hilp_bus_default(&bus);
+    now = 0.0;
+    bus.drive[0].inject = HILP_INJ_NO_HEARTBEAT;
+    bus.drive[1].inject = HILP_INJ_REFUSE_ENABLE;
+    nout = hilp_bus_power_on(&bus, now, out, 64);
+    CHECK(nout == 2 && find(0x701) == NULL && find(0x702) != NULL); /* no boot-up from node 1 */
+    enable_all();
+    for (int k = 0; k < 60; k++) { /* 120 ms: heartbeats of nodes 2 and 3 only */
+        cycle(0x000F, ZERO);
+        CHECK(find(0x701) == NULL);
+    }
+    CHECK(bus.drive[0].state == HILP_OPERATION_ENABLED && bus.drive[2].state == HILP_OPERATION_ENABLED);
+    CHECK(bus.drive[1].state == HILP_SWITCH_ON_DISABLED && tpdo_sw(2) == 0x0240);
+    /* a refusing drive still leaves Operation enabled when told to */
+    bus.drive[0].inject = HILP_INJ_REFUSE_ENABLE;
+    cycle(0x0006, ZERO);
+    CHECK(bus.drive[0].state == HILP_READY_TO_SWITCH_ON);
+    cycle(0x0007, ZERO);
+    CHECK(bus.drive[0].state == HILP_READY_TO_SWITCH_ON);
+    CHECK(strcmp(hilp_state_name(HILP_OPERATION_ENABLED), "operation enabled") == 0);
+    CHECK(strcmp(hilp_state_name(HILP_NOT_READY), "not ready to switch on") == 0);
+    CHECK(strcmp(hilp_state_name((hilp_cia402)8), "?") == 0);
+}
+
 static void test_torque_and_quick_stop(void)
 {
     setup();
@@ -334,6 +365,7 @@ static void test_pump(void)
 
 int main(void)
 {
+    test_refuse_and_silent();
     test_pump();
     test_boot_and_enable();
     test_torque_and_quick_stop();

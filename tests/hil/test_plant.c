@@ -111,7 +111,7 @@ static void test_rest_stays_at_rest(void)
     CHECK(hilp_init(&s, &c, q) == FFD_OK);
     double zero[3] = {0, 0, 0};
     for (int i = 0; i < 500; i++)
-        CHECK(hilp_step(&s, &c, zero, 0.002) == FFD_OK || 1);
+        CHECK(hilp_step(&s, &c, zero, 0.002) == FFD_OK);
     for (int i = 0; i < 6; i++) {
         CHECK(s.q[i] == q[i]);
         CHECK(s.qd[i] == 0.0);
@@ -136,7 +136,7 @@ static void test_momentum_conserved(void)
         double t = 0.002 * k;
         /* Joint rates of a few 0.1 rad/s, as in the paper's manoeuvre. */
         double tau[3] = {0.3 * sin(2.0 * t), -0.25 * cos(1.3 * t), 0.15 * sin(0.7 * t)};
-        CHECK(hilp_step(&s, &c, tau, 0.002) == FFD_OK || 1);
+        CHECK(hilp_step(&s, &c, tau, 0.002) == FFD_OK);
         double lin[2], ang;
         momentum(&c, &s, lin, &ang);
         worst = fmax(worst, fmax(fabs(lin[0]), fmax(fabs(lin[1]), fabs(ang))));
@@ -317,6 +317,50 @@ static void bench(void)
            s.substeps / s.syncs, us);
 }
 
+/* A blocked joint (drill): its rate is zeroed by an inelastic lock and stays exactly zero while
+ * the others are driven; the lock is internal, so momentum stays conserved (level table). */
+static void test_blocked_joint(void)
+{
+    hilp_config c;
+    hilp_config_default(&c);
+    c.effects &= ~(unsigned)HILP_TILT;
+    hilp_state s;
+    double q[6];
+    q_paper(q);
+    CHECK(hilp_init(&s, &c, q) == FFD_OK);
+    double tau[3] = {0.3, -0.2, 0.1};
+    for (int k = 0; k < 100; k++)
+        CHECK(hilp_step(&s, &c, tau, 0.002) == FFD_OK);
+    CHECK(fabs(s.qd[4]) > 1e-3);
+    double lin0[2], ang0;
+    momentum(&c, &s, lin0, &ang0);
+    double theta1 = s.q[4];
+    s.blocked = 2u; /* joint 2 */
+    double worst = 0.0;
+    for (int k = 0; k < 250; k++) {
+        CHECK(hilp_step(&s, &c, tau, 0.002) == FFD_OK);
+        CHECK(s.qd[4] == 0.0);
+        double lin[2], ang;
+        momentum(&c, &s, lin, &ang);
+        worst = fmax(worst, fmax(fabs(lin[0]), fmax(fabs(lin[1]), fabs(ang))));
+    }
+    /* the joint moved only during the first sub-step's lock (its rate is zero from then on) */
+    CHECK(fabs(s.q[4] - theta1) < 1e-12);
+    CHECK(fabs(s.qd[3]) > 1e-3 && fabs(s.qd[5]) > 1e-3);
+    CHECK(fabs(lin0[0]) < 1e-9 && fabs(lin0[1]) < 1e-9 && fabs(ang0) < 1e-9);
+    CHECK(worst < 1e-9);
+    printf("test_hil_plant: blocked joint: momentum %.2g before, at most %.2g after the lock\n",
+           fmax(fabs(lin0[0]), fmax(fabs(lin0[1]), fabs(ang0))), worst);
+    /* all three blocked: the arm is one rigid body with the chaser, at rest relative to it */
+    s.blocked = 7u;
+    CHECK(hilp_step(&s, &c, tau, 0.002) == FFD_OK);
+    CHECK(s.qd[3] == 0.0 && s.qd[4] == 0.0 && s.qd[5] == 0.0);
+    s.blocked = 0u; /* released: it moves again */
+    for (int k = 0; k < 10; k++)
+        CHECK(hilp_step(&s, &c, tau, 0.002) == FFD_OK);
+    CHECK(fabs(s.qd[4]) > 1e-4);
+}
+
 int main(void)
 {
     test_config();
@@ -329,6 +373,7 @@ int main(void)
     test_friction_dissipates();
     test_substeps();
     test_sync();
+    test_blocked_joint();
     bench();
     return CTEST_END("test_hil_plant");
 }
