@@ -43,13 +43,16 @@ $(FW_ARM_BIN): $(patsubst firmware/%.c,$(ARM)/firmware/%.o,$(FW_DAEMON_SRC)) $(F
 	$(ARM_CC) -pthread $(ARM_LDFLAGS) $(filter %.o,$^) $(FW_ARM_LIB) $(ARM_LIBFFD) $(FW_ARM_LINKLIB) $(LDLIBS) -o $@
 
 # C unit tests: tests/firmware/test_fw_NAME.c, natively and for ARM (run under qemu-arm by test-c-arm).
+# The bus-less rig (fw_sim.h) flies against the HIL plant's drives and physics: hil/plant's library
+# (a prerequisite added by hil/plant/plant.mk, which is read after this file).
+FW_TEST_CFLAGS := $(FW_CFLAGS) -Ihil/plant -Itests -Itests/firmware
 $(NATIVE)/tests/test_fw_%: tests/firmware/test_fw_%.c tests/ctest.h $(wildcard tests/firmware/*.h) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD)
 	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) $(FW_CFLAGS) -Itests -Itests/firmware $< $(FW_NATIVE_LIB) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+	$(CC) $(NATIVE_CFLAGS) $(FW_TEST_CFLAGS) $< $(FW_NATIVE_LIB) $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
 
 $(ARM)/tests/test_fw_%: tests/firmware/test_fw_%.c tests/ctest.h $(wildcard tests/firmware/*.h) $(FW_ARM_LIB) $(ARM_LIBFFD)
 	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) $(FW_CFLAGS) -Itests -Itests/firmware $< $(FW_ARM_LIB) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+	$(ARM_CC) $(ARM_CFLAGS) $(FW_TEST_CFLAGS) $< $(FW_ARM_LIB) $(ARM_LIBPLANT) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
 
 firmware: $(FW_ARM_BIN) $(FW_NATIVE_BIN) $(ARM_LIBFFD) $(addprefix $(ARM)/tests/,$(FW_TESTS))
 
@@ -60,10 +63,10 @@ FW_BENCH_NATIVE := $(NATIVE)/firmware/bench_fw
 FW_BENCH_ARM    := $(ARM)/firmware/bench_fw
 
 $(FW_BENCH_NATIVE): tests/firmware/bench_fw.c $(wildcard tests/firmware/*.h) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD)
-	$(CC) $(NATIVE_CFLAGS) $(FW_CFLAGS) -Itests -Itests/firmware $< $(FW_NATIVE_LIB) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+	$(CC) $(NATIVE_CFLAGS) $(FW_TEST_CFLAGS) $< $(FW_NATIVE_LIB) $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
 
 $(FW_BENCH_ARM): tests/firmware/bench_fw.c $(wildcard tests/firmware/*.h) $(FW_ARM_LIB) $(ARM_LIBFFD)
-	$(ARM_CC) $(ARM_CFLAGS) $(FW_CFLAGS) -Itests -Itests/firmware $< $(FW_ARM_LIB) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+	$(ARM_CC) $(ARM_CFLAGS) $(FW_TEST_CFLAGS) $< $(FW_ARM_LIB) $(ARM_LIBPLANT) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
 
 bench-fw: $(FW_BENCH_NATIVE) $(FW_BENCH_ARM)
 	$(PY) tests/firmware/bench_fw.py --native $(FW_BENCH_NATIVE) --arm $(FW_BENCH_ARM) --qemu $(QEMU_ARM)

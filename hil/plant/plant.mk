@@ -36,3 +36,9 @@ $(NATIVE)/tests/test_hil_drive: tests/hil/test_drive.c tests/ctest.h $(NATIVE_LI
 $(ARM)/tests/test_hil_drive: tests/hil/test_drive.c tests/ctest.h $(ARM_LIBPLANT) $(ARM_LIBFFD)
 	@mkdir -p $(@D)
 	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Ihil/plant -Itests $< $(ARM_LIBPLANT) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+
+# The firmware's bus-less unit tests and its benchmark fly against these drives and this plant
+# (tests/firmware/fw_sim.h; their link lines are in firmware/firmware.mk).
+$(addprefix $(NATIVE)/tests/,$(FW_TESTS)) $(FW_BENCH_NATIVE): $(NATIVE_LIBPLANT)
+$(addprefix $(ARM)/tests/,$(FW_TESTS)) $(FW_BENCH_ARM): $(ARM_LIBPLANT) $(PLANT_HDR)
+$(addprefix $(NATIVE)/tests/,$(FW_TESTS)) $(FW_BENCH_NATIVE): $(PLANT_HDR)

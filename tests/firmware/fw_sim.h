@@ -1,14 +1,18 @@
-/* fw_sim.h - test rig for the control core: simulated CiA 402 drives on a free-floating plant (shared RK4) and a vision source. */
+/* fw_sim.h - bus-less test rig for the control core: the HIL plant's C drives and physics (hil/plant) behind a frame converter, plus a vision source. */
 #ifndef FW_SIM_H
 #define FW_SIM_H
 
 /*
- * Closes the loop around fw_core_step without any bus: the drives follow
- * docs/can.md (NMT, heartbeat every 100 ms, TPDO after each SYNC, the CiA 402
- * transitions of the controlwords), the plant is the paper's free-floating
- * system integrated with ffd_rk4_step under the drives' torques, and the
- * vision source sends datagrams at 100 Hz with the true poses. Faults are
- * injected by flipping the flags in struct sim_drive / struct sim.
+ * Closes the loop around fw_core_step without a socket: every frame the core sends is converted
+ * and handed to the simulated CiA 301/402 drives and the free-floating plant of hil/plant
+ * (hilp_bus_rx, the model the HIL rig flies against, with its own CANopen scaling, so the
+ * firmware's units are checked against an independent oracle); what the drives answer is
+ * delivered at the next tick. Per tick: the drives' time-driven frames due now (heartbeats), the
+ * core's cycle, then the drives' reaction to its frames (NMT, RPDOs, SYNC: TPDOs, and the plant
+ * advances by one period). The vision source sends datagrams at 100 Hz with the true poses.
+ *
+ * struct sim_drive and q/qd are views of the C model: refreshed after every tick; a test's
+ * writes to them (a state, NMT operational, a flag, the plant's q/qd) are applied before the next.
  */
 
 #include <math.h>
@@ -19,24 +23,23 @@
 #include "config.h"
 #include "core.h"
 #include "ffd.h"
+#include "plant.h"
 #include "traj.h"
 #include "vision.h"
 
 #define SIM_DEG (3.14159265358979323846 / 180.0)
 
 struct sim_drive {
-    enum cia402_state st;
-    int operational;        /* NMT */
-    uint16_t last_cw;
-    int16_t torque_pm;
-    int hb_enabled;         /* 0: heartbeat stops */
-    int tpdo_enabled;       /* 0: TPDO stops */
-    int refuse_enable;      /* 1: stays in Switch on disabled */
-    int blocked;            /* 1: joint mechanically blocked (rate forced to 0) */
-    int stuck;              /* 1: encoder stuck: TPDO repeats the position/velocity of the moment it stuck */
-    int32_t stuck_position;
-    int16_t stuck_velocity;
-    uint64_t last_hb_ns;
+    enum cia402_state st;   /* CiA 402 state (as the drive's statusword decodes) */
+    int operational;        /* NMT operational */
+    int hb_enabled;         /* 0: error control silent (no heartbeat, no boot-up): HILP_INJ_NO_HEARTBEAT */
+    int tpdo_enabled;       /* 0: TPDO stops: HILP_INJ_NO_TPDO */
+    int refuse_enable;      /* 1: takes no transition towards Operation enabled: HILP_INJ_REFUSE_ENABLE */
+    int blocked;            /* 1: joint mechanically blocked: hilp_state.blocked */
+    int stuck;              /* 1: encoder stuck at its last reading: HILP_INJ_ENCODER_STUCK */
+    uint64_t last_hb_ns;    /* nominal time of the drive's last heartbeat / boot-up */
+    enum cia402_state st_seen;  /* the view's values after the last tick, to see a test's writes */
+    int operational_seen;
 };
 
 struct sim {
@@ -47,6 +50,10 @@ struct sim {
     struct fw_out out;
     double q[6], qd[6];
     struct sim_drive d[FW_NJ];
+    hilp_config plant_cfg;
+    hilp_state plant;
+    hilp_bus bus;
+    ffd_status plant_status;       /* first failure of the plant (FFD_OK while it integrates) */
     uint64_t tick;
     uint64_t period_ns;
     struct fw_can_frame pending[FW_IN_MAX_FRAMES];
@@ -81,6 +88,33 @@ static inline void sim_paper_q0(double q[6])
     q[5] = -51.00 * SIM_DEG;
 }
 
+/* The plant and its drives as the firmware configuration describes them (units, node and COB-ids). */
+static inline int sim_plant_init(struct sim *s)
+{
+    hilp_config *c = &s->plant_cfg;
+    hilp_config_default(c);
+    c->body = s->p;
+    hilp_bus_default(&s->bus);
+    s->bus.sync_cob_id = s->cfg.sync_cob_id;
+    for (int j = 0; j < FW_NJ; j++) {
+        const struct fw_joint_config *jc = &s->cfg.joint[j];
+        hilp_drive *dr = &c->drive[j];
+        dr->gear_ratio = jc->gear_ratio;
+        dr->rated_torque_mNm = jc->rated_torque_mNm;
+        dr->direction = jc->direction;
+        dr->counts_per_rev = jc->encoder_counts_per_rev;
+        dr->offset_counts = jc->encoder_offset_counts;
+        dr->velocity_lsb_rpm = jc->velocity_lsb_rpm;
+        hilp_drive_emu *d = &s->bus.drive[j];
+        d->node_id = (int)jc->node_id;
+        d->rpdo_cob_id = jc->rpdo_cob_id;
+        d->tpdo_cob_id = jc->tpdo_cob_id;
+        d->consumer_node = (int)s->cfg.master_node_id;
+    }
+    s->plant_status = hilp_init(&s->plant, c, s->q);
+    return s->plant_status == FFD_OK ? 0 : -1;
+}
+
 /* Config already in s->cfg (defaults unless the test changed it). */
 static inline int sim_init_cfg(struct sim *s)
 {
@@ -89,8 +123,9 @@ static inline int sim_init_cfg(struct sim *s)
     sim_paper_q0(s->q);
     memset(s->qd, 0, sizeof s->qd);
     for (int j = 0; j < FW_NJ; j++) {
-        s->d[j] = (struct sim_drive){CIA402_SWITCH_ON_DISABLED, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0};
+        s->d[j] = (struct sim_drive){CIA402_NOT_READY, 0, 1, 1, 0, 0, 0, 0, CIA402_NOT_READY, 0};
     }
+    if (sim_plant_init(s) != 0) return -1;
     s->tick = 0;
     s->period_ns = 1000000000ull / s->cfg.rate_hz;
     s->npending = s->ninject = 0;
@@ -119,57 +154,6 @@ static inline int sim_init(struct sim *s)
     return sim_init_cfg(s);
 }
 
-static inline uint16_t sim_statusword(enum cia402_state st)
-{
-    switch (st) {
-    case CIA402_NOT_READY: return 0x0000;
-    case CIA402_SWITCH_ON_DISABLED: return 0x0040;
-    case CIA402_READY_TO_SWITCH_ON: return 0x0021;
-    case CIA402_SWITCHED_ON: return 0x0023;
-    case CIA402_OPERATION_ENABLED: return 0x0027;
-    case CIA402_QUICK_STOP_ACTIVE: return 0x0007;
-    case CIA402_FAULT_REACTION_ACTIVE: return 0x000F;
-    case CIA402_FAULT: return 0x0008;
-    case CIA402_UNKNOWN: break;
-    }
-    return 0x0008;
-}
-
-/* CiA 402 device state machine for one received controlword (quick stop option code 2). */
-static inline void sim_drive_cw(struct sim_drive *d, uint16_t cw)
-{
-    uint16_t prev = d->last_cw;
-    d->last_cw = cw;
-    if (d->st == CIA402_FAULT) {
-        if ((cw & 0x80) && !(prev & 0x80)) d->st = CIA402_SWITCH_ON_DISABLED;
-        return;
-    }
-    if (d->st == CIA402_QUICK_STOP_ACTIVE) { /* ramp done: option code 2 */
-        d->st = CIA402_SWITCH_ON_DISABLED;
-        return;
-    }
-    if (!(cw & 0x02)) { /* disable voltage */
-        d->st = CIA402_SWITCH_ON_DISABLED;
-        return;
-    }
-    if (!(cw & 0x04)) { /* quick stop */
-        d->st = d->st == CIA402_OPERATION_ENABLED ? CIA402_QUICK_STOP_ACTIVE : CIA402_SWITCH_ON_DISABLED;
-        return;
-    }
-    if (d->refuse_enable) return;
-    switch (cw & 0x0F) {
-    case 0x06: d->st = CIA402_READY_TO_SWITCH_ON; break;
-    case 0x07:
-        if (d->st == CIA402_READY_TO_SWITCH_ON || d->st == CIA402_OPERATION_ENABLED) d->st = CIA402_SWITCHED_ON;
-        break;
-    case 0x0F:
-        if (d->st == CIA402_SWITCHED_ON) d->st = CIA402_OPERATION_ENABLED;
-        else if (d->st == CIA402_READY_TO_SWITCH_ON) d->st = CIA402_SWITCHED_ON;
-        break;
-    default: break;
-    }
-}
-
 static inline void sim_push(struct sim *s, const struct fw_can_frame *f)
 {
     if (s->npending < FW_IN_MAX_FRAMES) s->pending[s->npending++] = *f;
@@ -195,23 +179,82 @@ static inline void sim_vision_now(struct sim *s, uint64_t now)
     d->len = FW_VISION_LEN;
 }
 
+/* A test's writes to the views (struct sim_drive, q, qd) into the C model. */
+static inline void sim_apply_views(struct sim *s)
+{
+    static const hilp_cia402 TO_HILP[] = {
+        [CIA402_NOT_READY] = HILP_NOT_READY,
+        [CIA402_SWITCH_ON_DISABLED] = HILP_SWITCH_ON_DISABLED,
+        [CIA402_READY_TO_SWITCH_ON] = HILP_READY_TO_SWITCH_ON,
+        [CIA402_SWITCHED_ON] = HILP_SWITCHED_ON,
+        [CIA402_OPERATION_ENABLED] = HILP_OPERATION_ENABLED,
+        [CIA402_QUICK_STOP_ACTIVE] = HILP_QUICK_STOP_ACTIVE,
+        [CIA402_FAULT_REACTION_ACTIVE] = HILP_FAULT_REACTION,
+        [CIA402_FAULT] = HILP_FAULT,
+    };
+    s->plant.blocked = 0;
+    for (int j = 0; j < FW_NJ; j++) {
+        struct sim_drive *v = &s->d[j];
+        hilp_drive_emu *d = &s->bus.drive[j];
+        if (v->st != v->st_seen && v->st < CIA402_UNKNOWN) d->state = TO_HILP[v->st];
+        if (v->operational != v->operational_seen)
+            d->nmt = v->operational ? HILP_NMT_OPERATIONAL : HILP_NMT_PRE_OPERATIONAL;
+        d->inject = (v->hb_enabled ? 0u : (unsigned)HILP_INJ_NO_HEARTBEAT) |
+                    (v->tpdo_enabled ? 0u : (unsigned)HILP_INJ_NO_TPDO) |
+                    (v->refuse_enable ? (unsigned)HILP_INJ_REFUSE_ENABLE : 0u) |
+                    (v->stuck ? (unsigned)HILP_INJ_ENCODER_STUCK : 0u);
+        if (v->blocked) s->plant.blocked |= 1u << j;
+    }
+    memcpy(s->plant.q, s->q, sizeof s->q);
+    memcpy(s->plant.qd, s->qd, sizeof s->qd);
+}
+
+static inline void sim_read_views(struct sim *s)
+{
+    for (int j = 0; j < FW_NJ; j++) {
+        struct sim_drive *v = &s->d[j];
+        const hilp_drive_emu *d = &s->bus.drive[j];
+        v->st = v->st_seen = cia402_decode(hilp_statusword(&s->bus, j));
+        v->operational = v->operational_seen = d->nmt == HILP_NMT_OPERATIONAL;
+        v->last_hb_ns = (uint64_t)llround(d->last_hb_sent * 1e9);
+    }
+    memcpy(s->q, s->plant.q, sizeof s->q);
+    memcpy(s->qd, s->plant.qd, sizeof s->qd);
+}
+
+/* Hands frames to the C drives at nominal time now; what they send is delivered at the next tick. */
+static inline void sim_bus(struct sim *s, const struct fw_can_frame *in, uint32_t n_in, uint64_t now_ns,
+                           int power_on)
+{
+    hilp_frame hin[FW_OUT_MAX_FRAMES], hout[32];
+    uint32_t n = n_in < FW_OUT_MAX_FRAMES ? n_in : FW_OUT_MAX_FRAMES;
+    for (uint32_t i = 0; i < n; i++) {
+        memset(&hin[i], 0, sizeof hin[i]);
+        hin[i].id = in[i].id;
+        hin[i].dlc = in[i].len;
+        memcpy(hin[i].data, in[i].data, sizeof hin[i].data);
+    }
+    ffd_status st = FFD_OK;
+    int nout = power_on ? hilp_bus_power_on(&s->bus, 0.0, hout, 32)
+                                         : hilp_bus_rx(&s->bus, &s->plant, &s->plant_cfg, hin, (int)n,
+                                                       (double)now_ns * 1e-9, 1.0 / (double)s->cfg.rate_hz, hout,
+                                                       32, &st);
+    if (st != FFD_OK && s->plant_status == FFD_OK) s->plant_status = st;
+    for (int i = 0; i < nout; i++) {
+        struct fw_can_frame f = {hout[i].id, hout[i].dlc, 0, {0}};
+        memcpy(f.data, hout[i].data, sizeof f.data);
+        sim_push(s, &f);
+    }
+}
+
 /* One tick: deliver what the devices sent since the last one, step the core, let the devices react. */
 static inline void sim_step(struct sim *s)
 {
     uint64_t now = s->tick * s->period_ns;
     struct fw_in *in = &s->in;
     in->now_ns = now;
-    /* heartbeats due now */
-    for (int j = 0; j < FW_NJ; j++) {
-        struct sim_drive *d = &s->d[j];
-        if (d->hb_enabled && (now - d->last_hb_ns >= 100000000ull || s->tick == 0)) {
-            struct fw_can_frame f;
-            co_heartbeat((uint8_t)s->cfg.joint[j].node_id, d->operational ? CO_HB_OPERATIONAL : CO_HB_PRE_OPERATIONAL,
-                         &f);
-            sim_push(s, &f);
-            d->last_hb_ns = now;
-        }
-    }
+    sim_apply_views(s);
+    sim_bus(s, NULL, 0, now, s->tick == 0); /* power on at tick 0, then the drives' own clock: heartbeats due now */
     for (uint32_t i = 0; i < s->ninject; i++) sim_push(s, &s->inject[i]);
     s->ninject = 0;
     memcpy(in->frames, s->pending, sizeof(struct fw_can_frame) * s->npending);
@@ -234,52 +277,8 @@ static inline void sim_step(struct sim *s)
 
     fw_core_step(&s->core, in, &s->out);
 
-    /* devices react to the frames sent */
-    int sync = 0;
-    for (uint32_t i = 0; i < s->out.n_frames; i++) {
-        const struct fw_can_frame *f = &s->out.frames[i];
-        if (f->id == CO_NMT_COB && f->len == 2) {
-            for (int j = 0; j < FW_NJ; j++)
-                if (f->data[1] == 0 || f->data[1] == s->cfg.joint[j].node_id)
-                    s->d[j].operational = f->data[0] == CO_NMT_START;
-            continue;
-        }
-        if (f->id == s->cfg.sync_cob_id && f->len == 0) {
-            sync = 1;
-            continue;
-        }
-        for (int j = 0; j < FW_NJ; j++)
-            if (f->id == s->cfg.joint[j].rpdo_cob_id && s->d[j].operational) {
-                struct co_rpdo r;
-                if (co_unpack_rpdo(f, &r) == 0) {
-                    sim_drive_cw(&s->d[j], r.controlword);
-                    s->d[j].torque_pm = r.target_torque_pm;
-                }
-            }
-    }
-    if (sync) {
-        double Q[6] = {0, 0, 0, 0, 0, 0};
-        for (int j = 0; j < FW_NJ; j++)
-            if (s->d[j].st == CIA402_OPERATION_ENABLED) Q[3 + j] = co_pm_to_torque_Nm(&s->cfg.joint[j], s->d[j].torque_pm);
-        (void)ffd_rk4_step(&s->p, s->q, s->qd, Q, 1.0 / (double)s->cfg.rate_hz);
-        for (int j = 0; j < FW_NJ; j++)
-            if (s->d[j].blocked) s->qd[3 + j] = 0.0;
-        for (int j = 0; j < FW_NJ; j++) {
-            if (!s->d[j].operational || !s->d[j].tpdo_enabled) continue;
-            struct co_tpdo t = {sim_statusword(s->d[j].st), co_joint_angle_to_position(&s->cfg.joint[j], s->q[3 + j]),
-                                co_joint_rate_to_velocity(&s->cfg.joint[j], s->qd[3 + j])};
-            if (s->d[j].stuck) {
-                t.position = s->d[j].stuck_position;
-                t.velocity = s->d[j].stuck_velocity;
-            } else {
-                s->d[j].stuck_position = t.position;
-                s->d[j].stuck_velocity = t.velocity;
-            }
-            struct fw_can_frame f;
-            co_pack_tpdo(s->cfg.joint[j].tpdo_cob_id, &t, &f);
-            sim_push(s, &f);
-        }
-    }
+    sim_bus(s, s->out.frames, s->out.n_frames, now, 0); /* NMT, RPDOs, SYNC: TPDOs, plant + 1 period */
+    sim_read_views(s);
     s->tick++;
 }
 

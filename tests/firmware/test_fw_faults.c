@@ -437,7 +437,9 @@ static void test_drive_fault(void)
     CHECK(setup_run() == 0);
     s.d[2].st = CIA402_FAULT;
     int k = react(FW_FAULT_DRIVE, 10);
-    CHECK(k == 1 && s.core.fault_node == 3 && s.core.fault_code == 0x0008);
+    /* the drive's statusword: Fault (0x0008) with bit 9 remote set, as the C drive model (and a real
+     * CiA 402 drive under CANopen control) reports it */
+    CHECK(k == 1 && s.core.fault_node == 3 && s.core.fault_code == 0x0208);
     report("drive", k - 1, "after the TPDO whose statusword shows Fault");
     check_latched_and_reset(FW_FAULT_DRIVE, "drive");
     CHECK(s.d[2].st == CIA402_SWITCH_ON_DISABLED); /* the 0x0080 edge cleared the drive's fault */
