@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hil.cia402 import DriveParams
-
 # The firmware's defaults (firmware/config.c fw_config_defaults) for the keys the rig itself needs.
 # The rig always writes these keys into the configuration it hands to the firmware, so a changed
 # default in the firmware cannot make the two sides disagree silently.
@@ -81,22 +79,3 @@ def num(cfg: dict[str, str], key: str) -> float:
 
 def integer(cfg: dict[str, str], key: str) -> int:
     return int(get(cfg, key), 0)
-
-
-def drive_params(cfg: dict[str, str], j: int, torque_limit_nm: float) -> DriveParams:
-    """The drive of joint j (1..3) as the firmware configuration describes it."""
-    k = f"joint{j}_"
-    return DriveParams(
-        node_id=integer(cfg, k + "node_id"),
-        rpdo_cob_id=integer(cfg, k + "rpdo_cob_id"),
-        tpdo_cob_id=integer(cfg, k + "tpdo_cob_id"),
-        gear_ratio=num(cfg, k + "gear_ratio"),
-        rated_torque_mnm=num(cfg, k + "rated_torque_mNm"),
-        direction=integer(cfg, k + "direction"),
-        counts_per_rev=num(cfg, k + "encoder_counts_per_rev"),
-        offset_counts=num(cfg, k + "encoder_offset_counts"),
-        velocity_lsb_rpm=num(cfg, k + "velocity_lsb_rpm"),
-        max_torque_nm=torque_limit_nm,
-        consumer_timeout_ms=300,
-        heartbeat_ms=100,
-    )

@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hil import fwconf
+from host._shared import lib
 from host.link import framing
 
 Array = npt.NDArray[np.float64]
@@ -29,11 +30,11 @@ PAPER_TABLE2 = {
     "y_m": {"reference": 0.0018, "min": 0.0064, "max": 0.0171, "avg": 0.0106},
     "psi_deg": {"reference": 0.1319, "min": 0.0999, "max": 1.2999, "avg": 0.5666},
 }
-# State codes in truth.bin (order of hil.cia402.State).
-OP_ENABLED = 4
-QUICK_STOP = 5
-FAULT_REACTION = 6
-FAULT = 7
+# State codes in truth.bin: the C drive model's hilp_cia402 (hil/plant/plant.h).
+OP_ENABLED = lib.HILP_OPERATION_ENABLED
+QUICK_STOP = lib.HILP_QUICK_STOP_ACTIVE
+FAULT_REACTION = lib.HILP_FAULT_REACTION
+FAULT = lib.HILP_FAULT
 CW_QUICK_STOP = 0x0002
 # Faults (the firmware's own names, firmware/faults.h) that may end each drill.
 DRILL_EXPECTS = {

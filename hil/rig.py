@@ -180,7 +180,6 @@ class Flight:
         self.dilation = dilation
         self.port_kind = port_kind
         self.slot = slot
-        self.backend = os.environ.get("HIL_BACKEND", "c")
         self.mode = mode
         self.link = PtyLink()
         self.procs: list[subprocess.Popen[bytes]] = []
@@ -266,7 +265,6 @@ class Flight:
             "port_kind": self.port_kind,
             "dist": dist,
             "faults": [self.rd.fault] if self.rd.fault else [],
-            "backend": self.backend,
         }
         self.result["disturbances"] = dist
         sp = self.dir / "sim-spec.json"

@@ -17,19 +17,17 @@ ROOT = Path(__file__).resolve().parent.parent
 # the cffi:begin and cffi:end markers is the one declaration of its API, used
 # by the C compiler and by cffi alike, so the two cannot drift apart.
 MODULES: list[tuple[str, list[str]]] = [
-    ("shared/ffd.h", sorted(str(p.relative_to(ROOT)) for p in (ROOT / "shared").glob("*.c"))),
+    (header, sorted(str(p.relative_to(ROOT)) for p in ROOT.glob(pattern)))
+    for header, pattern in [
+        ("shared/ffd.h", "shared/*.c"),
+        ("host/chelper/ovf.h", "host/chelper/*.c"),
+        ("shared/link/link.h", "shared/link/*.c"),
+        ("firmware/faults.h", "firmware/faults.c"),
+        ("firmware/traj.h", "firmware/traj.c"),
+        ("firmware/control.h", "firmware/control.c"),
+        ("hil/plant/plant.h", "hil/plant/*.c"),
+    ]
 ]
-# Optional modules of later components, bound when present.
-for header, pattern in [
-    ("host/chelper/ovf.h", "host/chelper/*.c"),
-    ("shared/link/link.h", "shared/link/*.c"),
-    ("firmware/faults.h", "firmware/faults.c"),
-    ("firmware/traj.h", "firmware/traj.c"),
-    ("firmware/control.h", "firmware/control.c"),
-    ("hil/plant/plant.h", "hil/plant/*.c"),
-]:
-    if (ROOT / header).exists():
-        MODULES.append((header, sorted(str(p.relative_to(ROOT)) for p in ROOT.glob(pattern))))
 
 _SECTION = re.compile(r"/\* cffi:begin \*/(.*?)/\* cffi:end \*/", re.S)
 

@@ -1,4 +1,4 @@
-"""The C plant core through cffi agrees with the rig's Python plant and drives (skipped until bound)."""
+"""The C plant core through cffi: defaults, convergence, the drives' frames, the rig's configuration."""
 
 from __future__ import annotations
 
@@ -7,26 +7,11 @@ from typing import Any
 
 import pytest
 
-try:
-    from host._shared import ffi, lib
-except ImportError:  # the extension is not built
-    ffi = lib = None
-
-pytestmark = pytest.mark.skipif(
-    lib is None or not hasattr(lib, "hilp_bus_rx"),
-    reason="host._shared does not bind hil/plant/plant.h (add it to host/_ffi_build.py)",
-)
+from hil import disturb, fwconf, plant
+from host._shared import ffi, lib
 
 D2R = math.pi / 180.0
 Q0 = [0.2, 0.7, 0.0, 80.50 * D2R, -119.51 * D2R, -51.00 * D2R]
-
-
-def _dist(d: Any, name: str) -> Any:
-    """A field of hil.disturb.Disturbances, whatever its capitalisation (torque_limit_Nm / _nm)."""
-    for f in dir(d):
-        if f.lower() == name.lower():
-            return getattr(d, f)
-    raise AttributeError(name)
 
 
 def _plant(effects: int | None = None) -> tuple[Any, Any]:
@@ -40,20 +25,17 @@ def _plant(effects: int | None = None) -> tuple[Any, Any]:
 
 
 def test_defaults_agree_with_hil_disturb() -> None:
-    disturb = pytest.importorskip("hil.disturb")
     d = disturb.Disturbances()
     cfg, _ = _plant()
     assert cfg.effects == lib.HILP_ALL_EFFECTS
-    assert cfg.current_lag_s == _dist(d, "current_lag_s")
-    assert cfg.torque_limit_Nm == _dist(d, "torque_limit_nm")
-    assert cfg.coulomb_Nm == _dist(d, "coulomb_nm")
-    assert cfg.viscous_Nm_s == (
-        _dist(d, "viscous_nms") if hasattr(d, "viscous_nms") else _dist(d, "viscous_nm_s")
-    )
-    assert cfg.friction_vel_rad_s == _dist(d, "friction_vel_rad_s")
-    assert cfg.encoder_step_counts == _dist(d, "encoder_step_counts")
-    assert cfg.tilt_force_N == _dist(d, "tilt_force_n")
-    assert cfg.tilt_direction_rad == pytest.approx(math.radians(_dist(d, "tilt_direction_deg")))
+    assert cfg.current_lag_s == d.current_lag_s
+    assert cfg.torque_limit_Nm == d.torque_limit_nm
+    assert cfg.coulomb_Nm == d.coulomb_nm
+    assert cfg.viscous_Nm_s == d.viscous_nms
+    assert cfg.friction_vel_rad_s == d.friction_vel_rad_s
+    assert cfg.encoder_step_counts == d.encoder_step_counts
+    assert cfg.tilt_force_N == d.tilt_force_n
+    assert cfg.tilt_direction_rad == pytest.approx(math.radians(d.tilt_direction_deg))
 
 
 def _run_c(substep_s: float) -> list[float]:
@@ -70,24 +52,15 @@ def _torques(t: float) -> list[float]:
     return [0.3 * math.sin(1.5 * t), -0.2 * math.sin(0.9 * t), 0.1 * math.cos(0.7 * t)]
 
 
-def test_c_plant_converges_and_matches_the_python_plant() -> None:
+def test_c_plant_converges() -> None:
     """4 s of a manoeuvre-like torque profile with every effect on.
 
     The C core evaluates friction and the lagged torque at every RK4 stage: at 2 ms sub-steps it is
-    within 2.2e-7 rad of a 62.5 us reference. hil.physics.Plant holds them constant over each
-    2 ms sub-step (first order): 3.1e-4 rad off the same reference (7.8e-5 at 0.5 ms, 2e-5 at
-    0.125 ms). They must agree to that first-order error.
+    within 2.2e-7 rad of a 62.5 us reference (fourth order; a first-order scheme is 3.1e-4 off).
     """
     ref = _run_c(0.0000625)
     c = _run_c(0.002)
     assert max(abs(a - b) for a, b in zip(c, ref, strict=True)) < 1e-6
-    physics = pytest.importorskip("hil.physics")
-    disturb = pytest.importorskip("hil.disturb")
-    py = physics.Plant(list(Q0), disturb.Disturbances())
-    for k in range(2000):
-        py.step(_torques(0.002 * k), 0.002)
-    worst = max(abs(float(py.q[i]) - ref[i]) for i in range(6))
-    assert worst < 1e-3, worst
 
 
 def test_drive_sequence_through_cffi() -> None:
@@ -156,19 +129,21 @@ def test_frame_is_a_struct_can_frame_and_pump_over_socketpair() -> None:
     assert list(st.tau_cmd) == [1.0, 1.0, 1.0]
 
 
-def test_cplant_is_a_drop_in_for_hil_physics_plant() -> None:
-    from hil import plant as cplant
-
-    disturb = pytest.importorskip("hil.disturb")
-    physics = pytest.importorskip("hil.physics")
+def test_rig_configuration_mapping(tmp_path: Any) -> None:
+    """hil.plant maps Disturbances (0 = off) onto effect bits and the firmware config onto the drives."""
     d = disturb.Disturbances()
-    assert cplant.config(d).effects == lib.HILP_ALL_EFFECTS
-    off = cplant.config(d.without(*disturb.SWITCHES))
-    assert off.effects == 0
-    a, b = cplant.CPlant(list(Q0), d), physics.Plant(list(Q0), d)
-    for k in range(500):
-        a.step(_torques(0.002 * k), 0.002)
-        b.step(_torques(0.002 * k), 0.002)
-    assert a.t == pytest.approx(b.t)
-    assert all(abs(x - y) < 1e-3 for x, y in zip(a.gripper_pose(), b.gripper_pose(), strict=True))
-    assert len(a.state()) == 12 and a.theta(0) == a.state()[3]
+    assert plant.config(d).effects == lib.HILP_ALL_EFFECTS
+    assert plant.config(d.without(*disturb.SWITCHES)).effects == 0
+    assert plant.config(d.without("friction")).effects == lib.HILP_ALL_EFFECTS & ~lib.HILP_FRICTION
+    fw = fwconf.parse(
+        "joint2_gear_ratio = 50\njoint3_direction = -1\njoint1_node_id = 9\nsync_cob_id = 0x081\n"
+    )
+    c = plant.config(d, fw)
+    assert (c.drive[1].gear_ratio, c.drive[2].direction, c.drive[0].gear_ratio) == (50.0, -1, 100.0)
+    b = plant.bus(fw)
+    assert (b.drive[0].node_id, b.drive[0].rpdo_cob_id, b.drive[0].tpdo_cob_id) == (9, 0x209, 0x189)
+    assert b.sync_cob_id == 0x081 and b.drive[2].consumer_node == 127
+    with pytest.raises(ValueError, match="hilp_config_check"):
+        plant.config(d.replace(friction_vel_rad_s=0.0))
+    assert plant.state_name(lib.HILP_OPERATION_ENABLED) == "operation enabled"
+    assert plant.state_name(lib.HILP_FAULT) == "fault"

@@ -18,9 +18,7 @@ def test_config_parse_comments_defaults_and_errors() -> None:
     assert fwconf.integer(cfg, "rate_hz") == 100
     assert fwconf.get(cfg, "joint2_rpdo_cob_id") == hex(0x200 + 10)  # follows the node id
     assert fwconf.num(cfg, "sync_cob_id") == 0x80 and fwconf.num(cfg, "heartbeat_timeout_ms") == 300
-    p = fwconf.drive_params(cfg, 2, 4.0)
-    assert (p.node_id, p.tpdo_cob_id, p.gear_ratio, p.max_torque_nm) == (10, 0x18A, 50.0, 4.0)
-    assert p.nm_per_permille == pytest.approx(50 * 0.1 / 1000)
+    assert fwconf.integer(cfg, "joint2_tpdo_cob_id") == 0x18A and fwconf.num(cfg, "joint2_gear_ratio") == 50.0
     with pytest.raises(ValueError, match="line 2"):
         fwconf.parse("a = 1\nno equals sign\n")
     with pytest.raises(KeyError):

@@ -1,9 +1,10 @@
-"""HIL rig, plant side without a bus: the plant process fed scripted firmware frames (both backends)."""
+"""HIL rig, plant side without a bus: the plant process fed scripted firmware frames."""
 
 from __future__ import annotations
 
 import json
 import math
+import struct
 import time
 from pathlib import Path
 from typing import Any
@@ -11,9 +12,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hil import cia402, fwconf
+from hil import fwconf
 from hil.report import load_truth
-from hil.sim import CSim, Sim, Spec
+from hil.sim import Sim, Spec
 
 Q0 = [0.2, 0.7, 0.0, math.radians(80.5), math.radians(-119.51), math.radians(-51.0)]
 
@@ -52,34 +53,33 @@ def firmware_script(cycles: int, torque_permille: int) -> list[tuple[int, bytes]
         cw = 0x0006 if k == 0 else 0x0007 if k == 1 else 0x000F
         for n in (1, 2, 3):
             tq = torque_permille if (n == 1 and k >= 3) else 0
-            out.append((0x200 + n, cia402.encode_rpdo(cw, tq)))
+            out.append((0x200 + n, struct.pack("<Hhb", cw, tq, 10)))  # RPDO1, CST
         out.append((0x080, b""))
         if k % 10 == 0:
             out.append((0x77F, bytes([5])))
     return out
 
 
-def spec(tmp: Path, backend: str, **dist: Any) -> Spec:
+def spec(tmp: Path, **dist: Any) -> Spec:
     cfg = {"rate_hz": "100", "time_dilation": "1", "vision_udp_port": "59999"}
     (tmp / "fw.conf").write_text(fwconf.render(cfg, "test"))
     base = {"frame_loss": 0.0, "vision_noise_m": 0.0, "vision_noise_rad": 0.0}
     base.update(dist)
-    return Spec(fw_config=str(tmp / "fw.conf"), out_dir=str(tmp), q0=Q0, backend=backend, dist=base)
+    return Spec(fw_config=str(tmp / "fw.conf"), out_dir=str(tmp), q0=Q0, dist=base)
 
 
-def fly(tmp: Path, backend: str, cycles: int = 60, pause_every: int = 0, **dist: Any) -> tuple[Any, Any, Any]:
-    sp = spec(tmp, backend, **dist)
+def fly(tmp: Path, cycles: int = 60, pause_every: int = 0, **dist: Any) -> tuple[Any, Any, Any]:
+    sp = spec(tmp, **dist)
     port = ScriptPort(firmware_script(cycles, 200), pause_every, 0.03)
-    sim = (CSim if backend == "c" else Sim)(sp, port)
+    sim = Sim(sp, port)
     port.sim = sim
     summary = sim.run()
     ix, tr = load_truth(tmp)
     return summary, (ix, tr), port.sent
 
 
-@pytest.mark.parametrize("backend", ["python", "c"])
-def test_enables_applies_torque_and_reports_encoders(tmp_path: Path, backend: str) -> None:
-    summary, (ix, tr), sent = fly(tmp_path, backend)
+def test_enables_applies_torque_and_reports_encoders(tmp_path: Path) -> None:
+    summary, (ix, tr), sent = fly(tmp_path)
     assert summary["syncs"] == 60 and summary["nominal_s"] == pytest.approx(0.6)
     assert summary["final_drive_states"] == ["operation enabled"] * 3
     # joint 1 got 200 per mille = 2 N m from SYNC 4 on (the lag smooths it), the others none
@@ -87,8 +87,8 @@ def test_enables_applies_torque_and_reports_encoders(tmp_path: Path, backend: st
     assert tr[-1, ix["qd3"]] > 0.05
     tpdos = [d for c, d in sent if c == 0x181]
     assert len(tpdos) == 60
-    sw, pos, _ = cia402.decode_tpdo(tpdos[-1])
-    assert cia402.decode_statusword(sw) is cia402.State.OPERATION_ENABLED
+    sw, pos, _ = struct.unpack("<HiH", tpdos[-1])
+    assert sw & 0x006F == 0x0027  # Operation enabled
     # the last TPDO samples the state of the SYNC before the last step
     theta = 2 * math.pi * pos / 524288
     assert theta == pytest.approx(tr[-2, ix["q3"]], abs=4 * 2 * math.pi / 524288 + 1e-9)
@@ -96,29 +96,17 @@ def test_enables_applies_torque_and_reports_encoders(tmp_path: Path, backend: st
     assert [c for c, _ in sent].count(0x701) >= 1  # boot-up / heartbeats
 
 
-@pytest.mark.parametrize("backend", ["python", "c"])
-def test_physics_does_not_depend_on_wall_clock(tmp_path: Path, backend: str) -> None:
+def test_physics_does_not_depend_on_wall_clock(tmp_path: Path) -> None:
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
-    _, (ix, fast), _ = fly(tmp_path / "a", backend, 40)
-    _, (_, slow), _ = fly(tmp_path / "b", backend, 40, pause_every=7)
+    _, (ix, fast), _ = fly(tmp_path / "a", 40)
+    _, (_, slow), _ = fly(tmp_path / "b", 40, pause_every=7)
     cols = [ix[f"q{i}"] for i in range(6)] + [ix[f"qd{i}"] for i in range(6)]
     assert np.array_equal(fast[:, cols], slow[:, cols])
     assert slow[:, ix["wall_lag"]].max() > 0.05 > fast[:, ix["wall_lag"]].max()
 
 
-def test_c_and_python_backends_agree(tmp_path: Path) -> None:
-    (tmp_path / "a").mkdir()
-    (tmp_path / "b").mkdir()
-    _, (ix, py), _ = fly(tmp_path / "a", "python", 80)
-    _, (_, c), _ = fly(tmp_path / "b", "c", 80)
-    # same scaling, timing and state machine; the integrators differ in detail (the C core evaluates
-    # lag and friction at every RK4 stage), 0.1-0.2 % here; one cycle of offset would be ~2.5 %
-    for i in range(6):
-        assert np.allclose(py[:, ix[f"q{i}"]], c[:, ix[f"q{i}"]], rtol=5e-3, atol=2e-5), i
-
-
 def test_summary_written(tmp_path: Path) -> None:
-    fly(tmp_path, "c", 10)
+    fly(tmp_path, 10)
     s = json.loads((tmp_path / "sim.json").read_text())
-    assert s["backend"] == "c" and s["fields"][0] == "k" and s["syncs"] == 10
+    assert s["fields"][0] == "k" and s["syncs"] == 10
