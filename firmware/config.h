@@ -7,6 +7,14 @@
 
 #include "ffd.h"
 
+/*
+ * Between cffi:begin and cffi:end: plain declarations, bound by the host
+ * (host/_ffi_build.py) so that every reader of the configuration (the HIL
+ * rig, `host upload`) uses this parser and these defaults. Literal array
+ * sizes only (3 = FW_NJ).
+ */
+
+/* cffi:begin */
 enum { FW_NJ = 3 };
 
 /* One joint drive (CiA 402 node) and its joint controller. */
@@ -65,7 +73,7 @@ struct fw_config {
     char traj_path[256];
     char log_dir[256];
     char serial_device[128];         /* empty: no link server */
-    struct fw_joint_config joint[FW_NJ];
+    struct fw_joint_config joint[3]; /* FW_NJ */
     ffd_params robot;                /* mass properties for J_D and the momentum model (default: paper, Table 1) */
 };
 
@@ -73,7 +81,12 @@ struct fw_config {
 void fw_config_defaults(struct fw_config *c);
 
 /* Parse text (a whole config file) over the defaults already in c; then check.
- * 0 on success; -1 with a message "line N: ..." in err. */
+ * Syntax (docs/firmware.md, "Configuration"): one "key = value" per line;
+ * a '#' at the start of a line or after a blank starts a comment (inside a
+ * value, as in "runs#1", it is kept); integers are decimal (leading zeros
+ * too) or 0x-hex; a key given twice is an error.
+ * 0 on success; -1 with a message "line N: ..." in err (range and
+ * consistency errors name the line that set the offending key). */
 int fw_config_parse(struct fw_config *c, const char *text, char *err, size_t err_cap);
 
 /* Read and parse the file at path (max 64 KiB). 0 or -1 with err. */
@@ -81,5 +94,14 @@ int fw_config_load(struct fw_config *c, const char *path, char *err, size_t err_
 
 /* Ranges and cross-field consistency. 0 or -1 with err. */
 int fw_config_check(const struct fw_config *c, char *err, size_t err_cap);
+
+/* The i-th key name (0, 1, ... until -1), e.g. "rate_hz", "joint2_min_rad". */
+int fw_config_key(size_t i, char *out, size_t cap);
+
+/* The value of a key as text that parses back to the same value
+ * (integers decimal, reals in the fewest of 15..17 digits that read back exactly). 0, or -1 for an
+ * unknown key or a too small buffer. */
+int fw_config_value(const struct fw_config *c, const char *key, char *out, size_t cap);
+/* cffi:end */
 
 #endif /* FW_CONFIG_H */

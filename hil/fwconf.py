@@ -1,56 +1,56 @@
-"""Reads and writes the firmware's "key = value" configuration (firmware/ovf-fw.conf) for the HIL rig."""
+"""Reads and writes the firmware's "key = value" configuration for the HIL rig, by the firmware's parser."""
 
 from __future__ import annotations
 
+from functools import cache
 from pathlib import Path
 
-# The firmware's defaults (firmware/config.c fw_config_defaults) for the keys the rig itself needs.
-# The rig always writes these keys into the configuration it hands to the firmware, so a changed
-# default in the firmware cannot make the two sides disagree silently.
-DEFAULTS: dict[str, str] = {
-    "rate_hz": "500",
-    "time_dilation": "1.0",
-    "can_interface": "can0",
-    "master_node_id": "127",
-    "sync_cob_id": "0x080",
-    "master_heartbeat_ms": "100",
-    "heartbeat_timeout_ms": "300",
-    "tpdo_max_missed_cycles": "3",
-    "vision_udp_port": "5005",
-    "vision_timeout_ms": "200",
-    "vision_stale_ms": "50",
-    "tracking_pos_max_m": "0.10",
-    "feedforward": "1",
-}
-JOINT_DEFAULTS: dict[str, str] = {
-    "node_id": "{n}",
-    "rpdo_cob_id": "{rpdo}",
-    "tpdo_cob_id": "{tpdo}",
-    "encoder_counts_per_rev": "524288",
-    "encoder_offset_counts": "0",
-    "direction": "1",
-    "gear_ratio": "100",
-    "rated_torque_mNm": "100",
-    "velocity_lsb_rpm": "1",
-}
+from host import fwconfig
+
+# Keys the rig always writes into the configuration it hands to the firmware
+# (values from the firmware's defaults unless the user's file sets them), so
+# that the rig's plant and the firmware read the same numbers.
+RIG_KEYS: tuple[str, ...] = (
+    "rate_hz",
+    "time_dilation",
+    "can_interface",
+    "master_node_id",
+    "sync_cob_id",
+    "master_heartbeat_ms",
+    "heartbeat_timeout_ms",
+    "tpdo_max_missed_cycles",
+    "vision_udp_port",
+    "vision_timeout_ms",
+    "vision_stale_ms",
+    "tracking_pos_max_m",
+    "feedforward",
+)
+RIG_JOINT_KEYS: tuple[str, ...] = (
+    "node_id",
+    "rpdo_cob_id",
+    "tpdo_cob_id",
+    "encoder_counts_per_rev",
+    "encoder_offset_counts",
+    "direction",
+    "gear_ratio",
+    "rated_torque_mNm",
+    "velocity_lsb_rpm",
+)
+
+
+@cache
+def defaults() -> dict[str, str]:
+    """Every key with the firmware's default (firmware/config.c fw_config_defaults)."""
+    return fwconfig.values(fwconfig.defaults())
 
 
 def parse(text: str) -> dict[str, str]:
-    """key -> value (strings) of a config text; '#' starts a comment; later keys win."""
-    out: dict[str, str] = {}
-    for n, line in enumerate(text.splitlines(), 1):
-        s = line.split("#", 1)[0].strip()
-        if not s:
-            continue
-        key, eq, val = s.partition("=")
-        if not eq:
-            raise ValueError(f"line {n}: expected key = value")
-        out[key.strip()] = val.strip()
-    return out
+    """Every key -> its value (text) as the firmware reads the text; ValueError where the firmware refuses."""
+    return fwconfig.values(fwconfig.parse(text))
 
 
 def load(path: Path) -> dict[str, str]:
-    return parse(path.read_text())
+    return fwconfig.values(fwconfig.load(path))
 
 
 def render(values: dict[str, str], header: str) -> str:
@@ -62,20 +62,15 @@ def render(values: dict[str, str], header: str) -> str:
 def get(cfg: dict[str, str], key: str) -> str:
     if key in cfg:
         return cfg[key]
-    if key in DEFAULTS:
-        return DEFAULTS[key]
-    if key.startswith("joint") and key[5:6].isdigit() and key[6:7] == "_":
-        n = int(key[5])
-        node = int(cfg.get(f"joint{n}_node_id", str(n)), 0)
-        tmpl = JOINT_DEFAULTS[key[7:]]
-        return tmpl.format(n=n, rpdo=hex(0x200 + node), tpdo=hex(0x180 + node))
-    raise KeyError(key)
-
-
-def num(cfg: dict[str, str], key: str) -> float:
-    v = get(cfg, key)
-    return float(int(v, 0)) if v.lower().startswith("0x") else float(v)
+    return defaults()[key]
 
 
 def integer(cfg: dict[str, str], key: str) -> int:
-    return int(get(cfg, key), 0)
+    v = get(cfg, key).strip()
+    return int(v, 16) if v.lower().startswith("0x") else int(v, 10)
+
+
+def num(cfg: dict[str, str], key: str) -> float:
+    v = get(cfg, key).strip()
+    return float(int(v, 16)) if v.lower().startswith("0x") else float(v)
+

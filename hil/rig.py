@@ -245,7 +245,7 @@ class Flight:
         )
         if os.environ.get("HIL_FW_GAINS", "hil") == "hil":  # HIL_FW_GAINS=firmware: keep ovf-fw.conf's
             cfg.update(HIL_GAINS)
-        for k in list(fwconf.DEFAULTS) + [f"joint{j}_{k}" for j in (1, 2, 3) for k in fwconf.JOINT_DEFAULTS]:
+        for k in list(fwconf.RIG_KEYS) + [f"joint{j}_{k}" for j in (1, 2, 3) for k in fwconf.RIG_JOINT_KEYS]:
             cfg.setdefault(k, fwconf.get(cfg, k))
         (self.dir / "fw-store").mkdir(parents=True, exist_ok=True)
         path = self.dir / "ovf-fw.conf"

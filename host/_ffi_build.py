@@ -24,6 +24,7 @@ MODULES: list[tuple[str, list[str]]] = [
         ("shared/link/link.h", "shared/link/*.c"),
         ("firmware/faults.h", "firmware/faults.c"),
         ("firmware/traj.h", "firmware/traj.c"),
+        ("firmware/config.h", "firmware/config.c"),
         ("firmware/control.h", "firmware/control.c"),
         ("hil/plant/plant.h", "hil/plant/*.c"),
     ]

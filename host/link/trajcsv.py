@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import csv
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
-from host import dynamics
+from host import dynamics, fwconfig
 from host._shared import ffi, lib
 from host.link.errors import TrajectoryError
 
@@ -23,64 +22,35 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "firmware" / "ovf-fw.conf
 
 @dataclass(frozen=True)
 class Limits:
-    """What the robot accepts (firmware/config.c defaults unless a configuration file says otherwise)."""
+    """What the robot accepts: the firmware's configuration, read by the firmware's own parser."""
 
-    rate_hz: int = 500
-    joint_min: tuple[float, float, float] = (-2.9, -2.9, -2.9)
-    joint_max: tuple[float, float, float] = (2.9, 2.9, 2.9)
-    joint_vmax: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    start_pos_max_m: float = 0.03
-    start_psi_max_rad: float = 0.10
-    source: str = "firmware defaults (firmware/config.c)"
-
-
-_LINE = re.compile(r"^\s*([A-Za-z0-9_]+)\s*=\s*(.*?)\s*$")
+    rate_hz: int
+    joint_min: tuple[float, float, float]
+    joint_max: tuple[float, float, float]
+    joint_vmax: tuple[float, float, float]
+    start_pos_max_m: float
+    start_psi_max_rad: float
+    source: str
 
 
 def load_limits(path: Path | None) -> Limits:
-    """The limits from the firmware configuration file (key = value, # comments); defaults where absent."""
-    if path is None:
-        if not DEFAULT_CONFIG.exists():
-            return Limits()
+    """The limits of the firmware configuration at path (firmware/ovf-fw.conf if None and present,
+    else the firmware's defaults), parsed and checked exactly as the firmware does."""
+    if path is None and DEFAULT_CONFIG.exists():
         path = DEFAULT_CONFIG
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise TrajectoryError(f"cannot read robot configuration {path}: {exc.strerror or exc}") from None
-    d = Limits()
-    vals: dict[str, str] = {}
-    for n, line in enumerate(text.splitlines(), 1):
-        line = line.split("#", 1)[0]
-        if not line.strip():
-            continue
-        m = _LINE.match(line)
-        if not m:
-            raise TrajectoryError(f"{path}:{n}: expected 'key = value'")
-        vals[m.group(1)] = m.group(2)
-
-    def num(key: str, default: float) -> float:
-        if key not in vals:
-            return default
-        try:
-            v = float(vals[key])
-        except ValueError:
-            raise TrajectoryError(f"{path}: {key} = {vals[key]!r} is not a number") from None
-        if not math.isfinite(v):
-            raise TrajectoryError(f"{path}: {key} must be finite")
-        return v
-
-    def three(fmt: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
-        a, b, c = (num(fmt % (i + 1), default[i]) for i in range(3))
-        return (a, b, c)
-
+        c = fwconfig.defaults() if path is None else fwconfig.load(path)
+    except fwconfig.ConfigError as exc:
+        raise TrajectoryError(f"robot configuration: {exc}") from None
+    j = c.joint
     return Limits(
-        rate_hz=int(num("rate_hz", d.rate_hz)),
-        joint_min=three("joint%d_min_rad", d.joint_min),
-        joint_max=three("joint%d_max_rad", d.joint_max),
-        joint_vmax=three("joint%d_rate_max_rad_s", d.joint_vmax),
-        start_pos_max_m=num("start_pos_max_m", d.start_pos_max_m),
-        start_psi_max_rad=num("start_psi_max_rad", d.start_psi_max_rad),
-        source=str(path),
+        rate_hz=int(c.rate_hz),
+        joint_min=(j[0].min_rad, j[1].min_rad, j[2].min_rad),
+        joint_max=(j[0].max_rad, j[1].max_rad, j[2].max_rad),
+        joint_vmax=(j[0].rate_max_rad_s, j[1].rate_max_rad_s, j[2].rate_max_rad_s),
+        start_pos_max_m=c.start_pos_max_m,
+        start_psi_max_rad=c.start_psi_max_rad,
+        source="firmware defaults (firmware/config.c)" if path is None else str(path),
     )
 
 

@@ -86,5 +86,66 @@ int main(void)
     snprintf(longval, sizeof longval, "can_interface = %0300d\n", 1);
     rejects(longval, "longer than");
     CHECK(fw_config_load(&e, "/nonexistent/ovf-fw.conf", err, sizeof err) == -1 && strstr(err, "No such file"));
+
+    /* leading zeros are decimal, never octal */
+    fw_config_defaults(&c);
+    CHECK(fw_config_parse(&c, "rate_hz = 0500\njoint1_node_id = 010\nsync_cob_id = 0x0080\n", err, sizeof err) == 0);
+    CHECK(c.rate_hz == 500 && c.joint[0].node_id == 10 && c.sync_cob_id == 0x80);
+    rejects("rate_hz = 08\n", "line 1"); /* in range as decimal? 8 < 50: a range error, with its line */
+    rejects("rate_hz = 5e2\n", "decimal or 0x-hex");
+    rejects("rate_hz = +500\n", "decimal or 0x-hex");
+    rejects("sync_cob_id = 0x\n", "line 1");
+    /* range and consistency errors name the line that set the key */
+    rejects("\n\nrate_hz = 1000\n", "line 3: rate_hz");
+    rejects("# x\njoint2_max_rad = 4\n", "line 2: joint2");
+    rejects("joint1_min_rad = 1\njoint1_max_rad = 0.5\n", "line 2: joint1");
+    rejects("vision_timeout_ms = 40\n", "line 1: vision_stale_ms");
+    rejects("\njoint3_tpdo_cob_id = 0x182\n", "line 2: COB-id");
+    for (size_t i = 0;; i++) {
+        char key[64], text[128], e2[256] = "";
+        if (fw_config_key(i, key, sizeof key) != 0) break;
+        CHECK(fw_config_value(&c, key, text, sizeof text) == 0);
+        /* every key's out-of-range value is reported on its own line */
+        snprintf(text, sizeof text, "\n\n%s = %s\n", key, strstr(key, "_id") ? "4000" : "1e30");
+        if (strstr(key, "interface") || strstr(key, "address") || strstr(key, "path") || strstr(key, "dir") ||
+            strstr(key, "device"))
+            continue;
+        if (parse(text, e2) != 0 && strncmp(e2, "line 3: ", 8) != 0) {
+            fprintf(stderr, "%s: '%s' lacks its line\n", key, e2);
+            CHECK(0);
+        }
+    }
+    /* every value prints as text that parses back to the same value */
+    fw_config_defaults(&e);
+    CHECK(fw_config_parse(&e, "joint2_gear_ratio = 0.1e3\nrobot_link1_mass_kg = 2.8100000000000001\n"
+                              "log_dir = /tmp/runs#1\n", err, sizeof err) == 0);
+    static char all[16384];
+    size_t used = 0;
+    for (size_t i = 0;; i++) {
+        char key[64], val[300];
+        if (fw_config_key(i, key, sizeof key) != 0) break;
+        CHECK(fw_config_value(&e, key, val, sizeof val) == 0);
+        used += (size_t)snprintf(all + used, sizeof all - used, "%s = %s\n", key, val);
+        CHECK(used < sizeof all);
+    }
+    fw_config_defaults(&c);
+    CHECK(fw_config_parse(&c, all, err, sizeof err) == 0);
+    CHECK(memcmp(&c, &e, sizeof c) == 0);
+    CHECK(fw_config_value(&e, "no_such_key", err, sizeof err) == -1);
+    /* '#' starts a comment only at the start of the line or after a blank */
+    fw_config_defaults(&c);
+    CHECK(fw_config_parse(&c, "log_dir = runs#1/traj.bin   # the run\n#traj_path = x\n", err, sizeof err) == 0);
+    CHECK(strcmp(c.log_dir, "runs#1/traj.bin") == 0 && strcmp(c.traj_path, "/var/lib/ovf-fw/trajectory.bin") == 0);
+    /* a key given twice is an error, not "the last one wins" */
+    rejects("rate_hz = 250\n\nrate_hz = 300\n", "line 3: rate_hz is already set on line 1");
+    rejects("joint1_gear_ratio = 50\njoint1_gear_ratio = 50\n", "already set");
+    /* interface names the kernel accepts (IFNAMSIZ - 1 characters) and an IPv4 bind address */
+    fw_config_defaults(&c);
+    CHECK(fw_config_parse(&c, "can_interface = abcdefghijklmno\n", err, sizeof err) == 0);
+    rejects("can_interface = abcdefghijklmnop\n", "line 1: can_interface");
+    rejects("can_interface = 0123456789012345678901234567890\n", "can_interface");
+    rejects("can_interface = a/b\n", "can_interface");
+    rejects("vision_bind_address = banana\n", "line 1: vision_bind_address 'banana' is not an IPv4 address");
+    rejects("vision_bind_address = 10.0.0.256\n", "vision_bind_address");
     return CTEST_END("test_fw_config");
 }

@@ -16,17 +16,21 @@ from hil.ptylink import PtyLink
 def test_config_parse_comments_defaults_and_errors() -> None:
     cfg = fwconf.parse("rate_hz = 100   # HIL\n\n# comment\njoint2_node_id = 0x0A\njoint2_gear_ratio=50\n")
     assert fwconf.integer(cfg, "rate_hz") == 100
-    assert fwconf.get(cfg, "joint2_rpdo_cob_id") == hex(0x200 + 10)  # follows the node id
+    assert fwconf.integer(cfg, "joint2_rpdo_cob_id") == 0x202  # the firmware's default: 0x200 + joint number
     assert fwconf.num(cfg, "sync_cob_id") == 0x80 and fwconf.num(cfg, "heartbeat_timeout_ms") == 300
-    assert fwconf.integer(cfg, "joint2_tpdo_cob_id") == 0x18A and fwconf.num(cfg, "joint2_gear_ratio") == 50.0
+    assert fwconf.integer(cfg, "joint2_tpdo_cob_id") == 0x182 and fwconf.num(cfg, "joint2_gear_ratio") == 50.0
+    assert fwconf.integer(cfg, "joint2_node_id") == 10
     with pytest.raises(ValueError, match="line 2"):
-        fwconf.parse("a = 1\nno equals sign\n")
+        fwconf.parse("rate_hz = 100\nno equals sign\n")
+    with pytest.raises(ValueError, match="line 2: rate_hz is already set on line 1"):
+        fwconf.parse("rate_hz = 100\nrate_hz = 0500\n")
     with pytest.raises(KeyError):
         fwconf.get(cfg, "no_such_key")
 
 
 def test_config_round_trip_through_render() -> None:
-    cfg = {"rate_hz": "100", "can_interface": "vcan1"}
+    cfg = fwconf.parse("rate_hz = 0100\ncan_interface = vcan1\njoint1_gear_ratio = 1e2\n")
+    assert (cfg["rate_hz"], cfg["can_interface"], cfg["joint1_gear_ratio"]) == ("100", "vcan1", "100")
     assert fwconf.parse(fwconf.render(cfg, "two\nlines")) == cfg
 
 

@@ -17,17 +17,21 @@ def test_limits_from_config(tmp_path: Path) -> None:
     conf = tmp_path / "fw.conf"
     conf.write_text(
         "# comment\nrate_hz = 250\njoint2_min_rad = -1.5  # tighter\njoint3_rate_max_rad_s = 0.5\n"
+        "joint3_rate_cmd_max_rad_s = 0.4\n"
     )
     lim = trajcsv.load_limits(conf)
     assert lim.rate_hz == 250 and lim.joint_min == (-2.9, -1.5, -2.9) and lim.joint_vmax[2] == 0.5
     assert lim.source == str(conf)
     conf.write_text("joint1_max_rad = lots\n")
-    with pytest.raises(TrajectoryError, match="joint1_max_rad = 'lots' is not a number"):
+    with pytest.raises(TrajectoryError, match="line 1: joint1_max_rad: 'lots' is not a valid finite number"):
         trajcsv.load_limits(conf)
     conf.write_text("just words\n")
-    with pytest.raises(TrajectoryError, match=r"fw.conf:1: expected 'key = value'"):
+    with pytest.raises(TrajectoryError, match=r"fw.conf: line 1: expected 'key = value'"):
         trajcsv.load_limits(conf)
-    with pytest.raises(TrajectoryError, match="cannot read"):
+    conf.write_text("joint1_max_rad = 2\njoint1_max_rad = 2.5\n")  # the firmware's own parser
+    with pytest.raises(TrajectoryError, match=r"line 2: joint1_max_rad is already set on line 1"):
+        trajcsv.load_limits(conf)
+    with pytest.raises(TrajectoryError, match=r"missing\.conf: No such file"):
         trajcsv.load_limits(tmp_path / "missing.conf")
 
 
