@@ -279,6 +279,9 @@ static void strip_comment(char *s)
         }
 }
 
+/* Name of joint n's key into a caller's buffer. */
+#define JK(buf, n, suffix) (snprintf(buf, sizeof buf, "joint%d_%s", n, suffix), buf)
+
 static int check(const struct fw_config *c, const int *line, char *err, size_t err_cap);
 
 int fw_config_parse(struct fw_config *c, const char *text, char *err, size_t err_cap)
@@ -322,6 +325,15 @@ int fw_config_parse(struct fw_config *c, const char *text, char *err, size_t err
         size_t base;
         const struct key *k = key_at(idx, &base);
         if (set_value(k, (char *)c + base, val, err, err_cap, lineno, key) != 0) return -1;
+    }
+    /* CiA 301 predefined connection set: a drive given a node id listens and
+     * sends on 0x200 + id and 0x180 + id unless the file says otherwise. */
+    for (int j = 0; j < FW_NJ; j++) {
+        char k[40];
+        struct fw_joint_config *jc = &c->joint[j];
+        if (!set_on[key_index(JK(k, j + 1, "node_id"))]) continue;
+        if (!set_on[key_index(JK(k, j + 1, "rpdo_cob_id"))]) jc->rpdo_cob_id = 0x200u + jc->node_id;
+        if (!set_on[key_index(JK(k, j + 1, "tpdo_cob_id"))]) jc->tpdo_cob_id = 0x180u + jc->node_id;
     }
     return check(c, set_on, err, err_cap);
 }
@@ -391,8 +403,6 @@ static int fail(const struct ck *ck, const char *k1, const char *k2, const char 
         if (!(cond)) return fail(ck, k1, k2, __VA_ARGS__);                                                \
     } while (0)
 
-/* Name of joint n's key into a caller's buffer. */
-#define JK(buf, n, suffix) (snprintf(buf, sizeof buf, "joint%d_%s", n, suffix), buf)
 
 /* A SocketCAN interface name the kernel accepts (dev_valid_name): 1..IFNAMSIZ-1
  * characters, no '/', ':' or blank, not "." or "..". */

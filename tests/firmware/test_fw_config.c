@@ -91,6 +91,11 @@ int main(void)
     fw_config_defaults(&c);
     CHECK(fw_config_parse(&c, "rate_hz = 0500\njoint1_node_id = 010\nsync_cob_id = 0x0080\n", err, sizeof err) == 0);
     CHECK(c.rate_hz == 500 && c.joint[0].node_id == 10 && c.sync_cob_id == 0x80);
+    /* the PDO COB-ids follow a given node id (CiA 301 predefined connection set) unless set */
+    CHECK(c.joint[0].rpdo_cob_id == 0x20A && c.joint[0].tpdo_cob_id == 0x18A && c.joint[1].rpdo_cob_id == 0x202);
+    fw_config_defaults(&c);
+    CHECK(fw_config_parse(&c, "joint1_tpdo_cob_id = 0x1A0\njoint1_node_id = 9\n", err, sizeof err) == 0);
+    CHECK(c.joint[0].rpdo_cob_id == 0x209 && c.joint[0].tpdo_cob_id == 0x1A0);
     rejects("rate_hz = 08\n", "line 1"); /* in range as decimal? 8 < 50: a range error, with its line */
     rejects("rate_hz = 5e2\n", "decimal or 0x-hex");
     rejects("rate_hz = +500\n", "decimal or 0x-hex");

@@ -16,9 +16,9 @@ from hil.ptylink import PtyLink
 def test_config_parse_comments_defaults_and_errors() -> None:
     cfg = fwconf.parse("rate_hz = 100   # HIL\n\n# comment\njoint2_node_id = 0x0A\njoint2_gear_ratio=50\n")
     assert fwconf.integer(cfg, "rate_hz") == 100
-    assert fwconf.integer(cfg, "joint2_rpdo_cob_id") == 0x202  # the firmware's default: 0x200 + joint number
+    assert fwconf.integer(cfg, "joint2_rpdo_cob_id") == 0x200 + 10  # follows the node id (CiA 301)
     assert fwconf.num(cfg, "sync_cob_id") == 0x80 and fwconf.num(cfg, "heartbeat_timeout_ms") == 300
-    assert fwconf.integer(cfg, "joint2_tpdo_cob_id") == 0x182 and fwconf.num(cfg, "joint2_gear_ratio") == 50.0
+    assert fwconf.integer(cfg, "joint2_tpdo_cob_id") == 0x18A and fwconf.num(cfg, "joint2_gear_ratio") == 50.0
     assert fwconf.integer(cfg, "joint2_node_id") == 10
     with pytest.raises(ValueError, match="line 2"):
         fwconf.parse("rate_hz = 100\nno equals sign\n")
