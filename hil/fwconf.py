@@ -73,4 +73,3 @@ def integer(cfg: dict[str, str], key: str) -> int:
 def num(cfg: dict[str, str], key: str) -> float:
     v = get(cfg, key).strip()
     return float(int(v, 16)) if v.lower().startswith("0x") else float(v)
-
