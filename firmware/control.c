@@ -4,42 +4,50 @@
 #include <math.h>
 #include <string.h>
 
-static const double pi = 3.14159265358979323846;
-
-double fw_wrap_angle(double a)
+static void pose_error(const double pose[3], const double pose_ref[3], double err[3])
 {
-    if (a > pi || a <= -pi) {
-        a = fmod(a + pi, 2.0 * pi);
-        if (a <= 0.0) a += 2.0 * pi;
-        a -= pi;
-    }
-    return a;
+    err[0] = pose_ref[0] - pose[0];
+    err[1] = pose_ref[1] - pose[1];
+    err[2] = ffd_wrap_angle(pose_ref[2] - pose[2]);
 }
 
 ffd_status fw_control_law(const ffd_params *p, const double q[6], const double pose[3], const double pose_ref[3],
                           const double vel_ref[3], double g_c, int feedforward, double cond_max, double dtheta_cmd[3],
                           double *cond, double err_out[3])
 {
+    ffd_zero_momentum z;
+    ffd_status s = ffd_zero_momentum_prepare(p, q, &z);
+    if (s != FFD_OK) {
+        pose_error(pose, pose_ref, err_out);
+        dtheta_cmd[0] = dtheta_cmd[1] = dtheta_cmd[2] = 0.0;
+        *cond = 0.0;
+        return s;
+    }
+    return fw_control_law_at(&z, pose, pose_ref, vel_ref, g_c, feedforward, cond_max, dtheta_cmd, cond, err_out);
+}
+
+ffd_status fw_control_law_at(const ffd_zero_momentum *z, const double pose[3], const double pose_ref[3],
+                             const double vel_ref[3], double g_c, int feedforward, double cond_max,
+                             double dtheta_cmd[3], double *cond, double err_out[3])
+{
     dtheta_cmd[0] = dtheta_cmd[1] = dtheta_cmd[2] = 0.0;
     *cond = 0.0;
-    err_out[0] = pose_ref[0] - pose[0];
-    err_out[1] = pose_ref[1] - pose[1];
-    err_out[2] = fw_wrap_angle(pose_ref[2] - pose[2]);
+    pose_error(pose, pose_ref, err_out);
     double v[3];
     for (int i = 0; i < 3; i++) {
         v[i] = g_c * err_out[i] + (feedforward ? vel_ref[i] : 0.0);
         if (!isfinite(v[i])) return FFD_NONFINITE;
     }
     double JD[9];
-    ffd_status s = ffd_dynamic_jacobian(p, q, JD);
-    if (s != FFD_OK) return s;
-    *cond = ffd_cond3(JD);
-    if (!(*cond <= cond_max)) return FFD_SINGULAR;
-    double x[3];
-    s = ffd_solve(3, JD, v, x);
-    if (s != FFD_OK) return s;
-    for (int i = 0; i < 3; i++)
+    ffd_zero_momentum_dynamic_jacobian(z, JD);
+    for (int i = 0; i < 9; i++)
+        if (!isfinite(JD[i])) return FFD_NONFINITE;
+    double JDinv[9], x[3];
+    if (ffd_inv3_cond(JD, JDinv, cond) != FFD_OK || !(*cond <= cond_max)) return FFD_SINGULAR;
+    for (int i = 0; i < 3; i++) {
+        x[i] = JDinv[3 * i] * v[0] + JDinv[3 * i + 1] * v[1] + JDinv[3 * i + 2] * v[2];
         if (!isfinite(x[i])) return FFD_NONFINITE;
+    }
     memcpy(dtheta_cmd, x, sizeof x);
     return FFD_OK;
 }
@@ -64,21 +72,11 @@ double fw_pid_step(fw_pid *pid, double e, double de, double dt, int *saturated)
     return u;
 }
 
-static void make_q(const double chaser[3], const double theta[3], double q[6])
-{
-    q[0] = chaser[0];
-    q[1] = chaser[1];
-    q[2] = chaser[2];
-    q[3] = theta[0];
-    q[4] = theta[1];
-    q[5] = theta[2];
-}
-
 ffd_status fw_estimator_fix(fw_estimator *e, const ffd_params *p, const double gripper[3], const double chaser[3],
                             const double theta[3])
 {
     double q[6];
-    make_q(chaser, theta, q);
+    ffd_q_from_pose(chaser, theta, q);
     ffd_gripper_pose(p, q, e->fk_fix);
     for (int i = 0; i < 3; i++)
         if (!isfinite(e->fk_fix[i])) return FFD_NONFINITE;
@@ -90,21 +88,26 @@ ffd_status fw_estimator_fix(fw_estimator *e, const ffd_params *p, const double g
 }
 
 ffd_status fw_estimator_propagate(fw_estimator *e, const ffd_params *p, const double theta[3], const double dtheta[3],
-                                  double dt)
+                                  double dt, ffd_zero_momentum *z)
 {
     if (!e->have_fix) return FFD_BAD_ARG;
     double q[6], vch[3];
     /* Chaser reaction under zero momentum, eqs. (9)-(10), at the current estimate. */
-    make_q(e->chaser, theta, q);
-    ffd_status s = ffd_chaser_velocity(p, q, dtheta, vch);
+    ffd_q_from_pose(e->chaser, theta, q);
+    ffd_status s = ffd_zero_momentum_prepare(p, q, z);
     if (s != FFD_OK) return s;
-    for (int i = 0; i < 3; i++) e->chaser[i] += vch[i] * dt;
-    make_q(e->chaser, theta, q);
-    double fk[3];
-    ffd_gripper_pose(p, q, fk);
+    ffd_zero_momentum_chaser_velocity(z, dtheta, vch);
+    for (int i = 0; i < 3; i++) {
+        vch[i] *= dt;
+        e->chaser[i] += vch[i];
+    }
+    /* The same joint angles at the moved chaser: the context moves rigidly (no second M(q)), and
+     * its last kinematic pair is the gripper (eqs. 7-8). */
+    ffd_zero_momentum_move(z, vch);
+    const double fk[3] = {z->pts[6], z->pts[7], e->chaser[2] + theta[0] + theta[1] + theta[2]};
     /* Keep the vision fix's absolute pose, move it by the kinematic change since. */
     for (int i = 0; i < 2; i++) e->gripper[i] = e->gripper_fix[i] + fk[i] - e->fk_fix[i];
-    e->gripper[2] = fw_wrap_angle(e->gripper_fix[2] + fw_wrap_angle(fk[2] - e->fk_fix[2]));
+    e->gripper[2] = ffd_wrap_angle(e->gripper_fix[2] + ffd_wrap_angle(fk[2] - e->fk_fix[2]));
     for (int i = 0; i < 3; i++)
         if (!isfinite(e->gripper[i]) || !isfinite(e->chaser[i])) return FFD_NONFINITE;
     return FFD_OK;

@@ -39,10 +39,13 @@ typedef struct {
  * is saturated in the direction of e (conditional integration).
  * *saturated = 1 when the output was clipped. */
 double fw_pid_step(fw_pid *pid, double e, double de, double dt, int *saturated);
-
-/* Angle wrapped to (-pi, pi]. */
-double fw_wrap_angle(double a);
 /* cffi:end */
+
+/* fw_control_law at the configuration of a prepared zero-momentum context
+ * (one M(q) per cycle for the estimator and the law): z gives J_D (eq. 10). */
+ffd_status fw_control_law_at(const ffd_zero_momentum *z, const double pose[3], const double pose_ref[3],
+                             const double vel_ref[3], double g_c, int feedforward, double cond_max,
+                             double dtheta_cmd[3], double *cond, double err_out[3]);
 
 /* Gripper/chaser pose estimator: vision fixes, propagated between and during
  * short dropouts from the encoders with zero-momentum chaser motion
@@ -58,8 +61,9 @@ typedef struct {
 /* A vision fix with the joint angles theta measured in the same cycle. */
 ffd_status fw_estimator_fix(fw_estimator *e, const ffd_params *p, const double gripper[3], const double chaser[3],
                             const double theta[3]);
-/* Propagate one period dt with measured theta and dtheta (no fix this cycle). */
+/* Propagate one period dt with measured theta and dtheta (no fix this cycle).
+ * z receives the zero-momentum context of the propagated estimate (chaser, theta). */
 ffd_status fw_estimator_propagate(fw_estimator *e, const ffd_params *p, const double theta[3],
-                                  const double dtheta[3], double dt);
+                                  const double dtheta[3], double dt, ffd_zero_momentum *z);
 
 #endif /* FW_CONTROL_H */

@@ -19,8 +19,8 @@ int fw_core_init(struct fw_core *c, const struct fw_config *cfg, const ffd_param
     c->period_ns = 1000000000ull / cfg->rate_hz;
     c->state = FW_STATE_BOOT;
     for (int j = 0; j < FW_NJ; j++) {
-        c->drive[j].cia = CIA402_UNKNOWN;
-        c->drive[j].nmt_due = 1;
+        cia402_drive_init(&c->drive[j].cia);
+        c->drive[j].nmt.start_due = 1;
         const struct fw_joint_config *jc = &cfg->joint[j];
         c->pid[j] = (fw_pid){jc->kp_Nm_per_rad, jc->ki_Nm_per_rad_s, jc->kd_Nm_s_per_rad, jc->integral_max_Nm,
                              jc->torque_max_Nm, 0.0};
@@ -57,57 +57,41 @@ static void latch(struct fw_core *c, uint32_t bit, uint32_t node, uint32_t code,
     }
 }
 
-static int joint_of_node(const struct fw_config *cfg, uint32_t node)
+/* Drive j's TPDO, EMCY or heartbeat (docs/can.md sections 3, 8); -1 if the frame is none of them. */
+static int drive_frame(struct fw_core *c, int j, const struct fw_can_frame *f, uint64_t now)
 {
-    for (int j = 0; j < FW_NJ; j++)
-        if (cfg->joint[j].node_id == node) return j;
+    const struct fw_joint_config *jc = &c->cfg->joint[j];
+    struct fw_drive *d = &c->drive[j];
+    if (f->id == jc->tpdo_cob_id) {
+        (void)cia402_drive_rx_tpdo(&d->cia, f); /* a wrong length is ignored: missing TPDOs are supervised */
+        return 0;
+    }
+    if (f->id == CO_EMCY_BASE + jc->node_id) {
+        uint16_t code = co_emcy_consumer_rx(&d->emcy, f);
+        if (code != 0) latch(c, FW_FAULT_EMCY, jc->node_id, code, now);
+        return 0;
+    }
+    if (f->id == CO_HEARTBEAT_BASE + jc->node_id) {
+        int st = co_hb_consumer_rx(&d->hb, f, now);
+        if (st >= 0 && st != CO_HB_OPERATIONAL) { /* boot-up (drive reset), stopped or pre-operational */
+            d->nmt.start_due = 1;
+            if (c->state != FW_STATE_BOOT) latch(c, FW_FAULT_HEARTBEAT, jc->node_id, (uint32_t)st, now);
+        }
+        return 0;
+    }
     return -1;
 }
 
 static void handle_frame(struct fw_core *c, const struct fw_can_frame *f, uint64_t now)
 {
-    const struct fw_config *cfg = c->cfg;
     if (f->flags & FW_CAN_ERROR) {
         int passive = (f->id & FW_CAN_ERR_CRTL) &&
                       (f->data[1] & (FW_CAN_ERR_CRTL_RX_PASSIVE | FW_CAN_ERR_CRTL_TX_PASSIVE));
         if ((f->id & FW_CAN_ERR_BUSOFF) || passive) latch(c, FW_FAULT_CAN_BUS, 0, f->id, now);
         return;
     }
-    for (int j = 0; j < FW_NJ; j++) {
-        struct fw_drive *d = &c->drive[j];
-        const struct fw_joint_config *jc = &cfg->joint[j];
-        if (f->id == jc->tpdo_cob_id) {
-            struct co_tpdo t;
-            if (co_unpack_tpdo(f, &t) == 0) {
-                d->tpdo = t;
-                d->tpdo_seen = 1;
-                d->tpdo_fresh = 1;
-                d->cia = cia402_decode(t.statusword);
-            }
-            return;
-        }
-    }
-    if (f->id > CO_EMCY_BASE && f->id <= CO_EMCY_BASE + 127) {
-        int j = joint_of_node(cfg, f->id - CO_EMCY_BASE);
-        if (j >= 0) {
-            uint32_t code = f->len >= 3 ? (uint32_t)(f->data[0] | (f->data[1] << 8)) : 0xFFFFu;
-            if (code != 0) latch(c, FW_FAULT_EMCY, cfg->joint[j].node_id, code, now);
-        }
-        return;
-    }
-    if (f->id > CO_HEARTBEAT_BASE && f->id <= CO_HEARTBEAT_BASE + 127 && f->len >= 1) {
-        int j = joint_of_node(cfg, f->id - CO_HEARTBEAT_BASE);
-        if (j < 0) return;
-        struct fw_drive *d = &c->drive[j];
-        uint8_t st = f->data[0] & 0x7F;
-        d->hb_seen = 1;
-        d->hb_state = st;
-        d->last_hb_ns = now;
-        if (st != CO_HB_OPERATIONAL) { /* boot-up (drive reset), stopped or pre-operational */
-            d->nmt_due = 1;
-            if (c->state != FW_STATE_BOOT) latch(c, FW_FAULT_HEARTBEAT, cfg->joint[j].node_id, st, now);
-        }
-    }
+    for (int j = 0; j < FW_NJ; j++)
+        if (drive_frame(c, j, f, now) == 0) return;
 }
 
 /* Accept a vision datagram: valid, newer sequence number and timestamp (docs/can.md section 9). */
@@ -121,14 +105,14 @@ static int accept_vision(struct fw_core *c, const struct fw_dgram *g, struct fw_
 static int all_drives(const struct fw_core *c, enum cia402_state s)
 {
     for (int j = 0; j < FW_NJ; j++)
-        if (c->drive[j].cia != s) return 0;
+        if (c->drive[j].cia.state != s) return 0;
     return 1;
 }
 
 static int any_drive(const struct fw_core *c, enum cia402_state s)
 {
     for (int j = 0; j < FW_NJ; j++)
-        if (c->drive[j].cia == s) return 1;
+        if (c->drive[j].cia.state == s) return 1;
     return 0;
 }
 
@@ -150,7 +134,7 @@ static void reference(const struct fw_core *c, uint32_t i, int hold, double ref[
         double rate = (double)c->cfg->rate_hz;
         vel[0] = (traj_value(c->traj, i + 1, TRAJ_COL_X) - ref[0]) * rate;
         vel[1] = (traj_value(c->traj, i + 1, TRAJ_COL_Y) - ref[1]) * rate;
-        vel[2] = fw_wrap_angle(traj_value(c->traj, i + 1, TRAJ_COL_PSI) - ref[2]) * rate;
+        vel[2] = ffd_wrap_angle(traj_value(c->traj, i + 1, TRAJ_COL_PSI) - ref[2]) * rate;
     }
 }
 
@@ -178,7 +162,7 @@ static void start_command(struct fw_core *c, const struct fw_in *in)
     double ref[3], vel[3];
     reference(c, 0, 1, ref, vel);
     double ex = ref[0] - c->est.gripper[0], ey = ref[1] - c->est.gripper[1];
-    double ep = fw_wrap_angle(ref[2] - c->est.gripper[2]);
+    double ep = ffd_wrap_angle(ref[2] - c->est.gripper[2]);
     if (!(hypot(ex, ey) <= cfg->start_pos_max_m && fabs(ep) <= cfg->start_psi_max_rad)) {
         c->cmd_result = FW_CMD_E_START_POSE;
         return;
@@ -232,20 +216,27 @@ static void begin_running(struct fw_core *c, uint64_t now)
     set_state(c, FW_STATE_RUNNING, now);
 }
 
-/* Eq. (23) -> integrated set-points -> PID (section 3.5), and the checks that go with it. */
-static void track(struct fw_core *c, int hold, uint64_t now)
+/* Eq. (23) -> integrated set-points -> PID (section 3.5), and the checks that go with it. zm: the
+ * zero-momentum context of (chaser estimate, theta) if the estimator prepared it this cycle, else NULL. */
+static void track(struct fw_core *c, int hold, const ffd_zero_momentum *zm, uint64_t now)
 {
     const struct fw_config *cfg = c->cfg;
-    double vel[3], q[6];
+    double vel[3];
     reference(c, c->sample, hold, c->ref, vel);
-    q[0] = c->est.chaser[0];
-    q[1] = c->est.chaser[1];
-    q[2] = c->est.chaser[2];
-    q[3] = c->theta[0];
-    q[4] = c->theta[1];
-    q[5] = c->theta[2];
-    ffd_status s = fw_control_law(&c->params, q, c->est.gripper, c->ref, vel, cfg->gc_per_s, cfg->feedforward,
-                                  cfg->jd_cond_max, c->dtheta_cmd, &c->cond, c->err);
+    ffd_zero_momentum here;
+    if (!zm) {
+        double q[6];
+        ffd_q_from_pose(c->est.chaser, c->theta, q);
+        ffd_status ps = ffd_zero_momentum_prepare(&c->params, q, &here);
+        if (ps != FFD_OK) {
+            c->cond = 0.0;
+            latch(c, ps == FFD_SINGULAR ? FW_FAULT_SINGULAR : FW_FAULT_NONFINITE, 0, ps == FFD_SINGULAR ? 0 : 1, now);
+            return;
+        }
+        zm = &here;
+    }
+    ffd_status s = fw_control_law_at(zm, c->est.gripper, c->ref, vel, cfg->gc_per_s, cfg->feedforward,
+                                     cfg->jd_cond_max, c->dtheta_cmd, &c->cond, c->err);
     if (s == FFD_SINGULAR) {
         latch(c, FW_FAULT_SINGULAR, 0, (uint32_t)fmin(c->cond, 4e9), now);
         return;
@@ -289,99 +280,74 @@ static void emit(struct fw_out *out, const struct fw_can_frame *f)
     if (out->n_frames < FW_OUT_MAX_FRAMES) out->frames[out->n_frames++] = *f;
 }
 
-static void outputs(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
+/* Controlword of RPDO1 for drive j in the current state (docs/can.md section 7). */
+static struct co_rpdo rpdo_of(const struct fw_core *c, int j)
 {
-    const struct fw_config *cfg = c->cfg;
-    uint64_t now = in->now_ns;
-    struct fw_can_frame f;
-    /* NMT start for drives that need it (boot-up seen or not yet operational), at most every 500 ms. */
-    if (c->state != FW_STATE_SHUTDOWN) {
-        for (int j = 0; j < FW_NJ; j++) {
-            struct fw_drive *d = &c->drive[j];
-            int want = d->nmt_due || !(d->hb_seen && d->hb_state == CO_HB_OPERATIONAL);
-            if (want && (d->last_nmt_ns == 0 || d->nmt_due || now - d->last_nmt_ns >= 500 * ms_ns)) {
-                co_nmt(CO_NMT_START, (uint8_t)cfg->joint[j].node_id, &f);
-                emit(out, &f);
-                d->last_nmt_ns = now ? now : 1;
-                d->nmt_due = 0;
-            }
-        }
+    struct co_rpdo r = {CIA402_CW_DISABLE_VOLTAGE, 0, CIA402_MODE_CST};
+    switch (c->state) {
+    case FW_STATE_BOOT:
+    case FW_STATE_IDLE:
+        /* The cycles before sent 0x0002 (bit 7 low): 0x0080 here is the rising edge. */
+        if (c->reset_phase == 1) r.controlword = CIA402_CW_FAULT_RESET;
+        break;
+    case FW_STATE_ENABLING: r.controlword = cia402_enable_controlword(c->drive[j].cia.state); break;
+    case FW_STATE_RUNNING:
+    case FW_STATE_HOLDING:
+        r.controlword = CIA402_CW_ENABLE_OPERATION;
+        r.target_torque_pm = co_torque_to_pm(&c->cfg->joint[j], c->torque[j]);
+        break;
+    case FW_STATE_STOPPING:
+    case FW_STATE_FAULT: r.controlword = CIA402_CW_QUICK_STOP; break;
+    case FW_STATE_SHUTDOWN:
+        r.controlword = c->shutdown_cycles_done == UINT32_MAX ? CIA402_CW_DISABLE_VOLTAGE : CIA402_CW_QUICK_STOP;
+        break;
     }
-    for (int j = 0; j < FW_NJ; j++) {
-        struct co_rpdo r = {CIA402_CW_DISABLE_VOLTAGE, 0, CIA402_MODE_CST};
-        switch (c->state) {
-        case FW_STATE_BOOT:
-        case FW_STATE_IDLE:
-            /* The cycles before sent 0x0002 (bit 7 low): 0x0080 here is the rising edge. */
-            if (c->reset_phase == 1) r.controlword = CIA402_CW_FAULT_RESET;
-            break;
-        case FW_STATE_ENABLING: r.controlword = cia402_enable_controlword(c->drive[j].cia); break;
-        case FW_STATE_RUNNING:
-        case FW_STATE_HOLDING:
-            r.controlword = CIA402_CW_ENABLE_OPERATION;
-            r.target_torque_pm = co_torque_to_pm(&cfg->joint[j], c->torque[j]);
-            break;
-        case FW_STATE_STOPPING:
-        case FW_STATE_FAULT: r.controlword = CIA402_CW_QUICK_STOP; break;
-        case FW_STATE_SHUTDOWN:
-            r.controlword = c->shutdown_cycles_done == UINT32_MAX ? CIA402_CW_DISABLE_VOLTAGE : CIA402_CW_QUICK_STOP;
-            break;
-        }
-        co_pack_rpdo(cfg->joint[j].rpdo_cob_id, &r, &f);
-        emit(out, &f);
-    }
-    co_sync(cfg->sync_cob_id, &f);
-    emit(out, &f);
-    if (!c->master_hb_sent || now - c->last_master_hb_ns >= (uint64_t)cfg->master_heartbeat_ms * ms_ns) {
-        co_heartbeat((uint8_t)cfg->master_node_id, CO_HB_OPERATIONAL, &f);
-        emit(out, &f);
-        c->last_master_hb_ns = now;
-        c->master_hb_sent = 1;
-    }
+    return r;
 }
 
-void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
+/* Stage 0. Timing: overrun counting, fault on a streak (the loop cannot keep its period). After
+ * missed ticks the integration step and the trajectory index advance by the elapsed periods, so
+ * the reference stays on time. */
+static void stage_timing(struct fw_core *c, const struct fw_in *in)
 {
-    const struct fw_config *cfg = c->cfg;
-    uint64_t now = in->now_ns;
-    out->n_frames = 0;
-    out->rec_valid = out->run_started = out->run_ended = out->exit_now = 0;
-    c->cycle++;
-    if (c->cycle == 1) c->state_since_ns = now;
-
-    /* Timing: overrun counting, fault on a streak (the loop cannot keep its period). After missed
-     * ticks the integration step and the trajectory index advance by the elapsed periods, so the
-     * reference stays on time. */
     c->step_ticks = 1u + (in->overruns < 1000u ? in->overruns : 1000u);
     c->step_dt = c->dt * (double)c->step_ticks;
     c->overruns += in->overruns;
     c->overrun_streak = in->overruns ? c->overrun_streak + 1 : 0;
     if (in->late_us > c->max_late_us) c->max_late_us = in->late_us;
-    if (c->overrun_streak > cfg->overrun_max_consecutive) latch(c, FW_FAULT_OVERRUN, 0, c->overrun_streak, now);
-    if (in->tx_failed) latch(c, FW_FAULT_CAN_TX, 0, in->tx_failed, now);
+    if (c->overrun_streak > c->cfg->overrun_max_consecutive)
+        latch(c, FW_FAULT_OVERRUN, 0, c->overrun_streak, in->now_ns);
+    if (in->tx_failed) latch(c, FW_FAULT_CAN_TX, 0, in->tx_failed, in->now_ns);
+}
 
-    /* 1. CAN input */
-    for (int j = 0; j < FW_NJ; j++) c->drive[j].tpdo_fresh = 0;
+/* Stages 1-3. CAN input, drive supervision (TPDO freshness, heartbeat consumer), joint
+ * measurements (docs/can.md section 5). */
+static void stage_drives(struct fw_core *c, const struct fw_in *in)
+{
+    const struct fw_config *cfg = c->cfg;
+    uint64_t now = in->now_ns;
     for (uint32_t i = 0; i < in->n_frames && i < FW_IN_MAX_FRAMES; i++) handle_frame(c, &in->frames[i], now);
-
-    /* 2. Drive supervision: TPDO freshness and heartbeat consumer. */
     for (int j = 0; j < FW_NJ; j++) {
         struct fw_drive *d = &c->drive[j];
         uint32_t node = cfg->joint[j].node_id;
-        d->tpdo_missed = d->tpdo_fresh ? 0 : d->tpdo_missed + 1;
+        cia402_drive_end_tick(&d->cia);
         if (c->state == FW_STATE_BOOT) continue;
-        if (d->tpdo_missed > cfg->tpdo_max_missed_cycles) latch(c, FW_FAULT_TPDO, node, d->tpdo_missed, now);
-        if (!d->hb_seen || now - d->last_hb_ns > (uint64_t)cfg->heartbeat_timeout_ms * ms_ns)
+        if (d->cia.tpdo_missed > cfg->tpdo_max_missed_cycles) latch(c, FW_FAULT_TPDO, node, d->cia.tpdo_missed, now);
+        if (co_hb_consumer_expired(&d->hb, now, (uint64_t)cfg->heartbeat_timeout_ms * ms_ns))
             latch(c, FW_FAULT_HEARTBEAT, node, 0xFFFF, now);
     }
-
-    /* 3. Joint measurements (docs/can.md section 5). */
     for (int j = 0; j < FW_NJ; j++) {
-        c->theta[j] = co_joint_angle_rad(&cfg->joint[j], c->drive[j].tpdo.position);
-        c->dtheta[j] = co_joint_rate_rad_s(&cfg->joint[j], c->drive[j].tpdo.velocity);
+        c->theta[j] = co_joint_angle_rad(&cfg->joint[j], c->drive[j].cia.tpdo.position);
+        c->dtheta[j] = co_joint_rate_rad_s(&cfg->joint[j], c->drive[j].cia.tpdo.velocity);
     }
+}
 
-    /* 4. Vision: newest acceptable datagram becomes a fix, otherwise propagate. */
+/* Stage 4. Vision: the newest acceptable datagram becomes a fix, otherwise propagate. Returns 1
+ * when *zm holds the zero-momentum context of the propagated estimate (for the control law). */
+static int stage_vision(struct fw_core *c, const struct fw_in *in, ffd_zero_momentum *zm)
+{
+    const struct fw_config *cfg = c->cfg;
+    uint64_t now = in->now_ns;
     struct fw_vision_sample vs, best;
     int got = 0;
     for (uint32_t i = 0; i < in->n_dgrams && i < FW_IN_MAX_DGRAMS; i++) {
@@ -397,76 +363,102 @@ void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
         }
     }
     ffd_status es = FFD_OK;
-    if (got)
+    int have_zm = 0;
+    if (got) {
         es = fw_estimator_fix(&c->est, &c->params, best.gripper, best.chaser, c->theta);
-    else if (c->est.have_fix)
-        es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->step_dt);
+    } else if (c->est.have_fix) {
+        es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->step_dt, zm);
+        have_zm = es == FFD_OK;
+    }
     if (es != FFD_OK && is_active(c->state)) latch(c, FW_FAULT_NONFINITE, 0, 3, now);
-    /* Encoders against vision: at a fix, the forward kinematics of the
-     * encoders from the seen chaser pose (eqs. 7-8) must land on the seen
-     * gripper. A stuck or slipped encoder has no other check of its own:
-     * eq. (23) tracks the vision pose, so the arm would stray unseen. */
+    /* Encoders against vision: at a fix, the forward kinematics of the encoders from the seen
+     * chaser pose (eqs. 7-8) must land on the seen gripper. A stuck or slipped encoder has no
+     * other check of its own: eq. (23) tracks the vision pose, so the arm would stray unseen. */
     if (got && es == FFD_OK) {
-        c->encoder_vision_err[0] = hypot(c->est.gripper_fix[0] - c->est.fk_fix[0], c->est.gripper_fix[1] - c->est.fk_fix[1]);
-        c->encoder_vision_err[1] = fabs(fw_wrap_angle(c->est.gripper_fix[2] - c->est.fk_fix[2]));
-        if (is_active(c->state) &&
-            (c->encoder_vision_err[0] > cfg->encoder_vision_max_m || c->encoder_vision_err[1] > cfg->encoder_vision_max_rad))
+        const double *g = c->est.gripper_fix, *fk = c->est.fk_fix;
+        c->encoder_vision_err[0] = hypot(g[0] - fk[0], g[1] - fk[1]);
+        c->encoder_vision_err[1] = fabs(ffd_wrap_angle(g[2] - fk[2]));
+        if (is_active(c->state) && (c->encoder_vision_err[0] > cfg->encoder_vision_max_m ||
+                                    c->encoder_vision_err[1] > cfg->encoder_vision_max_rad))
             latch(c, FW_FAULT_ENCODER, 0, (uint32_t)fmin(c->encoder_vision_err[0] * 1e6, 4e9), now);
     }
+    return have_zm;
+}
 
-    /* 5. Commands and signals. */
+/* Stage 5. Commands and signals. */
+static void stage_commands(struct fw_core *c, const struct fw_in *in)
+{
     handle_command(c, in);
     if (in->signal && c->state != FW_STATE_SHUTDOWN) {
-        latch(c, FW_FAULT_SIGNAL, 0, 0, now);
+        latch(c, FW_FAULT_SIGNAL, 0, 0, in->now_ns);
         if (c->run_active) c->log_tail = 250;
-        set_state(c, FW_STATE_SHUTDOWN, now);
+        set_state(c, FW_STATE_SHUTDOWN, in->now_ns);
     }
+}
 
-    /* 6. Limits while the drives are (being) powered. */
-    if (is_active(c->state)) {
-        for (int j = 0; j < FW_NJ; j++) {
-            const struct fw_joint_config *jc = &cfg->joint[j];
-            if (!(c->theta[j] >= jc->min_rad && c->theta[j] <= jc->max_rad))
-                latch(c, FW_FAULT_JOINT_POSITION, jc->node_id, (uint32_t)(j + 1), now);
-            if (!(fabs(c->dtheta[j]) <= jc->rate_max_rad_s))
-                latch(c, FW_FAULT_JOINT_VELOCITY, jc->node_id, (uint32_t)(j + 1), now);
-            enum cia402_state s = c->drive[j].cia;
-            if (s == CIA402_FAULT || s == CIA402_FAULT_REACTION_ACTIVE ||
-                ((c->state == FW_STATE_RUNNING || c->state == FW_STATE_HOLDING) && s != CIA402_OPERATION_ENABLED))
-                latch(c, FW_FAULT_DRIVE, jc->node_id, c->drive[j].tpdo.statusword, now);
-        }
-        if (vision_age_ms(c, now) > cfg->vision_timeout_ms) latch(c, FW_FAULT_VISION, 0, vision_age_ms(c, now), now);
+/* Stage 6. Limits while the drives are (being) powered. */
+static void stage_limits(struct fw_core *c, uint64_t now)
+{
+    const struct fw_config *cfg = c->cfg;
+    if (!is_active(c->state)) return;
+    for (int j = 0; j < FW_NJ; j++) {
+        const struct fw_joint_config *jc = &cfg->joint[j];
+        if (!(c->theta[j] >= jc->min_rad && c->theta[j] <= jc->max_rad))
+            latch(c, FW_FAULT_JOINT_POSITION, jc->node_id, (uint32_t)(j + 1), now);
+        if (!(fabs(c->dtheta[j]) <= jc->rate_max_rad_s))
+            latch(c, FW_FAULT_JOINT_VELOCITY, jc->node_id, (uint32_t)(j + 1), now);
+        enum cia402_state s = c->drive[j].cia.state;
+        if (s == CIA402_FAULT || s == CIA402_FAULT_REACTION_ACTIVE ||
+            ((c->state == FW_STATE_RUNNING || c->state == FW_STATE_HOLDING) && s != CIA402_OPERATION_ENABLED))
+            latch(c, FW_FAULT_DRIVE, jc->node_id, c->drive[j].cia.tpdo.statusword, now);
     }
+    if (vision_age_ms(c, now) > cfg->vision_timeout_ms) latch(c, FW_FAULT_VISION, 0, vision_age_ms(c, now), now);
+}
 
-    /* 7. State machine. */
+/* BOOT: every drive operational (heartbeat) with a first TPDO, else a fault after boot_timeout_ms. */
+static void boot_step(struct fw_core *c, uint64_t now)
+{
+    int hb_ok = 1, ready = 1;
+    for (int j = 0; j < FW_NJ; j++) {
+        if (!co_hb_consumer_operational(&c->drive[j].hb)) hb_ok = 0;
+        if (!c->drive[j].cia.tpdo_seen) ready = 0;
+    }
+    if (c->faults) return;
+    if (ready && hb_ok)
+        set_state(c, FW_STATE_IDLE, now);
+    else if (now - c->state_since_ns > (uint64_t)c->cfg->boot_timeout_ms * ms_ns)
+        latch(c, hb_ok ? FW_FAULT_TPDO : FW_FAULT_HEARTBEAT, 0, 0, now);
+}
+
+/* SHUTDOWN: quick stop for at least shutdown_cycles until no drive is enabled (or stop_timeout_ms). */
+static void shutdown_step(struct fw_core *c, uint64_t now)
+{
+    if (c->shutdown_cycles_done == UINT32_MAX) return;
+    c->shutdown_cycles_done++;
+    int safe = !any_drive(c, CIA402_OPERATION_ENABLED);
+    int timed_out = now - c->state_since_ns > (uint64_t)c->cfg->stop_timeout_ms * ms_ns;
+    if (c->shutdown_cycles_done >= c->cfg->shutdown_cycles && (safe || timed_out))
+        c->shutdown_cycles_done = UINT32_MAX; /* next outputs: disable voltage + NMT pre-operational */
+}
+
+/* Stage 7. State machine (docs/firmware.md, "States"). */
+static void stage_states(struct fw_core *c, const ffd_zero_momentum *zm, uint64_t now, struct fw_out *out)
+{
+    const struct fw_config *cfg = c->cfg;
     for (int j = 0; j < FW_NJ; j++) c->torque[j] = 0.0;
     switch (c->state) {
-    case FW_STATE_BOOT: {
-        int ready = 1;
-        for (int j = 0; j < FW_NJ; j++)
-            if (!(c->drive[j].hb_seen && c->drive[j].hb_state == CO_HB_OPERATIONAL && c->drive[j].tpdo_seen))
-                ready = 0;
-        if (ready && !c->faults) {
-            set_state(c, FW_STATE_IDLE, now);
-        } else if (now - c->state_since_ns > (uint64_t)cfg->boot_timeout_ms * ms_ns && !c->faults) {
-            int hb_ok = 1;
-            for (int j = 0; j < FW_NJ; j++)
-                if (!(c->drive[j].hb_seen && c->drive[j].hb_state == CO_HB_OPERATIONAL)) hb_ok = 0;
-            latch(c, hb_ok ? FW_FAULT_TPDO : FW_FAULT_HEARTBEAT, 0, 0, now);
-        }
-        break;
-    }
+    case FW_STATE_BOOT: boot_step(c, now); break;
     case FW_STATE_IDLE: break;
     case FW_STATE_ENABLING:
         if (all_drives(c, CIA402_OPERATION_ENABLED)) {
             begin_running(c, now);
-            track(c, 0, now);
+            track(c, 0, zm, now);
         } else if (now - c->state_since_ns > (uint64_t)cfg->enable_timeout_ms * ms_ns) {
             latch(c, FW_FAULT_ENABLE_TIMEOUT, 0, 0, now);
         }
         break;
     case FW_STATE_RUNNING:
-        track(c, 0, now);
+        track(c, 0, zm, now);
         if (c->state == FW_STATE_RUNNING && (c->sample += c->step_ticks) >= c->traj_count) {
             c->sample = c->traj_count - 1;
             c->hold_left = (uint32_t)lround(cfg->hold_after_end_s * (double)cfg->rate_hz);
@@ -474,40 +466,52 @@ void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
         }
         break;
     case FW_STATE_HOLDING:
-        track(c, 1, now);
+        track(c, 1, zm, now);
         if (c->state == FW_STATE_HOLDING) {
             if (c->hold_left <= c->step_ticks) set_state(c, FW_STATE_STOPPING, now);
             else c->hold_left -= c->step_ticks;
         }
         break;
     case FW_STATE_STOPPING:
-        if (!any_drive(c, CIA402_OPERATION_ENABLED)) {
-            set_state(c, FW_STATE_IDLE, now);
-        } else if (now - c->state_since_ns > (uint64_t)cfg->stop_timeout_ms * ms_ns) {
-            latch(c, FW_FAULT_DRIVE, 0, 0, now);
-        }
+        if (!any_drive(c, CIA402_OPERATION_ENABLED)) set_state(c, FW_STATE_IDLE, now);
+        else if (now - c->state_since_ns > (uint64_t)cfg->stop_timeout_ms * ms_ns) latch(c, FW_FAULT_DRIVE, 0, 0, now);
         break;
     case FW_STATE_FAULT:
         if (c->log_tail && --c->log_tail == 0) out->run_ended = 1;
         break;
-    case FW_STATE_SHUTDOWN:
-        if (c->shutdown_cycles_done != UINT32_MAX) {
-            c->shutdown_cycles_done++;
-            int safe = !any_drive(c, CIA402_OPERATION_ENABLED);
-            int timed_out = now - c->state_since_ns > (uint64_t)cfg->stop_timeout_ms * ms_ns;
-            if (c->shutdown_cycles_done >= cfg->shutdown_cycles && (safe || timed_out))
-                c->shutdown_cycles_done = UINT32_MAX; /* next outputs: disable voltage + NMT pre-operational */
-        }
-        break;
+    case FW_STATE_SHUTDOWN: shutdown_step(c, now); break;
     }
     if (c->state != FW_STATE_RUNNING && c->state != FW_STATE_HOLDING)
         for (int j = 0; j < FW_NJ; j++) c->torque[j] = 0.0;
     if (c->run_active && c->state == FW_STATE_IDLE) out->run_ended = 1; /* normal end, stop, or reset */
+}
 
-    /* 8. Outputs: the fault reaction of anything latched above is in these frames. */
-    outputs(c, in, out);
+/* Stage 8. Outputs: the fault reaction of anything latched above is in these frames. NMT Start for
+ * drives that need it (at most every 500 ms), RPDO1 per drive, SYNC, the master heartbeat; at the
+ * end of SHUTDOWN NMT Enter pre-operational. */
+static void stage_outputs(struct fw_core *c, uint64_t now, struct fw_out *out)
+{
+    const struct fw_config *cfg = c->cfg;
+    struct fw_can_frame f;
+    for (int j = 0; j < FW_NJ && c->state != FW_STATE_SHUTDOWN; j++) {
+        struct fw_drive *d = &c->drive[j];
+        if (co_nmt_start_due(&d->nmt, co_hb_consumer_operational(&d->hb), now, 500 * ms_ns)) {
+            co_nmt(CO_NMT_START, (uint8_t)cfg->joint[j].node_id, &f);
+            emit(out, &f);
+        }
+    }
+    for (int j = 0; j < FW_NJ; j++) {
+        struct co_rpdo r = rpdo_of(c, j);
+        co_pack_rpdo(cfg->joint[j].rpdo_cob_id, &r, &f);
+        emit(out, &f);
+    }
+    co_sync(cfg->sync_cob_id, &f);
+    emit(out, &f);
+    if (co_hb_producer_due(&c->master_hb, now, (uint64_t)cfg->master_heartbeat_ms * ms_ns)) {
+        co_heartbeat((uint8_t)cfg->master_node_id, CO_HB_OPERATIONAL, &f);
+        emit(out, &f);
+    }
     if (c->state == FW_STATE_SHUTDOWN && c->shutdown_cycles_done == UINT32_MAX) {
-        struct fw_can_frame f;
         for (int j = 0; j < FW_NJ; j++) {
             co_nmt(CO_NMT_PRE_OPERATIONAL, (uint8_t)cfg->joint[j].node_id, &f);
             emit(out, &f);
@@ -516,9 +520,11 @@ void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
         if (c->run_active) out->run_ended = 1;
     }
     if (c->reset_phase) c->reset_phase = c->reset_phase >= 3 ? 0 : c->reset_phase + 1;
-    c->now_ns = now;
+}
 
-    /* 9. Telemetry of the run. */
+/* Stage 9. Telemetry record of the run (docs/firmware.md, "Telemetry"). */
+static void stage_telemetry(struct fw_core *c, uint64_t now, struct fw_out *out)
+{
     if (c->run_active) {
         struct fw_telemetry *r = &out->rec;
         out->rec_valid = 1;
@@ -545,6 +551,24 @@ void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
     }
     out->traj_locked = c->state == FW_STATE_ENABLING || c->state == FW_STATE_RUNNING ||
                        c->state == FW_STATE_HOLDING || c->state == FW_STATE_STOPPING;
+}
+
+void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)
+{
+    out->n_frames = 0;
+    out->rec_valid = out->run_started = out->run_ended = out->exit_now = 0;
+    c->cycle++;
+    if (c->cycle == 1) c->state_since_ns = in->now_ns;
+    ffd_zero_momentum zm; /* one M(q) per cycle: the estimator's, reused by eq. (23) */
+    stage_timing(c, in);
+    stage_drives(c, in);
+    int have_zm = stage_vision(c, in, &zm);
+    stage_commands(c, in);
+    stage_limits(c, in->now_ns);
+    stage_states(c, have_zm ? &zm : NULL, in->now_ns, out);
+    stage_outputs(c, in->now_ns, out);
+    c->now_ns = in->now_ns;
+    stage_telemetry(c, in->now_ns, out);
 }
 
 void fw_core_emergency_frames(const struct fw_core *c, struct fw_out *out)

@@ -5,10 +5,14 @@
 #include <stdint.h>
 
 #include "canopen.h"
+#include "cia402_master.h"
 #include "config.h"
 #include "control.h"
+#include "emcy_consumer.h"
 #include "ffd.h"
+#include "hb_consumer.h"
 #include "mailbox.h"
+#include "nmt_master.h"
 
 enum { FW_IN_MAX_FRAMES = 64, FW_IN_MAX_DGRAMS = 8, FW_OUT_MAX_FRAMES = 16, FW_DGRAM_CAP = 80 };
 
@@ -66,17 +70,12 @@ struct fw_out {
     int traj_locked;         /* 1 while a trajectory may not be replaced */
 };
 
+/* The master's view of one drive: CiA 301 NMT slave, heartbeat and EMCY consumer, CiA 402 process data. */
 struct fw_drive {
-    int hb_seen;
-    uint8_t hb_state;
-    uint64_t last_hb_ns;
-    int tpdo_seen;
-    int tpdo_fresh;          /* a TPDO arrived since the previous tick */
-    uint32_t tpdo_missed;    /* consecutive ticks without one */
-    struct co_tpdo tpdo;
-    enum cia402_state cia;
-    uint64_t last_nmt_ns;
-    int nmt_due;
+    struct co_nmt_slave nmt;
+    struct co_hb_consumer hb;
+    struct co_emcy_consumer emcy;
+    struct cia402_drive cia;
 };
 
 struct fw_core {
@@ -124,8 +123,7 @@ struct fw_core {
     uint64_t overruns;
     uint32_t overrun_streak;
     uint32_t max_late_us;
-    uint64_t last_master_hb_ns;
-    int master_hb_sent;
+    struct co_hb_producer master_hb;
     uint32_t shutdown_cycles_done;
     uint64_t now_ns;                 /* nominal time of the last step */
     int run_new;                     /* a run was started in this step */

@@ -111,6 +111,11 @@ ffd_status ffd_zero_momentum_point_jacobian(const ffd_zero_momentum *z, const do
 void ffd_zero_momentum_dynamic_jacobian(const ffd_zero_momentum *z, double JD[9]);
 /* The chaser's reaction [vx, vy, omega] to the joint rates dtheta. */
 void ffd_zero_momentum_chaser_velocity(const ffd_zero_momentum *z, const double dtheta[3], double chaser_vel[3]);
+/* The context of the same joint angles after the chaser moved rigidly by
+ * d = [dx, dy, dpsi] (the whole system turned by dpsi about the chaser CoM,
+ * then shifted): zero momentum is invariant under a rigid motion, so the
+ * reaction's linear rows turn with the system and no new M(q) is needed. */
+void ffd_zero_momentum_move(ffd_zero_momentum *z, const double d[3]);
 
 /* Chaser velocity [vx, vy, omega] that keeps zero linear and angular momentum
  * for the joint rates dtheta (the free-floating base's reaction). */
@@ -134,6 +139,9 @@ ffd_status ffd_solve_multi(int n, int k, const double *A, const double *B, doubl
 ffd_status ffd_inv3(const double A[9], double Ainv[9]);
 /* 2-norm condition number of a 3x3 matrix (INFINITY-free: returns 1e300 if singular). */
 double ffd_cond3(const double A[9]);
+/* ffd_cond3 together with the inverse it is computed from, for callers that also solve
+ * with A: the status of ffd_inv3 (Ainv valid only when FFD_OK), *cond as ffd_cond3. */
+ffd_status ffd_inv3_cond(const double A[9], double Ainv[9], double *cond);
 /* Moore-Penrose pseudo-inverse of the 2 x n leading block (n = 1..3 columns
  * used) of the 2x3 matrix J; Jp is 3x2, rows >= n zero. Rank deficiency is
  * handled (singular values below tol*max are dropped); FFD_SINGULAR if J is zero. */

@@ -60,6 +60,23 @@ void ffd_zero_momentum_chaser_velocity(const ffd_zero_momentum *z, const double 
                         z->reaction[r * 3 + 2] * dtheta[2];
 }
 
+void ffd_zero_momentum_move(ffd_zero_momentum *z, const double d[3])
+{
+    const double c = cos(d[2]), s = sin(d[2]);
+    for (int j = 0; j < 3; j++) { /* [v_ch] of each column turns by dpsi, omega_ch stays */
+        const double vx = z->reaction[j], vy = z->reaction[3 + j];
+        z->reaction[j] = c * vx - s * vy;
+        z->reaction[3 + j] = s * vx + c * vy;
+    }
+    for (int k = 0; k < 4; k++) {
+        const double rx = z->pts[2 * k] - z->chaser[0], ry = z->pts[2 * k + 1] - z->chaser[1];
+        z->pts[2 * k] = z->chaser[0] + d[0] + c * rx - s * ry;
+        z->pts[2 * k + 1] = z->chaser[1] + d[1] + s * rx + c * ry;
+    }
+    z->chaser[0] += d[0];
+    z->chaser[1] += d[1];
+}
+
 ffd_status ffd_chaser_velocity(const ffd_params *p, const double q[6], const double dtheta[3],
                                double chaser_vel[3])
 {

@@ -16,7 +16,8 @@ ffd_status ffd_solve_multi(int n, int k, const double *A, const double *B, doubl
             a[r][c] = A[r * n + c];
             if (!isfinite(a[r][c]))
                 return FFD_NONFINITE;
-            scale = fmax(scale, fabs(a[r][c]));
+            if (fabs(a[r][c]) > scale) /* a[r][c] is finite here: same as fmax, without the call */
+                scale = fabs(a[r][c]);
         }
         for (int c = 0; c < k; c++)
             b[r][c] = B[r * k + c];
@@ -127,13 +128,23 @@ static double sigma_max3(const double A[9])
     return sqrt(fmax(ev[2], 0.0));
 }
 
+ffd_status ffd_inv3_cond(const double A[9], double Ainv[9], double *cond)
+{
+    const ffd_status st = ffd_inv3(A, Ainv);
+    if (st != FFD_OK) {
+        *cond = 1e300;
+        return st;
+    }
+    const double c = sigma_max3(A) * sigma_max3(Ainv);
+    *cond = isfinite(c) ? fmax(c, 1.0) : 1e300;
+    return FFD_OK;
+}
+
 double ffd_cond3(const double A[9])
 {
-    double Ainv[9];
-    if (ffd_inv3(A, Ainv) != FFD_OK)
-        return 1e300;
-    const double c = sigma_max3(A) * sigma_max3(Ainv);
-    return isfinite(c) ? fmax(c, 1.0) : 1e300;
+    double Ainv[9], c;
+    (void)ffd_inv3_cond(A, Ainv, &c); /* c is 1e300 when A has no inverse */
+    return c;
 }
 
 ffd_status ffd_pinv_2xn(const double J[6], int n, double Jp[6])

@@ -56,8 +56,8 @@ static void test_law_wrap_singular_nonfinite(void)
     ref[2] = -3.1;
     CHECK(fw_control_law(&p, q, pose, ref, v0, 1.0, 1, 100.0, w, &cond, err) == FFD_OK);
     CHECK_NEAR(err[2], 2.0 * 3.14159265358979323846 - 6.2, 1e-12);
-    CHECK_NEAR(fw_wrap_angle(3.0 * 3.14159265358979323846), 3.14159265358979323846, 1e-12);
-    CHECK_NEAR(fw_wrap_angle(-0.5), -0.5, 0);
+    CHECK_NEAR(ffd_wrap_angle(3.0 * 3.14159265358979323846), 3.14159265358979323846, 1e-12);
+    CHECK_NEAR(ffd_wrap_angle(-0.5), -0.5, 0);
     /* near the dynamic singularity theta2 = -3 rad, cond(J_D) ~ 990 > 100 */
     q[4] = -3.0;
     w[0] = 1.0;
@@ -85,7 +85,8 @@ static void test_estimator(void)
     fw_estimator e;
     memset(&e, 0, sizeof e);
     double dth[3] = {0, 0, 0};
-    CHECK(fw_estimator_propagate(&e, &p, q + 3, dth, 0.002) == FFD_BAD_ARG);
+    ffd_zero_momentum z;
+    CHECK(fw_estimator_propagate(&e, &p, q + 3, dth, 0.002, &z) == FFD_BAD_ARG);
     CHECK(fw_estimator_fix(&e, &p, g, q, q + 3) == FFD_OK);
     /* joint rates (0.2, -0.3, 0.25) rad/s with zero momentum, 0.2 s = 100 cycles without vision */
     double w[3] = {0.2, -0.3, 0.25}, vch[3];
@@ -100,9 +101,15 @@ static void test_estimator(void)
         ok &= ffd_chaser_velocity(&p, qm, w, vm) == FFD_OK;
         for (int i = 0; i < 3; i++) q[i] += 0.002 * vm[i];
         for (int i = 0; i < 3; i++) q[3 + i] += 0.002 * w[i];
-        ok &= fw_estimator_propagate(&e, &p, q + 3, w, 0.002) == FFD_OK;
+        ok &= fw_estimator_propagate(&e, &p, q + 3, w, 0.002, &z) == FFD_OK;
     }
     CHECK(ok);
+    /* z is the context of the propagated estimate: its J_D is the one of a new M(q) there. */
+    double qe[6], JD[9], JDz[9];
+    ffd_q_from_pose(e.chaser, q + 3, qe);
+    CHECK(ffd_dynamic_jacobian(&p, qe, JD) == FFD_OK);
+    ffd_zero_momentum_dynamic_jacobian(&z, JDz);
+    for (int i = 0; i < 9; i++) CHECK_NEAR(JDz[i], JD[i], 1e-12);
     ffd_gripper_pose(&p, q, g);
     CHECK_NEAR(e.gripper[0], g[0], 5e-4);
     CHECK_NEAR(e.gripper[1], g[1], 5e-4);
@@ -139,7 +146,7 @@ static int closed_loop(int feedforward, double *rms_m, double *final_m, double *
     ffd_gripper_pose(&s.p, s.q, g);
     uint32_t last = s.traj_count - 1;
     *final_m = hypot(traj_value(s.traj, last, TRAJ_COL_X) - g[0], traj_value(s.traj, last, TRAJ_COL_Y) - g[1]);
-    *final_psi = fabs(fw_wrap_angle(traj_value(s.traj, last, TRAJ_COL_PSI) - g[2]));
+    *final_psi = fabs(ffd_wrap_angle(traj_value(s.traj, last, TRAJ_COL_PSI) - g[2]));
     *rms_m = sqrt(sum / (n ? n : 1));
     int state = s.core.state, faults = (int)s.core.faults;
     if (sim_run_until(&s, FW_STATE_IDLE, 200) < 0) state = -1;

@@ -123,6 +123,29 @@ int main(void)
             }
         }
     }
+    /* A rigid move of the context equals a context prepared from a new M(q) at the moved chaser. */
+    double worst_move = 0.0;
+    for (int trial = 0; trial < 100; trial++) {
+        double q[6], d[3], qm[6];
+        rnd_config(&s, q);
+        d[0] = rnd_uniform(&s, -0.5, 0.5);
+        d[1] = rnd_uniform(&s, -0.5, 0.5);
+        d[2] = rnd_uniform(&s, -M_PI, M_PI);
+        for (int i = 0; i < 6; i++)
+            qm[i] = q[i] + (i < 3 ? d[i] : 0.0);
+        ffd_zero_momentum z, zm;
+        CHECK(ffd_zero_momentum_prepare(&p, q, &z) == FFD_OK);
+        CHECK(ffd_zero_momentum_prepare(&p, qm, &zm) == FFD_OK);
+        ffd_zero_momentum_move(&z, d);
+        for (int i = 0; i < 9; i++)
+            worst_move = fmax(worst_move, fabs(z.reaction[i] - zm.reaction[i]));
+        for (int i = 0; i < 8; i++)
+            worst_move = fmax(worst_move, fabs(z.pts[i] - zm.pts[i]));
+        worst_move = fmax(worst_move, fmax(fabs(z.chaser[0] - zm.chaser[0]), fabs(z.chaser[1] - zm.chaser[1])));
+    }
+    printf("  rigid move of the zero-momentum context vs a new M(q): worst %.2e\n", worst_move);
+    CHECK(worst_move < 1e-12);
+
     printf("  J_D vs constrained finite differences: worst %.2e; point Jacobians: %.2e; momentum residual %.2e\n",
            worst_jd, worst_pt, worst_mom);
     CHECK(worst_jd < 1e-7);

@@ -76,7 +76,12 @@ static void test_inverse_and_cond(void)
         const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
         CHECK(maxdiff(9, I3, I) < 1e-9);
         CHECK(ffd_cond3(A) >= 1.0);
+        double Aj[9], cj;
+        CHECK(ffd_inv3_cond(A, Aj, &cj) == FFD_OK);
+        CHECK(cj == ffd_cond3(A) && maxdiff(9, Aj, Ai) == 0.0);
     }
+    double cs;
+    CHECK(ffd_inv3_cond(S, Di, &cs) == FFD_SINGULAR && cs == 1e300);
 }
 
 static void check_moore_penrose(const double J[6], int n, const double Jp[6])
