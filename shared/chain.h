@@ -15,9 +15,23 @@ typedef struct {
     double w[4][2];   /* inertial-frame vectors, w[k] rotated by phi_k */
 } ffd_chain;
 
+/* cos and sin of the absolute body angles phi_0..3 (phi_0 = psi_ch): every chain of one
+ * configuration turns its vectors by these, so callers that build several chains of the same q
+ * (the inertia matrix, the zero-momentum context) compute them once. */
+typedef struct {
+    double c[FFD_NB], s[FFD_NB];
+} ffd_rotations;
+void ffd_rotations_of(const double q[6], ffd_rotations *rot);
+
 /* The chain of the point at local offset `local` in the frame of body
  * `body` (0 chaser: offset from the chaser CoM; 1..3 link frames). */
 void ffd_chain_of(const ffd_params *p, const double q[6], int body, const double local[2], ffd_chain *c);
+/* The same from the rotations of q. */
+void ffd_chain_of_rot(const ffd_params *p, const ffd_rotations *rot, int body, const double local[2], ffd_chain *c);
+/* ffd_joint_positions from the rotations of q. */
+void ffd_joint_positions_rot(const ffd_params *p, const double q[6], const ffd_rotations *rot, double pts[8]);
+/* ffd_mass_matrix from the rotations of q (M depends on q only through them). */
+void ffd_mass_matrix_rot(const ffd_params *p, const ffd_rotations *rot, double M[36]);
 
 /* Position of the chain's point. */
 void ffd_chain_point(const double q[6], const ffd_chain *c, double r[2]);

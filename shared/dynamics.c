@@ -16,13 +16,20 @@ static double body_inertia(const ffd_params *p, int b)
 }
 
 /* The chain of body b's centre of mass. */
-static void com_chain(const ffd_params *p, const double q[6], int b, ffd_chain *c)
+static void com_chain(const ffd_params *p, const ffd_rotations *rot, int b, ffd_chain *c)
 {
     static const double origin[2] = {0.0, 0.0};
-    ffd_chain_of(p, q, b, b == 0 ? origin : p->link[b - 1].com, c);
+    ffd_chain_of_rot(p, rot, b, b == 0 ? origin : p->link[b - 1].com, c);
 }
 
 void ffd_mass_matrix(const ffd_params *p, const double q[6], double M[36])
+{
+    ffd_rotations rot;
+    ffd_rotations_of(q, &rot);
+    ffd_mass_matrix_rot(p, &rot, M);
+}
+
+void ffd_mass_matrix_rot(const ffd_params *p, const ffd_rotations *rot, double M[36])
 {
     /* M = sum_b m_b Jv_b^T Jv_b + I_b Jw_b^T Jw_b, with Jw_b = [0 0 1 1..1 0..0]
      * (body b turns with psi_ch and joints 1..b). */
@@ -31,7 +38,7 @@ void ffd_mass_matrix(const ffd_params *p, const double q[6], double M[36])
     for (int b = 0; b < FFD_NB; b++) {
         ffd_chain c;
         double J[12];
-        com_chain(p, q, b, &c);
+        com_chain(p, rot, b, &c);
         ffd_chain_jacobian(&c, J);
         const double m = body_mass(p, b), inertia = body_inertia(p, b);
         for (int r = 0; r < 6; r++) {
@@ -49,12 +56,14 @@ void ffd_coriolis(const ffd_params *p, const double q[6], const double qd[6], do
 {
     /* Projected Newton-Euler (Kane): C(q, qd) qd = sum_b m_b Jv_b^T (dJv_b/dt qd).
      * The angular Jacobians are constant in the plane, so they add nothing. */
+    ffd_rotations rot;
+    ffd_rotations_of(q, &rot);
     for (int i = 0; i < 6; i++)
         c_out[i] = 0.0;
     for (int b = 0; b < FFD_NB; b++) {
         ffd_chain c;
         double J[12], a[2];
-        com_chain(p, q, b, &c);
+        com_chain(p, &rot, b, &c);
         ffd_chain_jacobian(&c, J);
         ffd_chain_bias(&c, qd, a);
         const double m = body_mass(p, b);
@@ -122,12 +131,14 @@ ffd_status ffd_rk4_step(const ffd_params *p, double q[6], double qd[6], const do
 
 void ffd_momentum(const ffd_params *p, const double q[6], const double qd[6], double lin[2], double *ang)
 {
+    ffd_rotations rot;
+    ffd_rotations_of(q, &rot);
     lin[0] = lin[1] = 0.0;
     *ang = 0.0;
     for (int b = 0; b < FFD_NB; b++) {
         ffd_chain c;
         double J[12], r[2], v[2] = {0.0, 0.0};
-        com_chain(p, q, b, &c);
+        com_chain(p, &rot, b, &c);
         ffd_chain_point(q, &c, r);
         ffd_chain_jacobian(&c, J);
         for (int i = 0; i < 6; i++) {

@@ -1,6 +1,7 @@
 /* jacobian.c - zero-momentum (generalised) Jacobians: the chaser's reaction and the dynamic Jacobian J_D (eqs. 9-10, 21). */
 #include <math.h>
 
+#include "chain.h"
 #include "ffd.h"
 
 /*
@@ -15,14 +16,16 @@
 ffd_status ffd_zero_momentum_prepare(const ffd_params *p, const double q[6], ffd_zero_momentum *z)
 {
     double M[36], Mch[9], Mchm[9];
-    ffd_mass_matrix(p, q, M);
+    ffd_rotations rot; /* one set of body-angle rotations for M(q) and the kinematic pairs */
+    ffd_rotations_of(q, &rot);
+    ffd_mass_matrix_rot(p, &rot, M);
     for (int r = 0; r < 3; r++) {
         for (int c = 0; c < 3; c++) {
             Mch[r * 3 + c] = M[r * 6 + c];
             Mchm[r * 3 + c] = -M[r * 6 + 3 + c];
         }
     }
-    ffd_joint_positions(p, q, z->pts);
+    ffd_joint_positions_rot(p, q, &rot, z->pts);
     z->chaser[0] = q[0];
     z->chaser[1] = q[1];
     return ffd_solve_multi(3, 3, Mch, Mchm, z->reaction);

@@ -11,32 +11,48 @@ void ffd_body_angles(const double q[6], double phi[4])
         phi[i] = phi[i - 1] + q[2 + i];
 }
 
-static void rotate(double angle, const double v[2], double out[2])
+void ffd_rotations_of(const double q[6], ffd_rotations *rot)
 {
-    const double c = cos(angle), s = sin(angle);
+    double phi[4];
+    ffd_body_angles(q, phi);
+    for (int k = 0; k < FFD_NB; k++) {
+        rot->c[k] = cos(phi[k]);
+        rot->s[k] = sin(phi[k]);
+    }
+}
+
+/* v turned by phi_k. */
+static void rotate(const ffd_rotations *rot, int k, const double v[2], double out[2])
+{
+    const double c = rot->c[k], s = rot->s[k];
     out[0] = c * v[0] - s * v[1];
     out[1] = s * v[0] + c * v[1];
 }
 
-void ffd_chain_of(const ffd_params *p, const double q[6], int body, const double local[2], ffd_chain *c)
+void ffd_chain_of_rot(const ffd_params *p, const ffd_rotations *rot, int body, const double local[2], ffd_chain *c)
 {
-    double phi[4];
-    ffd_body_angles(q, phi);
     c->n = 0;
     if (body == 0) {
         if (local[0] != 0.0 || local[1] != 0.0) {
-            rotate(phi[0], local, c->w[0]);
+            rotate(rot, 0, local, c->w[0]);
             c->n = 1;
         }
         return;
     }
     /* Mounting point r_m in the chaser frame, then each full link before `body`. */
-    rotate(phi[0], p->mount, c->w[c->n++]);
+    rotate(rot, 0, p->mount, c->w[c->n++]);
     for (int k = 1; k < body; k++) {
         const double along[2] = {p->link[k - 1].length, 0.0};
-        rotate(phi[k], along, c->w[c->n++]);
+        rotate(rot, k, along, c->w[c->n++]);
     }
-    rotate(phi[body], local, c->w[c->n++]);
+    rotate(rot, body, local, c->w[c->n++]);
+}
+
+void ffd_chain_of(const ffd_params *p, const double q[6], int body, const double local[2], ffd_chain *c)
+{
+    ffd_rotations rot;
+    ffd_rotations_of(q, &rot);
+    ffd_chain_of_rot(p, &rot, body, local, c);
 }
 
 void ffd_chain_point(const double q[6], const ffd_chain *c, double r[2])
@@ -85,19 +101,25 @@ void ffd_chain_bias(const ffd_chain *c, const double qd[6], double a[2])
     }
 }
 
-void ffd_joint_positions(const ffd_params *p, const double q[6], double pts[8])
+void ffd_joint_positions_rot(const ffd_params *p, const double q[6], const ffd_rotations *rot, double pts[8])
 {
-    double phi[4], w[2];
-    ffd_body_angles(q, phi);
-    rotate(phi[0], p->mount, w);
+    double w[2];
+    rotate(rot, 0, p->mount, w);
     pts[0] = q[0] + w[0];
     pts[1] = q[1] + w[1];
     for (int i = 1; i <= FFD_NJ; i++) {
         const double along[2] = {p->link[i - 1].length, 0.0};
-        rotate(phi[i], along, w);
+        rotate(rot, i, along, w);
         pts[2 * i] = pts[2 * i - 2] + w[0];
         pts[2 * i + 1] = pts[2 * i - 1] + w[1];
     }
+}
+
+void ffd_joint_positions(const ffd_params *p, const double q[6], double pts[8])
+{
+    ffd_rotations rot;
+    ffd_rotations_of(q, &rot);
+    ffd_joint_positions_rot(p, q, &rot, pts);
 }
 
 void ffd_gripper_pose(const ffd_params *p, const double q[6], double pose[3])
