@@ -29,6 +29,20 @@ LDLIBS       := -lm
 C_TESTS      :=
 BENCHES      :=
 
+# $(eval $(call c_test,NAME,SOURCES,FLAGS,LIBS)): the C unit test NAME, appended to C_TESTS and
+# built as $(NATIVE)/tests/NAME and $(ARM)/tests/NAME from SOURCES (its .c files are compiled,
+# every file is a prerequisite) with FLAGS, linked with LIBS named inside each build tree
+# (e.g. libffd.a for $(NATIVE)/libffd.a and $(ARM)/libffd.a).
+define c_test
+C_TESTS += $(1)
+$$(NATIVE)/tests/$(1): $(2) $$(addprefix $$(NATIVE)/,$(4))
+	@mkdir -p $$(@D)
+	$$(CC) $$(NATIVE_CFLAGS) $(3) $$(filter %.c,$(2)) $$(addprefix $$(NATIVE)/,$(4)) $$(LDLIBS) -o $$@
+$$(ARM)/tests/$(1): $(2) $$(addprefix $$(ARM)/,$(4))
+	@mkdir -p $$(@D)
+	$$(ARM_CC) $$(ARM_CFLAGS) $(3) $$(filter %.c,$(2)) $$(addprefix $$(ARM)/,$(4)) $$(ARM_LDFLAGS) $$(LDLIBS) -o $$@
+endef
+
 .PHONY: all host firmware test test-c test-c-native test-c-arm test-py lint bench hil demo clean
 
 all: host firmware

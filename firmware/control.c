@@ -73,11 +73,20 @@ double fw_pid_step(fw_pid *pid, double e, double de, double dt, int *saturated)
 }
 
 ffd_status fw_estimator_fix(fw_estimator *e, const ffd_params *p, const double gripper[3], const double chaser[3],
-                            const double theta[3])
+                            const double theta[3], ffd_zero_momentum *z)
 {
     double q[6];
     ffd_q_from_pose(chaser, theta, q);
-    ffd_gripper_pose(p, q, e->fk_fix);
+    if (z) {
+        ffd_status s = ffd_zero_momentum_prepare(p, q, z);
+        if (s != FFD_OK) return s;
+        /* The context's last kinematic pair is the gripper (eqs. 7-8). */
+        e->fk_fix[0] = z->pts[6];
+        e->fk_fix[1] = z->pts[7];
+        e->fk_fix[2] = q[2] + q[3] + q[4] + q[5];
+    } else {
+        ffd_gripper_pose(p, q, e->fk_fix);
+    }
     for (int i = 0; i < 3; i++)
         if (!isfinite(e->fk_fix[i])) return FFD_NONFINITE;
     memcpy(e->gripper_fix, gripper, sizeof e->gripper_fix);

@@ -58,9 +58,10 @@ typedef struct {
     double gripper[3];       /* current gripper pose estimate */
 } fw_estimator;
 
-/* A vision fix with the joint angles theta measured in the same cycle. */
+/* A vision fix with the joint angles theta measured in the same cycle. z: NULL, or receives the
+ * zero-momentum context of (chaser, theta) for the control law of the same cycle. */
 ffd_status fw_estimator_fix(fw_estimator *e, const ffd_params *p, const double gripper[3], const double chaser[3],
-                            const double theta[3]);
+                            const double theta[3], ffd_zero_momentum *z);
 /* Propagate one period dt with measured theta and dtheta (no fix this cycle).
  * z receives the zero-momentum context of the propagated estimate (chaser, theta). */
 ffd_status fw_estimator_propagate(fw_estimator *e, const ffd_params *p, const double theta[3],

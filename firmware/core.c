@@ -343,7 +343,7 @@ static void stage_drives(struct fw_core *c, const struct fw_in *in)
 }
 
 /* Stage 4. Vision: the newest acceptable datagram becomes a fix, otherwise propagate. Returns 1
- * when *zm holds the zero-momentum context of the propagated estimate (for the control law). */
+ * when *zm holds the zero-momentum context of the new estimate (for the control law). */
 static int stage_vision(struct fw_core *c, const struct fw_in *in, ffd_zero_momentum *zm)
 {
     const struct fw_config *cfg = c->cfg;
@@ -365,7 +365,9 @@ static int stage_vision(struct fw_core *c, const struct fw_in *in, ffd_zero_mome
     ffd_status es = FFD_OK;
     int have_zm = 0;
     if (got) {
-        es = fw_estimator_fix(&c->est, &c->params, best.gripper, best.chaser, c->theta);
+        /* Only a powered arm runs eq. (23) this cycle: prepare M(q) for it, not for an idle one. */
+        es = fw_estimator_fix(&c->est, &c->params, best.gripper, best.chaser, c->theta, is_active(c->state) ? zm : NULL);
+        have_zm = es == FFD_OK && is_active(c->state);
     } else if (c->est.have_fix) {
         es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->step_dt, zm);
         have_zm = es == FFD_OK;

@@ -4,32 +4,22 @@ FW_CORE_SRC := firmware/faults.c firmware/traj.c firmware/mailbox.c firmware/con
                firmware/control.c firmware/core.c firmware/telemetry.c
 FW_HDR      := $(wildcard firmware/*.h) shared/ffd.h
 FW_CFLAGS   := -pthread -Ishared -Ifirmware
-# The link server (upload issue) is linked in when present.
-FW_LINK_SRC := $(wildcard firmware/link_server.c)
-ifneq ($(FW_LINK_SRC),)
-FW_LINK_SRC += firmware/store.c
-FW_DEFS     := -DFW_HAVE_LINK_SERVER
-FW_NATIVE_LINKLIB := $(NATIVE)/liblink.a   # built by shared/link/link.mk (included later)
-FW_ARM_LINKLIB    := $(ARM)/liblink.a
-endif
-FW_DAEMON_SRC := firmware/seam_linux.c firmware/main.c $(FW_LINK_SRC)
+FW_DAEMON_SRC := firmware/seam_linux.c firmware/main.c firmware/link_server.c firmware/store.c
 
 FW_NATIVE_LIB := $(NATIVE)/firmware/libfw.a
 FW_ARM_LIB    := $(ARM)/firmware/libfw.a
 FW_NATIVE_BIN := $(NATIVE)/firmware/ovf-fw
 FW_ARM_BIN    := $(ARM)/firmware/ovf-fw
 
-FW_TESTS    := $(patsubst tests/firmware/%.c,%,$(wildcard tests/firmware/test_fw_*.c))
-C_TESTS     += $(FW_TESTS)
 BENCHES     += bench-fw
 
 $(NATIVE)/firmware/%.o: firmware/%.c $(FW_HDR)
 	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) $(FW_CFLAGS) $(FW_DEFS) -c $< -o $@
+	$(CC) $(NATIVE_CFLAGS) $(FW_CFLAGS) -c $< -o $@
 
 $(ARM)/firmware/%.o: firmware/%.c $(FW_HDR)
 	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) $(FW_CFLAGS) $(FW_DEFS) -c $< -o $@
+	$(ARM_CC) $(ARM_CFLAGS) $(FW_CFLAGS) -c $< -o $@
 
 $(FW_NATIVE_LIB): $(patsubst firmware/%.c,$(NATIVE)/firmware/%.o,$(FW_CORE_SRC))
 	rm -f $@ && ar rcs $@ $^
@@ -37,23 +27,20 @@ $(FW_NATIVE_LIB): $(patsubst firmware/%.c,$(NATIVE)/firmware/%.o,$(FW_CORE_SRC))
 $(FW_ARM_LIB): $(patsubst firmware/%.c,$(ARM)/firmware/%.o,$(FW_CORE_SRC))
 	rm -f $@ && $(CROSS_COMPILE)ar rcs $@ $^
 
-$(FW_NATIVE_BIN): $(patsubst firmware/%.c,$(NATIVE)/firmware/%.o,$(FW_DAEMON_SRC)) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD) $(FW_NATIVE_LINKLIB)
-	$(CC) -pthread $(filter %.o,$^) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD) $(FW_NATIVE_LINKLIB) $(LDLIBS) -o $@
+$(FW_NATIVE_BIN): $(patsubst firmware/%.c,$(NATIVE)/firmware/%.o,$(FW_DAEMON_SRC)) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD) $(NATIVE)/liblink.a
+	$(CC) -pthread $(filter %.o,$^) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD) $(NATIVE)/liblink.a $(LDLIBS) -o $@
 
-$(FW_ARM_BIN): $(patsubst firmware/%.c,$(ARM)/firmware/%.o,$(FW_DAEMON_SRC)) $(FW_ARM_LIB) $(ARM_LIBFFD) $(FW_ARM_LINKLIB)
-	$(ARM_CC) -pthread $(ARM_LDFLAGS) $(filter %.o,$^) $(FW_ARM_LIB) $(ARM_LIBFFD) $(FW_ARM_LINKLIB) $(LDLIBS) -o $@
+$(FW_ARM_BIN): $(patsubst firmware/%.c,$(ARM)/firmware/%.o,$(FW_DAEMON_SRC)) $(FW_ARM_LIB) $(ARM_LIBFFD) $(ARM)/liblink.a
+	$(ARM_CC) -pthread $(ARM_LDFLAGS) $(filter %.o,$^) $(FW_ARM_LIB) $(ARM_LIBFFD) $(ARM)/liblink.a $(LDLIBS) -o $@
 
 # C unit tests: tests/firmware/test_fw_NAME.c, natively and for ARM (run under qemu-arm by test-c-arm).
-# The bus-less rig (fw_sim.h) flies against the HIL plant's drives and physics: hil/plant's library
-# (a prerequisite added by hil/plant/plant.mk, which is read after this file).
+# The bus-less rig (fw_sim.h) flies against the HIL plant's drives and physics (hil/plant's library;
+# its headers are prerequisites added by hil/plant/plant.mk, which is read after this file).
 FW_TEST_CFLAGS := $(FW_CFLAGS) -Ihil/plant -Itests -Itests/firmware
-$(NATIVE)/tests/test_fw_%: tests/firmware/test_fw_%.c tests/ctest.h $(wildcard tests/firmware/*.h) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD)
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) $(FW_TEST_CFLAGS) $< $(FW_NATIVE_LIB) $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
-
-$(ARM)/tests/test_fw_%: tests/firmware/test_fw_%.c tests/ctest.h $(wildcard tests/firmware/*.h) $(FW_ARM_LIB) $(ARM_LIBFFD)
-	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) $(FW_TEST_CFLAGS) $< $(FW_ARM_LIB) $(ARM_LIBPLANT) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+FW_TESTS    := $(patsubst tests/firmware/%.c,%,$(wildcard tests/firmware/test_fw_*.c))
+FW_TEST_SRC := tests/ctest.h $(wildcard tests/firmware/*.h)
+$(foreach t,$(FW_TESTS),$(eval $(call c_test,$(t),tests/firmware/$(t).c $(FW_TEST_SRC),$(FW_TEST_CFLAGS),\
+  firmware/libfw.a hil/plant/libhilplant.a libffd.a)))
 
 firmware: $(FW_ARM_BIN) $(FW_NATIVE_BIN) $(ARM_LIBFFD) $(addprefix $(ARM)/tests/,$(FW_TESTS))
 

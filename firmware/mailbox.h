@@ -18,7 +18,7 @@
  *    snapshot is published with pthread_mutex_trylock (skipped for one cycle
  *    when the link thread holds the lock), the trajectory double buffer is
  *    switched with atomics.
- *  - Link thread (firmware/link_server.c, upload issue): calls every other
+ *  - Link thread (firmware/link_server.c): calls every other
  *    function; these may block briefly (mutex, 1 ms polling sleeps).
  *  - Exactly one link thread posts commands (start/stop/reset) and replaces
  *    trajectories. A trajectory is never replaced while executing:
@@ -140,7 +140,7 @@ int fw_mailbox_traj_commit(struct fw_mailbox *mb, size_t len);
 int fw_mailbox_log_info(struct fw_mailbox *mb, char *path, size_t cap, uint32_t *run_id, int *complete);
 int fw_mailbox_exit_requested(struct fw_mailbox *mb);
 
-/* ---- implemented by the upload issue in firmware/link_server.c ---- */
+/* ---- implemented in firmware/link_server.c ---- */
 /* Serial protocol server on serial_device; runs in its own (non-RT) thread
  * started by the daemon when --serial / serial_device is given, uses only
  * this header and traj.h, stores uploads atomically at traj_path. Returns 0

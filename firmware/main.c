@@ -23,22 +23,39 @@ static volatile sig_atomic_t stop_signal;
 
 static void on_signal(int sig) { stop_signal = sig; }
 
-enum { EXIT_OK = 0, EXIT_RUNTIME = 1, EXIT_USAGE = 2, EXIT_CONFIG = 3, EXIT_SETUP = 4 };
+enum { EXIT_OK = 0, EXIT_RUNTIME = 1, EXIT_USAGE = 2, EXIT_CONFIG = 3, EXIT_SETUP = 4, GO_ON = -1 };
 
-#ifdef FW_HAVE_LINK_SERVER
-struct link_args {
-    const char *device;
+/* Everything the daemon acquires, so that one shut-down path releases exactly what start-up got. */
+struct daemon {
+    struct fw_config cfg;
+    const char *config_path;
     struct fw_mailbox *mb;
-    const char *traj_path;
-    int rc;
+    struct fw_tlm_ring *ring;
+    struct fw_core *core;
+    struct fw_in *in;
+    struct fw_out *out;
+    struct fw_tlm_writer *lg;
+    struct fw_seam seam;
+    int mb_ready, logger_started, link_started, ran;
+    pthread_t logger_thread, link_thread;
+    int link_rc;
 };
+
 static void *link_main(void *arg)
 {
-    struct link_args *a = arg;
-    a->rc = link_server_run(a->device, a->mb, a->traj_path);
+    struct daemon *d = arg;
+    d->link_rc = link_server_run(d->cfg.serial_device, d->mb, d->cfg.traj_path);
     return NULL;
 }
-#endif
+
+/* A pthread_* result: 0, or perror'd as "ovf-fw: what" and -1. */
+static int check_pthread(int e, const char *what)
+{
+    if (e == 0) return 0;
+    errno = e;
+    fprintf(stderr, "ovf-fw: %s: %s\n", what, strerror(e));
+    return -1;
+}
 
 static void usage(FILE *f)
 {
@@ -67,15 +84,17 @@ static void prefault_stack(void)
     for (size_t i = 0; i < sizeof buf; i += 4096) buf[i] = 0;
 }
 
-int main(int argc, char **argv)
+/* Command line and configuration: GO_ON, or the exit status (--version, --help, --check-config
+ * and every error end here). */
+static int parse(int argc, char **argv, struct daemon *d)
 {
-    const char *config_path = "/etc/ovf-fw.conf";
     const char *opt_serial = NULL, *opt_can = NULL, *opt_traj = NULL, *opt_log = NULL, *opt_dil = NULL;
     int check_only = 0;
+    d->config_path = "/etc/ovf-fw.conf";
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         const char **dst = NULL;
-        if (!strcmp(a, "--config")) dst = &config_path;
+        if (!strcmp(a, "--config")) dst = &d->config_path;
         else if (!strcmp(a, "--serial")) dst = &opt_serial;
         else if (!strcmp(a, "--can")) dst = &opt_can;
         else if (!strcmp(a, "--traj")) dst = &opt_traj;
@@ -101,84 +120,82 @@ int main(int argc, char **argv)
             *dst = argv[++i];
         }
     }
-
-    /* ---- configuration ---- */
-    struct fw_config cfg;
+    struct fw_config *cfg = &d->cfg;
     char err[512];
-    fw_config_defaults(&cfg);
-    if (fw_config_load(&cfg, config_path, err, sizeof err) != 0) {
+    fw_config_defaults(cfg);
+    if (fw_config_load(cfg, d->config_path, err, sizeof err) != 0) {
         fprintf(stderr, "ovf-fw: config: %s\n", err);
         return EXIT_CONFIG;
     }
-    if ((opt_serial && copy_opt(cfg.serial_device, sizeof cfg.serial_device, opt_serial, "--serial")) ||
-        (opt_can && copy_opt(cfg.can_interface, sizeof cfg.can_interface, opt_can, "--can")) ||
-        (opt_traj && copy_opt(cfg.traj_path, sizeof cfg.traj_path, opt_traj, "--traj")) ||
-        (opt_log && copy_opt(cfg.log_dir, sizeof cfg.log_dir, opt_log, "--log-dir")))
+    if ((opt_serial && copy_opt(cfg->serial_device, sizeof cfg->serial_device, opt_serial, "--serial")) ||
+        (opt_can && copy_opt(cfg->can_interface, sizeof cfg->can_interface, opt_can, "--can")) ||
+        (opt_traj && copy_opt(cfg->traj_path, sizeof cfg->traj_path, opt_traj, "--traj")) ||
+        (opt_log && copy_opt(cfg->log_dir, sizeof cfg->log_dir, opt_log, "--log-dir")))
         return EXIT_USAGE;
     if (opt_dil) {
         char *end;
         errno = 0;
-        cfg.time_dilation = strtod(opt_dil, &end);
+        cfg->time_dilation = strtod(opt_dil, &end);
         if (errno || end == opt_dil || *end) {
             fprintf(stderr, "ovf-fw: --time-dilation: '%s' is not a number\n", opt_dil);
             return EXIT_USAGE;
         }
     }
-    if (fw_config_check(&cfg, err, sizeof err) != 0) {
+    if (fw_config_check(cfg, err, sizeof err) != 0) {
         fprintf(stderr, "ovf-fw: config: %s\n", err);
         return EXIT_CONFIG;
     }
     if (check_only) {
         printf("%s: ok: rate_hz=%u time_dilation=%g can=%s nodes=%u,%u,%u vision_udp_port=%u traj=%s log_dir=%s\n",
-               config_path, cfg.rate_hz, cfg.time_dilation, cfg.can_interface, cfg.joint[0].node_id,
-               cfg.joint[1].node_id, cfg.joint[2].node_id, cfg.vision_udp_port, cfg.traj_path, cfg.log_dir);
+               d->config_path, cfg->rate_hz, cfg->time_dilation, cfg->can_interface, cfg->joint[0].node_id,
+               cfg->joint[1].node_id, cfg->joint[2].node_id, cfg->vision_udp_port, cfg->traj_path, cfg->log_dir);
         return EXIT_OK;
     }
-#ifndef FW_HAVE_LINK_SERVER
-    if (cfg.serial_device[0]) {
-        fprintf(stderr, "ovf-fw: serial_device given but this build has no link server\n");
-        return EXIT_CONFIG;
-    }
-#endif
+    return GO_ON;
+}
 
-    /* ---- start-up: all allocation happens here ---- */
-    struct fw_mailbox *mb = malloc(sizeof *mb);
-    struct fw_tlm_ring *ring = malloc(sizeof *ring);
-    struct fw_core *core = malloc(sizeof *core);
-    struct fw_in *in = malloc(sizeof *in);
-    struct fw_out *out = malloc(sizeof *out);
-    if (!mb || !ring || !core || !in || !out) {
+/* Memory, core, trajectory, log directory, sockets: all allocation happens here. */
+static int start_memory_and_io(struct daemon *d)
+{
+    const struct fw_config *cfg = &d->cfg;
+    d->mb = malloc(sizeof *d->mb);
+    d->ring = calloc(1, sizeof *d->ring);
+    d->core = malloc(sizeof *d->core);
+    d->in = calloc(1, sizeof *d->in);
+    d->out = calloc(1, sizeof *d->out);
+    d->lg = malloc(sizeof *d->lg); /* 64 KiB line buffer */
+    if (!d->mb || !d->ring || !d->core || !d->in || !d->out || !d->lg) {
         perror("ovf-fw: malloc");
         return EXIT_SETUP;
     }
-    memset(ring, 0, sizeof *ring);
-    memset(in, 0, sizeof *in);
-    memset(out, 0, sizeof *out);
-    fw_tlm_init(ring);
-    if (fw_mailbox_init(mb, cfg.rate_hz) != 0) {
+    fw_tlm_init(d->ring);
+    if (fw_mailbox_init(d->mb, cfg->rate_hz) != 0) {
         perror("ovf-fw: mailbox");
         return EXIT_SETUP;
     }
-    if (fw_core_init(core, &cfg, &cfg.robot) != 0) {
+    d->mb_ready = 1;
+    if (fw_core_init(d->core, cfg, &cfg->robot) != 0) {
         fprintf(stderr, "ovf-fw: control core rejected the configuration or robot parameters\n");
         return EXIT_CONFIG;
     }
-    traj_status ts = fw_mailbox_load_initial(mb, cfg.traj_path);
+    traj_status ts = fw_mailbox_load_initial(d->mb, cfg->traj_path);
     if (ts != TRAJ_OK)
-        fprintf(stderr, "ovf-fw: no trajectory loaded from %s: %s%s%s\n", cfg.traj_path, traj_status_str(ts),
+        fprintf(stderr, "ovf-fw: no trajectory loaded from %s: %s%s%s\n", cfg->traj_path, traj_status_str(ts),
                 ts == TRAJ_E_IO ? ": " : "", ts == TRAJ_E_IO ? strerror(errno) : "");
-    if (mkdir(cfg.log_dir, 0755) != 0 && errno != EEXIST) {
-        fprintf(stderr, "ovf-fw: log_dir %s: %s\n", cfg.log_dir, strerror(errno));
+    if (mkdir(cfg->log_dir, 0755) != 0 && errno != EEXIST) {
+        fprintf(stderr, "ovf-fw: log_dir %s: %s\n", cfg->log_dir, strerror(errno));
         return EXIT_SETUP;
     }
-
-    struct fw_seam seam = {.can_fd = -1, .udp_fd = -1};
-    if (fw_seam_can_open(&seam, cfg.can_interface) != 0 ||
-        fw_seam_udp_open(&seam, cfg.vision_bind_address, cfg.vision_udp_port) != 0) {
-        fw_seam_close(&seam);
+    if (fw_seam_can_open(&d->seam, cfg->can_interface) != 0 ||
+        fw_seam_udp_open(&d->seam, cfg->vision_bind_address, cfg->vision_udp_port) != 0)
         return EXIT_SETUP;
-    }
+    return EXIT_OK;
+}
 
+/* Signal handler, the logger and link threads (they block SIGTERM/SIGINT: the loop thread gets
+ * them), real-time scheduling and locked memory. */
+static int start_threads(struct daemon *d)
+{
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
     sa.sa_handler = on_signal;
@@ -186,83 +203,92 @@ int main(int argc, char **argv)
         perror("ovf-fw: sigaction");
         return EXIT_SETUP;
     }
-    /* Helper threads inherit a mask that blocks SIGTERM/SIGINT: the loop thread gets them. */
     sigset_t block, old;
     if (sigemptyset(&block) != 0 || sigaddset(&block, SIGTERM) != 0 || sigaddset(&block, SIGINT) != 0) {
         perror("ovf-fw: sigset");
         return EXIT_SETUP;
     }
-    int e = pthread_sigmask(SIG_BLOCK, &block, &old);
-    if (e != 0) {
-        errno = e;
-        perror("ovf-fw: pthread_sigmask");
-        return EXIT_SETUP;
+    if (check_pthread(pthread_sigmask(SIG_BLOCK, &block, &old), "pthread_sigmask") != 0) return EXIT_SETUP;
+    fw_tlm_writer_init(d->lg, d->ring, d->mb, d->cfg.log_dir);
+    int rc = EXIT_OK;
+    if (check_pthread(pthread_create(&d->logger_thread, NULL, fw_tlm_writer_main, d->lg), "pthread_create(logger)"))
+        rc = EXIT_SETUP;
+    else
+        d->logger_started = 1;
+    if (rc == EXIT_OK && d->cfg.serial_device[0]) {
+        if (check_pthread(pthread_create(&d->link_thread, NULL, link_main, d), "pthread_create(link)"))
+            rc = EXIT_SETUP;
+        else
+            d->link_started = 1;
     }
-    struct fw_tlm_writer *lg = malloc(sizeof *lg); /* 64 KiB line buffer: start-up allocation */
-    if (!lg) {
-        perror("ovf-fw: malloc");
-        return EXIT_SETUP;
-    }
-    fw_tlm_writer_init(lg, ring, mb, cfg.log_dir);
-    pthread_t logger_thread;
-    if ((e = pthread_create(&logger_thread, NULL, fw_tlm_writer_main, lg)) != 0) {
-        errno = e;
-        perror("ovf-fw: pthread_create(logger)");
-        return EXIT_SETUP;
-    }
-#ifdef FW_HAVE_LINK_SERVER
-    pthread_t link_thread;
-    struct link_args la = {cfg.serial_device, mb, cfg.traj_path, 0};
-    int have_link = cfg.serial_device[0] != '\0';
-    if (have_link && (e = pthread_create(&link_thread, NULL, link_main, &la)) != 0) {
-        errno = e;
-        perror("ovf-fw: pthread_create(link)");
-        return EXIT_SETUP;
-    }
-#endif
-    if ((e = pthread_sigmask(SIG_SETMASK, &old, NULL)) != 0) {
-        errno = e;
-        perror("ovf-fw: pthread_sigmask");
-        return EXIT_SETUP;
-    }
-
-    if (cfg.sched_fifo_priority > 0) {
-        struct sched_param sp = {.sched_priority = cfg.sched_fifo_priority};
-        if ((e = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp)) != 0) {
-            errno = e;
-            perror("ovf-fw: SCHED_FIFO (sched_fifo_priority > 0 needs CAP_SYS_NICE)");
+    if (check_pthread(pthread_sigmask(SIG_SETMASK, &old, NULL), "pthread_sigmask") != 0) rc = EXIT_SETUP;
+    if (rc != EXIT_OK) return rc;
+    if (d->cfg.sched_fifo_priority > 0) {
+        struct sched_param sp = {.sched_priority = d->cfg.sched_fifo_priority};
+        if (check_pthread(pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp),
+                          "SCHED_FIFO (sched_fifo_priority > 0 needs CAP_SYS_NICE)"))
             return EXIT_SETUP;
-        }
     }
     prefault_stack();
     if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0)
         perror("ovf-fw: warning: mlockall (page faults possible in the loop; run as root or raise RLIMIT_MEMLOCK)");
+    return EXIT_OK;
+}
 
-    fprintf(stderr, "ovf-fw: %s running at %u Hz (time dilation %g) on %s, vision UDP %s:%u\n", FW_VERSION,
-            cfg.rate_hz, cfg.time_dilation, cfg.can_interface, cfg.vision_bind_address, cfg.vision_udp_port);
+/* Send the frames of the last cycle, retrying refused sends (the final disable voltage and NMT
+ * frames must get out). */
+static void send_final(struct daemon *d, uint32_t tx_failed)
+{
+    const struct timespec ms = {0, 1000000L};
+    for (int k = 0; k < 20 && tx_failed; k++) {
+        (void)nanosleep(&ms, NULL);
+        tx_failed = fw_seam_can_send(&d->seam, d->out->frames, d->out->n_frames);
+    }
+    if (tx_failed) fprintf(stderr, "ovf-fw: %u final frames refused by the CAN socket\n", tx_failed);
+}
 
-    /* ---- real-time loop: no allocation, no blocking call except the tick sleep ---- */
+/* The loop failed: last-resort quick stop + zero torque, then NMT pre-operational. */
+static void send_emergency(struct daemon *d)
+{
+    fw_core_emergency_frames(d->core, d->out);
+    const struct timespec ms = {0, 2000000L};
+    for (int k = 0; k < 5; k++) {
+        if (fw_seam_can_send(&d->seam, d->out->frames, d->out->n_frames) != 0) perror("ovf-fw: emergency stop frames");
+        (void)nanosleep(&ms, NULL);
+    }
+}
+
+/* The real-time loop: no allocation, no blocking call except the tick sleep. Returns at the end
+ * of SHUTDOWN (EXIT_OK) or when the clock fails (EXIT_RUNTIME, after the emergency frames). */
+static int run(struct daemon *d)
+{
+    const struct fw_config *cfg = &d->cfg;
+    struct fw_in *in = d->in;
+    struct fw_out *out = d->out;
+    struct fw_core *core = d->core;
     traj_header th;
     int have_th = 0;
-    int rc = EXIT_OK;
     uint32_t tx_failed = 0;
-    if (fw_seam_clock_start(&seam, cfg.rate_hz, cfg.time_dilation) != 0) rc = EXIT_RUNTIME;
-    while (rc == EXIT_OK) {
-        if (fw_seam_clock_wait(&seam, &in->now_ns, &in->overruns, &in->late_us) != 0) {
-            rc = EXIT_RUNTIME;
-            break;
+    fprintf(stderr, "ovf-fw: %s running at %u Hz (time dilation %g) on %s, vision UDP %s:%u\n", FW_VERSION,
+            cfg->rate_hz, cfg->time_dilation, cfg->can_interface, cfg->vision_bind_address, cfg->vision_udp_port);
+    d->ran = 1;
+    int clock_ok = fw_seam_clock_start(&d->seam, cfg->rate_hz, cfg->time_dilation) == 0;
+    for (;;) {
+        if (!clock_ok || fw_seam_clock_wait(&d->seam, &in->now_ns, &in->overruns, &in->late_us) != 0) {
+            send_emergency(d);
+            return EXIT_RUNTIME;
         }
-        int nf = fw_seam_can_recv(&seam, in->frames, FW_IN_MAX_FRAMES);
-        int nd = fw_seam_udp_recv(&seam, in->dgrams, FW_IN_MAX_DGRAMS);
+        int nf = fw_seam_can_recv(&d->seam, in->frames, FW_IN_MAX_FRAMES);
+        int nd = fw_seam_udp_recv(&d->seam, in->dgrams, FW_IN_MAX_DGRAMS);
         in->n_frames = nf > 0 ? (uint32_t)nf : 0;
         in->n_dgrams = nd > 0 ? (uint32_t)nd : 0;
         /* A receive error on the CAN socket is reported like a refused send (FW_FAULT_CAN_TX). */
         in->tx_failed = tx_failed + (nf < 0 ? 1u : 0u);
         in->signal = stop_signal != 0;
-        in->cmd = fw_mailbox_rt_take_command(mb, core->cmd_seq_done, &in->cmd_seq);
+        in->cmd = fw_mailbox_rt_take_command(d->mb, core->cmd_seq_done, &in->cmd_seq);
         size_t len;
         int replaced;
-        in->traj = fw_mailbox_rt_traj(mb, !out->traj_locked && core->state != FW_STATE_ENABLING, &len, &replaced);
+        in->traj = fw_mailbox_rt_traj(d->mb, !out->traj_locked && core->state != FW_STATE_ENABLING, &len, &replaced);
         if (replaced || (in->traj && !have_th)) have_th = traj_parse_header(in->traj, len, 0, &th) == TRAJ_OK;
         if (!in->traj) have_th = 0;
         in->traj_count = have_th ? th.count : 0;
@@ -270,68 +296,66 @@ int main(int argc, char **argv)
 
         fw_core_step(core, in, out);
 
-        tx_failed = fw_seam_can_send(&seam, out->frames, out->n_frames);
+        tx_failed = fw_seam_can_send(&d->seam, out->frames, out->n_frames);
         if (out->rec_valid)
-            (void)fw_tlm_push(ring, &out->rec,
+            (void)fw_tlm_push(d->ring, &out->rec,
                               (out->run_started ? FW_TLM_START : 0u) | (out->run_ended ? FW_TLM_END : 0u));
-        fw_mailbox_rt_set_state(mb, core->state);
-        if (core->cycle % cfg.status_period_cycles == 0 || out->exit_now) {
+        fw_mailbox_rt_set_state(d->mb, core->state);
+        if (core->cycle % cfg->status_period_cycles == 0 || out->exit_now) {
             struct fw_status st;
             fw_core_status(core, have_th ? &th : NULL, &st);
-            st.vision_bad = core->vision_bad;
-            (void)fw_mailbox_rt_publish(mb, &st);
+            (void)fw_mailbox_rt_publish(d->mb, &st);
         }
         if (out->exit_now) {
-            /* The last frames (disable voltage, NMT pre-operational) must get out: retry refused sends. */
-            const struct timespec ms = {0, 1000000L};
-            for (int k = 0; k < 20 && tx_failed; k++) {
-                (void)nanosleep(&ms, NULL);
-                tx_failed = fw_seam_can_send(&seam, out->frames, out->n_frames);
-            }
-            if (tx_failed) fprintf(stderr, "ovf-fw: %u final frames refused by the CAN socket\n", tx_failed);
-            break;
+            send_final(d, tx_failed);
+            return EXIT_OK;
         }
     }
+}
 
-    if (rc != EXIT_OK) {
-        /* The loop failed: last-resort quick stop + zero torque, then NMT pre-operational. */
-        fw_core_emergency_frames(core, out);
-        const struct timespec ms = {0, 2000000L};
-        for (int k = 0; k < 5; k++) {
-            if (fw_seam_can_send(&seam, out->frames, out->n_frames) != 0) perror("ovf-fw: emergency stop frames");
-            (void)nanosleep(&ms, NULL);
-        }
+/* The one way out after parse: stop and join every thread that was started, release everything
+ * start-up acquired. Returns the exit status (rc, or EXIT_RUNTIME if a helper thread failed). */
+static int shut_down(struct daemon *d, int rc)
+{
+    const struct fw_core *core = d->core;
+    if (d->ran)
+        fprintf(stderr,
+                "ovf-fw: stopping (%s), %llu cycles, %llu overruns, faults 0x%04x (first %s, node %u, code 0x%x, "
+                "cycle %llu), telemetry dropped %u\n",
+                stop_signal ? "signal" : "error", (unsigned long long)core->cycle,
+                (unsigned long long)core->overruns, core->faults,
+                core->first_fault ? fw_fault_name(core->first_fault) : "none", core->fault_node, core->fault_code,
+                (unsigned long long)core->fault_cycle, atomic_load(&d->ring->dropped));
+    if (d->mb_ready) fw_mailbox_request_exit(d->mb);
+    if (d->logger_started) {
+        atomic_store(&d->lg->quit, 1);
+        (void)check_pthread(pthread_join(d->logger_thread, NULL), "pthread_join(logger)");
+        if (d->lg->failed && rc == EXIT_OK) rc = EXIT_RUNTIME;
     }
-    /* ---- shutdown: the motors are safe (quick stop, disable, NMT pre-operational sent) ---- */
-    fprintf(stderr,
-            "ovf-fw: stopping (%s), %llu cycles, %llu overruns, faults 0x%04x (first %s, node %u, code 0x%x, "
-            "cycle %llu), telemetry dropped %u\n",
-            stop_signal ? "signal" : "error", (unsigned long long)core->cycle, (unsigned long long)core->overruns,
-            core->faults, core->first_fault ? fw_fault_name(core->first_fault) : "none", core->fault_node,
-            core->fault_code, (unsigned long long)core->fault_cycle, atomic_load(&ring->dropped));
-    fw_mailbox_request_exit(mb);
-    atomic_store(&lg->quit, 1);
-    if ((e = pthread_join(logger_thread, NULL)) != 0) {
-        errno = e;
-        perror("ovf-fw: pthread_join(logger)");
+    if (d->link_started) {
+        (void)check_pthread(pthread_join(d->link_thread, NULL), "pthread_join(link)");
+        if (d->link_rc != 0 && rc == EXIT_OK) rc = EXIT_RUNTIME;
     }
-#ifdef FW_HAVE_LINK_SERVER
-    if (have_link) {
-        if ((e = pthread_join(link_thread, NULL)) != 0) {
-            errno = e;
-            perror("ovf-fw: pthread_join(link)");
-        }
-        if (la.rc != 0) rc = rc ? rc : EXIT_RUNTIME;
-    }
-#endif
-    fw_seam_close(&seam);
-    fw_mailbox_destroy(mb);
-    free(out);
-    free(in);
-    free(core);
-    free(ring);
-    free(mb);
-    if (lg->failed && rc == EXIT_OK) rc = EXIT_RUNTIME;
-    free(lg);
+    fw_seam_close(&d->seam);
+    if (d->mb_ready) fw_mailbox_destroy(d->mb);
+    free(d->lg);
+    free(d->out);
+    free(d->in);
+    free(d->core);
+    free(d->ring);
+    free(d->mb);
     return rc;
+}
+
+int main(int argc, char **argv)
+{
+    struct daemon d;
+    memset(&d, 0, sizeof d);
+    d.seam.can_fd = d.seam.udp_fd = -1;
+    int rc = parse(argc, argv, &d);
+    if (rc != GO_ON) return rc;
+    rc = start_memory_and_io(&d);
+    if (rc == EXIT_OK) rc = start_threads(&d);
+    if (rc == EXIT_OK) rc = run(&d);
+    return shut_down(&d, rc);
 }

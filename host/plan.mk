@@ -16,12 +16,5 @@ bench-plan: host
 # C unit test of the planner core, natively and for ARM (qemu-arm) with the shared library.
 OVF_SRC := $(sort $(wildcard host/chelper/*.c))
 OVF_HDR := $(wildcard host/chelper/*.h)
-C_TESTS += test_ovf
-
-$(NATIVE)/tests/test_ovf: tests/host/test_ovf.c $(OVF_SRC) $(OVF_HDR) tests/ctest.h $(NATIVE_LIBFFD)
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -Ishared -Ihost/chelper -Itests $< $(OVF_SRC) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
-
-$(ARM)/tests/test_ovf: tests/host/test_ovf.c $(OVF_SRC) $(OVF_HDR) tests/ctest.h $(ARM_LIBFFD)
-	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Ihost/chelper -Itests $< $(OVF_SRC) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+$(eval $(call c_test,test_ovf,tests/host/test_ovf.c $(OVF_SRC) $(OVF_HDR) tests/ctest.h,\
+  -Ishared -Ihost/chelper -Itests,libffd.a))

@@ -3,7 +3,6 @@ PLANT_SRC := $(wildcard hil/plant/*.c)
 PLANT_HDR := $(wildcard hil/plant/*.h)
 NATIVE_LIBPLANT := $(NATIVE)/hil/plant/libhilplant.a
 ARM_LIBPLANT := $(ARM)/hil/plant/libhilplant.a
-C_TESTS += test_hil_plant
 
 $(NATIVE)/hil/plant/%.o: hil/plant/%.c $(PLANT_HDR) $(SHARED_HDR)
 	@mkdir -p $(@D)
@@ -19,23 +18,10 @@ $(NATIVE_LIBPLANT): $(patsubst hil/plant/%.c,$(NATIVE)/hil/plant/%.o,$(PLANT_SRC
 $(ARM_LIBPLANT): $(patsubst hil/plant/%.c,$(ARM)/hil/plant/%.o,$(PLANT_SRC))
 	rm -f $@ && $(CROSS_COMPILE)ar rcs $@ $^
 
-$(NATIVE)/tests/test_hil_plant: tests/hil/test_plant.c tests/ctest.h $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD)
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -Ishared -Ihil/plant -Itests $< $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
-
-$(ARM)/tests/test_hil_plant: tests/hil/test_plant.c tests/ctest.h $(ARM_LIBPLANT) $(ARM_LIBFFD)
-	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Ihil/plant -Itests $< $(ARM_LIBPLANT) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
-
-C_TESTS += test_hil_drive
-
-$(NATIVE)/tests/test_hil_drive: tests/hil/test_drive.c tests/ctest.h $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD)
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -Ishared -Ihil/plant -Itests $< $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
-
-$(ARM)/tests/test_hil_drive: tests/hil/test_drive.c tests/ctest.h $(ARM_LIBPLANT) $(ARM_LIBFFD)
-	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) -Ishared -Ihil/plant -Itests $< $(ARM_LIBPLANT) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+$(eval $(call c_test,test_hil_plant,tests/hil/test_plant.c tests/ctest.h,-Ishared -Ihil/plant -Itests,\
+  hil/plant/libhilplant.a libffd.a))
+$(eval $(call c_test,test_hil_drive,tests/hil/test_drive.c tests/ctest.h,-Ishared -Ihil/plant -Itests,\
+  hil/plant/libhilplant.a libffd.a))
 
 # The firmware's bus-less unit tests and its benchmark fly against these drives and this plant
 # (tests/firmware/fw_sim.h; their link lines are in firmware/firmware.mk).

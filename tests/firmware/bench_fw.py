@@ -10,7 +10,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-TARGET_INSNS = 20000
+TARGET_INSNS = 10000
 _TIME = re.compile(r"best ([0-9.]+) us/cycle")
 _TB_INSN = re.compile(r"^0x([0-9a-f]+):")
 _TRACE = re.compile(r"^Trace \d+: \S+ \[[0-9a-f]+/([0-9a-f]+)/[0-9a-f]+/[0-9a-f]+\] ?(\S*)")

@@ -87,7 +87,10 @@ static void test_estimator(void)
     double dth[3] = {0, 0, 0};
     ffd_zero_momentum z;
     CHECK(fw_estimator_propagate(&e, &p, q + 3, dth, 0.002, &z) == FFD_BAD_ARG);
-    CHECK(fw_estimator_fix(&e, &p, g, q, q + 3) == FFD_OK);
+    fw_estimator ez = e;
+    CHECK(fw_estimator_fix(&ez, &p, g, q, q + 3, &z) == FFD_OK);
+    CHECK(fw_estimator_fix(&e, &p, g, q, q + 3, NULL) == FFD_OK);
+    for (int i = 0; i < 3; i++) CHECK(ez.fk_fix[i] == e.fk_fix[i]); /* the context's gripper is the kinematic one */
     /* joint rates (0.2, -0.3, 0.25) rad/s with zero momentum, 0.2 s = 100 cycles without vision */
     double w[3] = {0.2, -0.3, 0.25}, vch[3];
     int ok = 1;

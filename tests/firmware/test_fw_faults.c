@@ -1,4 +1,4 @@
-/* test_fw_faults.c - every fault reaction of issue 4: quick stop + zero torque, reaction time in cycles, latched until reset. */
+/* test_fw_faults.c - every fault reaction: quick stop + zero torque, reaction time in cycles, latched until reset. */
 #include <stdio.h>
 #include <string.h>
 
