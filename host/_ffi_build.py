@@ -42,16 +42,23 @@ def cdef_of(header: Path) -> str:
     return "\n".join(found)
 
 
-def make_builder() -> cffi.FFI:
+def make_builder(for_setuptools: bool) -> cffi.FFI:
+    """The builder of host._shared, for setuptools (setup.py: cffi_modules) or for `make host` (main)."""
     ffi = cffi.FFI()
     includes = []
     sources: list[str] = []
-    include_dirs = {str(ROOT)}
+
+    # setuptools runs this from the project's root and refuses absolute paths; cffi's own compile()
+    # (make host) works in its temporary folder and needs them absolute.
+    def rel(p: Path) -> str:
+        return os.path.relpath(p) if for_setuptools else str(p)
+
+    include_dirs = {rel(ROOT)}
     for header, srcs in MODULES:
         ffi.cdef(cdef_of(ROOT / header))
         includes.append(f'#include "{header}"')
-        sources.extend(str(ROOT / s) for s in srcs)
-        include_dirs.add(str((ROOT / header).parent))
+        sources.extend(rel(ROOT / s) for s in srcs)
+        include_dirs.add(rel((ROOT / header).parent))
     ffi.set_source(
         "host._shared",
         "\n".join(includes),
@@ -62,7 +69,9 @@ def make_builder() -> cffi.FFI:
             "-O2",
             "-Wall",
             "-Wextra",
-            "-Werror",
+            # A user's compiler may warn where ours does not: a new warning must not make `pip install`
+            # fail. The project's own build (make host) keeps warnings fatal.
+            *([] if for_setuptools else ["-Werror"]),
             "-D_POSIX_C_SOURCE=200809L",
             "-D_DEFAULT_SOURCE",
             "-Wno-unused-parameter",
@@ -72,13 +81,14 @@ def make_builder() -> cffi.FFI:
     return ffi
 
 
-ffibuilder = make_builder()
+# What setuptools builds into the wheel (setup.py: cffi_modules).
+ffibuilder = make_builder(for_setuptools=True)
 
 
 def main() -> None:
     tmp = ROOT / "build" / "cffi"
     tmp.mkdir(parents=True, exist_ok=True)
-    built = Path(ffibuilder.compile(tmpdir=str(tmp), verbose=False))
+    built = Path(make_builder(for_setuptools=False).compile(tmpdir=str(tmp), verbose=False))
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
     target = ROOT / "host" / f"_shared{suffix}"
     # Copy beside the target, then rename over it: a process that has the old

@@ -8,6 +8,7 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
+import host
 from host import commands
 from host.errors import HostError
 
@@ -17,6 +18,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="host",
         description="Plan, upload and fly OVF trajectories of the free-floating planar manipulator.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {host.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     # Each module in host/commands registers its own subcommand(s) and sets
     # `func` (args -> exit status) on its parser.
