@@ -156,6 +156,12 @@ double ffd_segment_rect_closest(const double a[2], const double b[2], const ffd_
 int ffd_segment_rect_intersects(const double a[2], const double b[2], const ffd_rect *r);
 /* 1 if point x lies inside or on the filled rectangle r. */
 int ffd_point_in_rect(const double x[2], const ffd_rect *r);
+/* Distance between segments a-b and c-d (0 when they share a point). */
+double ffd_segment_segment_distance(const double a[2], const double b[2], const double c[2], const double d[2]);
+/* The four corners of r, counter-clockwise from its local (-w/2, -h/2): x0 y0 ... x3 y3. */
+void ffd_rect_corners(const ffd_rect *r, double corners[8]);
+/* Distance between the filled rectangles r1 and r2 (0 when they overlap). */
+double ffd_rect_rect_distance(const ffd_rect *r1, const ffd_rect *r2);
 /* cffi:end */
 
 #endif /* FFD_H */

@@ -122,3 +122,65 @@ int ffd_point_in_rect(const double x[2], const ffd_rect *r)
     to_local(r, x, l);
     return fabs(l[0]) <= 0.5 * r->width && fabs(l[1]) <= 0.5 * r->height;
 }
+
+/* Twice the signed area of the triangle o, a, b (> 0: counter-clockwise). */
+static double orient(const double o[2], const double a[2], const double b[2])
+{
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+}
+
+/* x on segment a-b, given that the three points are collinear. */
+static int on_collinear(const double a[2], const double b[2], const double x[2])
+{
+    return fmin(a[0], b[0]) <= x[0] && x[0] <= fmax(a[0], b[0]) && fmin(a[1], b[1]) <= x[1] &&
+           x[1] <= fmax(a[1], b[1]);
+}
+
+static int segments_intersect(const double a[2], const double b[2], const double c[2], const double d[2])
+{
+    const double o1 = orient(a, b, c), o2 = orient(a, b, d), o3 = orient(c, d, a), o4 = orient(c, d, b);
+    if (((o1 > 0.0 && o2 < 0.0) || (o1 < 0.0 && o2 > 0.0)) && ((o3 > 0.0 && o4 < 0.0) || (o3 < 0.0 && o4 > 0.0)))
+        return 1;
+    return (o1 == 0.0 && on_collinear(a, b, c)) || (o2 == 0.0 && on_collinear(a, b, d)) ||
+           (o3 == 0.0 && on_collinear(c, d, a)) || (o4 == 0.0 && on_collinear(c, d, b));
+}
+
+double ffd_segment_segment_distance(const double a[2], const double b[2], const double c[2], const double d[2])
+{
+    if (segments_intersect(a, b, c, d))
+        return 0.0;
+    /* Disjoint segments: the closest pair has an endpoint of one of them. */
+    const double *ends[4] = {a, b, c, d};
+    double best = INFINITY, on[2];
+    for (int i = 0; i < 4; i++) {
+        if (i < 2)
+            segment_closest(c, d, ends[i], on);
+        else
+            segment_closest(a, b, ends[i], on);
+        best = fmin(best, hypot(ends[i][0] - on[0], ends[i][1] - on[1]));
+    }
+    return best;
+}
+
+void ffd_rect_corners(const ffd_rect *r, double corners[8])
+{
+    const double hw = 0.5 * r->width, hh = 0.5 * r->height;
+    const double local[4][2] = {{-hw, -hh}, {hw, -hh}, {hw, hh}, {-hw, hh}};
+    for (int k = 0; k < 4; k++)
+        to_world(r, local[k], &corners[2 * k]);
+}
+
+double ffd_rect_rect_distance(const ffd_rect *r1, const ffd_rect *r2)
+{
+    /* r2 inside r1 touches none of r1's sides; every other overlap does. */
+    if (ffd_point_in_rect(r2->center, r1))
+        return 0.0;
+    double c[8], best = INFINITY, on_seg[2], on_rect[2];
+    ffd_rect_corners(r1, c);
+    /* Disjoint convex sets: the distance is that of r1's boundary to filled r2. */
+    for (int k = 0; k < 4; k++) {
+        const double *a = &c[2 * k], *b = &c[2 * ((k + 1) % 4)];
+        best = fmin(best, ffd_segment_rect_closest(a, b, r2, on_seg, on_rect));
+    }
+    return best;
+}

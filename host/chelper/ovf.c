@@ -16,30 +16,51 @@ int ovf_gamma(int z, int i)
     return (e % 2 == 0) ? 1 : -1;
 }
 
-/* Closest points (p_r)_i, (p_D)_i between the links and each obstacle
- * (eq. 11); the link nearest to the obstacle carries the force (eq. 21).
- * Also sets blocked[i] and attraction_off (eq. 11, second case). */
+/* The closest pair between link j (segment a-b) and obstacle i, against the
+ * obstacle inflated by the link's half width plus the margin (the safe zone
+ * of section 3.1): returns that inflated distance, (p_D) on the safe zone's
+ * boundary. */
+static double safe_zone_closest(const ovf_shape *s, int i, int j, const double a[2], const double b[2],
+                                double on_seg[2], double on_zone[2])
+{
+    const double inflate = 0.5 * s->width[j] + s->margin;
+    const double raw = ffd_segment_rect_closest(a, b, &s->obstacles[i], on_seg, on_zone);
+    if (inflate > 0.0 && raw > 0.0) {
+        for (int c = 0; c < 2; c++) {
+            on_zone[c] += inflate * (on_seg[c] - on_zone[c]) / raw;
+        }
+    }
+    return raw - inflate;
+}
+
+/* Closest points (p_r)_i, (p_D)_i between the links and each obstacle's safe
+ * zone (eq. 11); the link nearest to it carries the force (eq. 21). Also sets
+ * blocked[i] (the segment r_g p_T meets the safe zone of link 3, the
+ * gripper's) and attraction_off (eq. 11, second case). */
 static void closest_points(const ovf_problem *pr, const double pts[8], const double rg[2], const double pT[2],
                            ovf_forces *f)
 {
-    for (int i = 0; i < pr->n_obstacles; i++) {
+    const ovf_shape *s = &pr->shape;
+    for (int i = 0; i < s->n_obstacles; i++) {
         double best = 1e300;
         for (int j = 0; j < 3; j++) {
             double a[2] = {pts[2 * j], pts[2 * j + 1]};
             double b[2] = {pts[2 * j + 2], pts[2 * j + 3]};
-            double on_seg[2], on_rect[2];
-            double d = ffd_segment_rect_closest(a, b, &pr->obstacles[i], on_seg, on_rect);
+            double on_seg[2], on_zone[2];
+            double d = safe_zone_closest(s, i, j, a, b, on_seg, on_zone);
             if (d < best) {
                 best = d;
                 f->pr[i][0] = on_seg[0];
                 f->pr[i][1] = on_seg[1];
-                f->pD[i][0] = on_rect[0];
-                f->pD[i][1] = on_rect[1];
+                f->pD[i][0] = on_zone[0];
+                f->pD[i][1] = on_zone[1];
                 f->link[i] = j + 1;
             }
         }
         f->d[i] = best;
-        f->blocked[i] = ffd_segment_rect_intersects(rg, pT, &pr->obstacles[i]);
+        double on_seg[2], on_rect[2];
+        f->blocked[i] = ffd_segment_rect_closest(rg, pT, &s->obstacles[i], on_seg, on_rect) <=
+                        0.5 * s->width[2] + s->margin;
         /* eq. (11): no attraction while an obstacle within d_a lies on the way. */
         if (best <= pr->k.da && f->blocked[i]) {
             f->attraction_off = 1;
@@ -119,7 +140,7 @@ static ffd_status repulsion(const ovf_problem *pr, const int gamma[8], const ffd
                             ovf_forces *f)
 {
     double *th = f->th_rep;
-    for (int i = 0; i < pr->n_obstacles; i++) {
+    for (int i = 0; i < pr->shape.n_obstacles; i++) {
         if (!repulsive_force(&pr->k, gamma[i], i, e, f)) {
             continue;
         }
@@ -196,7 +217,7 @@ static int kin_deriv(const ffd_params *p, const double q[6], const double thd[3]
 
 
 /* One RK4 step of the kinematic limit with thd held over the step. */
-static int kin_step(const ffd_params *p, double q[6], double qd[6], const double thd[3], double h)
+int ovf_kin_step(const ffd_params *p, double q[6], double qd[6], const double thd[3], double h)
 {
     double k1[6], k2[6], k3[6], k4[6], qt[6];
     if (!kin_deriv(p, q, thd, k1)) {
@@ -293,9 +314,19 @@ static void store_row(const ffd_params *p, const double q[6], double *row, doubl
     row[8] = pose[2];
 }
 
+int ovf_joint_outside(const ovf_problem *pr, const double q[6])
+{
+    for (int j = 0; j < 3; j++) {
+        if (!(q[3 + j] >= pr->joint_lo[j] && q[3 + j] <= pr->joint_hi[j])) {
+            return j + 1;
+        }
+    }
+    return 0;
+}
+
 static int plan_args_ok(const ovf_problem *pr, const double q0[6], int path_rows)
 {
-    return !(pr->n_obstacles < 0 || pr->n_obstacles > OVF_MAX_OBSTACLES || pr->max_steps < 0 ||
+    return !(pr->shape.n_obstacles < 0 || pr->shape.n_obstacles > OVF_MAX_OBSTACLES || pr->max_steps < 0 ||
              path_rows < pr->max_steps + 1 || ffd_params_check(&pr->params) != FFD_OK ||
              (pr->mode == OVF_DYNAMIC && !(pr->h > 0.0)) ||
              (pr->mode == OVF_KINEMATIC && !(pr->step_pos > 0.0 && pr->step_ang > 0.0)) ||
@@ -309,32 +340,28 @@ typedef struct {
 } ovf_progress;
 
 /* Termination tests of one stored state (collision, target, stall, budget,
- * numeric failure, in that order); -1 to go on. The forces' closest
- * distances d_i are also the collision check. Updates the result's
- * clearance and closest approach. */
-static int stop_reason(const ovf_problem *pr, const double q[6], const double pose[3], const ovf_forces *f,
-                       ffd_status rates, int step, ovf_progress *pg, ovf_result *res)
+ * numeric failure, in that order); -1 to go on. Updates the result's
+ * clearances and closest approach. */
+static int stop_reason(const ovf_problem *pr, const double q[6], const double pose[3], ffd_status rates, int step,
+                       ovf_progress *pg, ovf_result *res)
 {
     const double rho = 0.1;     /* m per rad: weight of orientation in the progress measure */
-    double clear = 1e300;
-    if (rates == FFD_OK) {
-        for (int i = 0; i < pr->n_obstacles; i++) {
-            clear = fmin(clear, f->d[i]);
-        }
-    } else {
-        clear = ovf_clearance(&pr->params, pr->obstacles, pr->n_obstacles, q);
-    }
-    if (clear < res->min_clearance) {
-        res->min_clearance = clear;
-    }
+    ovf_state_clearances(&pr->params, &pr->shape, q, step, &res->clear);
+    res->min_clearance = res->clear.clearance[OVF_KIND_OBSTACLE];
     const double epos = hypot(pr->target[0] - pose[0], pr->target[1] - pose[1]);
     const double epsi = fabs(ffd_wrap_angle(pr->target[2] - pose[2]));
     if (epos < res->best_pos_err) {
         res->best_pos_err = epos;
         res->best_psi_err = epsi;
     }
-    if (clear <= pr->margin) {
+    const int hit = ovf_collision(&pr->shape, &res->clear);
+    if (hit) {
+        res->collision_kind = hit - 1;
         return OVF_COLLISION;
+    }
+    res->limit_joint = ovf_joint_outside(pr, q);
+    if (res->limit_joint) {
+        return OVF_JOINT_LIMIT;
     }
     if (epos <= pr->tol_pos && epsi <= pr->tol_psi) {
         return OVF_REACHED;
@@ -357,7 +384,7 @@ static int stop_reason(const ovf_problem *pr, const double q[6], const double po
 static int advance(const ovf_problem *pr, double q[6], double qd[6], const double thd_des[3], double h)
 {
     if (pr->mode == OVF_KINEMATIC) {
-        return kin_step(&pr->params, q, qd, thd_des, h);
+        return ovf_kin_step(&pr->params, q, qd, thd_des, h);
     }
     /* eq. (22): tau_m = g_u (thd_des - thd); no external forces on the chaser. */
     double Q[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
@@ -375,6 +402,8 @@ ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[
     res->outcome = OVF_BAD_ARG;
     res->min_clearance = 1e300;
     res->best_pos_err = 1e300;
+    res->collision_kind = -1;
+    ovf_clearances_init(&res->clear);
     if (!plan_args_ok(pr, q0, path_rows)) {
         return OVF_BAD_ARG;
     }
@@ -388,7 +417,7 @@ ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[
         double thd_des[3];
         ovf_forces f;
         const ffd_status rates = ovf_desired_rates(pr, gamma, q, thd_des, &f);
-        out = stop_reason(pr, q, pose, &f, rates, step, &pg, res);
+        out = stop_reason(pr, q, pose, rates, step, &pg, res);
         if (out >= 0) {
             break;
         }

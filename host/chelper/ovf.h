@@ -21,11 +21,12 @@ enum {
 
 typedef enum {
     OVF_REACHED = 0,           /* gripper within tolerance of p_T and psi_T */
-    OVF_COLLISION = 1,         /* a link came within the safety margin of an obstacle */
+    OVF_COLLISION = 1,         /* a collision of one of the ovf_kind kinds */
     OVF_BUDGET = 2,            /* step budget exhausted */
     OVF_STALLED = 3,           /* no progress towards the target for stall_steps steps */
     OVF_NUMERIC = 4,           /* singular dynamic Jacobian or non-finite state */
-    OVF_BAD_ARG = 5            /* invalid problem description */
+    OVF_BAD_ARG = 5,           /* invalid problem description */
+    OVF_JOINT_LIMIT = 6        /* a joint left its range [joint_lo, joint_hi] */
 } ovf_outcome;
 
 typedef enum {
@@ -33,6 +34,31 @@ typedef enum {
     OVF_KINEMATIC = 1          /* limit g_u -> inf: thd = thd_des, chaser from zero momentum;
                                   the step is chosen per step from step_pos/step_ang */
 } ovf_mode;
+
+typedef enum {
+    OVF_KIND_OBSTACLE = 0,     /* a link capsule within the margin of an obstacle */
+    OVF_KIND_SELF = 1,         /* two non-adjacent link capsules touching (links 1 and 3) */
+    OVF_KIND_CHASER = 2,       /* link 2 or 3 touching the chaser body */
+    OVF_KIND_BODY = 3,         /* the chaser body within the margin of an obstacle */
+    OVF_KINDS = 4
+} ovf_kind;
+
+/* The collision model (section 3.1's safe zones): what may not touch what. */
+typedef struct {
+    int n_obstacles;
+    ffd_rect obstacles[8];
+    double width[3];           /* m, link i is the capsule of its segment +- width[i] / 2 (0: a segment) */
+    double chaser_size[2];     /* m, chaser body [w, h], a rectangle centred on its CoM in its frame (0: none) */
+    double margin;             /* m, safety distance beyond the capsules and the body to the obstacles */
+} ovf_shape;
+
+/* Smallest surface distances per ovf_kind (1e300: nothing of that kind) and where they occur. */
+typedef struct {
+    double clearance[4];       /* m */
+    int obstacle[4];           /* obstacle index (kinds OBSTACLE, BODY), else -1 */
+    int link[4];               /* link 1..3 (OBSTACLE, CHASER; SELF: the outer one of the pair), else 0 */
+    int row[4];                /* row of the path (or step) where it occurs */
+} ovf_clearances;
 
 /* The constant coefficients of section 4.2, in the paper's names. */
 typedef struct {
@@ -50,10 +76,10 @@ typedef struct {
 typedef struct {
     ffd_params params;
     ovf_coeffs k;
-    int n_obstacles;
-    ffd_rect obstacles[8];
+    ovf_shape shape;           /* obstacles, capsule widths, chaser body, margin */
+    double joint_lo[3];        /* rad, joint ranges (-inf / inf: unlimited) */
+    double joint_hi[3];
     double target[3];          /* p_T (m) and psi_T (rad) */
-    double margin;             /* m, safety margin: distance <= margin counts as collision */
     double tol_pos;            /* m, termination tolerance on |p_T - r_g| */
     double tol_psi;            /* rad, termination tolerance on |psi_T - psi_g| (wrapped) */
     double h;                  /* s, RK4 step of the dynamic loop */
@@ -84,6 +110,9 @@ typedef struct {
     int outcome;               /* ovf_outcome */
     int steps;                 /* RK4 steps taken; the path has steps + 1 rows */
     double min_clearance;      /* m, smallest link-obstacle distance along the path (1e300 without obstacles) */
+    ovf_clearances clear;      /* per kind along the path; on OVF_COLLISION the kind is collision_kind */
+    int collision_kind;        /* ovf_kind of the collision that stopped the loop, -1 otherwise */
+    int limit_joint;           /* joint (1..3) that left its range on OVF_JOINT_LIMIT, else 0 */
     double best_pos_err;       /* m, closest approach to p_T */
     double best_psi_err;       /* rad, |psi error| at the closest approach */
     double final_err[3];       /* x, y, psi (wrapped) errors target - gripper at the last row */
@@ -99,9 +128,6 @@ int ovf_gamma(int z, int i);
  * FFD_SINGULAR / FFD_NONFINITE when J_D cannot be inverted. */
 ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const double q[6], double thd_des[3],
                              ovf_forces *forces);
-
-/* Smallest distance between the three links and the obstacles at q (1e300 without obstacles). */
-double ovf_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_obstacles, const double q[6]);
 
 /* Runs the planning loop from rest at q0: eqs. (11)-(22) and RK4 of eq. (4)
  * (or the kinematic limit) until the gripper is within tolerance, collides,
@@ -119,9 +145,16 @@ ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[
 ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, int m, const double *ref,
                       double k_fb, double *q_out);
 
-/* Smallest link-obstacle distance over n rows of q (stride 6); *worst_row gets its row. */
-double ovf_path_clearance(const ffd_params *p, const ffd_rect *obstacles, int n_obstacles,
-                          const double *q_rows, int n, int *worst_row);
+/* Resets c: no clearance known yet. */
+void ovf_clearances_init(ovf_clearances *c);
+/* Lowers c's entries to the clearances of state q (stored as `row`). */
+void ovf_state_clearances(const ffd_params *p, const ovf_shape *s, const double q[6], int row, ovf_clearances *c);
+/* Clearances over n rows of q (stride 6), from scratch. */
+void ovf_path_clearances(const ffd_params *p, const ovf_shape *s, const double *q_rows, int n, ovf_clearances *c);
+/* 1 + the first ovf_kind in collision (obstacles, body: <= margin; self, chaser: <= 0), 0 when none. */
+int ovf_collision(const ovf_shape *s, const ovf_clearances *c);
+/* The chaser body rectangle at q. */
+void ovf_chaser_body(const ovf_shape *s, const double q[6], ffd_rect *body);
 /* Second derivatives m (n x 3) at the knots u[0..n) of the natural cubic
  * spline through the rows y (n x 3); work holds n doubles (n >= 2). */
 void ovf_spline_second(int n, const double *u, const double *y, double *m, double *work);
@@ -138,6 +171,41 @@ void ovf_gripper_poses(const ffd_params *p, const double *q_rows, int n, double 
 /* n RK4 steps of eq. (4) under constant Q (ffd_rk4_step), for timing from
  * Python without per-call overhead (make bench). */
 ffd_status ovf_rk4_steps(const ffd_params *p, double q[6], double qd[6], const double Q[6], double h, int n);
+/* The fallback planner (fallback.c): a goal-biased RRT in joint space whose
+ * edges are integrated under zero momentum (the chaser pose follows the
+ * joints, a nonholonomic constraint), so every node carries the full q. A
+ * node whose gripper lies within connect_radius of p_T tries the goal
+ * region: the gripper steered straight to p_T, psi_T by J_D^-1 (eq. 10).
+ * The path found is shortcut (joint waypoints dropped, the whole path
+ * re-integrated). Deterministic under seed; bounded by max_iterations. */
+typedef struct {
+    unsigned long long seed;
+    int max_iterations;        /* step budget: tree extensions */
+    int max_nodes;             /* capacity of the caller's tree buffers */
+    double step;               /* rad, largest joint-space length of one tree edge */
+    double sub_step;           /* rad, largest joint change between two checked states */
+    double goal_bias;          /* fraction of samples aimed at the target (inverse kinematics) */
+    double connect_radius;     /* m, gripper distance to p_T below which a node tries the goal region */
+    int shortcuts;             /* shortcut attempts */
+} ovf_rrt_config;
+
+typedef struct {
+    int outcome;               /* OVF_REACHED, OVF_BUDGET (no path within the budget), OVF_BAD_ARG */
+    int iterations;            /* tree extensions used */
+    int nodes;                 /* tree size */
+    int rows;                  /* rows written to path */
+    int waypoints;             /* joint waypoints of the final path */
+    double best_pos_err;       /* m, closest gripper approach to p_T of the tree */
+    int best_node;             /* that node */
+    ovf_clearances clear;      /* along the final path */
+} ovf_rrt_result;
+
+/* Plans from q0 with the problem's target, collision model, joint ranges
+ * and tolerances (step_pos / step_ang bound the goal-region steps). Buffers:
+ * nodes (max_nodes x 6), parent and chain (max_nodes ints each), path
+ * (path_rows x OVF_ROW). */
+ovf_outcome ovf_rrt_plan(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], double *nodes,
+                         int *parent, int *chain, double *path, int path_rows, ovf_rrt_result *res);
 /* cffi:end */
 
 #endif /* OVF_H */

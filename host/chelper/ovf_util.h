@@ -4,6 +4,8 @@
 
 #include <math.h>
 
+#include "ovf.h"
+
 /* 1 when every v[0..n) is finite. */
 static inline int ovf_finite(const double *v, int n)
 {
@@ -14,5 +16,12 @@ static inline int ovf_finite(const double *v, int n)
     }
     return 1;
 }
+
+/* One RK4 step of the kinematic limit (chaser from zero momentum) with the
+ * joint rates thd held over h; qd gets the rates at the start. 0 on failure. */
+int ovf_kin_step(const ffd_params *p, double q[6], double qd[6], const double thd[3], double h);
+
+/* The joint (1..3) of q outside the problem's ranges, 0 when all are inside. */
+int ovf_joint_outside(const ovf_problem *pr, const double q[6]);
 
 #endif /* OVF_UTIL_H */

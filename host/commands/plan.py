@@ -36,6 +36,15 @@ def register(subparsers: Any) -> None:
             "as a last resort), kinematic or dynamic only"
         ),
     )
+    p.add_argument(
+        "--planner",
+        choices=("auto", "ovf", "fallback"),
+        default="auto",
+        help=(
+            "planner: auto (default: OVF first, the fallback RRT under zero momentum when OVF finds no "
+            "collision-free path), ovf or fallback only"
+        ),
+    )
     p.set_defaults(func=run)
 
 
@@ -45,7 +54,14 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     s = scenario.load(args.scenario)
-    result = planner.plan(s, rate=args.rate, mode=args.mode)
+    try:
+        result = planner.plan(s, rate=args.rate, mode=args.mode, planner=args.planner)
+    except planner.PlanningError as exc:
+        if args.plot and exc.best is not None:
+            from host.plan import plot
+
+            plot.draw_failure(s, exc.best, str(exc), args.plot)
+        raise
     table = csvout.rows(result.flight.t, result.flight.reference, result.flight.q)
     csvout.write(args.output, table)
     if args.plot:

@@ -56,3 +56,21 @@ FOLLOW_TOLERANCE = 1e-6
 # arc length (about the length of link 3's lever).
 SMOOTHING_SIGMA = 0.01
 ORIENTATION_WEIGHT = 0.1
+
+# Fallback planner (host/chelper/fallback.c): RRT in joint space under zero
+# momentum. Seed of the first run (the next seeds follow when the smoothed
+# reference of a path fails), step budget in tree extensions and nodes, edge
+# length and checked sub-step (rad in joint space), the fraction of samples
+# aimed at the target, the gripper distance (m) from which a node tries the
+# straight approach to the goal, shortcut attempts, and the row capacity of
+# one path.
+FALLBACK_SEED = 1
+FALLBACK_SEEDS = 8
+FALLBACK_ITERATIONS = 16_000
+FALLBACK_NODES = 20_000
+FALLBACK_STEP = 0.2
+FALLBACK_SUB_STEP = 0.02
+FALLBACK_GOAL_BIAS = 0.2
+FALLBACK_CONNECT_RADIUS = 0.25
+FALLBACK_SHORTCUTS = 60
+FALLBACK_PATH_ROWS = 100_000

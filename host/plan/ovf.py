@@ -10,18 +10,19 @@ import numpy as np
 import numpy.typing as npt
 
 from host._shared import ffi, lib
-from host.plan import config
-from host.plan.scenario import OVF_KEYS, Obstacle, Scenario
+from host.plan import collision, config
+from host.plan.scenario import OVF_KEYS, Scenario
 
 Array = npt.NDArray[np.float64]
 
 OUTCOMES = {
     lib.OVF_REACHED: "reached the target",
-    lib.OVF_COLLISION: "a link hit an obstacle",
+    lib.OVF_COLLISION: "a link hit an obstacle",  # other kinds: Attempt.reason
     lib.OVF_BUDGET: "step budget exhausted",
     lib.OVF_STALLED: "stalled (no progress towards the target)",
     lib.OVF_NUMERIC: "singular dynamic Jacobian or non-finite state",
     lib.OVF_BAD_ARG: "invalid problem",
+    lib.OVF_JOINT_LIMIT: "a joint reached the end of its range",
 }
 
 
@@ -35,25 +36,25 @@ def c_params(s: Scenario) -> Any:
     return s.params().c
 
 
-def c_obstacles(s: Scenario) -> Any:
-    """ffd_rect[8] holding the scenario's obstacles."""
-    arr = ffi.new("ffd_rect[8]")
-    for i, o in enumerate(s.obstacles):
-        o.fill_c(arr[i])
-    return arr
-
-
 @dataclass(frozen=True)
 class Setting:
     """One point of the search: mode, overall gain scale (multiplies g_v) and step."""
 
-    mode: str  # "kinematic" or "dynamic"
+    mode: str  # "kinematic", "dynamic" or "fallback" (the RRT of host/plan/fallback.py)
     gain_scale: float
     h: float  # s, dynamic RK4 step
     step_pos: float  # m, kinematic step
     step_ang: float  # rad, kinematic step
+    seed: int = 0  # fallback only
+    detail: str = ""  # fallback only: what the run used
+
+    @property
+    def planner(self) -> str:
+        return "fallback" if self.mode == "fallback" else "ovf"
 
     def describe(self) -> str:
+        if self.mode == "fallback":
+            return f"RRT in joint space under zero momentum, seed {self.seed}, {self.detail}"
         if self.mode == "kinematic":
             return (
                 f"kinematic limit (g_u -> inf), step {self.step_pos * 1e3:g} mm / "
@@ -80,6 +81,8 @@ class Attempt:
     best_psi_err: float
     final_err: tuple[float, float, float]
     plan_time: float
+    clearances: collision.Clearances  # per kind along the path
+    collision_kind: int | None  # the kind that stopped the loop on OVF_COLLISION
 
     @property
     def reached(self) -> bool:
@@ -87,6 +90,11 @@ class Attempt:
 
     @property
     def reason(self) -> str:
+        kind = self.collision_kind
+        if kind == collision.OBSTACLE:
+            return f"a link hit an obstacle ({self.clearances.where(kind)})"
+        if kind is not None:
+            return f"{collision.KINDS[kind]} collision ({self.clearances.where(kind)})"
         return str(OUTCOMES.get(self.outcome, f"outcome {self.outcome}"))
 
 
@@ -105,11 +113,10 @@ def make_problem(s: Scenario, setting: Setting, max_steps: int, stall_steps: int
     for key in OVF_KEYS:
         setattr(pr.k, key, s.ovf[key])
     pr.k.gv = s.ovf["gv"] * setting.gain_scale
-    pr.n_obstacles = len(s.obstacles)
-    for i, o in enumerate(s.obstacles):
-        o.fill_c(pr.obstacles[i])
+    s.model().fill_c(pr.shape)
+    pr.joint_lo = [lo for lo, _ in s.joint_ranges]
+    pr.joint_hi = [hi for _, hi in s.joint_ranges]
     pr.target = [s.target_position[0], s.target_position[1], s.target_orientation]
-    pr.margin = s.margin
     pr.tol_pos = s.tol_position
     pr.tol_psi = s.tol_orientation
     if setting.mode == "dynamic":
@@ -151,11 +158,6 @@ def run(s: Scenario, z: int, setting: Setting, max_steps: int = 0, stall_steps: 
         best_psi_err=float(res.best_psi_err),
         final_err=(float(res.final_err[0]), float(res.final_err[1]), float(res.final_err[2])),
         plan_time=float(res.plan_time),
+        clearances=collision.Clearances.from_c(res.clear),
+        collision_kind=int(res.collision_kind) if res.collision_kind >= 0 else None,
     )
-
-
-def point_in_obstacle(x: tuple[float, float], obstacle: Obstacle) -> bool:
-    """True when point x lies inside or on the rectangle."""
-    r = ffi.new("ffd_rect *")
-    obstacle.fill_c(r)
-    return int(lib.ffd_point_in_rect(list(x), r)) != 0

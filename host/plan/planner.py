@@ -6,8 +6,10 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from host.errors import DynamicsError, HostError, UsageError
-from host.plan import config, ovf, simulate, smoothing
+from host.plan import collision, config, fallback, ovf, simulate, smoothing
 from host.plan.scenario import Scenario
 
 # Smoothing widths (m of arc length) tried in order when the smoothed
@@ -46,7 +48,16 @@ def settings_for(mode: str) -> tuple[ovf.Setting, ...]:
 
 
 class PlanningError(HostError):
-    """No gamma set reached the target collision-free within the search budget (exit status 1)."""
+    """No gamma set reached the target collision-free within the search budget (exit status 1).
+
+    best: the attempt that came closest (drawn by `--plot` on failure)."""
+
+    def __init__(
+        self, message: str, best: ovf.Attempt | None = None, scenario: Scenario | None = None
+    ) -> None:
+        super().__init__(message)
+        self.best = best
+        self.scenario = scenario
 
 
 @dataclass
@@ -78,7 +89,7 @@ def _try_smoothing(
 ) -> tuple[smoothing.SmoothPath, simulate.Flight] | str:
     """Smooths the attempt's path and simulates it; the reason instead when no smoothing level works."""
     poses = attempt.path[:, 6:9]
-    reason = "the smoothed reference touches an obstacle"
+    reason = "the smoothed reference collides"
     for sigma in SMOOTHING_LADDER:
         path = smoothing.smooth(poses, sigma=sigma)
         try:
@@ -92,64 +103,165 @@ def _try_smoothing(
                 f"{flight.tracking_err:.3g} m (near a dynamic singularity)"
             )
             continue
-        if not s.obstacles or flight.min_clearance > s.margin:
+        outside = _joint_outside(s, flight.q)
+        if outside:
+            reason = outside
+            continue
+        kind = flight.clearances.collision(s.model())
+        if kind is None:
             return path, flight
+        reason = f"the smoothed reference collides: {flight.clearances.describe(kind, s.model())}"
     return reason
 
 
-def plan(s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = None) -> Plan:
-    """Plans the scenario; raises PlanningError (exit 1) with the best attempt's closest approach."""
-    start = time.perf_counter()
-    if not (math.isfinite(rate) and rate > 0.0):
-        raise UsageError(f"--rate: expected a positive number of Hz, got {rate:g}")
-    n = samples(s.duration, rate)
-    mode = mode or s.mode
+def _joint_outside(s: Scenario, q: np.ndarray) -> str:
+    """Which joint of the simulated flight leaves its range (empty when none)."""
+    for j, (lo, hi) in enumerate(s.joint_ranges):
+        theta = q[:, 3 + j]
+        if theta.min() < lo or theta.max() > hi:
+            return (
+                f"the smoothed reference takes joint {j + 1} to [{math.degrees(theta.min()):.1f}, "
+                f"{math.degrees(theta.max()):.1f}] deg, outside links[{j}].joint_range_deg"
+            )
+    return ""
+
+
+def check_target(s: Scenario) -> None:
+    """The gripper at p_T must lie outside every obstacle's safe zone (half width of link 3 + margin)."""
+    zone = 0.5 * s.widths[2] + s.margin
     for i, o in enumerate(s.obstacles):
-        if ovf.point_in_obstacle(s.target_position, o):
+        d = collision.point_distance(s.target_position, o)
+        if d <= 0.0:
             raise PlanningError(
                 f"the target {list(s.target_position)} lies inside obstacles[{i}]: "
                 "no collision-free trajectory can reach it"
             )
-    attempts: list[ovf.Attempt] = []
-    rejected: set[str] = set()  # why attempts that reached the target were not used
+        if d <= zone:
+            raise PlanningError(
+                f"the target {list(s.target_position)} lies {d:.4f} m from obstacles[{i}], inside its "
+                f"safe zone (half the width of link 3 + margin = {zone:.4f} m): reduce links[2].width or "
+                "planner.margin, or move the target"
+            )
+
+
+PLANNERS = ("auto", "ovf", "fallback")
+
+
+@dataclass
+class _Search:
+    """What the search tried so far: every attempt, and why reached ones were not used."""
+
+    attempts: list[ovf.Attempt] = field(default_factory=list)
+    rejected: set[str] = field(default_factory=set)
+    exhausted: bool = False
+
+    def best(self) -> ovf.Attempt:
+        return min(self.attempts, key=lambda a: (a.best_pos_err, a.best_psi_err))
+
+
+def _accept(s: Scenario, attempt: ovf.Attempt, rate: float, n: int, search: _Search) -> Plan | None:
+    """The plan of a reached attempt, None (reason recorded) when its smoothed reference fails."""
+    smoothed = _try_smoothing(s, attempt, rate, n)
+    if isinstance(smoothed, str):
+        search.rejected.add(smoothed)
+        return None
+    path, flight = smoothed
+    return Plan(scenario=s, rate=rate, attempt=attempt, path=path, flight=flight, attempts=search.attempts)
+
+
+def _ovf_search(s: Scenario, mode: str, rate: float, n: int, search: _Search) -> Plan | None:
+    """Every gamma set at the default setting first (eq. 18 order), then the next
+    setting of the ladder, until the total step budget is spent."""
     m = len(s.obstacles)
     spent = 0
-    exhausted = False
-    # Every gamma set at the default setting first (eq. 18 order), then the
-    # next setting of the ladder, until the total step budget is spent.
     for setting in settings_for(mode):
         for z in range(1, 2**m + 1):
             if spent >= config.SEARCH_STEPS:
-                exhausted = True
-                break
+                search.exhausted = True
+                return None
             default_max, _ = ovf.budget(setting)
             attempt = ovf.run(s, z, setting, max_steps=min(default_max, config.SEARCH_STEPS - spent))
-            attempts.append(attempt)
+            search.attempts.append(attempt)
             spent += attempt.steps
-            if not attempt.reached:
-                continue
-            smoothed = _try_smoothing(s, attempt, rate, n)
-            if isinstance(smoothed, str):
-                rejected.add(smoothed)
-                continue
-            path, flight = smoothed
-            return Plan(
-                scenario=s,
-                rate=rate,
-                attempt=attempt,
-                path=path,
-                flight=flight,
-                attempts=attempts,
-                planning_time=time.perf_counter() - start,
-            )
-        if exhausted:
-            break
-    best = min(attempts, key=lambda a: (a.best_pos_err, a.best_psi_err))
-    reasons = sorted({a.reason for a in attempts if not a.reached} | rejected)
-    budget = f", search budget of {config.SEARCH_STEPS} steps spent" if exhausted else ""
-    raise PlanningError(
-        f"no gamma set reached the target collision-free ({len(attempts)} attempts over "
-        f"{2**m} gamma set(s){budget}: {'; '.join(reasons)}); closest approach {best.best_pos_err:.4f} m "
-        f"(orientation error {math.degrees(best.best_psi_err):.2f} deg) with gamma set z={best.z} "
-        f"{list(best.gamma)}, {best.setting.describe()}"
+            if attempt.reached and (found := _accept(s, attempt, rate, n, search)):
+                return found
+    return None
+
+
+def _fallback_search(s: Scenario, rate: float, n: int, search: _Search) -> Plan | None:
+    """The fallback planner, seed after seed, each with its share of the step budget."""
+    for seed in range(config.FALLBACK_SEED, config.FALLBACK_SEED + config.FALLBACK_SEEDS):
+        attempt = fallback.run(s, seed, config.FALLBACK_ITERATIONS // config.FALLBACK_SEEDS)
+        search.attempts.append(attempt)
+        if attempt.reached and (found := _accept(s, attempt, rate, n, search)):
+            return found
+    return None
+
+
+def check_rates(p: Plan) -> None:
+    """The simulated joint rates must stay within the scenario's limits; else the shortest feasible t_f."""
+    s = p.scenario
+    theta = p.flight.q[:, 3:6]
+    if not math.isfinite(max(s.joint_rates)) or len(theta) < 2:
+        return
+    peak = np.max(np.abs(np.diff(theta, axis=0)), axis=0) * p.rate
+    ratio = peak / np.asarray(s.joint_rates)
+    j = int(np.argmax(ratio))
+    if ratio[j] > 1.0:
+        shortest = math.ceil(s.duration * float(ratio[j]) * 10.0) / 10.0
+        raise PlanningError(
+            f"trajectory.duration = {s.duration:g} s is too short for the joint rate limits: joint {j + 1} "
+            f"would reach {math.degrees(peak[j]):.1f} deg/s > links[{j}].joint_rate_max_deg_s = "
+            f"{math.degrees(s.joint_rates[j]):g}; the shortest feasible duration is {shortest:g} s",
+            best=p.attempt,
+            scenario=s,
+        )
+
+
+def _failure(s: Scenario, search: _Search, planner: str) -> PlanningError:
+    best = search.best()
+    reasons = sorted({a.reason for a in search.attempts if not a.reached} | search.rejected)
+    budget = f", search budget of {config.SEARCH_STEPS} steps spent" if search.exhausted else ""
+    m = len(s.obstacles)
+    where = f"gamma set z={best.z} {list(best.gamma)}, " if best.setting.planner == "ovf" else ""
+    tried = {"ovf": f"over {2**m} gamma set(s){budget}", "fallback": "of the fallback planner"}.get(
+        planner, f"over {2**m} gamma set(s){budget} and the fallback planner"
     )
+    who = {"ovf": "no gamma set", "fallback": "the fallback planner never"}.get(
+        planner, "neither a gamma set of OVF nor the fallback planner"
+    )
+    return PlanningError(
+        f"{who} reached the target collision-free ({len(search.attempts)} attempts {tried}: "
+        f"{'; '.join(reasons)}); closest approach {best.best_pos_err:.4f} m "
+        f"(orientation error {math.degrees(best.best_psi_err):.2f} deg) with "
+        f"{where}{best.setting.describe()}",
+        best=best,
+        scenario=s,
+    )
+
+
+def plan(
+    s: Scenario, rate: float = config.DEFAULT_RATE_HZ, mode: str | None = None, planner: str = "auto"
+) -> Plan:
+    """Plans the scenario; raises PlanningError (exit 1) with the best attempt's closest approach.
+
+    planner: "auto" (OVF first, the fallback when OVF finds nothing), "ovf" or "fallback" only.
+    """
+    start = time.perf_counter()
+    if not (math.isfinite(rate) and rate > 0.0):
+        raise UsageError(f"--rate: expected a positive number of Hz, got {rate:g}")
+    if planner not in PLANNERS:
+        raise UsageError(f"--planner: expected one of {', '.join(PLANNERS)}, got {planner!r}")
+    n = samples(s.duration, rate)
+    check_target(s)
+    search = _Search()
+    found = None
+    if planner in ("auto", "ovf"):
+        found = _ovf_search(s, mode or s.mode, rate, n, search)
+    if found is None and planner in ("auto", "fallback"):
+        found = _fallback_search(s, rate, n, search)
+    if found is None:
+        raise _failure(s, search, planner)
+    found.planning_time = time.perf_counter() - start
+    check_rates(found)
+    return found

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from host.dynamics import Rect
 from host.errors import HostError
 from host.plan import ovf
 from host.plan.planner import Plan
@@ -36,6 +38,90 @@ def joint_points(s: Scenario, q: Array) -> Array:
     return np.vstack((qa[:2], pts.reshape(4, 2)))
 
 
+def _scene(ax: Any, s: Scenario) -> None:
+    """Obstacles, their safe zones (half width of link 3 + margin) and the target pose."""
+    zone = 0.5 * s.widths[2] + s.margin
+    for i, o in enumerate(s.obstacles):
+        c = _rect_corners(o)
+        ax.fill(c[:, 0], c[:, 1], color="0.6", alpha=0.6, label="obstacle" if i == 0 else None)
+        ax.annotate(f"[{i}]", o.center, ha="center", va="center", fontsize=7)
+        if zone > 0.0:
+            grown = Rect(o.center, o.width + 2 * zone, o.height + 2 * zone, o.angle)
+            g = _rect_corners(grown)
+            ax.plot(
+                g[:, 0], g[:, 1], ":", color="0.4", lw=0.8, label="safe zone (approx.)" if i == 0 else None
+            )
+    tx, ty = s.target_position
+    ax.plot([tx], [ty], "r*", ms=12, label="target $p_T$")
+    ax.arrow(
+        tx,
+        ty,
+        0.06 * math.cos(s.target_orientation),
+        0.06 * math.sin(s.target_orientation),
+        color="r",
+        width=0.003,
+    )
+
+
+def _capsule(a: Array, b: Array, r: float) -> Array:
+    """Outline of the capsule segment a-b +- r (closed polygon)."""
+    ang = math.atan2(b[1] - a[1], b[0] - a[0])
+    half = np.linspace(-math.pi / 2, math.pi / 2, 9)
+    end_b = b + r * np.column_stack((np.cos(ang + half), np.sin(ang + half)))
+    end_a = a + r * np.column_stack((np.cos(ang + math.pi + half), np.sin(ang + math.pi + half)))
+    outline: Array = np.vstack((end_b, end_a, end_b[:1]))
+    return outline
+
+
+def _arm(ax: Any, s: Scenario, q: Array, color: Any, label: str | None = None) -> None:
+    """The arm (links with their capsule width) and the chaser body at q."""
+    pts = joint_points(s, q)
+    ax.plot(pts[1:, 0], pts[1:, 1], "-o", ms=2.5, lw=1.2, color=color, label=label)
+    ax.plot(pts[:2, 0], pts[:2, 1], ":", lw=0.8, color=color)
+    for j, w in enumerate(s.widths):
+        if w > 0.0:
+            c = _capsule(pts[1 + j], pts[2 + j], 0.5 * w)
+            ax.fill(c[:, 0], c[:, 1], color=color, alpha=0.18, lw=0)
+    if s.model().has_body:
+        body = Rect((float(q[0]), float(q[1])), s.chaser_size[0], s.chaser_size[1], float(q[2]))
+        c = _rect_corners(body)
+        ax.plot(c[:, 0], c[:, 1], "-", lw=0.8, color=color)
+
+
+def draw_failure(s: Scenario, best: ovf.Attempt, message: str, out: str | Path) -> None:
+    """Writes the best attempt of a failed search: its gripper path and the arm where it stopped."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 6), dpi=100)
+    _scene(ax, s)
+    path = best.path
+    ax.plot(path[:, 6], path[:, 7], color="C0", lw=1.2, label=f"best attempt ({best.setting.planner})")
+    _arm(ax, s, path[0, :6], "0.5", "start")
+    _arm(ax, s, path[-1, :6], "C3", "where it stopped")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("X [m]")
+    ax.set_ylabel("Y [m]")
+    ax.set_title("Planning failed: " + best.reason, fontsize=9)
+    fig.text(0.01, 0.01, message[:300], fontsize=6, wrap=True)
+    ax.legend(loc="best", fontsize=7)
+    ax.grid(True, lw=0.3)
+    _save(fig, plt, out)
+
+
+def _save(fig: Any, plt: Any, out: str | Path) -> None:
+    dest = Path(out)
+    try:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(dest)
+    except OSError as exc:
+        raise HostError(f"cannot write the plot {dest}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+
+
 def draw(p: Plan, out: str | Path) -> None:
     """Writes one PNG with the XY plane and the time histories of the plan."""
     import matplotlib
@@ -48,31 +134,28 @@ def draw(p: Plan, out: str | Path) -> None:
     grid = fig.add_gridspec(3, 4)
 
     ax = fig.add_subplot(grid[:, :2])
-    for i, o in enumerate(s.obstacles):
-        c = _rect_corners(o)
-        ax.fill(c[:, 0], c[:, 1], color="0.6", alpha=0.6, label="obstacle" if i == 0 else None)
+    _scene(ax, s)
     planned = p.attempt.path
-    ax.plot(planned[:, 6], planned[:, 7], color="0.7", lw=0.8, label="OVF path (raw)")
-    ax.plot(f.reference[:, 0], f.reference[:, 1], color="C0", lw=1.8, label="gripper reference")
-    for k, idx in enumerate(np.linspace(0, len(f.q) - 1, 9).astype(int)):
-        pts = joint_points(s, f.q[idx])
-        shade = 0.25 + 0.6 * k / 8.0
-        ax.plot(pts[1:, 0], pts[1:, 1], "-o", ms=2.5, lw=1.2, color=(shade, 0.3, 1.0 - shade))
-        ax.plot(pts[:2, 0], pts[:2, 1], ":", lw=0.8, color=(shade, 0.3, 1.0 - shade))
-    tx, ty = s.target_position
-    ax.plot([tx], [ty], "r*", ms=12, label="target $p_T$")
-    ax.arrow(
-        tx,
-        ty,
-        0.06 * math.cos(s.target_orientation),
-        0.06 * math.sin(s.target_orientation),
-        color="r",
-        width=0.003,
+    ax.plot(
+        planned[:, 6],
+        planned[:, 7],
+        "--",
+        color="0.35",
+        lw=1.0,
+        label=f"planned path (raw, {p.attempt.setting.planner})",
     )
+    ax.plot(f.reference[:, 0], f.reference[:, 1], color="C0", lw=1.8, label="gripper reference")
+    cmap = matplotlib.colormaps["viridis"]
+    t_f = float(f.t[-1]) if f.t[-1] > 0 else 1.0
+    for idx in np.linspace(0, len(f.q) - 1, 9).astype(int):
+        _arm(ax, s, f.q[idx], cmap(float(f.t[idx]) / t_f))
+    key = matplotlib.cm.ScalarMappable(norm=matplotlib.colors.Normalize(0.0, t_f), cmap=cmap)
+    fig.colorbar(key, ax=ax, fraction=0.04, pad=0.02, label="t [s] (arm and chaser drawn at)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
-    ax.set_title(f"Gripper trajectory on the XY plane (gamma set z = {p.attempt.z})")
+    which = f"gamma set z = {p.attempt.z}" if p.attempt.setting.planner == "ovf" else "fallback planner"
+    ax.set_title(f"Gripper trajectory on the XY plane ({which})")
     ax.legend(loc="best", fontsize=8)
     ax.grid(True, lw=0.3)
 
@@ -109,11 +192,4 @@ def draw(p: Plan, out: str | Path) -> None:
     a.legend(fontsize=7)
 
     fig.tight_layout()
-    dest = Path(out)
-    try:
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(dest)
-    except OSError as exc:
-        raise HostError(f"cannot write the plot {dest}: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
+    _save(fig, plt, out)

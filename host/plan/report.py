@@ -6,7 +6,35 @@ import math
 
 import numpy as np
 
+from host.plan import collision
 from host.plan.planner import Plan
+
+
+def clearance_lines(p: Plan) -> list[str]:
+    """Clearance per kind of the collision model: smoothed reference (simulated) and planned path."""
+    model, f, a = p.scenario.model(), p.flight, p.attempt
+    lines = []
+    for k in model.active():
+        limit = model.limit(k)
+        bound = f"limit {limit:g} m" if limit > 0.0 else "may not touch"
+        lines.append(
+            f"    {collision.KINDS[k]:<21} {f.clearances.value[k]:.4f} m at t = {f.worst_time(k):.2f} s "
+            f"({f.clearances.where(k)}); planned {a.clearances.value[k]:.4f} m; {bound}"
+        )
+    return ["  clearance by kind: (surface to surface, smoothed reference; planned path)", *lines]
+
+
+def planner_line(p: Plan) -> str:
+    """`ovf`, or `fallback (...)` with why OVF was not used."""
+    if p.attempt.setting.planner == "ovf":
+        return "ovf"
+    ovf_tried = [a for a in p.attempts if a.setting.planner == "ovf"]
+    if not ovf_tried:
+        return "fallback (RRT in joint space under zero momentum, OVF not tried)"
+    reasons = "; ".join(
+        sorted({a.reason for a in ovf_tried if not a.reached}) or {"smoothed reference rejected"}
+    )
+    return f"fallback (RRT in joint space under zero momentum; OVF: {len(ovf_tried)} attempts, {reasons})"
 
 
 def summary(p: Plan, output: str, total_time: float, plot: str | None = None) -> str:
@@ -15,14 +43,17 @@ def summary(p: Plan, output: str, total_time: float, plot: str | None = None) ->
     px, py, ppsi = a.final_err
     clear_plan = "no obstacles" if not s.obstacles else f"{a.min_clearance:.4f} m"
     clear_sim = (
-        "no obstacles" if not s.obstacles else f"{f.min_clearance:.4f} m (at t = {f.worst_time:.2f} s)"
+        "no obstacles" if not s.obstacles else f"{f.min_clearance:.4f} m (at t = {f.worst_time():.2f} s)"
     )
     theta = f.q[:, 3:6]
     rates = np.abs(np.diff(theta, axis=0)) * p.rate if len(theta) > 1 else np.zeros((1, 3))
     lines = [
         "host plan: success, the gripper reaches the target collision-free",
         f"  scenario:          {s.source}",
-        f"  gamma set:         z = {a.z} of {2 ** len(s.obstacles)}, gamma = {list(a.gamma)} (eq. 18)",
+        f"  planner:           {planner_line(p)}",
+        f"  gamma set:         z = {a.z} of {2 ** len(s.obstacles)}, gamma = {list(a.gamma)} (eq. 18)"
+        if a.setting.planner == "ovf"
+        else "  gamma set:         none (not an OVF plan)",
         f"  planning loop:     {a.setting.describe()}",
         f"  attempts:          {len(p.attempts)}",
         f"  integration steps: {a.steps}",
@@ -37,6 +68,9 @@ def summary(p: Plan, output: str, total_time: float, plot: str | None = None) ->
         f"  trajectory:        {len(f.t)} rows at {p.rate:g} Hz, t_f = {f.t[-1]:g} s -> {output}",
         f"  planning time:     {p.planning_time * 1e3:.1f} ms (command total {total_time * 1e3:.1f} ms)",
     ]
+    if s.uses_shape:
+        at = next(i for i, line in enumerate(lines) if line.startswith("  min clearance:")) + 1
+        lines[at:at] = clearance_lines(p)
     if plot:
         lines.append(f"  plot:              {plot}")
     return "\n".join(lines)

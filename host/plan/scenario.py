@@ -34,6 +34,8 @@ OVF_KEYS = (
 # Coefficients that must be > 0 (the others must be >= 0).
 _OVF_POSITIVE = {"gA1", "d0", "gv", "gu"}
 MODES = ("auto", "kinematic", "dynamic")
+NO_RANGES = ((-math.inf, math.inf),) * 3
+NO_RATES = (math.inf, math.inf, math.inf)
 
 
 # A link of Table 1 and a rectangle Gamma_i are the shared model's own types.
@@ -60,10 +62,27 @@ class Scenario:
     margin: float = 0.0
     tol_position: float = config.TOL_POSITION
     tol_orientation: float = config.TOL_ORIENTATION
+    widths: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, link capsule diameters
+    chaser_size: tuple[float, float] = (0.0, 0.0)  # m, chaser body rectangle (0: none)
+    joint_ranges: tuple[tuple[float, float], ...] = NO_RANGES  # rad, [lo, hi] of joints 1..3
+    joint_rates: tuple[float, float, float] = NO_RATES  # rad/s, largest |theta_dot| of joints 1..3
 
     def params(self) -> Params:
         """The chaser and its arm as the shared dynamics' model parameters."""
         return Params(mass=self.chaser_mass, inertia=self.chaser_inertia, mount=self.mount, links=self.links)
+
+    def model(self) -> collision.Model:
+        """The collision model: obstacles, capsule widths, chaser body, margin."""
+        return collision.Model(self.obstacles, self.widths, self.chaser_size, self.margin)
+
+    @property
+    def uses_shape(self) -> bool:
+        """True when the scenario gives link widths or a chaser body (the summary then lists every kind)."""
+        return any(w > 0.0 for w in self.widths) or self.model().has_body
+
+    @property
+    def has_limits(self) -> bool:
+        return self.joint_ranges != NO_RANGES or self.joint_rates != NO_RATES
 
 
 class _Table:
@@ -138,13 +157,21 @@ def _pair(v: tuple[float, ...]) -> tuple[float, float]:
     return (v[0], v[1])
 
 
-def _chaser(top: _Table) -> tuple[float, float, tuple[float, float]]:
+def _chaser(top: _Table) -> tuple[float, float, tuple[float, float], tuple[float, float]]:
     chaser = top.table("chaser")
     mass = chaser.number("mass", "kg", positive=True)
     inertia = chaser.number("inertia", "kg m^2", positive=True)
     mount = _pair(chaser.vector("mount", 2, "m, mounting point in the chaser frame"))
+    size = (0.0, 0.0)
+    if "size" in chaser.data:
+        size = _pair(chaser.vector("size", 2, "m, [w, h] of the chaser body, centred on its CoM"))
+        if not (size[0] > 0.0 and size[1] > 0.0):
+            chaser.fail(
+                chaser.key("size"), "expected two numbers > 0 (m, [w, h] of the chaser body)", list(size)
+            )
+    chaser.used.add("size")
     chaser.finish()
-    return mass, inertia, mount
+    return mass, inertia, mount, size
 
 
 def _tables(top: _Table, key: str, expected: str, required: bool = True) -> list[Any]:
@@ -157,11 +184,33 @@ def _tables(top: _Table, key: str, expected: str, required: bool = True) -> list
     return list(raw)
 
 
-def _links(top: _Table) -> tuple[LinkSpec, LinkSpec, LinkSpec]:
+@dataclass(frozen=True)
+class _Arm:
+    links: tuple[LinkSpec, LinkSpec, LinkSpec]
+    widths: tuple[float, float, float]
+    ranges: tuple[tuple[float, float], ...]
+    rates: tuple[float, float, float]
+
+
+def _joint_range(lt: _Table) -> tuple[float, float]:
+    """The optional joint_range_deg = [lo, hi] of one link's joint, in rad."""
+    lt.used.add("joint_range_deg")
+    if "joint_range_deg" not in lt.data:
+        return (-math.inf, math.inf)
+    lo, hi = lt.vector("joint_range_deg", 2, "deg, [lo, hi] of the joint driving this link")
+    if not lo < hi:
+        lt.fail(lt.key("joint_range_deg"), "expected [lo, hi] with lo < hi (deg)", [lo, hi])
+    return (math.radians(lo), math.radians(hi))
+
+
+def _links(top: _Table) -> _Arm:
     raw_links = _tables(top, "links", "three [[links]] tables (base outwards)")
     if len(raw_links) != 3:
         top.fail("links", f"expected exactly 3 [[links]] tables (base outwards), got {len(raw_links)}")
     links: list[LinkSpec] = []
+    widths: list[float] = []
+    ranges: list[tuple[float, float]] = []
+    rates: list[float] = []
     for i, raw in enumerate(raw_links):
         lt = _Table(top.where, f"links[{i}]", raw)
         links.append(
@@ -172,8 +221,20 @@ def _links(top: _Table) -> tuple[LinkSpec, LinkSpec, LinkSpec]:
                 inertia=lt.number("inertia", "kg m^2", positive=True),
             )
         )
+        widths.append(lt.number("width", "m, capsule diameter", nonneg=True) if "width" in lt.data else 0.0)
+        ranges.append(_joint_range(lt))
+        rate = math.inf
+        if "joint_rate_max_deg_s" in lt.data:
+            rate = math.radians(lt.number("joint_rate_max_deg_s", "deg/s", positive=True))
+        rates.append(rate)
+        lt.used |= {"width", "joint_rate_max_deg_s"}
         lt.finish()
-    return links[0], links[1], links[2]
+    return _Arm(
+        (links[0], links[1], links[2]),
+        (widths[0], widths[1], widths[2]),
+        tuple(ranges),
+        (rates[0], rates[1], rates[2]),
+    )
 
 
 def _initial(top: _Table) -> tuple[float, float, float, float, float, float]:
@@ -263,8 +324,8 @@ def _planner(top: _Table) -> dict[str, Any]:
 def parse(data: dict[str, Any], where: str) -> Scenario:
     """Validates the parsed TOML document; raises UsageError naming the first bad key."""
     top = _Table(where, "", data)
-    mass, inertia, mount = _chaser(top)
-    links = _links(top)
+    mass, inertia, mount, size = _chaser(top)
+    arm = _links(top)
     q0 = _initial(top)
     tpos, tpsi = _target(top)
     obstacles = _obstacles(top)
@@ -277,13 +338,17 @@ def parse(data: dict[str, Any], where: str) -> Scenario:
         chaser_mass=mass,
         chaser_inertia=inertia,
         mount=mount,
-        links=links,
+        links=arm.links,
         q0=q0,
         target_position=tpos,
         target_orientation=tpsi,
         obstacles=obstacles,
         ovf=ovf,
         duration=duration,
+        widths=arm.widths,
+        chaser_size=size,
+        joint_ranges=arm.ranges,
+        joint_rates=arm.rates,
         **planner,
     )
 
@@ -307,11 +372,25 @@ def load(path: str | Path) -> Scenario:
 
 
 def check_geometry(s: Scenario) -> None:
-    """The start must be collision-free: no link may touch an obstacle (plus the margin)."""
-    for i, obstacle in enumerate(s.obstacles):
-        d = collision.clearance_to(s.params(), s.q0, obstacle)
-        if d <= s.margin:
+    """The start must be collision-free (every kind of the collision model) and inside the joint ranges."""
+    for j, ((lo, hi), theta) in enumerate(zip(s.joint_ranges, s.q0[3:], strict=True)):
+        if not lo <= theta <= hi:
             raise UsageError(
-                f"{s.source}: obstacles[{i}]: the arm at [initial] touches or lies inside this obstacle "
-                f"(clearance {d:.4f} m, margin {s.margin:g} m); the start must be collision-free"
+                f"{s.source}: initial.joints_deg[{j}]: {math.degrees(theta):g} deg lies outside "
+                f"links[{j}].joint_range_deg [{math.degrees(lo):g}, {math.degrees(hi):g}]"
             )
+    model = s.model()
+    c = collision.path_clearances(s.params(), model, s.q0)
+    kind = c.collision(model)
+    if kind is None:
+        return
+    if kind == collision.OBSTACLE:
+        raise UsageError(
+            f"{s.source}: obstacles[{c.obstacle[kind]}]: the arm at [initial] touches or lies inside this "
+            f"obstacle (clearance {c.value[kind]:.4f} m, margin {s.margin:g} m); the start must be "
+            "collision-free"
+        )
+    raise UsageError(
+        f"{s.source}: [initial]: {collision.KINDS[kind]} collision at the start, {c.describe(kind, model)}; "
+        "the start must be collision-free"
+    )

@@ -10,7 +10,7 @@ import numpy.typing as npt
 
 from host._shared import ffi, lib
 from host.errors import DynamicsError
-from host.plan import config, ovf, smoothing
+from host.plan import collision, config, ovf, smoothing
 from host.plan.scenario import Scenario
 
 Array = npt.NDArray[np.float64]
@@ -23,10 +23,19 @@ class Flight:
     t: Array  # (n + 1,)
     reference: Array  # (n + 1) x 6: x, y, psi, vx, vy, omega of the gripper reference
     q: Array  # (n + 1) x 6: x_ch, y_ch, psi_ch, theta1..3
-    min_clearance: float
-    worst_time: float
+    clearances: collision.Clearances  # per kind, rows of the internal grid
+    row_time: float  # s, time between two rows of that grid
     final_err: tuple[float, float, float]  # target - simulated gripper at t_f
     tracking_err: float  # largest |FK(q) - reference| in position (m)
+
+    @property
+    def min_clearance(self) -> float:
+        """m, smallest link-obstacle clearance (inf without obstacles)."""
+        return self.clearances.value[collision.OBSTACLE]
+
+    def worst_time(self, kind: int = collision.OBSTACLE) -> float:
+        """s, when the closest approach of that kind occurs."""
+        return self.clearances.row[kind] * self.row_time
 
 
 def follow(s: Scenario, path: smoothing.SmoothPath, rate: float, n: int) -> Flight:
@@ -71,15 +80,7 @@ def follow(s: Scenario, path: smoothing.SmoothPath, rate: float, n: int) -> Flig
     q_out = np.ascontiguousarray(q_int[::sub])
     reference = np.ascontiguousarray(ref_half[:: 2 * sub])
     # Collisions are checked on every internal row, not only the output rows.
-    worst = ffi.new("int *")
-    m = len(s.obstacles)
-    clearance = float("inf")
-    if m:
-        clearance = float(
-            lib.ovf_path_clearance(
-                params, ovf.c_obstacles(s), m, ffi.from_buffer("double[]", q_int), n_int + 1, worst
-            )
-        )
+    clearances = collision.path_clearances(s.params(), s.model(), q_int)
     poses = gripper_poses(s, q_out)
     final = poses[-1]
     err_psi = float(np.angle(np.exp(1j * (s.target_orientation - final[2]))))
@@ -91,8 +92,8 @@ def follow(s: Scenario, path: smoothing.SmoothPath, rate: float, n: int) -> Flig
         t=np.arange(n + 1, dtype=np.float64) / rate,
         reference=reference,
         q=q_out,
-        min_clearance=clearance,
-        worst_time=float(worst[0]) * h,
+        clearances=clearances,
+        row_time=h,
         final_err=(s.target_position[0] - final[0], s.target_position[1] - final[1], err_psi),
         tracking_err=track,
     )

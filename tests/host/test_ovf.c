@@ -17,16 +17,16 @@ static void paper_problem(ovf_problem *pr)
     ffd_params_paper(&pr->params);
     const ovf_coeffs k = {100.0, 70.0, 2.5, 70.0, 2.5, 0.1, 0.005, 10.0, 1e4, 1.5, 0.02, 5.0, 50.0, 1.0, 1.0, 3.125};
     pr->k = k;
-    pr->n_obstacles = 1;
-    pr->obstacles[0].center[0] = 1.2;
-    pr->obstacles[0].center[1] = 0.55;
-    pr->obstacles[0].width = 0.12;
-    pr->obstacles[0].height = 0.22;
-    pr->obstacles[0].angle = 0.0;
+    pr->shape.n_obstacles = 1;
+    pr->shape.obstacles[0].center[0] = 1.2;
+    pr->shape.obstacles[0].center[1] = 0.55;
+    pr->shape.obstacles[0].width = 0.12;
+    pr->shape.obstacles[0].height = 0.22;
+    pr->shape.obstacles[0].angle = 0.0;
     pr->target[0] = 1.35;
     pr->target[1] = 0.55;
     pr->target[2] = -PI / 2.0;
-    pr->margin = 0.0;
+    pr->shape.margin = 0.0;
     pr->tol_pos = 1e-4;
     pr->tol_psi = 0.01 * PI / 180.0;
     pr->h = 5e-3;
@@ -35,6 +35,10 @@ static void paper_problem(ovf_problem *pr)
     pr->max_steps = 12000;
     pr->stall_steps = 3000;
     pr->mode = OVF_KINEMATIC;
+    for (int j = 0; j < 3; j++) {
+        pr->joint_lo[j] = -INFINITY;
+        pr->joint_hi[j] = INFINITY;
+    }
 }
 
 static const double Q0[6] = {0.2, 0.7, 0.0, 80.50 * PI / 180.0, -119.51 * PI / 180.0, -51.00 * PI / 180.0};
@@ -54,7 +58,7 @@ static void test_free_space_rates(void)
     /* Without obstacles J_D thd_des = g_v [F_a; tau_a] (eqs. 12, 13, 21). */
     ovf_problem pr;
     paper_problem(&pr);
-    pr.n_obstacles = 0;
+    pr.shape.n_obstacles = 0;
     double pose[3];
     ffd_gripper_pose(&pr.params, Q0, pose);
     pr.target[0] = pose[0] + 0.2;
@@ -121,10 +125,10 @@ static void test_collision_detected(void)
     pr.max_steps = 2000;
     double pose[3];
     ffd_gripper_pose(&pr.params, Q0, pose);
-    pr.obstacles[0].center[0] = pose[0] + 0.15;
-    pr.obstacles[0].center[1] = pose[1];
-    pr.obstacles[0].width = 0.05;
-    pr.obstacles[0].height = 0.4;
+    pr.shape.obstacles[0].center[0] = pose[0] + 0.15;
+    pr.shape.obstacles[0].center[1] = pose[1];
+    pr.shape.obstacles[0].width = 0.05;
+    pr.shape.obstacles[0].height = 0.4;
     pr.target[0] = pose[0] + 0.3;
     pr.target[1] = pose[1];
     const int gamma[8] = {-1, 1, 1, 1, 1, 1, 1, 1};
@@ -134,11 +138,59 @@ static void test_collision_detected(void)
     CHECK(ovf_plan(&pr, gamma, Q0, path, 10, &res) == OVF_BAD_ARG); /* path too short for the budget */
 }
 
+/* The fallback planner on the paper scenario with 6 cm links and a 3 cm
+ * margin: it reaches the target, every row is free, consecutive rows are
+ * close, the system's centre of mass does not move (zero momentum from
+ * rest), and a second run gives the same path. */
+static void test_fallback_plan(void)
+{
+    enum { NODES = 4000, ROWS = 20000 };
+    static double nodes[NODES * 6], path[ROWS * OVF_ROW], path2[ROWS * OVF_ROW];
+    static int parent[NODES], chain[NODES];
+    ovf_problem pr;
+    paper_problem(&pr);
+    for (int j = 0; j < 3; j++) {
+        pr.shape.width[j] = 0.06;
+    }
+    pr.shape.margin = 0.03;
+    const ovf_rrt_config cfg = {5, 3000, NODES, 0.2, 0.02, 0.2, 0.25, 60};
+    ovf_rrt_result res, res2;
+    CHECK(ovf_rrt_plan(&pr, &cfg, Q0, nodes, parent, chain, path, ROWS, &res) == OVF_REACHED);
+    CHECK(res.rows > 10);
+    double com0[2];
+    ffd_system_com(&pr.params, Q0, com0);
+    double drift = 0.0, jump = 0.0;
+    int free_rows = 0;
+    for (int r = 0; r < res.rows; r++) {
+        const double *q = &path[(long)OVF_ROW * r];
+        double com[2];
+        ffd_system_com(&pr.params, q, com);
+        drift = fmax(drift, hypot(com[0] - com0[0], com[1] - com0[1]));
+        ovf_clearances c;
+        ovf_clearances_init(&c);
+        ovf_state_clearances(&pr.params, &pr.shape, q, r, &c);
+        free_rows += !ovf_collision(&pr.shape, &c) && c.clearance[OVF_KIND_OBSTACLE] > 0.03;
+        if (r > 0) {
+            for (int j = 3; j < 6; j++) {
+                jump = fmax(jump, fabs(q[j] - q[j - OVF_ROW]));
+            }
+        }
+    }
+    CHECK(free_rows == res.rows);
+    CHECK(drift < 1e-9);
+    CHECK(jump <= 0.02 + 1e-12);
+    const double *last = &path[(long)OVF_ROW * (res.rows - 1)];
+    CHECK(hypot(last[6] - pr.target[0], last[7] - pr.target[1]) <= pr.tol_pos);
+    CHECK(ovf_rrt_plan(&pr, &cfg, Q0, nodes, parent, chain, path2, ROWS, &res2) == OVF_REACHED);
+    CHECK(res2.rows == res.rows && memcmp(path, path2, sizeof(double) * OVF_ROW * (size_t)res.rows) == 0);
+}
+
 int main(void)
 {
     test_gamma();
     test_free_space_rates();
     test_paper_plan();
     test_collision_detected();
+    test_fallback_plan();
     return CTEST_END("test_ovf");
 }

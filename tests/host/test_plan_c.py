@@ -33,10 +33,10 @@ def _problem(
 ) -> Any:
     setting = ovf.Setting("kinematic", 1.0, config.DYNAMIC_STEP, config.STEP_POSITION, config.STEP_ANGLE)
     pr = ovf.make_problem(S, setting, 100, 0)
-    pr.n_obstacles = len(obstacles)
+    pr.shape.n_obstacles = len(obstacles)
     for i, (c, w, h, a) in enumerate(obstacles):
-        pr.obstacles[i].center = list(c)
-        pr.obstacles[i].width, pr.obstacles[i].height, pr.obstacles[i].angle = w, h, a
+        pr.shape.obstacles[i].center = list(c)
+        pr.shape.obstacles[i].width, pr.shape.obstacles[i].height, pr.shape.obstacles[i].angle = w, h, a
     pr.target = list(target)
     return pr
 

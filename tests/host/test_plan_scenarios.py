@@ -90,18 +90,13 @@ def test_every_shipped_scenario_plans(path: Path) -> None:
     assert not s.obstacles or p.flight.min_clearance > 0.002
 
 
-def test_safety_margin_is_respected_by_smoothing_and_search(tmp_path: Path) -> None:
-    """A margin between the smoothed (7.1 mm) and planned (8.1 mm) clearance makes the planner
-    smooth less; one above the kinematic path's clearance sends the search to the dynamic loop."""
-    data = paper_data()
-    data["planner"] = {"margin": 0.0075}
-    p = planner.plan(scenario.load(write_scenario(tmp_path, data, "m1")))
-    assert p.attempt.setting.mode == "kinematic"
-    assert p.path.sigma < 0.01
-    assert p.flight.min_clearance > 0.0075 and p.attempt.min_clearance > 0.0075
-    data["planner"] = {"margin": 0.009}
-    p = planner.plan(scenario.load(write_scenario(tmp_path, data, "m2")))
-    assert p.attempt.setting.mode == "dynamic"
-    assert p.flight.min_clearance > 0.009 and p.attempt.min_clearance > 0.009
-    with pytest.raises(planner.PlanningError):
-        planner.plan(scenario.load(write_scenario(tmp_path, data, "m3")), mode="kinematic")
+def test_margin_inflates_the_field_so_the_band_lies_outside_the_safe_zone(tmp_path: Path) -> None:
+    """The field is computed against the obstacles grown by the margin: the path keeps the margin and
+    passes at about the unmargined clearance beyond it (7.1 mm at margin 0), with OVF alone."""
+    for margin in (0.0075, 0.02):
+        data = paper_data()
+        data["planner"] = {"margin": margin}
+        p = planner.plan(scenario.load(write_scenario(tmp_path, data, "m")), planner="ovf")
+        assert p.attempt.setting.planner == "ovf"
+        assert margin < p.flight.min_clearance < margin + 0.02
+        assert margin < p.attempt.min_clearance < margin + 0.02

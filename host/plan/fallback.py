@@ -1,0 +1,100 @@
+"""Typed wrapper over the fallback planner (host/chelper/fallback.c): joint-space RRT under zero momentum."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from host._shared import ffi, lib
+from host.plan import collision, config, ovf
+from host.plan.scenario import Scenario
+from host.plan.simulate import gripper_poses
+
+SETTING = ovf.Setting("fallback", 1.0, config.DYNAMIC_STEP, config.STEP_POSITION, config.STEP_ANGLE)
+
+
+def c_config(seed: int, iterations: int) -> object:
+    """The ovf_rrt_config of one run."""
+    cfg = ffi.new("ovf_rrt_config *")
+    cfg.seed = seed
+    cfg.max_iterations = iterations
+    cfg.max_nodes = config.FALLBACK_NODES
+    cfg.step = config.FALLBACK_STEP
+    cfg.sub_step = config.FALLBACK_SUB_STEP
+    cfg.goal_bias = config.FALLBACK_GOAL_BIAS
+    cfg.connect_radius = config.FALLBACK_CONNECT_RADIUS
+    cfg.shortcuts = config.FALLBACK_SHORTCUTS
+    return cfg
+
+
+def run(
+    s: Scenario, seed: int = config.FALLBACK_SEED, iterations: int = config.FALLBACK_ITERATIONS
+) -> ovf.Attempt:
+    """One run of the fallback planner from the scenario's initial state, as an attempt of the search."""
+    pr = ovf.make_problem(s, SETTING, 0, 0)
+    nodes = np.empty((config.FALLBACK_NODES, 6), dtype=np.float64)
+    parent = ffi.new("int[]", config.FALLBACK_NODES)
+    chain = ffi.new("int[]", config.FALLBACK_NODES)
+    path = np.empty((config.FALLBACK_PATH_ROWS, 9), dtype=np.float64)
+    res = ffi.new("ovf_rrt_result *")
+    q0 = np.ascontiguousarray(s.q0, dtype=np.float64)
+    lib.ovf_rrt_plan(
+        pr,
+        c_config(seed, iterations),
+        ffi.from_buffer("double[]", q0),
+        ffi.from_buffer("double[]", nodes),
+        parent,
+        chain,
+        ffi.from_buffer("double[]", path),
+        config.FALLBACK_PATH_ROWS,
+        res,
+    )
+    reached = res.outcome == lib.OVF_REACHED
+    rows = path[: res.rows].copy() if reached else nodes[res.best_node : res.best_node + 1].copy()
+    if not reached:
+        # The best attempt: the tree's branch nearest to the target.
+        rows = _branch(s, nodes, parent, int(res.best_node)) if res.nodes > 0 else rows
+    final = rows[-1, 6:9] if rows.shape[1] == 9 else np.zeros(3)
+    err = (
+        s.target_position[0] - float(final[0]),
+        s.target_position[1] - float(final[1]),
+        float(np.angle(np.exp(1j * (s.target_orientation - float(final[2]))))),
+    )
+    clear = (
+        collision.Clearances.from_c(res.clear)
+        if reached
+        else collision.path_clearances(s.params(), s.model(), rows[:, :6])
+    )
+    return ovf.Attempt(
+        z=0,
+        gamma=(),
+        setting=ovf.Setting(
+            "fallback",
+            1.0,
+            config.DYNAMIC_STEP,
+            config.STEP_POSITION,
+            config.STEP_ANGLE,
+            seed=seed,
+            detail=f"{res.iterations} extensions, {res.nodes} nodes, {res.waypoints} waypoints",
+        ),
+        outcome=int(res.outcome),
+        steps=max(0, len(rows) - 1),
+        path=rows,
+        min_clearance=clear.value[collision.OBSTACLE],
+        best_pos_err=float(res.best_pos_err) if not reached else float(np.hypot(err[0], err[1])),
+        best_psi_err=abs(err[2]),
+        final_err=err,
+        plan_time=0.0,
+        clearances=clear,
+        collision_kind=None,
+    )
+
+
+def _branch(s: Scenario, nodes: np.ndarray, parent: object, node: int) -> np.ndarray:
+    """Rows (q, pose) of the tree's nodes from the root to `node`."""
+    chain = []
+    i = node
+    while i >= 0:
+        chain.append(i)
+        i = int(parent[i])  # type: ignore[index]
+    q = nodes[chain[::-1]]
+    return np.hstack((q, gripper_poses(s, q)))
