@@ -34,7 +34,7 @@ def _link_obstacle_clearance(s: Scenario, q_rows: np.ndarray) -> float:
     best = math.inf
     u = np.linspace(0.0, 1.0, 200)[:, None]
     for q in q_rows:
-        pts = np.vstack((dynamics.joint_positions(p, q)))
+        pts = dynamics.joint_positions(p, q)
         for j in range(3):
             seg = pts[j] + u * (pts[j + 1] - pts[j])
             for o in s.obstacles:
