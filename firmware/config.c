@@ -30,6 +30,8 @@ void fw_config_defaults(struct fw_config *c)
     c->overrun_max_consecutive = 5;
     c->vision_udp_port = 5005;
     snprintf(c->vision_bind_address, sizeof c->vision_bind_address, "0.0.0.0");
+    snprintf(c->vision_sender_address, sizeof c->vision_sender_address, "0.0.0.0");
+    c->vision_sender_port = 0;
     c->vision_stale_ms = 50;
     c->vision_timeout_ms = 200;
     c->gc_per_s = 2.0;
@@ -94,7 +96,8 @@ static const struct key global_keys[] = {
     KU(rate_hz), KD(time_dilation), KI(sched_fifo_priority), KS(can_interface), KU(master_node_id),
     KU(sync_cob_id), KU(master_heartbeat_ms), KU(heartbeat_timeout_ms), KU(boot_timeout_ms),
     KU(enable_timeout_ms), KU(stop_timeout_ms), KU(tpdo_max_missed_cycles), KU(shutdown_cycles),
-    KU(overrun_max_consecutive), KU(vision_udp_port), KS(vision_bind_address), KU(vision_stale_ms),
+    KU(overrun_max_consecutive), KU(vision_udp_port), KS(vision_bind_address), KS(vision_sender_address), KU(vision_sender_port),
+    KU(vision_stale_ms),
     KU(vision_timeout_ms), KD(gc_per_s), KI(feedforward), KD(jd_cond_max), KD(tracking_pos_max_m),
     KD(tracking_psi_max_rad), KD(encoder_vision_max_m), KD(encoder_vision_max_rad), KD(start_pos_max_m), KD(start_psi_max_rad), KU(torque_saturation_max_cycles),
     KD(hold_after_end_s), KU(status_period_cycles), KS(traj_path), KS(log_dir), KS(serial_device),
@@ -455,6 +458,9 @@ static int check_globals(const struct fw_config *c, const struct ck *ck)
         "vision_udp_port must be 1..65535");
     REQ(valid_ipv4(c->vision_bind_address), "vision_bind_address", NULL,
         "vision_bind_address '%s' is not an IPv4 address (a.b.c.d)", c->vision_bind_address);
+    REQ(valid_ipv4(c->vision_sender_address), "vision_sender_address", NULL,
+        "vision_sender_address '%s' is not an IPv4 address (a.b.c.d; 0.0.0.0 = any sender)", c->vision_sender_address);
+    REQ(c->vision_sender_port <= 65535, "vision_sender_port", NULL, "vision_sender_port must be 0 (any)..65535");
     REQ(c->vision_stale_ms >= 1 && c->vision_stale_ms < c->vision_timeout_ms, "vision_stale_ms", "vision_timeout_ms",
         "vision_stale_ms must be >= 1 and < vision_timeout_ms");
     REQ(c->vision_timeout_ms <= 2000, "vision_timeout_ms", NULL,

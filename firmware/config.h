@@ -56,6 +56,8 @@ struct fw_config {
     uint32_t overrun_max_consecutive;
     uint32_t vision_udp_port;
     char vision_bind_address[64];
+    char vision_sender_address[64];  /* datagrams only from this IPv4 address ("0.0.0.0": any) */
+    uint32_t vision_sender_port;     /* ... and this source port (0: any) */
     uint32_t vision_stale_ms;
     uint32_t vision_timeout_ms;
     double gc_per_s;                 /* g_c of eq. (23) */

@@ -94,12 +94,12 @@ static void handle_frame(struct fw_core *c, const struct fw_can_frame *f, uint64
         if (drive_frame(c, j, f, now) == 0) return;
 }
 
-/* Accept a vision datagram: valid, newer sequence number and timestamp (docs/can.md section 9). */
-static int accept_vision(struct fw_core *c, const struct fw_dgram *g, struct fw_vision_sample *s)
+/* Accept a vision datagram: valid and continuing the stream, or completing a
+ * resynchronisation to a restarted one (docs/can.md section 9, vision.h). */
+static int accept_vision(struct fw_core *c, const struct fw_dgram *g, struct fw_vision_sample *s, uint64_t now)
 {
     if (fw_vision_parse(g->data, g->len, s) != FW_VISION_OK) return 0;
-    if (c->vision_have && ((int32_t)(s->seq - c->vision_seq) <= 0 || s->timestamp_us <= c->vision_ts_us)) return 0;
-    return 1;
+    return fw_vision_rx_offer(&c->vision_rx, s, now) != FW_VISION_REJECTED;
 }
 
 static int all_drives(const struct fw_core *c, enum cia402_state s)
@@ -118,8 +118,8 @@ static int any_drive(const struct fw_core *c, enum cia402_state s)
 
 static uint32_t vision_age_ms(const struct fw_core *c, uint64_t now)
 {
-    if (!c->vision_have) return UINT32_MAX;
-    uint64_t age = (now - c->vision_rx_ns) / ms_ns;
+    if (!c->vision_rx.have) return UINT32_MAX;
+    uint64_t age = (now - c->vision_rx.rx_ns) / ms_ns;
     return age > UINT32_MAX ? UINT32_MAX : (uint32_t)age;
 }
 
@@ -153,7 +153,7 @@ static void start_command(struct fw_core *c, const struct fw_in *in)
         c->cmd_result = FW_CMD_E_NO_TRAJ;
         return;
     }
-    if (!c->vision_have || vision_age_ms(c, in->now_ns) > cfg->vision_stale_ms || !c->est.have_fix) {
+    if (!c->vision_rx.have || vision_age_ms(c, in->now_ns) > cfg->vision_stale_ms || !c->est.have_fix) {
         c->cmd_result = FW_CMD_E_VISION;
         return;
     }
@@ -351,13 +351,9 @@ static int stage_vision(struct fw_core *c, const struct fw_in *in, ffd_zero_mome
     struct fw_vision_sample vs, best;
     int got = 0;
     for (uint32_t i = 0; i < in->n_dgrams && i < FW_IN_MAX_DGRAMS; i++) {
-        if (accept_vision(c, &in->dgrams[i], &vs)) {
+        if (accept_vision(c, &in->dgrams[i], &vs, now)) {
             best = vs;
             got = 1;
-            c->vision_have = 1;
-            c->vision_seq = vs.seq;
-            c->vision_ts_us = vs.timestamp_us;
-            c->vision_rx_ns = now;
         } else {
             c->vision_bad++;
         }

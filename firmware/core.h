@@ -13,6 +13,7 @@
 #include "hb_consumer.h"
 #include "mailbox.h"
 #include "nmt_master.h"
+#include "vision.h"
 
 enum { FW_IN_MAX_FRAMES = 64, FW_IN_MAX_DGRAMS = 8, FW_OUT_MAX_FRAMES = 16, FW_DGRAM_CAP = 80 };
 
@@ -97,10 +98,7 @@ struct fw_core {
     uint32_t cmd_seq_done;
     int32_t cmd_result;
     /* vision */
-    int vision_have;
-    uint32_t vision_seq;
-    uint64_t vision_ts_us;
-    uint64_t vision_rx_ns;
+    struct fw_vision_rx vision_rx;   /* stream ordering and resynchronisation (vision.h) */
     uint32_t vision_bad;
     fw_estimator est;
     double encoder_vision_err[2];    /* m, rad: |FK(vision chaser, encoders) - vision gripper| at the last fix */

@@ -187,7 +187,8 @@ static int start_memory_and_io(struct daemon *d)
         return EXIT_SETUP;
     }
     if (fw_seam_can_open(&d->seam, cfg->can_interface) != 0 ||
-        fw_seam_udp_open(&d->seam, cfg->vision_bind_address, cfg->vision_udp_port) != 0)
+        fw_seam_udp_open(&d->seam, cfg->vision_bind_address, cfg->vision_udp_port, cfg->vision_sender_address,
+                         cfg->vision_sender_port) != 0)
         return EXIT_SETUP;
     return EXIT_OK;
 }
@@ -268,7 +269,7 @@ static int run(struct daemon *d)
     struct fw_core *core = d->core;
     traj_header th;
     int have_th = 0;
-    uint32_t tx_failed = 0;
+    uint32_t tx_failed = 0, vision_restarts = 0;
     fprintf(stderr, "ovf-fw: %s running at %u Hz (time dilation %g) on %s, vision UDP %s:%u\n", FW_VERSION,
             cfg->rate_hz, cfg->time_dilation, cfg->can_interface, cfg->vision_bind_address, cfg->vision_udp_port);
     d->ran = 1;
@@ -295,6 +296,11 @@ static int run(struct daemon *d)
         if (!have_th) in->traj = NULL;
 
         fw_core_step(core, in, out);
+        if (core->vision_rx.restarts != vision_restarts) { /* rare: logging here does not load the loop */
+            vision_restarts = core->vision_rx.restarts;
+            fprintf(stderr, "ovf-fw: vision stream restarted (seq %u -> %u): resynchronised\n",
+                    (unsigned)core->vision_rx.prev_seq, (unsigned)core->vision_rx.new_seq);
+        }
 
         tx_failed = fw_seam_can_send(&d->seam, out->frames, out->n_frames);
         if (out->rec_valid)

@@ -2,6 +2,7 @@
 #ifndef FW_SEAM_H
 #define FW_SEAM_H
 
+#include <netinet/in.h>
 #include <stdint.h>
 #include <time.h>
 
@@ -13,6 +14,7 @@
 struct fw_seam {
     int can_fd;
     int udp_fd;
+    struct sockaddr_in udp_sender; /* vision_sender_address:port, INADDR_ANY / 0 = any */
     struct timespec next;      /* CLOCK_MONOTONIC wall time of the next tick */
     uint64_t wall_period_ns;   /* nominal period x time dilation */
     uint64_t nominal_period_ns;
@@ -26,9 +28,14 @@ int fw_seam_can_recv(struct fw_seam *s, struct fw_can_frame *out, uint32_t max);
 /* Queue n frames without blocking; returns how many the socket refused. */
 uint32_t fw_seam_can_send(struct fw_seam *s, const struct fw_can_frame *f, uint32_t n);
 
-/* UDP socket bound to address:port, non-blocking. 0 or -1 (perror'd). */
-int fw_seam_udp_open(struct fw_seam *s, const char *address, uint32_t port);
-/* Drain up to max datagrams; returns the count (oversized ones are kept with len > FW_DGRAM_CAP truncated to 0). */
+enum { FW_SEAM_UDP_DRAIN = 64 }; /* datagrams read per tick at most */
+
+/* UDP socket bound to address:port, non-blocking, taking datagrams only from
+ * sender:sender_port ("0.0.0.0" / 0: any). 0 or -1 (perror'd). */
+int fw_seam_udp_open(struct fw_seam *s, const char *address, uint32_t port, const char *sender, uint32_t sender_port);
+/* Read up to FW_SEAM_UDP_DRAIN queued datagrams, drop those not from the
+ * sender, and return the newest max of the rest in arrival order (oversized
+ * ones kept with length 0 so that they are rejected and counted). */
 int fw_seam_udp_recv(struct fw_seam *s, struct fw_dgram *out, uint32_t max);
 
 /* Start the periodic clock: the first tick is one wall period from now. */

@@ -103,7 +103,7 @@ uint32_t fw_seam_can_send(struct fw_seam *s, const struct fw_can_frame *f, uint3
     return failed;
 }
 
-int fw_seam_udp_open(struct fw_seam *s, const char *address, uint32_t port)
+int fw_seam_udp_open(struct fw_seam *s, const char *address, uint32_t port, const char *sender, uint32_t sender_port)
 {
     s->udp_fd = socket(AF_INET, SOCK_DGRAM | SOCK_NONBLOCK, 0);
     if (s->udp_fd < 0) {
@@ -122,25 +122,64 @@ int fw_seam_udp_open(struct fw_seam *s, const char *address, uint32_t port)
         fprintf(stderr, "ovf-fw: bind(UDP %s:%u): %s\n", address, port, strerror(errno));
         return -1;
     }
+    memset(&s->udp_sender, 0, sizeof s->udp_sender);
+    s->udp_sender.sin_family = AF_INET;
+    s->udp_sender.sin_port = htons((uint16_t)sender_port);
+    if (inet_pton(AF_INET, sender, &s->udp_sender.sin_addr) != 1) {
+        fprintf(stderr, "ovf-fw: vision_sender_address '%s' is not an IPv4 address\n", sender);
+        return -1;
+    }
+    /* A connected UDP socket only queues datagrams from its peer (a port of 0
+     * matches any source port on Linux): a flood from anywhere else never
+     * reaches the queue, let alone the control loop. recv checks again. */
+    if (s->udp_sender.sin_addr.s_addr != htonl(INADDR_ANY) &&
+        connect(s->udp_fd, (struct sockaddr *)&s->udp_sender, sizeof s->udp_sender) < 0) {
+        fprintf(stderr, "ovf-fw: connect(UDP %s:%u): %s\n", sender, sender_port, strerror(errno));
+        return -1;
+    }
     return 0;
+}
+
+static int from_sender(const struct fw_seam *s, const struct sockaddr_in *src)
+{
+    const struct sockaddr_in *w = &s->udp_sender;
+    return src->sin_family == AF_INET &&
+           (w->sin_addr.s_addr == htonl(INADDR_ANY) || w->sin_addr.s_addr == src->sin_addr.s_addr) &&
+           (w->sin_port == 0 || w->sin_port == src->sin_port);
 }
 
 int fw_seam_udp_recv(struct fw_seam *s, struct fw_dgram *out, uint32_t max)
 {
-    uint32_t n = 0;
-    while (n < max) {
+    /* Drain up to FW_SEAM_UDP_DRAIN datagrams and keep the newest max (a ring
+     * over out): a burst beyond what one tick can use costs bounded time and
+     * never leaves the newest pose queued behind older ones. */
+    uint32_t n = 0, reads = 0;
+    while (max > 0 && reads < FW_SEAM_UDP_DRAIN) {
         uint8_t buf[FW_DGRAM_CAP + 1];
-        ssize_t r = recv(s->udp_fd, buf, sizeof buf, MSG_DONTWAIT);
+        struct sockaddr_in src;
+        socklen_t sl = sizeof src;
+        ssize_t r = recvfrom(s->udp_fd, buf, sizeof buf, MSG_DONTWAIT, (struct sockaddr *)&src, &sl);
         if (r < 0) {
             if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) break;
             return -1;
         }
-        struct fw_dgram *g = &out[n++];
+        reads++;
+        if (sl < (socklen_t)sizeof src || !from_sender(s, &src)) continue;
+        struct fw_dgram *g = &out[n % max];
+        n++;
         /* An oversized datagram is passed on with length 0 so that it is rejected and counted. */
         g->len = r > FW_DGRAM_CAP ? 0 : (uint32_t)r;
         memcpy(g->data, buf, g->len);
     }
-    return (int)n;
+    if (n <= max) return (int)n;
+    /* rotate the ring so that out[0..max) runs oldest to newest */
+    uint32_t first = n % max;
+    for (uint32_t k = 0; k < first; k++) {
+        struct fw_dgram t = out[0];
+        memmove(out, out + 1, (max - 1) * sizeof *out);
+        out[max - 1] = t;
+    }
+    return (int)max;
 }
 
 static void ts_add(struct timespec *t, uint64_t ns)

@@ -104,3 +104,42 @@ enum fw_vision_error fw_vision_parse(const uint8_t *buf, size_t len, struct fw_v
     }
     return FW_VISION_OK;
 }
+
+/* Whether (seq, ts) received at now continues (seq0, ts0) received at rx0. */
+static int continues(uint32_t seq0, uint64_t ts0, uint64_t rx0, const struct fw_vision_sample *s, uint64_t now)
+{
+    if (s->timestamp_us <= ts0) return 0;
+    uint64_t dts = s->timestamp_us - ts0;
+    uint64_t elapsed_us = now >= rx0 ? (now - rx0) / 1000u : 0;
+    if (dts > elapsed_us + FW_VISION_CLOCK_SLACK_US) return 0;
+    uint32_t dseq = s->seq - seq0; /* modulo 2^32: wraps like the sender's counter */
+    return dseq >= 1 && (uint64_t)dseq <= 1u + dts / FW_VISION_MIN_PERIOD_US;
+}
+
+enum fw_vision_verdict fw_vision_rx_offer(struct fw_vision_rx *rx, const struct fw_vision_sample *s, uint64_t now_ns)
+{
+    if (!rx->have || continues(rx->seq, rx->ts_us, rx->rx_ns, s, now_ns)) {
+        rx->have = 1;
+        rx->seq = s->seq;
+        rx->ts_us = s->timestamp_us;
+        rx->rx_ns = now_ns;
+        rx->cand_n = 0;
+        return FW_VISION_ACCEPTED;
+    }
+    if (rx->cand_n > 0 && continues(rx->cand_seq, rx->cand_ts_us, rx->cand_rx_ns, s, now_ns))
+        rx->cand_n++;
+    else
+        rx->cand_n = 1;
+    rx->cand_seq = s->seq;
+    rx->cand_ts_us = s->timestamp_us;
+    rx->cand_rx_ns = now_ns;
+    if (rx->cand_n < FW_VISION_RESYNC_COUNT) return FW_VISION_REJECTED;
+    rx->prev_seq = rx->seq;
+    rx->new_seq = s->seq;
+    rx->restarts++;
+    rx->seq = s->seq;
+    rx->ts_us = s->timestamp_us;
+    rx->rx_ns = now_ns;
+    rx->cand_n = 0;
+    return FW_VISION_RESYNCED;
+}

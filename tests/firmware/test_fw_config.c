@@ -152,5 +152,7 @@ int main(void)
     rejects("can_interface = a/b\n", "can_interface");
     rejects("vision_bind_address = banana\n", "line 1: vision_bind_address 'banana' is not an IPv4 address");
     rejects("vision_bind_address = 10.0.0.256\n", "vision_bind_address");
+    rejects("vision_sender_address = camera\n", "line 1: vision_sender_address");
+    rejects("vision_sender_port = 65536\n", "line 1: vision_sender_port");
     return CTEST_END("test_fw_config");
 }

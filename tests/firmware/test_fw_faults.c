@@ -205,8 +205,8 @@ static void test_vision_rejects(void)
     CHECK(setup() == 0);
     CHECK(sim_run_until(&s, FW_STATE_IDLE, 2000) >= 0);
     s.vision_enabled = 0;
-    uint32_t seq0 = s.core.vision_seq, bad0 = s.core.vision_bad;
-    uint64_t ts0 = s.core.vision_ts_us;
+    uint32_t seq0 = s.core.vision_rx.seq, bad0 = s.core.vision_bad;
+    uint64_t ts0 = s.core.vision_rx.ts_us;
     struct fw_vision_sample v = {seq0 + 1, ts0 + 10000, {1.0, 0.55, -1.5}, {0.2, 0.7, 0.0}};
     uint8_t good[FW_VISION_LEN];
     fw_vision_encode(&v, good);
@@ -235,13 +235,13 @@ static void test_vision_rejects(void)
     memcpy(in.dgrams, dg, sizeof(struct fw_dgram) * 4);
     fw_core_step(&s.core, &in, &s.out);
     CHECK(s.core.vision_bad == bad0 + 4);
-    CHECK(s.core.vision_seq == seq0);
+    CHECK(s.core.vision_rx.seq == seq0);
     in.now_ns += s.period_ns;
     in.n_dgrams = 1;
     in.dgrams[0] = dg[4];
     fw_core_step(&s.core, &in, &s.out);
     CHECK(s.core.vision_bad == bad0 + 4);
-    CHECK(s.core.vision_seq == seq0 + 1);
+    CHECK(s.core.vision_rx.seq == seq0 + 1);
     CHECK_NEAR(s.core.est.gripper[1], 0.55, 0);
     sim_free(&s);
 }

@@ -1,12 +1,140 @@
-/* test_fw_vision.c - vision UDP datagram: CRC-32 check value, exact byte layout, every parse rejection. */
+/* test_fw_vision.c - vision UDP datagram: CRC-32, byte layout, parse rejections, stream resynchronisation, sender filter. */
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include "ctest.h"
+#include "seam.h"
 #include "vision.h"
 
 CTEST_STATE;
+
+/* One datagram of a 100 Hz stream received at its own time (10 ms per step). */
+static enum fw_vision_verdict offer(struct fw_vision_rx *rx, uint32_t seq, uint64_t ts_us, uint64_t now_ns)
+{
+    struct fw_vision_sample v = {seq, ts_us, {1, 0.5, 0}, {0.2, 0.7, 0}};
+    return fw_vision_rx_offer(rx, &v, now_ns);
+}
+
+static void test_stream_order_and_restart(void)
+{
+    struct fw_vision_rx rx;
+    memset(&rx, 0, sizeof rx);
+    uint64_t now = 1000000000ull;
+    uint32_t seq = 500;
+    uint64_t ts = 77000000ull;
+    for (int i = 0; i < 10; i++, seq++, ts += 10000, now += 10000000ull) CHECK(offer(&rx, seq, ts, now) == FW_VISION_ACCEPTED);
+    /* lost datagrams: seq jumps by 5 over 50 ms, still the stream */
+    seq += 4, ts += 40000, now += 40000000ull;
+    CHECK(offer(&rx, seq, ts, now) == FW_VISION_ACCEPTED);
+    /* replay, duplicate, frozen clock: rejected, the stream goes on undisturbed */
+    CHECK(offer(&rx, seq - 3, ts - 30000, now) == FW_VISION_REJECTED);
+    CHECK(offer(&rx, seq, ts, now) == FW_VISION_REJECTED);
+    CHECK(offer(&rx, seq + 1, ts, now) == FW_VISION_REJECTED);
+    /* one datagram far ahead (timestamp 2^64-1, or seq + 2^31-1) must not lock the stream out */
+    CHECK(offer(&rx, seq + 1, UINT64_MAX, now) == FW_VISION_REJECTED);
+    CHECK(offer(&rx, seq + 0x7FFFFFFFu, ts + 10000, now) == FW_VISION_REJECTED);
+    seq++, ts += 10000, now += 10000000ull;
+    CHECK(offer(&rx, seq, ts, now) == FW_VISION_ACCEPTED && rx.seq == seq && rx.restarts == 0);
+    /* the vision system restarts: seq and clock from zero. Detected after
+     * FW_VISION_RESYNC_COUNT consistent datagrams, then followed. */
+    uint32_t old = seq;
+    seq = 0, ts = 0;
+    for (int i = 0; i < FW_VISION_RESYNC_COUNT - 1; i++, seq++, ts += 10000, now += 10000000ull)
+        CHECK(offer(&rx, seq, ts, now) == FW_VISION_REJECTED);
+    CHECK(offer(&rx, seq, ts, now) == FW_VISION_RESYNCED);
+    CHECK(rx.restarts == 1 && rx.prev_seq == old && rx.new_seq == seq && rx.seq == seq);
+    for (int i = 0; i < 5; i++) {
+        seq++, ts += 10000, now += 10000000ull;
+        CHECK(offer(&rx, seq, ts, now) == FW_VISION_ACCEPTED);
+    }
+    /* a poisoned first datagram (timestamp 2^64-1 before any other) costs a resync, not the stream */
+    memset(&rx, 0, sizeof rx);
+    CHECK(offer(&rx, 0x7FFFFFFFu, UINT64_MAX, now) == FW_VISION_ACCEPTED);
+    int accepted_after = -1;
+    for (int i = 0; i < 10; i++, seq++, ts += 10000, now += 10000000ull)
+        if (offer(&rx, seq, ts, now) != FW_VISION_REJECTED && accepted_after < 0) accepted_after = i;
+    CHECK(accepted_after == FW_VISION_RESYNC_COUNT - 1 && rx.seq == seq - 1 && rx.ts_us == ts - 10000);
+    /* uncorrelated garbage (valid CRC, random seq/time) never forms a stream */
+    memset(&rx, 0, sizeof rx);
+    CHECK(offer(&rx, 10, 1000000, now) == FW_VISION_ACCEPTED);
+    uint32_t x = 12345;
+    int resynced = 0;
+    for (int i = 0; i < 10000; i++) {
+        x = x * 1103515245u + 12345u;
+        resynced += offer(&rx, x, (uint64_t)x * 977u, now) == FW_VISION_RESYNCED;
+    }
+    CHECK(resynced == 0 && rx.seq == 10);
+}
+
+static int udp_to(int fd, const char *to, uint16_t port, const uint8_t *data, size_t len)
+{
+    struct sockaddr_in a;
+    memset(&a, 0, sizeof a);
+    a.sin_family = AF_INET;
+    a.sin_port = htons(port);
+    (void)inet_pton(AF_INET, to, &a.sin_addr);
+    return (int)sendto(fd, data, len, 0, (struct sockaddr *)&a, sizeof a);
+}
+
+static int udp_from(const char *addr)
+{
+    int fd = socket(AF_INET, SOCK_DGRAM, 0);
+    struct sockaddr_in a;
+    memset(&a, 0, sizeof a);
+    a.sin_family = AF_INET;
+    (void)inet_pton(AF_INET, addr, &a.sin_addr);
+    if (fd < 0 || bind(fd, (struct sockaddr *)&a, sizeof a) != 0) return -1;
+    return fd;
+}
+
+/* The seam takes datagrams only from the configured sender and, under a
+ * flood, hands the newest ones to the core within a bounded number of reads. */
+static void test_seam_sender_and_flood(void)
+{
+    struct fw_seam seam;
+    memset(&seam, 0, sizeof seam);
+    seam.can_fd = -1;
+    CHECK(fw_seam_udp_open(&seam, "127.0.0.1", 0, "127.0.0.2", 0) == 0);
+    struct sockaddr_in me;
+    socklen_t ml = sizeof me;
+    CHECK(getsockname(seam.udp_fd, (struct sockaddr *)&me, &ml) == 0);
+    uint16_t port = ntohs(me.sin_port);
+    int good = udp_from("127.0.0.2"), bad = udp_from("127.0.0.1");
+    CHECK(good >= 0 && bad >= 0);
+    uint8_t b[FW_VISION_LEN];
+    struct fw_dgram out[FW_IN_MAX_DGRAMS];
+    for (uint32_t i = 0; i < 50; i++) {
+        struct fw_vision_sample v = {1000 + i, 1000000ull + i, {1, 0.5, 0}, {0.2, 0.7, 0}};
+        fw_vision_encode(&v, b);
+        CHECK(udp_to(bad, "127.0.0.1", port, b, sizeof b) == (int)sizeof b);
+    }
+    struct fw_vision_sample v = {7, 70, {1, 0.5, 0}, {0.2, 0.7, 0}}, w;
+    fw_vision_encode(&v, b);
+    CHECK(udp_to(good, "127.0.0.1", port, b, sizeof b) == (int)sizeof b);
+    /* loopback sendto queues the datagram on the receiving socket before it returns: no wait needed */
+    int n = fw_seam_udp_recv(&seam, out, FW_IN_MAX_DGRAMS);
+    CHECK(n == 1 && fw_vision_parse(out[0].data, out[0].len, &w) == FW_VISION_OK && w.seq == 7);
+    /* a burst from the sender itself: the newest FW_IN_MAX_DGRAMS, oldest first */
+    for (uint32_t i = 0; i < 40; i++) {
+        struct fw_vision_sample u = {100 + i, 1000 + i, {1, 0.5, 0}, {0.2, 0.7, 0}};
+        fw_vision_encode(&u, b);
+        CHECK(udp_to(good, "127.0.0.1", port, b, sizeof b) == (int)sizeof b);
+    }
+    n = fw_seam_udp_recv(&seam, out, FW_IN_MAX_DGRAMS);
+    CHECK(n == FW_IN_MAX_DGRAMS);
+    for (int i = 0; i < n; i++)
+        CHECK(fw_vision_parse(out[i].data, out[i].len, &w) == FW_VISION_OK && w.seq == 140u - FW_IN_MAX_DGRAMS + (uint32_t)i);
+    CHECK(fw_seam_udp_recv(&seam, out, FW_IN_MAX_DGRAMS) == 0);
+    close(good);
+    close(bad);
+    close(seam.udp_fd);
+}
 
 int main(void)
 {
@@ -70,5 +198,7 @@ int main(void)
     m[70] = 0xF8; /* chaser psi = NaN */
     RECRC(m);
     CHECK(fw_vision_parse(m, FW_VISION_LEN, &w) == FW_VISION_E_NONFINITE);
+    test_stream_order_and_restart();
+    test_seam_sender_and_flood();
     return CTEST_END("test_fw_vision");
 }
