@@ -1,176 +1,396 @@
-"""`host plot run.csv`: telemetry vs reference like the paper's Figs. 2-5, final errors like Table 2."""
+"""`host plot run.csv [...]`: runs vs the reference like the paper's Figs. 2-5, final errors as Table 2."""
 
 from __future__ import annotations
 
 import argparse
 import csv
 import math
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from host.errors import HostError, UsageError
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from host.plan.scenario import Scenario
+
 Array = npt.NDArray[np.float64]
 
-# Column names accepted for each quantity (the firmware's telemetry CSV, docs/firmware.md; first match wins).
-ALIASES: dict[str, tuple[str, ...]] = {
-    "t": ("t", "time", "t_s"),
-    "x_ref": ("x_ref", "xg_ref", "x_g_ref"),
-    "y_ref": ("y_ref", "yg_ref", "y_g_ref"),
-    "psi_ref": ("psi_ref", "psig_ref", "psi_g_ref"),
-    "x": ("x", "x_g", "xg", "x_meas"),
-    "y": ("y", "y_g", "yg", "y_meas"),
-    "psi": ("psi", "psi_g", "psig", "psi_meas"),
-    "theta1": ("theta1", "theta1_meas", "q1"),
-    "theta2": ("theta2", "theta2_meas", "q2"),
-    "theta3": ("theta3", "theta3_meas", "q3"),
-    "psi_ch": ("psi_ch", "psi_ch_meas"),
+# The figures of the paper this command draws (section 4.3) and the formats matplotlib writes by extension.
+FIGURES = {
+    2: "Fig. 2: gripper trajectory on the XY plane",
+    3: "Fig. 3: gripper position, X (left) and Y (right)",
+    4: "Fig. 4: gripper orientation (left) and chaser orientation (right)",
+    5: "Fig. 5: angular positions of the manipulator joints",
 }
+FORMATS = (".png", ".pdf", ".svg")
+# The telemetry columns read, by the firmware's own names (firmware/telemetry.c, docs/firmware.md).
+COLUMNS = (
+    "t", "state", "x_ref", "y_ref", "psi_ref", "x_g", "y_g", "psi_g",
+    "x_ch", "y_ch", "psi_ch", "theta1", "theta2", "theta3",
+)  # fmt: skip
+REFERENCE_COLUMNS = ("t", "x", "y", "psi", "theta1", "theta2", "theta3", "x_ch", "y_ch", "psi_ch")
+
+DESCRIPTION = """\
+Plot one or more runs of the firmware (`host log` CSVs) against the reference, like the paper's
+Figs. 2-5, and print their final gripper errors like Table 2: one column per run, then the minimum,
+maximum and average over the runs. Only the rows the firmware logged while RUNNING (tracking the
+trajectory) are used: the enabling, holding and stopping rows around a run are left out, and the final
+error is the one at the end of the trajectory.
+
+Runs are overlaid, one colour each. --scenario draws the scenario's obstacles, target, and the arm with
+the chaser body at the start and at the end of the first run, and gives the desired pose of Table 2.
+The output format follows the extension of -o: .png (raster, --dpi), .pdf or .svg (vector)."""
+
+EPILOG = """\
+examples:
+  host plot run.csv --reference traj.csv --scenario scenarios/paper.toml -o run.png
+  host plot run1.csv run2.csv run3.csv --scenario scenarios/paper.toml -o runs.pdf
+  host plot run.csv --figures 2,3 -o run.svg      # writes run-fig2.svg and run-fig3.svg"""
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("plot", help="plot a run's telemetry against the reference (paper Figs. 2-5, Table 2)")
-    p.add_argument("log", type=Path, help="telemetry CSV of `host log`")
-    p.add_argument("--reference", type=Path, help="the uploaded trajectory CSV (joints and chaser reference)")
-    p.add_argument("-o", "--output", type=Path, help="PNG to write (default: the log's name with .png)")
+    p = sub.add_parser(
+        "plot",
+        help="plot runs against the reference (paper Figs. 2-5) and print their final errors (Table 2)",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="telemetry CSV(s) of `host log`")
+    p.add_argument(
+        "--reference",
+        type=Path,
+        help="the uploaded trajectory CSV of `host plan` (simulated joints and chaser)",
+    )
+    p.add_argument("--scenario", type=Path, help="the scenario TOML the trajectory was planned for")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        help="figure file, .png, .pdf or .svg (default: the first log's name with .png)",
+    )
+    p.add_argument(
+        "--figures",
+        type=figure_list,
+        metavar="N,N,...",
+        help="write only these of Figs. 2,3,4,5, each into its own file (OUTPUT's name with -figN)",
+    )
+    p.add_argument("--dpi", type=positive_int, default=150, help="resolution of a PNG (default 150)")
     p.add_argument(
         "--target",
         type=float,
         nargs=3,
         metavar=("X", "Y", "PSI_DEG"),
-        help="desired gripper pose p_T, psi_T (scenario [target]); default: the final reference",
+        help="desired gripper pose p_T (m), psi_T (deg); default: the scenario's, else the final reference",
     )
     p.set_defaults(func=run)
 
 
-def read_table(path: Path) -> dict[str, Array]:
+def figure_list(text: str) -> tuple[int, ...]:
+    try:
+        nums = tuple(sorted({int(v) for v in text.split(",")}))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected figure numbers like 2,3,4,5, got {text!r}") from None
+    bad = [n for n in nums if n not in FIGURES]
+    if bad:
+        raise argparse.ArgumentTypeError(f"no Fig. {bad[0]}: the figures are {', '.join(map(str, FIGURES))}")
+    return nums
+
+
+def positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {v}")
+    return v
+
+
+def read_table(path: Path, wanted: tuple[str, ...]) -> dict[str, Array]:
+    """The wanted columns of a CSV by header name; a missing column, short row or bad number is named."""
     try:
         with path.open(newline="", encoding="utf-8") as f:
             rows = list(csv.reader(f))
     except OSError as exc:
         raise UsageError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise UsageError(f"{path}: not a text CSV") from None
     if len(rows) < 2:
-        raise UsageError(f"{path}: no samples")
+        raise UsageError(f"{path}: no samples below the header")
     header = [h.strip() for h in rows[0]]
-
-    def num(v: str) -> float:
+    missing = [c for c in wanted if c not in header]
+    if missing:
+        raise UsageError(f"{path}: no column {', '.join(missing)} in its header (expected a `host log` CSV)")
+    idx = [header.index(c) for c in wanted]
+    data = np.empty((len(rows) - 1, len(wanted)))
+    n = 0
+    for line, r in enumerate(rows[1:], 2):
+        if not r:
+            continue
+        if len(r) != len(header):
+            raise UsageError(f"{path}:{line}: {len(r)} fields, the header has {len(header)}")
         try:
-            return float(v)
+            data[n] = [float(r[i]) for i in idx]
         except ValueError:
-            return float(int(v, 16))  # hex bit masks such as the faults column
-
-    try:
-        data = np.array([[num(v) for v in r] for r in rows[1:] if r], dtype=np.float64)
-    except ValueError:
-        raise UsageError(f"{path}: not a numeric CSV below its header") from None
-    if data.ndim != 2 or data.shape[1] != len(header):
-        raise UsageError(f"{path}: rows do not match the header's {len(header)} columns")
-    return {h: data[:, i] for i, h in enumerate(header)}
+            raise UsageError(f"{path}:{line}: not a number in a column of {', '.join(wanted)}") from None
+        n += 1
+    return {c: data[:n, k] for k, c in enumerate(wanted)}
 
 
-def column(table: dict[str, Array], name: str, path: Path, required: bool = True) -> Array | None:
-    for alias in ALIASES.get(name, (name,)):
-        if alias in table:
-            return table[alias]
-    if required:
-        raise UsageError(f"{path}: no column for {name} (looked for {', '.join(ALIASES.get(name, (name,)))})")
-    return None
+def state_name(value: float) -> str:
+    from host._shared import ffi, lib
+
+    return str(ffi.string(lib.fw_state_name(int(value))).decode())
+
+
+@dataclass(frozen=True)
+class Run:
+    """The RUNNING rows of one log (time from the trajectory's first sample)."""
+
+    path: Path
+    cols: dict[str, Array]
+
+    @property
+    def t(self) -> Array:
+        t: Array = self.cols["t"] - self.cols["t"][0]
+        return t
+
+
+def load_run(path: Path) -> Run:
+    from host._shared import lib
+
+    table = read_table(path, COLUMNS)
+    running = table["state"] == lib.FW_STATE_RUNNING
+    if not running.any():
+        seen = ", ".join(dict.fromkeys(state_name(v) for v in table["state"]))
+        raise UsageError(
+            f"{path}: no row logged while running (states in the log: {seen}): nothing was tracked"
+        )
+    return Run(path, {k: v[running] for k, v in table.items()})
+
+
+def wrap(a: float) -> float:
+    return math.remainder(a, 2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class Table2:
+    """Final gripper errors (absolute values): X, Y in mm, orientation in deg, reference and per run."""
+
+    desired: tuple[float, float, float]
+    reference: tuple[float, float, float]
+    runs: list[tuple[float, float, float]]
+
+    def lines(self, labels: list[str], what: str) -> list[str]:
+        cols = ["Reference", *labels, "Min", "Max", "Average"]
+        w = max(10, *(len(c) + 2 for c in cols))
+        out = [
+            f"Table 2: gripper final positioning errors (absolute values) vs {what}",
+            f"{'Parameter':<13}{'Unit':<6}" + "".join(f"{c:>{w}}" for c in cols),
+        ]
+        for k, (name, unit, fmt) in enumerate(
+            (("Position X", "mm", ".3f"), ("Position Y", "mm", ".3f"), ("Orientation", "deg", ".4f"))
+        ):
+            per_run = [r[k] for r in self.runs]
+            vals = [self.reference[k], *per_run, min(per_run), max(per_run), sum(per_run) / len(per_run)]
+            out.append(f"{name:<13}{unit:<6}" + "".join(f"{v:>{w}{fmt}}" for v in vals))
+        return out
 
 
 def final_errors(
-    log: dict[str, Array], path: Path, target: tuple[float, float, float] | None
-) -> dict[str, tuple[float, float]]:
-    """Table 2: |desired - final| of the reference (planning) and of the run, X, Y (m), orientation (deg).
-    The desired pose is `target` (x, y, psi in rad) or, without it, the final reference sample."""
-    xr, yr, pr = (column(log, k, path) for k in ("x_ref", "y_ref", "psi_ref"))
-    x, y, p = (column(log, k, path) for k in ("x", "y", "psi"))
-    assert xr is not None and yr is not None and pr is not None and x is not None and y is not None
-    assert p is not None
-    tx, ty, tp = target if target is not None else (float(xr[-1]), float(yr[-1]), float(pr[-1]))
+    pose: tuple[float, float, float], desired: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    return (
+        abs(pose[0] - desired[0]) * 1e3,
+        abs(pose[1] - desired[1]) * 1e3,
+        abs(math.degrees(wrap(pose[2] - desired[2]))),
+    )
 
-    def deg(a: float) -> float:
-        return abs(math.degrees(math.remainder(a, 2 * math.pi)))
 
-    return {
-        "Position X [m]": (abs(float(xr[-1]) - tx), abs(float(x[-1]) - tx)),
-        "Position Y [m]": (abs(float(yr[-1]) - ty), abs(float(y[-1]) - ty)),
-        "Orientation [deg]": (deg(float(pr[-1]) - tp), deg(float(p[-1]) - tp)),
-    }
+def table2(runs: list[Run], ref: dict[str, Array] | None, desired: tuple[float, float, float]) -> Table2:
+    """Errors at the end of the trajectory: the last RUNNING row of each run; the reference's last sample."""
+    if ref is not None:
+        r_end = (float(ref["x"][-1]), float(ref["y"][-1]), float(ref["psi"][-1]))
+    else:
+        c = runs[0].cols
+        r_end = (float(c["x_ref"][-1]), float(c["y_ref"][-1]), float(c["psi_ref"][-1]))
+    per_run = [
+        final_errors(
+            (float(r.cols["x_g"][-1]), float(r.cols["y_g"][-1]), float(r.cols["psi_g"][-1])), desired
+        )
+        for r in runs
+    ]
+    return Table2(desired, final_errors(r_end, desired), per_run)
+
+
+def _rect(ax: Any, center: tuple[float, float], w: float, h: float, angle: float, **kw: Any) -> None:
+    c, s = math.cos(angle), math.sin(angle)
+    local = np.array([[-w, -h], [w, -h], [w, h], [-w, h]]) / 2.0
+    pts = np.asarray(center) + local @ np.array([[c, s], [-s, c]])
+    ax.fill(pts[:, 0], pts[:, 1], **kw)
+
+
+def draw_robot(ax: Any, s: Scenario, q: Array, color: Any, label: str | None) -> None:
+    """The chaser body (its rectangle if the scenario gives one, else its CoM) and the arm at q (eq. 7)."""
+    from host import dynamics
+
+    size = getattr(s, "chaser_size", (0.0, 0.0))
+    if size[0] > 0.0 and size[1] > 0.0:
+        _rect(ax, (float(q[0]), float(q[1])), size[0], size[1], float(q[2]), fill=False, ec=color, lw=1.0)
+    pts = np.vstack((q[:2], dynamics.joint_positions(s.params(), q)))
+    ax.plot(pts[:, 0], pts[:, 1], "-o", color=color, ms=3, lw=1.4, label=label)
+    ax.plot([q[0]], [q[1]], "s", color=color, ms=5)
+
+
+def q_of(run: Run, i: int) -> Array:
+    c = run.cols
+    return np.array([c[k][i] for k in ("x_ch", "y_ch", "psi_ch", "theta1", "theta2", "theta3")])
+
+
+@dataclass(frozen=True)
+class Plot:
+    """What every figure draws from: the runs, the simulated reference, the scenario, the desired pose."""
+
+    runs: list[Run]
+    ref: dict[str, Array] | None
+    scenario: Scenario | None
+    desired: tuple[float, float, float]
+
+    @property
+    def styles(self) -> list[tuple[str, str]]:
+        return [(f"C{i % 10}", f"run {i + 1}") for i in range(len(self.runs))]
+
+
+def draw(into: Any, n: int, p: Plot) -> None:
+    """Draws the paper's Fig. n into a matplotlib Figure or SubFigure."""
+    first, desired = p.runs[0], p.desired
+    if n == 2:
+        ax = into.add_subplot()
+        if p.scenario is not None:
+            for i, o in enumerate(p.scenario.obstacles):
+                _rect(ax, o.center, o.width, o.height, o.angle, color="0.6", alpha=0.6,
+                      label="obstacle" if i == 0 else None)  # fmt: skip
+            draw_robot(ax, p.scenario, q_of(first, 0), "0.55", "arm and chaser, start")
+            draw_robot(ax, p.scenario, q_of(first, -1), "0.15", "arm and chaser, end (run 1)")
+        ax.plot(first.cols["x_ref"], first.cols["y_ref"], "k--", lw=1.2, label="reference")
+        for r, (c, lab) in zip(p.runs, p.styles, strict=True):
+            ax.plot(r.cols["x_g"], r.cols["y_g"], color=c, lw=1.0, label=lab)
+        ax.plot([desired[0]], [desired[1]], "r+", ms=14, mew=2, label="desired")
+        tip = (desired[0] + 0.08 * math.cos(desired[2]), desired[1] + 0.08 * math.sin(desired[2]))
+        ax.annotate("", xy=tip, xytext=desired[:2], arrowprops={"arrowstyle": "->", "color": "r"})
+        ax.set(xlabel="X [m]", ylabel="Y [m]", aspect="equal")
+        ax.legend(fontsize=7)
+    elif n == 3:
+        for k, name in enumerate(("X", "Y")):
+            ax = into.add_subplot(1, 2, k + 1)
+            key = name.lower()
+            ax.plot(first.t, first.cols[f"{key}_ref"], "k--", lw=1.2, label="reference")
+            for r, (c, lab) in zip(p.runs, p.styles, strict=True):
+                ax.plot(r.t, r.cols[f"{key}_g"], color=c, lw=1.0, label=lab)
+            ax.axhline(desired[k], color="r", lw=0.8, label="desired")
+            ax.set(xlabel="t [s]", ylabel=f"{name} [m]")
+            ax.legend(fontsize=7)
+    elif n == 4:
+        ax = into.add_subplot(1, 2, 1)
+        ax.plot(first.t, np.degrees(first.cols["psi_ref"]), "k--", lw=1.2, label="reference")
+        for r, (c, lab) in zip(p.runs, p.styles, strict=True):
+            ax.plot(r.t, np.degrees(r.cols["psi_g"]), color=c, lw=1.0, label=lab)
+        ax.axhline(math.degrees(desired[2]), color="r", lw=0.8, label="desired")
+        ax.set(xlabel="t [s]", ylabel="psi_g [deg]")
+        ax.legend(fontsize=7)
+        ax = into.add_subplot(1, 2, 2)
+        if p.ref is not None:
+            ax.plot(p.ref["t"], np.degrees(p.ref["psi_ch"]), "k--", lw=1.2, label="reference (simulation)")
+        for r, (c, lab) in zip(p.runs, p.styles, strict=True):
+            ax.plot(r.t, np.degrees(r.cols["psi_ch"]), color=c, lw=1.0, label=lab)
+        ax.set(xlabel="t [s]", ylabel="psi_ch [deg]")
+        ax.legend(fontsize=7)
+    else:
+        for j in (1, 2, 3):
+            ax = into.add_subplot(1, 3, j)
+            if p.ref is not None:
+                ax.plot(p.ref["t"], np.degrees(p.ref[f"theta{j}"]), "k--", lw=1.2, label="simulation")
+            for r, (c, lab) in zip(p.runs, p.styles, strict=True):
+                ax.plot(r.t, np.degrees(r.cols[f"theta{j}"]), color=c, lw=1.0, label=lab)
+            ax.set(xlabel="t [s]", ylabel=f"theta{j} [deg]")
+            ax.legend(fontsize=7)
+    into.suptitle(FIGURES[n])
+
+
+# Size of each figure alone (inches); on the one-page sheet they keep these proportions.
+SIZES = {2: (6.5, 5.5), 3: (11.0, 4.2), 4: (11.0, 4.2), 5: (12.0, 4.0)}
+
+
+def figure(n: int, p: Plot) -> Figure:
+    """Fig. n alone."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=SIZES[n], layout="constrained")
+    draw(fig, n, p)
+    return fig
+
+
+def sheet(p: Plot) -> Figure:
+    """Figs. 2-5 on one page."""
+    from matplotlib.figure import Figure
+
+    heights = [SIZES[n][1] for n in FIGURES]
+    page = Figure(figsize=(12.0, sum(heights)), layout="constrained")
+    subs: Any = page.subfigures(len(FIGURES), 1, height_ratios=heights)
+    for sub, n in zip(np.atleast_1d(subs), FIGURES, strict=True):
+        draw(sub, n, p)
+    return page
+
+
+def output_paths(out: Path, which: tuple[int, ...] | None) -> list[Path]:
+    """One sheet with every figure, or (with --figures) one file per figure beside it."""
+    if which is None:
+        return [out]
+    return [out.with_name(f"{out.stem}-fig{n}{out.suffix}") for n in which]
 
 
 def run(args: argparse.Namespace) -> int:
-    import matplotlib
+    out: Path = args.output or args.logs[0].with_suffix(".png")
+    if out.suffix.lower() not in FORMATS:
+        raise UsageError(f"cannot write {out}: the format follows the extension, one of {', '.join(FORMATS)}")
+    if not out.parent.is_dir():
+        raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
+    scenario = None
+    if args.scenario is not None:
+        from host.plan import scenario as scenario_mod
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    log = read_table(args.log)
-    ref = read_table(args.reference) if args.reference else None
-    t = column(log, "t", args.log)
-    assert t is not None
-    get = {
-        k: column(log, k, args.log, required=k in ("x_ref", "y_ref", "psi_ref", "x", "y", "psi"))
-        for k in ALIASES
-    }
-    target = None
+        scenario = scenario_mod.load(args.scenario)
+    runs = [load_run(p) for p in args.logs]
+    ref = read_table(args.reference, REFERENCE_COLUMNS) if args.reference else None
     if args.target is not None:
-        target = (args.target[0], args.target[1], math.radians(args.target[2]))
-    want = {
-        "x": target[0] if target else float(get["x_ref"][-1]),  # type: ignore[index]
-        "y": target[1] if target else float(get["y_ref"][-1]),  # type: ignore[index]
-    }
-    fig, ax = plt.subplots(3, 2, figsize=(11, 12))
-    a = ax[0, 0]
-    a.plot(get["x_ref"], get["y_ref"], "k--", label="reference")
-    a.plot(get["x"], get["y"], "b", label="measured")
-    a.plot([want["x"]], [want["y"]], "r+", ms=12, label="desired")
-    a.set(xlabel="X [m]", ylabel="Y [m]", title="Fig. 2: gripper trajectory on the XY plane", aspect="equal")
-    a.legend()
-    for a, k, title in (
-        (ax[0, 1], "x", "Fig. 3: gripper position X"),
-        (ax[1, 0], "y", "Fig. 3: gripper position Y"),
-    ):
-        a.plot(t, get[f"{k}_ref"], "k--", label="reference")
-        a.plot(t, get[k], "b", label="measured")
-        a.axhline(want[k], color="r", lw=0.8, label="desired")
-        a.set(xlabel="t [s]", ylabel=f"{k.upper()} [m]", title=title)
-        a.legend()
-    a = ax[1, 1]
-    a.plot(t, np.degrees(get["psi_ref"]), "k--", label="reference")  # type: ignore[arg-type]
-    a.plot(t, np.degrees(get["psi"]), "b", label="measured")  # type: ignore[arg-type]
-    a.set(xlabel="t [s]", ylabel="psi_g [deg]", title="Fig. 4 (left): gripper orientation")
-    a.legend()
-    a = ax[2, 0]
-    if get["psi_ch"] is not None:
-        a.plot(t, np.degrees(get["psi_ch"]), "b", label="measured")
-    if ref is not None:
-        a.plot(ref["t"], np.degrees(ref["psi_ch"]), "k--", label="reference (simulation)")
-    a.set(xlabel="t [s]", ylabel="psi_ch [deg]", title="Fig. 4 (right): chaser orientation")
-    a.legend()
-    a = ax[2, 1]
-    for j, c in zip((1, 2, 3), ("b", "g", "m"), strict=True):
-        th = get[f"theta{j}"]
-        if th is not None:
-            a.plot(t, np.degrees(th), c, label=f"theta{j}")
-        if ref is not None:
-            a.plot(ref["t"], np.degrees(ref[f"theta{j}"]), c + "--", lw=0.8, label=f"theta{j} reference")
-    a.set(xlabel="t [s]", ylabel="joint angle [deg]", title="Fig. 5: manipulator joints")
-    a.legend(fontsize=7)
-    fig.tight_layout()
-    out = args.output or args.log.with_suffix(".png")
-    try:
-        fig.savefig(out, dpi=90)
-    except OSError as exc:
-        raise HostError(f"cannot write {out}: {exc.strerror or exc}") from None
-    plt.close(fig)
-    errs = final_errors(log, args.log, target)
-    desired = "the target" if target is not None else "the final reference"
-    print(f"Table 2: gripper final positioning errors (absolute values, vs {desired}), {args.log}")
-    print(f"{'Parameter':<20}{'Reference':>12}{'Run':>12}")
-    for k, (ref_err, run_err) in errs.items():
-        print(f"{k:<20}{ref_err:>12.4f}{run_err:>12.4f}")
-    print(f"plot written to {out}")
+        desired = (args.target[0], args.target[1], math.radians(args.target[2]))
+        what = "the given target"
+    elif scenario is not None:
+        desired = (*scenario.target_position, scenario.target_orientation)
+        what = f"the target of {args.scenario}"
+    else:
+        c = runs[0].cols
+        desired = (float(c["x_ref"][-1]), float(c["y_ref"][-1]), float(c["psi_ref"][-1]))
+        what = "the final reference (no --scenario or --target)"
+    p = Plot(runs, ref, scenario, desired)
+    paths = output_paths(out, args.figures)
+    figs = [figure(n, p) for n in args.figures] if args.figures else [sheet(p)]
+    for fig, path in zip(figs, paths, strict=True):
+        try:
+            fig.savefig(path, dpi=args.dpi)
+        except OSError as exc:
+            raise HostError(f"cannot write {path}: {exc.strerror or exc}") from None
+    t2 = table2(runs, ref, desired)
+    for line in t2.lines([f"Run {i + 1}" for i in range(len(runs))], what):
+        print(line)
+    for i, r in enumerate(runs):
+        print(f"  Run {i + 1}: {r.path}")
+    print(f"figures written to {', '.join(map(str, paths))}")
     return 0

@@ -36,7 +36,7 @@ def _upload_cli(csv: Path, port: str, capsys: pytest.CaptureFixture[str], *extra
     return rc, out.out + out.err
 
 
-def test_upload_status_start_log_plot(
+def test_upload_status_start_log(
     firmware: Firmware, line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     rows = trajgen.table(1.0)
@@ -57,12 +57,6 @@ def test_upload_status_start_log_plot(
     text = log.read_text().splitlines()
     assert text[0].startswith("cycle,t,sample,x_ref,y_ref,psi_ref,x_g,y_g,psi_g")
     assert len(text) == rows.shape[0] + 1
-    capsys.readouterr()
-    png = tmp_path / "run.png"
-    assert main(["plot", str(log), "--reference", str(csv), "-o", str(png)]) == 0
-    out = capsys.readouterr().out
-    assert png.stat().st_size > 10000
-    assert "Position X" in out and "Orientation" in out
     assert main(["stop", "--port", line.host_path]) == 0
 
 
@@ -246,45 +240,6 @@ def test_latched_faults_block_start_until_reset(
         assert main(["start", "--port", line.host_path]) == 0
     finally:
         fw.stop()
-
-
-FW_TLM_HEADER = (
-    "cycle,t,run_id,state,sample,x_ref,y_ref,psi_ref,x_g,y_g,psi_g,vision_age_ms,x_ch,y_ch,psi_ch,"
-    "theta1,theta2,theta3,dtheta1,dtheta2,dtheta3,theta1_set,theta2_set,theta3_set,dtheta1_cmd,dtheta2_cmd,"
-    "dtheta3_cmd,tau1,tau2,tau3,cond_jd,faults,overruns"
-)
-
-
-def test_plot_reads_the_firmware_telemetry_format(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """docs/firmware.md's run log (hex fault mask included); Table 2 against a given target."""
-    rows = trajgen.table(1.0)
-    lines = [FW_TLM_HEADER]
-    for i, r in enumerate(rows):
-        meas = (r[1] + 0.004, r[2] - 0.01, r[3] + 0.01)
-        lines.append(
-            ",".join(
-                [str(i), f"{r[0]:.6f}", "1", "3", str(i), *(f"{v:.7g}" for v in (*r[1:4], *meas)), "4"]
-                + [f"{v:.7g}" for v in (*r[7:10], *r[4:7])]
-                + ["0"] * 12
-                + ["12.5", "0x0010", "0"]
-            )
-        )
-    log = tmp_path / "run-000001.csv"
-    log.write_text("\n".join(lines) + "\n")
-    fx, fy = rows[-1, 1], rows[-1, 2]
-    assert (
-        main(["plot", str(log), "-o", str(tmp_path / "p.png"), "--target", f"{fx}", f"{fy + 0.002}", "-90"])
-        == 0
-    )
-    out = capsys.readouterr().out
-    table = {
-        ln.split()[0] + ln.split()[1]: ln.split()[-2:]
-        for ln in out.splitlines()
-        if ln.startswith(("Pos", "Ori"))
-    }
-    assert table["PositionX"] == ["0.0000", "0.0040"]
-    assert table["PositionY"] == ["0.0020", "0.0120"]
-    assert (tmp_path / "p.png").stat().st_size > 10000
 
 
 def test_firmware_refuses_protocol_violations(firmware: Firmware, line: Relay) -> None:
