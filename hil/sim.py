@@ -88,7 +88,9 @@ class Sim:
         if st != lib.FFD_OK:
             raise ValueError(f"hilp_init failed: {st}")
         self.b = plant.bus(cfg)
-        self.rpdo_ids = {int(self.b.drive[j].rpdo_cob_id) for j in range(3)}
+        rpdo = lib.hilp_od_slot(0x1400, 1)
+        self.rpdo_ids = {int(self.b.drive[j].od[rpdo]) & 0x7FF for j in range(3)}
+        self.cw_slot, self.target_slot = lib.hilp_od_slot(0x6040, 0), lib.hilp_od_slot(0x6071, 0)
         self.rng = random.Random(spec.seed * 7919 + 17)
         self.vision = VisionSystem(
             self.dist.vision_rate_hz,
@@ -267,9 +269,10 @@ class Sim:
         tau_cmd = ffi.unpack(s.tau_cmd, 3)
         self.tau_cmd = tau_cmd
         d0, d1, d2 = b.drive[0], b.drive[1], b.drive[2]
+        cw, tg = self.cw_slot, self.target_slot
         self.log.extend(
             (self.k, s.t, self.tdev, lag, *q, *ffi.unpack(s.qd, 6), *tau_cmd, *ffi.unpack(s.tau, 3),
-             d0.cw, d1.cw, d2.cw, d0.state, d1.state, d2.state, d0.target, d1.target, d2.target,
+             d0.od[cw], d1.od[cw], d2.od[cw], d0.state, d1.state, d2.state, d0.od[tg], d1.od[tg], d2.od[tg],
              0, sent, self.dropped)
         )  # fmt: skip
 

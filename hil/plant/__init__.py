@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 from hil import fwconf
@@ -53,17 +54,34 @@ def config(dist: Disturbances | None = None, fw: dict[str, str] | None = None) -
     return c
 
 
-def bus(fw: dict[str, str]) -> Any:
-    """A hilp_bus: three powered-off drives with the node and COB-ids of the firmware configuration fw."""
+EDS = Path(__file__).resolve().parents[2] / "drives" / "ovf-drive.eds"
+
+
+def _configure(d: Any, index: int, sub: int, value: int) -> None:
+    abort = lib.hilp_drive_configure(d, index, sub, value)
+    if abort:
+        raise ValueError(
+            f"drive {d.node_id}: 0x{index:04X} sub {sub} = {value:#x} refused (SDO abort 0x{abort:08X})"
+        )
+
+
+def bus(fw: dict[str, str], eds: Path = EDS) -> Any:
+    """A hilp_bus: three powered-off drives with the object dictionary of the EDS (or DCF) file eds,
+    commissioned with the node and COB-ids of the firmware configuration fw."""
     b = ffi.new("hilp_bus *")
     lib.hilp_bus_default(b)
-    b.sync_cob_id = fwconf.integer(fw, "sync_cob_id")
+    text = eds.read_bytes()
+    err = ffi.new("char[200]")
     for j in range(3):
-        k, d = f"joint{j + 1}_", b.drive[j]
-        d.node_id = fwconf.integer(fw, k + "node_id")
-        d.rpdo_cob_id = fwconf.integer(fw, k + "rpdo_cob_id")
-        d.tpdo_cob_id = fwconf.integer(fw, k + "tpdo_cob_id")
-        d.consumer_node = fwconf.integer(fw, "master_node_id")
+        k, d = f"joint{j + 1}_", ffi.addressof(b.drive[j])
+        lib.hilp_drive_init(d, fwconf.integer(fw, k + "node_id"))
+        if lib.hilp_drive_load_dcf(d, text, 1, err, 200) < 0:
+            raise ValueError(f"{eds}: {ffi.string(err).decode()}")
+        _configure(d, 0x1005, 0, fwconf.integer(fw, "sync_cob_id"))
+        _configure(d, 0x1400, 1, fwconf.integer(fw, k + "rpdo_cob_id"))
+        _configure(d, 0x1800, 1, fwconf.integer(fw, k + "tpdo_cob_id"))
+        consumer = int(d.od[lib.hilp_od_slot(0x1016, 1)]) & 0xFFFF  # the drive's own time, 300 ms
+        _configure(d, 0x1016, 1, fwconf.integer(fw, "master_node_id") << 16 | consumer)
     return b
 
 

@@ -60,7 +60,7 @@ int hilp_bus_pump(int fd, hilp_bus *b, hilp_state *s, const hilp_config *c, doub
             continue; /* CAN FD or garbage: not ours */
         if (lost(loss, rng))
             continue;
-        if (in[n_in].id == b->sync_cob_id && in[n_in].dlc <= 1)
+        if (hilp_bus_is_sync(b, &in[n_in]))
             synced = 1;
         n_in++;
     }

@@ -112,6 +112,15 @@ int hilp_target_of_torque(const hilp_config *c, int joint, double tau_Nm)
     return (int)v;
 }
 
+/* Motor rpm of joint j in LSBs of the velocity objects, rounded (docs/can.md section 5). */
+static double velocity_lsb(const hilp_state *s, const hilp_config *c, int joint)
+{
+    const hilp_drive *d = &c->drive[joint];
+    double rpm = (double)d->direction * s->qd[3 + joint] * d->gear_ratio * 60.0 / TWO_PI;
+    double v = round(rpm / d->velocity_lsb_rpm);
+    return isnan(v) ? 0.0 : v;
+}
+
 void hilp_measure(const hilp_state *s, const hilp_config *c, int joint, int32_t *position, int16_t *velocity)
 {
     if (joint < 0 || joint > 2) {
@@ -127,13 +136,14 @@ void hilp_measure(const hilp_state *s, const hilp_config *c, int joint, int32_t 
         counts = 0.0;
     /* A 32-bit position register wraps. */
     *position = (int32_t)(uint32_t)(uint64_t)(int64_t)counts;
-    double rpm = (double)d->direction * s->qd[3 + joint] * d->gear_ratio * 60.0 / TWO_PI;
-    double v = round(rpm / d->velocity_lsb_rpm);
-    if (!(v <= 32767.0))
-        v = isnan(v) ? 0.0 : 32767.0;
-    if (v < -32767.0)
-        v = -32767.0;
-    *velocity = (int16_t)v;
+    *velocity = (int16_t)fmax(-32767.0, fmin(32767.0, velocity_lsb(s, c, joint)));
+}
+
+int32_t hilp_velocity32(const hilp_state *s, const hilp_config *c, int joint)
+{
+    if (joint < 0 || joint > 2)
+        return 0;
+    return (int32_t)fmax(-2147483647.0, fmin(2147483647.0, velocity_lsb(s, c, joint)));
 }
 
 /* v += M^-1 E lambda with E the columns of the blocked joints and lambda such that v_j = 0 for every

@@ -2,6 +2,7 @@
 #ifndef HILP_PLANT_H
 #define HILP_PLANT_H
 
+#include <stddef.h>
 #include <stdint.h>
 
 #include "ffd.h"
@@ -87,6 +88,13 @@ typedef struct {
     long substeps;             /* RK4 sub-steps taken */
     double inertia_min;        /* smallest effective joint inertia 1/max_j (M^-1)_jj at init, kg m^2 */
     unsigned blocked;          /* bit j: joint j mechanically blocked (drill), set by the user */
+    /* The CiA 301 SYNC counter (hilp_bus_rx): a SYNC whose counter byte says k periods have passed
+     * advances the plant by k periods; k > 1 is a jump (k - 1 periods the firmware skipped), k = 0
+     * a repeat (the plant does not move). Without the byte every SYNC is one period. */
+    long sync_periods;         /* periods advanced on SYNCs */
+    long sync_jumps;           /* SYNCs whose counter skipped values */
+    long sync_skipped;         /* periods skipped in those jumps */
+    long sync_repeats;         /* SYNCs that repeated the previous counter value */
 } hilp_state;
 
 /* The documented defaults (see above). */
@@ -103,6 +111,8 @@ int hilp_target_of_torque(const hilp_config *c, int joint, double tau_Nm);
 /* Encoder readings of joint (0..2) for the current state. */
 void hilp_measure(const hilp_state *s, const hilp_config *c, int joint, int32_t *position,
                   int16_t *velocity);
+/* The same velocity with 32 bits (0x606C; saturated to +-2^31 - 1 instead of +-32767). */
+int32_t hilp_velocity32(const hilp_state *s, const hilp_config *c, int joint);
 /* Advances by h seconds with the joint torque commands tau_Nm (joint side, before the limit). */
 ffd_status hilp_step(hilp_state *s, const hilp_config *c, const double tau_Nm[3], double h);
 
@@ -113,17 +123,21 @@ ffd_status hilp_step(hilp_state *s, const hilp_config *c, const double tau_Nm[3]
 ffd_status hilp_sync(hilp_state *s, const hilp_config *c, const int16_t target_permille[3],
                      const int enabled[3], double h, int32_t position[3], int16_t velocity[3]);
 
-/* --- CiA 301/402 drive emulation on the bus (drive.c), docs/can.md sections 2-7 ---
- * Three simulated drives (nodes 1..3 by default) as pure state machines: the rig hands them
- * every frame the firmware sent, in bus order, with the nominal time, and sends what they
- * return. On a SYNC each drive applies its latched RPDO (transmission type 1: CiA 402 state
- * machine, target torque in CST), samples its encoder and sends TPDO1, and then the plant
- * advances by the nominal period under the new torques, so one hilp_bus_rx call per SYNC does
- * a whole control cycle of the plant side. Heartbeats (0x1017) and the consumer of the
- * firmware's heartbeat (0x1016) run on the nominal time passed in; call hilp_bus_rx with no
- * frames to let time pass on a quiet bus. Faults raise EMCY, then Fault reaction active for
- * one SYNC, then Fault, with zero torque; Quick stop (option code 2) ramps the torque to zero
- * over quick_stop_ramp_s, then Switch on disabled. */
+/* --- CiA 301/402 drive emulation on the bus (drive.c, od.c, sdo.c), drives/README.md ---
+ * Three simulated drives as pure state machines: the rig hands them every frame the firmware sent,
+ * in bus order, with the nominal time, and sends what they return. Each drive has an object
+ * dictionary (od.c; described by drives/ovf-drive.eds, loadable from an EDS/DCF), an SDO server
+ * (sdo.c: expedited and segmented, CiA 301 abort codes), 4 RPDOs and 4 TPDOs mapped through
+ * 0x1600../0x1A00.., heartbeat producer 0x1017 and consumer 0x1016, EMCY, and the CiA 402 power
+ * state machine on the drive's own clock: it runs whenever time passes (every hilp_bus_rx call, SYNC
+ * or not) and in every NMT state; the controlword comes from an RPDO (operational) or an SDO write
+ * (also pre-operational). Transitions 3 and 4 take the switch-on / enable + brake delays
+ * (0x2100-0x2102); power-on spends 0x2104 ms in Not ready to switch on; quick stop follows 0x605A;
+ * a fault reset succeeds only when the fault's cause is gone; NMT Reset communication restores the
+ * communication objects and keeps the CiA 402 state. On a SYNC each drive applies its synchronous
+ * RPDOs, samples its encoder, sends its synchronous TPDOs, and then the plant advances (by the
+ * periods the SYNC counter says, see hilp_state), so one hilp_bus_rx call per SYNC does a whole
+ * control cycle of the plant side. */
 enum {
     HILP_NMT_BOOTUP = 0,
     HILP_NMT_STOPPED = 4,
@@ -145,11 +159,16 @@ typedef enum {
 /* Fault injection / drills (hilp_drive_emu.inject bits). */
 enum {
     HILP_INJ_NO_HEARTBEAT = 1,  /* NMT error control silent: no heartbeat, no boot-up message */
-    HILP_INJ_NO_TPDO = 2,       /* the drive stops answering SYNC */
+    HILP_INJ_NO_TPDO = 2,       /* the drive stops sending TPDOs */
     HILP_INJ_ENCODER_STUCK = 4, /* position and velocity freeze at their last values */
-    HILP_INJ_REFUSE_ENABLE = 8  /* the drive ignores Shutdown / Switch on / Enable operation
+    HILP_INJ_REFUSE_ENABLE = 8, /* the drive ignores Shutdown / Switch on / Enable operation
                                    (e.g. its enable input is open): stays where it is */
+    HILP_INJ_FAULT = 16         /* a persisting device fault (over current): Fault, and a fault
+                                   reset fails while the bit is set */
 };
+
+/* Active causes of a drive's fault (hilp_drive_emu.fault_cause): a reset succeeds when none is. */
+enum { HILP_CAUSE_HEARTBEAT = 1, HILP_CAUSE_INJECTED = 2 };
 
 /* Byte for byte the layout of Linux's struct can_frame (16 bytes, data at offset 8), so a raw
  * AF_CAN socket reads into / writes from an array of these directly (recv_into a cffi buffer).
@@ -163,40 +182,51 @@ typedef struct {
     uint8_t data[8];
 } hilp_frame;
 
-typedef struct {
-    int node_id;               /* 1..127 */
-    uint32_t rpdo_cob_id;      /* 0x200 + node */
-    uint32_t tpdo_cob_id;      /* 0x180 + node */
-    int heartbeat_ms;          /* 0x1017 producer heartbeat time, 100 */
-    int consumer_node;         /* 0x1016: the firmware's node id, 127 */
-    int consumer_timeout_ms;   /* 0x1016 consumer heartbeat time, 300; 0 = off */
-    double quick_stop_ramp_s;  /* quick stop deceleration: torque ramp to zero, 0.01 */
-    uint16_t emcy_inject_code; /* code used by hilp_bus_fault (0x2310 continuous over current) */
+enum { HILP_OD_SIZE = 160, HILP_SDO_BUF = 64 };
 
+typedef struct {
+    int node_id;               /* 1..127 (switches or LSS: not an object) */
+    int64_t od[HILP_OD_SIZE];  /* object values, slot = hilp_od_slot(index, sub) */
+    int64_t od_init[HILP_OD_SIZE]; /* values at power-on / reset: built-in defaults or a DCF */
     int nmt;                   /* HILP_NMT_* */
     hilp_cia402 state;
     int booted;
-    uint16_t cw;               /* latched controlword (last RPDO) */
-    uint16_t cw_prev;          /* controlword applied at the previous SYNC */
-    int16_t target;            /* latched target torque, per mille */
-    int8_t mode;               /* latched modes of operation */
-    double torque_Nm;          /* joint torque command after this SYNC (before the drive's limit) */
+    double clock;              /* the drive's own time: nominal time it has run up to, s */
+    double ready_at;           /* end of the power-on initialisation (Not ready to switch on) */
+    hilp_cia402 pending;       /* transition under way (its delay), or == state */
+    double pending_at;         /* when it completes */
+    uint16_t cw_prev;          /* controlword of the previous evaluation (fault reset edge) */
+    double torque_Nm;          /* joint torque command now (before the drive's limit) */
     int master_hb_seen;
     double last_master_hb;
     double last_hb_sent;
     double qs_started;
     double qs_torque_Nm;
-    uint16_t emcy_code;        /* last EMCY error code sent (0 after a fault reset) */
+    unsigned fault_cause;      /* HILP_CAUSE_* still present */
     unsigned inject;           /* HILP_INJ_* */
-    int32_t last_position;
-    int16_t last_velocity;
+    uint16_t emcy_inject_code; /* code used by hilp_bus_fault / HILP_INJ_FAULT (0x2310 over current) */
+    int32_t last_position;     /* encoder sample of the last SYNC (0x6064) */
+    int32_t last_velocity;     /* its velocity (0x606C; 0x2C01 is it saturated to 16 bits) */
+    uint8_t rpdo_latched[4][8]; /* synchronous RPDO data waiting for the next SYNC */
+    int rpdo_latched_len[4];   /* -1: none */
+    int tpdo_syncs[4];         /* SYNCs since the last transmission (types 1..240) */
+    uint8_t tpdo_last[4][8];   /* data of the last transmission (types 0, 254, 255: on change) */
+    int tpdo_last_len[4];      /* -1: none yet */
+    int sdo_mode;              /* 0 idle, 1 segmented download, 2 segmented upload */
+    int sdo_slot;
+    int sdo_toggle;
+    int sdo_size;
+    int sdo_done;
+    double sdo_last;           /* time of the last segment (server timeout) */
+    uint8_t sdo_buf[HILP_SDO_BUF];
+    int sync_counter;          /* last SYNC counter value seen, -1 none */
     long emcy_sent;
     long tpdo_sent;
+    long sdo_aborts;           /* abort frames the server sent */
 } hilp_drive_emu;
 
 typedef struct {
     hilp_drive_emu drive[3];
-    uint32_t sync_cob_id;      /* 0x080 */
     double now;                /* nominal time of the last call, s */
     long syncs;
     long frames_in;
@@ -204,22 +234,52 @@ typedef struct {
     long out_overflow;         /* frames that did not fit into out */
 } hilp_bus;
 
-/* Drives of nodes 1, 2, 3 with the docs/can.md defaults, powered off. */
+/* Drives of nodes 1, 2, 3 with the built-in object dictionary (= drives/ovf-drive.eds), powered off. */
 void hilp_bus_default(hilp_bus *b);
+/* Factory state of one drive with node id node (1..127): built-in defaults, powered off. */
+void hilp_drive_init(hilp_drive_emu *d, int node_id);
+/* Slot of object index:sub in hilp_drive_emu.od, -1 if the drive has no such object. */
+int hilp_od_slot(uint16_t index, uint8_t sub);
+/* Value of index:sub now (also the objects computed from the plant: statusword, position...); 0 if
+ * there is no such object. */
+int64_t hilp_od_get(const hilp_bus *b, const hilp_state *s, const hilp_config *c, int joint, uint16_t index,
+                    uint8_t sub);
+/* Commissions index:sub = value (as a DCF would: power-on and current value), range-checked as an
+ * SDO download; returns 0 or the CiA 301 SDO abort code that a download would get. */
+uint32_t hilp_drive_configure(hilp_drive_emu *d, uint16_t index, uint8_t sub, int64_t value);
+/* Loads an EDS or DCF text (CiA 306 INI: [1017], [1016sub1], ParameterValue over DefaultValue,
+ * $NODEID+...) into d's power-on and current values. Objects the drive lacks, data types or access
+ * types other than the drive's, and (complete != 0) drive objects the file lacks are errors: -1
+ * with a one-line message in err; else the number of values loaded. */
+int hilp_drive_load_dcf(hilp_drive_emu *d, const char *text, int complete, char *err, size_t err_cap);
+/* Describes slot i (0.. while it returns 1): index, sub, CiA 301 data type, access ("ro", "rw",
+ * "const"), PDO mappable, built-in default (plus the node id if node_relative; text for a
+ * VISIBLE_STRING), the object's and the entry's names. */
+int hilp_od_describe(int i, uint16_t *index, uint8_t *sub, uint16_t *data_type, const char **access,
+                     int *pdo_mappable, int64_t *default_value, int *node_relative, const char **text,
+                     const char **object_name, const char **name);
+
 /* Power on at nominal time now: each drive sends its boot-up message (0x700 + n, 0x00), enters
- * pre-operational and Switch on disabled. Returns the number of frames written to out. */
+ * pre-operational and Not ready to switch on, and reaches Switch on disabled by itself after its
+ * initialisation time (0x2104). Returns the number of frames written to out. */
 int hilp_bus_power_on(hilp_bus *b, double now, hilp_frame *out, int max_out);
-/* Processes the frames in[0..n_in) received at nominal time now (NMT, RPDOs, the firmware's
- * heartbeat, SYNC); on each SYNC also advances the plant s by period (see above). Writes the
- * drives' frames (TPDOs, heartbeats, EMCY, boot-up) to out and returns how many (frames beyond
- * max_out are dropped and counted in out_overflow; 16 is always enough for one SYNC).
- * *status gets the first non-OK status of the plant (left at its last good state then). */
+/* Processes the frames in[0..n_in) received at nominal time now (NMT, SDO, RPDOs, the firmware's
+ * heartbeat, SYNC) after the drives' clocks have run up to now; on each SYNC also advances the
+ * plant s (see above). Writes the drives' frames (TPDOs, SDO responses, heartbeats, EMCY, boot-up)
+ * to out and returns how many (frames beyond max_out are dropped and counted in out_overflow; 32 is
+ * always enough for one SYNC). *status gets the first non-OK status of the plant (left at its last
+ * good state then). */
 int hilp_bus_rx(hilp_bus *b, hilp_state *s, const hilp_config *c, const hilp_frame *in, int n_in, double now,
                 double period, hilp_frame *out, int max_out, ffd_status *status);
-/* Injects a drive fault in joint j (0..2): EMCY with emcy_inject_code, Fault reaction, Fault. */
+/* 1 if f is a SYNC for the drives (their 0x1005, DLC 0 or 1 with the counter). */
+int hilp_bus_is_sync(const hilp_bus *b, const hilp_frame *f);
+/* Injects a transient drive fault in joint j (0..2): EMCY with emcy_inject_code, Fault reaction,
+ * Fault; the cause is gone at once, so a fault reset clears it. */
 int hilp_bus_fault(hilp_bus *b, int joint, hilp_frame *out, int max_out);
-/* Statusword (0x6041) the drive of joint j shows, remote bit 9 set as real drives do. */
-uint16_t hilp_statusword(const hilp_bus *b, int joint);
+/* Statusword (0x6041) the drive of joint j shows: the state's bits 0-3, 5, 6; 4 voltage enabled;
+ * 9 remote; 11 internal limit active (torque limited); 12 the drive follows the target (Operation
+ * enabled in cyclic synchronous torque mode). c may be NULL (bit 11 then 0). */
+uint16_t hilp_statusword(const hilp_bus *b, const hilp_config *c, int joint);
 /* Name of a CiA 402 state as CiA 402 spells it, lower case ("operation enabled"); "?" if unknown. */
 const char *hilp_state_name(hilp_cia402 st);
 

@@ -95,7 +95,7 @@ static inline int sim_plant_init(struct sim *s)
     hilp_config_default(c);
     c->body = s->p;
     hilp_bus_default(&s->bus);
-    s->bus.sync_cob_id = s->cfg.sync_cob_id;
+    uint32_t abort = 0;
     for (int j = 0; j < FW_NJ; j++) {
         const struct fw_joint_config *jc = &s->cfg.joint[j];
         hilp_drive *dr = &c->drive[j];
@@ -105,12 +105,15 @@ static inline int sim_plant_init(struct sim *s)
         dr->counts_per_rev = jc->encoder_counts_per_rev;
         dr->offset_counts = jc->encoder_offset_counts;
         dr->velocity_lsb_rpm = jc->velocity_lsb_rpm;
+        /* commissioned like the firmware's configuration file describes the bus */
         hilp_drive_emu *d = &s->bus.drive[j];
-        d->node_id = (int)jc->node_id;
-        d->rpdo_cob_id = jc->rpdo_cob_id;
-        d->tpdo_cob_id = jc->tpdo_cob_id;
-        d->consumer_node = (int)s->cfg.master_node_id;
+        hilp_drive_init(d, (int)jc->node_id);
+        abort |= hilp_drive_configure(d, 0x1005, 0, s->cfg.sync_cob_id);
+        abort |= hilp_drive_configure(d, 0x1400, 1, jc->rpdo_cob_id);
+        abort |= hilp_drive_configure(d, 0x1800, 1, jc->tpdo_cob_id);
+        abort |= hilp_drive_configure(d, 0x1016, 1, (int64_t)((s->cfg.master_node_id << 16) | 300u));
     }
+    if (abort) return -1;
     s->plant_status = hilp_init(&s->plant, c, s->q);
     return s->plant_status == FFD_OK ? 0 : -1;
 }
@@ -214,7 +217,7 @@ static inline void sim_read_views(struct sim *s)
     for (int j = 0; j < FW_NJ; j++) {
         struct sim_drive *v = &s->d[j];
         const hilp_drive_emu *d = &s->bus.drive[j];
-        v->st = v->st_seen = cia402_decode(hilp_statusword(&s->bus, j));
+        v->st = v->st_seen = cia402_decode(hilp_statusword(&s->bus, &s->plant_cfg, j));
         v->operational = v->operational_seen = d->nmt == HILP_NMT_OPERATIONAL;
         v->last_hb_ns = (uint64_t)llround(d->last_hb_sent * 1e9);
     }

@@ -68,7 +68,9 @@ static void test_enable_sequence(void)
     CHECK(sim_run_until(&s, FW_STATE_STOPPING, 2000) >= 0);
     CHECK(sim_last_cw(&s, 0) == 0x0002 && sim_outputs_safe(&s));
     CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
-    sim_step(&s);
+    /* the drives finish their quick stop ramp (0x605A = 2: 10 ms = 5 cycles) before they reach
+     * Switch on disabled by themselves; CiA 402 lets Disable voltage cut it short only for 5-8 */
+    for (int k = 0; k < 5; k++) sim_step(&s);
     for (int j = 0; j < FW_NJ; j++) {
         CHECK(sim_last_cw(&s, j) == 0x0000);
         CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);

@@ -437,9 +437,9 @@ static void test_drive_fault(void)
     CHECK(setup_run() == 0);
     s.d[2].st = CIA402_FAULT;
     int k = react(FW_FAULT_DRIVE, 10);
-    /* the drive's statusword: Fault (0x0008) with bit 9 remote set, as the C drive model (and a real
-     * CiA 402 drive under CANopen control) reports it */
-    CHECK(k == 1 && s.core.fault_node == 3 && s.core.fault_code == 0x0208);
+    /* the drive's statusword: Fault (0x0008) with bit 4 voltage enabled and bit 9 remote, as the C
+     * drive model (and a real CiA 402 drive under CANopen control) reports it */
+    CHECK(k == 1 && s.core.fault_node == 3 && s.core.fault_code == 0x0218);
     report("drive", k - 1, "after the TPDO whose statusword shows Fault");
     check_latched_and_reset(FW_FAULT_DRIVE, "drive");
     CHECK(s.d[2].st == CIA402_SWITCH_ON_DISABLED); /* the 0x0080 edge cleared the drive's fault */
@@ -535,6 +535,8 @@ static void test_idle_faults_and_stop(void)
     CHECK(s.core.state == FW_STATE_STOPPING && sim_outputs_safe(&s));
     CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
     CHECK(s.core.faults == 0);
+    /* Switch on disabled once the drives' quick stop ramp (0x605A = 2, 10 ms = 5 cycles) is done */
+    for (int k = 0; k < 5; k++) sim_step(&s);
     for (int j = 0; j < FW_NJ; j++) CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);
     sim_free(&s);
 }

@@ -72,7 +72,7 @@ def test_drive_sequence_through_cffi() -> None:
     assert lib.hilp_bus_power_on(bus, 0.0, out, 32) == 3
     inp = ffi.new("hilp_frame[4]")
     inp[0].id, inp[0].dlc, inp[0].data[0], inp[0].data[1] = 0x000, 2, 0x01, 0
-    lib.hilp_bus_rx(bus, st, cfg, inp, 1, 0.0, 0.002, out, 32, status)
+    lib.hilp_bus_rx(bus, st, cfg, inp, 1, 0.02, 0.002, out, 32, status)  # past the 20 ms initialisation
     seen = []
     for k, cw in enumerate([0x06, 0x07, 0x0F, 0x0F]):
         for j in range(3):
@@ -80,12 +80,12 @@ def test_drive_sequence_through_cffi() -> None:
             f.id, f.dlc = 0x201 + j, 5
             f.data[0:5] = [cw, 0, 100, 0, 10]  # 100 per mille = 1 N m
         inp[3].id, inp[3].dlc = 0x080, 0
-        n = lib.hilp_bus_rx(bus, st, cfg, inp, 4, 0.002 * (k + 1), 0.002, out, 32, status)
+        n = lib.hilp_bus_rx(bus, st, cfg, inp, 4, 0.02 + 0.002 * (k + 1), 0.002, out, 32, status)
         assert status[0] == lib.FFD_OK
         tpdo = [out[i] for i in range(n) if out[i].id == 0x181]
         assert len(tpdo) == 1 and tpdo[0].dlc == 8
         seen.append(tpdo[0].data[0] | tpdo[0].data[1] << 8)
-    assert seen == [0x0221, 0x0223, 0x0227, 0x0227]
+    assert seen == [0x0231, 0x0233, 0x1237, 0x1237]  # bit 4 voltage enabled, 9 remote, 12 follows target
     assert list(st.tau_cmd) == [1.0, 1.0, 1.0]
 
 
@@ -110,12 +110,12 @@ def test_frame_is_a_struct_can_frame_and_pump_over_socketpair() -> None:
             return struct.pack("=IB3x8s", cob, len(data), data)
 
         fw.send(frame(0x000, bytes([0x01, 0])))
-        assert lib.hilp_bus_pump(pl.fileno(), bus, st, cfg, 0.0, 0.002, 20, 0.0, rng, status) == 0
+        assert lib.hilp_bus_pump(pl.fileno(), bus, st, cfg, 0.02, 0.002, 20, 0.0, rng, status) == 0
         for k, cw in enumerate([0x06, 0x07, 0x0F]):
             for j in range(3):
                 fw.send(frame(0x201 + j, bytes([cw, 0, 100, 0, 10])))
             fw.send(frame(0x080, b""))
-            t = 0.002 * (k + 1)
+            t = 0.02 + 0.002 * (k + 1)
             assert lib.hilp_bus_pump(pl.fileno(), bus, st, cfg, t, 0.002, 1000, 0.0, rng, status) == 1
         got = []
         fw.setblocking(False)
@@ -125,7 +125,7 @@ def test_frame_is_a_struct_can_frame_and_pump_over_socketpair() -> None:
         except BlockingIOError:
             pass
     last = [g for g in got if struct.unpack_from("=I", g)[0] == 0x181][-1]
-    assert struct.unpack_from("<H", last, 8)[0] == 0x0227
+    assert struct.unpack_from("<H", last, 8)[0] == 0x1237
     assert list(st.tau_cmd) == [1.0, 1.0, 1.0]
 
 
@@ -141,9 +141,83 @@ def test_rig_configuration_mapping(tmp_path: Any) -> None:
     c = plant.config(d, fw)
     assert (c.drive[1].gear_ratio, c.drive[2].direction, c.drive[0].gear_ratio) == (50.0, -1, 100.0)
     b = plant.bus(fw)
-    assert (b.drive[0].node_id, b.drive[0].rpdo_cob_id, b.drive[0].tpdo_cob_id) == (9, 0x209, 0x189)
-    assert b.sync_cob_id == 0x081 and b.drive[2].consumer_node == 127
+    od = b.drive[0].od
+    assert (b.drive[0].node_id, od[lib.hilp_od_slot(0x1400, 1)], od[lib.hilp_od_slot(0x1800, 1)]) == (
+        9,
+        0x209,
+        0x189,
+    )
+    assert od[lib.hilp_od_slot(0x1005, 0)] == 0x081 and od[lib.hilp_od_slot(0x1016, 1)] == 0x007F012C
+    assert od[lib.hilp_od_slot(0x1014, 0)] == 0x89  # $NODEID of the EDS with the configured node
     with pytest.raises(ValueError, match="hilp_config_check"):
         plant.config(d.replace(friction_vel_rad_s=0.0))
     assert plant.state_name(lib.HILP_OPERATION_ENABLED) == "operation enabled"
     assert plant.state_name(lib.HILP_FAULT) == "fault"
+
+
+def test_eds_is_generated_from_the_drive() -> None:
+    """drives/ovf-drive.eds is what hil.plant.eds makes of the C object dictionary (regenerate if not)."""
+    from hil.plant import eds
+
+    assert eds.EDS.read_text() == eds.render(), "run python -m hil.plant.eds"
+
+
+def test_python_canopen_reads_the_eds_and_talks_to_the_sdo_server() -> None:
+    """A third-party CANopen stack (python-canopen) parses the EDS and runs SDO transfers against the
+    C drive: expedited and segmented uploads, a download, an abort, over python-can's virtual bus."""
+    import threading
+
+    import can
+    import canopen
+
+    from hil.plant import eds
+
+    od: Any = canopen.import_od(str(eds.EDS), node_id=2)
+    assert od[0x1017].default == 100 and od[0x1800][1].default == 0x182 and od[0x6041].pdo_mappable
+    cfg, st = _plant()
+    bus = ffi.new("hilp_bus *")
+    lib.hilp_bus_default(bus)
+    out = ffi.new("hilp_frame[32]")
+    inb = ffi.new("hilp_frame[1]")
+    status = ffi.new("ffd_status *")
+    lib.hilp_bus_power_on(bus, 0.0, out, 32)
+    channel = f"hilp-{id(bus)}"
+    side = can.Bus(interface="virtual", channel=channel)
+    stop = threading.Event()
+
+    def serve() -> None:
+        t = 0.02
+        while not stop.is_set():
+            m = side.recv(0.05)
+            if m is None:
+                continue
+            inb[0].id, inb[0].dlc = m.arbitration_id, m.dlc
+            inb[0].data[0 : m.dlc] = list(m.data)
+            n = lib.hilp_bus_rx(bus, st, cfg, inb, 1, t, 0.002, out, 32, status)
+            for i in range(n):
+                f = out[i]
+                side.send(
+                    can.Message(arbitration_id=f.id, data=bytes(f.data[0 : f.dlc]), is_extended_id=False)
+                )
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    net = canopen.Network()
+    net.connect(interface="virtual", channel=channel)
+    try:
+        node = net.add_node(2, od)
+        assert node.sdo[0x1018][1].raw == 0x004F5646
+        assert node.sdo[0x1008].raw == "OVF joint drive"  # segmented upload
+        node.sdo[0x1017].raw = 250
+        assert node.sdo[0x1017].raw == 250
+        node.sdo.download(0x1017, 0, b"\x2c\x01", force_segment=True)  # segmented download
+        assert node.sdo[0x1017].raw == 300
+        assert node.sdo[0x6041].raw == 0x0250  # Switch on disabled, voltage enabled, remote
+        with pytest.raises(canopen.SdoAbortedError) as e:
+            node.sdo[0x1000].raw = 1
+        assert e.value.code == 0x06010002
+    finally:
+        stop.set()
+        th.join()
+        net.disconnect()
+        side.shutdown()
