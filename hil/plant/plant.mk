@@ -24,7 +24,6 @@ $(eval $(call c_test,test_hil_drive,tests/hil/test_drive.c tests/ctest.h,-Ishare
   hil/plant/libhilplant.a libffd.a))
 
 # The firmware's bus-less unit tests and its benchmark fly against these drives and this plant
-# (tests/firmware/fw_sim.h; their link lines are in firmware/firmware.mk).
-$(addprefix $(NATIVE)/tests/,$(FW_TESTS)) $(FW_BENCH_NATIVE): $(NATIVE_LIBPLANT)
-$(addprefix $(ARM)/tests/,$(FW_TESTS)) $(FW_BENCH_ARM): $(ARM_LIBPLANT) $(PLANT_HDR)
-$(addprefix $(NATIVE)/tests/,$(FW_TESTS)) $(FW_BENCH_NATIVE): $(PLANT_HDR)
+# (tests/firmware/fw_sim.h; they link libhilplant.a, firmware/firmware.mk): rebuilt when a header changes.
+$(addprefix $(NATIVE)/tests/,$(FW_TESTS)) $(addprefix $(ARM)/tests/,$(FW_TESTS)) $(FW_BENCH_NATIVE) $(FW_BENCH_ARM): \
+  $(PLANT_HDR)
