@@ -1,19 +1,17 @@
 /* link_server.c - the firmware end of the serial upload/command link (non-real-time thread, see docs/link.md). */
 #include <errno.h>
 #include <fcntl.h>
-#include <math.h>
-#include <poll.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
-#include <termios.h>
 #include <time.h>
 #include <unistd.h>
 
 #include "../shared/link/link.h"
 #include "mailbox.h"
+#include "seam.h"
 #include "store.h"
 #include "traj.h"
 
@@ -69,81 +67,10 @@ static int64_t now_ms(void)
     return (int64_t)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
 }
 
-static speed_t baud_code(long baud)
-{
-    switch (baud) {
-    case 9600: return B9600;
-    case 19200: return B19200;
-    case 38400: return B38400;
-    case 57600: return B57600;
-    case 115200: return B115200;
-    case 230400: return B230400;
-    case 460800: return B460800;
-    case 921600: return B921600;
-    default: return 0;
-    }
-}
-
-/* "DEVICE" or "DEVICE@BAUD" (default 115200); raw 8N1, no flow control. */
-static int open_serial(const char *spec)
-{
-    char path[256];
-    long baud = 115200;
-    const char *at = strrchr(spec, '@');
-    size_t n = at ? (size_t)(at - spec) : strlen(spec);
-    if (n == 0 || n >= sizeof path) {
-        fprintf(stderr, "link: bad serial device '%s'\n", spec);
-        return -1;
-    }
-    memcpy(path, spec, n);
-    path[n] = '\0';
-    if (at)
-        baud = strtol(at + 1, NULL, 10);
-    speed_t sp = baud_code(baud);
-    if (sp == 0) {
-        fprintf(stderr, "link: unsupported baud rate %ld\n", baud);
-        return -1;
-    }
-    int fd = open(path, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
-    if (fd < 0) {
-        fprintf(stderr, "link: open %s: %s\n", path, strerror(errno));
-        return -1;
-    }
-    struct termios tio;
-    if (tcgetattr(fd, &tio) == 0) {
-        cfmakeraw(&tio);
-        tio.c_cflag |= CLOCAL | CREAD;
-        tio.c_cflag &= (tcflag_t)~CRTSCTS;
-        tio.c_cc[VMIN] = 0;
-        tio.c_cc[VTIME] = 0;
-        cfsetispeed(&tio, sp);
-        cfsetospeed(&tio, sp);
-        if (tcsetattr(fd, TCSANOW, &tio) != 0) {
-            fprintf(stderr, "link: tcsetattr %s: %s\n", path, strerror(errno));
-            close(fd);
-            return -1;
-        }
-    }
-    return fd;
-}
-
 static void write_all(server *s, const uint8_t *p, size_t len)
 {
-    int64_t deadline = now_ms() + TX_WAIT_MS;
-    while (len > 0) {
-        ssize_t k = write(s->fd, p, len);
-        if (k > 0) {
-            p += k;
-            len -= (size_t)k;
-            continue;
-        }
-        if (k < 0 && errno != EAGAIN && errno != EINTR)
-            return; /* line gone: the host will time out and retry */
-        if (now_ms() > deadline)
-            return;
-        struct pollfd pfd = {s->fd, POLLOUT, 0};
-        (void)poll(&pfd, 1, 10);
-    }
+    if (s->fd >= 0)
+        (void)fw_seam_serial_write(s->fd, p, len, TX_WAIT_MS); /* line gone: the host times out and retries */
 }
 
 static void upload_drop(server *s)
@@ -165,20 +92,6 @@ static void reply_error(server *s, uint16_t code, const char *fmt, ...)
     va_end(ap);
 }
 
-static uint8_t map_state(uint32_t st)
-{
-    switch (st) {
-    case FW_STATE_BOOT: return LINK_FW_BOOT;
-    case FW_STATE_IDLE: return LINK_FW_IDLE;
-    case FW_STATE_ENABLING: return LINK_FW_ENABLING;
-    case FW_STATE_RUNNING: return LINK_FW_RUNNING;
-    case FW_STATE_HOLDING: return LINK_FW_HOLDING;
-    case FW_STATE_STOPPING: return LINK_FW_STOPPING;
-    case FW_STATE_FAULT: return LINK_FW_FAULT;
-    default: return LINK_FW_SHUTDOWN;
-    }
-}
-
 static uint32_t control_rate(server *s)
 {
     struct fw_status st;
@@ -190,11 +103,6 @@ static void do_hello(server *s)
 {
     if (s->up_active)
         upload_drop(s);
-    if (s->in.u.hello.version != LINK_PROTO_VERSION) {
-        reply_error(s, LINK_E_VERSION, "firmware speaks link protocol %d, host sent %u", LINK_PROTO_VERSION,
-                    (unsigned)s->in.u.hello.version);
-        return;
-    }
     link_hello_reply *h = &s->out.u.hello_reply;
     s->out.type = LINK_T_HELLO_REPLY;
     h->version = LINK_PROTO_VERSION;
@@ -202,12 +110,10 @@ static void do_hello(server *s)
     h->window = LINK_WINDOW;
     h->max_traj_bytes = TRAJ_MAX_BYTES;
     h->rate_hz = control_rate(s);
-    /* The mailbox does not publish the configured joint limits: NaN says
-     * "unknown" and the host checks against the configuration file. */
-    for (int i = 0; i < 3; i++) {
-        h->joint_min[i] = NAN;
-        h->joint_max[i] = NAN;
-        h->joint_vmax[i] = NAN;
+    for (int i = 0; i < 3; i++) { /* the configuration's (NaN if the daemon gave none) */
+        h->joint_min[i] = s->mb->joint_min[i];
+        h->joint_max[i] = s->mb->joint_max[i];
+        h->joint_vmax[i] = s->mb->joint_vmax[i];
     }
     snprintf(h->fw_version, sizeof h->fw_version, "%s", FW_VERSION);
 }
@@ -218,7 +124,7 @@ static void do_status(server *s)
     fw_mailbox_status(s->mb, &st);
     link_status *o = &s->out.u.status;
     s->out.type = LINK_T_STATUS;
-    o->state = map_state(st.state);
+    o->state = (uint8_t)st.state;
     o->faults = st.faults;
     o->first_fault = st.first_fault;
     o->fault_node = st.fault_node;
@@ -579,6 +485,14 @@ static void on_frame(server *s)
         s->out.u.resync.expected = s->sess.expected;
         send_msg(s, 0);
         break;
+    case LINK_SEQ_REFUSED:
+        upload_drop(s);
+        memset(&s->out, 0, sizeof s->out);
+        s->out.seq = s->in.seq;
+        reply_error(s, LINK_E_VERSION, "firmware speaks link protocol %d, host sent %u", LINK_PROTO_VERSION,
+                    (unsigned)s->in.u.hello.version);
+        send_msg(s, 0);
+        break;
     default:
         memset(&s->out, 0, sizeof s->out);
         s->out.seq = s->in.seq;
@@ -601,25 +515,28 @@ int link_server_run(const char *serial_device, struct fw_mailbox *mb, const char
                 ss == STORE_E_IO ? strerror(s.st.err) : "");
         return -1;
     }
-    s.fd = open_serial(serial_device);
+    s.fd = fw_seam_serial_open(serial_device, 0);
     if (s.fd < 0)
         return -1;
     uint8_t rx[RX_BUF];
+    const struct timespec backoff = {0, POLL_MS * 1000000L};
     while (!fw_mailbox_exit_requested(mb)) {
-        struct pollfd pfd = {s.fd, POLLIN, 0};
-        int pr = poll(&pfd, 1, POLL_MS);
-        if (s.up_active && now_ms() - s.last_rx_ms > UPLOAD_IDLE_MS)
-            upload_drop(&s); /* host vanished mid-upload: the stored trajectory was never touched */
-        if (pr <= 0)
-            continue;
-        if (pfd.revents & (POLLHUP | POLLERR) && !(pfd.revents & POLLIN)) {
-            struct timespec ts = {0, POLL_MS * 1000000L}; /* peer closed (pty) or adapter gone: wait */
-            nanosleep(&ts, NULL);
+        if (s.fd < 0) { /* hung up: try the device again every POLL_MS (USB re-plugged, gadget reconnected) */
+            nanosleep(&backoff, NULL);
+            s.fd = fw_seam_serial_open(serial_device, 1);
+            if (s.fd >= 0)
+                link_decoder_init(&s.dec); /* a frame cut by the hang-up is not continued */
             continue;
         }
-        ssize_t k = read(s.fd, rx, sizeof rx);
-        if (k <= 0)
+        long k = fw_seam_serial_read(s.fd, rx, sizeof rx, POLL_MS);
+        if (s.up_active && now_ms() - s.last_rx_ms > UPLOAD_IDLE_MS)
+            upload_drop(&s); /* host vanished mid-upload: the stored trajectory was never touched */
+        if (k == FW_SERIAL_HANGUP) {
+            fprintf(stderr, "link: %s hung up; reopening it every %d ms\n", serial_device, POLL_MS);
+            close(s.fd);
+            s.fd = -1;
             continue;
+        }
         size_t off = 0;
         while (off < (size_t)k) {
             size_t used = 0;
@@ -631,6 +548,7 @@ int link_server_run(const char *serial_device, struct fw_mailbox *mb, const char
     }
     if (s.up_active)
         upload_drop(&s);
-    close(s.fd);
+    if (s.fd >= 0)
+        close(s.fd);
     return 0;
 }

@@ -2,6 +2,7 @@
 #include "mailbox.h"
 
 #include <errno.h>
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
@@ -15,6 +16,8 @@ int fw_mailbox_init(struct fw_mailbox *mb, uint32_t rate_hz)
     atomic_init(&mb->traj_pending, 0);
     atomic_init(&mb->exit_requested, 0);
     mb->rate_hz = rate_hz;
+    for (int i = 0; i < 3; i++)
+        mb->joint_min[i] = mb->joint_max[i] = mb->joint_vmax[i] = NAN;
     int e;
     if ((e = pthread_mutex_init(&mb->cmd_lock, NULL)) != 0 || (e = pthread_mutex_init(&mb->status_lock, NULL)) != 0 ||
         (e = pthread_mutex_init(&mb->log_lock, NULL)) != 0) {
@@ -194,4 +197,14 @@ int fw_mailbox_log_info(struct fw_mailbox *mb, char *path, size_t cap, uint32_t 
     }
     (void)pthread_mutex_unlock(&mb->log_lock);
     return rc;
+}
+
+void fw_mailbox_set_joint_limits(struct fw_mailbox *mb, const double min[3], const double max[3],
+                                 const double vmax[3])
+{
+    for (int i = 0; i < 3; i++) {
+        mb->joint_min[i] = min[i];
+        mb->joint_max[i] = max[i];
+        mb->joint_vmax[i] = vmax[i];
+    }
 }

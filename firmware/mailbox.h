@@ -89,6 +89,7 @@ struct fw_mailbox {
     atomic_int traj_active;      /* index used by the RT loop */
     atomic_int traj_pending;     /* 1: the spare holds a new image for the RT loop to take over */
     uint32_t rate_hz;
+    double joint_min[3], joint_max[3], joint_vmax[3]; /* configured limits (rad, rad/s); NaN: not given */
     atomic_int exit_requested;
     pthread_mutex_t log_lock;
     char log_path[256];          /* telemetry CSV of the current/last run */
@@ -103,6 +104,10 @@ void fw_mailbox_destroy(struct fw_mailbox *mb);
 /* Load the stored trajectory at start-up into the active buffer. */
 traj_status fw_mailbox_load_initial(struct fw_mailbox *mb, const char *traj_path);
 void fw_mailbox_request_exit(struct fw_mailbox *mb);
+/* The configured joint limits (position rad, rate rad/s) the link reports in
+ * HELLO; set before the link thread starts (NaN until then: "unknown"). */
+void fw_mailbox_set_joint_limits(struct fw_mailbox *mb, const double min[3], const double max[3],
+                                 const double vmax[3]);
 /* Telemetry writer: the CSV of run run_id is at path (complete = 1 once closed). */
 void fw_mailbox_set_log(struct fw_mailbox *mb, const char *path, uint32_t run_id, int complete);
 

@@ -174,6 +174,10 @@ static int start_memory_and_io(struct daemon *d)
         return EXIT_SETUP;
     }
     d->mb_ready = 1;
+    const struct fw_joint_config *j = cfg->joint;
+    fw_mailbox_set_joint_limits(d->mb, (double[3]){j[0].min_rad, j[1].min_rad, j[2].min_rad},
+                                (double[3]){j[0].max_rad, j[1].max_rad, j[2].max_rad},
+                                (double[3]){j[0].rate_max_rad_s, j[1].rate_max_rad_s, j[2].rate_max_rad_s});
     if (fw_core_init(d->core, cfg, &cfg->robot) != 0) {
         fprintf(stderr, "ovf-fw: control core rejected the configuration or robot parameters\n");
         return EXIT_CONFIG;

@@ -9,8 +9,8 @@
 #include "canopen.h"
 #include "core.h"
 
-/* Everything the control core does not see. The serial device is only a
- * path handed to link_server_run() (mailbox.h) in its own thread. */
+/* Everything the control core does not see. The serial line of the link
+ * thread (link_server_run(), mailbox.h) has its own functions below. */
 struct fw_seam {
     int can_fd;
     int udp_fd;
@@ -46,5 +46,17 @@ int fw_seam_clock_start(struct fw_seam *s, uint32_t rate_hz, double time_dilatio
 int fw_seam_clock_wait(struct fw_seam *s, uint64_t *now_ns, uint32_t *overruns, uint32_t *late_us);
 
 void fw_seam_close(struct fw_seam *s);
+
+/* ---- serial line of the link thread (firmware/link_server.c) ---- */
+/* "DEVICE" or "DEVICE@BAUD" (default 115200): raw 8N1, no flow control, non-blocking.
+ * The descriptor, or -1 (the reason on stderr unless quiet). */
+int fw_seam_serial_open(const char *spec, int quiet);
+/* Waits up to timeout_ms for input and reads at most cap bytes: their count,
+ * 0 if none came, FW_SERIAL_HANGUP if the line is gone (the peer hung up or
+ * the adapter vanished: POLLHUP/POLLERR, or EOF): close it and reopen. */
+enum { FW_SERIAL_HANGUP = -1 };
+long fw_seam_serial_read(int fd, uint8_t *buf, size_t cap, int timeout_ms);
+/* Writes all len bytes within timeout_ms: 0, or -1 (line gone or stalled). */
+int fw_seam_serial_write(int fd, const uint8_t *p, size_t len, int timeout_ms);
 
 #endif /* FW_SEAM_H */

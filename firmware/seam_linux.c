@@ -9,10 +9,13 @@
 #include <linux/can/raw.h>
 #include <net/if.h>
 #include <netinet/in.h>
+#include <poll.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include <sys/ioctl.h>
 #include <sys/socket.h>
+#include <termios.h>
 #include <unistd.h>
 
 _Static_assert(FW_CAN_ERR_TX_TIMEOUT == CAN_ERR_TX_TIMEOUT && FW_CAN_ERR_CRTL == CAN_ERR_CRTL &&
@@ -242,4 +245,103 @@ void fw_seam_close(struct fw_seam *s)
     if (s->can_fd >= 0) (void)close(s->can_fd);
     if (s->udp_fd >= 0) (void)close(s->udp_fd);
     s->can_fd = s->udp_fd = -1;
+}
+
+static speed_t baud_code(long baud)
+{
+    switch (baud) {
+    case 9600: return B9600;
+    case 19200: return B19200;
+    case 38400: return B38400;
+    case 57600: return B57600;
+    case 115200: return B115200;
+    case 230400: return B230400;
+    case 460800: return B460800;
+    case 921600: return B921600;
+    default: return 0;
+    }
+}
+
+int fw_seam_serial_open(const char *spec, int quiet)
+{
+    char path[256];
+    long baud = 115200;
+    const char *at = strrchr(spec, '@');
+    size_t n = at ? (size_t)(at - spec) : strlen(spec);
+    if (n == 0 || n >= sizeof path) {
+        fprintf(stderr, "link: bad serial device '%s'\n", spec);
+        return -1;
+    }
+    memcpy(path, spec, n);
+    path[n] = '\0';
+    if (at)
+        baud = strtol(at + 1, NULL, 10);
+    speed_t sp = baud_code(baud);
+    if (sp == 0) {
+        fprintf(stderr, "link: unsupported baud rate %ld\n", baud);
+        return -1;
+    }
+    int fd = open(path, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0) {
+        if (!quiet)
+            fprintf(stderr, "link: open %s: %s\n", path, strerror(errno));
+        return -1;
+    }
+    struct termios tio;
+    if (tcgetattr(fd, &tio) == 0) {
+        cfmakeraw(&tio);
+        tio.c_cflag |= CLOCAL | CREAD;
+        tio.c_cflag &= (tcflag_t)~CRTSCTS;
+        tio.c_cc[VMIN] = 0;
+        tio.c_cc[VTIME] = 0;
+        cfsetispeed(&tio, sp);
+        cfsetospeed(&tio, sp);
+        if (tcsetattr(fd, TCSANOW, &tio) != 0) {
+            fprintf(stderr, "link: tcsetattr %s: %s\n", path, strerror(errno));
+            close(fd);
+            return -1;
+        }
+    }
+    return fd;
+}
+
+long fw_seam_serial_read(int fd, uint8_t *buf, size_t cap, int timeout_ms)
+{
+    struct pollfd pfd = {fd, POLLIN, 0};
+    int pr = poll(&pfd, 1, timeout_ms);
+    if (pr < 0)
+        return errno == EINTR ? 0 : FW_SERIAL_HANGUP;
+    if (pr == 0)
+        return 0;
+    /* A hung-up pty or tty reports POLLIN together with POLLHUP and read()
+     * then returns 0 at once, again and again: that is the end of the line,
+     * not "no data" (a non-blocking read without data fails with EAGAIN). */
+    ssize_t k = read(fd, buf, cap);
+    if (k > 0)
+        return (long)k;
+    if (k < 0 && (errno == EAGAIN || errno == EINTR) && !(pfd.revents & (POLLHUP | POLLERR | POLLNVAL)))
+        return 0;
+    return FW_SERIAL_HANGUP;
+}
+
+int fw_seam_serial_write(int fd, const uint8_t *p, size_t len, int timeout_ms)
+{
+    struct timespec t0, t;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    while (len > 0) {
+        ssize_t k = write(fd, p, len);
+        if (k > 0) {
+            p += k;
+            len -= (size_t)k;
+            continue;
+        }
+        if (k < 0 && errno != EAGAIN && errno != EINTR)
+            return -1; /* line gone: the host times out and retries */
+        clock_gettime(CLOCK_MONOTONIC, &t);
+        if ((t.tv_sec - t0.tv_sec) * 1000 + (t.tv_nsec - t0.tv_nsec) / 1000000 > timeout_ms)
+            return -1;
+        struct pollfd pfd = {fd, POLLOUT, 0};
+        (void)poll(&pfd, 1, 10);
+    }
+    return 0;
 }

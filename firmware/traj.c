@@ -309,3 +309,11 @@ const char *traj_status_str(traj_status s)
     }
     return "unknown trajectory status";
 }
+
+const char *traj_column_name(int col)
+{
+#define TRAJ_COL_NAME_(NAME, name) #name,
+    static const char *const names[TRAJ_COLUMNS] = {TRAJ_COLUMN_LIST(TRAJ_COL_NAME_)};
+    return col >= 0 && col < TRAJ_COLUMNS ? names[col] : "";
+}
+_Static_assert(TRAJ_SAMPLE_BYTES == 8 * TRAJ_COLUMNS, "one double per declared column");

@@ -44,7 +44,6 @@
 enum {
     TRAJ_VERSION = 1,
     TRAJ_HEADER_BYTES = 64,
-    TRAJ_COLUMNS = 10,
     TRAJ_SAMPLE_BYTES = 80,
     TRAJ_HASH_BYTES = 32,
     TRAJ_MAX_SAMPLES = 60000,
@@ -56,19 +55,16 @@ enum {
     TRAJ_DEFAULT_RATE_HZ = 500
 };
 
-/* Column indices within one sample. */
-enum {
-    TRAJ_COL_T = 0,
-    TRAJ_COL_X = 1,
-    TRAJ_COL_Y = 2,
-    TRAJ_COL_PSI = 3,
-    TRAJ_COL_THETA1 = 4,
-    TRAJ_COL_THETA2 = 5,
-    TRAJ_COL_THETA3 = 6,
-    TRAJ_COL_X_CH = 7,
-    TRAJ_COL_Y_CH = 8,
-    TRAJ_COL_PSI_CH = 9
-};
+/* The columns of one sample, in order: the one declaration of the image's
+ * sample layout and of the trajectory CSV header (host/plan/csvout.py,
+ * host/link/trajcsv.py and hil/ read it through traj_column_name).
+ * C(NAME, csv name): t [s]; gripper reference x, y [m], psi [rad]; joint
+ * angles theta1..3 [rad]; chaser base pose x_ch, y_ch [m], psi_ch [rad]. */
+#define TRAJ_COLUMN_LIST(C)                                                                        \
+    C(T, t) C(X, x) C(Y, y) C(PSI, psi) C(THETA1, theta1) C(THETA2, theta2) C(THETA3, theta3)      \
+    C(X_CH, x_ch) C(Y_CH, y_ch) C(PSI_CH, psi_ch)
+#define TRAJ_COL_ENUM_(NAME, name) TRAJ_COL_##NAME,
+enum { TRAJ_COLUMN_LIST(TRAJ_COL_ENUM_) TRAJ_COLUMNS };
 
 typedef enum {
     TRAJ_OK = 0,
@@ -143,6 +139,9 @@ void traj_hash_hex(const uint8_t hash[32], char out[65]);
 
 /* Static English description of a status code. */
 const char *traj_status_str(traj_status s);
+
+/* CSV name of column col ("t", "x", ... "psi_ch"); "" outside 0..TRAJ_COLUMNS-1. */
+const char *traj_column_name(int col);
 /* cffi:end */
 
 #endif /* FW_TRAJ_H */

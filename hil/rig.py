@@ -357,7 +357,7 @@ class Flight:
         self.start_sim(conf, q0)
         self.start_fw(conf)
         nominal = 1.0 / self.dilation  # nominal seconds per wall second at best
-        st = self.wait_state({lib.LINK_FW_IDLE}, 60.0 + 10.0 / nominal)
+        st = self.wait_state({lib.FW_STATE_IDLE}, 60.0 + 10.0 / nominal)
         if st is None:
             raise RuntimeError("firmware never reached IDLE (drives not seen?)")
         self.event("firmware idle")
@@ -377,12 +377,12 @@ class Flight:
             # RUNNING -> HOLDING -> STOPPING -> IDLE (or FAULT)
             budget = (20.0 + 10.0) * self.dilation * 3 + 60
             st = self.wait_state(
-                {lib.LINK_FW_IDLE, lib.LINK_FW_FAULT}, budget, lambda s: s["run_id"] == run_id
+                {lib.FW_STATE_IDLE, lib.FW_STATE_FAULT}, budget, lambda s: s["run_id"] == run_id
             )
         else:
             budget = (START_AT_S + 5.0) * self.dilation * 3 + 60
             st = self.wait_state(
-                {lib.LINK_FW_FAULT, lib.LINK_FW_IDLE}, budget, lambda s: s["run_id"] == run_id
+                {lib.FW_STATE_FAULT, lib.FW_STATE_IDLE}, budget, lambda s: s["run_id"] == run_id
             )
             time.sleep(AFTER_FAULT_S * self.dilation)  # drives must stay safe afterwards
         if st is None:
@@ -443,7 +443,7 @@ class Flight:
         self.event(f"cable cut after {r['cut_after_bytes']} bytes of the second upload (csv {size} bytes)")
         time.sleep(2.0)
         self.link.reconnect()
-        after = self.wait_state({lib.LINK_FW_IDLE}, 60.0)
+        after = self.wait_state({lib.FW_STATE_IDLE}, 60.0)
         r["traj_before"] = before["traj_sha"]
         r["traj_after"] = None if after is None else after["traj_sha"]
         r["previous_intact"] = after is not None and after["traj_sha"] == before["traj_sha"]
@@ -451,7 +451,7 @@ class Flight:
         r["start_rc"] = self.host("start")
         time.sleep(START_AT_S * self.dilation)
         r["stop_rc"] = self.host("stop")
-        st = self.wait_state({lib.LINK_FW_IDLE, lib.LINK_FW_FAULT}, 60.0)
+        st = self.wait_state({lib.FW_STATE_IDLE, lib.FW_STATE_FAULT}, 60.0)
         r["status_end"] = st
         self.fetch_log()
         return r
@@ -477,10 +477,12 @@ class Flight:
 
 def initial_state(traj: Path) -> list[float]:
     """q0 of the plant: the trajectory's first sample (chaser pose, joints)."""
+    from host._shared import lib
+
     with traj.open() as f:
         f.readline()
         v = [float(x) for x in f.readline().split(",")]
-    return [v[7], v[8], v[9], v[4], v[5], v[6]]
+    return [v[lib.TRAJ_COL_X_CH + k] for k in range(3)] + [v[lib.TRAJ_COL_THETA1 + k] for k in range(3)]
 
 
 @contextlib.contextmanager

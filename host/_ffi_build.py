@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import subprocess
 import sys
 import sysconfig
 from pathlib import Path
@@ -34,12 +35,23 @@ _SECTION = re.compile(r"/\* cffi:begin \*/(.*?)/\* cffi:end \*/", re.S)
 
 
 def cdef_of(header: Path) -> str:
-    """The declarations between the cffi markers of one header."""
+    """The declarations between the cffi markers of one header, macros expanded.
+
+    A section may generate its declarations from X-macro tables (shared/link/link.h):
+    the C preprocessor expands them here exactly as the C compiler does.
+    """
     text = header.read_text()
     found = _SECTION.findall(text)
     if not found:
         raise SystemExit(f"{header}: no /* cffi:begin */ ... /* cffi:end */ section")
-    return "\n".join(found)
+    section = "\n".join(found)
+    if "#" not in section:
+        return section
+    cc = os.environ.get("CC", "cc").split()
+    run = subprocess.run([*cc, "-E", "-P", "-undef", "-x", "c", "-"], input=section, capture_output=True, text=True)
+    if run.returncode != 0:
+        raise SystemExit(f"{header}: preprocessing its cffi section failed:\n{run.stderr}")
+    return run.stdout
 
 
 def make_builder(for_setuptools: bool) -> cffi.FFI:

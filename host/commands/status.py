@@ -20,7 +20,7 @@ def run(args: argparse.Namespace) -> int:
         info = c.info
     print(f"firmware:    {info['fw_version']} (link protocol {info['version']}) on {args.port}")
     print(
-        f"state:       {framing.STATE_NAMES.get(st['state'], str(st['state']))}, "
+        f"state:       {framing.state_name(st['state'])}, "
         f"control rate {st['rate_hz']} Hz, "
         f"{st['overruns']} overruns (worst {st['max_late_us']} us late)"
     )

@@ -24,5 +24,5 @@ def run(args: argparse.Namespace) -> int:
         if args.reset_faults:
             ops.command(c, lib.LINK_T_RESET, "RESET")
         st = ops.status(c)
-    print(f"stopped; state {framing.STATE_NAMES.get(st['state'], str(st['state']))}")
+    print(f"stopped; state {framing.state_name(st['state'])}")
     return 0

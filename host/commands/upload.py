@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         trajcsv.check_robot(table, rate, int(info["rate_hz"]), limits, args.csv)
         image = trajcsv.encode_image(table, rate)
         st = ops.status(c)
-        if st["state"] in (lib.LINK_FW_RUNNING, lib.LINK_FW_ENABLING, lib.LINK_FW_HOLDING):
+        if st["state"] in (lib.FW_STATE_RUNNING, lib.FW_STATE_ENABLING, lib.FW_STATE_HOLDING):
             raise RejectedError(
                 "a trajectory is executing: it cannot be replaced; abort it with `host stop` first",
                 lib.LINK_E_BUSY,

@@ -13,16 +13,11 @@ CHUNK_MAX: int = lib.LINK_CHUNK_MAX
 WINDOW_MAX: int = lib.LINK_WINDOW
 MAX_ENCODED: int = lib.LINK_MAX_ENCODED
 
-STATE_NAMES = {
-    lib.LINK_FW_BOOT: "boot",
-    lib.LINK_FW_IDLE: "idle",
-    lib.LINK_FW_ENABLING: "enabling",
-    lib.LINK_FW_RUNNING: "running",
-    lib.LINK_FW_HOLDING: "holding",
-    lib.LINK_FW_STOPPING: "stopping",
-    lib.LINK_FW_FAULT: "fault",
-    lib.LINK_FW_SHUTDOWN: "shutdown",
-}
+
+
+def state_name(state: int) -> str:
+    """Name of an enum fw_state value, by the firmware's own function (fw_state_name, firmware/faults.h)."""
+    return str(ffi.string(lib.fw_state_name(state)).decode())
 
 
 def fault_names(bits: int) -> list[str]:
@@ -38,11 +33,17 @@ def type_name(t: int) -> str:
     return str(ffi.string(lib.link_type_name(t)).decode())
 
 
-def _new_msg(t: int, seq: int) -> Any:
-    m = ffi.new("link_msg *")
-    m.type = t
-    m.seq = seq & 0xFFFF
-    return m
+def _fields(t: int) -> list[Any]:
+    """The field list of type t's body (link_body_of, generated from the one table in link.h)."""
+    body = lib.link_body_of(t)
+    if body == ffi.NULL:
+        raise ValueError(f"unknown message type 0x{t:02x}")
+    return [body.fields[i] for i in range(body.nfields)]
+
+
+def _body(m: Any) -> Any:
+    member = ffi.string(lib.link_body_of(m.type).member).decode()
+    return getattr(m.u, member) if member else None
 
 
 def encode(m: Any) -> bytes:
@@ -53,44 +54,49 @@ def encode(m: Any) -> bytes:
     return bytes(ffi.buffer(buf, n))
 
 
-def hello(seq: int, nonce: int, version: int = PROTO_VERSION) -> bytes:
-    m = _new_msg(lib.LINK_T_HELLO, seq)
-    m.u.hello.version = version
-    m.u.hello.nonce = nonce & 0xFFFFFFFF
+def request(t: int, seq: int, **values: Any) -> bytes:
+    """The frame of request type t: each field of its body set from values by name (bytes for arrays of bytes)."""
+    m = ffi.new("link_msg *")
+    m.type = t
+    m.seq = seq & 0xFFFF
+    body = _body(m)
+    for f in _fields(t):
+        name = ffi.string(f.name).decode()
+        if name not in values:
+            continue
+        v = values[name]
+        if f.kind in (lib.LINK_K_BYTES, lib.LINK_K_DATA, lib.LINK_K_TEXT):
+            ffi.memmove(getattr(body, name), v, len(v))
+        elif f.count > 1:
+            getattr(body, name)[0 : len(v)] = v
+        else:
+            setattr(body, name, v)
     return encode(m)
+
+
+def hello(seq: int, nonce: int, version: int = PROTO_VERSION) -> bytes:
+    return request(lib.LINK_T_HELLO, seq, version=version, nonce=nonce & 0xFFFFFFFF)
 
 
 def simple(t: int, seq: int) -> bytes:
     """A request without body: GET_STATUS, UPLOAD_ABORT, START, STOP, RESET, LOG_INFO."""
-    return encode(_new_msg(t, seq))
+    return request(t, seq)
 
 
 def upload_begin(seq: int, size: int, sha: bytes) -> bytes:
-    m = _new_msg(lib.LINK_T_UPLOAD_BEGIN, seq)
-    m.u.begin.size = size
-    ffi.memmove(m.u.begin.sha, sha, 32)
-    return encode(m)
+    return request(lib.LINK_T_UPLOAD_BEGIN, seq, size=size, sha=sha)
 
 
 def upload_chunk(seq: int, offset: int, data: bytes) -> bytes:
-    m = _new_msg(lib.LINK_T_UPLOAD_CHUNK, seq)
-    m.u.chunk.offset = offset
-    m.u.chunk.len = len(data)
-    ffi.memmove(m.u.chunk.data, data, len(data))
-    return encode(m)
+    return request(lib.LINK_T_UPLOAD_CHUNK, seq, offset=offset, len=len(data), data=data)
 
 
 def upload_commit(seq: int, sha: bytes) -> bytes:
-    m = _new_msg(lib.LINK_T_UPLOAD_COMMIT, seq)
-    ffi.memmove(m.u.commit.sha, sha, 32)
-    return encode(m)
+    return request(lib.LINK_T_UPLOAD_COMMIT, seq, sha=sha)
 
 
 def log_read(seq: int, offset: int, length: int) -> bytes:
-    m = _new_msg(lib.LINK_T_LOG_READ, seq)
-    m.u.log_read.offset = offset
-    m.u.log_read.len = length
-    return encode(m)
+    return request(lib.LINK_T_LOG_READ, seq, offset=offset, len=length)
 
 
 @dataclass(frozen=True)
@@ -106,69 +112,32 @@ class Reply:
         return type_name(self.type)
 
 
-def _floats(arr: Any, n: int) -> list[float]:
-    return [float(arr[i]) for i in range(n)]
+def _value(f: Any, v: Any, data_len: int) -> Any:
+    """One decoded field as a Python value, by its kind."""
+    if f.kind == lib.LINK_K_TEXT:
+        return ffi.string(v).decode(errors="replace")
+    if f.kind == lib.LINK_K_BYTES:
+        return bytes(ffi.buffer(v, f.count))
+    if f.kind == lib.LINK_K_DATA:
+        return bytes(ffi.buffer(v, data_len))
+    if f.count > 1:
+        return [float(v[i]) for i in range(f.count)]
+    if f.kind == lib.LINK_K_BOOL:
+        return bool(v)
+    return float(v) if f.kind == lib.LINK_K_F64 else int(v)
 
 
 def _reply_of(m: Any) -> Reply:
     t = int(m.type)
-    f: dict[str, Any] = {}
+    fields: dict[str, Any] = {}
+    body = _body(m)
+    for f in _fields(t):
+        name = ffi.string(f.name).decode()
+        fields[name] = _value(f, getattr(body, name), fields.get("len", 0))
     if t == lib.LINK_T_HELLO_REPLY:
-        h = m.u.hello_reply
-        f = {
-            "version": int(h.version),
-            "chunk_max": int(h.chunk_max),
-            "window": int(h.window),
-            "max_traj_bytes": int(h.max_traj_bytes),
-            "rate_hz": int(h.rate_hz),
-            "joint_min": _floats(h.joint_min, 3),
-            "joint_max": _floats(h.joint_max, 3),
-            "joint_vmax": _floats(h.joint_vmax, 3),
-            "fw_version": ffi.string(h.fw_version).decode(errors="replace"),
-        }
-        f["limits_known"] = all(math.isfinite(v) for v in f["joint_min"] + f["joint_max"] + f["joint_vmax"])
-    elif t == lib.LINK_T_STATUS:
-        s = m.u.status
-        f = {
-            "state": int(s.state),
-            "faults": int(s.faults),
-            "first_fault": int(s.first_fault),
-            "fault_node": int(s.fault_node),
-            "fault_code": int(s.fault_code),
-            "rate_hz": int(s.rate_hz),
-            "cycles": int(s.cycles),
-            "overruns": int(s.overruns),
-            "max_late_us": int(s.max_late_us),
-            "run_id": int(s.run_id),
-            "sample_index": int(s.sample_index),
-            "cmd_result": int(s.cmd_result),
-            "has_traj": bool(s.has_traj),
-            "traj_id": int(s.traj_id),
-            "traj_samples": int(s.traj_samples),
-            "traj_rate_hz": int(s.traj_rate_hz),
-            "traj_sha": bytes(ffi.buffer(s.traj_sha, 32)),
-            "tracking_error": _floats(s.tracking_error, 3),
-            "vision_age_ms": int(s.vision_age_ms),
-            "upload_active": bool(s.upload_active),
-            "upload_received": int(s.upload_received),
-        }
-    elif t == lib.LINK_T_COMMITTED:
-        c = m.u.committed
-        f = {"id": int(c.id), "bytes": int(c.bytes), "sha": bytes(ffi.buffer(c.sha, 32))}
-    elif t == lib.LINK_T_ERROR:
-        f = {"code": int(m.u.error.code), "text": ffi.string(m.u.error.text).decode(errors="replace")}
-    elif t == lib.LINK_T_LOG_INFO_REPLY:
-        f = {
-            "size": int(m.u.log_info.size),
-            "id": int(m.u.log_info.id),
-            "complete": bool(m.u.log_info.complete),
-        }
-    elif t == lib.LINK_T_DATA:
-        c = m.u.chunk
-        f = {"offset": int(c.offset), "data": bytes(ffi.buffer(c.data, c.len))}
-    elif t == lib.LINK_T_RESYNC:
-        f = {"expected": int(m.u.resync.expected)}
-    return Reply(t, int(m.seq), f)
+        limits = fields["joint_min"] + fields["joint_max"] + fields["joint_vmax"]
+        fields["limits_known"] = all(math.isfinite(v) for v in limits)
+    return Reply(t, int(m.seq), fields)
 
 
 class Decoder:

@@ -113,7 +113,7 @@ def upload(c: Client, image: bytes, progress: Progress | None = None) -> UploadR
         time.sleep(0.02)
         st = status(c)
     taken_over = st["has_traj"] and st["traj_id"] == want_id and st["traj_sha"] == image[32:64]
-    if not taken_over and st["state"] == lib.LINK_FW_BOOT:
+    if not taken_over and st["state"] == lib.FW_STATE_BOOT:
         # stored and confirmed by COMMITTED (id + SHA-256); the loop takes images over once the drives are up
         return UploadResult(want_id, sha, image[32:64], len(image), c.retransmissions, pending=True)
     if not taken_over:

@@ -12,11 +12,12 @@ import numpy.typing as npt
 
 from host import dynamics, fwconfig
 from host._shared import ffi, lib
+from host.link.columns import COLUMNS
 from host.link.errors import TrajectoryError
 
 Array = npt.NDArray[np.float64]
 
-HEADER = ("t", "x", "y", "psi", "theta1", "theta2", "theta3", "x_ch", "y_ch", "psi_ch")
+HEADER = COLUMNS
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "firmware" / "ovf-fw.conf"
 
 
@@ -126,7 +127,7 @@ def check_robot(
             f"re-plan at {fw_rate} Hz (or change rate_hz in the firmware configuration)"
         )
     for j in range(3):
-        col = table[:, 4 + j]
+        col = table[:, lib.TRAJ_COL_THETA1 + j]
         lo, hi = limits.joint_min[j], limits.joint_max[j]
         bad = np.nonzero((col < lo) | (col > hi))[0]
         if bad.size:
@@ -146,10 +147,10 @@ def check_robot(
             )
     p = params or dynamics.Params()
     first = table[0]
-    q = [first[7], first[8], first[9], first[4], first[5], first[6]]
+    q = [first[lib.TRAJ_COL_X_CH + k] for k in range(3)] + [first[lib.TRAJ_COL_THETA1 + k] for k in range(3)]
     pose = dynamics.gripper_pose(p, q)
-    dpos = math.hypot(pose[0] - first[1], pose[1] - first[2])
-    dpsi = abs(math.remainder(pose[2] - first[3], 2 * math.pi))
+    dpos = math.hypot(pose[0] - first[lib.TRAJ_COL_X], pose[1] - first[lib.TRAJ_COL_Y])
+    dpsi = abs(math.remainder(pose[2] - first[lib.TRAJ_COL_PSI], 2 * math.pi))
     if dpos > limits.start_pos_max_m or dpsi > limits.start_psi_max_rad:
         raise TrajectoryError(
             f"{path}:2: start pose inconsistent: the joints and chaser of the first sample "

@@ -10,10 +10,11 @@ import numpy as np
 import numpy.typing as npt
 
 from host.errors import HostError
+from host.link.columns import CSV_HEADER
 
 Array = npt.NDArray[np.float64]
 
-HEADER = "t,x,y,psi,theta1,theta2,theta3,x_ch,y_ch,psi_ch"
+HEADER = CSV_HEADER  # column order: firmware/traj.h
 
 
 def rows(t: Array, reference: Array, q: Array) -> Array:

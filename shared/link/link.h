@@ -18,8 +18,9 @@
  * with the seq of the request they answer; a reply for seq k acknowledges
  * every request up to k (the firmware processes strictly in order).
  *
- * Everything between the cffi markers is parsed by cffi: plain declarations
- * only, enums instead of macros, literal array sizes. No heap, no globals.
+ * Everything between the cffi markers is run through the C preprocessor and
+ * then parsed by cffi: no #include, enums for constants, literal array
+ * sizes, macros only to generate declarations. No heap, no globals.
  */
 
 /* cffi:begin */
@@ -37,29 +38,111 @@ enum {
     LINK_WINDOW = 8            /* most requests a host may have outstanding */
 };
 
-typedef enum {
-    /* requests, host -> firmware */
-    LINK_T_HELLO = 0x01,        /* open a session; must be first; protocol version check */
-    LINK_T_GET_STATUS = 0x02,
-    LINK_T_UPLOAD_BEGIN = 0x03, /* size + SHA-256 of the trajectory file to follow */
-    LINK_T_UPLOAD_CHUNK = 0x04, /* in-order bytes of it */
-    LINK_T_UPLOAD_COMMIT = 0x05,/* validate + store atomically */
-    LINK_T_UPLOAD_ABORT = 0x06,
-    LINK_T_START = 0x07,        /* begin executing the stored trajectory */
-    LINK_T_STOP = 0x08,         /* abort execution (motors safe) */
-    LINK_T_RESET = 0x09,        /* clear latched faults */
-    LINK_T_LOG_INFO = 0x0A,     /* size of the last run's telemetry log */
-    LINK_T_LOG_READ = 0x0B,     /* one chunk of it */
-    /* replies, firmware -> host */
-    LINK_T_HELLO_REPLY = 0x81,
-    LINK_T_STATUS = 0x82,
-    LINK_T_OK = 0x83,
-    LINK_T_COMMITTED = 0x84,
-    LINK_T_ERROR = 0x85,
-    LINK_T_LOG_INFO_REPLY = 0x86,
-    LINK_T_DATA = 0x87,
-    LINK_T_RESYNC = 0x88        /* request out of order: resend from `expected` */
-} link_type;
+/*
+ * The message set, declared once. LINK_TYPES lists every frame type with its
+ * code and the body it carries (none: empty); LINK_BODIES lists every body
+ * with its fields in wire order. From these two tables come the type enum,
+ * the body structs, the union of link_msg, the type names, the encoder and
+ * decoder (msg.c walks the field list) and the field list the host iterates
+ * (link_body_of, bound by cffi: host/link/framing.py).
+ *
+ * Field kinds (all little-endian): U8..U64 unsigned, I32 two's complement,
+ * F64 IEEE double, BOOL one byte 0 or 1, BYTES[n] n raw bytes, TEXT[n] a
+ * length byte and at most n-1 bytes without NUL, LEN a u16 in
+ * 0..LINK_CHUNK_MAX counting the DATA bytes after it, RLEN a u16 in
+ * 1..LINK_CHUNK_MAX (a requested length), DATA[n] the LEN bytes.
+ */
+#define LINK_CT_U8 uint8_t
+#define LINK_CT_U16 uint16_t
+#define LINK_CT_U32 uint32_t
+#define LINK_CT_U64 uint64_t
+#define LINK_CT_I32 int32_t
+#define LINK_CT_F64 double
+#define LINK_CT_BOOL uint8_t
+#define LINK_CT_BYTES uint8_t
+#define LINK_CT_TEXT char
+#define LINK_CT_LEN uint16_t
+#define LINK_CT_RLEN uint16_t
+#define LINK_CT_DATA uint8_t
+
+/* T(NAME, code, body): requests go host -> firmware, replies (>= 0x80) back. */
+#define LINK_TYPES(T)                                                                              \
+    T(HELLO, 0x01, hello)             /* open a session; must be first; protocol version check */  \
+    T(GET_STATUS, 0x02, none)                                                                       \
+    T(UPLOAD_BEGIN, 0x03, begin)      /* size + SHA-256 of the trajectory file to follow */        \
+    T(UPLOAD_CHUNK, 0x04, chunk)      /* in-order bytes of it */                                   \
+    T(UPLOAD_COMMIT, 0x05, commit)    /* validate + store atomically */                            \
+    T(UPLOAD_ABORT, 0x06, none)                                                                     \
+    T(START, 0x07, none)              /* begin executing the stored trajectory */                  \
+    T(STOP, 0x08, none)               /* abort execution (motors safe) */                          \
+    T(RESET, 0x09, none)              /* clear latched faults */                                   \
+    T(LOG_INFO, 0x0A, none)           /* size of the last run's telemetry log */                   \
+    T(LOG_READ, 0x0B, log_read)       /* one chunk of it */                                        \
+    T(HELLO_REPLY, 0x81, hello_reply)                                                               \
+    T(STATUS, 0x82, status)                                                                         \
+    T(OK, 0x83, none)                                                                               \
+    T(COMMITTED, 0x84, committed)                                                                   \
+    T(ERROR, 0x85, error)                                                                           \
+    T(LOG_INFO_REPLY, 0x86, log_info)                                                               \
+    T(DATA, 0x87, chunk)                                                                            \
+    T(RESYNC, 0x88, resync)           /* request out of order: resend from `expected` */
+
+/* B(member, struct type, fields); fields(S, A, x): S(x, kind, name) a scalar, A(x, kind, name, n) an array. */
+#define LINK_BODIES(B)                                                                             \
+    B(hello, link_hello, LINK_F_HELLO)                                                             \
+    B(hello_reply, link_hello_reply, LINK_F_HELLO_REPLY)                                           \
+    B(status, link_status, LINK_F_STATUS)                                                          \
+    B(begin, link_upload_begin, LINK_F_BEGIN)                                                      \
+    B(chunk, link_chunk, LINK_F_CHUNK)            /* UPLOAD_CHUNK and DATA */                      \
+    B(commit, link_commit, LINK_F_COMMIT)                                                          \
+    B(committed, link_committed, LINK_F_COMMITTED)                                                 \
+    B(error, link_error, LINK_F_ERROR)                                                             \
+    B(log_info, link_log_info, LINK_F_LOG_INFO)                                                    \
+    B(log_read, link_log_read, LINK_F_LOG_READ)                                                    \
+    B(resync, link_resync, LINK_F_RESYNC)
+
+#define LINK_F_HELLO(S, A, x) S(x, U16, version) S(x, U32, nonce)
+#define LINK_F_HELLO_REPLY(S, A, x)                                                                \
+    S(x, U16, version) S(x, U16, chunk_max) S(x, U8, window) S(x, U32, max_traj_bytes)             \
+    S(x, U32, rate_hz)                  /* control rate the trajectory must be sampled at */       \
+    A(x, F64, joint_min, 3)             /* rad (firmware configuration) */                         \
+    A(x, F64, joint_max, 3)             /* rad */                                                  \
+    A(x, F64, joint_vmax, 3)            /* rad/s */                                                \
+    A(x, TEXT, fw_version, 32)
+#define LINK_F_STATUS(S, A, x)                                                                     \
+    S(x, U8, state)                     /* enum fw_state (firmware/faults.h) */                    \
+    S(x, U32, faults)                   /* latched fault bits (docs/firmware.md) */                \
+    S(x, U32, first_fault)              /* the bit that latched first (0: none) */                 \
+    S(x, U32, fault_node)               /* CANopen node concerned (0: none) */                     \
+    S(x, U32, fault_code)               /* EMCY code, joint index, ... */                          \
+    S(x, U32, rate_hz)                  /* control rate */                                         \
+    S(x, U64, cycles)                                                                              \
+    S(x, U64, overruns)                 /* deadline overruns since start-up */                     \
+    S(x, U32, max_late_us)                                                                         \
+    S(x, U32, run_id)                   /* current or last run (0: none) */                        \
+    S(x, U32, sample_index)             /* sample being tracked */                                 \
+    S(x, I32, cmd_result)               /* result of the last command (firmware code) */           \
+    S(x, BOOL, has_traj)                                                                           \
+    S(x, U64, traj_id)                  /* traj_id() of the stored image (first 8 hash bytes, LE) */ \
+    S(x, U32, traj_samples)                                                                        \
+    S(x, U32, traj_rate_hz)                                                                        \
+    A(x, BYTES, traj_sha, 32)           /* the image's embedded SHA-256 (traj.h) */                \
+    A(x, F64, tracking_error, 3)        /* m, m, rad */                                            \
+    S(x, U32, vision_age_ms)                                                                       \
+    S(x, BOOL, upload_active)                                                                      \
+    S(x, U32, upload_received)
+#define LINK_F_BEGIN(S, A, x) S(x, U32, size) A(x, BYTES, sha, 32)
+#define LINK_F_CHUNK(S, A, x) S(x, U32, offset) S(x, LEN, len) A(x, DATA, data, 1024)
+#define LINK_F_COMMIT(S, A, x) A(x, BYTES, sha, 32)
+#define LINK_F_COMMITTED(S, A, x) S(x, U64, id) S(x, U32, bytes) A(x, BYTES, sha, 32)
+#define LINK_F_ERROR(S, A, x) S(x, U16, code) A(x, TEXT, text, 64)
+/* id: run id; complete: the run ended */
+#define LINK_F_LOG_INFO(S, A, x) S(x, U32, size) S(x, U64, id) S(x, BOOL, complete)
+#define LINK_F_LOG_READ(S, A, x) S(x, U32, offset) S(x, RLEN, len)
+#define LINK_F_RESYNC(S, A, x) S(x, U16, expected)
+
+#define LINK_TYPE_ENUM_(NAME, code, body) LINK_T_##NAME = code,
+typedef enum { LINK_TYPES(LINK_TYPE_ENUM_) } link_type;
 
 typedef enum {
     LINK_E_NONE = 0,
@@ -92,19 +175,9 @@ typedef enum {
     LINK_SEQ_NEW = 0,        /* process the request, then link_session_store_reply */
     LINK_SEQ_REPEAT = 1,     /* already processed: resend the cached reply */
     LINK_SEQ_GAP = 2,        /* a request is missing before it: send RESYNC */
-    LINK_SEQ_NO_SESSION = 3  /* no HELLO yet: send ERROR(LINK_E_NO_SESSION) */
+    LINK_SEQ_NO_SESSION = 3, /* no HELLO yet: send ERROR(LINK_E_NO_SESSION) */
+    LINK_SEQ_REFUSED = 4     /* HELLO of another protocol version: send ERROR(LINK_E_VERSION); no session */
 } link_seq_class;
-
-typedef enum {
-    LINK_FW_BOOT = 0,        /* drives not yet all seen */
-    LINK_FW_IDLE = 1,        /* trajectories may be replaced */
-    LINK_FW_ENABLING = 2,
-    LINK_FW_RUNNING = 3,     /* executing: no replacement */
-    LINK_FW_HOLDING = 4,     /* trajectory ended, holding the final reference */
-    LINK_FW_STOPPING = 5,
-    LINK_FW_FAULT = 6,       /* fault latched until RESET */
-    LINK_FW_SHUTDOWN = 7
-} link_fw_state;
 
 typedef struct {
     uint8_t type;
@@ -120,70 +193,36 @@ typedef struct {
     uint32_t frames, crc_errors, cobs_errors, overflows, shorts;
 } link_decoder;
 
-typedef struct { uint16_t version; uint32_t nonce; } link_hello;
+#define LINK_MEMBER_(x, kind, name) LINK_CT_##kind name;
+#define LINK_ARRAY_(x, kind, name, n) LINK_CT_##kind name[n];
+#define LINK_STRUCT_(member, type, fields) typedef struct { fields(LINK_MEMBER_, LINK_ARRAY_, ~) } type;
+LINK_BODIES(LINK_STRUCT_)
 
-typedef struct {
-    uint16_t version;
-    uint16_t chunk_max;
-    uint8_t window;
-    uint32_t max_traj_bytes;
-    uint32_t rate_hz;                   /* control rate the trajectory must be sampled at */
-    double joint_min[3];                /* rad */
-    double joint_max[3];                /* rad */
-    double joint_vmax[3];               /* rad/s */
-    char fw_version[32];
-} link_hello_reply;
-
-typedef struct {
-    uint8_t state;                      /* link_fw_state */
-    uint32_t faults;                    /* latched fault bits (docs/firmware.md) */
-    uint32_t first_fault;               /* the bit that latched first (0: none) */
-    uint32_t fault_node;                /* CANopen node concerned (0: none) */
-    uint32_t fault_code;                /* EMCY code, joint index, ... */
-    uint32_t rate_hz;                   /* control rate */
-    uint64_t cycles;
-    uint64_t overruns;                  /* deadline overruns since start-up */
-    uint32_t max_late_us;
-    uint32_t run_id;                    /* current or last run (0: none) */
-    uint32_t sample_index;              /* sample being tracked */
-    int32_t cmd_result;                 /* result of the last command (firmware code) */
-    uint8_t has_traj;
-    uint64_t traj_id;                   /* traj_id() of the stored image (first 8 hash bytes, LE) */
-    uint32_t traj_samples;
-    uint32_t traj_rate_hz;
-    uint8_t traj_sha[32];               /* the image's embedded SHA-256 (traj.h) */
-    double tracking_error[3];           /* m, m, rad */
-    uint32_t vision_age_ms;
-    uint8_t upload_active;
-    uint32_t upload_received;
-} link_status;
-
-typedef struct { uint32_t size; uint8_t sha[32]; } link_upload_begin;
-typedef struct { uint32_t offset; uint16_t len; uint8_t data[1024]; } link_chunk;
-typedef struct { uint8_t sha[32]; } link_commit;
-typedef struct { uint64_t id; uint32_t bytes; uint8_t sha[32]; } link_committed;
-typedef struct { uint16_t code; char text[64]; } link_error;
-typedef struct { uint32_t size; uint64_t id; uint8_t complete; } link_log_info;  /* id: run id; complete: run ended */
-typedef struct { uint32_t offset; uint16_t len; } link_log_read;
-typedef struct { uint16_t expected; } link_resync;
-
+#define LINK_UNION_(member, type, fields) type member;
 typedef struct {
     uint8_t type;                       /* link_type */
     uint16_t seq;
-    union {
-        link_hello hello;
-        link_hello_reply hello_reply;
-        link_status status;
-        link_upload_begin begin;
-        link_chunk chunk;               /* UPLOAD_CHUNK and DATA */
-        link_commit commit;
-        link_committed committed;
-        link_error error;
-        link_log_info log_info;
-        link_log_read log_read;
-        link_resync resync;
-    } u;
+    union { LINK_BODIES(LINK_UNION_) } u;
 } link_msg;
+
+typedef enum {
+    LINK_K_U8, LINK_K_U16, LINK_K_U32, LINK_K_U64, LINK_K_I32, LINK_K_F64,
+    LINK_K_BOOL, LINK_K_BYTES, LINK_K_TEXT, LINK_K_LEN, LINK_K_RLEN, LINK_K_DATA
+} link_kind;
+
+/* One field of a body: the host iterates these (name = the struct member). */
+typedef struct {
+    const char *name;
+    uint8_t kind;                       /* link_kind */
+    uint16_t count;                     /* array length; 1 for a scalar */
+    uint16_t offset;                    /* offsetof in the body struct */
+} link_field;
+
+typedef struct {
+    const char *member;                 /* of link_msg.u; "" for an empty body */
+    const link_field *fields;
+    uint8_t nfields;
+} link_body;
 
 typedef struct {
     uint8_t active;
@@ -221,12 +260,15 @@ size_t link_msg_encode(const link_msg *m, uint8_t *out, size_t cap);
 int link_msg_decode(const link_frame *f, link_msg *m);
 /* Short constant name of a type / error code (never NULL). */
 const char *link_type_name(int type);
+/* The body of a frame type, NULL for an unknown type. */
+const link_body *link_body_of(int type);
 const char *link_error_name(int code);
 
 /* --- sequencing on the firmware side (session.c) --- */
 void link_session_init(link_session *s);
 /* Classifies a decoded request; a HELLO with a new nonce (or new seq) opens a
- * new session (the caller aborts whatever the old one left half done). */
+ * new session (the caller aborts whatever the old one left half done). A
+ * HELLO of another protocol version closes any session and opens none. */
 int link_session_classify(link_session *s, const link_msg *m);
 /* After processing a NEW request: advance and cache the encoded reply. */
 void link_session_store_reply(link_session *s, const uint8_t *frame, size_t len);

@@ -1,7 +1,7 @@
 # link.mk - the serial link: protocol library, firmware-side test harness, C tests, fuzzers and the upload bench.
 LINK_SRC     := $(wildcard shared/link/*.c)
 LINK_HDR     := shared/link/link.h
-# The firmware's own objects for the link server and its store (firmware/firmware.mk builds them,
+# The firmware's own objects for the link server, its store and the serial seam (firmware/firmware.mk builds them,
 # with the firmware's flags); mailbox, traj and faults come from its libfw.a.
 LINK_FW_HDR  := $(wildcard firmware/*.h) $(LINK_HDR)
 LINK_TESTS   := $(patsubst tests/link/%.c,%,$(wildcard tests/link/test_link_*.c))
@@ -28,16 +28,16 @@ $(NATIVE_LIBLINK): $(patsubst shared/link/%.c,$(NATIVE)/link/%.o,$(LINK_SRC))
 $(ARM_LIBLINK): $(patsubst shared/link/%.c,$(ARM)/link/%.o,$(LINK_SRC))
 	rm -f $@ && $(CROSS_COMPILE)ar rcs $@ $^
 
-LINK_FW_NATIVE_OBJ := $(NATIVE)/firmware/link_server.o $(NATIVE)/firmware/store.o $(FW_NATIVE_LIB)
-LINK_FW_ARM_OBJ    := $(ARM)/firmware/link_server.o $(ARM)/firmware/store.o $(FW_ARM_LIB)
+LINK_FW_NATIVE_OBJ := $(NATIVE)/firmware/link_server.o $(NATIVE)/firmware/store.o $(NATIVE)/firmware/seam_linux.o $(FW_NATIVE_LIB)
+LINK_FW_ARM_OBJ    := $(ARM)/firmware/link_server.o $(ARM)/firmware/store.o $(ARM)/firmware/seam_linux.o $(FW_ARM_LIB)
 
-$(LINK_HARNESS_NATIVE): tests/link/fw_harness.c $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(LINK_FW_HDR)
+$(LINK_HARNESS_NATIVE): tests/link/fw_harness.c $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(NATIVE_LIBFFD) $(LINK_FW_HDR)
 	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -pthread $< $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(LDLIBS) -o $@
+	$(CC) $(NATIVE_CFLAGS) -pthread -Ishared $< $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
 
-$(LINK_HARNESS_ARM): tests/link/fw_harness.c $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(LINK_FW_HDR)
+$(LINK_HARNESS_ARM): tests/link/fw_harness.c $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(ARM_LIBFFD) $(LINK_FW_HDR)
 	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) -pthread $< $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+	$(ARM_CC) $(ARM_CFLAGS) -pthread -Ishared $< $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
 
 link-harness: $(LINK_HARNESS_NATIVE) $(LINK_HARNESS_ARM)
 

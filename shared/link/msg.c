@@ -1,4 +1,5 @@
 /* msg.c - encoding and strict parsing of every link message body (little-endian, fixed layouts). */
+#include <stddef.h>
 #include <string.h>
 
 #include "link.h"
@@ -33,41 +34,13 @@ static void put(writer *w, const void *src, size_t k)
     w->n += k;
 }
 
-static void put_u8(writer *w, uint8_t v) { put(w, &v, 1); }
-
-static void put_u16(writer *w, uint16_t v)
+/* v as `size` little-endian bytes. */
+static void put_le(writer *w, uint64_t v, size_t size)
 {
-    uint8_t b[2] = {(uint8_t)v, (uint8_t)(v >> 8)};
-    put(w, b, 2);
-}
-
-static void put_u32(writer *w, uint32_t v)
-{
-    uint8_t b[4] = {(uint8_t)v, (uint8_t)(v >> 8), (uint8_t)(v >> 16), (uint8_t)(v >> 24)};
-    put(w, b, 4);
-}
-
-static void put_u64(writer *w, uint64_t v)
-{
-    put_u32(w, (uint32_t)v);
-    put_u32(w, (uint32_t)(v >> 32));
-}
-
-static void put_f64(writer *w, double v)
-{
-    uint64_t u;
     uint8_t b[8];
-    memcpy(&u, &v, 8);
-    for (int i = 0; i < 8; i++)
-        b[i] = (uint8_t)(u >> (8 * i));
-    put(w, b, 8);
-}
-
-static void put_bool(writer *w, uint8_t v)
-{
-    if (v > 1)
-        w->bad = 1;
-    put_u8(w, v);
+    for (size_t i = 0; i < size; i++)
+        b[i] = (uint8_t)(v >> (8 * i));
+    put(w, b, size);
 }
 
 /* Length-prefixed text of at most max-1 bytes; the struct field must be NUL-terminated. */
@@ -78,7 +51,7 @@ static void put_text(writer *w, const char *s, size_t max)
         w->bad = 1;
         return;
     }
-    put_u8(w, (uint8_t)k);
+    put_le(w, k, 1);
     put(w, s, k);
 }
 
@@ -93,47 +66,13 @@ static const uint8_t *get(reader *r, size_t k)
     return at;
 }
 
-static uint8_t get_u8(reader *r)
+static uint64_t get_le(reader *r, size_t size)
 {
-    const uint8_t *b = get(r, 1);
-    return b ? b[0] : 0;
-}
-
-static uint16_t get_u16(reader *r)
-{
-    const uint8_t *b = get(r, 2);
-    return b ? (uint16_t)(b[0] | b[1] << 8) : 0;
-}
-
-static uint32_t get_u32(reader *r)
-{
-    const uint8_t *b = get(r, 4);
-    return b ? (uint32_t)b[0] | (uint32_t)b[1] << 8 | (uint32_t)b[2] << 16 | (uint32_t)b[3] << 24 : 0;
-}
-
-static uint64_t get_u64(reader *r)
-{
-    uint64_t lo = get_u32(r);
-    return lo | (uint64_t)get_u32(r) << 32;
-}
-
-static double get_f64(reader *r)
-{
-    const uint8_t *b = get(r, 8);
-    uint64_t u = 0;
-    double v;
+    const uint8_t *b = get(r, size);
+    uint64_t v = 0;
     if (b)
-        for (int i = 0; i < 8; i++)
-            u |= (uint64_t)b[i] << (8 * i);
-    memcpy(&v, &u, 8);
-    return v;
-}
-
-static uint8_t get_bool(reader *r)
-{
-    uint8_t v = get_u8(r);
-    if (v > 1)
-        r->bad = 1;
+        for (size_t i = 0; i < size; i++)
+            v |= (uint64_t)b[i] << (8 * i);
     return v;
 }
 
@@ -146,7 +85,7 @@ static void get_bytes(reader *r, void *dst, size_t k)
 
 static void get_text(reader *r, char *dst, size_t max)
 {
-    uint8_t k = get_u8(r);
+    size_t k = (size_t)get_le(r, 1);
     memset(dst, 0, max);
     if (k >= max) {
         r->bad = 1;
@@ -160,104 +99,93 @@ static void get_text(reader *r, char *dst, size_t max)
     memcpy(dst, b, k);
 }
 
+/* The field tables and body descriptors, generated from LINK_BODIES (link.h). */
+#define FIELD_S_(x, kind, name) {#name, LINK_K_##kind, 1, (uint16_t)offsetof(x, name)},
+#define FIELD_A_(x, kind, name, n) {#name, LINK_K_##kind, n, (uint16_t)offsetof(x, name)},
+#define FIELDS_(member, type, fields) static const link_field fields_##member[] = {fields(FIELD_S_, FIELD_A_, type)};
+LINK_BODIES(FIELDS_)
+#define BODY_(member, type, fields) \
+    static const link_body body_##member = {#member, fields_##member, sizeof fields_##member / sizeof(link_field)};
+LINK_BODIES(BODY_)
+static const link_body body_none = {"", NULL, 0};
+
+const link_body *link_body_of(int type)
+{
+    switch (type) {
+#define BODY_CASE_(NAME, code, body) case code: return &body_##body;
+    LINK_TYPES(BODY_CASE_)
+    default: return NULL;
+    }
+}
+
+/* Bytes of one element of a scalar kind (on the wire and in the struct). */
+static const uint8_t kind_size[] = {
+    [LINK_K_U8] = 1, [LINK_K_U16] = 2, [LINK_K_U32] = 4, [LINK_K_U64] = 8, [LINK_K_I32] = 4,
+    [LINK_K_F64] = 8, [LINK_K_BOOL] = 1, [LINK_K_LEN] = 2, [LINK_K_RLEN] = 2,
+};
+
+static int in_range(uint8_t kind, uint64_t v)
+{
+    switch (kind) {
+    case LINK_K_BOOL: return v <= 1;
+    case LINK_K_LEN: return v <= LINK_CHUNK_MAX;
+    case LINK_K_RLEN: return v >= 1 && v <= LINK_CHUNK_MAX;
+    default: return 1;
+    }
+}
+
+/* The bit pattern of a struct member of `size` bytes (integers and doubles alike). */
+static uint64_t load(const uint8_t *p, size_t size)
+{
+    uint8_t u8;
+    uint16_t u16;
+    uint32_t u32;
+    uint64_t u64;
+    switch (size) {
+    case 1: memcpy(&u8, p, 1); return u8;
+    case 2: memcpy(&u16, p, 2); return u16;
+    case 4: memcpy(&u32, p, 4); return u32;
+    default: memcpy(&u64, p, 8); return u64;
+    }
+}
+
+static void store(uint8_t *p, size_t size, uint64_t v)
+{
+    uint8_t u8 = (uint8_t)v;
+    uint16_t u16 = (uint16_t)v;
+    uint32_t u32 = (uint32_t)v;
+    switch (size) {
+    case 1: memcpy(p, &u8, 1); break;
+    case 2: memcpy(p, &u16, 2); break;
+    case 4: memcpy(p, &u32, 4); break;
+    default: memcpy(p, &v, 8); break;
+    }
+}
+
 long link_msg_encode_payload(const link_msg *m, uint8_t *out, size_t cap)
 {
-    writer w = {out, cap < LINK_MAX_PAYLOAD ? cap : LINK_MAX_PAYLOAD, 0, 0};
-    switch (m->type) {
-    case LINK_T_HELLO:
-        put_u16(&w, m->u.hello.version);
-        put_u32(&w, m->u.hello.nonce);
-        break;
-    case LINK_T_HELLO_REPLY: {
-        const link_hello_reply *h = &m->u.hello_reply;
-        put_u16(&w, h->version);
-        put_u16(&w, h->chunk_max);
-        put_u8(&w, h->window);
-        put_u32(&w, h->max_traj_bytes);
-        put_u32(&w, h->rate_hz);
-        for (int i = 0; i < 3; i++)
-            put_f64(&w, h->joint_min[i]);
-        for (int i = 0; i < 3; i++)
-            put_f64(&w, h->joint_max[i]);
-        for (int i = 0; i < 3; i++)
-            put_f64(&w, h->joint_vmax[i]);
-        put_text(&w, h->fw_version, sizeof h->fw_version);
-        break;
-    }
-    case LINK_T_GET_STATUS:
-    case LINK_T_UPLOAD_ABORT:
-    case LINK_T_START:
-    case LINK_T_STOP:
-    case LINK_T_RESET:
-    case LINK_T_LOG_INFO:
-    case LINK_T_OK:
-        break;
-    case LINK_T_STATUS: {
-        const link_status *s = &m->u.status;
-        put_u8(&w, s->state);
-        put_u32(&w, s->faults);
-        put_u32(&w, s->first_fault);
-        put_u32(&w, s->fault_node);
-        put_u32(&w, s->fault_code);
-        put_u32(&w, s->rate_hz);
-        put_u64(&w, s->cycles);
-        put_u64(&w, s->overruns);
-        put_u32(&w, s->max_late_us);
-        put_u32(&w, s->run_id);
-        put_u32(&w, s->sample_index);
-        put_u32(&w, (uint32_t)s->cmd_result);
-        put_bool(&w, s->has_traj);
-        put_u64(&w, s->traj_id);
-        put_u32(&w, s->traj_samples);
-        put_u32(&w, s->traj_rate_hz);
-        put(&w, s->traj_sha, LINK_SHA_SIZE);
-        for (int i = 0; i < 3; i++)
-            put_f64(&w, s->tracking_error[i]);
-        put_u32(&w, s->vision_age_ms);
-        put_bool(&w, s->upload_active);
-        put_u32(&w, s->upload_received);
-        break;
-    }
-    case LINK_T_UPLOAD_BEGIN:
-        put_u32(&w, m->u.begin.size);
-        put(&w, m->u.begin.sha, LINK_SHA_SIZE);
-        break;
-    case LINK_T_UPLOAD_CHUNK:
-    case LINK_T_DATA:
-        if (m->u.chunk.len > LINK_CHUNK_MAX)
-            return -1;
-        put_u32(&w, m->u.chunk.offset);
-        put_u16(&w, m->u.chunk.len);
-        put(&w, m->u.chunk.data, m->u.chunk.len);
-        break;
-    case LINK_T_UPLOAD_COMMIT:
-        put(&w, m->u.commit.sha, LINK_SHA_SIZE);
-        break;
-    case LINK_T_COMMITTED:
-        put_u64(&w, m->u.committed.id);
-        put_u32(&w, m->u.committed.bytes);
-        put(&w, m->u.committed.sha, LINK_SHA_SIZE);
-        break;
-    case LINK_T_ERROR:
-        put_u16(&w, m->u.error.code);
-        put_text(&w, m->u.error.text, sizeof m->u.error.text);
-        break;
-    case LINK_T_LOG_INFO_REPLY:
-        put_u32(&w, m->u.log_info.size);
-        put_u64(&w, m->u.log_info.id);
-        put_bool(&w, m->u.log_info.complete);
-        break;
-    case LINK_T_LOG_READ:
-        if (m->u.log_read.len == 0 || m->u.log_read.len > LINK_CHUNK_MAX)
-            return -1;
-        put_u32(&w, m->u.log_read.offset);
-        put_u16(&w, m->u.log_read.len);
-        break;
-    case LINK_T_RESYNC:
-        put_u16(&w, m->u.resync.expected);
-        break;
-    default:
+    const link_body *b = link_body_of(m->type);
+    if (b == NULL)
         return -1;
+    writer w = {out, cap < LINK_MAX_PAYLOAD ? cap : LINK_MAX_PAYLOAD, 0, 0};
+    const uint8_t *base = (const uint8_t *)&m->u;
+    size_t len = 0; /* of the last LEN field: the DATA bytes after it */
+    for (uint8_t i = 0; i < b->nfields; i++) {
+        const link_field *f = &b->fields[i];
+        const uint8_t *p = base + f->offset;
+        switch (f->kind) {
+        case LINK_K_BYTES: put(&w, p, f->count); break;
+        case LINK_K_DATA: put(&w, p, len); break;
+        case LINK_K_TEXT: put_text(&w, (const char *)p, f->count); break;
+        default:
+            for (size_t k = 0, sz = kind_size[f->kind]; k < f->count; k++) {
+                uint64_t v = load(p + k * sz, sz);
+                if (!in_range(f->kind, v))
+                    return -1;
+                put_le(&w, v, sz);
+                len = (size_t)v;
+            }
+        }
     }
     return w.bad ? -1 : (long)w.n;
 }
@@ -279,101 +207,27 @@ int link_msg_decode(const link_frame *f, link_msg *m)
     memset(m, 0, sizeof *m);
     m->type = f->type;
     m->seq = f->seq;
-    switch (f->type) {
-    case LINK_T_HELLO:
-        m->u.hello.version = get_u16(&r);
-        m->u.hello.nonce = get_u32(&r);
-        break;
-    case LINK_T_HELLO_REPLY: {
-        link_hello_reply *h = &m->u.hello_reply;
-        h->version = get_u16(&r);
-        h->chunk_max = get_u16(&r);
-        h->window = get_u8(&r);
-        h->max_traj_bytes = get_u32(&r);
-        h->rate_hz = get_u32(&r);
-        for (int i = 0; i < 3; i++)
-            h->joint_min[i] = get_f64(&r);
-        for (int i = 0; i < 3; i++)
-            h->joint_max[i] = get_f64(&r);
-        for (int i = 0; i < 3; i++)
-            h->joint_vmax[i] = get_f64(&r);
-        get_text(&r, h->fw_version, sizeof h->fw_version);
-        break;
-    }
-    case LINK_T_GET_STATUS:
-    case LINK_T_UPLOAD_ABORT:
-    case LINK_T_START:
-    case LINK_T_STOP:
-    case LINK_T_RESET:
-    case LINK_T_LOG_INFO:
-    case LINK_T_OK:
-        break;
-    case LINK_T_STATUS: {
-        link_status *s = &m->u.status;
-        s->state = get_u8(&r);
-        s->faults = get_u32(&r);
-        s->first_fault = get_u32(&r);
-        s->fault_node = get_u32(&r);
-        s->fault_code = get_u32(&r);
-        s->rate_hz = get_u32(&r);
-        s->cycles = get_u64(&r);
-        s->overruns = get_u64(&r);
-        s->max_late_us = get_u32(&r);
-        s->run_id = get_u32(&r);
-        s->sample_index = get_u32(&r);
-        s->cmd_result = (int32_t)get_u32(&r);
-        s->has_traj = get_bool(&r);
-        s->traj_id = get_u64(&r);
-        s->traj_samples = get_u32(&r);
-        s->traj_rate_hz = get_u32(&r);
-        get_bytes(&r, s->traj_sha, LINK_SHA_SIZE);
-        for (int i = 0; i < 3; i++)
-            s->tracking_error[i] = get_f64(&r);
-        s->vision_age_ms = get_u32(&r);
-        s->upload_active = get_bool(&r);
-        s->upload_received = get_u32(&r);
-        break;
-    }
-    case LINK_T_UPLOAD_BEGIN:
-        m->u.begin.size = get_u32(&r);
-        get_bytes(&r, m->u.begin.sha, LINK_SHA_SIZE);
-        break;
-    case LINK_T_UPLOAD_CHUNK:
-    case LINK_T_DATA:
-        m->u.chunk.offset = get_u32(&r);
-        m->u.chunk.len = get_u16(&r);
-        if (m->u.chunk.len > LINK_CHUNK_MAX)
-            return LINK_E_BAD_MSG;
-        get_bytes(&r, m->u.chunk.data, m->u.chunk.len);
-        break;
-    case LINK_T_UPLOAD_COMMIT:
-        get_bytes(&r, m->u.commit.sha, LINK_SHA_SIZE);
-        break;
-    case LINK_T_COMMITTED:
-        m->u.committed.id = get_u64(&r);
-        m->u.committed.bytes = get_u32(&r);
-        get_bytes(&r, m->u.committed.sha, LINK_SHA_SIZE);
-        break;
-    case LINK_T_ERROR:
-        m->u.error.code = get_u16(&r);
-        get_text(&r, m->u.error.text, sizeof m->u.error.text);
-        break;
-    case LINK_T_LOG_INFO_REPLY:
-        m->u.log_info.size = get_u32(&r);
-        m->u.log_info.id = get_u64(&r);
-        m->u.log_info.complete = get_bool(&r);
-        break;
-    case LINK_T_LOG_READ:
-        m->u.log_read.offset = get_u32(&r);
-        m->u.log_read.len = get_u16(&r);
-        if (m->u.log_read.len == 0 || m->u.log_read.len > LINK_CHUNK_MAX)
-            return LINK_E_BAD_MSG;
-        break;
-    case LINK_T_RESYNC:
-        m->u.resync.expected = get_u16(&r);
-        break;
-    default:
+    const link_body *b = link_body_of(f->type);
+    if (b == NULL)
         return LINK_E_BAD_MSG;
+    uint8_t *base = (uint8_t *)&m->u;
+    size_t len = 0;
+    for (uint8_t i = 0; i < b->nfields; i++) {
+        const link_field *fd = &b->fields[i];
+        uint8_t *p = base + fd->offset;
+        switch (fd->kind) {
+        case LINK_K_BYTES: get_bytes(&r, p, fd->count); break;
+        case LINK_K_DATA: get_bytes(&r, p, len); break;
+        case LINK_K_TEXT: get_text(&r, (char *)p, fd->count); break;
+        default:
+            for (size_t k = 0, sz = kind_size[fd->kind]; k < fd->count; k++) {
+                uint64_t v = get_le(&r, sz);
+                if (!in_range(fd->kind, v))
+                    return LINK_E_BAD_MSG; /* before a LEN beyond the buffer is used */
+                store(p + k * sz, sz, v);
+                len = (size_t)v;
+            }
+        }
     }
     if (r.bad || r.n != r.len)
         return LINK_E_BAD_MSG;
@@ -383,25 +237,8 @@ int link_msg_decode(const link_frame *f, link_msg *m)
 const char *link_type_name(int type)
 {
     switch (type) {
-    case LINK_T_HELLO: return "HELLO";
-    case LINK_T_GET_STATUS: return "GET_STATUS";
-    case LINK_T_UPLOAD_BEGIN: return "UPLOAD_BEGIN";
-    case LINK_T_UPLOAD_CHUNK: return "UPLOAD_CHUNK";
-    case LINK_T_UPLOAD_COMMIT: return "UPLOAD_COMMIT";
-    case LINK_T_UPLOAD_ABORT: return "UPLOAD_ABORT";
-    case LINK_T_START: return "START";
-    case LINK_T_STOP: return "STOP";
-    case LINK_T_RESET: return "RESET";
-    case LINK_T_LOG_INFO: return "LOG_INFO";
-    case LINK_T_LOG_READ: return "LOG_READ";
-    case LINK_T_HELLO_REPLY: return "HELLO_REPLY";
-    case LINK_T_STATUS: return "STATUS";
-    case LINK_T_OK: return "OK";
-    case LINK_T_COMMITTED: return "COMMITTED";
-    case LINK_T_ERROR: return "ERROR";
-    case LINK_T_LOG_INFO_REPLY: return "LOG_INFO_REPLY";
-    case LINK_T_DATA: return "DATA";
-    case LINK_T_RESYNC: return "RESYNC";
+#define TYPE_NAME_(NAME, code, body) case code: return #NAME;
+    LINK_TYPES(TYPE_NAME_)
     default: return "UNKNOWN";
     }
 }

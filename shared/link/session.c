@@ -11,6 +11,10 @@ void link_session_init(link_session *s)
 int link_session_classify(link_session *s, const link_msg *m)
 {
     if (m->type == LINK_T_HELLO) {
+        if (m->u.hello.version != LINK_PROTO_VERSION) {
+            s->active = 0; /* nothing happens before a good HELLO */
+            return LINK_SEQ_REFUSED;
+        }
         if (s->active && m->u.hello.nonce == s->nonce && m->seq == s->hello_seq)
             return LINK_SEQ_REPEAT; /* retransmitted HELLO of the current session */
         s->active = 1;

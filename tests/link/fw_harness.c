@@ -8,6 +8,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "../../firmware/config.h"
 #include "../../firmware/mailbox.h"
 #include "../../firmware/traj.h"
 
@@ -151,6 +152,15 @@ int main(int argc, char **argv)
         perror("fw_mailbox_init");
         return 1;
     }
+    struct fw_config cfg; /* the joint limits HELLO reports: the configuration's defaults, as the daemon's */
+    fw_config_defaults(&cfg);
+    double lo[3], hi[3], vmax[3];
+    for (int i = 0; i < 3; i++) {
+        lo[i] = cfg.joint[i].min_rad;
+        hi[i] = cfg.joint[i].max_rad;
+        vmax[i] = cfg.joint[i].rate_max_rad_s;
+    }
+    fw_mailbox_set_joint_limits(&g_mb, lo, hi, vmax);
     traj_status ts = fw_mailbox_load_initial(&g_mb, argv[2]);
     fprintf(stderr, "fw_harness: initial trajectory: %s\n", traj_status_str(ts));
     struct sigaction sa;

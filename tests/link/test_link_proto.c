@@ -238,6 +238,14 @@ static void test_session(void)
     m.type = LINK_T_HELLO;
     m.seq = 65535; /* wraps right after */
     m.u.hello.nonce = 42;
+    m.u.hello.version = LINK_PROTO_VERSION + 1; /* another protocol version opens no session */
+    CHECK(link_session_classify(&s, &m) == LINK_SEQ_REFUSED);
+    m.type = LINK_T_START;
+    m.seq = 0;
+    CHECK(link_session_classify(&s, &m) == LINK_SEQ_NO_SESSION);
+    m.type = LINK_T_HELLO;
+    m.seq = 65535;
+    m.u.hello.version = LINK_PROTO_VERSION;
     CHECK(link_session_classify(&s, &m) == LINK_SEQ_NEW);
     const uint8_t reply[] = {0, 1, 2, 0};
     link_session_store_reply(&s, reply, sizeof reply);
@@ -257,6 +265,13 @@ static void test_session(void)
     m.seq = 500;
     m.u.hello.nonce = 43;
     CHECK(link_session_classify(&s, &m) == LINK_SEQ_NEW && s.expected == 500);
+    /* a refused HELLO closes the open session: nothing happens before a good HELLO */
+    m.u.hello.version = 0;
+    m.seq = 501;
+    CHECK(link_session_classify(&s, &m) == LINK_SEQ_REFUSED);
+    m.type = LINK_T_START;
+    m.seq = 500;
+    CHECK(link_session_classify(&s, &m) == LINK_SEQ_NO_SESSION);
 }
 
 int main(void)

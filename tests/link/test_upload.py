@@ -184,6 +184,13 @@ def test_version_mismatch(firmware: Firmware, line: Relay) -> None:
             replies = c.dec.feed(t.read(0.1))
         assert replies and replies[0].type == lib.LINK_T_ERROR
         assert replies[0].fields["code"] == lib.LINK_E_VERSION
+        # the refused HELLO opened no session: the next request is not processed
+        t.write(framing.simple(lib.LINK_T_START, seq + 1))
+        deadline, replies = time.monotonic() + 30, []
+        while not replies and time.monotonic() < deadline:
+            replies = c.dec.feed(t.read(0.1))
+        assert replies and replies[0].type == lib.LINK_T_ERROR
+        assert replies[0].fields["code"] == lib.LINK_E_NO_SESSION, replies[0].fields
         # and the client turns it into the actionable error
         orig = framing.hello
         try:
@@ -195,6 +202,14 @@ def test_version_mismatch(firmware: Firmware, line: Relay) -> None:
             framing.hello = orig
     finally:
         t.close()
+
+
+def test_hello_reports_the_configured_joint_limits(firmware: Firmware, line: Relay) -> None:
+    with ops.session(line.host_path, 115200) as c:
+        info = c.info
+    assert info["limits_known"], info
+    for lo, hi, vmax in zip(info["joint_min"], info["joint_max"], info["joint_vmax"], strict=True):
+        assert lo < 0.0 < hi and vmax > 0.0  # the harness's configuration defaults (firmware/config.c)
 
 
 def test_request_before_hello_and_after_restart(firmware: Firmware, line: Relay) -> None:
