@@ -48,7 +48,8 @@ def cdef_of(header: Path) -> str:
     if "#" not in section:
         return section
     cc = os.environ.get("CC", "cc").split()
-    run = subprocess.run([*cc, "-E", "-P", "-undef", "-x", "c", "-"], input=section, capture_output=True, text=True)
+    cmd = [*cc, "-E", "-P", "-undef", "-x", "c", "-"]
+    run = subprocess.run(cmd, input=section, capture_output=True, text=True)
     if run.returncode != 0:
         raise SystemExit(f"{header}: preprocessing its cffi section failed:\n{run.stderr}")
     return run.stdout

@@ -14,7 +14,6 @@ WINDOW_MAX: int = lib.LINK_WINDOW
 MAX_ENCODED: int = lib.LINK_MAX_ENCODED
 
 
-
 def state_name(state: int) -> str:
     """Name of an enum fw_state value, by the firmware's own function (fw_state_name, firmware/faults.h)."""
     return str(ffi.string(lib.fw_state_name(state)).decode())
@@ -55,7 +54,7 @@ def encode(m: Any) -> bytes:
 
 
 def request(t: int, seq: int, **values: Any) -> bytes:
-    """The frame of request type t: each field of its body set from values by name (bytes for arrays of bytes)."""
+    """The frame of request type t: each field of its body set from values by name (arrays as bytes/lists)."""
     m = ffi.new("link_msg *")
     m.type = t
     m.seq = seq & 0xFFFF
