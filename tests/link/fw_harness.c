@@ -15,7 +15,8 @@
 /*
  * Usage: fw_harness DEVICE[@BAUD] TRAJ_PATH LOG_DIR [RATE_HZ [FAULT_BITS]]
  * FAULT_BITS (e.g. 0x10) latches those faults at start-up (state FAULT until RESET);
- * "boot=MS" instead keeps the loop in BOOT (drives not up: no image taken over) for MS ms.
+ * "boot" instead keeps the loop in BOOT (drives not up: no image taken over)
+ * until SIGUSR1: the test decides when the drives come up, not a clock.
  * The RT thread is a stand-in for the daemon's control loop: it takes
  * commands from the mailbox, "flies" the active trajectory 20x faster than
  * real time, writes a telemetry CSV (reference plus a small deterministic
@@ -28,11 +29,12 @@ typedef struct {
     struct fw_mailbox *mb;
     const char *log_dir;
     uint32_t faults;
-    uint32_t boot_ms;
+    int boot;
     volatile sig_atomic_t *stop;
 } rt_args;
 
 static volatile sig_atomic_t g_stop;
+static volatile sig_atomic_t g_drives_up;
 static struct fw_mailbox g_mb; /* test program: the daemon owns its mailbox the same way */
 
 static void on_signal(int sig)
@@ -40,6 +42,12 @@ static void on_signal(int sig)
     (void)sig;
     g_stop = 1;
     fw_mailbox_request_exit(&g_mb); /* one lock-free atomic store: async-signal-safe */
+}
+
+static void on_drives_up(int sig)
+{
+    (void)sig;
+    g_drives_up = 1;
 }
 
 static void *rt_loop(void *arg)
@@ -52,14 +60,14 @@ static void *rt_loop(void *arg)
     st.rate_hz = mb->rate_hz;
     st.faults = a->faults;
     st.first_fault = a->faults & -a->faults;
-    st.state = a->faults ? FW_STATE_FAULT : a->boot_ms ? FW_STATE_BOOT : FW_STATE_IDLE;
+    st.state = a->faults ? FW_STATE_FAULT : a->boot ? FW_STATE_BOOT : FW_STATE_IDLE;
     fw_mailbox_rt_set_state(mb, (enum fw_state)st.state);
     uint32_t done = 0, sample = 0;
     FILE *log = NULL;
     char path[512] = "";
     const struct timespec tick = {0, 1000000L};
     while (!*a->stop && !fw_mailbox_exit_requested(mb)) {
-        if (st.state == FW_STATE_BOOT && st.cycles >= a->boot_ms)
+        if (st.state == FW_STATE_BOOT && g_drives_up)
             st.state = FW_STATE_IDLE;
         int idle = st.state == FW_STATE_IDLE || st.state == FW_STATE_FAULT;
         size_t len = 0;
@@ -168,12 +176,13 @@ int main(int argc, char **argv)
     sa.sa_handler = on_signal;
     sigaction(SIGTERM, &sa, NULL);
     sigaction(SIGINT, &sa, NULL);
-    uint32_t faults = 0, boot_ms = 0;
-    if (argc > 5 && strncmp(argv[5], "boot=", 5) == 0)
-        boot_ms = (uint32_t)strtoul(argv[5] + 5, NULL, 10);
-    else if (argc > 5)
+    sa.sa_handler = on_drives_up;
+    sigaction(SIGUSR1, &sa, NULL);
+    uint32_t faults = 0;
+    int boot = argc > 5 && strcmp(argv[5], "boot") == 0;
+    if (argc > 5 && !boot)
         faults = (uint32_t)strtoul(argv[5], NULL, 0);
-    rt_args a = {&g_mb, argv[3], faults, boot_ms, &g_stop};
+    rt_args a = {&g_mb, argv[3], faults, boot, &g_stop};
     pthread_t rt;
     if (pthread_create(&rt, NULL, rt_loop, &a) != 0) {
         perror("pthread_create");

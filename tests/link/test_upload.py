@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
+import signal
 import time
 from collections.abc import Callable
 from functools import partial
@@ -297,7 +298,7 @@ def test_upload_while_the_loop_boots(
     harnesses: dict[str, Path], line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Drives not up yet: the image is stored and confirmed, and taken over by the loop once it is idle."""
-    fw = Firmware(harnesses["native"], False, line.fw_path, tmp_path, ("500", "boot=2500")).start()
+    fw = Firmware(harnesses["native"], False, line.fw_path, tmp_path, ("500", "boot")).start()
     try:
         csv = trajgen.write(tmp_path / "t.csv", trajgen.table(0.5))
         rc, out = _upload_cli(csv, line.host_path, capsys)
@@ -307,10 +308,16 @@ def test_upload_while_the_loop_boots(
             trajgen.write(tmp_path / "u.csv", trajgen.table(0.5, phase=1)), line.host_path, capsys
         )
         assert rc == 1 and "not yet taken over" in out, out
-        time.sleep(2.6)
-        assert main(["status", "--port", line.host_path]) == 0
+        assert fw.proc is not None
+        fw.proc.send_signal(signal.SIGUSR1)  # the drives come up: the loop takes the stored image over
         tid, _ = trajcsv.image_id(image_of(csv))
-        assert f"{tid:016x}" in capsys.readouterr().out
+        with ops.session(line.host_path, 115200) as c:
+            for _ in range(3000):  # 1 ms cycles of the harness; only a dead loop exhausts this
+                st = ops.status(c)
+                if st["has_traj"] and st["state"] == lib.FW_STATE_IDLE:
+                    break
+                time.sleep(0.01)
+        assert st["traj_id"] == tid and st["state"] == lib.FW_STATE_IDLE, st
     finally:
         fw.stop()
 
