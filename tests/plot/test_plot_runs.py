@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER, TILTS
 
 from host.cli import main
 from host.commands import plot
 from host.plan import scenario
+from plot.conftest import PAPER, TILTS
 
 
 def rows(log: Path) -> list[dict[str, str]]:
