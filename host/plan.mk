@@ -9,7 +9,8 @@ demo: host
 	@mkdir -p $(BUILD)
 	$(VENV)/bin/host plan $(PAPER_SCENARIO) -o $(BUILD)/paper_traj.csv --plot $(BUILD)/paper_plan.png
 
-# Planning time in-process and from a cold CLI start, time per RK4 step.
+# Planning time in-process and from a cold CLI start, time per RK4 step; then every planner on the
+# 200 generated scenarios of host/plan/generate.py (success rate, median and 95th-percentile time).
 bench-plan: host
 	$(PY) -m host.plan.bench
 

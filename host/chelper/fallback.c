@@ -116,7 +116,7 @@ static int steer_to_goal(const ovf_problem *pr, double q[6], row_buf *b)
     ffd_gripper_pose(&pr->params, q, pose);
     const double e0 = hypot(pr->target[0] - pose[0], pr->target[1] - pose[1]);
     const double a0 = fabs(ffd_wrap_angle(pr->target[2] - pose[2]));
-    const int max_steps = 2 * (int)(e0 / pr->step_pos + a0 / pr->step_ang) + 20;
+    const int max_steps = 4 * (int)(e0 / pr->step_pos + a0 / pr->step_ang) + 100;
     for (int k = 0; k <= max_steps; k++) {
         ffd_gripper_pose(&pr->params, q, pose);
         double e[3] = {pr->target[0] - pose[0], pr->target[1] - pose[1], ffd_wrap_angle(pr->target[2] - pose[2])};
@@ -171,19 +171,20 @@ static int target_joints(const ovf_problem *pr, const double q[6], double elbow,
 }
 
 /* A joint-space sample: aimed at the target from the chaser pose of the node
- * nearest to it (goal bias), else uniform over the ranges (a full turn for
- * an unlimited joint). */
-static void sample(const ovf_problem *pr, const ovf_rrt_config *cfg, const double *best_q, unsigned long long *rng,
-                   double th[3])
+ * nearest to it (goal bias; returns 1), else uniform over the ranges (a full
+ * turn for an unlimited joint). */
+static int sample(const ovf_problem *pr, const ovf_rrt_config *cfg, const double *best_q, unsigned long long *rng,
+                  double th[3])
 {
     if (uniform(rng) < cfg->goal_bias && target_joints(pr, best_q, uniform(rng) < 0.5 ? 1.0 : -1.0, th)) {
-        return;
+        return 1;
     }
     for (int j = 0; j < 3; j++) {
         const double lo = unlimited(pr, j) ? -RRT_PI : pr->joint_lo[j];
         const double hi = unlimited(pr, j) ? RRT_PI : pr->joint_hi[j];
         th[j] = lo + uniform(rng) * (hi - lo);
     }
+    return 0;
 }
 
 static int nearest(const ovf_problem *pr, const double *nodes, int n, const double th[3])
@@ -223,44 +224,70 @@ static int build_path(const ovf_problem *pr, const ovf_rrt_config *cfg, const do
     return steer_to_goal(pr, q, b) && (b->rows == NULL || b->n <= b->cap);
 }
 
-/* Grows the tree until a node reaches the goal region; returns that node, -1 when the budget runs out. */
+/* Extends the tree from node `from` towards the joint values th by at most
+ * one edge; returns the new node, -1 when blocked at once. */
+static int extend(const ovf_problem *pr, const ovf_rrt_config *cfg, double *nodes, int *parent, int from,
+                  const double th[3], ovf_rrt_result *res)
+{
+    double d[3], q[6];
+    joint_delta(pr, &nodes[6L * from + 3], th, d);
+    const double len = norm3(d);
+    for (int j = 0; j < 3 && len > cfg->step; j++) {
+        d[j] *= cfg->step / len;
+    }
+    memcpy(q, &nodes[6L * from], sizeof q);
+    row_buf none = {NULL, 0, 0};
+    int total;
+    if (res->nodes >= cfg->max_nodes || follow_edge(pr, cfg->sub_step, q, d, &none, &total) == 0) {
+        return -1;
+    }
+    const int id = res->nodes++;
+    memcpy(&nodes[6L * id], q, sizeof q);
+    parent[id] = from;
+    return id;
+}
+
+/* Whether node id reaches the goal region. It is tried from the nodes that
+ * come closest to the target pose, and from every 16th node within reach. */
+static int reaches_goal(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q[6], int id, double *tried,
+                        ovf_rrt_result *res)
+{
+    double pose[3];
+    ffd_gripper_pose(&pr->params, q, pose);
+    const double e = hypot(pr->target[0] - pose[0], pr->target[1] - pose[1]);
+    if (e < res->best_pos_err) {
+        res->best_pos_err = e;
+        res->best_node = id;
+    }
+    const double metric = e + 0.1 * fabs(ffd_wrap_angle(pr->target[2] - pose[2]));
+    if (!(e < cfg->connect_radius && (metric < *tried || id % 16 == 0))) {
+        return 0;
+    }
+    *tried = fmin(*tried, metric);
+    double qs[6];
+    row_buf none = {NULL, 0, 0};
+    memcpy(qs, q, sizeof qs);
+    return steer_to_goal(pr, qs, &none);
+}
+
+/* Grows the tree until a node reaches the goal region; returns that node, -1
+ * when the budget runs out. A sample aimed at the target is followed edge
+ * after edge until blocked (the "connect" step of RRT-Connect). */
 static int grow(const ovf_problem *pr, const ovf_rrt_config *cfg, double *nodes, int *parent, ovf_rrt_result *res)
 {
     unsigned long long rng = cfg->seed;
-    row_buf none = {NULL, 0, 0};
-    double tried_metric = INFINITY;
-    double *tried = &tried_metric;
+    double tried = INFINITY;
     for (res->iterations = 0; res->iterations < cfg->max_iterations && res->nodes < cfg->max_nodes;
          res->iterations++) {
-        double th[3], d[3], q[6];
-        sample(pr, cfg, &nodes[6L * res->best_node], &rng, th);
-        const int near = nearest(pr, nodes, res->nodes, th);
-        joint_delta(pr, &nodes[6L * near + 3], th, d);
-        const double len = norm3(d);
-        for (int j = 0; j < 3 && len > cfg->step; j++) {
-            d[j] *= cfg->step / len;
-        }
-        memcpy(q, &nodes[6L * near], sizeof q);
-        int total;
-        if (follow_edge(pr, cfg->sub_step, q, d, &none, &total) == 0) {
-            continue;
-        }
-        const int id = res->nodes++;
-        memcpy(&nodes[6L * id], q, sizeof q);
-        parent[id] = near;
-        double pose[3];
-        ffd_gripper_pose(&pr->params, q, pose);
-        const double e = hypot(pr->target[0] - pose[0], pr->target[1] - pose[1]);
-        if (e < res->best_pos_err) {
-            res->best_pos_err = e;
-            res->best_node = id;
-        }
-        /* The goal region is tried from the nodes that come closest to the
-         * target pose, and from every 16th node within reach of it. */
-        const double metric = e + 0.1 * fabs(ffd_wrap_angle(pr->target[2] - pose[2]));
-        if (e < cfg->connect_radius && (metric < *tried || id % 16 == 0)) {
-            *tried = fmin(*tried, metric);
-            if (steer_to_goal(pr, q, &none)) {
+        double th[3];
+        const int aimed = sample(pr, cfg, &nodes[6L * res->best_node], &rng, th);
+        int id = nearest(pr, nodes, res->nodes, th);
+        for (int rep = 0; rep < (aimed ? 32 : 1); rep++) {
+            id = extend(pr, cfg, nodes, parent, id, th, res);
+            if (id < 0) {
+                break;
+            }
+            if (reaches_goal(pr, cfg, &nodes[6L * id], id, &tried, res)) {
                 return id;
             }
         }

@@ -13,10 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from host._shared import ffi, lib
-from host.plan import config, csvout, ovf, planner, scenario, simulate, smoothing
+from host.errors import HostError
+from host.plan import config, csvout, generate, ovf, planner, scenario, simulate, smoothing
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "scenarios" / "paper.toml"
+GENERATED = 200  # scenarios of the generated set
 
 
 def _ms(seconds: float) -> str:
@@ -30,6 +32,40 @@ def _median_time(fn: Callable[[], object], repeat: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+def _percentile(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) if values else float("nan")
+
+
+def generated(n: int = GENERATED) -> int:
+    """Plans n generated scenarios with every planner: success rate, median and p95 planning time."""
+    scenarios = generate.scenarios(scenario.load(PAPER), n)
+    solved: dict[str, set[int]] = {}
+    print(f"bench-plan: {n} generated scenarios (host/plan/generate.py, seed 2026)")
+    print(f"  {'planner':<9} {'solved':>12} {'median':>10} {'p95':>10} {'median ok':>10} {'p95 ok':>10}")
+    for name in planner.PLANNERS[1:] + planner.PLANNERS[:1]:  # ovf, fallback, then auto
+        times, ok_times = [], []
+        solved[name] = set()
+        for i, s in enumerate(scenarios):
+            t0 = time.perf_counter()
+            try:
+                planner.plan(s, planner=name)
+                solved[name].add(i)
+                ok_times.append(time.perf_counter() - t0)
+            except HostError:
+                pass
+            times.append(time.perf_counter() - t0)
+        rate = f"{len(solved[name])}/{n}"
+        print(
+            f"  {name:<9} {rate:>12} {_ms(_percentile(times, 50))} {_ms(_percentile(times, 95))} "
+            f"{_ms(_percentile(ok_times, 50))} {_ms(_percentile(ok_times, 95))}"
+        )
+    missed = sorted((solved["ovf"] | solved["fallback"]) - solved["auto"])
+    unsolved = sorted(set(range(n)) - solved["ovf"] - solved["fallback"] - solved["auto"])
+    print(f"  solved by ovf or fallback but not by auto: {missed or 'none'}")
+    print(f"  solved by no planner: {len(unsolved)} {unsolved[:20]}")
+    return 0
 
 
 def main() -> int:
@@ -105,4 +141,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    if "--generated" in sys.argv:
+        sys.exit(generated(int(sys.argv[sys.argv.index("--generated") + 1])))
+    sys.exit(main() or generated())
