@@ -117,7 +117,7 @@ def _num(values: dict[str, str], key: str, scale: float, fmt: str) -> str:
 
 def table(port: str, info: dict[str, Any], st: dict[str, Any], tail: Tail) -> list[str]:
     """The text table of one refresh."""
-    state = framing.STATE_NAMES.get(st["state"], str(st["state"]))
+    state = framing.state_name(st["state"])
     rows = [f"host monitor: {port}, firmware {info['fw_version']}, {time.strftime('%H:%M:%S')}"]
     run = f" (run #{st['run_id']})" if st["run_id"] else ""
     rows.append(f"  state      {state}{run}")

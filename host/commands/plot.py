@@ -144,12 +144,6 @@ def read_table(path: Path, wanted: tuple[str, ...]) -> dict[str, Array]:
     return {c: data[:n, k] for k, c in enumerate(wanted)}
 
 
-def state_name(value: float) -> str:
-    from host._shared import ffi, lib
-
-    return str(ffi.string(lib.fw_state_name(int(value))).decode())
-
-
 @dataclass(frozen=True)
 class Run:
     """The RUNNING rows of one log (time from the trajectory's first sample)."""
@@ -169,7 +163,9 @@ def load_run(path: Path) -> Run:
     table = read_table(path, COLUMNS)
     running = table["state"] == lib.FW_STATE_RUNNING
     if not running.any():
-        seen = ", ".join(dict.fromkeys(state_name(v) for v in table["state"]))
+        from host.link.framing import state_name
+
+        seen = ", ".join(dict.fromkeys(state_name(int(v)) for v in table["state"]))
         raise UsageError(
             f"{path}: no row logged while running (states in the log: {seen}): nothing was tracked"
         )
