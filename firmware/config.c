@@ -48,6 +48,12 @@ void fw_config_defaults(struct fw_config *c)
     c->start_psi_max_rad = 0.10;
     c->torque_saturation_max_cycles = 250;
     c->hold_after_end_s = 2.0;
+    /* The planner's references satisfy FK to rounding; 2 mm / 0.01 rad leaves
+     * room for a CSV printed with 6 decimals while a reference off the arm's
+     * kinematics (start_pos_max_m is 30 mm) is refused before it is stored. */
+    c->traj_fk_max_m = 0.002;
+    c->traj_fk_max_rad = 0.01;
+    c->traj_rest_max_rad_s = 0.01;
     c->status_period_cycles = 5;
     snprintf(c->traj_path, sizeof c->traj_path, "/var/lib/ovf-fw/trajectory.bin");
     snprintf(c->log_dir, sizeof c->log_dir, "/var/lib/ovf-fw/runs");
@@ -72,6 +78,7 @@ void fw_config_defaults(struct fw_config *c)
         jc->kd_Nm_s_per_rad = 3.0;
         jc->integral_max_Nm = 2.0;
         jc->track_max_rad = 0.2;
+        jc->accel_max_rad_s2 = 5.0; /* 2.3 rad/s^2 is the largest of scenarios/; 5 Nm on ~1 kg m^2 of arm */
     }
     ffd_params_paper(&c->robot);
 }
@@ -100,7 +107,7 @@ static const struct key global_keys[] = {
     KU(vision_stale_ms),
     KU(vision_timeout_ms), KD(gc_per_s), KI(feedforward), KD(jd_cond_max), KD(tracking_pos_max_m),
     KD(tracking_psi_max_rad), KD(encoder_vision_max_m), KD(encoder_vision_max_rad), KD(start_pos_max_m), KD(start_psi_max_rad), KU(torque_saturation_max_cycles),
-    KD(hold_after_end_s), KU(status_period_cycles), KS(traj_path), KS(log_dir), KS(serial_device),
+    KD(hold_after_end_s), KD(traj_fk_max_m), KD(traj_fk_max_rad), KD(traj_rest_max_rad_s), KU(status_period_cycles), KS(traj_path), KS(log_dir), KS(serial_device),
 #define KR(name, f) {name, K_F64, offsetof(struct fw_config, robot.f), 0}
     KR("robot_chaser_mass_kg", mass), KR("robot_chaser_inertia_kgm2", inertia), KR("robot_mount_x_m", mount[0]),
     KR("robot_mount_y_m", mount[1]),
@@ -119,7 +126,7 @@ static const struct key joint_keys[] = {
     JU(node_id), JU(rpdo_cob_id), JU(tpdo_cob_id), JD(encoder_counts_per_rev), JD(encoder_offset_counts),
     JI(direction), JD(gear_ratio), JD(rated_torque_mNm), JD(velocity_lsb_rpm), JD(min_rad), JD(max_rad),
     JD(rate_max_rad_s), JD(rate_cmd_max_rad_s), JD(torque_max_Nm), JD(kp_Nm_per_rad), JD(ki_Nm_per_rad_s),
-    JD(kd_Nm_s_per_rad), JD(integral_max_Nm), JD(track_max_rad),
+    JD(kd_Nm_s_per_rad), JD(integral_max_Nm), JD(track_max_rad), JD(accel_max_rad_s2),
 };
 
 static void errf(char *err, size_t cap, const char *fmt, ...)
@@ -484,6 +491,12 @@ static int check_globals(const struct fw_config *c, const struct ck *ck)
         "torque_saturation_max_cycles", NULL, "torque_saturation_max_cycles must be 1..100000");
     REQ(c->hold_after_end_s >= 0.0 && c->hold_after_end_s <= 60.0, "hold_after_end_s", NULL,
         "hold_after_end_s must be 0..60");
+    REQ(c->traj_fk_max_m > 0.0 && c->traj_fk_max_m <= c->start_pos_max_m, "traj_fk_max_m", "start_pos_max_m",
+        "traj_fk_max_m must be in (0, start_pos_max_m]");
+    REQ(c->traj_fk_max_rad > 0.0 && c->traj_fk_max_rad <= c->start_psi_max_rad, "traj_fk_max_rad",
+        "start_psi_max_rad", "traj_fk_max_rad must be in (0, start_psi_max_rad]");
+    REQ(c->traj_rest_max_rad_s > 0.0 && c->traj_rest_max_rad_s <= 1.0, "traj_rest_max_rad_s", NULL,
+        "traj_rest_max_rad_s must be in (0, 1]");
     REQ(c->status_period_cycles >= 1 && c->status_period_cycles <= 1000, "status_period_cycles", NULL,
         "status_period_cycles must be 1..1000");
     REQ(c->traj_path[0] != '\0', "traj_path", NULL, "traj_path must not be empty");
@@ -542,6 +555,8 @@ static int check_joint(const struct fw_config *c, int j, const struct ck *ck)
         JK(b, n, "torque_max_Nm"), "joint%d_integral_max_Nm must be in [0, torque_max_Nm]", n);
     REQ(jc->track_max_rad > 0.0 && jc->track_max_rad <= 1.0, JK(a, n, "track_max_rad"), NULL,
         "joint%d_track_max_rad must be in (0, 1]", n);
+    REQ(jc->accel_max_rad_s2 > 0.0 && jc->accel_max_rad_s2 <= 1000.0, JK(a, n, "accel_max_rad_s2"), NULL,
+        "joint%d_accel_max_rad_s2 must be in (0, 1000]", n);
     return 0;
 }
 
@@ -616,4 +631,19 @@ static int check(const struct fw_config *c, const int *line, char *err, size_t e
 int fw_config_check(const struct fw_config *c, char *err, size_t err_cap)
 {
     return check(c, NULL, err, err_cap);
+}
+
+void fw_config_traj_limits(const struct fw_config *c, traj_limits *out)
+{
+    memset(out, 0, sizeof *out);
+    for (int j = 0; j < FW_NJ; j++) {
+        out->joint_min[j] = c->joint[j].min_rad;
+        out->joint_max[j] = c->joint[j].max_rad;
+        out->joint_rate_max[j] = c->joint[j].rate_max_rad_s;
+        out->joint_accel_max[j] = c->joint[j].accel_max_rad_s2;
+    }
+    out->fk_max_m = c->traj_fk_max_m;
+    out->fk_max_rad = c->traj_fk_max_rad;
+    out->rest_max_rad_s = c->traj_rest_max_rad_s;
+    out->robot = c->robot;
 }

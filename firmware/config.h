@@ -6,6 +6,7 @@
 #include <stdint.h>
 
 #include "ffd.h"
+#include "traj.h"
 
 /*
  * Between cffi:begin and cffi:end: plain declarations, bound by the host
@@ -37,6 +38,7 @@ struct fw_joint_config {
     double kd_Nm_s_per_rad;
     double integral_max_Nm;          /* anti-windup: |ki * integral| limit */
     double track_max_rad;            /* |theta_set - theta| limit (fault) */
+    double accel_max_rad_s2;         /* joint acceleration limit of a stored trajectory */
 };
 
 struct fw_config {
@@ -71,6 +73,9 @@ struct fw_config {
     double start_psi_max_rad;
     uint32_t torque_saturation_max_cycles;
     double hold_after_end_s;         /* hold the final reference after the last sample */
+    double traj_fk_max_m;            /* stored trajectory: |gripper reference - FK(chaser, joints)| limit */
+    double traj_fk_max_rad;
+    double traj_rest_max_rad_s;      /* stored trajectory: joint rates of the first step (starts at rest) */
     uint32_t status_period_cycles;   /* status snapshot publication period */
     char traj_path[256];
     char log_dir[256];
@@ -96,6 +101,9 @@ int fw_config_load(struct fw_config *c, const char *path, char *err, size_t err_
 
 /* Ranges and cross-field consistency. 0 or -1 with err. */
 int fw_config_check(const struct fw_config *c, char *err, size_t err_cap);
+
+/* What a stored trajectory must mean under this configuration (traj_check_meaning). */
+void fw_config_traj_limits(const struct fw_config *c, traj_limits *out);
 
 /* The i-th key name (0, 1, ... until -1), e.g. "rate_hz", "joint2_min_rad". */
 int fw_config_key(size_t i, char *out, size_t cap);

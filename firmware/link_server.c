@@ -286,6 +286,18 @@ static void do_commit(server *s)
         reply_error(s, LINK_E_INVALID, "%s (control rate %u Hz)", traj_status_str(ts), (unsigned)control_rate(s));
         return;
     }
+    traj_refusal why;
+    const traj_limits *lim = fw_mailbox_limits(s->mb);
+    if (lim == NULL) {
+        reply_error(s, LINK_E_INVALID, "no trajectory limits configured");
+        return;
+    }
+    if (traj_check_meaning(spare, lim, &why) != TRAJ_OK) {
+        char msg[200];
+        traj_refusal_str(&why, msg, sizeof msg);
+        reply_error(s, LINK_E_INVALID, "%s", msg);
+        return;
+    }
     store_status ss = store_begin(&s->st, size);
     if (ss == STORE_OK)
         ss = store_write(&s->st, 0, spare, size);

@@ -207,4 +207,13 @@ void fw_mailbox_set_joint_limits(struct fw_mailbox *mb, const double min[3], con
         mb->joint_max[i] = max[i];
         mb->joint_vmax[i] = vmax[i];
     }
+void fw_mailbox_set_limits(struct fw_mailbox *mb, const traj_limits *lim)
+{
+    mb->limits = *lim;
+    mb->limits_set = 1;
+}
+
+const traj_limits *fw_mailbox_limits(const struct fw_mailbox *mb)
+{
+    return mb->limits_set ? &mb->limits : NULL;
 }

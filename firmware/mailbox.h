@@ -90,6 +90,8 @@ struct fw_mailbox {
     atomic_int traj_pending;     /* 1: the spare holds a new image for the RT loop to take over */
     uint32_t rate_hz;
     double joint_min[3], joint_max[3], joint_vmax[3]; /* configured limits (rad, rad/s); NaN: not given */
+    traj_limits limits;          /* what a stored trajectory must mean; set before the threads start */
+    int limits_set;
     atomic_int exit_requested;
     pthread_mutex_t log_lock;
     char log_path[256];          /* telemetry CSV of the current/last run */
@@ -108,6 +110,11 @@ void fw_mailbox_request_exit(struct fw_mailbox *mb);
  * HELLO; set before the link thread starts (NaN until then: "unknown"). */
 void fw_mailbox_set_joint_limits(struct fw_mailbox *mb, const double min[3], const double max[3],
                                  const double vmax[3]);
+/* The limits a new trajectory is checked against at COMMIT (traj_check_meaning);
+ * set once before the link thread starts, then read-only. */
+void fw_mailbox_set_limits(struct fw_mailbox *mb, const traj_limits *lim);
+/* NULL until set: a COMMIT is then refused. */
+const traj_limits *fw_mailbox_limits(const struct fw_mailbox *mb);
 /* Telemetry writer: the CSV of run run_id is at path (complete = 1 once closed). */
 void fw_mailbox_set_log(struct fw_mailbox *mb, const char *path, uint32_t run_id, int complete);
 

@@ -178,6 +178,9 @@ static int start_memory_and_io(struct daemon *d)
     fw_mailbox_set_joint_limits(d->mb, (double[3]){j[0].min_rad, j[1].min_rad, j[2].min_rad},
                                 (double[3]){j[0].max_rad, j[1].max_rad, j[2].max_rad},
                                 (double[3]){j[0].rate_max_rad_s, j[1].rate_max_rad_s, j[2].rate_max_rad_s});
+    traj_limits lim;
+    fw_config_traj_limits(cfg, &lim);
+    fw_mailbox_set_limits(d->mb, &lim);
     if (fw_core_init(d->core, cfg, &cfg->robot) != 0) {
         fprintf(stderr, "ovf-fw: control core rejected the configuration or robot parameters\n");
         return EXIT_CONFIG;

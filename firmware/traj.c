@@ -306,6 +306,12 @@ const char *traj_status_str(traj_status s)
     case TRAJ_E_IO: return "file could not be read";
     case TRAJ_E_TOO_BIG: return "image larger than the buffer (max 4800064 bytes)";
     case TRAJ_E_ARG: return "bad argument";
+    case TRAJ_E_JOINT_RANGE: return "joint outside its configured range";
+    case TRAJ_E_JOINT_RATE: return "joint rate above its limit";
+    case TRAJ_E_JOINT_ACCEL: return "joint acceleration above its limit";
+    case TRAJ_E_JUMP: return "pose jumps faster than the joint rate limits allow";
+    case TRAJ_E_KINEMATICS: return "gripper reference inconsistent with the kinematics of the joints";
+    case TRAJ_E_NOT_AT_REST: return "first sample not at rest";
     }
     return "unknown trajectory status";
 }
@@ -317,3 +323,98 @@ const char *traj_column_name(int col)
     return col >= 0 && col < TRAJ_COLUMNS ? names[col] : "";
 }
 _Static_assert(TRAJ_SAMPLE_BYTES == 8 * TRAJ_COLUMNS, "one double per declared column");
+static traj_status refuse(traj_refusal *why, traj_status st, uint32_t i, int col, double value, double limit)
+{
+    why->status = st;
+    why->sample = i;
+    why->column = col;
+    why->value = value;
+    why->limit = limit;
+    return st;
+}
+
+/* Joint range, rate and acceleration of sample i (rates over the step into i). */
+static traj_status check_joints(const uint8_t *img, uint32_t i, double rate, const traj_limits *lim, traj_refusal *why)
+{
+    for (int j = 0; j < 3; j++) {
+        int col = TRAJ_COL_THETA1 + j;
+        double th = traj_value(img, i, col);
+        if (!(th >= lim->joint_min[j] && th <= lim->joint_max[j]))
+            return refuse(why, TRAJ_E_JOINT_RANGE, i, col, th, th < lim->joint_min[j] ? lim->joint_min[j] : lim->joint_max[j]);
+        if (i == 0) continue;
+        double v = (th - traj_value(img, i - 1, col)) * rate;
+        if (i == 1 && fabs(v) > lim->rest_max_rad_s) return refuse(why, TRAJ_E_NOT_AT_REST, 0, col, v, lim->rest_max_rad_s);
+        if (!(fabs(v) <= lim->joint_rate_max[j])) return refuse(why, TRAJ_E_JOINT_RATE, i, col, v, lim->joint_rate_max[j]);
+        if (i < 2) continue;
+        double a = (th - 2.0 * traj_value(img, i - 1, col) + traj_value(img, i - 2, col)) * rate * rate;
+        if (!(fabs(a) <= lim->joint_accel_max[j]))
+            return refuse(why, TRAJ_E_JOINT_ACCEL, i - 1, col, a, lim->joint_accel_max[j]);
+    }
+    return TRAJ_OK;
+}
+
+/* Continuity of the pose columns over the step into sample i. */
+static traj_status check_jumps(const uint8_t *img, uint32_t i, double rate, double v_max, double w_max, traj_refusal *why)
+{
+    static const int lin[4] = {TRAJ_COL_X, TRAJ_COL_Y, TRAJ_COL_X_CH, TRAJ_COL_Y_CH};
+    static const int ang[2] = {TRAJ_COL_PSI, TRAJ_COL_PSI_CH};
+    for (int k = 0; k < 4; k++) {
+        double v = (traj_value(img, i, lin[k]) - traj_value(img, i - 1, lin[k])) * rate;
+        if (!(fabs(v) <= v_max)) return refuse(why, TRAJ_E_JUMP, i, lin[k], v, v_max);
+    }
+    for (int k = 0; k < 2; k++) {
+        double w = ffd_wrap_angle(traj_value(img, i, ang[k]) - traj_value(img, i - 1, ang[k])) * rate;
+        if (!(fabs(w) <= w_max)) return refuse(why, TRAJ_E_JUMP, i, ang[k], w, w_max);
+    }
+    return TRAJ_OK;
+}
+
+traj_status traj_check_meaning(const uint8_t *image, const traj_limits *lim, traj_refusal *why)
+{
+    traj_refusal dummy;
+    if (!why) why = &dummy;
+    memset(why, 0, sizeof *why);
+    traj_header h;
+    if (!image || !lim) return refuse(why, TRAJ_E_ARG, 0, 0, 0.0, 0.0);
+    traj_status st = traj_parse_header(image, TRAJ_HEADER_BYTES, 0, &h);
+    if (st != TRAJ_OK) return refuse(why, st, 0, 0, 0.0, 0.0);
+    double rate = (double)h.rate_hz;
+    /* The fastest the joints can move the gripper: each joint's rate limit
+     * times the largest lever it has, the distance from the chaser's centre
+     * (which turns with the arm's reaction, eq. 10) to the gripper. */
+    double reach = hypot(lim->robot.mount[0], lim->robot.mount[1]), w_max = 0.0, v_max = 0.0;
+    for (int j = 0; j < 3; j++) reach += lim->robot.link[j].length;
+    for (int j = 0; j < 3; j++) {
+        w_max += lim->joint_rate_max[j];
+        v_max += lim->joint_rate_max[j] * reach;
+    }
+    w_max *= TRAJ_JUMP_FACTOR;
+    v_max *= TRAJ_JUMP_FACTOR;
+    for (uint32_t i = 0; i < h.count; i++) {
+        if ((st = check_joints(image, i, rate, lim, why)) != TRAJ_OK) return st;
+        if (i > 0 && (st = check_jumps(image, i, rate, v_max, w_max, why)) != TRAJ_OK) return st;
+        double s[TRAJ_COLUMNS], q[6], g[3];
+        traj_sample(image, i, s);
+        const double chaser[3] = {s[TRAJ_COL_X_CH], s[TRAJ_COL_Y_CH], s[TRAJ_COL_PSI_CH]};
+        ffd_q_from_pose(chaser, s + TRAJ_COL_THETA1, q);
+        ffd_gripper_pose(&lim->robot, q, g);
+        double dp = hypot(g[0] - s[TRAJ_COL_X], g[1] - s[TRAJ_COL_Y]);
+        double da = fabs(ffd_wrap_angle(g[2] - s[TRAJ_COL_PSI]));
+        if (!(dp <= lim->fk_max_m)) return refuse(why, TRAJ_E_KINEMATICS, i, TRAJ_COL_X, dp, lim->fk_max_m);
+        if (!(da <= lim->fk_max_rad)) return refuse(why, TRAJ_E_KINEMATICS, i, TRAJ_COL_PSI, da, lim->fk_max_rad);
+    }
+    return TRAJ_OK;
+}
+
+void traj_refusal_str(const traj_refusal *why, char *out, size_t cap)
+{
+    if (!out || cap == 0) return;
+    const char *col = traj_column_name(why->column);
+    const char *what = why->status == TRAJ_E_JOINT_RATE || why->status == TRAJ_E_JUMP ? " rate"
+                       : why->status == TRAJ_E_JOINT_ACCEL                          ? " acceleration"
+                       : why->status == TRAJ_E_KINEMATICS                           ? " error"
+                       : why->status == TRAJ_E_NOT_AT_REST                          ? " rate"
+                                                                                    : "";
+    (void)snprintf(out, cap, "sample %u: %s: %s%s %.6g, limit %.6g", (unsigned)why->sample,
+                   traj_status_str(why->status), col, what, why->value, why->limit);
+}

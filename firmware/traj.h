@@ -5,6 +5,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "ffd.h"
+
 /*
  * File layout (all integers little-endian, all reals IEEE-754 binary64
  * little-endian):
@@ -80,7 +82,14 @@ typedef enum {
     TRAJ_E_TIME = 10,      /* time column not i / rate_hz */
     TRAJ_E_IO = 11,        /* file could not be opened or read (errno set) */
     TRAJ_E_TOO_BIG = 12,   /* image larger than the caller's buffer */
-    TRAJ_E_ARG = 13        /* NULL pointer or bad argument */
+    TRAJ_E_ARG = 13,       /* NULL pointer or bad argument */
+    /* meaning (traj_check_meaning) */
+    TRAJ_E_JOINT_RANGE = 14,   /* a joint outside its configured range */
+    TRAJ_E_JOINT_RATE = 15,    /* a joint rate above its limit */
+    TRAJ_E_JOINT_ACCEL = 16,   /* a joint acceleration above its limit */
+    TRAJ_E_JUMP = 17,          /* a pose column jumps faster than the joint rate limits can move it */
+    TRAJ_E_KINEMATICS = 18,    /* gripper reference differs from FK(chaser reference, joints) */
+    TRAJ_E_NOT_AT_REST = 19    /* the first sample is not at rest */
 } traj_status;
 
 typedef struct {
@@ -142,6 +151,44 @@ const char *traj_status_str(traj_status s);
 
 /* CSV name of column col ("t", "x", ... "psi_ch"); "" outside 0..TRAJ_COLUMNS-1. */
 const char *traj_column_name(int col);
+/* What a stored trajectory must mean for the robot (firmware/config.c
+ * fw_config_traj_limits fills it from the configuration). */
+typedef struct {
+    double joint_min[3], joint_max[3];   /* rad */
+    double joint_rate_max[3];            /* rad/s, finite differences of successive samples */
+    double joint_accel_max[3];           /* rad/s^2, second differences */
+    double fk_max_m, fk_max_rad;         /* |gripper reference - FK(chaser reference, joints)|, eqs. (7)-(8) */
+    double rest_max_rad_s;               /* first step's joint rates: the run starts at rest */
+    ffd_params robot;
+} traj_limits;
+
+/* The first refused sample of traj_check_meaning: status, sample index,
+ * column (TRAJ_COL_*), the value found and the limit it broke. */
+typedef struct {
+    traj_status status;
+    uint32_t sample;
+    int column;
+    double value;
+    double limit;
+} traj_refusal;
+
+/*
+ * The checks of meaning on a validated image (after traj_validate), in
+ * sample order: joints inside [min, max]; joint rate (theta_i+1 - theta_i) *
+ * rate <= rate max; joint acceleration (second difference * rate^2) <=
+ * accel max; continuity - per step, x, y (gripper and chaser) move at most
+ * TRAJ_JUMP_FACTOR x the speed the joint rate limits can give the gripper
+ * (sum of rate max x the reach from the chaser's centre), psi and psi_ch at
+ * most TRAJ_JUMP_FACTOR x the sum of the joint rate limits; the gripper
+ * reference within fk_max_m / fk_max_rad of the forward kinematics of the
+ * chaser reference and the joints (eqs. 7-8); the first step's joint rates
+ * at most rest_max_rad_s. TRAJ_OK, or the first failure described in *why.
+ */
+enum { TRAJ_JUMP_FACTOR = 2 };
+traj_status traj_check_meaning(const uint8_t *image, const traj_limits *lim, traj_refusal *why);
+
+/* "sample N (t = T s): what, value and limit" into out (always terminated). */
+void traj_refusal_str(const traj_refusal *why, char *out, size_t cap);
 /* cffi:end */
 
 #endif /* FW_TRAJ_H */

@@ -44,11 +44,11 @@ link-harness: $(LINK_HARNESS_NATIVE) $(LINK_HARNESS_ARM)
 # C unit tests: tests/link/test_link_NAME.c, linked with the protocol and the firmware's store/traj.
 $(NATIVE)/tests/test_link_%: tests/link/test_link_%.c tests/ctest.h $(NATIVE_LIBLINK) $(LINK_FW_NATIVE_OBJ)
 	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -pthread -Itests $< $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(LDLIBS) -o $@
+	$(CC) $(NATIVE_CFLAGS) -pthread -Ishared -Itests $< $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
 
 $(ARM)/tests/test_link_%: tests/link/test_link_%.c tests/ctest.h $(ARM_LIBLINK) $(LINK_FW_ARM_OBJ)
 	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) -pthread -Itests $< $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+	$(ARM_CC) $(ARM_CFLAGS) -pthread -Ishared -Itests $< $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
 
 # Fuzzers: libFuzzer + ASan + UBSan on the frame decoder, the message parser and the sequencing.
 FUZZ_CC      ?= clang

@@ -1,4 +1,4 @@
-/* test_fw_traj.c - trajectory image: SHA-256 vectors, encode/validate round trip, every rejection, file loading, size limit. */
+/* test_fw_traj.c - trajectory image: SHA-256, encode/validate, rejections, file loading, size limit, checks of meaning. */
 #include <errno.h>
 #include <math.h>
 #include <stdio.h>
@@ -6,10 +6,133 @@
 #include <string.h>
 #include <unistd.h>
 
+#include "config.h"
 #include "ctest.h"
 #include "traj.h"
 
 CTEST_STATE;
+
+enum { MN = 1001, MRATE = 500 };
+static double rows[MN][TRAJ_COLUMNS];
+static uint8_t mimg[TRAJ_HEADER_BYTES + TRAJ_SAMPLE_BYTES * MN];
+
+/* Gripper columns of row i from the forward kinematics of its chaser and joints (eqs. 7-8). */
+static void fk_row(const ffd_params *p, int i)
+{
+    double q[6], g[3];
+    ffd_q_from_pose(&rows[i][TRAJ_COL_X_CH], &rows[i][TRAJ_COL_THETA1], q);
+    ffd_gripper_pose(p, q, g);
+    for (int k = 0; k < 3; k++) rows[i][TRAJ_COL_X + k] = g[k];
+}
+
+/* A consistent 2 s manoeuvre: joints on a cosine bump from rest, chaser drifting, gripper by FK. */
+static void manoeuvre(const ffd_params *p)
+{
+    const double q0[6] = {0.2, 0.7, 0.0, 1.405, -2.086, -0.890};
+    for (int i = 0; i < MN; i++) {
+        double t = (double)i / MRATE, s = 0.5 - 0.5 * cos(3.14159265358979 * t / 2.0);
+        rows[i][TRAJ_COL_T] = t;
+        rows[i][TRAJ_COL_X_CH] = q0[0] + 0.01 * s;
+        rows[i][TRAJ_COL_Y_CH] = q0[1];
+        rows[i][TRAJ_COL_PSI_CH] = q0[2] - 0.02 * s;
+        rows[i][TRAJ_COL_THETA1] = q0[3] + 0.2 * s;
+        rows[i][TRAJ_COL_THETA2] = q0[4] - 0.14 * s;
+        rows[i][TRAJ_COL_THETA3] = q0[5] + 0.1 * s;
+        fk_row(p, i);
+    }
+}
+
+static traj_status meaning(const traj_limits *lim, traj_refusal *why)
+{
+    size_t len = 0;
+    CHECK(traj_encode(MRATE, MN, &rows[0][0], mimg, sizeof mimg, &len) == TRAJ_OK);
+    traj_header h;
+    CHECK(traj_validate(mimg, len, MRATE, &h) == TRAJ_OK); /* every case below is well-formed */
+    return traj_check_meaning(mimg, lim, why);
+}
+
+static void refused(const traj_limits *lim, traj_status st, uint32_t sample, int col, const char *needle)
+{
+    traj_refusal why;
+    char msg[200];
+    CHECK(meaning(lim, &why) == st);
+    traj_refusal_str(&why, msg, sizeof msg);
+    if (why.status != st || why.sample != sample || why.column != col || !strstr(msg, needle))
+        fprintf(stderr, "refusal %d sample %u col %d '%s', expected %d %u %d '%s'\n", why.status, why.sample,
+                why.column, msg, st, sample, col, needle);
+    CHECK(why.status == st && why.sample == sample && why.column == col && strstr(msg, needle) != NULL);
+}
+
+/* What the firmware refuses at COMMIT although the image is well-formed. */
+static void test_meaning(void)
+{
+    struct fw_config c;
+    fw_config_defaults(&c);
+    traj_limits lim;
+    fw_config_traj_limits(&c, &lim);
+    const ffd_params *p = &c.robot;
+    traj_refusal why;
+    manoeuvre(p);
+    CHECK(meaning(&lim, &why) == TRAJ_OK);
+    /* theta = 100 rad by raw values */
+    rows[500][TRAJ_COL_THETA2] = 100.0;
+    fk_row(p, 500);
+    refused(&lim, TRAJ_E_JOINT_RANGE, 500, TRAJ_COL_THETA2, "sample 500: joint outside");
+    /* a joint step inside the range: rate above rate_max_rad_s */
+    manoeuvre(p);
+    for (int i = 300; i < MN; i++) {
+        rows[i][TRAJ_COL_THETA1] += 0.05;
+        fk_row(p, i);
+    }
+    refused(&lim, TRAJ_E_JOINT_RATE, 300, TRAJ_COL_THETA1, "theta1 rate 25");
+    /* a rate within limits reached in one step: acceleration above accel_max_rad_s2 */
+    manoeuvre(p);
+    for (int i = 100; i < MN; i++) {
+        rows[i][TRAJ_COL_THETA3] += 0.5 * (double)(i - 99) / MRATE;
+        fk_row(p, i);
+    }
+    refused(&lim, TRAJ_E_JOINT_ACCEL, 99, TRAJ_COL_THETA3, "acceleration");
+    /* a 1 m jump of the gripper reference */
+    manoeuvre(p);
+    for (int i = 400; i < MN; i++) rows[i][TRAJ_COL_X] += 1.0;
+    refused(&lim, TRAJ_E_JUMP, 400, TRAJ_COL_X, "sample 400");
+    /* a reference 0.5 m off the joints' kinematics, smooth */
+    manoeuvre(p);
+    for (int i = 0; i < MN; i++) rows[i][TRAJ_COL_Y] += 0.5;
+    refused(&lim, TRAJ_E_KINEMATICS, 0, TRAJ_COL_X, "inconsistent with the kinematics");
+    /* drifting off the kinematics from sample 700: refused where it passes traj_fk_max_m = 2 mm */
+    manoeuvre(p);
+    for (int i = 700; i < MN; i++) rows[i][TRAJ_COL_X] += 1.5e-5 * (double)(i - 700); /* 2 mm at 833.3 */
+    refused(&lim, TRAJ_E_KINEMATICS, 834, TRAJ_COL_X, "sample 834");
+    /* the chaser teleports (gripper consistent with it) */
+    manoeuvre(p);
+    for (int i = 600; i < MN; i++) {
+        rows[i][TRAJ_COL_X_CH] += 0.2;
+        fk_row(p, i);
+    }
+    refused(&lim, TRAJ_E_JUMP, 600, TRAJ_COL_X, "pose jumps");
+    /* psi wraps through +-pi smoothly: not a jump */
+    manoeuvre(p);
+    for (int i = 0; i < MN; i++) {
+        rows[i][TRAJ_COL_PSI_CH] += 3.14159265358979 - 0.01;
+        fk_row(p, i);
+        rows[i][TRAJ_COL_PSI_CH] = ffd_wrap_angle(rows[i][TRAJ_COL_PSI_CH]);
+    }
+    CHECK(meaning(&lim, &why) == TRAJ_OK);
+    /* already moving at the first sample */
+    manoeuvre(p);
+    for (int i = 0; i < MN; i++) {
+        rows[i][TRAJ_COL_THETA1] += 0.3 * (double)i / MRATE;
+        fk_row(p, i);
+    }
+    refused(&lim, TRAJ_E_NOT_AT_REST, 0, TRAJ_COL_THETA1, "sample 0: first sample not at rest");
+    /* the limits come from the configuration */
+    manoeuvre(p);
+    CHECK(fw_config_parse(&c, "joint1_max_rad = 1.5\n", NULL, 0) == 0);
+    fw_config_traj_limits(&c, &lim);
+    refused(&lim, TRAJ_E_JOINT_RANGE, 485, TRAJ_COL_THETA1, "limit 1.5"); /* 1.405 + 0.2 s(t) crosses 1.5 */
+    CHECK(traj_check_meaning(NULL, &lim, &why) == TRAJ_E_ARG);
+}
 
 static void hex_is(const uint8_t h[32], const char *want)
 {
@@ -138,5 +261,6 @@ int main(void)
     free(buf);
     free(bad);
     free(img);
+    test_meaning();
     return CTEST_END("test_fw_traj");
 }

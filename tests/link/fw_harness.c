@@ -169,6 +169,9 @@ int main(int argc, char **argv)
         vmax[i] = cfg.joint[i].rate_max_rad_s;
     }
     fw_mailbox_set_joint_limits(&g_mb, lo, hi, vmax);
+    traj_limits lim; /* and those COMMIT checks a trajectory against */
+    fw_config_traj_limits(&cfg, &lim);
+    fw_mailbox_set_limits(&g_mb, &lim);
     traj_status ts = fw_mailbox_load_initial(&g_mb, argv[2]);
     fprintf(stderr, "fw_harness: initial trajectory: %s\n", traj_status_str(ts));
     struct sigaction sa;
