@@ -207,6 +207,8 @@ void fw_mailbox_set_joint_limits(struct fw_mailbox *mb, const double min[3], con
         mb->joint_max[i] = max[i];
         mb->joint_vmax[i] = vmax[i];
     }
+}
+
 void fw_mailbox_set_limits(struct fw_mailbox *mb, const traj_limits *lim)
 {
     mb->limits = *lim;
