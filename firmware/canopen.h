@@ -35,6 +35,7 @@ enum {
     CO_NMT_START = 0x01,
     CO_NMT_STOP = 0x02,
     CO_NMT_PRE_OPERATIONAL = 0x80,
+    CO_NMT_RESET_COMMUNICATION = 0x82,
     CO_HB_BOOTUP = 0x00,
     CO_HB_STOPPED = 0x04,
     CO_HB_OPERATIONAL = 0x05,
@@ -53,6 +54,7 @@ enum {
     CIA402_CW_FAULT_RESET = 0x0080,
     CIA402_MODE_CST = 10
 };
+enum { CIA402_SW_TARGET_REACHED = 0x0400 }; /* statusword bit 10 (in Quick stop active: standstill reached) */
 
 enum cia402_state {
     CIA402_NOT_READY = 0,

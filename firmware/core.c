@@ -28,6 +28,8 @@ int fw_core_init(struct fw_core *c, const struct fw_config *cfg, const ffd_param
     return 0;
 }
 
+void fw_core_continue_runs(struct fw_core *c, uint32_t last_run_id) { c->run_id = last_run_id; }
+
 static int is_active(enum fw_state s)
 {
     return s == FW_STATE_ENABLING || s == FW_STATE_RUNNING || s == FW_STATE_HOLDING;
@@ -109,11 +111,27 @@ static int all_drives(const struct fw_core *c, enum cia402_state s)
     return 1;
 }
 
-static int any_drive(const struct fw_core *c, enum cia402_state s)
+/* The drive's quick stop is over per its quick stop option code 0x605A: it left Operation enabled
+ * and either left Quick stop active (codes 1-3: ramp, then Switch on disabled by itself) or stands
+ * still in it (codes 5-7: target reached, statusword bit 10). Only then may Disable voltage follow:
+ * on some drives 0x0000 in Quick stop active releases the motor before the ramp has ended. */
+static int quick_stop_over(const struct cia402_drive *d)
+{
+    if (d->state == CIA402_OPERATION_ENABLED) return 0;
+    return d->state != CIA402_QUICK_STOP_ACTIVE || (d->tpdo.statusword & CIA402_SW_TARGET_REACHED);
+}
+
+static int all_quick_stops_over(const struct fw_core *c)
 {
     for (int j = 0; j < FW_NJ; j++)
-        if (c->drive[j].cia.state == s) return 1;
-    return 0;
+        if (!quick_stop_over(&c->drive[j].cia)) return 0;
+    return 1;
+}
+
+/* What a drive in Fault reports: its last EMCY error code (0x603F), else its statusword. */
+static uint32_t drive_fault_code(const struct fw_drive *d)
+{
+    return d->emcy.code ? d->emcy.code : d->cia.tpdo.statusword;
 }
 
 static uint32_t vision_age_ms(const struct fw_core *c, uint64_t now)
@@ -194,6 +212,11 @@ static void handle_command(struct fw_core *c, const struct fw_in *in)
             c->reset_phase = 1;
             c->log_tail = 0;
             set_state(c, FW_STATE_IDLE, in->now_ns);
+            c->cmd_result = FW_CMD_OK;
+        } else if (c->state == FW_STATE_IDLE) {
+            /* Nothing latched, but a drive may still be in Fault (e.g. it faulted while the
+             * firmware was down): the edge is sent anyway (docs/can.md section 7). */
+            c->reset_phase = 1;
             c->cmd_result = FW_CMD_OK;
         } else {
             c->cmd_result = c->faults ? FW_CMD_E_STATE : FW_CMD_OK;
@@ -398,6 +421,14 @@ static void stage_commands(struct fw_core *c, const struct fw_in *in)
 static void stage_limits(struct fw_core *c, uint64_t now)
 {
     const struct fw_config *cfg = c->cfg;
+    if (c->state == FW_STATE_IDLE && !c->reset_phase) {
+        /* A drive in Fault blocks a start: latched with its node and error code. */
+        for (int j = 0; j < FW_NJ; j++) {
+            enum cia402_state s = c->drive[j].cia.state;
+            if (s == CIA402_FAULT || s == CIA402_FAULT_REACTION_ACTIVE)
+                latch(c, FW_FAULT_DRIVE, cfg->joint[j].node_id, drive_fault_code(&c->drive[j]), now);
+        }
+    }
     if (!is_active(c->state)) return;
     for (int j = 0; j < FW_NJ; j++) {
         const struct fw_joint_config *jc = &cfg->joint[j];
@@ -408,7 +439,7 @@ static void stage_limits(struct fw_core *c, uint64_t now)
         enum cia402_state s = c->drive[j].cia.state;
         if (s == CIA402_FAULT || s == CIA402_FAULT_REACTION_ACTIVE ||
             ((c->state == FW_STATE_RUNNING || c->state == FW_STATE_HOLDING) && s != CIA402_OPERATION_ENABLED))
-            latch(c, FW_FAULT_DRIVE, jc->node_id, c->drive[j].cia.tpdo.statusword, now);
+            latch(c, FW_FAULT_DRIVE, jc->node_id, drive_fault_code(&c->drive[j]), now);
     }
     if (vision_age_ms(c, now) > cfg->vision_timeout_ms) latch(c, FW_FAULT_VISION, 0, vision_age_ms(c, now), now);
 }
@@ -428,15 +459,16 @@ static void boot_step(struct fw_core *c, uint64_t now)
         latch(c, hb_ok ? FW_FAULT_TPDO : FW_FAULT_HEARTBEAT, 0, 0, now);
 }
 
-/* SHUTDOWN: quick stop for at least shutdown_cycles until no drive is enabled (or stop_timeout_ms). */
+/* SHUTDOWN: quick stop for at least shutdown_cycles cycles and until every drive's quick stop is over
+ * (or stop_timeout_ms). */
 static void shutdown_step(struct fw_core *c, uint64_t now)
 {
     if (c->shutdown_cycles_done == UINT32_MAX) return;
-    c->shutdown_cycles_done++;
-    int safe = !any_drive(c, CIA402_OPERATION_ENABLED);
     int timed_out = now - c->state_since_ns > (uint64_t)c->cfg->stop_timeout_ms * ms_ns;
-    if (c->shutdown_cycles_done >= c->cfg->shutdown_cycles && (safe || timed_out))
-        c->shutdown_cycles_done = UINT32_MAX; /* next outputs: disable voltage + NMT pre-operational */
+    if (c->shutdown_cycles_done >= c->cfg->shutdown_cycles && (all_quick_stops_over(c) || timed_out))
+        c->shutdown_cycles_done = UINT32_MAX; /* this cycle: Disable voltage + NMT Reset communication */
+    else
+        c->shutdown_cycles_done++;             /* this cycle: quick stop number shutdown_cycles_done */
 }
 
 /* Stage 7. State machine (docs/firmware.md, "States"). */
@@ -471,7 +503,7 @@ static void stage_states(struct fw_core *c, const ffd_zero_momentum *zm, uint64_
         }
         break;
     case FW_STATE_STOPPING:
-        if (!any_drive(c, CIA402_OPERATION_ENABLED)) set_state(c, FW_STATE_IDLE, now);
+        if (all_quick_stops_over(c)) set_state(c, FW_STATE_IDLE, now);
         else if (now - c->state_since_ns > (uint64_t)cfg->stop_timeout_ms * ms_ns) latch(c, FW_FAULT_DRIVE, 0, 0, now);
         break;
     case FW_STATE_FAULT:
@@ -486,7 +518,7 @@ static void stage_states(struct fw_core *c, const ffd_zero_momentum *zm, uint64_
 
 /* Stage 8. Outputs: the fault reaction of anything latched above is in these frames. NMT Start for
  * drives that need it (at most every 500 ms), RPDO1 per drive, SYNC, the master heartbeat; at the
- * end of SHUTDOWN NMT Enter pre-operational. */
+ * end of SHUTDOWN NMT Reset communication. */
 static void stage_outputs(struct fw_core *c, uint64_t now, struct fw_out *out)
 {
     const struct fw_config *cfg = c->cfg;
@@ -511,7 +543,10 @@ static void stage_outputs(struct fw_core *c, uint64_t now, struct fw_out *out)
     }
     if (c->state == FW_STATE_SHUTDOWN && c->shutdown_cycles_done == UINT32_MAX) {
         for (int j = 0; j < FW_NJ; j++) {
-            co_nmt(CO_NMT_PRE_OPERATIONAL, (uint8_t)cfg->joint[j].node_id, &f);
+            /* Reset communication, not Enter pre-operational: the drive's heartbeat consumer
+             * (0x1016) restarts and waits for a first heartbeat, so the master's silence after
+             * exit is no heartbeat event and the drive stays restartable (docs/can.md section 6). */
+            co_nmt(CO_NMT_RESET_COMMUNICATION, (uint8_t)cfg->joint[j].node_id, &f);
             emit(out, &f);
         }
         out->exit_now = 1;

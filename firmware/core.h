@@ -129,6 +129,8 @@ struct fw_core {
 
 /* Set up for start-up (state BOOT). 0, or -1 if cfg fails fw_config_check. */
 int fw_core_init(struct fw_core *c, const struct fw_config *cfg, const ffd_params *p);
+/* Run ids continue after last_run_id (the newest run log of a previous daemon). */
+void fw_core_continue_runs(struct fw_core *c, uint32_t last_run_id);
 /* One control cycle. No allocation, no I/O, no blocking. */
 void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out);
 /* Last-resort frames when the loop itself fails (e.g. the clock): quick stop with zero torque

@@ -193,6 +193,7 @@ static int start_memory_and_io(struct daemon *d)
         fprintf(stderr, "ovf-fw: log_dir %s: %s\n", cfg->log_dir, strerror(errno));
         return EXIT_SETUP;
     }
+    fw_core_continue_runs(d->core, fw_tlm_last_run(cfg->log_dir));
     if (fw_seam_can_open(&d->seam, cfg->can_interface) != 0 ||
         fw_seam_udp_open(&d->seam, cfg->vision_bind_address, cfg->vision_udp_port, cfg->vision_sender_address,
                          cfg->vision_sender_port) != 0)

@@ -1,6 +1,7 @@
 /* telemetry.c - SPSC telemetry ring (acquire/release atomics) and CSV formatting of run logs. */
 #include "telemetry.h"
 
+#include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <stddef.h>
@@ -134,7 +135,7 @@ int fw_tlm_writer_drain(struct fw_tlm_writer *w)
             writer_close(w);
             w->run = e.rec.run_id;
             (void)snprintf(w->path, sizeof w->path, "%s/run-%06u.csv", w->dir, w->run);
-            w->fd = open(w->path, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+            w->fd = open(w->path, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644); /* never over an older log */
             if (w->fd < 0) {
                 fprintf(stderr, "ovf-fw: telemetry %s: %s\n", w->path, strerror(errno));
                 w->failed = 1;
@@ -148,6 +149,24 @@ int fw_tlm_writer_drain(struct fw_tlm_writer *w)
     }
     writer_flush(w);
     return n;
+}
+
+uint32_t fw_tlm_last_run(const char *dir)
+{
+    DIR *d = opendir(dir);
+    if (!d) return 0;
+    uint32_t last = 0;
+    const struct dirent *e;
+    while ((e = readdir(d)) != NULL) {
+        unsigned run;
+        char tail[8];
+        /* exactly run-<6 digits>.csv, as the writer names them */
+        if (strlen(e->d_name) == 14 && sscanf(e->d_name, "run-%6u.%3s", &run, tail) == 2 && !strcmp(tail, "csv") &&
+            run > last)
+            last = run;
+    }
+    (void)closedir(d);
+    return last;
 }
 
 void *fw_tlm_writer_main(void *arg)

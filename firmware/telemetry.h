@@ -53,6 +53,9 @@ struct fw_tlm_writer {
 };
 
 void fw_tlm_writer_init(struct fw_tlm_writer *w, struct fw_tlm_ring *ring, struct fw_mailbox *mb, const char *dir);
+/* The highest NNNNNN of the dir/run-NNNNNN.csv files (0: none or dir unreadable): start-up reads it
+ * so that a restarted daemon continues the run ids; the writer never replaces an existing log. */
+uint32_t fw_tlm_last_run(const char *dir);
 /* Write every record available now; returns how many. */
 int fw_tlm_writer_drain(struct fw_tlm_writer *w);
 /* Thread body: drain every 20 ms until quit, then close the open file. arg: struct fw_tlm_writer *. */

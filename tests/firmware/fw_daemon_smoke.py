@@ -154,7 +154,7 @@ def run(cmd: list[str], iface: str, dilation: float, rate: int) -> dict[str, Any
         res["emcy_cws_tail"] = sorted({d[0] | d[1] << 8 for _, d in after[-6:]})
         res["emcy_torque_zero"] = all(d[2] == 0 and d[3] == 0 for _, d in after[-6:])
         tail = [f for f in frames if f[0] >= t_term]
-        res["nmt_preop"] = sorted({d[1] for _, cob, d in tail if cob == 0 and d[0] == 0x80})
+        res["nmt_reset_comm"] = sorted({d[1] for _, cob, d in tail if cob == 0 and d[0] == 0x82})
         res["final_cws"] = rpdo_cws(tail)[-3:]
         res["shutdown_quick_stop_cycles"] = sum(1 for c in rpdo_cws(tail) if c == 0x0002) // 3
         res["wall_s"] = round(time.time() - t0, 2)

@@ -57,5 +57,5 @@ def test_boot_idle_emcy_and_sigterm(smoke: dict[str, Any], build: str) -> None:
         r["emcy_reaction_ms"] is not None and r["emcy_reaction_ms"] <= 5 * period_ms
     )  # <= 1 cycle in firmware time; guest wake-up jitter
     assert r["emcy_cws_tail"] == [2] and r["emcy_torque_zero"]  # quick stop, zero torque, latched
-    assert r["shutdown_quick_stop_cycles"] >= 24
-    assert r["final_cws"] == [0, 0, 0] and r["nmt_preop"] == [1, 2, 3]
+    assert r["shutdown_quick_stop_cycles"] >= 25  # shutdown_cycles (docs/can.md section 7)
+    assert r["final_cws"] == [0, 0, 0] and r["nmt_reset_comm"] == [1, 2, 3]

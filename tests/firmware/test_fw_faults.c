@@ -411,24 +411,86 @@ static void test_signal(void)
     int k = react(FW_FAULT_SIGNAL, 5);
     CHECK(k == 0 && s.core.state == FW_STATE_SHUTDOWN);
     report("signal", k, "SIGTERM/SIGINT flag, same cycle");
-    int n;
+    int n, quick_stops = sim_last_cw(&s, 0) == CIA402_CW_QUICK_STOP;
     for (n = 1; n < 1000 && !s.out.exit_now; n++) {
         sim_step(&s);
         if (!s.out.exit_now) CHECK(sim_outputs_safe(&s));
+        quick_stops += sim_last_cw(&s, 0) == CIA402_CW_QUICK_STOP;
     }
     CHECK(s.out.exit_now);
-    CHECK(n >= (int)s.cfg.shutdown_cycles);
-    /* last cycle: disable voltage, zero torque, NMT pre-operational to each drive */
+    CHECK(quick_stops >= (int)s.cfg.shutdown_cycles); /* at least shutdown_cycles quick stops, then 0x0000 */
+    /* last cycle: disable voltage, zero torque, NMT Reset communication to each drive */
     int nmt = 0;
     for (uint32_t i = 0; i < s.out.n_frames; i++)
-        if (s.out.frames[i].id == 0 && s.out.frames[i].data[0] == CO_NMT_PRE_OPERATIONAL) nmt++;
+        if (s.out.frames[i].id == 0 && s.out.frames[i].data[0] == CO_NMT_RESET_COMMUNICATION) nmt++;
     CHECK(nmt == 3);
     for (int j = 0; j < FW_NJ; j++) {
         CHECK(sim_last_cw(&s, j) == CIA402_CW_DISABLE_VOLTAGE);
         CHECK(s.d[j].st != CIA402_OPERATION_ENABLED);
         CHECK(!s.d[j].operational);
     }
-    printf("signal: motors safe and exit after %d cycles (shutdown_cycles = %u)\n", n, s.cfg.shutdown_cycles);
+    printf("signal: motors safe and exit after %d cycles, %d quick stops (shutdown_cycles = %u)\n", n, quick_stops,
+           s.cfg.shutdown_cycles);
+
+    /* Restart after 1 s with the firmware gone: the drives' heartbeat consumers (300 ms) saw no
+     * loss after Reset communication, so a new firmware boots them to IDLE and runs. */
+    s.tick += 500;
+    s.signal = 0;
+    CHECK(fw_core_init(&s.core, &s.cfg, &s.p) == 0);
+    CHECK(sim_run_until(&s, FW_STATE_IDLE, 2000) >= 0);
+    for (int i = 0; i < 20; i++) sim_step(&s);
+    CHECK(s.core.state == FW_STATE_IDLE && s.core.faults == 0);
+    for (int j = 0; j < FW_NJ; j++) CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);
+    sim_command(&s, FW_CMD_START);
+    CHECK(sim_run_until(&s, FW_STATE_RUNNING, 500) >= 0);
+    sim_free(&s);
+}
+
+/* STOPPING ends the quick stop per 0x605A before Disable voltage: no 0x0000 while a drive is in
+ * Quick stop active (the drive model ramps for 10 ms = 5 cycles, then Switch on disabled). */
+static void test_stop_waits_for_quick_stop(void)
+{
+    CHECK(setup_run() == 0);
+    sim_command(&s, FW_CMD_STOP);
+    int saw_qsa = 0, disable_in_qsa = 0;
+    for (int k = 0; k < 100 && (k == 0 || s.core.state == FW_STATE_STOPPING); k++) {
+        int qsa[FW_NJ];
+        for (int j = 0; j < FW_NJ; j++) qsa[j] = s.d[j].st == CIA402_QUICK_STOP_ACTIVE; /* what the core sees now */
+        sim_step(&s);
+        for (int j = 0; j < FW_NJ; j++) {
+            saw_qsa |= qsa[j];
+            disable_in_qsa |= qsa[j] && sim_last_cw(&s, j) == CIA402_CW_DISABLE_VOLTAGE;
+        }
+    }
+    CHECK(saw_qsa && !disable_in_qsa);
+    CHECK(s.core.state == FW_STATE_IDLE && s.core.faults == 0);
+    for (int j = 0; j < FW_NJ; j++) CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);
+    sim_free(&s);
+}
+
+/* A drive that is in Fault while the firmware is IDLE (e.g. it faulted while the firmware was down):
+ * latched with its node and error code, start refused; the reset edge brings it back. A reset in
+ * IDLE sends the edge too. */
+static void test_drive_fault_in_idle(void)
+{
+    CHECK(setup() == 0);
+    CHECK(sim_run_until(&s, FW_STATE_IDLE, 2000) >= 0);
+    sim_command(&s, FW_CMD_RESET_FAULTS);
+    sim_step(&s);
+    CHECK(s.core.cmd_result == FW_CMD_OK && s.core.state == FW_STATE_IDLE);
+    for (int j = 0; j < FW_NJ; j++) CHECK(sim_last_cw(&s, j) == CIA402_CW_FAULT_RESET);
+    for (int k = 0; k < 5; k++) sim_step(&s);
+    s.d[1].st = CIA402_FAULT;
+    int k = react(FW_FAULT_DRIVE, 10);
+    CHECK(k >= 0 && s.core.first_fault == FW_FAULT_DRIVE && s.core.fault_node == 2);
+    CHECK(s.core.fault_code == 0x0208); /* no EMCY seen: the statusword (Fault, remote) */
+    report("drive-idle", k, "drive in Fault while IDLE, after its TPDO");
+    sim_command(&s, FW_CMD_START);
+    sim_step(&s);
+    CHECK(s.core.cmd_result == FW_CMD_E_FAULTS);
+    check_latched_and_reset(FW_FAULT_DRIVE, "drive-idle");
+    for (int k2 = 0; k2 < 10; k2++) sim_step(&s);
+    CHECK(s.d[1].st == CIA402_SWITCH_ON_DISABLED && s.core.state == FW_STATE_IDLE && s.core.faults == 0);
     sim_free(&s);
 }
 
@@ -557,6 +619,8 @@ int main(void)
     test_tracking();
     test_encoder();
     test_signal();
+    test_stop_waits_for_quick_stop();
+    test_drive_fault_in_idle();
     test_drive_fault();
     test_enable_timeout();
     test_can_tx();

@@ -103,6 +103,36 @@ int main(void)
     CHECK(strstr(last, ",0x0008,") != NULL); /* FW_FAULT_TPDO in the faults column */
     CHECK(lines > 250 && lines < 400);
 
+    /* a restarted daemon continues after the newest log and never replaces one */
+    CHECK(fw_tlm_last_run(dir) == 2);
+    char other[400];
+    snprintf(other, sizeof other, "touch '%s/run-000009.csv' '%s/run-000011.txt' '%s/run-12.csv' '%s/xrun-000013.csv'", dir,
+             dir, dir, dir);
+    CHECK(system(other) == 0);
+    CHECK(fw_tlm_last_run(dir) == 9);
+    CHECK(fw_tlm_last_run("/nonexistent/dir") == 0);
+    snprintf(other, sizeof other, "%s/run-000003.csv", dir);
+    FILE *keep = fopen(other, "w");
+    CHECK(keep && fputs("kept\n", keep) >= 0 && fclose(keep) == 0);
+    /* without continuing the numbering the next run is 3, whose log exists: it is not replaced */
+    CHECK(s.core.run_id == 2 && s.core.state == FW_STATE_FAULT);
+    s.d[1].tpdo_enabled = 1;
+    sim_command(&s, FW_CMD_RESET_FAULTS);
+    for (int k = 0; k < 10; k++) step_and_log();
+    sim_command(&s, FW_CMD_START);
+    for (int k = 0; k < 20; k++) step_and_log();
+    CHECK(s.core.run_id == 3 && s.core.state == FW_STATE_RUNNING);
+    (void)fw_tlm_writer_drain(&w);
+    CHECK(w.failed == 1); /* refused, reported */
+    lines = count_lines(other, first, sizeof first, last, sizeof last);
+    CHECK(lines == 1 && strcmp(last, "kept\n") == 0);
+    fw_core_continue_runs(&s.core, fw_tlm_last_run(dir));
+    sim_command(&s, FW_CMD_STOP);
+    CHECK(sim_run_until(&s, FW_STATE_IDLE, 200) >= 0);
+    sim_command(&s, FW_CMD_START);
+    for (int k = 0; k < 5; k++) step_and_log();
+    CHECK(s.core.run_id == 10);
+
     /* thread body: quit drains and returns */
     atomic_store(&w.quit, 1);
     CHECK(fw_tlm_writer_main(&w) == NULL);
