@@ -63,10 +63,21 @@ void co_nmt(uint8_t command, uint8_t node, struct fw_can_frame *f)
     f->data[1] = node;
 }
 
-void co_sync(uint32_t cob_id, struct fw_can_frame *f)
+void co_sync(uint32_t cob_id, uint8_t counter, struct fw_can_frame *f)
 {
     memset(f, 0, sizeof *f);
     f->id = cob_id;
+    if (counter) {
+        f->len = 1;
+        f->data[0] = counter;
+    }
+}
+
+uint8_t co_sync_counter_next(uint8_t previous, uint32_t periods, uint32_t overflow)
+{
+    if (overflow == 0) return 0;
+    if (previous == 0) return 1;
+    return (uint8_t)((previous - 1u + periods % overflow) % overflow + 1u);
 }
 
 void co_heartbeat(uint8_t node, uint8_t state, struct fw_can_frame *f)

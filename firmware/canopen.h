@@ -88,7 +88,11 @@ void co_pack_tpdo(uint32_t cob_id, const struct co_tpdo *p, struct fw_can_frame 
 /* 0, or -1 if the frame is not 8 bytes long. */
 int co_unpack_tpdo(const struct fw_can_frame *f, struct co_tpdo *p);
 void co_nmt(uint8_t command, uint8_t node, struct fw_can_frame *f);
-void co_sync(uint32_t cob_id, struct fw_can_frame *f);
+/* SYNC; counter 0: no data (DLC 0), else the CiA 301 counter byte (DLC 1). */
+void co_sync(uint32_t cob_id, uint8_t counter, struct fw_can_frame *f);
+/* The SYNC counter after `periods` control periods: 1 on the first SYNC (previous 0), then counting
+ * 1..overflow and wrapping to 1 (CiA 301, 0x1019); 0 when overflow is 0 (no counter). */
+uint8_t co_sync_counter_next(uint8_t previous, uint32_t periods, uint32_t overflow);
 void co_heartbeat(uint8_t node, uint8_t state, struct fw_can_frame *f);
 
 enum cia402_state cia402_decode(uint16_t statusword);

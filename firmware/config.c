@@ -101,7 +101,7 @@ struct key {
 
 static const struct key global_keys[] = {
     KU(rate_hz), KD(time_dilation), KI(sched_fifo_priority), KS(can_interface), KU(master_node_id),
-    KU(sync_cob_id), KU(master_heartbeat_ms), KU(heartbeat_timeout_ms), KU(boot_timeout_ms),
+    KU(sync_cob_id), KU(sync_counter_overflow), KU(master_heartbeat_ms), KU(heartbeat_timeout_ms), KU(boot_timeout_ms),
     KU(enable_timeout_ms), KU(stop_timeout_ms), KU(tpdo_max_missed_cycles), KU(shutdown_cycles),
     KU(overrun_max_consecutive), KU(vision_udp_port), KS(vision_bind_address), KS(vision_sender_address), KU(vision_sender_port),
     KU(vision_stale_ms),
@@ -445,6 +445,8 @@ static int check_globals(const struct fw_config *c, const struct ck *ck)
         IFNAMSIZ - 1);
     REQ(c->master_node_id >= 1 && c->master_node_id <= 127, "master_node_id", NULL, "master_node_id must be 1..127");
     REQ(c->sync_cob_id >= 1 && c->sync_cob_id <= 0x7FF, "sync_cob_id", NULL, "sync_cob_id must be 0x001..0x7FF");
+    REQ(c->sync_counter_overflow == 0 || (c->sync_counter_overflow >= 2 && c->sync_counter_overflow <= 240),
+        "sync_counter_overflow", NULL, "sync_counter_overflow must be 0 (no counter) or 2..240 (CiA 301)");
     REQ(c->master_heartbeat_ms >= 10 && c->master_heartbeat_ms <= 10000, "master_heartbeat_ms", NULL,
         "master_heartbeat_ms must be 10..10000");
     REQ(c->heartbeat_timeout_ms >= 20 && c->heartbeat_timeout_ms <= 10000, "heartbeat_timeout_ms", NULL,

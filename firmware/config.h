@@ -48,6 +48,7 @@ struct fw_config {
     char can_interface[32];
     uint32_t master_node_id;         /* firmware heartbeat producer node id */
     uint32_t sync_cob_id;
+    uint32_t sync_counter_overflow;  /* CiA 301 0x1019: 0 = SYNC without counter, else 2..240 */
     uint32_t master_heartbeat_ms;
     uint32_t heartbeat_timeout_ms;   /* drive heartbeat consumer time */
     uint32_t boot_timeout_ms;

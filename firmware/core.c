@@ -535,7 +535,10 @@ static void stage_outputs(struct fw_core *c, uint64_t now, struct fw_out *out)
         co_pack_rpdo(cfg->joint[j].rpdo_cob_id, &r, &f);
         emit(out, &f);
     }
-    co_sync(cfg->sync_cob_id, &f);
+    /* The counter counts control periods: after missed ticks it advances by the periods elapsed,
+     * as if those SYNCs had been lost on the bus, so a consumer can keep time by it. */
+    c->sync_counter = co_sync_counter_next(c->sync_counter, c->step_ticks, cfg->sync_counter_overflow);
+    co_sync(cfg->sync_cob_id, c->sync_counter, &f);
     emit(out, &f);
     if (co_hb_producer_due(&c->master_hb, now, (uint64_t)cfg->master_heartbeat_ms * ms_ns)) {
         co_heartbeat((uint8_t)cfg->master_node_id, CO_HB_OPERATIONAL, &f);
@@ -613,7 +616,7 @@ void fw_core_emergency_frames(const struct fw_core *c, struct fw_out *out)
         co_pack_rpdo(c->cfg->joint[j].rpdo_cob_id, &r, &f);
         emit(out, &f);
     }
-    co_sync(c->cfg->sync_cob_id, &f);
+    co_sync(c->cfg->sync_cob_id, co_sync_counter_next(c->sync_counter, 1, c->cfg->sync_counter_overflow), &f);
     emit(out, &f);
     for (int j = 0; j < FW_NJ; j++) {
         co_nmt(CO_NMT_PRE_OPERATIONAL, (uint8_t)c->cfg->joint[j].node_id, &f);

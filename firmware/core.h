@@ -123,6 +123,7 @@ struct fw_core {
     uint32_t max_late_us;
     struct co_hb_producer master_hb;
     uint32_t shutdown_cycles_done;
+    uint8_t sync_counter;            /* last SYNC counter sent (0: none yet, or no counter) */
     uint64_t now_ns;                 /* nominal time of the last step */
     int run_new;                     /* a run was started in this step */
 };

@@ -116,6 +116,37 @@ static void test_start_refusals(void)
     sim_free(&s);
 }
 
+/* The SYNC of every cycle carries the CiA 301 counter byte when sync_counter_overflow is set:
+ * 1, 2, .. overflow, 1, ..; a tick after missed ones advances it by the periods elapsed. */
+static void test_sync_counter(void)
+{
+    memset(&s, 0, sizeof s);
+    fw_config_defaults(&s.cfg);
+    s.cfg.sync_counter_overflow = 4;
+    CHECK(sim_init_cfg(&s) == 0);
+    int expect = 0, ok = 1, n = 0;
+    for (int k = 0; k < 40; k++) {
+        s.overruns = k == 20 ? 2 : 0;
+        sim_step(&s);
+        int periods = 1 + (int)s.overruns;
+        for (int i = 0; i < periods; i++) expect = expect == 0 ? 1 : expect % 4 + 1;
+        if (k == 0) expect = 1; /* the first SYNC is 1 whatever the ticks before it */
+        for (uint32_t i = 0; i < s.out.n_frames; i++)
+            if (s.out.frames[i].id == s.cfg.sync_cob_id) {
+                ok &= s.out.frames[i].len == 1 && s.out.frames[i].data[0] == expect;
+                n++;
+            }
+    }
+    CHECK(ok && n == 40);
+    CHECK(sim_run_until(&s, FW_STATE_IDLE, 2000) >= 0 && s.core.faults == 0); /* the drives take DLC 1 */
+    sim_free(&s);
+    CHECK(sim_init(&s) == 0); /* default: no counter, DLC 0 */
+    sim_step(&s);
+    for (uint32_t i = 0; i < s.out.n_frames; i++)
+        if (s.out.frames[i].id == s.cfg.sync_cob_id) CHECK(s.out.frames[i].len == 0);
+    sim_free(&s);
+}
+
 static void test_drive_leaves_operation(void)
 {
     /* a drive dropping out of Operation enabled while running (e.g. its own quick stop) is a fault */
@@ -148,5 +179,6 @@ int main(void)
     test_enable_sequence();
     test_start_refusals();
     test_drive_leaves_operation();
+    test_sync_counter();
     return CTEST_END("test_fw_cia402");
 }

@@ -35,8 +35,30 @@ int main(void)
     /* NMT, SYNC, heartbeat */
     co_nmt(0x01, 3, &f);
     CHECK(f.id == 0 && f.len == 2 && f.data[0] == 1 && f.data[1] == 3);
-    co_sync(0x080, &f);
+    co_sync(0x080, 0, &f);
     CHECK(f.id == 0x080 && f.len == 0);
+    co_sync(0x080, 240, &f);
+    CHECK(f.id == 0x080 && f.len == 1 && f.data[0] == 240);
+    /* SYNC counter (CiA 301): 1 first, 1..overflow, wraps to 1; skipped periods are counted */
+    CHECK(co_sync_counter_next(0, 1, 0) == 0 && co_sync_counter_next(7, 1, 0) == 0);
+    CHECK(co_sync_counter_next(0, 3, 5) == 1);
+    CHECK(co_sync_counter_next(1, 1, 5) == 2 && co_sync_counter_next(4, 1, 5) == 5);
+    CHECK(co_sync_counter_next(5, 1, 5) == 1 && co_sync_counter_next(4, 3, 5) == 2);
+    CHECK(co_sync_counter_next(240, 1, 240) == 1 && co_sync_counter_next(2, 1, 2) == 1);
+    CHECK(co_sync_counter_next(3, 1001, 240) == (3 - 1 + 1001) % 240 + 1);
+    {
+        struct fw_config cc;
+        fw_config_defaults(&cc);
+        CHECK(cc.sync_counter_overflow == 0 && fw_config_check(&cc, NULL, 0) == 0);
+        cc.sync_counter_overflow = 1;
+        CHECK(fw_config_check(&cc, NULL, 0) != 0);
+        cc.sync_counter_overflow = 241;
+        CHECK(fw_config_check(&cc, NULL, 0) != 0);
+        cc.sync_counter_overflow = 2;
+        CHECK(fw_config_check(&cc, NULL, 0) == 0);
+        cc.sync_counter_overflow = 240;
+        CHECK(fw_config_check(&cc, NULL, 0) == 0);
+    }
     co_heartbeat(127, 5, &f);
     CHECK(f.id == 0x77F && f.len == 1 && f.data[0] == 5);
 
