@@ -483,7 +483,7 @@ static void test_drive_fault_in_idle(void)
     s.d[1].st = CIA402_FAULT;
     int k = react(FW_FAULT_DRIVE, 10);
     CHECK(k >= 0 && s.core.first_fault == FW_FAULT_DRIVE && s.core.fault_node == 2);
-    CHECK(s.core.fault_code == 0x0208); /* no EMCY seen: the statusword (Fault, remote) */
+    CHECK(s.core.fault_code == 0x0218); /* no EMCY seen: the statusword (Fault, voltage enabled, remote) */
     report("drive-idle", k, "drive in Fault while IDLE, after its TPDO");
     sim_command(&s, FW_CMD_START);
     sim_step(&s);
