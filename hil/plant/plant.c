@@ -1,6 +1,8 @@
 /* plant.c - HIL plant core (see plant.h): drive torque scaling, current-loop lag, friction, tilt, RK4 of eq. (4), encoders. */
 #include "plant.h"
 
+#include "mismatch.h"
+
 #include <math.h>
 #include <string.h>
 
@@ -50,6 +52,10 @@ ffd_status hilp_config_check(const hilp_config *c)
         !pos_finite(c->friction_vel_rad_s) || c->encoder_step_counts < 1 || !isfinite(c->tilt_force_N) ||
         !isfinite(c->tilt_direction_rad) || !pos_finite(c->substep_s))
         return FFD_BAD_ARG;
+    for (int b = 0; b < 4; b++)
+        if (!isfinite(c->drag_N_s_m[b]) || c->drag_N_s_m[b] < 0.0 || !isfinite(c->drag_N_m_s[b]) ||
+            c->drag_N_m_s[b] < 0.0)
+            return FFD_BAD_ARG;
     return FFD_OK;
 }
 
@@ -195,6 +201,8 @@ static ffd_status deriv(const hilp_config *c, unsigned blocked, const double q[6
             f = c->coulomb_Nm * tanh(w / c->friction_vel_rad_s) + c->viscous_Nm_s * w;
         Q[3 + j] = tau[j] - f;
     }
+    if (c->effects & HILP_DRAG)
+        hilp_drag_add(&c->body, c->drag_N_s_m, c->drag_N_m_s, q, qd, Q);
     memcpy(dq, qd, 6 * sizeof(double));
     ffd_status st = ffd_forward_dynamics(&c->body, q, qd, Q, dqd);
     return st == FFD_OK ? constrain(&c->body, q, blocked, dqd) : st;
