@@ -65,8 +65,8 @@ test-c-arm: $(addprefix $(ARM)/tests/,$(C_TESTS))
 	@set -e; for t in $^; do echo "== qemu-arm $$t"; $(QEMU_ARM) $$t; done
 
 lint: host
-	$(VENV)/bin/ruff check host hil tests
-	$(VENV)/bin/ruff format --check host hil tests
+	$(VENV)/bin/ruff check host hil campaign tests
+	$(VENV)/bin/ruff format --check host hil campaign tests
 	$(VENV)/bin/mypy
 
 test-py: host

@@ -21,3 +21,34 @@ $(NATIVE)/campaign/%.o: campaign/%.c campaign/campaign.h $(wildcard firmware/*.h
 
 $(CAMPAIGN_BIN): $(patsubst campaign/%.c,$(NATIVE)/campaign/%.o,$(CAMPAIGN_SRC)) $(CAMPAIGN_LIBS)
 	$(CC) $(filter %.o,$^) $(CAMPAIGN_LIBS) $(LDLIBS) -pthread -o $@
+
+# `make campaign`: CAMPAIGN_RUNS seeded runs (default 1000) of CAMPAIGN_SCENARIO's planned trajectory on every
+# core -> build/campaign/report.json and figures; `make campaign SEED=k` replays seed k with its plots.
+# CAMPAIGN_ARGS passes more options (e.g. --without vision-bias, --set mass_rel=0.1).
+CAMPAIGN_RUNS ?= 1000
+CAMPAIGN_SCENARIO ?= scenarios/paper.toml
+CAMPAIGN_ARGS ?=
+.PHONY: campaign bench-campaign campaign-ci
+
+campaign: host $(CAMPAIGN_BIN)
+ifdef SEED
+	$(PY) -m campaign replay --scenario $(CAMPAIGN_SCENARIO) --seed $(SEED) $(CAMPAIGN_ARGS)
+else
+	$(PY) -m campaign run --scenario $(CAMPAIGN_SCENARIO) --runs $(CAMPAIGN_RUNS) $(CAMPAIGN_ARGS)
+endif
+
+# Runs per second of the whole campaign pipeline (planning excluded) on every core.
+BENCHES += bench-campaign
+bench-campaign: host $(CAMPAIGN_BIN)
+	@echo "== bench-campaign: seeded mismatch runs of scenarios/paper.toml"
+	@$(PY) -m campaign bench --runs 100 --out $(BUILD)/campaign-bench
+
+# CI: a small campaign and a check of its report (counts and simulated time only, no wall-clock bound).
+CAMPAIGN_CI_RUNS ?= 50
+TEST_EXTRA += campaign-ci
+campaign-ci: host $(CAMPAIGN_BIN)
+	$(PY) -m campaign run --runs $(CAMPAIGN_CI_RUNS) --out $(BUILD)/campaign-ci --quiet --no-figures
+	$(PY) -m campaign check $(BUILD)/campaign-ci/report.json --runs $(CAMPAIGN_CI_RUNS) --max-collisions 0
+
+# The Python tests drive the native driver (tests/campaign).
+test-py: $(CAMPAIGN_BIN)

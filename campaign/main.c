@@ -15,7 +15,7 @@
 static const char usage[] =
     "usage: campaign-run --traj IMAGE [--config FILE] [--seeds FIRST COUNT] [--stride S]\n"
     "                    [--target X,Y,PSI] [--obstacle CX,CY,W,H,ANGLE]... [--set KEY=VALUE]...\n"
-    "                    [--path FILE --decim N] [--list-keys]\n"
+    "                    [--without NAME]... [--path FILE --decim N] [--list-keys]\n"
     "Runs seeds FIRST, FIRST+S, ... (COUNT runs) and prints one JSON object per run.\n";
 
 /* Keys of --set: the campaign's own sizes, one table (docs/campaign.md lists them). */
@@ -53,6 +53,52 @@ static const struct key keys[] = {
     KD("frame_loss", frame_loss),
     KD("settle_s", settle_s),
 };
+
+/* Effects that --without switches off, by name (docs/campaign.md). */
+struct effect {
+    const char *name;
+    char group; /* 'm' truth (hilp_uncertainty.effects), 'p' plant (hilp_config.effects), 'c' camera / bus */
+    unsigned bit;
+};
+static const struct effect effects[] = {
+    {"mass", 'm', HILP_MM_MASS},
+    {"inertia", 'm', HILP_MM_INERTIA},
+    {"com", 'm', HILP_MM_COM},
+    {"length", 'm', HILP_MM_LENGTH},
+    {"mount", 'm', HILP_MM_MOUNT},
+    {"drag", 'm', HILP_MM_DRAG},
+    {"drift", 'm', HILP_MM_DRIFT},
+    {"encoder-zero", 'm', HILP_MM_ENCODER},
+    {"vision-bias", 'm', HILP_MM_VISION},
+    {"mismatch", 'm', HILP_MM_ALL},
+    {"lag", 'p', HILP_CURRENT_LAG},
+    {"torque-limit", 'p', HILP_TORQUE_LIMIT},
+    {"friction", 'p', HILP_FRICTION},
+    {"encoder-step", 'p', HILP_ENCODER_STEP},
+    {"tilt", 'p', HILP_TILT},
+    {"vision-noise", 'c', 1},
+    {"vision-latency", 'c', 2},
+    {"frame-loss", 'c', 4},
+    {"disturbances", 'c', 7},
+};
+
+static int without(cmp_setup *s, const char *name)
+{
+    for (size_t i = 0; i < sizeof effects / sizeof effects[0]; i++) {
+        if (strcmp(effects[i].name, name) != 0) continue;
+        unsigned b = effects[i].bit;
+        if (effects[i].group == 'm') s->uncertainty.effects &= ~b;
+        if (effects[i].group == 'p') s->plant.effects &= ~b;
+        if (effects[i].group == 'c') {
+            if (b & 1) s->vision_noise_m = s->vision_noise_rad = 0.0;
+            if (b & 2) s->vision_latency_s = 0.0;
+            if (b & 4) s->frame_loss = 0.0;
+        }
+        if (!strcmp(name, "disturbances")) s->plant.effects = 0;
+        return 0;
+    }
+    return -1;
+}
 
 static int set_key(cmp_setup *s, const char *kv)
 {
@@ -104,7 +150,7 @@ static int parse_list(const char *text, double *out, int n)
 
 static int bad(const char *msg, const char *arg)
 {
-    fprintf(stderr, "campaign-run: %s%s%s\n%s", msg, arg ? ": " : "", arg ? arg : "", usage);
+    fprintf(stderr, "campaign-run: %s%s%s (campaign-run --help)\n", msg, arg ? ": " : "", arg ? arg : "");
     return 2;
 }
 
@@ -148,8 +194,13 @@ int main(int argc, char **argv)
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (!strcmp(a, "--help")) {
+            fputs(usage, stdout);
+            return 0;
+        }
         if (!strcmp(a, "--list-keys")) {
-            for (size_t k = 0; k < sizeof keys / sizeof keys[0]; k++) printf("%s\n", keys[k].name);
+            for (size_t k = 0; k < sizeof keys / sizeof keys[0]; k++) printf("set %s\n", keys[k].name);
+            for (size_t k = 0; k < sizeof effects / sizeof effects[0]; k++) printf("without %s\n", effects[k].name);
             return 0;
         }
         if (!v) return bad("missing value after", a);
@@ -177,6 +228,8 @@ int main(int argc, char **argv)
             s.obstacles[s.n_obstacles++] = (ffd_rect){{o[0], o[1]}, o[2], o[3], o[4]};
         } else if (!strcmp(a, "--set")) {
             if (set_key(&s, v) != 0) return bad("--set KEY=VALUE with a known key and a number (--list-keys)", v);
+        } else if (!strcmp(a, "--without")) {
+            if (without(&s, v) != 0) return bad("--without NAME with a known effect (--list-keys)", v);
         } else if (!strcmp(a, "--path")) {
             path_out = v;
         } else if (!strcmp(a, "--decim")) {
