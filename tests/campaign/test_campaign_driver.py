@@ -1,4 +1,4 @@
-"""campaign-run on the planned paper trajectory: seeded, reproducible, split over processes alike; truth physics."""
+"""campaign-run on the planned paper trajectory: seeded, reproducible, split alike; physics of the truth."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""campaign.report on made-up runs: target judgement, percentiles, fault table, worst seeds, sensitivity, check."""
+"""campaign.report on made-up runs: target judgement, percentiles, faults, worst seeds, sensitivity, check."""
 
 from __future__ import annotations
 
