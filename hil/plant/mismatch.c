@@ -189,6 +189,11 @@ void hilp_drag_add(const ffd_params *p, const double c[4], const double k[4], co
      * 2 + m (m = 0: psi_ch, m = 1..3: theta_m) turns the vectors from joint m outwards, i.e.
      * d r_b / d q_{2+m} = S (r_b - o_m), o_0 = chaser CoM, o_m = joint m (S: +90 deg). The
      * angular rate of body b is qd_2 + ... + qd_{2+b}. Q_i += J_b,i . F_b + [i in 2..2+b] tau_b. */
+    int any = 0;
+    for (int b = 0; b < 4; b++)
+        any |= c[b] != 0.0 || k[b] != 0.0;
+    if (!any)
+        return; /* no drag: Q untouched, bit for bit */
     double pts[8], o[4][2];
     ffd_joint_positions(p, q, pts);
     o[0][0] = q[0];

@@ -32,7 +32,8 @@
  * (c = 2.27e-3 N s/m, k = 4.5e-7 N m s). The generalised force is Q = sum_b J_b^T F_b +
  * J_w,b^T tau_b (J_b: Jacobian of body b's CoM, J_w,b: its angular rate row), so drag never does
  * positive work: dE/dt = qd^T Q = -sum (c_b |v_b|^2 + k_b omega_b^2) <= 0. The drag coefficients
- * are not drawn (the film height is set by the pad supply pressure); the bit switches drag on.
+ * are not drawn (the film height is set by the pad supply pressure); the bit switches drag on
+ * (the plant has no drag while its coefficients are 0, as in hilp_config_default).
  *
  * A zero bound (or a cleared bit) leaves that parameter nominal: with every bit cleared the
  * truth is the nominal model bit for bit and hilp_truth_apply() leaves the plant config as it

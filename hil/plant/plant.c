@@ -201,8 +201,7 @@ static ffd_status deriv(const hilp_config *c, unsigned blocked, const double q[6
             f = c->coulomb_Nm * tanh(w / c->friction_vel_rad_s) + c->viscous_Nm_s * w;
         Q[3 + j] = tau[j] - f;
     }
-    if (c->effects & HILP_DRAG)
-        hilp_drag_add(&c->body, c->drag_N_s_m, c->drag_N_m_s, q, qd, Q);
+    hilp_drag_add(&c->body, c->drag_N_s_m, c->drag_N_m_s, q, qd, Q); /* nothing while the coefficients are 0 */
     memcpy(dq, qd, 6 * sizeof(double));
     ffd_status st = ffd_forward_dynamics(&c->body, q, qd, Q, dqd);
     return st == FFD_OK ? constrain(&c->body, q, blocked, dqd) : st;

@@ -22,8 +22,8 @@
  *               (harmonic drive, opposes the joint rate)               [HILP_FRICTION]
  *   chaser      F = tilt_force_N * [cos, sin](tilt_direction_rad)     [HILP_TILT]
  *               (imperfectly levelled table: constant, inertial frame, at the chaser CoM)
- *   drag        Q += sum_b J_b^T (-c_b v_b) + J_w,b^T (-k_b omega_b)     [HILP_DRAG]
- *               (air bearings, hilp_drag_add in mismatch.h; default coefficients 0)
+ *   drag        Q += sum_b J_b^T (-c_b v_b) + J_w,b^T (-k_b omega_b)     [drag_N_s_m, drag_N_m_s]
+ *               (air bearings, hilp_drag_add in mismatch.h; default coefficients 0 = off)
  *   eq. (4)     qdd = M^-1 (Q - C qd),  Q = [F, 0, tau - f]            (ffd_forward_dynamics)
  * integrated by classical RK4 with friction and the lagged torque evaluated at every stage,
  * in n equal sub-steps of at most substep_s (and short enough for the friction's stiffness).
@@ -53,8 +53,7 @@ enum {
     HILP_FRICTION = 4,
     HILP_ENCODER_STEP = 8,
     HILP_TILT = 16,
-    HILP_DRAG = 32,
-    HILP_ALL_EFFECTS = 63
+    HILP_ALL_EFFECTS = 31
 };
 
 typedef struct {

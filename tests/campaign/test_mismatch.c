@@ -230,8 +230,8 @@ static void test_drag_dissipates(void)
     for (int on = 0; on <= 1; on++) {
         hilp_config c;
         hilp_config_default(&c);
-        c.effects = on ? HILP_DRAG : 0;
-        hilp_truth_apply(&t, &c);
+        c.effects = 0; /* no friction, no tilt: drag is the only force */
+        if (on) hilp_truth_apply(&t, &c);
         double q0[6];
         q_paper(q0);
         hilp_state s;
@@ -268,7 +268,7 @@ static void test_drag_decay_rate(void)
 {
     hilp_config c;
     hilp_config_default(&c);
-    c.effects = HILP_DRAG;
+    c.effects = 0;
     c.drag_N_s_m[0] = 2.0;
     double q0[6];
     q_paper(q0);
