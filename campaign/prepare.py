@@ -60,8 +60,10 @@ def disturbance_keys(d: disturb.Disturbances) -> dict[str, float]:
 
 def robot_config(sc: scenario_mod.Scenario, base: str) -> str:
     """The board's firmware configuration (firmware/ovf-fw.conf) with the scenario's robot as its model."""
+    # The board's own robot_* keys give way to the scenario's (a key may be set only once).
+    kept = [ln for ln in base.splitlines() if not ln.split("#", 1)[0].strip().startswith("robot_")]
     lines = [
-        base.rstrip(),
+        "\n".join(kept).rstrip(),
         "# nominal model of the scenario (the campaign's plant draws its truth around it)",
     ]
     lines += [
