@@ -156,13 +156,19 @@ int cmp_run(const cmp_setup *s, uint64_t seed, cmp_result *r, FILE *path, int de
 
     hilp_bus bus;
     hilp_bus_default(&bus);
+    uint32_t abort_code = 0;
     for (int j = 0; j < 3; j++) {
-        bus.drive[j].node_id = (int)cfg->joint[j].node_id;
-        bus.drive[j].rpdo_cob_id = cfg->joint[j].rpdo_cob_id;
-        bus.drive[j].tpdo_cob_id = cfg->joint[j].tpdo_cob_id;
-        bus.drive[j].consumer_node = (int)cfg->master_node_id;
+        /* Commissioned as the firmware's configuration describes the bus (node, SYNC, PDO COB-ids, the
+         * firmware's heartbeat consumed with 300 ms). */
+        const struct fw_joint_config *jc = &cfg->joint[j];
+        hilp_drive_emu *d = &bus.drive[j];
+        hilp_drive_init(d, (int)jc->node_id);
+        abort_code |= hilp_drive_configure(d, 0x1005, 0, cfg->sync_cob_id);
+        abort_code |= hilp_drive_configure(d, 0x1400, 1, jc->rpdo_cob_id);
+        abort_code |= hilp_drive_configure(d, 0x1800, 1, jc->tpdo_cob_id);
+        abort_code |= hilp_drive_configure(d, 0x1016, 1, (int64_t)((cfg->master_node_id << 16) | 300u));
     }
-    bus.sync_cob_id = cfg->sync_cob_id;
+    if (abort_code) return fail(err, err_cap, "campaign: the drives refuse the configuration's COB-ids (SDO abort 0x%08x)", abort_code);
 
     struct fw_core core;
     if (fw_core_init(&core, cfg, &cfg->robot) != 0) return fail(err, err_cap, "campaign: firmware config invalid");
