@@ -9,7 +9,7 @@ import sys
 from collections.abc import Sequence
 
 import host
-from host import commands
+from host import commands, env, helptext
 from host.errors import HostError
 
 
@@ -17,6 +17,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="host",
         description="Plan, upload and fly OVF trajectories of the free-floating planar manipulator.",
+        epilog=helptext.main_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {host.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -25,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         module = importlib.import_module(f"{commands.__name__}.{info.name}")
         module.register(sub)
+    helptext.apply(sub)
     return parser
 
 
@@ -32,6 +35,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        env.check()
         status: int = args.func(args)
     except HostError as exc:
         print(f"host {args.command}: error: {exc}", file=sys.stderr)

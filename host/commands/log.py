@@ -19,7 +19,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "-o", "--output", type=Path, default=Path("run.csv"), help="CSV to write (default run.csv)"
     )
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=run)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from typing import Any
 
 from host.link import framing, ops
@@ -11,13 +12,33 @@ from host.link import framing, ops
 def register(sub: Any) -> None:
     p = sub.add_parser("status", help="show the firmware's state, stored trajectory and faults")
     ops.add_link_args(p)
+    p.add_argument("--json", action="store_true", help="print the status as one JSON object (for scripts)")
     p.set_defaults(func=run)
+
+
+def as_json(port: str, info: dict[str, Any], st: dict[str, Any]) -> str:
+    """The status snapshot and the firmware's HELLO answer, names resolved, bytes as hex."""
+
+    def plain(v: Any) -> Any:
+        return v.hex() if isinstance(v, bytes) else v
+
+    out = {"port": port, "firmware": {k: plain(v) for k, v in info.items()}}
+    out.update({k: plain(v) for k, v in st.items()})
+    out["state_name"] = framing.state_name(st["state"])
+    out["fault_names"] = framing.fault_names(st["faults"])
+    out["first_fault_names"] = framing.fault_names(st["first_fault"])
+    return json.dumps(out, sort_keys=True)
 
 
 def run(args: argparse.Namespace) -> int:
     with ops.session_from(args) as c:
         st = ops.status(c)
         info = c.info
+    # Latched faults are a failure for a script checking the robot before a run: exit status 1.
+    code = 1 if st["faults"] else 0
+    if args.json:
+        print(as_json(args.port, info, st))
+        return code
     print(f"firmware:    {info['fw_version']} (link protocol {info['version']}) on {args.port}")
     print(
         f"state:       {framing.state_name(st['state'])}, "
@@ -48,4 +69,4 @@ def run(args: argparse.Namespace) -> int:
         )
     if st["upload_active"]:
         print(f"upload:      in progress, {st['upload_received']} bytes received")
-    return 0
+    return code

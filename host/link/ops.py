@@ -3,21 +3,21 @@
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
+from host import env
 from host._shared import lib
 from host.link import framing
 from host.link.client import Client, Progress
 from host.link.errors import IntegrityError, LinkError, NoAnswerError, ProtocolError
 from host.link.transport import SerialTransport
 
-DEFAULT_PORT = os.environ.get("OVF_PORT", "/dev/ttyUSB0")
-DEFAULT_BAUD = int(os.environ.get("OVF_BAUD", "115200"))
+DEFAULT_PORT = env.DEFAULT_PORT
+DEFAULT_BAUD = env.DEFAULT_BAUD
 # Slowest expected storage on the board (SD card: write, fsync, read-back, validation):
 # sets the COMMIT timeout.
 COMMIT_BYTES_PER_S = 200_000
@@ -25,10 +25,9 @@ COMMIT_BYTES_PER_S = 200_000
 
 def add_link_args(p: argparse.ArgumentParser) -> None:
     """--port/--baud/--retries, shared by every command that talks to the firmware."""
-    p.add_argument(
-        "--port", default=DEFAULT_PORT, help=f"serial device (default $OVF_PORT or {DEFAULT_PORT})"
-    )
-    p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help=f"baud rate (default {DEFAULT_BAUD})")
+    # Defaults resolved when the command runs (session_from), so the help shows where they come from.
+    p.add_argument("--port", help=f"serial device (default: $OVF_PORT, else {DEFAULT_PORT})")
+    p.add_argument("--baud", type=_baud, help=f"line rate in baud (default: $OVF_BAUD, else {DEFAULT_BAUD})")
     p.add_argument("--retries", type=int, default=8, help="retransmissions before giving up (default 8)")
 
 
@@ -43,8 +42,18 @@ def session(port: str, baud: int, retries: int = 8) -> Iterator[Client]:
         t.close()
 
 
+def _baud(text: str) -> int:
+    try:
+        return env.parse_baud(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 @contextmanager
 def session_from(args: argparse.Namespace) -> Iterator[Client]:
+    """The session of a command's --port/--baud/--retries; the port and rate it used stay in args."""
+    args.port = args.port or env.port()
+    args.baud = args.baud or env.baud()
     with session(args.port, args.baud, args.retries) as c:
         yield c
 

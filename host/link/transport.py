@@ -9,9 +9,8 @@ import time
 import serial
 from serial.tools import list_ports
 
+from host.env import BAUD_RATES
 from host.link.errors import NoAnswerError, PortError
-
-BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 
 
 def _known_ports() -> str:

@@ -241,7 +241,7 @@ def test_latched_faults_block_start_until_reset(
         csv = trajgen.write(tmp_path / "t.csv", trajgen.table(0.5))
         rc, out = _upload_cli(csv, line.host_path, capsys)  # replacing is allowed while faulted
         assert rc == 0, out
-        assert main(["status", "--port", line.host_path]) == 0
+        assert main(["status", "--port", line.host_path]) == 1  # faults latched
         out = capsys.readouterr().out
         assert (
             "state:       fault" in out
