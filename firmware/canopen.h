@@ -54,7 +54,11 @@ enum {
     CIA402_CW_FAULT_RESET = 0x0080,
     CIA402_MODE_CST = 10
 };
-enum { CIA402_SW_TARGET_REACHED = 0x0400 }; /* statusword bit 10 (in Quick stop active: standstill reached) */
+enum {
+    CIA402_SW_TARGET_REACHED = 0x0400, /* statusword bit 10 (in Quick stop active: standstill reached) */
+    CIA402_SW_FOLLOWS_TARGET = 0x1000  /* bit 12 in the cyclic synchronous modes: the target (in CST the
+                                          target torque) is used; clear in another mode or when ignored */
+};
 
 enum cia402_state {
     CIA402_NOT_READY = 0,

@@ -128,6 +128,20 @@ static int all_quick_stops_over(const struct fw_core *c)
     return 1;
 }
 
+/* Operation enabled and using the torque target (CST): only then does a torque command act. */
+static int follows_torque(const struct cia402_drive *d)
+{
+    return d->state == CIA402_OPERATION_ENABLED && (d->tpdo.statusword & CIA402_SW_FOLLOWS_TARGET);
+}
+
+/* The first drive in Operation enabled that ignores the torque target (-1: none). */
+static int drive_not_following(const struct fw_core *c)
+{
+    for (int j = 0; j < FW_NJ; j++)
+        if (c->drive[j].cia.state == CIA402_OPERATION_ENABLED && !follows_torque(&c->drive[j].cia)) return j;
+    return -1;
+}
+
 /* What a drive in Fault reports: its last EMCY error code (0x603F), else its statusword. */
 static uint32_t drive_fault_code(const struct fw_drive *d)
 {
@@ -437,9 +451,11 @@ static void stage_limits(struct fw_core *c, uint64_t now)
         if (!(fabs(c->dtheta[j]) <= jc->rate_max_rad_s))
             latch(c, FW_FAULT_JOINT_VELOCITY, jc->node_id, (uint32_t)(j + 1), now);
         enum cia402_state s = c->drive[j].cia.state;
-        if (s == CIA402_FAULT || s == CIA402_FAULT_REACTION_ACTIVE ||
-            ((c->state == FW_STATE_RUNNING || c->state == FW_STATE_HOLDING) && s != CIA402_OPERATION_ENABLED))
+        int tracking = c->state == FW_STATE_RUNNING || c->state == FW_STATE_HOLDING;
+        if (s == CIA402_FAULT || s == CIA402_FAULT_REACTION_ACTIVE || (tracking && s != CIA402_OPERATION_ENABLED))
             latch(c, FW_FAULT_DRIVE, jc->node_id, drive_fault_code(&c->drive[j]), now);
+        else if (tracking && !follows_torque(&c->drive[j].cia))
+            latch(c, FW_FAULT_DRIVE_MODE, jc->node_id, c->drive[j].cia.tpdo.statusword, now);
     }
     if (vision_age_ms(c, now) > cfg->vision_timeout_ms) latch(c, FW_FAULT_VISION, 0, vision_age_ms(c, now), now);
 }
@@ -480,11 +496,15 @@ static void stage_states(struct fw_core *c, const ffd_zero_momentum *zm, uint64_
     case FW_STATE_BOOT: boot_step(c, now); break;
     case FW_STATE_IDLE: break;
     case FW_STATE_ENABLING:
-        if (all_drives(c, CIA402_OPERATION_ENABLED)) {
+        if (all_drives(c, CIA402_OPERATION_ENABLED) && drive_not_following(c) < 0) {
             begin_running(c, now);
             track(c, 0, zm, now);
         } else if (now - c->state_since_ns > (uint64_t)cfg->enable_timeout_ms * ms_ns) {
-            latch(c, FW_FAULT_ENABLE_TIMEOUT, 0, 0, now);
+            int j = drive_not_following(c); /* enabled, but in another mode than CST */
+            if (j >= 0)
+                latch(c, FW_FAULT_DRIVE_MODE, cfg->joint[j].node_id, c->drive[j].cia.tpdo.statusword, now);
+            else
+                latch(c, FW_FAULT_ENABLE_TIMEOUT, 0, 0, now);
         }
         break;
     case FW_STATE_RUNNING:

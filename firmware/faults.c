@@ -21,6 +21,7 @@ const char *fw_fault_name(uint32_t bit)
     case FW_FAULT_CAN_TX: return "can_tx";
     case FW_FAULT_OVERRUN: return "overrun";
     case FW_FAULT_ENCODER: return "encoder";
+    case FW_FAULT_DRIVE_MODE: return "drive_mode";
     default: break;
     }
     return "unknown";

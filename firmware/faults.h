@@ -39,10 +39,12 @@ enum fw_fault {
     FW_FAULT_ENABLE_TIMEOUT = 1u << 13,/* drive did not reach Operation enabled within enable_timeout_ms */
     FW_FAULT_CAN_TX = 1u << 14,        /* a frame could not be queued on the CAN socket */
     FW_FAULT_OVERRUN = 1u << 15,       /* more than overrun_max_consecutive deadline overruns in a row */
-    FW_FAULT_ENCODER = 1u << 16        /* encoders disagree with vision: |FK(vision chaser, encoders) - vision
+    FW_FAULT_ENCODER = 1u << 16,       /* encoders disagree with vision: |FK(vision chaser, encoders) - vision
                                           gripper| above encoder_vision_max_m / _rad (stuck or slipped encoder) */
+    FW_FAULT_DRIVE_MODE = 1u << 17     /* a drive in Operation enabled does not follow the torque command:
+                                          statusword bit 12 clear (not cyclic synchronous torque, 0x6061 != 10) */
 };
-enum { FW_FAULT_COUNT = 17 };
+enum { FW_FAULT_COUNT = 18 };
 
 /* Short names ("heartbeat", "tracking", ...; "unknown" for anything else). */
 const char *fw_fault_name(uint32_t bit);

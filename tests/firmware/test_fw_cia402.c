@@ -147,6 +147,48 @@ static void test_sync_counter(void)
     sim_free(&s);
 }
 
+/* A drive left in another mode (e.g. CSP, 0x6061 = 8) reaches Operation enabled but ignores the
+ * torque target: statusword bit 12 clear. Every TPDO1 of drive 2 is delivered with bit 12 cleared. */
+static void csp_drive_2(void)
+{
+    for (uint32_t i = 0; i < s.npending; i++)
+        if (s.pending[i].id == s.cfg.joint[1].tpdo_cob_id) s.pending[i].data[1] &= (uint8_t)~0x10u;
+}
+
+static void test_drive_not_in_torque_mode(void)
+{
+    CHECK(sim_init(&s) == 0);
+    const double d[3] = {0.05, 0.0, 0.0};
+    CHECK(sim_make_traj(&s, 2.0, d) == 0);
+    CHECK(sim_run_until(&s, FW_STATE_IDLE, 2000) >= 0);
+    /* at enable: never RUNNING, no torque ever sent; the fault names the drive */
+    sim_command(&s, FW_CMD_START);
+    int k, torque = 0;
+    for (k = 0; k < 400 && !(s.core.faults & FW_FAULT_DRIVE_MODE); k++) {
+        csp_drive_2();
+        sim_step(&s);
+        CHECK(s.core.state != FW_STATE_RUNNING);
+        for (int j = 0; j < FW_NJ; j++) torque |= s.core.torque[j] != 0.0;
+    }
+    CHECK(s.core.first_fault == FW_FAULT_DRIVE_MODE && s.core.fault_node == 2 && !torque);
+    CHECK(k == 252); /* the step of FW_FAULT_ENABLE_TIMEOUT: enable_timeout_ms = 500 ms = 250 cycles after the start */
+    CHECK((s.core.fault_code & 0x6F) == 0x27 && !(s.core.fault_code & 0x1000)); /* Operation enabled, bit 12 clear */
+    printf("drive not in CST at enable: fault drive_mode after %d cycles, node %u, statusword 0x%04x\n", k,
+           s.core.fault_node, s.core.fault_code);
+    /* while RUNNING: the next cycle */
+    sim_command(&s, FW_CMD_RESET_FAULTS);
+    for (int i = 0; i < 10; i++) sim_step(&s);
+    CHECK(s.core.state == FW_STATE_IDLE && s.core.faults == 0);
+    sim_command(&s, FW_CMD_START);
+    CHECK(sim_run_until(&s, FW_STATE_RUNNING, 500) >= 0);
+    for (int i = 0; i < 20; i++) sim_step(&s);
+    CHECK(s.core.state == FW_STATE_RUNNING && s.core.faults == 0);
+    csp_drive_2();
+    sim_step(&s);
+    CHECK(s.core.first_fault == FW_FAULT_DRIVE_MODE && s.core.fault_node == 2 && sim_outputs_safe(&s));
+    sim_free(&s);
+}
+
 static void test_drive_leaves_operation(void)
 {
     /* a drive dropping out of Operation enabled while running (e.g. its own quick stop) is a fault */
@@ -180,5 +222,6 @@ int main(void)
     test_start_refusals();
     test_drive_leaves_operation();
     test_sync_counter();
+    test_drive_not_in_torque_mode();
     return CTEST_END("test_fw_cia402");
 }
