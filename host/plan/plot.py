@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -95,7 +96,7 @@ def draw_failure(s: Scenario, best: ovf.Attempt, message: str, out: str | Path) 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 6), dpi=100)
+    fig, ax = plt.subplots(figsize=(7, 6.5), dpi=100)
     _scene(ax, s)
     path = best.path
     ax.plot(path[:, 6], path[:, 7], color="C0", lw=1.2, label=f"best attempt ({best.setting.planner})")
@@ -105,7 +106,7 @@ def draw_failure(s: Scenario, best: ovf.Attempt, message: str, out: str | Path) 
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.set_title("Planning failed: " + best.reason, fontsize=9)
-    fig.text(0.01, 0.01, message[:300], fontsize=6, wrap=True)
+    fig.text(0.01, 0.01, textwrap.fill(message, 150), fontsize=6)
     ax.legend(loc="best", fontsize=7)
     ax.grid(True, lw=0.3)
     _save(fig, plt, out)
