@@ -292,6 +292,24 @@ static void strip_comment(char *s)
 /* Name of joint n's key into a caller's buffer. */
 #define JK(buf, n, suffix) (snprintf(buf, sizeof buf, "joint%d_%s", n, suffix), buf)
 
+/* Well-formed UTF-8 (RFC 3629: no overlong forms, no surrogates, <= U+10FFFF). */
+static int valid_utf8(const unsigned char *s)
+{
+    while (*s) {
+        unsigned c = *s++;
+        int n = c < 0x80 ? 0 : (c & 0xE0) == 0xC0 ? 1 : (c & 0xF0) == 0xE0 ? 2 : (c & 0xF8) == 0xF0 ? 3 : -1;
+        if (n < 0 || (n == 1 && c < 0xC2) || (n == 3 && c > 0xF4)) return 0;
+        unsigned cp = c & (0x3Fu >> n);
+        for (int k = 0; k < n; k++, s++) {
+            if ((*s & 0xC0) != 0x80) return 0;
+            cp = (cp << 6) | (*s & 0x3Fu);
+        }
+        if ((n == 2 && (cp < 0x800 || (cp >= 0xD800 && cp <= 0xDFFF))) || (n == 3 && (cp < 0x10000 || cp > 0x10FFFF)))
+            return 0;
+    }
+    return 1;
+}
+
 static int check(const struct fw_config *c, const int *line, char *err, size_t err_cap);
 
 int fw_config_parse(struct fw_config *c, const char *text, char *err, size_t err_cap)
@@ -312,6 +330,10 @@ int fw_config_parse(struct fw_config *c, const char *text, char *err, size_t err
         memcpy(line, p, n);
         line[n] = '\0';
         p += n + (nl ? 1 : 0);
+        if (!valid_utf8((const unsigned char *)line)) {
+            errf(err, err_cap, "line %d: not UTF-8 text", lineno);
+            return -1;
+        }
         strip_comment(line);
         char *s = trim(line);
         if (!*s) continue;

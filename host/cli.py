@@ -31,9 +31,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Bounds of the serial link options every link command shares (host/link/ops.py add_link_args).
+MAX_RETRIES = 100
+MAX_BAUD = 4_000_000
+
+
+def _check_link_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """--retries and --baud are usage errors out of range, before anything is opened."""
+    retries = getattr(args, "retries", None)
+    if retries is not None and not 0 <= retries <= MAX_RETRIES:
+        parser.error(f"--retries {retries}: must be 0..{MAX_RETRIES}")
+    baud = getattr(args, "baud", None)
+    if baud is not None and not 0 < baud <= MAX_BAUD:
+        parser.error(f"--baud {baud}: must be 1..{MAX_BAUD} (e.g. 115200)")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _check_link_args(parser, args)
     try:
         env.check()
         status: int = args.func(args)

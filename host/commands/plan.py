@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import time
 from typing import Any
 
+from host._shared import lib
+from host.errors import UsageError
 from host.plan import config
 
 
@@ -53,7 +57,11 @@ def run(args: argparse.Namespace) -> int:
     from host.plan import csvout, planner, report, scenario
 
     t0 = time.perf_counter()
+    check_rate(args.rate)
+    if args.plot:
+        check_plot_path(args.plot)
     s = scenario.load(args.scenario)
+    check_samples(s.duration, args.rate, args.scenario)
     try:
         result = planner.plan(s, rate=args.rate, mode=args.mode, planner=args.planner)
     except planner.PlanningError as exc:
@@ -71,3 +79,31 @@ def run(args: argparse.Namespace) -> int:
     total = time.perf_counter() - t0
     print(report.summary(result, args.output, total, args.plot))
     return 0
+
+
+def check_rate(rate: float) -> None:
+    """--rate: a finite rate the trajectory format can carry (1..TRAJ_MAX_RATE_HZ)."""
+    if not (math.isfinite(rate) and 1.0 <= rate <= lib.TRAJ_MAX_RATE_HZ):
+        raise UsageError(f"--rate {rate:g}: must be 1..{lib.TRAJ_MAX_RATE_HZ} Hz")
+
+
+def check_samples(duration: float, rate: float, where: str) -> None:
+    """duration x rate: at most TRAJ_MAX_SAMPLES, the most the firmware stores (and a bounded plan)."""
+    n = duration * rate + 1.0
+    if not n <= lib.TRAJ_MAX_SAMPLES:
+        raise UsageError(
+            f"{where}: trajectory.duration = {duration:g} s at {rate:g} Hz gives {n:.3g} samples; at most "
+            f"{lib.TRAJ_MAX_SAMPLES} (the firmware's store): shorten the duration or lower --rate"
+        )
+
+
+def check_plot_path(path: str) -> None:
+    """--plot: an extension matplotlib writes, checked before anything is planned or written."""
+    from matplotlib.figure import Figure
+
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    formats = Figure().canvas.get_supported_filetypes()
+    if ext not in formats:
+        raise UsageError(
+            f"--plot {path}: unsupported format '.{ext}' (one of: .{', .'.join(sorted(formats))})"
+        )

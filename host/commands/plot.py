@@ -122,6 +122,8 @@ def read_table(path: Path, wanted: tuple[str, ...]) -> dict[str, Array]:
         raise UsageError(f"cannot read {path}: {exc.strerror or exc}") from None
     except UnicodeDecodeError:
         raise UsageError(f"{path}: not a text CSV") from None
+    except csv.Error as exc:
+        raise UsageError(f"{path}: not a CSV ({exc})") from None
     if len(rows) < 2:
         raise UsageError(f"{path}: no samples below the header")
     header = [h.strip() for h in rows[0]]

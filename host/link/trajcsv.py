@@ -6,6 +6,7 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -61,28 +62,37 @@ def read_csv(path: Path) -> Array:
         f = path.open(newline="", encoding="utf-8")
     except OSError as exc:
         raise TrajectoryError(f"cannot read {path}: {exc.strerror or exc}") from None
+    try:
+        with f:
+            return _read_rows(csv.reader(f), path)
+    except UnicodeDecodeError as exc:
+        raise TrajectoryError(f"{path}: not UTF-8 text: not a `host plan` CSV ({exc.reason})") from None
+    except csv.Error as exc:
+        raise TrajectoryError(f"{path}: not a `host plan` CSV ({exc})") from None
+
+
+def _read_rows(reader: Any, path: Path) -> Array:
+    """The rows of a csv.reader with the header checked; every field a finite number."""
     rows: list[list[float]] = []
-    with f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        if header is None:
-            raise TrajectoryError(f"{path}: empty file; expected the header {','.join(HEADER)}")
-        if tuple(h.strip() for h in header) != HEADER:
-            raise TrajectoryError(f"{path}:1: header is {','.join(header)!r}; expected {','.join(HEADER)!r}")
-        for row in reader:
-            line = reader.line_num
-            if not row:
-                continue
-            if len(row) != len(HEADER):
-                raise TrajectoryError(f"{path}:{line}: {len(row)} fields, expected {len(HEADER)}")
-            try:
-                vals = [float(v) for v in row]
-            except ValueError:
-                raise TrajectoryError(f"{path}:{line}: not a number in {','.join(row)!r}") from None
-            bad = [HEADER[i] for i, v in enumerate(vals) if not math.isfinite(v)]
-            if bad:
-                raise TrajectoryError(f"{path}:{line}: non-finite {', '.join(bad)}")
-            rows.append(vals)
+    header = next(reader, None)
+    if header is None:
+        raise TrajectoryError(f"{path}: empty file; expected the header {','.join(HEADER)}")
+    if tuple(h.strip() for h in header) != HEADER:
+        raise TrajectoryError(f"{path}:1: header is {','.join(header)!r}; expected {','.join(HEADER)!r}")
+    for row in reader:
+        line = reader.line_num
+        if not row:
+            continue
+        if len(row) != len(HEADER):
+            raise TrajectoryError(f"{path}:{line}: {len(row)} fields, expected {len(HEADER)}")
+        try:
+            vals = [float(v) for v in row]
+        except ValueError:
+            raise TrajectoryError(f"{path}:{line}: not a number in {','.join(row)!r}") from None
+        bad = [HEADER[i] for i, v in enumerate(vals) if not math.isfinite(v)]
+        if bad:
+            raise TrajectoryError(f"{path}:{line}: non-finite {', '.join(bad)}")
+        rows.append(vals)
     if len(rows) < 2:
         raise TrajectoryError(f"{path}: {len(rows)} sample(s); a trajectory needs at least 2")
     if len(rows) > lib.TRAJ_MAX_SAMPLES:

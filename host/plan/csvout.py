@@ -41,6 +41,10 @@ def write(path: str | Path, table: Array) -> None:
     except OSError as exc:
         raise HostError(f"cannot write {dest}: {exc.strerror or exc}") from None
     try:
+        # mkstemp creates the file 0600; the CSV gets what any file the user writes gets (0666 & ~umask).
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
         with os.fdopen(fd, "w", encoding="ascii", newline="\n") as f:
             f.write(text)
         os.replace(tmp, dest)

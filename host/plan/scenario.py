@@ -143,7 +143,10 @@ def _number(
 ) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         t.fail(name, f"expected a number ({what})", value)
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:
+        t.fail(name, f"expected a finite number ({what}); this integer is too large")
     if not math.isfinite(x):
         t.fail(name, f"expected a finite number ({what})", value)
     if positive and not x > 0.0:
@@ -365,6 +368,10 @@ def load(path: str | Path) -> Scenario:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"{where}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise UsageError(f"{where}: not a scenario: arrays or tables nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer with more digits than Python converts
         raise UsageError(f"{where}: not valid TOML: {exc}") from None
     scenario = parse(data, where)
     check_geometry(scenario)

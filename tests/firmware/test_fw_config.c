@@ -152,6 +152,11 @@ int main(void)
     rejects("can_interface = a/b\n", "can_interface");
     rejects("vision_bind_address = banana\n", "line 1: vision_bind_address 'banana' is not an IPv4 address");
     rejects("vision_bind_address = 10.0.0.256\n", "vision_bind_address");
+    rejects("# \xff\xfe\n", "line 1: not UTF-8");
+    rejects("rate_hz = 500\nlog_dir = /tmp/\xc3\n", "line 2: not UTF-8");
+    rejects("log_dir = /tmp/\xed\xa0\x80\n", "not UTF-8"); /* a surrogate */
+    fw_config_defaults(&c);
+    CHECK(fw_config_parse(&c, "log_dir = /tmp/\xc3\xa9t\xc3\xa9 # caf\xc3\xa9\n", err, sizeof err) == 0);
     rejects("vision_sender_address = camera\n", "line 1: vision_sender_address");
     rejects("vision_sender_port = 65536\n", "line 1: vision_sender_port");
     return CTEST_END("test_fw_config");
