@@ -303,6 +303,11 @@ class Sim:
             ],
             "final_drive_states": self.drive_states(),
             "final_torque_cmd": list(self.tau_cmd),
+            # the CiA 301 SYNC counter as the drives read it (hilp_state; 0x1019 = 0: not read)
+            "sync_periods": int(self.s.sync_periods),
+            "sync_jumps": int(self.s.sync_jumps),
+            "sync_skipped": int(self.s.sync_skipped),
+            "sync_repeats": int(self.s.sync_repeats),
         }
         (out / "sim.json").write_text(json.dumps(summary, indent=1))
         return summary

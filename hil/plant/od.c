@@ -160,9 +160,18 @@ int hilp_od_slot(uint16_t index, uint8_t sub)
             return base + 12 + (off - 0x200) * 9 + sub;
         return -1;
     }
-    for (int i = 0; i < NFIXED; i++)
-        if (FIXED[i].index == index && FIXED[i].sub == sub)
-            return i < NLOW ? i : i + NPDO;
+    uint32_t key = (uint32_t)index << 8 | sub;
+    int lo = 0, hi = NFIXED - 1; /* FIXED is sorted (test_drive.c checks the slot order) */
+    while (lo <= hi) {
+        int mid = (lo + hi) / 2;
+        uint32_t k = (uint32_t)FIXED[mid].index << 8 | FIXED[mid].sub;
+        if (k == key)
+            return mid < NLOW ? mid : mid + NPDO;
+        if (k < key)
+            lo = mid + 1;
+        else
+            hi = mid - 1;
+    }
     return -1;
 }
 

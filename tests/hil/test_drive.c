@@ -733,6 +733,20 @@ static void test_eds_and_dcf(void)
     if (loaded < 0)
         fprintf(stderr, "%s\n", err);
     CHECK(memcmp(a.od_init, b.od_init, sizeof a.od_init) == 0); /* DefaultValues = built-in defaults */
+    /* slots in index / sub-index order, each found again by its address (the lookup's premise) */
+    uint16_t ix, prev_ix = 0;
+    uint8_t sx, prev_sx = 0;
+    uint16_t dt;
+    const char *acc, *txt, *on, *nm;
+    int pdo, rel, ordered = 1, found = 1;
+    int64_t def;
+    for (int k = 0; hilp_od_describe(k, &ix, &sx, &dt, &acc, &pdo, &def, &rel, &txt, &on, &nm); k++) {
+        ordered &= k == 0 || ((uint32_t)ix << 8 | sx) > ((uint32_t)prev_ix << 8 | prev_sx);
+        found &= hilp_od_slot(ix, sx) == k;
+        prev_ix = ix;
+        prev_sx = sx;
+    }
+    CHECK(ordered && found);
     CHECK(a.od[hilp_od_slot(0x1800, 1)] == 0x185); /* $NODEID+0x180 */
     const char *dcf = "[1017]\nParameterName=Producer heartbeat time\nObjectType=0x7\nDataType=0x0006\n"
                       "AccessType=rw\nDefaultValue=100\nParameterValue=50\n"

@@ -110,3 +110,4 @@ def test_summary_written(tmp_path: Path) -> None:
     fly(tmp_path, 10)
     s = json.loads((tmp_path / "sim.json").read_text())
     assert s["fields"][0] == "k" and s["syncs"] == 10
+    assert (s["sync_periods"], s["sync_jumps"], s["sync_skipped"], s["sync_repeats"]) == (10, 0, 0, 0)
