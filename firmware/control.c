@@ -52,6 +52,13 @@ ffd_status fw_control_law_at(const ffd_zero_momentum *z, const double pose[3], c
     return FFD_OK;
 }
 
+double fw_joint_damping(double kp, double kd, double inertia, double zeta)
+{
+    if (!(inertia > 0.0) || !isfinite(inertia) || !(kp > 0.0) || !(zeta > 0.0)) return kd;
+    double k = 2.0 * zeta * sqrt(kp * inertia);
+    return k > kd ? k : kd;
+}
+
 double fw_pid_step(fw_pid *pid, double e, double de, double dt, int *saturated)
 {
     double i_lim = pid->ki > 0.0 ? pid->i_max / pid->ki : 0.0;

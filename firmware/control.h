@@ -39,7 +39,19 @@ typedef struct {
  * is saturated in the direction of e (conditional integration).
  * *saturated = 1 when the output was clipped. */
 double fw_pid_step(fw_pid *pid, double e, double de, double dt, int *saturated);
+
+/* Derivative gain that damps joint j's loop at least with ratio zeta for the inertia its torque
+ * meets: the free-floating arm's zero-momentum joint inertia H*_jj (ffd_zero_momentum.joint_inertia)
+ * changes along the path and with the arm's true mass, and kp / kd tuned for one inertia leave a
+ * larger one underdamped (tau = kp e + kd de on H s^2: zeta = kd / (2 sqrt(kp H))).
+ * Returns max(kd, 2 zeta sqrt(kp inertia)); kd for a non-positive or non-finite inertia. */
+double fw_joint_damping(double kp, double kd, double inertia, double zeta);
+
 /* cffi:end */
+
+/* The smallest damping ratio of each joint loop (fw_joint_damping): 0.7, the fastest step
+ * response without overshoot beyond 5 %. */
+#define FW_JOINT_ZETA_MIN 0.7
 
 /* fw_control_law at the configuration of a prepared zero-momentum context
  * (one M(q) per cycle for the estimator and the law): z gives J_D (eq. 10). */

@@ -299,6 +299,8 @@ static void track(struct fw_core *c, int hold, const ffd_zero_momentum *zm, uint
             return;
         }
         int sat = 0;
+        /* Damping from the zero-momentum joint inertia of this configuration. */
+        c->pid[j].kd = fw_joint_damping(jc->kp_Nm_per_rad, jc->kd_Nm_s_per_rad, zm->joint_inertia[4 * j], FW_JOINT_ZETA_MIN);
         c->torque[j] = fw_pid_step(&c->pid[j], e, w - c->dtheta[j], c->step_dt, &sat);
         if (!isfinite(c->torque[j])) {
             latch(c, FW_FAULT_NONFINITE, jc->node_id, 2, now);

@@ -102,6 +102,8 @@ typedef struct {
     double reaction[9];    /* d[v_ch; omega_ch]/d dtheta under zero momentum, 3x3 row-major */
     double pts[8];         /* kinematic pairs as ffd_joint_positions */
     double chaser[2];      /* chaser CoM */
+    double joint_inertia[9]; /* H* = M_tt + M_tc reaction (3x3): the inertia a joint torque meets under zero
+                                momentum; 0.5 dtheta^T H* dtheta is the kinetic energy of eqs. (9)-(10)'s motion */
 } ffd_zero_momentum;
 ffd_status ffd_zero_momentum_prepare(const ffd_params *p, const double q[6], ffd_zero_momentum *z);
 /* Linear Jacobian (2x3) of the inertial point x carried by link `link`

@@ -28,7 +28,19 @@ ffd_status ffd_zero_momentum_prepare(const ffd_params *p, const double q[6], ffd
     ffd_joint_positions_rot(p, q, &rot, z->pts);
     z->chaser[0] = q[0];
     z->chaser[1] = q[1];
-    return ffd_solve_multi(3, 3, Mch, Mchm, z->reaction);
+    ffd_status st = ffd_solve_multi(3, 3, Mch, Mchm, z->reaction);
+    if (st != FFD_OK)
+        return st;
+    /* Joint torques with the chaser reacting under zero momentum: tau = (M_tt + M_tc R) dtheta_dot
+     * (the chaser rows of eq. 4 eliminated; R = -M_cc^-1 M_ct = reaction). */
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++) {
+            double h = M[(3 + r) * 6 + 3 + c];
+            for (int k = 0; k < 3; k++)
+                h += M[(3 + r) * 6 + k] * z->reaction[k * 3 + c];
+            z->joint_inertia[r * 3 + c] = h;
+        }
+    return FFD_OK;
 }
 
 ffd_status ffd_zero_momentum_point_jacobian(const ffd_zero_momentum *z, const double x[2], int link, double J[6])
