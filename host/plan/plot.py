@@ -12,7 +12,7 @@ import numpy.typing as npt
 
 from host.dynamics import Rect
 from host.errors import HostError
-from host.plan import ovf
+from host.plan import collision, ovf
 from host.plan.planner import Plan
 from host.plan.scenario import Obstacle, Scenario
 
@@ -155,6 +155,20 @@ def draw(p: Plan, out: str | Path) -> None:
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
+    model = s.model()
+    key_lines = [
+        f"{collision.KINDS[k]}: {f.clearances.value[k] * 1e3:.1f} mm ({f.clearances.where(k)})"
+        for k in model.active()
+    ]
+    ax.text(
+        0.02,
+        0.02,
+        "clearance (simulated reference)\n" + "\n".join(key_lines),
+        transform=ax.transAxes,
+        fontsize=7,
+        va="bottom",
+        bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8, "lw": 0.5},
+    )
     which = f"gamma set z = {p.attempt.z}" if p.attempt.setting.planner == "ovf" else "fallback planner"
     ax.set_title(f"Gripper trajectory on the XY plane ({which})")
     ax.legend(loc="best", fontsize=8)

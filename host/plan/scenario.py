@@ -80,10 +80,6 @@ class Scenario:
         """True when the scenario gives link widths or a chaser body (the summary then lists every kind)."""
         return any(w > 0.0 for w in self.widths) or self.model().has_body
 
-    @property
-    def has_limits(self) -> bool:
-        return self.joint_ranges != NO_RANGES or self.joint_rates != NO_RATES
-
 
 class _Table:
     """A TOML table being read: remembers its dotted name and which keys were used."""
