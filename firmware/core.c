@@ -59,6 +59,83 @@ static void latch(struct fw_core *c, uint32_t bit, uint32_t node, uint32_t code,
     }
 }
 
+/* Before enable, per drive by SDO (docs/can.md section 7): the mode 0x6061 is cyclic synchronous
+ * torque, and the rated torque 0x6076 that the torque scaling uses is the configured one. */
+static const uint64_t sdo_timeout_ns = 100 * 1000000ull;
+
+static void check_request(struct fw_core *c, int j, uint64_t now)
+{
+    struct fw_drive *d = &c->drive[j];
+    uint16_t index = d->check == FW_CHECK_MODE ? 0x6061 : 0x6076;
+    d->sdo_tx_due = co_sdo_upload(&d->sdo, (uint8_t)c->cfg->joint[j].node_id, index, 0, d->sdo_buf,
+                                  sizeof d->sdo_buf, sdo_timeout_ns, now, &d->sdo_tx) == 0;
+}
+
+static void begin_checks(struct fw_core *c, uint64_t now)
+{
+    for (int j = 0; j < FW_NJ; j++) {
+        memset(&c->drive[j].sdo, 0, sizeof c->drive[j].sdo); /* a stale transfer's answer is ignored */
+        c->drive[j].check = FW_CHECK_MODE;
+        check_request(c, j, now);
+    }
+}
+
+static int checks_passed(const struct fw_core *c)
+{
+    for (int j = 0; j < FW_NJ; j++)
+        if (c->drive[j].check != FW_CHECK_DONE) return 0;
+    return 1;
+}
+
+/* An SDO transfer of drive j ended (r): the value checked, or the abort latched with its code. */
+static void check_result(struct fw_core *c, int j, enum co_sdo_result r, uint64_t now)
+{
+    struct fw_drive *d = &c->drive[j];
+    const struct fw_joint_config *jc = &c->cfg->joint[j];
+    uint32_t bit = d->check == FW_CHECK_MODE ? FW_FAULT_DRIVE_MODE : FW_FAULT_DRIVE_CONFIG;
+    if (r == CO_SDO_ABORTED) {
+        latch(c, bit, jc->node_id, d->sdo.abort_code, now);
+        return;
+    }
+    const uint8_t *b = d->sdo_buf;
+    if (d->check == FW_CHECK_MODE) { /* INTEGER8 */
+        if (co_sdo_uploaded(&d->sdo) != 1 || (int8_t)b[0] != CIA402_MODE_CST) {
+            latch(c, bit, jc->node_id, (uint32_t)(int8_t)b[0], now);
+            return;
+        }
+    } else { /* UNSIGNED32, mN m */
+        uint32_t v = (uint32_t)b[0] | (uint32_t)b[1] << 8 | (uint32_t)b[2] << 16 | (uint32_t)b[3] << 24;
+        if (co_sdo_uploaded(&d->sdo) != 4 || v != (uint32_t)lround(jc->rated_torque_mNm)) {
+            latch(c, bit, jc->node_id, v, now);
+            return;
+        }
+    }
+    d->check++;
+    if (d->check != FW_CHECK_DONE) check_request(c, j, now);
+}
+
+static void check_frame(struct fw_core *c, int j, const struct fw_can_frame *f, uint64_t now)
+{
+    struct fw_drive *d = &c->drive[j];
+    int have_tx = 0;
+    enum co_sdo_result r = co_sdo_rx(&d->sdo, f, now, &d->sdo_tx, &have_tx);
+    d->sdo_tx_due |= have_tx;
+    if (r != CO_SDO_BUSY && c->state == FW_STATE_ENABLING) check_result(c, j, r, now);
+}
+
+/* ENABLING: no answer within the SDO timeout ends the transfer with an abort (latched). */
+static void check_timeouts(struct fw_core *c, uint64_t now)
+{
+    for (int j = 0; j < FW_NJ; j++) {
+        struct fw_drive *d = &c->drive[j];
+        int have_tx = 0;
+        if (d->check == FW_CHECK_DONE) continue;
+        enum co_sdo_result r = co_sdo_tick(&d->sdo, now, &d->sdo_tx, &have_tx);
+        d->sdo_tx_due |= have_tx;
+        if (r == CO_SDO_ABORTED) check_result(c, j, r, now);
+    }
+}
+
 /* Drive j's TPDO, EMCY or heartbeat (docs/can.md sections 3, 8); -1 if the frame is none of them. */
 static int drive_frame(struct fw_core *c, int j, const struct fw_can_frame *f, uint64_t now)
 {
@@ -71,6 +148,10 @@ static int drive_frame(struct fw_core *c, int j, const struct fw_can_frame *f, u
     if (f->id == CO_EMCY_BASE + jc->node_id) {
         uint16_t code = co_emcy_consumer_rx(&d->emcy, f);
         if (code != 0) latch(c, FW_FAULT_EMCY, jc->node_id, code, now);
+        return 0;
+    }
+    if (f->id == CO_SDO_RX_BASE + jc->node_id) {
+        check_frame(c, j, f, now);
         return 0;
     }
     if (f->id == CO_HEARTBEAT_BASE + jc->node_id) {
@@ -206,6 +287,7 @@ static void start_command(struct fw_core *c, const struct fw_in *in)
     c->log_tail = 0;
     c->run_start_ns = in->now_ns;
     c->sample = 0;
+    begin_checks(c, in->now_ns);
     set_state(c, FW_STATE_ENABLING, in->now_ns);
 }
 
@@ -329,7 +411,9 @@ static struct co_rpdo rpdo_of(const struct fw_core *c, int j)
         /* The cycles before sent 0x0002 (bit 7 low): 0x0080 here is the rising edge. */
         if (c->reset_phase == 1) r.controlword = CIA402_CW_FAULT_RESET;
         break;
-    case FW_STATE_ENABLING: r.controlword = cia402_enable_controlword(c->drive[j].cia.state); break;
+    case FW_STATE_ENABLING: /* Disable voltage until the checks by SDO have passed */
+        if (checks_passed(c)) r.controlword = cia402_enable_controlword(c->drive[j].cia.state);
+        break;
     case FW_STATE_RUNNING:
     case FW_STATE_HOLDING:
         r.controlword = CIA402_CW_ENABLE_OPERATION;
@@ -498,7 +582,9 @@ static void stage_states(struct fw_core *c, const ffd_zero_momentum *zm, uint64_
     case FW_STATE_BOOT: boot_step(c, now); break;
     case FW_STATE_IDLE: break;
     case FW_STATE_ENABLING:
-        if (all_drives(c, CIA402_OPERATION_ENABLED) && drive_not_following(c) < 0) {
+        check_timeouts(c, now);
+        if (c->state != FW_STATE_ENABLING) break;
+        if (checks_passed(c) && all_drives(c, CIA402_OPERATION_ENABLED) && drive_not_following(c) < 0) {
             begin_running(c, now);
             track(c, 0, zm, now);
         } else if (now - c->state_since_ns > (uint64_t)cfg->enable_timeout_ms * ms_ns) {
@@ -551,6 +637,11 @@ static void stage_outputs(struct fw_core *c, uint64_t now, struct fw_out *out)
             co_nmt(CO_NMT_START, (uint8_t)cfg->joint[j].node_id, &f);
             emit(out, &f);
         }
+    }
+    for (int j = 0; j < FW_NJ; j++) {
+        if (!c->drive[j].sdo_tx_due) continue;
+        emit(out, &c->drive[j].sdo_tx);
+        c->drive[j].sdo_tx_due = 0;
     }
     for (int j = 0; j < FW_NJ; j++) {
         struct co_rpdo r = rpdo_of(c, j);

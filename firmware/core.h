@@ -13,8 +13,10 @@
 #include "hb_consumer.h"
 #include "mailbox.h"
 #include "nmt_master.h"
+#include "sdo_client.h"
 #include "vision.h"
 
+enum { FW_CHECK_MODE = 0, FW_CHECK_RATED_TORQUE = 1, FW_CHECK_DONE = 2 };
 enum { FW_IN_MAX_FRAMES = 64, FW_IN_MAX_DGRAMS = 8, FW_OUT_MAX_FRAMES = 16, FW_DGRAM_CAP = 80 };
 
 struct fw_dgram {
@@ -77,6 +79,11 @@ struct fw_drive {
     struct co_hb_consumer hb;
     struct co_emcy_consumer emcy;
     struct cia402_drive cia;
+    struct co_sdo_client sdo;        /* the checks before enable (docs/can.md section 7) */
+    uint8_t sdo_buf[4];
+    int check;                       /* next object to check before enable, FW_CHECK_DONE when passed */
+    int sdo_tx_due;                  /* sdo_tx goes out with this cycle's frames */
+    struct fw_can_frame sdo_tx;
 };
 
 struct fw_core {

@@ -22,6 +22,7 @@ const char *fw_fault_name(uint32_t bit)
     case FW_FAULT_OVERRUN: return "overrun";
     case FW_FAULT_ENCODER: return "encoder";
     case FW_FAULT_DRIVE_MODE: return "drive_mode";
+    case FW_FAULT_DRIVE_CONFIG: return "drive_config";
     default: break;
     }
     return "unknown";

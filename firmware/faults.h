@@ -41,10 +41,12 @@ enum fw_fault {
     FW_FAULT_OVERRUN = 1u << 15,       /* more than overrun_max_consecutive deadline overruns in a row */
     FW_FAULT_ENCODER = 1u << 16,       /* encoders disagree with vision: |FK(vision chaser, encoders) - vision
                                           gripper| above encoder_vision_max_m / _rad (stuck or slipped encoder) */
-    FW_FAULT_DRIVE_MODE = 1u << 17     /* a drive in Operation enabled does not follow the torque command:
-                                          statusword bit 12 clear (not cyclic synchronous torque, 0x6061 != 10) */
+    FW_FAULT_DRIVE_MODE = 1u << 17,    /* a drive not in cyclic synchronous torque mode: 0x6061 != 10 before
+                                          enable, or Operation enabled with statusword bit 12 clear */
+    FW_FAULT_DRIVE_CONFIG = 1u << 18   /* before enable, the drive's rated torque 0x6076 differs from
+                                          jointN_rated_torque_mNm, or an SDO check got no valid answer */
 };
-enum { FW_FAULT_COUNT = 18 };
+enum { FW_FAULT_COUNT = 19 };
 
 /* Short names ("heartbeat", "tracking", ...; "unknown" for anything else). */
 const char *fw_fault_name(uint32_t bit);

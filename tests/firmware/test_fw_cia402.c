@@ -49,15 +49,20 @@ static void test_enable_sequence(void)
     for (int j = 0; j < FW_NJ; j++) CHECK(sim_last_cw(&s, j) == 0x0000 && s.d[j].operational);
     sim_command(&s, FW_CMD_START);
     uint16_t seq[16];
-    int n = 0;
+    int n = 0, sdo_before_enable = 0;
     for (int k = 0; k < 20 && s.core.state != FW_STATE_RUNNING; k++) {
         sim_step(&s);
         uint16_t cw = sim_last_cw(&s, 1);
         if (n == 0 || seq[n - 1] != cw) seq[n++] = cw;
+        for (uint32_t i = 0; i < s.out.n_frames; i++) /* SDO upload requests of 0x6061 / 0x6076 to node 2 */
+            if (s.out.frames[i].id == 0x602 && s.out.frames[i].data[0] == 0x40 && cw == 0x0000)
+                sdo_before_enable |= s.out.frames[i].data[2] == 0x60 && s.out.frames[i].data[1] == 0x61 ? 1 : 0;
     }
     CHECK(s.core.state == FW_STATE_RUNNING);
     CHECK(s.core.cmd_result == FW_CMD_OK);
-    CHECK(n == 3 && seq[0] == 0x0006 && seq[1] == 0x0007 && seq[2] == 0x000F);
+    /* Disable voltage while 0x6061 and 0x6076 are read by SDO, then the CiA 402 sequence */
+    CHECK(n == 4 && seq[0] == 0x0000 && seq[1] == 0x0006 && seq[2] == 0x0007 && seq[3] == 0x000F);
+    CHECK(sdo_before_enable);
     for (int j = 0; j < FW_NJ; j++) CHECK(s.d[j].st == CIA402_OPERATION_ENABLED);
     /* second START while running is refused */
     sim_command(&s, FW_CMD_START);
@@ -189,6 +194,51 @@ static void test_drive_not_in_torque_mode(void)
     sim_free(&s);
 }
 
+/* The SDO answers of node n this tick (in the frames the sim delivers next). */
+static struct fw_can_frame *sdo_answer(uint32_t node)
+{
+    for (uint32_t i = 0; i < s.npending; i++)
+        if (s.pending[i].id == 0x580 + node) return &s.pending[i];
+    return NULL;
+}
+
+/* Before enable, by SDO: 0x6061 must be 10 (CST), 0x6076 the configured rated torque; a drive that
+ * does not answer aborts the check after the SDO timeout. Nothing but Disable voltage is sent. */
+static void test_checks_before_enable(void)
+{
+    for (int variant = 0; variant < 3; variant++) {
+        CHECK(sim_init(&s) == 0);
+        const double d[3] = {0.05, 0.0, 0.0};
+        CHECK(sim_make_traj(&s, 2.0, d) == 0);
+        CHECK(sim_run_until(&s, FW_STATE_IDLE, 2000) >= 0);
+        if (variant == 1) s.cfg.joint[0].rated_torque_mNm = 120.0; /* the drive says 100 */
+        sim_command(&s, FW_CMD_START);
+        int k, enabled = 0;
+        for (k = 0; k < 100 && !s.core.faults && s.core.state != FW_STATE_RUNNING; k++) {
+            struct fw_can_frame *a = sdo_answer(2);
+            if (variant == 0 && a && a->data[1] == 0x61 && a->data[2] == 0x60) a->data[4] = 8; /* 0x6061 = CSP */
+            if (variant == 2) while ((a = sdo_answer(3)) != NULL) a->id = 0x7FF; /* node 3 has no SDO server */
+            sim_step(&s);
+            for (int j = 0; j < FW_NJ; j++) { /* Shutdown, Switch on, Enable operation never sent */
+                uint16_t cw = sim_last_cw(&s, j);
+                enabled |= cw == 0x0006 || cw == 0x0007 || cw == 0x000F;
+            }
+        }
+        CHECK(!enabled && s.core.state == FW_STATE_FAULT);
+        if (variant == 0) CHECK(s.core.first_fault == FW_FAULT_DRIVE_MODE && s.core.fault_node == 2 && s.core.fault_code == 8);
+        if (variant == 1)
+            CHECK(s.core.first_fault == FW_FAULT_DRIVE_CONFIG && s.core.fault_node == 1 && s.core.fault_code == 100);
+        if (variant == 2) {
+            CHECK(s.core.first_fault == FW_FAULT_DRIVE_MODE && s.core.fault_node == 3);
+            CHECK(s.core.fault_code == CO_SDO_ABORT_TIMEOUT && k == 51); /* 100 ms SDO timeout */
+        }
+        printf("check before enable (%s): fault %s node %u code 0x%x after %d cycles\n",
+               variant == 0 ? "0x6061 = 8" : variant == 1 ? "0x6076 = 100 mN m, config 120" : "no SDO answer",
+               fw_fault_name(s.core.first_fault), s.core.fault_node, s.core.fault_code, k);
+        sim_free(&s);
+    }
+}
+
 static void test_drive_leaves_operation(void)
 {
     /* a drive dropping out of Operation enabled while running (e.g. its own quick stop) is a fault */
@@ -223,5 +273,6 @@ int main(void)
     test_drive_leaves_operation();
     test_sync_counter();
     test_drive_not_in_torque_mode();
+    test_checks_before_enable();
     return CTEST_END("test_fw_cia402");
 }
