@@ -278,8 +278,9 @@ static char *trim(char *s)
     return s;
 }
 
-/* A '#' starts a comment at the start of a line or after a blank; inside a
- * token it is an ordinary character ("runs#1/traj.bin" stays whole). */
+/* A '#' starts a comment at the start of a line or after a blank (and at the
+ * start of a value, see fw_config_parse); inside a token it is an ordinary
+ * character ("runs#1/traj.bin" stays whole). */
 static void strip_comment(char *s)
 {
     for (size_t i = 0; s[i]; i++)
@@ -344,6 +345,7 @@ int fw_config_parse(struct fw_config *c, const char *text, char *err, size_t err
         }
         *eq = '\0';
         char *key = trim(s), *val = trim(eq + 1);
+        if (val[0] == '#') val[0] = '\0'; /* "key =# note": a comment at the start of the value */
         int idx = key_index(key);
         if (idx < 0) {
             errf(err, err_cap, "line %d: unknown key '%s'", lineno, key);

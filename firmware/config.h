@@ -90,8 +90,8 @@ void fw_config_defaults(struct fw_config *c);
 
 /* Parse text (a whole config file) over the defaults already in c; then check.
  * Syntax (docs/firmware.md, "Configuration"): one "key = value" per line;
- * a '#' at the start of a line or after a blank starts a comment (inside a
- * value, as in "runs#1", it is kept); integers are decimal (leading zeros
+ * a '#' at the start of a line, at the start of a value or after a blank
+ * starts a comment (inside a value, as in "runs#1", it is kept); integers are decimal (leading zeros
  * too) or 0x-hex; a key given twice is an error.
  * 0 on success; -1 with a message "line N: ..." in err (range and
  * consistency errors name the line that set the offending key). */

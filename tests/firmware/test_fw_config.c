@@ -140,6 +140,7 @@ int main(void)
     /* '#' starts a comment only at the start of the line or after a blank */
     fw_config_defaults(&c);
     CHECK(fw_config_parse(&c, "log_dir = runs#1/traj.bin   # the run\n#traj_path = x\n", err, sizeof err) == 0);
+    CHECK(fw_config_parse(&c, "serial_device =#none\n", err, sizeof err) == 0 && c.serial_device[0] == '\0');
     CHECK(strcmp(c.log_dir, "runs#1/traj.bin") == 0 && strcmp(c.traj_path, "/var/lib/ovf-fw/trajectory.bin") == 0);
     /* a key given twice is an error, not "the last one wins" */
     rejects("rate_hz = 250\n\nrate_hz = 300\n", "line 3: rate_hz is already set on line 1");

@@ -1,0 +1,26 @@
+# fuzz.mk - libFuzzer targets of the firmware's own parsers (configuration, vision datagrams); bounded run in make test.
+FW_FUZZERS      := $(patsubst tests/fuzz/fuzz_%.c,%,$(wildcard tests/fuzz/fuzz_*.c))
+FW_FUZZ_SRC     := firmware/config.c firmware/vision.c $(wildcard shared/*.c)
+FW_FUZZ_CFLAGS  := -std=c11 -g -O1 -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE \
+                   -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined -Ishared -Ifirmware
+TEST_EXTRA      += fuzz-fw-ci
+
+$(FUZZ_DIR)/fw_fuzz_%: tests/fuzz/fuzz_%.c $(FW_FUZZ_SRC) $(FW_HDR)
+	@mkdir -p $(@D)
+	$(FUZZ_CC) $(FW_FUZZ_CFLAGS) $< $(FW_FUZZ_SRC) -lm -o $@
+
+# Long run: make fuzz-fw FUZZ_SECONDS=3600 (figures in docs/firmware.md, "Tests").
+fuzz-fw: $(addprefix $(FUZZ_DIR)/fw_fuzz_,$(FW_FUZZERS))
+	@set -e; for f in $(FW_FUZZERS); do mkdir -p $(FUZZ_DIR)/corpus-fw-$$f; \
+	  echo "== fw_fuzz_$$f $(FUZZ_SECONDS) s"; \
+	  $(FUZZ_DIR)/fw_fuzz_$$f -max_total_time=$(FUZZ_SECONDS) -max_len=4096 -print_final_stats=1 \
+	    -artifact_prefix=$(FUZZ_DIR)/crash-fw-$$f- $(FUZZ_DIR)/corpus-fw-$$f; done
+
+fuzz-fw-ci: $(addprefix $(FUZZ_DIR)/fw_fuzz_,$(FW_FUZZERS))
+	@set -e; for f in $(FW_FUZZERS); do mkdir -p $(FUZZ_DIR)/corpus-fw-$$f; \
+	  echo "== fw_fuzz_$$f $(FUZZ_CI_SECONDS) s (CI)"; \
+	  $(FUZZ_DIR)/fw_fuzz_$$f -max_total_time=$(FUZZ_CI_SECONDS) -max_len=4096 -print_final_stats=1 \
+	    -artifact_prefix=$(FUZZ_DIR)/crash-fw-$$f- $(FUZZ_DIR)/corpus-fw-$$f >$(FUZZ_DIR)/ci-fw-$$f.log 2>&1 \
+	    || { tail -n 40 $(FUZZ_DIR)/ci-fw-$$f.log; exit 1; }; tail -n 3 $(FUZZ_DIR)/ci-fw-$$f.log; done
+
+.PHONY: fuzz-fw fuzz-fw-ci
