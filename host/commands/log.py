@@ -11,6 +11,7 @@ from typing import Any
 from host.errors import HostError
 from host.link import ops
 from host.link.progress import Progress
+from host.outputs import check_folder
 
 
 def register(sub: Any) -> None:
@@ -24,6 +25,7 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_folder(args.output, "the log")
     prog = Progress("log", quiet=args.quiet)
     with ops.session_from(args) as c:
         run_id, data, complete = ops.fetch_log(c, prog)

@@ -1,4 +1,4 @@
-"""`host plan SCENARIO.toml -o traj.csv [--rate HZ] [--plot out.png]`: the OVF planner (issue 3)."""
+"""`host plan SCENARIO.toml -o traj.csv [--rate HZ] [--plot out.png]`: the OVF planner."""
 
 from __future__ import annotations
 
@@ -54,6 +54,7 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # Imported here so `host --help` and other subcommands stay fast.
+    from host.outputs import check_folder
     from host.plan import csvout, planner, report, scenario
 
     t0 = time.perf_counter()
@@ -62,6 +63,9 @@ def run(args: argparse.Namespace) -> int:
         check_plot_path(args.plot)
     s = scenario.load(args.scenario)
     check_samples(s.duration, args.rate, args.scenario)
+    check_folder(args.output, "the trajectory")
+    if args.plot:
+        check_folder(args.plot, "the figure")
     try:
         result = planner.plan(s, rate=args.rate, mode=args.mode, planner=args.planner)
     except planner.PlanningError as exc:

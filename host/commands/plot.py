@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from host.errors import HostError, UsageError
+from host.outputs import check_folder
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -358,8 +359,7 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.output or args.logs[0].with_suffix(".png")
     if out.suffix.lower() not in FORMATS:
         raise UsageError(f"cannot write {out}: the format follows the extension, one of {', '.join(FORMATS)}")
-    if not out.parent.is_dir():
-        raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
+    check_folder(out, "the figure")
     scenario = None
     if args.scenario is not None:
         from host.plan import scenario as scenario_mod

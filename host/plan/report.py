@@ -2,12 +2,25 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 
-from host.plan import collision
+from host.plan import collision, scenario
 from host.plan.planner import Plan
+from host.plan.scenario import Scenario
+
+# Section 4.2 of the paper as the repository declares it: the only scenario Table 2's numbers belong to.
+PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
+
+
+def is_paper(s: Scenario) -> bool:
+    """Whether s is the paper's scenario (every value, whatever the file is called)."""
+    if not PAPER.is_file():
+        return False  # an installed package without the repository's scenarios
+    return dataclasses.replace(scenario.load(PAPER), source=s.source) == s
 
 
 def clearance_lines(p: Plan) -> list[str]:
@@ -58,7 +71,11 @@ def summary(p: Plan, output: str, total_time: float, plot: str | None = None) ->
         f"  attempts:          {len(p.attempts)}",
         f"  integration steps: {a.steps}",
         f"  final error:       X {abs(ex):.2e} m, Y {abs(ey):.2e} m, psi {abs(math.degrees(epsi)):.2e} deg "
-        "(simulated system at t_f; Table 2 reference: 0.0008 m, 0.0018 m, 0.1319 deg)",
+        + (
+            "(simulated system at t_f; Table 2 reference: 0.0008 m, 0.0018 m, 0.1319 deg)"
+            if is_paper(s)
+            else "(simulated system at t_f)"
+        ),
         f"  planner stop:      X {abs(px):.2e} m, Y {abs(py):.2e} m, psi {abs(math.degrees(ppsi)):.2e} deg",
         f"  min clearance:     {clear_sim} along the smoothed reference; {clear_plan} along the planned path",
         f"  smoothing:         Gaussian {p.path.sigma * 1e3:g} mm (arc length), cubic spline, max deviation "

@@ -117,3 +117,35 @@ def test_latched_faults_fail_status_and_a_refused_start_names_the_state(
         assert err.count("\n") == 1
     finally:
         fw.stop()
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("command", ["plan", "log", "plot"])
+def test_an_output_in_a_missing_folder_is_refused_naming_it(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "no" / "such" / "out.csv"
+    argv = {
+        "plan": ["plan", str(ROOT / "scenarios/paper.toml"), "-o", str(out)],
+        "log": ["log", "--port", "/nonexistent", "-o", str(out)],
+        "plot": ["plot", str(tmp_path / "run.csv"), "-o", str(out.with_suffix(".png"))],
+    }[command]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"folder {tmp_path / 'no' / 'such'} does not exist" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "no").exists()
+
+
+def test_table2_reference_only_in_the_papers_summary(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    copy = tmp_path / "renamed.toml"
+    copy.write_text((ROOT / "scenarios/paper.toml").read_text())
+    assert main(["plan", str(copy), "-o", str(tmp_path / "a.csv")]) == 0
+    assert "Table 2 reference" in capsys.readouterr().out
+    other = ROOT / "scenarios/above_obstacle.toml"
+    assert main(["plan", str(other), "-o", str(tmp_path / "b.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "final error:" in out and "Table 2" not in out

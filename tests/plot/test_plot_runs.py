@@ -117,7 +117,7 @@ def test_figures_option_writes_one_file_per_figure_in_the_extensions_format(
     ("args", "message"),
     [
         (["-o", "{tmp}/r.jpg"], "one of .png, .pdf, .svg"),
-        (["-o", "{tmp}/missing/r.png"], "folder {tmp}/missing does not exist"),
+        (["-o", "{tmp}/missing/r.png"], "folder {tmp}/missing does not exist (create it first)"),
         (["--figures", "1,2"], "no Fig. 1"),
         (["--dpi", "0"], "expected a number > 0"),
     ],
