@@ -89,6 +89,7 @@ def _run(tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str]) -> tuple
     src = tmp_path / "bad.toml"
     src.write_text(text)
     out = tmp_path / "out" / "traj.csv"
+    out.parent.mkdir(exist_ok=True)  # `host plan` writes into an existing folder only
     status, stdout, stderr = run_host(["plan", str(src), "-o", str(out)], capsys)
     return status, stdout, stderr, out
 
