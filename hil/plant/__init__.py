@@ -78,6 +78,7 @@ def bus(fw: dict[str, str], eds: Path = EDS) -> Any:
         if lib.hilp_drive_load_dcf(d, text, 1, err, 200) < 0:
             raise ValueError(f"{eds}: {ffi.string(err).decode()}")
         _configure(d, 0x1005, 0, fwconf.integer(fw, "sync_cob_id"))
+        _configure(d, 0x1019, 0, fwconf.integer(fw, "sync_counter_overflow"))  # reads the counter
         _configure(d, 0x1400, 1, fwconf.integer(fw, k + "rpdo_cob_id"))
         _configure(d, 0x1800, 1, fwconf.integer(fw, k + "tpdo_cob_id"))
         consumer = int(d.od[lib.hilp_od_slot(0x1016, 1)]) & 0xFFFF  # the drive's own time, 300 ms

@@ -109,6 +109,7 @@ static inline int sim_plant_init(struct sim *s)
         hilp_drive_emu *d = &s->bus.drive[j];
         hilp_drive_init(d, (int)jc->node_id);
         abort |= hilp_drive_configure(d, 0x1005, 0, s->cfg.sync_cob_id);
+        abort |= hilp_drive_configure(d, 0x1019, 0, s->cfg.sync_counter_overflow);
         abort |= hilp_drive_configure(d, 0x1400, 1, jc->rpdo_cob_id);
         abort |= hilp_drive_configure(d, 0x1800, 1, jc->tpdo_cob_id);
         abort |= hilp_drive_configure(d, 0x1016, 1, (int64_t)((s->cfg.master_node_id << 16) | 300u));

@@ -149,6 +149,9 @@ def test_rig_configuration_mapping(tmp_path: Any) -> None:
     )
     assert od[lib.hilp_od_slot(0x1005, 0)] == 0x081 and od[lib.hilp_od_slot(0x1016, 1)] == 0x007F012C
     assert od[lib.hilp_od_slot(0x1014, 0)] == 0x89  # $NODEID of the EDS with the configured node
+    assert od[lib.hilp_od_slot(0x1019, 0)] == 0  # no SYNC counter unless the firmware sends one
+    counted = plant.bus(fwconf.parse("sync_counter_overflow = 16\n"))
+    assert counted.drive[1].od[lib.hilp_od_slot(0x1019, 0)] == 16
     with pytest.raises(ValueError, match="hilp_config_check"):
         plant.config(d.replace(friction_vel_rad_s=0.0))
     assert plant.state_name(lib.HILP_OPERATION_ENABLED) == "operation enabled"
