@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 from typing import Any
 
-from host.errors import HostError
 from host.link import ops
 from host.link.progress import Progress
 from host.outputs import check_folder
@@ -21,6 +19,11 @@ def register(sub: Any) -> None:
         "-o", "--output", type=Path, default=Path("run.csv"), help="CSV to write (default run.csv)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue a download that broke off from the bytes it kept (beside the output)",
+    )
     p.set_defaults(func=run)
 
 
@@ -28,16 +31,10 @@ def run(args: argparse.Namespace) -> int:
     check_folder(args.output, "the log")
     prog = Progress("log", quiet=args.quiet)
     with ops.session_from(args) as c:
-        run_id, data, complete = ops.fetch_log(c, prog)
+        run_id, size, complete, start = ops.download_log(c, args.output, args.resume, prog)
     prog.finish()
-    tmp = args.output.with_name(f".{args.output.name}.tmp")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, args.output)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise HostError(f"cannot write {args.output}: {exc.strerror or exc}") from None
-    print(f"run #{run_id}: {len(data)} bytes written to {args.output}", file=sys.stderr)
+    resumed = f" (resumed at byte {start})" if start else ""
+    print(f"run #{run_id}: {size} bytes written to {args.output}{resumed}", file=sys.stderr)
     if not complete:
         print(
             f"host log: warning: run #{run_id} is still in progress: the log is partial; fetch it again "

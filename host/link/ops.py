@@ -7,13 +7,16 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from host import env
 from host._shared import lib
+from host.errors import HostError
 from host.link import framing
 from host.link.client import Client, Progress
 from host.link.errors import IntegrityError, LinkError, NoAnswerError, ProtocolError
+from host.link.progress import Progress as ProgressLine
 from host.link.transport import SerialTransport
 
 DEFAULT_PORT = env.DEFAULT_PORT
@@ -148,29 +151,80 @@ def command(c: Client, t: int, what: str) -> None:
     c.request(lambda s: framing.simple(t, s), what, extra_timeout=1.5)
 
 
-def fetch_log(c: Client, progress: Progress | None = None) -> tuple[int, bytes, bool]:
-    """(run id, bytes, complete) of the telemetry CSV of the last run (complete: the run has ended)."""
+# Log reads per pipelined batch: after each, the bytes so far are on disk, so a broken download resumes there.
+LOG_BATCH_BYTES = 256 * 1024
+
+
+def log_info(c: Client) -> tuple[int, int, bool]:
+    """(size, run id, complete) of the telemetry CSV of the current or last run."""
     r = c.request(lambda s: framing.simple(lib.LINK_T_LOG_INFO, s), "LOG_INFO")
-    size, run, complete = int(r.fields["size"]), int(r.fields["id"]), bool(r.fields["complete"])
+    return int(r.fields["size"]), int(r.fields["id"]), bool(r.fields["complete"])
+
+
+def read_log(
+    c: Client, start: int, size: int, sink: Callable[[bytes], None], progress: Progress | None = None
+) -> None:
+    """Bytes [start, size) of the log LOG_INFO announced, handed to sink in order, one batch at a time."""
     chunk = framing.CHUNK_MAX
-    offsets = list(range(0, size, chunk))
+    for base in range(start, size, LOG_BATCH_BYTES):
+        offsets = list(range(base, min(size, base + LOG_BATCH_BYTES), chunk))
 
-    def build(o: int) -> Callable[[int], bytes]:
-        return lambda s: framing.log_read(s, o, min(chunk, size - o))
+        def build(o: int) -> Callable[[int], bytes]:
+            return lambda s: framing.log_read(s, o, min(chunk, size - o))
 
-    replies = c.pipeline(
-        [build(o) for o in offsets], "log download", progress, [min(chunk, size - o) for o in offsets]
-    )
-    parts: dict[int, bytes] = {}
-    for rep in replies:
-        if rep.type == lib.LINK_T_DATA:
-            parts[int(rep.fields["offset"])] = rep.fields["data"]
-    missing = [o for o in offsets if o not in parts]
-    # a cumulatively acknowledged read (its DATA reply lost) is simply read again
-    for o in missing:
-        rep = c.request(build(o), "LOG_READ")
-        parts[o] = rep.fields["data"]
-    data = b"".join(parts[o] for o in offsets)
-    if len(data) != size:
-        raise ProtocolError(f"log download: got {len(data)} of {size} bytes (log changed during download?)")
-    return run, data, complete
+        def shifted(done: int, total: int, base: int = base) -> None:
+            if progress:
+                progress(base + done, size)
+
+        lens = [min(chunk, size - o) for o in offsets]
+        replies = c.pipeline([build(o) for o in offsets], "log download", shifted, lens)
+        parts = {int(r.fields["offset"]): r.fields["data"] for r in replies if r.type == lib.LINK_T_DATA}
+        for o in offsets:
+            if o not in parts:  # a cumulatively acknowledged read (its DATA reply lost) is simply read again
+                parts[o] = c.request(build(o), "LOG_READ").fields["data"]
+            if len(parts[o]) != min(chunk, size - o):
+                raise ProtocolError(f"log download: {len(parts[o])} bytes at offset {o} (log changed?)")
+            sink(parts[o])
+
+
+def partial_path(output: Path, run_id: int) -> Path:
+    """Where the bytes of run run_id's log collect until the download is complete."""
+    return output.with_name(f".{output.name}.run{run_id}.part")
+
+
+def download_log(
+    c: Client, output: Path, resume: bool = False, progress: ProgressLine | None = None
+) -> tuple[int, int, bool, int]:
+    """(run id, bytes, complete, resumed at) of the log, written to output once complete.
+
+    The bytes collect in partial_path(output, run id) as they arrive in order; a download that
+    breaks keeps them, and resume=True continues from there (the log only grows while a run is
+    going on, so a prefix of the same run stays valid). Without resume it starts over.
+    """
+    size, run_id, complete = log_info(c)
+    part = partial_path(output, run_id)
+    start = part.stat().st_size if resume and part.exists() else 0
+    if start > size:
+        start = 0  # not a prefix of this log: start over
+    if progress:
+        progress.start(start)
+    try:
+        with part.open("ab" if start else "wb") as f:
+            f.truncate(start)
+
+            def sink(data: bytes) -> None:
+                f.write(data)
+                f.flush()  # in the file as soon as it is in order: a later break keeps it
+
+            try:
+                read_log(c, start, size, sink, progress)
+            finally:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(part, output)
+    except OSError as exc:
+        raise HostError(f"cannot write {output}: {exc.strerror or exc}") from None
+    except LinkError as exc:
+        kept = part.stat().st_size if part.exists() else 0
+        raise type(exc)(f"{exc}; {kept} of {size} bytes kept: `host log --resume` continues there") from None
+    return run_id, size, complete, start

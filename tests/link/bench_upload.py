@@ -1,4 +1,4 @@
-"""`make bench` upload throughput through a relay paced at 115200 / 921600 baud, 1 ms turnaround."""
+"""`make bench` upload and log download throughput through a relay paced at 115200 / 921600 baud."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+from host._shared import lib  # noqa: E402
 from host.link import ops, trajcsv  # noqa: E402
 from link import trajgen  # noqa: E402
 from link.relay import Relay  # noqa: E402
@@ -21,8 +22,9 @@ from link.relay import Relay  # noqa: E402
 
 def measure(
     harness: list[str], baud: int, seconds: float, turnaround: float, work: Path
-) -> tuple[float, int, int]:
-    """(seconds, image bytes, retransmissions) of one upload from UPLOAD_BEGIN to the verified read-back."""
+) -> tuple[float, int, int, float, int]:
+    """(seconds, image bytes, retransmissions) of one upload from UPLOAD_BEGIN to the verified read-back,
+    then (seconds, bytes) of downloading the log of flying it, from LOG_INFO to the file in place."""
     rows = trajgen.table(seconds)
     image = trajcsv.encode_image(rows, 500)
     with Relay(baud=baud, turnaround=turnaround) as relay:
@@ -34,10 +36,16 @@ def measure(
                 t0 = time.monotonic()
                 res = ops.upload(c, image)
                 dt = time.monotonic() - t0
+                ops.command(c, lib.LINK_T_START, "START")
+                while not ops.log_info(c)[2]:
+                    time.sleep(0.05)
+                t0 = time.monotonic()
+                _, log_n, _, _ = ops.download_log(c, work / "log.csv")
+                log_dt = time.monotonic() - t0
         finally:
             fw.terminate()
             fw.wait(timeout=5)
-    return dt, res.bytes, res.retransmissions
+    return dt, res.bytes, res.retransmissions, log_dt, log_n
 
 
 def main() -> int:
@@ -56,7 +64,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for name, harness in runs:
             for baud in (115200, 921600):
-                dt, n, retx = measure(harness, baud, args.seconds, args.turnaround, Path(tmp))
+                dt, n, retx, log_dt, log_n = measure(harness, baud, args.seconds, args.turnaround, Path(tmp))
                 line = baud / 10.0
                 ratio = n / dt / line
                 ok &= ratio >= args.target
@@ -64,6 +72,10 @@ def main() -> int:
                     f"bench-upload: {name:>8} {baud:>6} baud: {n} B in {dt:.3f} s = {n / dt:,.0f} B/s, "
                     f"line {line:,.0f} B/s, ratio {ratio * 100:.1f} % (target {args.target * 100:.0f} %), "
                     f"{retx} retransmissions"
+                )
+                print(
+                    f"bench-log:    {name:>8} {baud:>6} baud: {log_n} B in {log_dt:.3f} s = "
+                    f"{log_n / log_dt:,.0f} B/s, ratio {log_n / log_dt / line * 100:.1f} %"
                 )
     return 0 if ok else 1
 
