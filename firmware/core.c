@@ -741,17 +741,17 @@ void fw_core_status(const struct fw_core *c, const traj_header *traj, struct fw_
 {
     memset(s, 0, sizeof *s);
     memcpy(s->version, FW_VERSION, sizeof FW_VERSION);
-    s->state = c->state;
+    s->state = (uint8_t)c->state;
     s->faults = c->faults;
     s->first_fault = c->first_fault;
     s->fault_node = c->fault_node;
     s->fault_code = c->fault_code;
     s->fault_cycle = c->fault_cycle;
     if (traj) {
-        s->traj_loaded = 1;
+        s->has_traj = 1;
         s->traj_id = traj_id(traj->hash);
-        memcpy(s->traj_hash, traj->hash, sizeof s->traj_hash);
-        s->traj_count = traj->count;
+        memcpy(s->traj_sha, traj->hash, sizeof s->traj_sha);
+        s->traj_samples = traj->count;
         s->traj_rate_hz = traj->rate_hz;
     }
     s->rate_hz = c->cfg->rate_hz;

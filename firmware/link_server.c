@@ -124,26 +124,11 @@ static void do_status(server *s)
     fw_mailbox_status(s->mb, &st);
     link_status *o = &s->out.u.status;
     s->out.type = LINK_T_STATUS;
-    o->state = (uint8_t)st.state;
-    o->faults = st.faults;
-    o->first_fault = st.first_fault;
-    o->fault_node = st.fault_node;
-    o->fault_code = st.fault_code;
-    o->rate_hz = st.rate_hz ? st.rate_hz : s->mb->rate_hz;
-    o->cycles = st.cycles;
-    o->overruns = st.overruns;
-    o->max_late_us = st.max_late_us;
-    o->run_id = st.run_id;
-    o->sample_index = st.sample_index;
-    o->cmd_result = st.cmd_result;
-    o->has_traj = st.traj_loaded ? 1 : 0;
-    o->traj_id = st.traj_id;
-    o->traj_samples = st.traj_count;
-    o->traj_rate_hz = st.traj_rate_hz;
-    memcpy(o->traj_sha, st.traj_hash, 32);
-    for (int i = 0; i < 3; i++)
-        o->tracking_error[i] = st.tracking_error[i];
-    o->vision_age_ms = st.vision_age_ms;
+#define COPY_S_(x, kind, name) o->name = st.name;
+#define COPY_A_(x, kind, name, n) memcpy(o->name, st.name, sizeof o->name);
+    LINK_F_STATUS(COPY_S_, COPY_A_, ~) /* the snapshot has the STATUS fields under their own names */
+    if (o->rate_hz == 0)
+        o->rate_hz = s->mb->rate_hz; /* before the loop's first snapshot */
     o->upload_active = s->up_active ? 1 : 0;
     o->upload_received = s->up_received;
 }
@@ -333,7 +318,7 @@ static void do_commit(server *s)
     const struct timespec ms = {0, 1000000L};
     for (int i = 0; i < TAKEOVER_WAIT_MS; i++) {
         fw_mailbox_status(s->mb, &now);
-        if (now.traj_loaded && now.traj_id == traj_id(h.hash))
+        if (now.has_traj && now.traj_id == traj_id(h.hash))
             break;
         nanosleep(&ms, NULL);
     }

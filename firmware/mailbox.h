@@ -7,6 +7,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "../shared/link/link.h"
 #include "faults.h"
 #include "traj.h"
 
@@ -49,30 +50,15 @@ enum fw_cmd_result {
     FW_CMD_E_UNKNOWN = 6     /* unknown command code */
 };
 
-/* Status snapshot, published by the RT loop every status_period cycles. */
+/* Status snapshot, published by the RT loop every status_period cycles: the
+ * fields of the link's STATUS (LINK_F_STATUS, shared/link/link.h: one
+ * declaration, names and types) and what only the firmware keeps. The RT
+ * loop leaves upload_active / upload_received at 0: the link thread knows them. */
 struct fw_status {
+    LINK_F_STATUS(LINK_MEMBER_, LINK_ARRAY_, ~)
     char version[24];         /* FW_VERSION */
-    uint32_t state;           /* enum fw_state */
-    uint32_t faults;          /* latched enum fw_fault bits */
-    uint32_t first_fault;     /* the bit that latched first since the last reset (0: none) */
-    uint32_t fault_node;      /* CANopen node id concerned (0: not a drive fault) */
-    uint32_t fault_code;      /* EMCY error code, heartbeat NMT state, joint index, ... */
     uint64_t fault_cycle;     /* cycle number at which first_fault latched */
-    int traj_loaded;          /* 1 if a valid trajectory is stored */
-    uint64_t traj_id;         /* traj_id(traj_hash) */
-    uint8_t traj_hash[32];
-    uint32_t traj_count;
-    uint32_t traj_rate_hz;
-    uint32_t rate_hz;         /* control rate */
-    uint64_t cycles;          /* cycles since start-up */
-    uint64_t overruns;        /* deadline overruns since start-up */
-    uint32_t max_late_us;     /* worst wake-up lateness seen, nominal microseconds */
-    uint32_t run_id;          /* current or last run (0: none yet) */
-    uint32_t sample_index;    /* trajectory sample being tracked */
     uint32_t cmd_seq_done;    /* sequence number of the last processed command */
-    int32_t cmd_result;       /* enum fw_cmd_result of that command */
-    double tracking_error[3]; /* m, m, rad: reference minus measured gripper pose */
-    uint32_t vision_age_ms;   /* age of the newest valid vision datagram */
     uint32_t vision_bad;      /* datagrams rejected (checksum, format, sequence) since start-up */
 };
 

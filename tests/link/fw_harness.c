@@ -74,11 +74,11 @@ static void *rt_loop(void *arg)
         int replaced = 0;
         const uint8_t *img = fw_mailbox_rt_traj(mb, idle, &len, &replaced);
         traj_header h;
-        st.traj_loaded = img && traj_validate(img, len, mb->rate_hz, &h) == TRAJ_OK;
-        if (st.traj_loaded) {
+        st.has_traj = img && traj_validate(img, len, mb->rate_hz, &h) == TRAJ_OK;
+        if (st.has_traj) {
             st.traj_id = traj_id(h.hash);
-            memcpy(st.traj_hash, h.hash, 32);
-            st.traj_count = h.count;
+            memcpy(st.traj_sha, h.hash, 32);
+            st.traj_samples = h.count;
             st.traj_rate_hz = h.rate_hz;
         }
         uint32_t seq = 0;
@@ -90,7 +90,7 @@ static void *rt_loop(void *arg)
             if (cmd == FW_CMD_START) {
                 if (st.state != FW_STATE_IDLE)
                     st.cmd_result = st.faults ? FW_CMD_E_FAULTS : FW_CMD_E_STATE;
-                else if (!st.traj_loaded)
+                else if (!st.has_traj)
                     st.cmd_result = FW_CMD_E_NO_TRAJ;
                 else {
                     st.run_id++;
@@ -116,17 +116,17 @@ static void *rt_loop(void *arg)
             }
         }
         if (st.state == FW_STATE_RUNNING) {
-            for (int k = 0; k < 20 && sample < st.traj_count; k++, sample++) {
+            for (int k = 0; k < 20 && sample < st.traj_samples; k++, sample++) {
                 double v[10];
                 traj_sample(img, sample, v);
-                double lag = 0.002 * (double)(st.traj_count - sample) / (double)st.traj_count;
+                double lag = 0.002 * (double)(st.traj_samples - sample) / (double)st.traj_samples;
                 if (log)
                     fprintf(log, "%u,%.6f,%u,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,0x%x\n",
                             (unsigned)sample, v[0], (unsigned)sample, v[1], v[2], v[3], v[1] - lag, v[2] + lag,
                             v[3] + lag, v[7], v[8], v[9], v[4], v[5], v[6], (unsigned)st.faults);
             }
             st.sample_index = sample;
-            if (sample >= st.traj_count) {
+            if (sample >= st.traj_samples) {
                 if (log)
                     fclose(log);
                 log = NULL;
