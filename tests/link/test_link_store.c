@@ -89,26 +89,40 @@ int main(void)
     store_init(&s, "/nonexistent-dir/traj.bin", SIZE);
     CHECK(store_begin(&s, 10) == STORE_E_IO && s.err == ENOENT);
 
-    /* Power loss: a child rewrites the file with alternating versions; SIGKILL at random moments. */
+    /* Power loss: a child rewrites the file with alternating versions; SIGKILL at random moments.
+     * Trial t first waits for t % 3 versions the child reports published (a byte on a pipe each),
+     * then 0..8 ms: some kills land after renames however slowly the machine runs. */
     int trials = getenv("STORE_KILL_TRIALS") ? atoi(getenv("STORE_KILL_TRIALS")) : 200;
     int bad = 0, seen[256] = {0};
     unsigned seed = 12345;
     for (int t = 0; t < trials; t++) {
+        int pfd[2];
+        if (pipe(pfd) != 0) {
+            bad++;
+            continue;
+        }
         pid_t pid = fork();
         if (pid == 0) {
+            close(pfd[0]);
             store c;
             if (store_init(&c, path, SIZE) != STORE_OK)
                 _exit(3);
             for (uint8_t k = 2;; k = (uint8_t)(k == 250 ? 2 : k + 1))
-                if (write_version(&c, k) != 0)
+                if (write_version(&c, k) != 0 || write(pfd[1], &k, 1) != 1)
                     _exit(4);
         }
+        close(pfd[1]);
+        uint8_t done;
+        for (int k = 0; k < t % 3; k++)
+            if (read(pfd[0], &done, 1) != 1)
+                break; /* the child died on its own: counted below */
         seed = seed * 1103515245u + 12345u;
         struct timespec ts = {0, (long)(seed >> 8) % 8000000L}; /* 0..8 ms */
         nanosleep(&ts, NULL);
         kill(pid, SIGKILL);
         int status = 0;
         waitpid(pid, &status, 0);
+        close(pfd[0]);
         if (!(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL))
             bad++; /* the child failed on its own */
         if (!is_version(path, &v))
