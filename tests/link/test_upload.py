@@ -52,7 +52,11 @@ def test_upload_status_start_log(
     out = capsys.readouterr().out
     assert f"{tid:016x}" in out and "state:       idle" in out and "faults:      none" in out
     assert main(["start", "--port", line.host_path]) == 0
-    time.sleep(0.2)
+    with ops.session(line.host_path, 115200) as c:
+        for _ in range(3000):  # the run ends after 50 ms of harness cycles; only a dead loop exhausts this
+            if ops.log_info(c)[2]:
+                break
+            time.sleep(0.01)
     log = tmp_path / "run.csv"
     assert main(["log", "--port", line.host_path, "-o", str(log), "--quiet"]) == 0
     text = log.read_text().splitlines()
