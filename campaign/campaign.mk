@@ -37,10 +37,14 @@ bench-campaign: host $(CAMPAIGN_BIN)
 
 # CI: a small campaign and a check of its report (counts and simulated time only, no wall-clock bound).
 CAMPAIGN_CI_RUNS ?= 50
+# Seeds 0-49 end within target 48 times with today's tracker (28 before the inertia-derived damping);
+# the runs are a function of the seeds, so 45 leaves room for floating-point differences between machines only.
+CAMPAIGN_CI_MIN_WITHIN ?= 45
 TEST_EXTRA += campaign-ci
 campaign-ci: host $(CAMPAIGN_BIN)
 	$(PY) -m campaign run --runs $(CAMPAIGN_CI_RUNS) --out $(BUILD)/campaign-ci --quiet --no-figures
-	$(PY) -m campaign check $(BUILD)/campaign-ci/report.json --runs $(CAMPAIGN_CI_RUNS) --max-collisions 0
+	$(PY) -m campaign check $(BUILD)/campaign-ci/report.json --runs $(CAMPAIGN_CI_RUNS) --max-collisions 0 \
+	  --min-within $(CAMPAIGN_CI_MIN_WITHIN)
 
 # The Python tests drive the native driver (tests/campaign).
 test-py: $(CAMPAIGN_BIN)

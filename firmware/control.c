@@ -59,6 +59,21 @@ double fw_joint_damping(double kp, double kd, double inertia, double zeta)
     return k > kd ? k : kd;
 }
 
+void fw_settle_step(double integral[3], const double err[3], double g_c, double dt, const double vel_max[3],
+                    double vel[3])
+{
+    double ki = 0.25 * g_c * g_c;
+    for (int i = 0; i < 3; i++) {
+        double x = integral[i] + err[i] * dt;
+        double lim = ki > 0.0 ? vel_max[i] / ki : 0.0;
+        if (!isfinite(x)) x = 0.0;
+        if (x > lim) x = lim;
+        if (x < -lim) x = -lim;
+        integral[i] = x;
+        vel[i] = ki * x;
+    }
+}
+
 double fw_pid_step(fw_pid *pid, double e, double de, double dt, int *saturated)
 {
     double i_lim = pid->ki > 0.0 ? pid->i_max / pid->ki : 0.0;

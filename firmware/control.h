@@ -47,6 +47,14 @@ double fw_pid_step(fw_pid *pid, double e, double de, double dt, int *saturated);
  * Returns max(kd, 2 zeta sqrt(kp inertia)); kd for a non-positive or non-finite inertia. */
 double fw_joint_damping(double kp, double kd, double inertia, double zeta);
 
+/* Settling while the final reference is held: an integral on the Cartesian error added to
+ * eq. (23)'s velocity, vel = k_i integral(err) with k_i = g_c^2 / 4 (the outer loop
+ * s^2 + g_c s + k_i is then critically damped), so a constant disturbance (joint friction
+ * against the PID, table tilt, drift) leaves no steady gripper error. integral (m s, m s, rad s)
+ * is the caller's state, zeroed before the hold; each |k_i integral| is kept within
+ * vel_max[i] (anti-windup). vel receives the velocity to add. */
+void fw_settle_step(double integral[3], const double err[3], double g_c, double dt, const double vel_max[3],
+                    double vel[3]);
 /* cffi:end */
 
 /* The smallest damping ratio of each joint loop (fw_joint_damping): 0.7, the fastest step

@@ -327,6 +327,7 @@ static void begin_running(struct fw_core *c, uint64_t now)
 {
     for (int j = 0; j < FW_NJ; j++) {
         c->theta_set[j] = c->theta[j];
+        c->settle_integral[j] = 0.0;
         c->pid[j].integral = 0.0;
         c->sat_cycles[j] = 0;
         c->dtheta_cmd[j] = 0.0;
@@ -354,7 +355,15 @@ static void track(struct fw_core *c, int hold, const ffd_zero_momentum *zm, uint
         }
         zm = &here;
     }
-    ffd_status s = fw_control_law_at(zm, c->est.gripper, c->ref, vel, cfg->gc_per_s, cfg->feedforward,
+    if (hold) {
+        /* Settling on the held final reference: the integral on the Cartesian error takes the
+         * place of the (zero) reference velocity; its correction stays below 5 mm/s, 0.5 deg/s. */
+        static const double settle_max[3] = {0.005, 0.005, 0.0087};
+        double e[3] = {c->ref[0] - c->est.gripper[0], c->ref[1] - c->est.gripper[1],
+                       ffd_wrap_angle(c->ref[2] - c->est.gripper[2])};
+        fw_settle_step(c->settle_integral, e, cfg->gc_per_s, c->step_dt, settle_max, vel);
+    }
+    ffd_status s = fw_control_law_at(zm, c->est.gripper, c->ref, vel, cfg->gc_per_s, hold ? 1 : cfg->feedforward,
                                      cfg->jd_cond_max, c->dtheta_cmd, &c->cond, c->err);
     if (s == FFD_SINGULAR) {
         latch(c, FW_FAULT_SINGULAR, 0, (uint32_t)fmin(c->cond, 4e9), now);

@@ -122,6 +122,7 @@ struct fw_core {
     uint32_t hold_left;
     double ref[3], err[3], cond;
     double theta_set[3], dtheta_cmd[3], torque[3];
+    double settle_integral[3];      /* m s, m s, rad s: Cartesian error integral while HOLDING (fw_settle_step) */
     fw_pid pid[FW_NJ];
     uint32_t sat_cycles[FW_NJ];
     /* timing */
