@@ -37,7 +37,7 @@ bench-campaign: host $(CAMPAIGN_BIN)
 
 # CI: a small campaign and a check of its report (counts and simulated time only, no wall-clock bound).
 CAMPAIGN_CI_RUNS ?= 50
-# Seeds 0-49 end within target 48 times with today's tracker (28 before the inertia-derived damping);
+# Seeds 0-49 end within target 47 times with the tracker of docs/campaign.md (28 before the inertia-derived damping);
 # the runs are a function of the seeds, so 45 leaves room for floating-point differences between machines only.
 CAMPAIGN_CI_MIN_WITHIN ?= 45
 TEST_EXTRA += campaign-ci
