@@ -14,6 +14,12 @@ static store_status io_error(store *s, const char *what)
     return STORE_E_IO;
 }
 
+static void record(const store *s, store_op op, uint32_t off, size_t len)
+{
+    if (s->trace)
+        s->trace(s->trace_ctx, op, off, len);
+}
+
 store_status store_init(store *s, const char *path, uint32_t max_bytes)
 {
     memset(s, 0, sizeof *s);
@@ -46,9 +52,11 @@ store_status store_begin(store *s, uint32_t size)
         return STORE_E_RANGE;
     if (unlink(s->tmp) != 0 && errno != ENOENT)
         return io_error(s, "unlink old candidate");
+    record(s, STORE_OP_UNLINK_TMP, 0, 0);
     s->fd = open(s->tmp, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
     if (s->fd < 0)
         return io_error(s, "open candidate");
+    record(s, STORE_OP_CREATE_TMP, 0, 0);
     s->size = size;
     return STORE_OK;
 }
@@ -66,6 +74,7 @@ store_status store_write(store *s, uint32_t offset, const uint8_t *data, size_t 
                 continue;
             return io_error(s, "write candidate");
         }
+        record(s, STORE_OP_WRITE, offset, (size_t)k);
         data += k;
         len -= (size_t)k;
         offset += (uint32_t)k;
@@ -84,6 +93,7 @@ store_status store_flush(store *s)
         close(fd);
         return st;
     }
+    record(s, STORE_OP_FSYNC_TMP, 0, 0);
     if (close(fd) != 0)
         return io_error(s, "close candidate");
     return STORE_OK;
@@ -95,6 +105,7 @@ store_status store_publish(store *s)
         return STORE_E_STATE;
     if (rename(s->tmp, s->path) != 0)
         return io_error(s, "rename candidate");
+    record(s, STORE_OP_RENAME, 0, 0);
     int dfd = open(s->dir, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
     if (dfd < 0)
         return io_error(s, "open folder");
@@ -105,6 +116,7 @@ store_status store_publish(store *s)
         errno = e;
         return io_error(s, "fsync folder");
     }
+    record(s, STORE_OP_FSYNC_DIR, 0, 0);
     return STORE_OK;
 }
 

@@ -25,6 +25,17 @@ typedef enum {
     STORE_E_STATE = 4   /* no temp file open, or one already open */
 } store_status;
 
+/* The durability-relevant system calls, in the order they succeed (the
+ * recording seam of the crash-consistency test, docs/link.md "Storage"). */
+typedef enum {
+    STORE_OP_UNLINK_TMP = 1, /* unlink(candidate) */
+    STORE_OP_CREATE_TMP = 2, /* open(candidate, O_CREAT | O_EXCL) */
+    STORE_OP_WRITE = 3,      /* pwrite(candidate, off, len) */
+    STORE_OP_FSYNC_TMP = 4,  /* fsync(candidate) */
+    STORE_OP_RENAME = 5,     /* rename(candidate, path) */
+    STORE_OP_FSYNC_DIR = 6   /* fsync(folder) */
+} store_op;
+
 typedef struct {
     char path[STORE_PATH_MAX];      /* the published file */
     char tmp[STORE_PATH_MAX + 8];   /* its candidate */
@@ -34,6 +45,9 @@ typedef struct {
     uint32_t max;                   /* hard limit (bytes) */
     int err;                        /* errno of the last STORE_E_IO */
     const char *what;               /* the failing call of the last STORE_E_IO */
+    /* Recording seam (tests only; NULL in the firmware): called after each successful store_op. */
+    void (*trace)(void *ctx, store_op op, uint32_t off, size_t len);
+    void *trace_ctx;
 } store;
 
 /* Sets the paths and removes a stale candidate left by a crash. */

@@ -1,4 +1,4 @@
-# fuzz.mk - libFuzzer targets of the firmware's own parsers (configuration, vision datagrams); bounded run in make test.
+# fuzz.mk - libFuzzer targets of the firmware's parsers (config, vision) and the store's crash-state test.
 FW_FUZZERS      := $(patsubst tests/fuzz/fuzz_%.c,%,$(wildcard tests/fuzz/fuzz_*.c))
 FW_FUZZ_SRC     := firmware/config.c firmware/vision.c $(wildcard shared/*.c)
 FW_FUZZ_CFLAGS  := -std=c11 -g -O1 -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE \
@@ -24,3 +24,13 @@ fuzz-fw-ci: $(addprefix $(FUZZ_DIR)/fw_fuzz_,$(FW_FUZZERS))
 	    || { tail -n 40 $(FUZZ_DIR)/ci-fw-$$f.log; exit 1; }; tail -n 3 $(FUZZ_DIR)/ci-fw-$$f.log; done
 
 .PHONY: fuzz-fw fuzz-fw-ci
+
+# Crash consistency of the trajectory store: every crash state of its recorded calls (C test, native and ARM).
+C_TESTS += test_store_crash
+$(NATIVE)/tests/test_store_crash: tests/fuzz/test_store_crash.c tests/ctest.h $(NATIVE)/firmware/store.o
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) -Ifirmware -Itests $< $(NATIVE)/firmware/store.o $(LDLIBS) -o $@
+
+$(ARM)/tests/test_store_crash: tests/fuzz/test_store_crash.c tests/ctest.h $(ARM)/firmware/store.o
+	@mkdir -p $(@D)
+	$(ARM_CC) $(ARM_CFLAGS) -Ifirmware -Itests $< $(ARM)/firmware/store.o $(ARM_LDFLAGS) $(LDLIBS) -o $@
