@@ -7,9 +7,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from host._shared import lib
+from host import fwconfig
+from host._shared import ffi, lib
 from host.link import ops, trajcsv
-from host.link.errors import RejectedError
+from host.link.errors import RejectedError, TrajectoryError
 from host.link.progress import Progress
 
 
@@ -46,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
                 source=f"firmware {info['fw_version']}",
             )
         trajcsv.check_robot(table, rate, int(info["rate_hz"]), limits, args.csv)
+        check_meaning(table, rate, args.config, args.csv)
         image = trajcsv.encode_image(table, rate)
         st = ops.status(c)
         if st["state"] in (lib.FW_STATE_RUNNING, lib.FW_STATE_ENABLING, lib.FW_STATE_HOLDING):
@@ -74,3 +76,23 @@ def run(args: argparse.Namespace) -> int:
         f"verified by read-back; {res.retransmissions} retransmissions"
     )
     return 0
+
+
+def check_meaning(table: Any, rate: int, config: Path | None, csv: Path) -> None:
+    """The firmware's own COMMIT check (traj_check_meaning) offline, against the configuration's limits."""
+    if config is None and trajcsv.DEFAULT_CONFIG.exists():
+        config = trajcsv.DEFAULT_CONFIG
+    try:
+        cfg = fwconfig.defaults() if config is None else fwconfig.load(config)
+    except fwconfig.ConfigError as exc:
+        raise TrajectoryError(f"robot configuration: {exc}") from None
+    lim = ffi.new("traj_limits *")
+    lib.fw_config_traj_limits(cfg, lim)
+    image = trajcsv.encode_image(table, rate)
+    why = ffi.new("traj_refusal *")
+    if lib.traj_check_meaning(image, lim, why) != lib.TRAJ_OK:
+        msg = ffi.new("char[]", 200)
+        lib.traj_refusal_str(why, msg, 200)
+        raise TrajectoryError(
+            f"{csv}:{why.sample + 2}: {ffi.string(msg).decode()}: the firmware would refuse it at COMMIT"
+        )

@@ -129,3 +129,23 @@ def test_csv_written_with_the_users_umask(tmp_path: Path) -> None:
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "t.csv").stat().st_mode) == 0o644
+
+
+def test_upload_runs_the_firmwares_commit_check_offline(tmp_path: Path) -> None:
+    from host import dynamics
+    from host.commands import upload
+    from host.link.errors import TrajectoryError
+
+    # 1 s at rest-to-rest on a cosine bump, the gripper from the forward kinematics of q
+    p, n = dynamics.Params(), 501
+    table = np.empty((n, 10))
+    for i in range(n):
+        s = 0.5 - 0.5 * np.cos(np.pi * i / (n - 1))
+        q = [0.2, 0.7, 0.0, 1.405 + 0.2 * s, -2.086 - 0.1 * s, -0.89]
+        g = dynamics.gripper_pose(p, q)
+        table[i] = (i / 500, g[0], g[1], g[2], q[3], q[4], q[5], q[0], q[1], q[2])
+    upload.check_meaning(table, 500, None, tmp_path / "t.csv")  # consistent: accepted
+    off = table.copy()
+    off[:, 2] += 0.5  # the gripper reference 0.5 m off the joints' kinematics
+    with pytest.raises(TrajectoryError, match=r"t\.csv:2: sample 0: gripper reference inconsistent"):
+        upload.check_meaning(off, 500, None, tmp_path / "t.csv")
