@@ -100,7 +100,7 @@ struct key {
 #define KS(f) {#f, K_STR, offsetof(struct fw_config, f), sizeof(((struct fw_config *)0)->f)}
 
 static const struct key global_keys[] = {
-    KU(rate_hz), KD(time_dilation), KI(sched_fifo_priority), KS(can_interface), KU(master_node_id),
+    KU(rate_hz), KD(time_dilation), KI(sched_fifo_priority), KI(lockstep), KS(can_interface), KU(master_node_id),
     KU(sync_cob_id), KU(sync_counter_overflow), KU(master_heartbeat_ms), KU(heartbeat_timeout_ms), KU(boot_timeout_ms),
     KU(enable_timeout_ms), KU(stop_timeout_ms), KU(tpdo_max_missed_cycles), KU(shutdown_cycles),
     KU(overrun_max_consecutive), KU(vision_udp_port), KS(vision_bind_address), KS(vision_sender_address), KU(vision_sender_port),
@@ -461,6 +461,8 @@ static int check_globals(const struct fw_config *c, const struct ck *ck)
     REQ(c->rate_hz >= 50 && c->rate_hz <= 600, "rate_hz", NULL,
         "rate_hz = %u: must be 50..600 (CAN bus load < 50 %%, docs/can.md)", c->rate_hz);
     REQ(c->time_dilation >= 1.0 && c->time_dilation <= 1000.0, "time_dilation", NULL, "time_dilation must be 1..1000");
+    REQ(c->lockstep == 0 || c->lockstep == 1, "lockstep", NULL,
+        "lockstep must be 0 (the board's clock) or 1 (simulator-released ticks, virtual CAN only)");
     REQ(c->sched_fifo_priority >= 0 && c->sched_fifo_priority <= 99, "sched_fifo_priority", NULL,
         "sched_fifo_priority must be 0..99");
     REQ(c->can_interface[0] != '\0', "can_interface", NULL, "can_interface must not be empty");

@@ -45,6 +45,7 @@ struct fw_config {
     uint32_t rate_hz;                /* control rate, 1..600 (bus load, docs/can.md) */
     double time_dilation;            /* wall-clock period = dilation / rate_hz (HIL under qemu), >= 1 */
     int32_t sched_fifo_priority;     /* 0: normal scheduling, 1..99: SCHED_FIFO priority */
+    int32_t lockstep;                /* 1: simulator-released ticks (seam.h), virtual CAN only; 0 on a board */
     char can_interface[32];
     uint32_t master_node_id;         /* firmware heartbeat producer node id */
     uint32_t sync_cob_id;

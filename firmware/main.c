@@ -198,6 +198,7 @@ static int start_memory_and_io(struct daemon *d)
         fw_seam_udp_open(&d->seam, cfg->vision_bind_address, cfg->vision_udp_port, cfg->vision_sender_address,
                          cfg->vision_sender_port) != 0)
         return EXIT_SETUP;
+    if (cfg->lockstep && fw_seam_lockstep_enable(&d->seam, cfg->can_interface) != 0) return EXIT_CONFIG;
     return EXIT_OK;
 }
 

@@ -1,4 +1,4 @@
-/* seam_linux.c - Linux implementation of the hardware seam: SocketCAN raw socket, UDP socket, clock_nanosleep ticks. */
+/* seam_linux.c - Linux implementation of the hardware seam: SocketCAN raw socket, UDP socket, clock_nanosleep or lockstep ticks. */
 #include "seam.h"
 
 #include <arpa/inet.h>
@@ -7,7 +7,10 @@
 #include <linux/can.h>
 #include <linux/can/error.h>
 #include <linux/can/raw.h>
+#include <linux/netlink.h>
+#include <linux/rtnetlink.h>
 #include <net/if.h>
+#include <net/if_arp.h>
 #include <netinet/in.h>
 #include <poll.h>
 #include <stdio.h>
@@ -65,28 +68,40 @@ int fw_seam_can_open(struct fw_seam *s, const char *ifname)
     return 0;
 }
 
+/* One frame from the socket into *f: 1, 0 when none is waiting, 2 for a frame outside docs/can.md
+ * (skipped), -1 on a socket error. */
+static int can_read1(struct fw_seam *s, struct fw_can_frame *f)
+{
+    struct can_frame cf;
+    ssize_t r = recv(s->can_fd, &cf, sizeof cf, MSG_DONTWAIT);
+    if (r < 0) return errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR ? 0 : -1;
+    if (r != (ssize_t)sizeof cf) return 2;
+    if (cf.can_id & (CAN_RTR_FLAG | CAN_EFF_FLAG)) return 2; /* not part of docs/can.md */
+    memset(f, 0, sizeof *f);
+    if (cf.can_id & CAN_ERR_FLAG) {
+        f->flags = FW_CAN_ERROR;
+        f->id = cf.can_id & CAN_ERR_MASK;
+    } else {
+        f->id = cf.can_id & CAN_SFF_MASK;
+    }
+    f->len = cf.can_dlc > 8 ? 8 : cf.can_dlc;
+    memcpy(f->data, cf.data, 8);
+    return 1;
+}
+
 int fw_seam_can_recv(struct fw_seam *s, struct fw_can_frame *out, uint32_t max)
 {
     uint32_t n = 0;
+    if (s->lockstep) {
+        for (; n < max && n < s->lk_nframes; n++) out[n] = s->lk_frames[n];
+        s->lk_nframes = 0;
+        return (int)n;
+    }
     while (n < max) {
-        struct can_frame cf;
-        ssize_t r = recv(s->can_fd, &cf, sizeof cf, MSG_DONTWAIT);
-        if (r < 0) {
-            if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) break;
-            return -1;
-        }
-        if (r != (ssize_t)sizeof cf) continue;
-        if (cf.can_id & (CAN_RTR_FLAG | CAN_EFF_FLAG)) continue; /* not part of docs/can.md */
-        struct fw_can_frame *f = &out[n++];
-        memset(f, 0, sizeof *f);
-        if (cf.can_id & CAN_ERR_FLAG) {
-            f->flags = FW_CAN_ERROR;
-            f->id = cf.can_id & CAN_ERR_MASK;
-        } else {
-            f->id = cf.can_id & CAN_SFF_MASK;
-        }
-        f->len = cf.can_dlc > 8 ? 8 : cf.can_dlc;
-        memcpy(f->data, cf.data, 8);
+        int r = can_read1(s, &out[n]);
+        if (r < 0) return -1;
+        if (r == 0) break;
+        if (r == 1) n++;
     }
     return (int)n;
 }
@@ -151,28 +166,39 @@ static int from_sender(const struct fw_seam *s, const struct sockaddr_in *src)
            (w->sin_port == 0 || w->sin_port == src->sin_port);
 }
 
+/* One datagram into *g: 1, 2 when it came from someone else than the sender (dropped), 0 when none
+ * is waiting, -1 on a socket error. */
+static int udp_read1(struct fw_seam *s, struct fw_dgram *g)
+{
+    uint8_t buf[FW_DGRAM_CAP + 1];
+    struct sockaddr_in src;
+    socklen_t sl = sizeof src;
+    ssize_t r = recvfrom(s->udp_fd, buf, sizeof buf, MSG_DONTWAIT, (struct sockaddr *)&src, &sl);
+    if (r < 0) return errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR ? 0 : -1;
+    if (sl < (socklen_t)sizeof src || !from_sender(s, &src)) return 2;
+    /* An oversized datagram is passed on with length 0 so that it is rejected and counted. */
+    g->len = r > FW_DGRAM_CAP ? 0 : (uint32_t)r;
+    memcpy(g->data, buf, g->len);
+    return 1;
+}
+
 int fw_seam_udp_recv(struct fw_seam *s, struct fw_dgram *out, uint32_t max)
 {
     /* Drain up to FW_SEAM_UDP_DRAIN datagrams and keep the newest max (a ring
      * over out): a burst beyond what one tick can use costs bounded time and
      * never leaves the newest pose queued behind older ones. */
     uint32_t n = 0, reads = 0;
+    if (s->lockstep) {
+        for (; n < max && n < s->lk_ndgrams; n++) out[n] = s->lk_dgrams[n];
+        s->lk_ndgrams = 0;
+        return (int)n;
+    }
     while (max > 0 && reads < FW_SEAM_UDP_DRAIN) {
-        uint8_t buf[FW_DGRAM_CAP + 1];
-        struct sockaddr_in src;
-        socklen_t sl = sizeof src;
-        ssize_t r = recvfrom(s->udp_fd, buf, sizeof buf, MSG_DONTWAIT, (struct sockaddr *)&src, &sl);
-        if (r < 0) {
-            if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) break;
-            return -1;
-        }
+        int r = udp_read1(s, &out[n % max]);
+        if (r < 0) return -1;
+        if (r == 0) break;
         reads++;
-        if (sl < (socklen_t)sizeof src || !from_sender(s, &src)) continue;
-        struct fw_dgram *g = &out[n % max];
-        n++;
-        /* An oversized datagram is passed on with length 0 so that it is rejected and counted. */
-        g->len = r > FW_DGRAM_CAP ? 0 : (uint32_t)r;
-        memcpy(g->data, buf, g->len);
+        if (r == 1) n++;
     }
     if (n <= max) return (int)n;
     /* rotate the ring so that out[0..max) runs oldest to newest */
@@ -209,8 +235,81 @@ int fw_seam_clock_start(struct fw_seam *s, uint32_t rate_hz, double time_dilatio
     return 0;
 }
 
+/* Reads the socket until the simulator's release frame and every frame it announces have arrived. */
+static int lockstep_can(struct fw_seam *s, int *released, uint32_t *want, uint32_t *got)
+{
+    while (!*released || *got < *want) {
+        struct fw_can_frame f;
+        int r = can_read1(s, &f);
+        if (r < 0) {
+            perror("ovf-fw: lockstep: recv(CAN)");
+            return -1;
+        }
+        if (r == 0) return 0;
+        if (r == 2) continue;
+        if (!(f.flags & FW_CAN_ERROR) && f.id == FW_LOCKSTEP_COB_ID) {
+            uint32_t counter = (uint32_t)f.data[0] | (uint32_t)f.data[1] << 8 | (uint32_t)f.data[2] << 16 |
+                               (uint32_t)f.data[3] << 24;
+            if (*released || f.len != 6 || counter != (uint32_t)(s->tick - 1)) {
+                fprintf(stderr, "ovf-fw: lockstep: release %u (len %u) at tick %llu: the simulator is out of step\n",
+                        counter, f.len, (unsigned long long)s->tick);
+                return -1;
+            }
+            *released = 1;
+            want[0] = f.data[4];
+            want[1] = f.data[5];
+            continue;
+        }
+        (*got)++;
+        if (s->lk_nframes < FW_IN_MAX_FRAMES) s->lk_frames[s->lk_nframes++] = f;
+        else s->lk_lost++;
+    }
+    return 0;
+}
+
+static int lockstep_wait(struct fw_seam *s)
+{
+    s->tick++;
+    s->lk_nframes = s->lk_ndgrams = 0;
+    if (s->tick == 1) return 0; /* the simulator waits for this tick's SYNC */
+    int released = 0;
+    uint32_t want[2] = {0, 0}, got_frames = 0, got_dgrams = 0;
+    for (;;) {
+        if (lockstep_can(s, &released, &want[0], &got_frames) != 0) return -1;
+        while (got_dgrams < want[1] || !released) {
+            struct fw_dgram g;
+            int r = udp_read1(s, &g);
+            if (r < 0) {
+                perror("ovf-fw: lockstep: recv(UDP)");
+                return -1;
+            }
+            if (r == 0) break;
+            if (r == 2) continue; /* not from the vision sender: not the simulator's */
+            got_dgrams++;
+            if (s->lk_ndgrams < FW_IN_MAX_DGRAMS) s->lk_dgrams[s->lk_ndgrams++] = g;
+            else s->lk_lost++;
+        }
+        if (released && got_frames >= want[0] && got_dgrams >= want[1]) return 0;
+        /* No wall-clock timeout: without the simulator there is no time. SIGTERM/SIGINT interrupt the
+         * poll; the loop sees them at the next released tick (the simulator keeps releasing while the
+         * shutdown sequence runs). */
+        struct pollfd p[2] = {{s->can_fd, POLLIN, 0}, {s->udp_fd, POLLIN, 0}};
+        if (poll(p, 2, -1) < 0 && errno != EINTR) {
+            perror("ovf-fw: lockstep: poll");
+            return -1;
+        }
+    }
+}
+
 int fw_seam_clock_wait(struct fw_seam *s, uint64_t *now_ns, uint32_t *overruns, uint32_t *late_us)
 {
+    if (s->lockstep) {
+        if (lockstep_wait(s) != 0) return -1;
+        *overruns = 0;
+        *late_us = 0;
+        *now_ns = s->tick * s->nominal_period_ns;
+        return 0;
+    }
     ts_add(&s->next, s->wall_period_ns);
     s->tick++;
     int r;
@@ -237,6 +336,77 @@ int fw_seam_clock_wait(struct fw_seam *s, uint64_t *now_ns, uint32_t *overruns, 
     *late_us = nominal_late_us > 4e9 ? 4000000000u : (uint32_t)nominal_late_us;
     *overruns = missed > 0xFFFFFFFFull ? 0xFFFFFFFFu : (uint32_t)missed;
     *now_ns = s->tick * s->nominal_period_ns;
+    return 0;
+}
+
+/* The link kind of ifname from rtnetlink (RTM_GETLINK: ifi_type and IFLA_LINKINFO/IFLA_INFO_KIND). */
+static int link_kind(const char *ifname, unsigned *type, char *kind, size_t cap)
+{
+    unsigned idx = if_nametoindex(ifname);
+    if (idx == 0) return -1;
+    int fd = socket(AF_NETLINK, SOCK_RAW | SOCK_CLOEXEC, NETLINK_ROUTE);
+    if (fd < 0) return -1;
+    struct {
+        struct nlmsghdr h;
+        struct ifinfomsg i;
+    } req;
+    memset(&req, 0, sizeof req);
+    req.h.nlmsg_len = sizeof req;
+    req.h.nlmsg_type = RTM_GETLINK;
+    req.h.nlmsg_flags = NLM_F_REQUEST;
+    req.h.nlmsg_seq = 1;
+    req.i.ifi_family = AF_UNSPEC;
+    req.i.ifi_index = (int)idx;
+    union {
+        struct nlmsghdr h;
+        uint8_t b[16384];
+    } resp;
+    ssize_t n = -1;
+    if (send(fd, &req, sizeof req, 0) == (ssize_t)sizeof req) n = recv(fd, &resp, sizeof resp, 0);
+    (void)close(fd);
+    kind[0] = '\0';
+    if (n < (ssize_t)NLMSG_LENGTH(sizeof(struct ifinfomsg))) return -1;
+    struct nlmsghdr *h = &resp.h;
+    if (!NLMSG_OK(h, (unsigned)n) || h->nlmsg_type != RTM_NEWLINK) return -1;
+    struct ifinfomsg *ifi = NLMSG_DATA(h);
+    *type = ifi->ifi_type;
+    int len = (int)IFLA_PAYLOAD(h);
+    for (struct rtattr *a = IFLA_RTA(ifi); RTA_OK(a, len); a = RTA_NEXT(a, len)) {
+        if (a->rta_type != IFLA_LINKINFO) continue;
+        int ilen = (int)RTA_PAYLOAD(a);
+        for (struct rtattr *b = RTA_DATA(a); RTA_OK(b, ilen); b = RTA_NEXT(b, ilen)) {
+            if (b->rta_type != IFLA_INFO_KIND) continue;
+            size_t k = RTA_PAYLOAD(b);
+            if (k >= cap) k = cap - 1;
+            memcpy(kind, RTA_DATA(b), k);
+            kind[k] = '\0';
+        }
+    }
+    return 0;
+}
+
+int fw_seam_lockstep_enable(struct fw_seam *s, const char *ifname)
+{
+    unsigned type = 0;
+    char kind[32];
+    if (link_kind(ifname, &type, kind, sizeof kind) != 0) {
+        fprintf(stderr, "ovf-fw: lockstep refused: cannot read the link type of %s over rtnetlink (%s)\n", ifname,
+                strerror(errno));
+        return -1;
+    }
+    if (type != ARPHRD_CAN || (strcmp(kind, "vcan") != 0 && strcmp(kind, "vxcan") != 0)) {
+        fprintf(stderr,
+                "ovf-fw: lockstep refused: %s is not a virtual CAN interface (type %u, kind '%s'); lockstep is "
+                "for simulation only, set lockstep = 0 on a real bus\n",
+                ifname, type, kind);
+        return -1;
+    }
+    s->lockstep = 1;
+    s->lk_nframes = s->lk_ndgrams = s->lk_lost = 0;
+    fprintf(stderr,
+            "ovf-fw: *** LOCKSTEP SIMULATION CLOCK on %s (%s): every tick waits for the simulator's release on "
+            "CAN id 0x%03X; wall time plays no part. Never on a real machine. ***\n",
+            ifname, kind, FW_LOCKSTEP_COB_ID);
     return 0;
 }
 

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import select
+import struct
+import termios
 import threading
+import time
 import tty
 
 
@@ -64,6 +68,29 @@ class PtyLink:
                 else:
                     self.bytes_to_host += len(data)
                     self._write_all(self._m_host, data)
+
+    def _unread(self) -> int:
+        """Bytes on the cable not yet read: by this thread from the host's side, by the firmware."""
+        n = 0
+        for fd in (self._m_host, self._s_fw):
+            with contextlib.suppress(OSError):
+                n += struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+        return n
+
+    def wait_quiet(self, sent_before: int, quiet_s: float, timeout_s: float) -> bool:
+        """Until more than sent_before bytes went to the firmware, it has read all of them and neither
+        side sent anything for quiet_s (a request is then with the firmware, waiting for its control
+        loop); False after timeout_s."""
+        t_end = time.monotonic() + timeout_s
+        mark, since = (-1, -1), time.monotonic()
+        while time.monotonic() < t_end:
+            now = (self.bytes_to_fw, self.bytes_to_host)
+            if now != mark or self._unread() or self.bytes_to_fw <= sent_before:
+                mark, since = now, time.monotonic()
+            elif time.monotonic() - since >= quiet_s:
+                return True
+            time.sleep(0.01)
+        return False
 
     @staticmethod
     def _write_all(fd: int, data: bytes) -> None:

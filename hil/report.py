@@ -15,12 +15,13 @@ import numpy as np
 import numpy.typing as npt
 
 from hil import fwconf
+from hil.paths import SCENARIO
 from host._shared import lib
 from host.link import framing
 
 Array = npt.NDArray[np.float64]
 
-# Pass criteria (issue 6): every run ends this close to the target and never touches the obstacle.
+# Pass criteria: every run ends this close to the target and never touches the obstacle.
 MAX_ERR_X_M = 0.002
 MAX_ERR_Y_M = 0.002
 MAX_ERR_PSI_DEG = 0.2
@@ -49,6 +50,21 @@ DRILL_EXPECTS = {
 # the bound is a sanity limit in time plus the real criterion: the true gripper never strays more
 # than tracking_pos_max_m from the reference before the drives are safe, and never touches the obstacle.
 ENCODER_STICK_BOUND_S = 5.0
+
+
+CRITERIA = {
+    "final_error_applies_to": "every feed-forward-on lockstep run (the N repetitions)",
+    "final_x_m": MAX_ERR_X_M,
+    "final_y_m": MAX_ERR_Y_M,
+    "final_psi_deg": MAX_ERR_PSI_DEG,
+    "min_clearance_m": "> 0",
+    "faults": "none in tracking runs",
+    "clearance_applies_to": "every tracking run",
+    "drills": "quick stop / zero torque within bound_cycles, stays safe, expected fault; invalid if a fault "
+    "latched before the injection",
+    "realtime": "graded as a tracking run without overruns, else reported as degraded",
+    "reproducibility": "a run flown beside CPU hogs logs byte for byte what its twin logged",
+}
 
 
 def fault_names(bits: int) -> list[str]:
@@ -252,6 +268,14 @@ def analyse_drill(
     out["fw_faults"] = fault_names(faults)
     out["fw_first_fault"] = fault_names(int(stend.get("first_fault", 0)))
     out["expected_fault"] = sorted(DRILL_EXPECTS[f["kind"]])
+    # A fault that latched before the injection (the firmware's cycle n sends SYNC n, the plant's k)
+    # makes the drill meaningless: an invalid run, never a pass.
+    fault_cycle = stend.get("fault_cycle")
+    if stend.get("first_fault") and fault_cycle is not None and int(fault_cycle) < k_inj:
+        out["invalid"] = (
+            f"fault {out['fw_first_fault']} latched at cycle {int(fault_cycle)}, before the injection at "
+            f"SYNC {k_inj}: the drill was not exercised"
+        )
     # How far the true gripper strayed from the reference until the drives were safe, and clearance.
     q = tr[:, ix["q0"] : ix["q0"] + 6]
     enabled = np.all(st == OP_ENABLED, axis=1)
@@ -271,7 +295,8 @@ def analyse_drill(
         out["min_clearance_m"], _ = min_clearance(q[k_en:], sc)
     dev_ok = out["max_deviation_m"] is None or out["max_deviation_m"] <= fwconf.num(cfg, "tracking_pos_max_m")
     out["ok"] = bool(
-        out["reaction_cycles"] is not None
+        "invalid" not in out
+        and out["reaction_cycles"] is not None
         and out["safe_cycles"] is not None
         and out["safe_cycles"] <= out["bound_cycles"]
         and out["stays_safe"]
@@ -339,119 +364,196 @@ def plot(out: Path, ref: Array, runs: list[dict[str, Any]], sc: Scenario) -> Non
     plt.close(fig)
 
 
-def main(out: Path, rig_wall_s: float | None = None) -> int:
-    from hil.rig import SCENARIO
+def sync_latency(run_dir: Path) -> dict[str, Any]:
+    """Real-time flight: when each SYNC reached the plant, against the firmware's periodic schedule.
 
+    The plant stamps every SYNC with its wall-clock lag behind the schedule of the first one (truth.bin
+    `wall_lag`); a tick the firmware skipped shows as a gap of two or more periods and moves the schedule
+    on. Latency = arrival - schedule, relative to the earliest (fixed delays cancel): the wake-up
+    lateness of the firmware's tick plus its computation up to the SYNC, plus the bus. Wall-clock ms."""
+    ix, tr = load_truth(run_dir)
+    sim = json.loads((run_dir / "sim.json").read_text())
+    pw = float(sim["period_s"]) * float(sim["dilation"])
+    k = tr[:, ix["k"]]
+    arrival = tr[:, ix["wall_lag"]] + (k - k[0]) * pw
+    if len(arrival) < 2:
+        return {"error": "fewer than two SYNCs recorded"}
+    missed = np.maximum(0.0, np.round(np.diff(arrival) / pw) - 1.0)
+    sched = arrival[0] + (np.arange(len(arrival)) + np.concatenate(([0.0], np.cumsum(missed)))) * pw
+    lat = (arrival - sched) * 1000.0
+    lat -= lat.min()
+    return {
+        "syncs": len(lat),
+        "min_ms": float(lat.min()),
+        "median_ms": float(np.median(lat)),
+        "p99_ms": float(np.percentile(lat, 99)),
+        "max_ms": float(lat.max()),
+        "skipped_ticks": int(missed.sum()),
+        "wall_period_ms": pw * 1000.0,
+    }
+
+
+def judge_track(entry: dict[str, Any], rd: Path, res: dict[str, Any], ref: Array, sc: Scenario) -> None:
+    m = analyse_track(rd, res, ref, sc)
+    entry["metrics"] = m
+    fe = m["final_error"]
+    within = fe["x_m"] <= MAX_ERR_X_M and fe["y_m"] <= MAX_ERR_Y_M and fe["psi_deg"] <= MAX_ERR_PSI_DEG
+    entry["within_target"] = bool(within)
+    # The N repetitions (feed-forward on) must end within the target tolerance; every tracking run,
+    # feed-forward off included, must stay clear of the obstacle, fault-free.
+    entry["ok"] = bool(
+        (within or not entry["feedforward"]) and m["min_clearance_m"] > 0.0 and not entry["faults"]
+    )
+
+
+def judge_realtime(entry: dict[str, Any], rd: Path) -> None:
+    """The real-time flight is graded on an idle machine only: a skipped tick sends no SYNC, and the
+    plant then no longer flies the firmware's physics. Under load it is reported as degraded."""
+    entry["latency"] = sync_latency(rd)
+    skipped = entry["latency"].get("skipped_ticks", 0)
+    if entry["overruns_in_run"] or entry["overruns"] or skipped:
+        entry["realtime"] = (
+            f"degraded: {entry['overruns']} overruns ({entry['overruns_in_run']} in the run), "
+            f"{skipped} ticks without SYNC: the machine did not keep the period; not graded"
+        )
+        entry["ok"] = not entry["error"]
+    else:
+        entry["realtime"] = "graded: no overruns"
+
+
+def judge_run(out: Path, rdef: dict[str, Any], ref: Array, sc: Scenario) -> dict[str, Any]:
+    """One run's entry in report.json, with ok and, if it failed, why."""
+    rd = out / "runs" / rdef["name"]
+    res = json.loads((rd / "result.json").read_text()) if (rd / "result.json").is_file() else {}
+    entry: dict[str, Any] = {
+        "name": rdef["name"],
+        "kind": rdef["kind"],
+        "seed": rdef["seed"],
+        "feedforward": rdef["feedforward"],
+        "clock": rdef.get("clock", "realtime"),
+        "hogs": rdef.get("hogs", 0),
+        "wall_s": res.get("wall_s"),
+        "error": res.get("error"),
+        "log_source": res.get("log_source"),
+        "dilation": res.get("dilation"),
+        "attempt": res.get("attempt"),
+    }
+    if (rd / "sim.json").is_file():
+        sim = json.loads((rd / "sim.json").read_text())
+        keys = (
+            "syncs",
+            "nominal_s",
+            "max_wall_lag_s",
+            "sim_cpu_per_sync_us",
+            "frames_dropped",
+            "vision_sent",
+        )
+        entry["plant"] = {k: sim[k] for k in keys}
+        entry["sync_counter"] = sim.get("sync_counter")
+    tel = read_telemetry(rd / "telemetry.csv")
+    stend = res.get("status_end") or {}
+    entry["overruns"] = int(stend.get("overruns", tel["overruns"][-1] if tel else -1))
+    # overruns while the run itself was flown (the count above is since the daemon's start)
+    entry["overruns_in_run"] = int(tel["overruns"][-1] - tel["overruns"][0]) if tel else None
+    entry["faults"] = fault_names(int(stend.get("faults", 0)))
+    try:
+        if entry["error"]:
+            raise RuntimeError(entry["error"])
+        if entry["clock"] == "lockstep" and res.get("start_on_time") is False:
+            raise RuntimeError(
+                f"the start took effect at cycle {res.get('start_cycle')}, not at the tick after the hold "
+                f"({res.get('start_hold_cycle')} + 1): this flight is not reproducible"
+            )
+        cfg = fwconf.load(rd / "ovf-fw.conf")
+        if rdef["kind"] == "track":
+            judge_track(entry, rd, res, ref, sc)
+        elif rdef["kind"] == "drill":
+            entry["drill"] = analyse_drill(rd, res, cfg, ref, sc)
+            entry["ok"] = entry["drill"]["ok"]
+            entry["invalid"] = entry["drill"].get("invalid")
+        else:
+            entry["drill"] = analyse_upload_cut(rd, res)
+            entry["ok"] = entry["drill"]["ok"]
+    except (OSError, ValueError, KeyError, RuntimeError) as e:
+        entry["ok"] = False
+        entry["error"] = entry["error"] or str(e)
+    if entry["clock"] == "realtime" and rdef["kind"] == "track" and (rd / "truth.bin").is_file():
+        judge_realtime(entry, rd)
+    # nothing may crash: the firmware exits 0 after its SIGTERM shutdown, the plant process too
+    entry["fw_rc"], entry["sim_rc"] = res.get("fw_rc"), res.get("sim_rc")
+    if entry["fw_rc"] != 0 or entry["sim_rc"] != 0:
+        entry["ok"] = False
+        entry["error"] = entry["error"] or f"exit status firmware {entry['fw_rc']}, plant {entry['sim_rc']}"
+    return entry
+
+
+def table(group: list[dict[str, Any]]) -> dict[str, Any]:
+    fe = [r["metrics"]["final_error"] for r in group if "metrics" in r and "final_error" in r["metrics"]]
+    tk = [r["metrics"]["tracking"] for r in group if "metrics" in r and "tracking" in r["metrics"]]
+    mt = [r["metrics"] for r in group if "metrics" in r and "final_error" in r["metrics"]]
+    return {
+        "n": len(fe),
+        "x_m": stats([e["x_m"] for e in fe]),
+        "y_m": stats([e["y_m"] for e in fe]),
+        "psi_deg": stats([e["psi_deg"] for e in fe]),
+        "rms_tracking_m": stats([t["rms_pos_m"] for t in tk]),
+        "max_tracking_m": stats([t["max_pos_m"] for t in tk]),
+        "min_clearance_m": stats([m["min_clearance_m"] for m in mt]),
+        "chaser_drift_max_deg": stats([m["chaser_drift"]["max_vs_planner_deg"] for m in mt]),
+        "overruns": stats([float(r["overruns"]) for r in group]),
+        "overruns_in_run": stats(
+            [float(r["overruns_in_run"]) for r in group if r["overruns_in_run"] is not None]
+        ),
+    }
+
+
+def reproducibility(out: Path, runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Each run flown beside CPU hogs against its twin flown without: byte-identical truth and telemetry."""
+    checks = []
+    for r in runs:
+        if not r["hogs"]:
+            continue
+        twin = next(
+            (
+                t
+                for t in runs
+                if not t["hogs"]
+                and t["clock"] == r["clock"] == "lockstep"
+                and (t["kind"], t["seed"], t["feedforward"]) == (r["kind"], r["seed"], r["feedforward"])
+            ),
+            None,
+        )
+        c: dict[str, Any] = {
+            "run": r["name"],
+            "twin": None if twin is None else twin["name"],
+            "hogs": r["hogs"],
+        }
+        if twin is not None:
+            for f in ("truth.bin", "telemetry.csv"):
+                a, b = out / "runs" / r["name"] / f, out / "runs" / twin["name"] / f
+                c[f] = a.is_file() and b.is_file() and a.read_bytes() == b.read_bytes()
+        c["ok"] = bool(twin is not None and c["truth.bin"] and c["telemetry.csv"])
+        if not c["ok"]:
+            r["ok"] = False
+            r["error"] = r["error"] or f"not byte-identical to its twin {c['twin']}: {c}"
+        checks.append(c)
+    return checks
+
+
+def main(out: Path, rig_wall_s: float | None = None) -> int:
     sc = load_scenario(SCENARIO)
     ref = np.loadtxt(out / "traj.csv", delimiter=",", skiprows=1)
     fly = json.loads((out / "fly.json").read_text()) if (out / "fly.json").is_file() else {}
-    runs: list[dict[str, Any]] = []
-    failures: list[str] = []
-    for rdef in fly.get("runs", []):
-        rd = out / "runs" / rdef["name"]
-        res = json.loads((rd / "result.json").read_text()) if (rd / "result.json").is_file() else {}
-        entry: dict[str, Any] = {
-            "name": rdef["name"],
-            "kind": rdef["kind"],
-            "seed": rdef["seed"],
-            "feedforward": rdef["feedforward"],
-            "wall_s": res.get("wall_s"),
-            "error": res.get("error"),
-            "log_source": res.get("log_source"),
-            "dilation": res.get("dilation"),
-            "attempt": res.get("attempt"),
-        }
-        if (rd / "sim.json").is_file():
-            sim = json.loads((rd / "sim.json").read_text())
-            entry["plant"] = {
-                k: sim[k]
-                for k in (
-                    "syncs",
-                    "nominal_s",
-                    "max_wall_lag_s",
-                    "sim_cpu_per_sync_us",
-                    "frames_dropped",
-                    "vision_sent",
-                )
-            }
-        tel = read_telemetry(rd / "telemetry.csv")
-        stend = res.get("status_end") or {}
-        entry["overruns"] = int(stend.get("overruns", tel["overruns"][-1] if tel else -1))
-        # overruns while the run itself was flown (the count above is since the daemon's start)
-        entry["overruns_in_run"] = int(tel["overruns"][-1] - tel["overruns"][0]) if tel else None
-        entry["faults"] = fault_names(int(stend.get("faults", 0)))
-        try:
-            if entry["error"]:
-                raise RuntimeError(entry["error"])
-            cfg = fwconf.load(rd / "ovf-fw.conf")
-            if rdef["kind"] == "track":
-                m = analyse_track(rd, res, ref, sc)
-                entry["metrics"] = m
-                fe = m["final_error"]
-                within = (
-                    fe["x_m"] <= MAX_ERR_X_M and fe["y_m"] <= MAX_ERR_Y_M and fe["psi_deg"] <= MAX_ERR_PSI_DEG
-                )
-                entry["within_target"] = bool(within)
-                # The N repetitions (feed-forward on) must end within the target tolerance; every
-                # tracking run, feed-forward off included, must stay clear of the obstacle, fault-free.
-                ok = (
-                    (within or not rdef["feedforward"]) and m["min_clearance_m"] > 0.0 and not entry["faults"]
-                )
-                entry["ok"] = bool(ok)
-            elif rdef["kind"] == "drill":
-                entry["drill"] = analyse_drill(rd, res, cfg, ref, sc)
-                entry["ok"] = entry["drill"]["ok"]
-            else:
-                entry["drill"] = analyse_upload_cut(rd, res)
-                entry["ok"] = entry["drill"]["ok"]
-        except (OSError, ValueError, KeyError, RuntimeError) as e:
-            entry["ok"] = False
-            entry["error"] = entry["error"] or repr(e)
-        # nothing may crash: the firmware exits 0 after its SIGTERM shutdown, the plant process too
-        entry["fw_rc"], entry["sim_rc"] = res.get("fw_rc"), res.get("sim_rc")
-        if entry["fw_rc"] != 0 or entry["sim_rc"] != 0:
-            entry["ok"] = False
-            entry["error"] = (
-                entry["error"] or f"exit status firmware {entry['fw_rc']}, plant {entry['sim_rc']}"
-            )
-        if not entry["ok"]:
-            failures.append(entry["name"])
-        runs.append(entry)
-
-    def table(group: list[dict[str, Any]]) -> dict[str, Any]:
-        fe = [r["metrics"]["final_error"] for r in group if "metrics" in r and "final_error" in r["metrics"]]
-        tk = [r["metrics"]["tracking"] for r in group if "metrics" in r and "tracking" in r["metrics"]]
-        mt = [r["metrics"] for r in group if "metrics" in r and "final_error" in r["metrics"]]
-        return {
-            "n": len(fe),
-            "x_m": stats([e["x_m"] for e in fe]),
-            "y_m": stats([e["y_m"] for e in fe]),
-            "psi_deg": stats([e["psi_deg"] for e in fe]),
-            "rms_tracking_m": stats([t["rms_pos_m"] for t in tk]),
-            "max_tracking_m": stats([t["max_pos_m"] for t in tk]),
-            "min_clearance_m": stats([m["min_clearance_m"] for m in mt]),
-            "chaser_drift_max_deg": stats([m["chaser_drift"]["max_vs_planner_deg"] for m in mt]),
-            "overruns": stats([float(r["overruns"]) for r in group]),
-            "overruns_in_run": stats(
-                [float(r["overruns_in_run"]) for r in group if r["overruns_in_run"] is not None]
-            ),
-        }
-
-    track_on = [r for r in runs if r["kind"] == "track" and r["feedforward"]]
-    track_off = [r for r in runs if r["kind"] == "track" and not r["feedforward"]]
+    runs = [judge_run(out, rdef, ref, sc) for rdef in fly.get("runs", [])]
+    repro = reproducibility(out, runs)
+    failures = [r["name"] for r in runs if not r["ok"]]
+    graded = [r for r in runs if r["kind"] == "track" and r["clock"] == "lockstep" and not r["hogs"]]
     report = {
         "pass": not failures and bool(runs),
         "failures": failures,
-        "criteria": {
-            "final_error_applies_to": "every feed-forward-on run (the N repetitions)",
-            "final_x_m": MAX_ERR_X_M,
-            "final_y_m": MAX_ERR_Y_M,
-            "final_psi_deg": MAX_ERR_PSI_DEG,
-            "min_clearance_m": "> 0",
-            "faults": "none in tracking runs",
-            "clearance_applies_to": "every tracking run",
-            "drills": "quick stop / zero torque within bound_cycles, stays safe, expected fault",
-        },
+        "criteria": CRITERIA,
+        "lockstep": bool(graded)
+        and all(r["clock"] == "lockstep" for r in runs if r["kind"] != "track" or r in graded),
         "rig": {
             "wall_s": rig_wall_s,
             "fly_wall_s": fly.get("wall_s"),
@@ -463,10 +565,17 @@ def main(out: Path, rig_wall_s: float | None = None) -> int:
             else None,
         },
         "table2": {
-            "feedforward_on": table(track_on),
-            "feedforward_off": table(track_off),
+            "feedforward_on": table([r for r in graded if r["feedforward"]]),
+            "feedforward_off": table([r for r in graded if not r["feedforward"]]),
             "paper": PAPER_TABLE2,
         },
+        "sync_counter": {r["name"]: r.get("sync_counter") for r in runs if r.get("sync_counter") is not None},
+        "realtime": {
+            r["name"]: {k: r.get(k) for k in ("realtime", "latency", "overruns", "overruns_in_run", "ok")}
+            for r in runs
+            if r["clock"] == "realtime" and r["kind"] == "track"
+        },
+        "reproducibility": repro,
         "drills": {r["name"]: r.get("drill") for r in runs if r["kind"] != "track"},
         "runs": runs,
     }
@@ -503,9 +612,24 @@ def summary_text(rep: dict[str, Any]) -> str:
             )
         s = t["chaser_drift_max_deg"]
         lines.append(f"    {'chaser drift [deg]':22s}{s['min']:9.4f}  {s['max']:9.4f}  {s['avg']:9.4f}")
+    for name, rt in rep["realtime"].items():
+        lat = rt.get("latency") or {}
+        fig = "/".join(f"{lat.get(k, math.nan):.2f}" for k in ("min_ms", "median_ms", "p99_ms", "max_ms"))
+        lines.append(
+            f"  {name}: SYNC latency min/median/p99/max {fig} ms wall, {rt['overruns']} overruns "
+            f"-> {rt['realtime']}"
+        )
+    for c in rep["reproducibility"]:
+        same = {f: "identical" if c.get(f) else "DIFFERS" for f in ("truth.bin", "telemetry.csv")}
+        lines.append(
+            f"  {c['run']} ({c['hogs']} hogs) vs {c['twin']}: truth.bin {same['truth.bin']}, "
+            f"telemetry.csv {same['telemetry.csv']}"
+        )
     for name, d in rep["drills"].items():
         if d is None:
             lines.append(f"  {name}: no result")
+        elif "invalid" in d:
+            lines.append(f"  {name}: INVALID: {d['invalid']}")
         elif "reaction_cycles" in d:
             lines.append(
                 f"  {name}: commanded safe after {d['reaction_cycles']} cycles, drives safe after "

@@ -18,11 +18,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from hil import fwconf
-
-REPO = Path(__file__).resolve().parent.parent
-OUT = REPO / "build" / "hil"
-FW_BIN = Path(os.environ.get("HIL_FW_BIN", str(REPO / "build" / "arm" / "firmware" / "ovf-fw")))
-SCENARIO = REPO / "scenarios" / "paper.toml"
+from hil.paths import FW_BIN, OUT, REPO, SCENARIO
 
 # HIL control rate and time dilation (docs/hil.md, "Timing"): 100 Hz keeps a 16 s manoeuvre at
 # 1600 cycles; the firmware's wall-clock period is dilation / rate, long enough for qemu-arm in a
@@ -40,6 +36,15 @@ HIL_GAINS = {
 }  # fmt: skip
 START_AT_S = 3.0  # drills: fault injected this long after all drives reached Operation enabled
 AFTER_FAULT_S = 1.0  # drills: nominal time recorded after the fault latched
+# Lockstep (firmware/seam.h, docs/hil.md "Lockstep"): the plant holds the firmware's clock at these
+# nominal times so that the rig's link commands take effect at a fixed tick: the upload at the first
+# tick (the firmware is booting), the start command once it is idle (boot + first vision frames take
+# well under 1 s), the end after the manoeuvre, the hold and the stop (track) or the drill.
+HOLD_START_S = 2.0
+HOLD_END_AFTER_S = 1.0  # track: after the trajectory's last sample + hold_after_end_s
+DRILL_RECORD_S = START_AT_S + 1.0 + 5.0 + AFTER_FAULT_S  # drills: enabling, fault, its bound, after
+LINK_RUNS = ("nominal-1", "drill-upload-cut")  # lockstep runs that upload and fetch the log over the link
+LOCKSTEP_NICE = 15  # lockstep plant, firmware and CPU hogs; the real-time flight's at -5
 
 
 @dataclass
@@ -52,10 +57,17 @@ class RunDef:
     feedforward: int = 1
     fault: dict[str, Any] | None = None
     dist: dict[str, Any] = field(default_factory=dict)
+    clock: str = "lockstep"  # lockstep (simulator-released ticks) | realtime (the board's periodic clock)
+    hogs: int = 0  # CPU-hog processes beside the flight (-1: one per CPU): the reproducibility twin
 
 
 def default_runs(n: int, n_ff_off: int, drills: bool) -> list[RunDef]:
-    runs = [RunDef(f"nominal-{i}", "track", i) for i in range(1, n + 1)]
+    # The real-time flight first (the machine is quietest then); the twin of nominal-2 flies beside
+    # one CPU hog per core and must log byte for byte what nominal-2 logged (report.py).
+    runs = [RunDef("realtime-1", "track", 1, clock="realtime")]
+    runs += [RunDef(f"nominal-{i}", "track", i) for i in range(1, n + 1)]
+    if n >= 2:
+        runs.append(RunDef("repro-2", "track", 2, hogs=-1))
     runs += [RunDef(f"ff-off-{i}", "track", i, feedforward=0) for i in range(1, n_ff_off + 1)]
     if drills:
         runs += [
@@ -167,10 +179,21 @@ class Flight:
     """Everything for one run: the config, the plant process, the firmware under qemu-arm, the link."""
 
     def __init__(
-        self, rd: RunDef, out: Path, mode: str, iface: str, dilation: float, port_kind: str, slot: int = 0
+        self,
+        rd: RunDef,
+        out: Path,
+        mode: str,
+        iface: str,
+        dilation: float,
+        port_kind: str,
+        slot: int = 0,
+        lockstep: bool = True,
     ) -> None:
         from hil.ptylink import PtyLink
 
+        self.lockstep = lockstep
+        if self.lockstep:
+            dilation = 1.0
         self.rd = rd
         self.dir = out / "runs" / rd.name
         shutil.rmtree(self.dir, ignore_errors=True)
@@ -191,6 +214,7 @@ class Flight:
             "feedforward": rd.feedforward,
             "fault": rd.fault,
             "mode": mode,
+            "lockstep": self.lockstep,
             "dilation": dilation,
             "rate_hz": HIL_RATE_HZ,
             "events": [],
@@ -241,6 +265,7 @@ class Flight:
                 "vision_udp_port": str(5005 + self.slot),
                 "log_dir": str(self.dir / "fw-runs"),
                 "serial_device": "",
+                "lockstep": "1" if self.lockstep else "0",
             }
         )
         if os.environ.get("HIL_FW_GAINS", "hil") == "hil":  # HIL_FW_GAINS=firmware: keep ovf-fw.conf's
@@ -252,7 +277,7 @@ class Flight:
         path.write_text(fwconf.render(cfg, f"HIL run {self.rd.name} (written by hil/rig.py)"))
         return path
 
-    def start_sim(self, conf: Path, q0: list[float]) -> None:
+    def start_sim(self, conf: Path, q0: list[float], holds: list[float] | None = None) -> None:
         from hil.disturb import Disturbances
 
         dist = Disturbances(**self.rd.dist).as_dict()
@@ -265,6 +290,8 @@ class Flight:
             "port_kind": self.port_kind,
             "dist": dist,
             "faults": [self.rd.fault] if self.rd.fault else [],
+            "lockstep": self.lockstep,
+            "holds": holds or [],
         }
         self.result["disturbances"] = dist
         sp = self.dir / "sim-spec.json"
@@ -274,9 +301,10 @@ class Flight:
         p = subprocess.Popen(
             [sys.executable, "-m", "hil.sim", str(sp)],
             cwd=REPO,
+            stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=err,
-            preexec_fn=_realtime_child,
+            preexec_fn=self.child,
         )
         self.procs.append(p)
         self.sim = p
@@ -292,11 +320,24 @@ class Flight:
         self.files.append(outf)
         fw = self.out / "ovf-fw" if (self.out / "ovf-fw").is_file() else FW_BIN
         cmd = [qemu, str(fw), "--config", str(conf), "--serial", self.link.fw_path]
+        if self.lockstep and shutil.which("setpriv"):
+            # Lockstep needs no locked memory; without CAP_IPC_LOCK the firmware's mlockall fails (a
+            # warning) instead of faulting in all of qemu-arm's ~190 MB (~12 s of CPU in the guest).
+            cmd = ["setpriv", "--bounding-set=-ipc_lock", "--", *cmd]
         self.fw = subprocess.Popen(
-            cmd, cwd=REPO, stdout=outf, stderr=subprocess.STDOUT, preexec_fn=_realtime_child
+            cmd, cwd=REPO, stdout=outf, stderr=subprocess.STDOUT, preexec_fn=self.child
         )
         self.procs.append(self.fw)
         self.event("firmware started")
+
+    def child(self) -> None:
+        """preexec_fn of the plant and the firmware: real-time runs ahead of everything, lockstep runs
+        behind it (their clock waits for them; they share the CPUs with the hogs as equals)."""
+        if self.lockstep:
+            with contextlib.suppress(OSError):
+                os.setpriority(os.PRIO_PROCESS, 0, LOCKSTEP_NICE)
+        else:
+            _realtime_child()
 
     def event(self, what: str) -> None:
         self.result["events"].append([round(time.monotonic() - self.t0, 2), what])
@@ -353,6 +394,8 @@ class Flight:
     def fly(self, traj: Path, traj_alt: Path, q0: list[float]) -> dict[str, Any]:
         from host._shared import lib
 
+        if self.lockstep:
+            return self.fly_lockstep(traj, traj_alt, q0)
         conf = self.write_config()
         self.start_sim(conf, q0)
         self.start_fw(conf)
@@ -391,6 +434,158 @@ class Flight:
         r["status_end"] = st
         self.fetch_log()
         return r
+
+    # -- lockstep ------------------------------------------------------------------------------
+
+    def wait_hold(self, timeout: float) -> int:
+        """The plant's next "HIL-SIM HOLD k t": the firmware's clock stands after tick k; returns k."""
+        import select
+
+        assert self.sim.stdout is not None
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            if self.fw.poll() is not None:
+                raise RuntimeError(f"firmware exited with {self.fw.returncode}; see {self.dir / 'fw.out'}")
+            ready, _, _ = select.select([self.sim.stdout], [], [], 1.0)
+            if not ready:
+                continue
+            line = self.sim.stdout.readline().decode(errors="replace")
+            if not line:
+                raise RuntimeError(f"plant process ended; see {self.dir / 'sim.err'}")
+            if line.startswith("HIL-SIM HOLD"):
+                k, t = line.split()[2:4]
+                self.event(f"plant holds the clock at SYNC {k} (t = {float(t):.2f} s)")
+                return int(k)
+        raise RuntimeError(f"the plant did not reach its next hold within {timeout:.0f} s wall")
+
+    def resume(self) -> None:
+        assert self.sim.stdin is not None
+        self.sim.stdin.write(b"go\n")
+        self.sim.stdin.flush()
+
+    def command_at_hold(self, t: int, what: str) -> int:
+        """A link command while the clock stands: the firmware's control loop takes it at the next tick.
+
+        The session is opened first, so that the command's request is the only traffic; the firmware's
+        link thread posts the command as soon as it has read the request and then waits (up to 1 s,
+        firmware/link_server.c) for the control loop. The clock is released once the firmware has read
+        every byte of it and the cable stayed quiet for a moment; the report checks that the command
+        took effect at the tick after the hold (`start_cycle`)."""
+        from host.link import ops
+        from host.link.errors import LinkError
+
+        res: dict[str, str] = {}
+
+        def send() -> None:
+            try:
+                ops.command(c, t, what)
+                res["ok"] = ""
+            except LinkError as e:
+                res["error"] = str(e)
+
+        t0 = time.monotonic()
+        with ops.session(self.link.host_path, ops.DEFAULT_BAUD, retries=3) as c:
+            sent = self.link.bytes_to_fw
+            th = threading.Thread(target=send, daemon=True)
+            th.start()
+            if not self.link.wait_quiet(sent, 0.25, 60.0):
+                raise RuntimeError(f"{what}: the serial link did not settle")
+            self.resume()
+            th.join(120.0)
+        rc = 0 if "ok" in res else 1
+        self.event(f"{what} at the hold -> {rc} {res.get('error', '')}({time.monotonic() - t0:.1f} s)")
+        return rc
+
+    def store_trajectory(self, traj: Path) -> None:
+        """The trajectory already in the firmware's storage when it starts (as after a reboot on the
+        board): the image `host upload` would send (host/link/trajcsv.py), at the firmware's traj_path."""
+        from host.link import trajcsv
+
+        table = trajcsv.read_csv(traj)
+        image = trajcsv.encode_image(table, trajcsv.sample_rate(table, traj))
+        (self.dir / "fw-store" / "trajectory.bin").write_bytes(image)
+
+    def fly_lockstep(self, traj: Path, traj_alt: Path, q0: list[float]) -> dict[str, Any]:
+        """The trajectory uploaded at the first tick (or stored before the start), the start command at
+        HOLD_START_S, the end at a fixed nominal time: every flight of a seed the same, however fast or
+        busy the machine. `host upload` and `host log` in the runs that exercise the link
+        (LINK_RUNS), the firmware's own run log elsewhere (the link costs more wall time than the flight)."""
+        from host._shared import lib
+
+        r = self.result
+        conf = self.write_config()
+        cfg = fwconf.load(conf)
+        via_link = self.rd.name in LINK_RUNS
+        if self.rd.kind == "track":
+            duration = float(traj.read_text().rstrip().rsplit("\n", 1)[1].split(",")[0])
+            t_end = HOLD_START_S + duration + fwconf.num(cfg, "hold_after_end_s") + HOLD_END_AFTER_S
+        elif self.rd.kind == "drill":
+            t_end = HOLD_START_S + DRILL_RECORD_S
+        else:
+            t_end = HOLD_START_S + START_AT_S
+        holds = [HOLD_START_S, t_end] if self.rd.kind != "upload-cut" else [HOLD_START_S, t_end, t_end + 2.0]
+        if via_link:
+            holds.insert(0, 0.0)
+        else:
+            self.store_trajectory(traj)
+        self.start_sim(conf, q0, holds=holds)
+        self.start_fw(conf)
+        if via_link:
+            self.wait_hold(120.0)
+            r["upload_rc"] = self.host("upload", str(traj), "--quiet")
+            if r["upload_rc"] != 0:
+                raise RuntimeError("host upload failed")
+            self.resume()
+        r["start_hold_cycle"] = self.wait_hold(600.0)
+        st = self.status()
+        if st is None or st["state"] != lib.LINK_FW_IDLE:
+            r["status_end"] = st
+            raise RuntimeError(f"firmware not idle at t = {HOLD_START_S} s: status {st}")
+        self.event("firmware idle")
+        if self.rd.kind == "upload-cut":
+            self.cut_upload(traj_alt, st)
+        r["start_rc"] = self.command_at_hold(lib.LINK_T_START, "START")
+        if r["start_rc"] != 0:
+            r["status_end"] = self.status()
+            raise RuntimeError(f"host start failed; firmware status {r['status_end']}")
+        run_id = self.status_field("run_id")
+        self.wait_hold(3600.0)
+        if self.rd.kind == "upload-cut":  # the previous trajectory flies: stop it after a while
+            r["stop_rc"] = self.command_at_hold(lib.LINK_T_STOP, "STOP")
+            self.wait_hold(600.0)
+        st = self.status()
+        if st is None or st["run_id"] != run_id:
+            raise RuntimeError(f"status at the end hold: {st}")
+        self.event(f"run ended in state {st['state']}, faults 0x{st['faults']:x}")
+        r["status_end"] = st
+        if via_link:
+            self.fetch_log()
+        else:
+            self.own_log()
+        r["start_cycle"] = first_cycle(self.dir / "telemetry.csv")
+        r["start_on_time"] = r["start_cycle"] == r["start_hold_cycle"] + 1
+        return r
+
+    def cut_upload(self, traj_alt: Path, before: dict[str, Any]) -> None:
+        """While the clock stands: an upload of B cut after 40 kB; A must still be stored afterwards."""
+        r = self.result
+        sent0 = self.link.bytes_to_fw
+        self.link.cut_after(40_000)
+        r["cut_upload_rc"] = self.host("upload", str(traj_alt), "--quiet", "--retries", "2")
+        r["cut_after_bytes"] = self.link.bytes_to_fw - sent0
+        self.event(f"cable cut after {r['cut_after_bytes']} bytes of the second upload")
+        self.link.reconnect()
+        after = self.status()
+        r["traj_before"] = before["traj_sha"]
+        r["traj_after"] = None if after is None else after["traj_sha"]
+        r["previous_intact"] = after is not None and after["traj_sha"] == before["traj_sha"]
+
+    def own_log(self) -> None:
+        """The firmware's own run log from its log_dir (the file `host log` downloads)."""
+        own = sorted((self.dir / "fw-runs").glob("run-*.csv"))
+        if own:
+            shutil.copyfile(own[-1], self.dir / "telemetry.csv")
+            self.result["log_source"] = f"firmware log_dir ({own[-1].name})"
 
     def fetch_log(self) -> None:
         """`host log` of the run; the firmware's own file from its log_dir if the link cannot deliver it."""
@@ -458,6 +653,13 @@ class Flight:
 
     def close(self) -> None:
         self._mon_stop = True
+        if self.lockstep and hasattr(self, "fw") and hasattr(self, "sim") and self.fw.poll() is None:
+            # The firmware's shutdown sequence runs on the plant's clock: signal it, then let the clock go.
+            self.fw.send_signal(signal.SIGTERM)
+            with contextlib.suppress(OSError, ValueError):
+                self.resume()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.fw.wait(60)
         for p in reversed(self.procs):
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
@@ -473,6 +675,16 @@ class Flight:
             f.close()
         self.result["wall_s"] = round(time.monotonic() - self.t0, 2)
         (self.dir / "result.json").write_text(json.dumps(self.result, indent=1))
+
+
+def first_cycle(telemetry: Path) -> int | None:
+    """The firmware cycle of a run log's first record (the cycle that took the start command)."""
+    try:
+        with telemetry.open() as f:
+            f.readline()
+            return int(f.readline().split(",", 1)[0])
+    except (OSError, ValueError):
+        return None
 
 
 def initial_state(traj: Path) -> list[float]:
@@ -526,14 +738,35 @@ def overload(fl: Flight, rd: RunDef, rc: int, st: dict[str, Any]) -> str | None:
 def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int) -> int:
     """One run in this process (a slot of fly_all): its own vcan interface, UDP port and ptys."""
     mode = os.environ.get("RUN_ON_VCAN", "direct")
-    traj, alt = out / "traj.csv", out / "traj-alt.csv"
     if os.geteuid() == 0:
-        # `host upload` and the status polls must not starve the plant and the firmware: this
-        # process runs at nice 10, the plant and the firmware at -5.
+        # `host upload` and the status polls must not starve a real-time flight: this process runs at
+        # nice 10, its plant and firmware at -5 (lockstep ones at LOCKSTEP_NICE).
         os.nice(10)
+    hogs = start_hogs(rd.hogs)
+    try:
+        rc = fly_attempts(out, rd, port_kind, dil, iface, slot, mode)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    return rc
+
+
+def start_hogs(n: int) -> list[subprocess.Popen[bytes]]:
+    """n busy-looping processes (-1: one per CPU) at the lockstep flights' priority."""
+    count = (os.cpu_count() or 1) if n < 0 else n
+    code = f"import os; os.setpriority(os.PRIO_PROCESS, 0, {LOCKSTEP_NICE})\nwhile True: pass"
+    if count:
+        log(f"{count} CPU hog(s) beside this flight")
+    return [subprocess.Popen([sys.executable, "-c", code]) for _ in range(count)]
+
+
+def fly_attempts(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int, mode: str) -> int:
+    """The run; a real-time run that failed because the machine did not keep up once more, slower."""
+    traj, alt = out / "traj.csv", out / "traj-alt.csv"
     rc = 1
     for attempt in range(2):
-        fl = Flight(rd, out, mode, iface, dil, port_kind, slot)
+        fl = Flight(rd, out, mode, iface, dil, port_kind, slot, rd.clock == "lockstep")
         fl.result["attempt"] = attempt + 1
         try:
             fl.fly(traj, alt, initial_state(traj))
@@ -544,7 +777,7 @@ def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot:
         finally:
             fl.close()
         st = fl.result.get("status_end") or {}
-        why = overload(fl, rd, rc, st)
+        why = None if fl.lockstep else overload(fl, rd, rc, st)
         if why is None:
             break
         fl.result["retried_because"] = why
@@ -680,7 +913,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.step == "fly":
         return fly_all(a.out, runs, a.port_kind, a.dilation, a.parallel)
     if a.step == "report":
-        from hil import report
+        from hil import report  # numpy, matplotlib: only for this step
 
         return report.main(a.out, rig_wall_s=a.rig_wall)
     # all: prepare natively, fly on vcan (one guest boot at most), report natively

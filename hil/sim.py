@@ -6,6 +6,7 @@ import argparse
 import json
 import random
 import signal
+import struct
 import sys
 import time
 from array import array
@@ -34,6 +35,7 @@ RECORD_FIELDS = (
     + ["rpdo_fresh", "vision_sent", "dropped"]
 )
 FAULT_KINDS = ("heartbeat-stop", "emcy", "bus-quiet", "vision-freeze", "encoder-stick")
+LOCKSTEP_COB_ID = 0x7FF  # FW_LOCKSTEP_COB_ID, firmware/seam.h
 
 
 @dataclass
@@ -59,6 +61,11 @@ class Spec:
     dist: dict[str, Any] = field(default_factory=dict)
     faults: list[dict[str, Any]] = field(default_factory=list)
     max_nominal_s: float = 120.0
+    # Lockstep (firmware/seam.h): after each SYNC's period, send the release frame that starts the
+    # firmware's next tick; before releasing the first SYNC at or after each time in holds (nominal s),
+    # print "HIL-SIM HOLD k t" and wait for a line on stdin (the rig's start and end points).
+    lockstep: bool = False
+    holds: list[float] = field(default_factory=list)
 
     @staticmethod
     def load(path: Path) -> Spec:
@@ -133,6 +140,11 @@ class Sim:
         self.outbufs = [ffi.buffer(self.outb + i, 16) for i in range(32)]
         self._timeout: float | None = None
         self.tx_errors = 0
+        self.holds = sorted(spec.holds)
+        self.release_frames = 0  # frames and datagrams sent since the last release
+        self.release_dgrams = 0
+        if spec.lockstep and self.raw is None:
+            raise ValueError("lockstep needs the raw CAN port (port_kind raw)")
 
     def lose(self) -> bool:
         p = self.dist.frame_loss
@@ -153,6 +165,7 @@ class Sim:
             if raw is not None:  # hilp_frame is a struct can_frame: straight from the C buffer
                 try:
                     raw.send(self.outbufs[i])
+                    self.release_frames += 1
                 except OSError:
                     self.tx_errors += 1
             else:
@@ -190,7 +203,49 @@ class Sim:
             raise FloatingPointError(f"hil/plant: status {self.status[0]} at t={self.s.t:.4f}")
         self.send_out(n)
 
+    def release(self) -> bool:
+        """Lockstep: the firmware's next tick may start (after a hold, once the rig says so); False
+        when the rig closed the plant's stdin instead."""
+        if self.holds and self.tdev >= self.holds[0] - 1e-9:
+            self.holds.pop(0)
+            print(f"HIL-SIM HOLD {self.k} {self.tdev:.6f}", flush=True)
+            if not sys.stdin.readline():
+                return False
+        data = struct.pack("<IBB", self.k & 0xFFFFFFFF, self.release_frames, self.release_dgrams)
+        assert self.raw is not None
+        self.raw.send(struct.pack("<IB3x8s", LOCKSTEP_COB_ID, len(data), data))
+        self.release_frames = self.release_dgrams = 0
+        return True
+
+    def run_lockstep(self) -> dict[str, Any]:
+        """Nominal time only: the plant moves on each SYNC, the firmware's clock on each release."""
+        print("HIL-SIM READY", flush=True)
+        while not self.stopping:
+            cob = self.recv(0.5)  # only to see self.stopping: no time passes without a SYNC
+            if cob is None:
+                continue
+            self.frames_in += 1
+            if cob != self.sync_id and (cob in self.rpdo_ids or cob == self.master_hb_id) and self.lose():
+                continue
+            self.n_in += 1
+            if cob == self.sync_id:
+                if self.k == 0:  # the drives power on with the firmware's first tick
+                    self.send_out(lib.hilp_bus_power_on(self.b, self.tdev, self.outb, 32))
+                self.tdev += self.period
+                t0 = time.perf_counter()
+                self.on_sync(time.monotonic())
+                self.proc_time += time.perf_counter() - t0
+                if not self.release():
+                    break
+            elif self.n_in >= 63:
+                self.rx()
+            if self.plant_t() > self.spec.max_nominal_s:
+                break
+        return self.finish()
+
     def run(self) -> dict[str, Any]:
+        if self.spec.lockstep:
+            return self.run_lockstep()
         self.send_out(lib.hilp_bus_power_on(self.b, self.tdev, self.outb, 32))
         grace = 4 * self.period * self.dilation
         wall_mark = time.monotonic()
@@ -259,13 +314,17 @@ class Sim:
         self.inject()
         self.k += 1
         lag = wall - self.wall_first_sync - (self.k - self.k_first) * self.period * self.dilation
+        if self.spec.lockstep:
+            lag = 0.0  # the firmware waits for the plant: no schedule to lag (and the log stays reproducible)
         self.max_lag = max(self.max_lag, lag)
         self.rx()
         s, b = self.s, self.b
         q = ffi.unpack(s.q, 6)
         lib.ffd_gripper_pose(self.body, s.q, self.pose)
         self.vision.expose(self.tdev, (self.pose[0], self.pose[1], self.pose[2]), (q[0], q[1], q[2]))
+        sent0 = self.vision.sent
         sent = self.vision.poll(self.tdev)
+        self.release_dgrams += self.vision.sent - sent0
         tau_cmd = ffi.unpack(s.tau_cmd, 3)
         self.tau_cmd = tau_cmd
         d0, d1, d2 = b.drive[0], b.drive[1], b.drive[2]

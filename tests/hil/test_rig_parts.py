@@ -95,7 +95,17 @@ def test_pty_cable_passes_bytes_both_ways_and_can_be_cut() -> None:
 def test_default_run_list() -> None:
     runs = rig.default_runs(6, 2, True)
     names = [r.name for r in runs]
-    assert names[:6] == [f"nominal-{i}" for i in range(1, 7)] and len({r.seed for r in runs[:6]}) == 6
+    nominal = [r for r in runs if r.name.startswith("nominal-")]
+    assert [r.name for r in nominal] == [f"nominal-{i}" for i in range(1, 7)] and len(
+        {r.seed for r in nominal}
+    ) == 6
+    assert all(r.clock == "lockstep" and not r.hogs for r in nominal)
+    # one real-time flight, and the twin of a nominal run beside CPU hogs
+    assert [r.name for r in runs if r.clock == "realtime"] == ["realtime-1"]
+    twin = [r for r in runs if r.hogs]
+    assert len(twin) == 1 and any(
+        (n.seed, n.kind, n.feedforward) == (twin[0].seed, "track", 1) for n in nominal
+    )
     assert [r.feedforward for r in runs if r.name.startswith("ff-off")] == [0, 0]
     assert {r.fault["kind"] for r in runs if r.fault} == {
         "heartbeat-stop",

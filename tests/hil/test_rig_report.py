@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from hil import report, vision
-from hil.rig import SCENARIO
+from hil.paths import SCENARIO
 from hil.sim import RECORD_FIELDS
 
 Q0 = [0.2, 0.7, 0.0, math.radians(80.5), math.radians(-119.51), math.radians(-51.0)]
@@ -92,6 +92,57 @@ def test_drill_fails_when_torque_comes_back(tmp_path: Path) -> None:
     res = {"status_end": {"faults": 2, "first_fault": 2}, "fw_rc": 0}
     d = report.analyse_drill(tmp_path, res, {"rate_hz": "100"})
     assert not d["stays_safe"] and not d["ok"]
+
+
+def test_drill_invalid_when_a_fault_latched_before_the_injection(tmp_path: Path) -> None:
+    write_truth(tmp_path, drill_rows(k_cmd=42, k_safe=43), k_inj=41)
+    stend = {"faults": 2, "first_fault": 2, "fault_cycle": 30}
+    res = {"status_end": stend, "fw_rc": 0, "disturbances": {}}
+    d = report.analyse_drill(tmp_path, res, {"rate_hz": "100"})
+    assert "before the injection" in d["invalid"] and not d["ok"]
+    stend["fault_cycle"] = 42
+    assert "invalid" not in report.analyse_drill(tmp_path, res, {"rate_hz": "100"})
+
+
+def test_sync_latency_from_the_plants_arrival_times(tmp_path: Path) -> None:
+    """Arrivals on a 40 ms wall schedule, one 7 ms late, one tick skipped: latency 0 except the late one."""
+    pw, late, skip = 0.04, {10: 0.007}, 20
+    rows, t = [], 0.0
+    for k in range(1, 41):
+        t = (k - 1 + (1 if k > skip else 0)) * pw + late.get(k, 0.0)
+        rows.append({"k": float(k), "wall_lag": t - (k - 1) * pw})
+    write_truth(tmp_path, rows, k_inj=1)
+    sim = json.loads((tmp_path / "sim.json").read_text()) | {"dilation": 4.0}
+    (tmp_path / "sim.json").write_text(json.dumps(sim))
+    lat = report.sync_latency(tmp_path)
+    assert lat["skipped_ticks"] == 1 and lat["syncs"] == 40
+    assert lat["min_ms"] == pytest.approx(0.0, abs=1e-9) and lat["max_ms"] == pytest.approx(7.0)
+    assert lat["median_ms"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_reproducibility_compares_twins_byte_for_byte(tmp_path: Path) -> None:
+    def run(name: str, hogs: int, truth: bytes) -> dict[str, object]:
+        d = tmp_path / "runs" / name
+        d.mkdir(parents=True)
+        (d / "truth.bin").write_bytes(truth)
+        (d / "telemetry.csv").write_text("cycle\n1\n")
+        return {"name": name, "hogs": hogs, "clock": "lockstep", "kind": "track", "seed": 2, "feedforward": 1,
+                "ok": True, "error": None}  # fmt: skip
+
+    runs = [run("nominal-2", 0, b"abc"), run("repro-2", -1, b"abc")]
+    assert report.reproducibility(tmp_path, runs) == [
+        {
+            "run": "repro-2",
+            "twin": "nominal-2",
+            "hogs": -1,
+            "truth.bin": True,
+            "telemetry.csv": True,
+            "ok": True,
+        }
+    ]
+    (tmp_path / "runs" / "repro-2" / "truth.bin").write_bytes(b"abd")
+    [c] = report.reproducibility(tmp_path, runs)
+    assert not c["ok"] and not c["truth.bin"] and not runs[1]["ok"]
 
 
 def test_vision_datagram_layout_and_crc() -> None:
