@@ -378,6 +378,16 @@ class Flight:
             return None
         return {k: (v.hex() if isinstance(v, bytes) else v) for k, v in st.items()}
 
+    def held_status(self, timeout: float = 300.0) -> dict[str, Any] | None:
+        """The status while the clock stands: it cannot change, so ask until the link answers (a busy
+        machine delays the firmware's link thread beyond the client's retries)."""
+        t_end = time.monotonic() + timeout
+        while True:
+            st = self.status()
+            if st is not None or time.monotonic() > t_end:
+                return st
+            time.sleep(1.0)
+
     def wait_state(self, states: set[int], timeout: float, cond: Any = None) -> dict[str, Any] | None:
         t_end = time.monotonic() + timeout
         while time.monotonic() < t_end:
@@ -537,7 +547,7 @@ class Flight:
                 raise RuntimeError("host upload failed")
             self.resume()
         r["start_hold_cycle"] = self.wait_hold(600.0)
-        st = self.status()
+        st = self.held_status()
         if st is None or st["state"] != lib.LINK_FW_IDLE:
             r["status_end"] = st
             raise RuntimeError(f"firmware not idle at t = {HOLD_START_S} s: status {st}")
@@ -546,14 +556,14 @@ class Flight:
             self.cut_upload(traj_alt, st)
         r["start_rc"] = self.command_at_hold(lib.LINK_T_START, "START")
         if r["start_rc"] != 0:
-            r["status_end"] = self.status()
+            r["status_end"] = self.held_status()
             raise RuntimeError(f"host start failed; firmware status {r['status_end']}")
         run_id = self.status_field("run_id")
         self.wait_hold(3600.0)
         if self.rd.kind == "upload-cut":  # the previous trajectory flies: stop it after a while
             r["stop_rc"] = self.command_at_hold(lib.LINK_T_STOP, "STOP")
             self.wait_hold(600.0)
-        st = self.status()
+        st = self.held_status()
         if st is None or st["run_id"] != run_id:
             raise RuntimeError(f"status at the end hold: {st}")
         self.event(f"run ended in state {st['state']}, faults 0x{st['faults']:x}")
@@ -575,7 +585,7 @@ class Flight:
         r["cut_after_bytes"] = self.link.bytes_to_fw - sent0
         self.event(f"cable cut after {r['cut_after_bytes']} bytes of the second upload")
         self.link.reconnect()
-        after = self.status()
+        after = self.held_status()
         r["traj_before"] = before["traj_sha"]
         r["traj_after"] = None if after is None else after["traj_sha"]
         r["previous_intact"] = after is not None and after["traj_sha"] == before["traj_sha"]
