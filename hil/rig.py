@@ -558,7 +558,7 @@ class Flight:
         if r["start_rc"] != 0:
             r["status_end"] = self.held_status()
             raise RuntimeError(f"host start failed; firmware status {r['status_end']}")
-        run_id = self.status_field("run_id")
+        run_id = st["run_id"] + 1  # the run this start began
         self.wait_hold(3600.0)
         if self.rd.kind == "upload-cut":  # the previous trajectory flies: stop it after a while
             r["stop_rc"] = self.command_at_hold(lib.LINK_T_STOP, "STOP")
