@@ -43,7 +43,7 @@ $$(ARM)/tests/$(1): $(2) $$(addprefix $$(ARM)/,$(4))
 	$$(ARM_CC) $$(ARM_CFLAGS) $(3) $$(filter %.c,$(2)) $$(addprefix $$(ARM)/,$(4)) $$(ARM_LDFLAGS) $$(LDLIBS) -o $$@
 endef
 
-.PHONY: all host firmware test test-c test-c-native test-c-arm test-py lint bench hil demo clean
+.PHONY: all host firmware test test-busy test-c test-c-native test-c-arm test-py lint bench hil demo clean
 
 all: host firmware
 
@@ -55,6 +55,10 @@ include $(filter-out shared/shared.mk tests/tests.mk,$(sort $(wildcard */*.mk */
 # Fast layers first: C natively, C for ARM under qemu-arm, Python (lint, types, pytest), extra checks
 # of the components (TEST_EXTRA, e.g. a bounded fuzz run); the HIL rig (HIL_TEST) last.
 test: test-c lint test-py $(TEST_EXTRA) $(HIL_TEST)
+
+# The same with two CPU-hog processes running throughout (hil/hogs.py starts and kills them; at most 1 h).
+test-busy:
+	$(PY) -m hil.hogs 2 --timeout 3600 -- $(MAKE) test
 
 test-c: test-c-native test-c-arm
 

@@ -752,23 +752,15 @@ def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot:
         # `host upload` and the status polls must not starve a real-time flight: this process runs at
         # nice 10, its plant and firmware at -5 (lockstep ones at LOCKSTEP_NICE).
         os.nice(10)
-    hogs = start_hogs(rd.hogs)
+    from hil import hogs
+
+    busy = hogs.start(rd.hogs, LOCKSTEP_NICE)
+    if busy:
+        log(f"{rd.name}: {len(busy)} CPU hog(s) beside this flight")
     try:
-        rc = fly_attempts(out, rd, port_kind, dil, iface, slot, mode)
+        return fly_attempts(out, rd, port_kind, dil, iface, slot, mode)
     finally:
-        for h in hogs:
-            h.kill()
-            h.wait()
-    return rc
-
-
-def start_hogs(n: int) -> list[subprocess.Popen[bytes]]:
-    """n busy-looping processes (-1: one per CPU) at the lockstep flights' priority."""
-    count = (os.cpu_count() or 1) if n < 0 else n
-    code = f"import os; os.setpriority(os.PRIO_PROCESS, 0, {LOCKSTEP_NICE})\nwhile True: pass"
-    if count:
-        log(f"{count} CPU hog(s) beside this flight")
-    return [subprocess.Popen([sys.executable, "-c", code]) for _ in range(count)]
+        hogs.stop(busy)
 
 
 def fly_attempts(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int, mode: str) -> int:

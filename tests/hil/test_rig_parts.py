@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import os
+import sys
 import time
 import tty
+from pathlib import Path
 
 import pytest
 
@@ -115,3 +117,23 @@ def test_default_run_list() -> None:
         "encoder-stick",
     }
     assert "drill-upload-cut" in names
+
+
+def test_hogs_run_beside_a_command_and_are_gone_after_it(tmp_path: Path) -> None:
+    from hil import hogs
+
+    busy = hogs.start(2, 19)
+    try:
+        assert len(busy) == 2 and all(h.poll() is None for h in busy)
+    finally:
+        hogs.stop(busy)
+    assert all(h.returncode is not None for h in busy)
+    mark = tmp_path / "ran"
+    assert (
+        hogs.main(["1", "--", sys.executable, "-c", f"open({str(mark)!r}, 'w').close()"]) == 0
+        and mark.exists()
+    )
+    assert (
+        hogs.main(["1", "--timeout", "0.5", "--", sys.executable, "-c", "import time; time.sleep(30)"]) == 1
+    )
+    assert hogs.main(["1"]) == 2
