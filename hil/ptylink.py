@@ -77,19 +77,14 @@ class PtyLink:
                 n += struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
         return n
 
-    def wait_quiet(self, sent_before: int, quiet_s: float, timeout_s: float) -> bool:
-        """Until more than sent_before bytes went to the firmware, it has read all of them and neither
-        side sent anything for quiet_s (a request is then with the firmware, waiting for its control
-        loop); False after timeout_s."""
+    def wait_read(self, sent_before: int, timeout_s: float) -> bool:
+        """Until more than sent_before bytes went to the firmware and it has read all of them (a
+        request is then with its link thread); False after timeout_s."""
         t_end = time.monotonic() + timeout_s
-        mark, since = (-1, -1), time.monotonic()
         while time.monotonic() < t_end:
-            now = (self.bytes_to_fw, self.bytes_to_host)
-            if now != mark or self._unread() or self.bytes_to_fw <= sent_before:
-                mark, since = now, time.monotonic()
-            elif time.monotonic() - since >= quiet_s:
+            if self.bytes_to_fw > sent_before and not self._unread():
                 return True
-            time.sleep(0.01)
+            time.sleep(0.005)
         return False
 
     @staticmethod

@@ -378,9 +378,14 @@ def sync_latency(run_dir: Path) -> dict[str, Any]:
     arrival = tr[:, ix["wall_lag"]] + (k - k[0]) * pw
     if len(arrival) < 2:
         return {"error": "fewer than two SYNCs recorded"}
-    missed = np.maximum(0.0, np.round(np.diff(arrival) / pw) - 1.0)
-    sched = arrival[0] + (np.arange(len(arrival)) + np.concatenate(([0.0], np.cumsum(missed)))) * pw
-    lat = (arrival - sched) * 1000.0
+    # The firmware's tick n is due at T0 + n pw and skips the ticks it woke up a period or more late
+    # for, so SYNC k left at the latest tick not after its arrival, and after the previous SYNC's.
+    rel = arrival - arrival[0]
+    n = np.zeros(len(rel), dtype=np.int64)
+    for i in range(1, len(rel)):
+        n[i] = max(n[i - 1] + 1, int(np.floor(rel[i] / pw)))
+    missed = np.diff(n) - 1
+    lat = (rel - n * pw) * 1000.0
     lat -= lat.min()
     return {
         "syncs": len(lat),

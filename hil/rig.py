@@ -479,10 +479,12 @@ class Flight:
         The session is opened first, so that the command's request is the only traffic; the firmware's
         link thread posts the command as soon as it has read the request and then waits (up to 1 s,
         firmware/link_server.c) for the control loop. The clock is released once the firmware has read
-        every byte of it and the cable stayed quiet for a moment; the report checks that the command
-        took effect at the tick after the hold (`start_cycle`)."""
+        every byte of it, plus a moment; the report checks that the command took effect at the tick
+        after the hold (`start_cycle`)."""
         from host.link import ops
+        from host.link.client import Client
         from host.link.errors import LinkError
+        from host.link.transport import SerialTransport
 
         res: dict[str, str] = {}
 
@@ -494,14 +496,22 @@ class Flight:
                 res["error"] = str(e)
 
         t0 = time.monotonic()
-        with ops.session(self.link.host_path, ops.DEFAULT_BAUD, retries=3) as c:
+        # A long first timeout: a retransmission would queue behind the request the link thread is
+        # still holding, and the clock is only released once the firmware has read what was sent.
+        tr = SerialTransport(self.link.host_path, ops.DEFAULT_BAUD)
+        try:
+            c = Client(tr, retries=3, base_timeout=5.0)
+            c.connect()
             sent = self.link.bytes_to_fw
             th = threading.Thread(target=send, daemon=True)
             th.start()
-            if not self.link.wait_quiet(sent, 0.25, 60.0):
-                raise RuntimeError(f"{what}: the serial link did not settle")
+            if not self.link.wait_read(sent, 60.0):
+                raise RuntimeError(f"{what}: the firmware did not read the request")
+            time.sleep(0.25)  # the link thread decodes and posts it (microseconds of work)
             self.resume()
             th.join(120.0)
+        finally:
+            tr.close()
         rc = 0 if "ok" in res else 1
         self.event(f"{what} at the hold -> {rc} {res.get('error', '')}({time.monotonic() - t0:.1f} s)")
         return rc
