@@ -454,7 +454,11 @@ def judge_run(out: Path, rdef: dict[str, Any], ref: Array, sc: Scenario) -> dict
             "vision_sent",
         )
         entry["plant"] = {k: sim[k] for k in keys}
-        entry["sync_counter"] = sim.get("sync_counter")
+        # the CiA 301 SYNC counter as the plant's drives read it (hil/sim.py, hilp_state)
+        counter = {
+            k: sim[k] for k in ("sync_periods", "sync_jumps", "sync_skipped", "sync_repeats") if k in sim
+        }
+        entry["sync_counter"] = counter or None
     tel = read_telemetry(rd / "telemetry.csv")
     stend = res.get("status_end") or {}
     entry["overruns"] = int(stend.get("overruns", tel["overruns"][-1] if tel else -1))
