@@ -624,9 +624,8 @@ class Flight:
         if size is not None and size < 0xFFFFFFFF:
             self.result["log_rc"] = self.host("log", "-o", str(dst), "--quiet")
         else:
-            # The ARM build under qemu-arm reports 0xFFFFFFFF (firmware/link_server.c log_size compares
-            # with (off_t)UINT32_MAX, which is -1 with a 32-bit off_t); `host log` would then try to
-            # allocate 4 GiB of requests.
+            # No size, or 0xFFFFFFFF (a log the link cannot describe): `host log` would ask for 4 GiB;
+            # the firmware's own file below instead.
             self.result["log_rc"] = None
             self.result["log_error"] = f"LOG_INFO size {size}: host log not attempted"
             self.event(f"host log skipped: LOG_INFO reports size {size}")
