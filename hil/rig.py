@@ -558,7 +558,7 @@ class Flight:
             self.resume()
         r["start_hold_cycle"] = self.wait_hold(600.0)
         st = self.held_status()
-        if st is None or st["state"] != lib.LINK_FW_IDLE:
+        if st is None or st["state"] != lib.FW_STATE_IDLE:
             r["status_end"] = st
             raise RuntimeError(f"firmware not idle at t = {HOLD_START_S} s: status {st}")
         self.event("firmware idle")
