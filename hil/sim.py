@@ -111,7 +111,9 @@ class Sim:
         for f in self.faults:
             if f.kind not in FAULT_KINDS:
                 raise ValueError(f"unknown fault {f.kind!r}; known: {', '.join(FAULT_KINDS)}")
-        ids = [0x000, self.sync_id, self.master_hb_id, *self.rpdo_ids]
+        # NMT, SYNC, the master's heartbeat, the RPDOs and the SDO requests (0x600 + node, CiA 301)
+        sdo_rx = [0x600 + int(self.b.drive[j].node_id) for j in range(3)]
+        ids = [0x000, self.sync_id, self.master_hb_id, *self.rpdo_ids, *sdo_rx]
         self.port: Port = port if port is not None else open_port(spec.port_kind, spec.iface, ids)
         self.k = 0
         self.tdev = 0.0
