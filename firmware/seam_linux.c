@@ -340,7 +340,7 @@ int fw_seam_clock_wait(struct fw_seam *s, uint64_t *now_ns, uint32_t *overruns, 
 }
 
 /* The link kind of ifname from rtnetlink (RTM_GETLINK: ifi_type and IFLA_LINKINFO/IFLA_INFO_KIND). */
-static int link_kind(const char *ifname, unsigned *type, char *kind, size_t cap)
+static int netif_kind(const char *ifname, unsigned *type, char *kind, size_t cap)
 {
     unsigned idx = if_nametoindex(ifname);
     if (idx == 0) return -1;
@@ -389,7 +389,7 @@ int fw_seam_lockstep_enable(struct fw_seam *s, const char *ifname)
 {
     unsigned type = 0;
     char kind[32];
-    if (link_kind(ifname, &type, kind, sizeof kind) != 0) {
+    if (netif_kind(ifname, &type, kind, sizeof kind) != 0) {
         fprintf(stderr, "ovf-fw: lockstep refused: cannot read the link type of %s over rtnetlink (%s)\n", ifname,
                 strerror(errno));
         return -1;
