@@ -43,7 +43,7 @@ $$(ARM)/tests/$(1): $(2) $$(addprefix $$(ARM)/,$(4))
 	$$(ARM_CC) $$(ARM_CFLAGS) $(3) $$(filter %.c,$(2)) $$(addprefix $$(ARM)/,$(4)) $$(ARM_LDFLAGS) $$(LDLIBS) -o $$@
 endef
 
-.PHONY: all host firmware test test-busy test-c test-c-native test-c-arm test-py lint bench hil demo clean
+.PHONY: all host firmware test test-busy hil-busy test-c test-c-native test-c-arm test-py lint format bench hil demo clean
 
 all: host firmware
 
@@ -60,6 +60,11 @@ test: test-c lint test-py $(TEST_EXTRA) $(HIL_TEST)
 test-busy:
 	$(PY) -m hil.hogs 2 --timeout 3600 -- $(MAKE) test
 
+# The HIL rig again with two CPU-hog processes running throughout (the layer whose verdict used to
+# depend on the machine's load; lockstep makes it the same). Run by .ci/run after `make test`.
+hil-busy:
+	$(PY) -m hil.hogs 2 --timeout 1800 -- $(MAKE) hil
+
 test-c: test-c-native test-c-arm
 
 test-c-native: $(addprefix $(NATIVE)/tests/,$(C_TESTS))
@@ -68,10 +73,18 @@ test-c-native: $(addprefix $(NATIVE)/tests/,$(C_TESTS))
 test-c-arm: $(addprefix $(ARM)/tests/,$(C_TESTS))
 	@set -e; for t in $^; do echo "== qemu-arm $$t"; $(QEMU_ARM) $$t; done
 
+# Every C file of the repository, in the one style of .clang-format (`make format` applies it).
+C_SOURCES := $(shell git ls-files '*.c' '*.h' 2>/dev/null)
+
 lint: host
 	$(VENV)/bin/ruff check host hil campaign tests
 	$(VENV)/bin/ruff format --check host hil campaign tests
 	$(VENV)/bin/mypy
+	$(VENV)/bin/clang-format --dry-run -Werror $(C_SOURCES)
+
+format:
+	$(VENV)/bin/clang-format -i $(C_SOURCES)
+	$(VENV)/bin/ruff format host hil campaign tests
 
 test-py: host
 	$(VENV)/bin/pytest

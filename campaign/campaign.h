@@ -22,37 +22,37 @@
 enum { CMP_MAX_OBSTACLES = 8, CMP_MAX_DELAYED = 16 };
 
 typedef struct {
-    const struct fw_config *cfg;     /* firmware configuration (nominal model in cfg->robot) */
-    const uint8_t *traj;             /* validated trajectory image at cfg->rate_hz */
+    const struct fw_config *cfg; /* firmware configuration (nominal model in cfg->robot) */
+    const uint8_t *traj;         /* validated trajectory image at cfg->rate_hz */
     uint32_t traj_count;
-    double target[3];                /* scenario target pose [x, y, psi]: the final error is against it */
+    double target[3]; /* scenario target pose [x, y, psi]: the final error is against it */
     int n_obstacles;
     ffd_rect obstacles[CMP_MAX_OBSTACLES];
-    hilp_uncertainty uncertainty;    /* truth around cfg->robot */
-    hilp_config plant;               /* effects and their sizes; body, drives and drag are set per run */
-    double vision_rate_hz;           /* camera frame rate */
-    double vision_latency_s;         /* exposure to datagram */
-    double vision_noise_m;           /* 1 sigma, per position coordinate */
-    double vision_noise_rad;         /* 1 sigma, orientation */
-    double frame_loss;               /* probability that a CAN frame is lost (each direction) */
-    double settle_s;                 /* extra simulated time after the trajectory and hold before giving up */
+    hilp_uncertainty uncertainty; /* truth around cfg->robot */
+    hilp_config plant;            /* effects and their sizes; body, drives and drag are set per run */
+    double vision_rate_hz;        /* camera frame rate */
+    double vision_latency_s;      /* exposure to datagram */
+    double vision_noise_m;        /* 1 sigma, per position coordinate */
+    double vision_noise_rad;      /* 1 sigma, orientation */
+    double frame_loss;            /* probability that a CAN frame is lost (each direction) */
+    double settle_s;              /* extra simulated time after the trajectory and hold before giving up */
 } cmp_setup;
 
 typedef struct {
     uint64_t seed;
     hilp_truth truth;
-    int completed;                   /* the firmware finished the trajectory and its hold (back to IDLE) */
-    uint32_t faults;                 /* latched fault bits at the end */
-    uint32_t start_result;           /* fw_cmd_result of START */
-    double final_error[3];           /* truth gripper pose minus target at the end of the hold, m m rad */
-    double final_seen[3];            /* the same seen by the firmware's estimate */
-    double rms_tracking_m;           /* rms |r_g,true - r_g,ref| over RUNNING and HOLDING */
+    int completed;         /* the firmware finished the trajectory and its hold (back to IDLE) */
+    uint32_t faults;       /* latched fault bits at the end */
+    uint32_t start_result; /* fw_cmd_result of START */
+    double final_error[3]; /* truth gripper pose minus target at the end of the hold, m m rad */
+    double final_seen[3];  /* the same seen by the firmware's estimate */
+    double rms_tracking_m; /* rms |r_g,true - r_g,ref| over RUNNING and HOLDING */
     double max_tracking_m;
-    double min_clearance_m;          /* links (true geometry) to the obstacles while powered */
-    int collision;                   /* a link touched an obstacle */
-    double t_end_s;                  /* nominal time since START at the end */
+    double min_clearance_m; /* links (true geometry) to the obstacles while powered */
+    int collision;          /* a link touched an obstacle */
+    double t_end_s;         /* nominal time since START at the end */
     long cycles;
-    int plant_status;                /* ffd_status of the plant (0 ok) */
+    int plant_status; /* ffd_status of the plant (0 ok) */
 } cmp_result;
 
 /* Setup defaults: hilp_config_default, hilp_uncertainty_default, camera 50 Hz / 15 ms /

@@ -199,8 +199,10 @@ int main(int argc, char **argv)
             return 0;
         }
         if (!strcmp(a, "--list-keys")) {
-            for (size_t k = 0; k < sizeof keys / sizeof keys[0]; k++) printf("set %s\n", keys[k].name);
-            for (size_t k = 0; k < sizeof effects / sizeof effects[0]; k++) printf("without %s\n", effects[k].name);
+            for (size_t k = 0; k < sizeof keys / sizeof keys[0]; k++)
+                printf("set %s\n", keys[k].name);
+            for (size_t k = 0; k < sizeof effects / sizeof effects[0]; k++)
+                printf("without %s\n", effects[k].name);
             return 0;
         }
         if (!v) return bad("missing value after", a);
@@ -213,7 +215,8 @@ int main(int argc, char **argv)
             char *e1, *e2;
             first = strtoll(argv[i + 1], &e1, 0);
             count = strtoll(argv[i + 2], &e2, 0);
-            if (*e1 || *e2 || first < 0 || count < 1) return bad("--seeds FIRST COUNT: integers, FIRST >= 0, COUNT >= 1", NULL);
+            if (*e1 || *e2 || first < 0 || count < 1)
+                return bad("--seeds FIRST COUNT: integers, FIRST >= 0, COUNT >= 1", NULL);
             i++;
         } else if (!strcmp(a, "--stride")) {
             char *e;

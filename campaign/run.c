@@ -101,7 +101,10 @@ static double min_clearance(const cmp_setup *s, const ffd_params *p, const doubl
     return best;
 }
 
-static int lost(double p, uint64_t *rng) { return p > 0.0 && hilp_rng_uniform(rng) < p; }
+static int lost(double p, uint64_t *rng)
+{
+    return p > 0.0 && hilp_rng_uniform(rng) < p;
+}
 
 static void path_header(FILE *f)
 {
@@ -115,8 +118,8 @@ static void path_row(FILE *f, double t, const struct fw_core *c, const ffd_param
     ffd_gripper_pose(truth, q, g);
     ffd_joint_positions(truth, q, pts);
     fprintf(f, "%.4f,%d,%.7f,%.7f,%.7f,%.7f,%.7f,%.7f,%.7f,%.7f,%.7f,%.7f,%.7f,%.7f,%.6f,%.6f,%.6f,", t, (int)c->state,
-            g[0], g[1], g[2], c->ref[0], c->ref[1], c->ref[2], c->est.gripper[0], c->est.gripper[1],
-            c->est.gripper[2], q[0], q[1], q[2], q[3], q[4], q[5]);
+            g[0], g[1], g[2], c->ref[0], c->ref[1], c->ref[2], c->est.gripper[0], c->est.gripper[1], c->est.gripper[2],
+            q[0], q[1], q[2], q[3], q[4], q[5]);
     fprintf(f, "%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.4f,%.4f,%.4f\n", pts[0], pts[1], pts[2], pts[3], pts[4], pts[5],
             c->torque[0], c->torque[1], c->torque[2]);
 }
@@ -141,8 +144,12 @@ int cmp_run(const cmp_setup *s, uint64_t seed, cmp_result *r, FILE *path, int de
     pc.body = cfg->robot;
     for (int j = 0; j < 3; j++) {
         const struct fw_joint_config *jc = &cfg->joint[j];
-        pc.drive[j] = (hilp_drive){jc->gear_ratio, jc->rated_torque_mNm, (int)jc->direction, jc->encoder_counts_per_rev,
-                                   jc->encoder_offset_counts, jc->velocity_lsb_rpm};
+        pc.drive[j] = (hilp_drive){jc->gear_ratio,
+                                   jc->rated_torque_mNm,
+                                   (int)jc->direction,
+                                   jc->encoder_counts_per_rev,
+                                   jc->encoder_offset_counts,
+                                   jc->velocity_lsb_rpm};
     }
     hilp_truth_apply(&r->truth, &pc);
     double sample0[TRAJ_COLUMNS], q0[6];
@@ -168,7 +175,9 @@ int cmp_run(const cmp_setup *s, uint64_t seed, cmp_result *r, FILE *path, int de
         abort_code |= hilp_drive_configure(d, 0x1800, 1, jc->tpdo_cob_id);
         abort_code |= hilp_drive_configure(d, 0x1016, 1, (int64_t)((cfg->master_node_id << 16) | 300u));
     }
-    if (abort_code) return fail(err, err_cap, "campaign: the drives refuse the configuration's COB-ids (SDO abort 0x%08x)", abort_code);
+    if (abort_code)
+        return fail(err, err_cap, "campaign: the drives refuse the configuration's COB-ids (SDO abort 0x%08x)",
+                    abort_code);
 
     struct fw_core core;
     if (fw_core_init(&core, cfg, &cfg->robot) != 0) return fail(err, err_cap, "campaign: firmware config invalid");
@@ -223,7 +232,8 @@ int cmp_run(const cmp_setup *s, uint64_t seed, cmp_result *r, FILE *path, int de
             start_sent = 1;
             start_ns = now;
             end_limit_ns = now + (uint64_t)llround((run_s + 1.0 + s->settle_s) * 1e9);
-            for (int i = 0; i < 3; i++) plant.qd[i] += r->truth.drift[i];
+            for (int i = 0; i < 3; i++)
+                plant.qd[i] += r->truth.drift[i];
         }
         if (!start_sent && now > boot_limit) {
             r->faults = core.faults;
@@ -296,7 +306,8 @@ int cmp_run(const cmp_setup *s, uint64_t seed, cmp_result *r, FILE *path, int de
         /* Never tracked, or cut off while tracking: the error is where the gripper is at the end. */
         double g[3];
         ffd_gripper_pose(&r->truth.body, plant.q, g);
-        for (int i = 0; i < 2; i++) r->final_error[i] = g[i] - s->target[i];
+        for (int i = 0; i < 2; i++)
+            r->final_error[i] = g[i] - s->target[i];
         r->final_error[2] = ffd_wrap_angle(g[2] - s->target[2]);
     }
     return 0;

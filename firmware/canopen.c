@@ -11,7 +11,10 @@ static void put16(uint8_t *p, uint16_t v)
     p[0] = (uint8_t)v;
     p[1] = (uint8_t)(v >> 8);
 }
-static uint16_t get16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
+static uint16_t get16(const uint8_t *p)
+{
+    return (uint16_t)(p[0] | (p[1] << 8));
+}
 
 void co_pack_rpdo(uint32_t cob_id, const struct co_rpdo *p, struct fw_can_frame *f)
 {
@@ -39,7 +42,8 @@ void co_pack_tpdo(uint32_t cob_id, const struct co_tpdo *p, struct fw_can_frame 
     f->len = CO_TPDO_LEN;
     put16(f->data, p->statusword);
     uint32_t pos = (uint32_t)p->position;
-    for (int i = 0; i < 4; i++) f->data[2 + i] = (uint8_t)(pos >> (8 * i));
+    for (int i = 0; i < 4; i++)
+        f->data[2 + i] = (uint8_t)(pos >> (8 * i));
     put16(f->data + 6, (uint16_t)p->velocity);
 }
 
@@ -48,7 +52,8 @@ int co_unpack_tpdo(const struct fw_can_frame *f, struct co_tpdo *p)
     if (f->len != CO_TPDO_LEN) return -1;
     p->statusword = get16(f->data);
     uint32_t pos = 0;
-    for (int i = 0; i < 4; i++) pos |= (uint32_t)f->data[2 + i] << (8 * i);
+    for (int i = 0; i < 4; i++)
+        pos |= (uint32_t)f->data[2 + i] << (8 * i);
     p->position = (int32_t)pos;
     p->velocity = (int16_t)get16(f->data + 6);
     return 0;
@@ -104,15 +109,24 @@ enum cia402_state cia402_decode(uint16_t sw)
 const char *cia402_state_name(enum cia402_state s)
 {
     switch (s) {
-    case CIA402_NOT_READY: return "not ready to switch on";
-    case CIA402_SWITCH_ON_DISABLED: return "switch on disabled";
-    case CIA402_READY_TO_SWITCH_ON: return "ready to switch on";
-    case CIA402_SWITCHED_ON: return "switched on";
-    case CIA402_OPERATION_ENABLED: return "operation enabled";
-    case CIA402_QUICK_STOP_ACTIVE: return "quick stop active";
-    case CIA402_FAULT_REACTION_ACTIVE: return "fault reaction active";
-    case CIA402_FAULT: return "fault";
-    case CIA402_UNKNOWN: break;
+    case CIA402_NOT_READY:
+        return "not ready to switch on";
+    case CIA402_SWITCH_ON_DISABLED:
+        return "switch on disabled";
+    case CIA402_READY_TO_SWITCH_ON:
+        return "ready to switch on";
+    case CIA402_SWITCHED_ON:
+        return "switched on";
+    case CIA402_OPERATION_ENABLED:
+        return "operation enabled";
+    case CIA402_QUICK_STOP_ACTIVE:
+        return "quick stop active";
+    case CIA402_FAULT_REACTION_ACTIVE:
+        return "fault reaction active";
+    case CIA402_FAULT:
+        return "fault";
+    case CIA402_UNKNOWN:
+        break;
     }
     return "unknown";
 }
@@ -120,24 +134,28 @@ const char *cia402_state_name(enum cia402_state s)
 uint16_t cia402_enable_controlword(enum cia402_state s)
 {
     switch (s) {
-    case CIA402_SWITCH_ON_DISABLED: return CIA402_CW_SHUTDOWN;
-    case CIA402_READY_TO_SWITCH_ON: return CIA402_CW_SWITCH_ON;
-    case CIA402_SWITCHED_ON: return CIA402_CW_ENABLE_OPERATION;
-    case CIA402_OPERATION_ENABLED: return CIA402_CW_ENABLE_OPERATION;
+    case CIA402_SWITCH_ON_DISABLED:
+        return CIA402_CW_SHUTDOWN;
+    case CIA402_READY_TO_SWITCH_ON:
+        return CIA402_CW_SWITCH_ON;
+    case CIA402_SWITCHED_ON:
+        return CIA402_CW_ENABLE_OPERATION;
+    case CIA402_OPERATION_ENABLED:
+        return CIA402_CW_ENABLE_OPERATION;
     /* Quick stop active goes to Switch on disabled with Disable voltage first. */
     case CIA402_QUICK_STOP_ACTIVE:
     case CIA402_NOT_READY:
     case CIA402_FAULT_REACTION_ACTIVE:
     case CIA402_FAULT:
-    case CIA402_UNKNOWN: break;
+    case CIA402_UNKNOWN:
+        break;
     }
     return CIA402_CW_DISABLE_VOLTAGE;
 }
 
 double co_joint_angle_rad(const struct fw_joint_config *jc, int32_t position)
 {
-    return (double)jc->direction * two_pi * ((double)position - jc->encoder_offset_counts) /
-           jc->encoder_counts_per_rev;
+    return (double)jc->direction * two_pi * ((double)position - jc->encoder_offset_counts) / jc->encoder_counts_per_rev;
 }
 
 double co_joint_rate_rad_s(const struct fw_joint_config *jc, int16_t velocity)
@@ -145,7 +163,10 @@ double co_joint_rate_rad_s(const struct fw_joint_config *jc, int16_t velocity)
     return (double)jc->direction * (double)velocity * jc->velocity_lsb_rpm * (two_pi / 60.0) / jc->gear_ratio;
 }
 
-static double sat(double v, double lim) { return v > lim ? lim : v < -lim ? -lim : v; }
+static double sat(double v, double lim)
+{
+    return v > lim ? lim : v < -lim ? -lim : v;
+}
 
 int16_t co_torque_to_pm(const struct fw_joint_config *jc, double tau_Nm)
 {

@@ -8,8 +8,8 @@
 
 struct cia402_drive {
     int tpdo_seen;
-    int tpdo_fresh;          /* a TPDO arrived since the previous tick */
-    uint32_t tpdo_missed;    /* consecutive ticks without one */
+    int tpdo_fresh;       /* a TPDO arrived since the previous tick */
+    uint32_t tpdo_missed; /* consecutive ticks without one */
     struct co_tpdo tpdo;
     enum cia402_state state; /* decoded from the last statusword */
 };

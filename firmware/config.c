@@ -36,6 +36,7 @@ void fw_config_defaults(struct fw_config *c)
     c->vision_timeout_ms = 200;
     c->gc_per_s = 2.0;
     c->feedforward = 1;
+    c->hold_integral = 0;
     c->jd_cond_max = 100.0;
     c->tracking_pos_max_m = 0.10;
     c->tracking_psi_max_rad = 0.35;
@@ -100,22 +101,59 @@ struct key {
 #define KS(f) {#f, K_STR, offsetof(struct fw_config, f), sizeof(((struct fw_config *)0)->f)}
 
 static const struct key global_keys[] = {
-    KU(rate_hz), KD(time_dilation), KI(sched_fifo_priority), KI(lockstep), KS(can_interface), KU(master_node_id),
-    KU(sync_cob_id), KU(sync_counter_overflow), KU(master_heartbeat_ms), KU(heartbeat_timeout_ms), KU(boot_timeout_ms),
-    KU(enable_timeout_ms), KU(stop_timeout_ms), KU(tpdo_max_missed_cycles), KU(shutdown_cycles),
-    KU(overrun_max_consecutive), KU(vision_udp_port), KS(vision_bind_address), KS(vision_sender_address), KU(vision_sender_port),
+    KU(rate_hz),
+    KD(time_dilation),
+    KI(sched_fifo_priority),
+    KI(lockstep),
+    KS(can_interface),
+    KU(master_node_id),
+    KU(sync_cob_id),
+    KU(sync_counter_overflow),
+    KU(master_heartbeat_ms),
+    KU(heartbeat_timeout_ms),
+    KU(boot_timeout_ms),
+    KU(enable_timeout_ms),
+    KU(stop_timeout_ms),
+    KU(tpdo_max_missed_cycles),
+    KU(shutdown_cycles),
+    KU(overrun_max_consecutive),
+    KU(vision_udp_port),
+    KS(vision_bind_address),
+    KS(vision_sender_address),
+    KU(vision_sender_port),
     KU(vision_stale_ms),
-    KU(vision_timeout_ms), KD(gc_per_s), KI(feedforward), KD(jd_cond_max), KD(tracking_pos_max_m),
-    KD(tracking_psi_max_rad), KD(encoder_vision_max_m), KD(encoder_vision_max_rad), KD(start_pos_max_m), KD(start_psi_max_rad), KU(torque_saturation_max_cycles),
-    KD(hold_after_end_s), KD(traj_fk_max_m), KD(traj_fk_max_rad), KD(traj_rest_max_rad_s), KU(status_period_cycles), KS(traj_path), KS(log_dir), KS(serial_device),
+    KU(vision_timeout_ms),
+    KD(gc_per_s),
+    KI(feedforward),
+    KI(hold_integral),
+    KD(jd_cond_max),
+    KD(tracking_pos_max_m),
+    KD(tracking_psi_max_rad),
+    KD(encoder_vision_max_m),
+    KD(encoder_vision_max_rad),
+    KD(start_pos_max_m),
+    KD(start_psi_max_rad),
+    KU(torque_saturation_max_cycles),
+    KD(hold_after_end_s),
+    KD(traj_fk_max_m),
+    KD(traj_fk_max_rad),
+    KD(traj_rest_max_rad_s),
+    KU(status_period_cycles),
+    KS(traj_path),
+    KS(log_dir),
+    KS(serial_device),
 #define KR(name, f) {name, K_F64, offsetof(struct fw_config, robot.f), 0}
-    KR("robot_chaser_mass_kg", mass), KR("robot_chaser_inertia_kgm2", inertia), KR("robot_mount_x_m", mount[0]),
+    KR("robot_chaser_mass_kg", mass),
+    KR("robot_chaser_inertia_kgm2", inertia),
+    KR("robot_mount_x_m", mount[0]),
     KR("robot_mount_y_m", mount[1]),
-#define KL(n, i)                                                                                          \
-    KR("robot_link" #n "_length_m", link[i].length), KR("robot_link" #n "_mass_kg", link[i].mass),         \
-        KR("robot_link" #n "_com_x_m", link[i].com[0]), KR("robot_link" #n "_com_y_m", link[i].com[1]),    \
+#define KL(n, i)                                                                                        \
+    KR("robot_link" #n "_length_m", link[i].length), KR("robot_link" #n "_mass_kg", link[i].mass),      \
+        KR("robot_link" #n "_com_x_m", link[i].com[0]), KR("robot_link" #n "_com_y_m", link[i].com[1]), \
         KR("robot_link" #n "_inertia_kgm2", link[i].inertia)
-    KL(1, 0), KL(2, 1), KL(3, 2),
+    KL(1, 0),
+    KL(2, 1),
+    KL(3, 2),
 };
 
 #define JU(f) {#f, K_U32, offsetof(struct fw_joint_config, f), 0}
@@ -123,10 +161,26 @@ static const struct key global_keys[] = {
 #define JD(f) {#f, K_F64, offsetof(struct fw_joint_config, f), 0}
 
 static const struct key joint_keys[] = {
-    JU(node_id), JU(rpdo_cob_id), JU(tpdo_cob_id), JD(encoder_counts_per_rev), JD(encoder_offset_counts),
-    JI(direction), JD(gear_ratio), JD(rated_torque_mNm), JD(velocity_lsb_rpm), JD(min_rad), JD(max_rad),
-    JD(rate_max_rad_s), JD(rate_cmd_max_rad_s), JD(torque_max_Nm), JD(kp_Nm_per_rad), JD(ki_Nm_per_rad_s),
-    JD(kd_Nm_s_per_rad), JD(integral_max_Nm), JD(track_max_rad), JD(accel_max_rad_s2),
+    JU(node_id),
+    JU(rpdo_cob_id),
+    JU(tpdo_cob_id),
+    JD(encoder_counts_per_rev),
+    JD(encoder_offset_counts),
+    JI(direction),
+    JD(gear_ratio),
+    JD(rated_torque_mNm),
+    JD(velocity_lsb_rpm),
+    JD(min_rad),
+    JD(max_rad),
+    JD(rate_max_rad_s),
+    JD(rate_cmd_max_rad_s),
+    JD(torque_max_Nm),
+    JD(kp_Nm_per_rad),
+    JD(ki_Nm_per_rad_s),
+    JD(kd_Nm_s_per_rad),
+    JD(integral_max_Nm),
+    JD(track_max_rad),
+    JD(accel_max_rad_s2),
 };
 
 static void errf(char *err, size_t cap, const char *fmt, ...)
@@ -187,8 +241,12 @@ int fw_config_value(const struct fw_config *c, const char *key, char *out, size_
     const char *p = (const char *)c + base + k->offset;
     int n = -1;
     switch (k->kind) {
-    case K_U32: n = snprintf(out, cap, "%u", (unsigned)*(const uint32_t *)(const void *)p); break;
-    case K_I32: n = snprintf(out, cap, "%d", (int)*(const int32_t *)(const void *)p); break;
+    case K_U32:
+        n = snprintf(out, cap, "%u", (unsigned)*(const uint32_t *)(const void *)p);
+        break;
+    case K_I32:
+        n = snprintf(out, cap, "%d", (int)*(const int32_t *)(const void *)p);
+        break;
     case K_F64: {
         /* the shortest of 15..17 significant digits that reads back exactly */
         double v = *(const double *)(const void *)p;
@@ -198,7 +256,9 @@ int fw_config_value(const struct fw_config *c, const char *key, char *out, size_
         }
         break;
     }
-    case K_STR: n = snprintf(out, cap, "%s", p); break;
+    case K_STR:
+        n = snprintf(out, cap, "%s", p);
+        break;
     }
     return n >= 0 && (size_t)n < cap ? 0 : -1;
 }
@@ -220,7 +280,7 @@ static int parse_int(const char *val, int allow_minus, long long *out)
     if (!*d) return -1;
     unsigned long long v = 0;
     for (; *d; d++) {
-        int digit = (*d >= '0' && *d <= '9')                ? *d - '0'
+        int digit = (*d >= '0' && *d <= '9')               ? *d - '0'
                     : base == 16 && *d >= 'a' && *d <= 'f' ? *d - 'a' + 10
                     : base == 16 && *d >= 'A' && *d <= 'F' ? *d - 'A' + 10
                                                            : -1;
@@ -272,9 +332,11 @@ static int set_value(const struct key *k, void *base, const char *val, char *err
 
 static char *trim(char *s)
 {
-    while (*s == ' ' || *s == '\t') s++;
+    while (*s == ' ' || *s == '\t')
+        s++;
     size_t n = strlen(s);
-    while (n > 0 && (s[n - 1] == ' ' || s[n - 1] == '\t' || s[n - 1] == '\r')) s[--n] = '\0';
+    while (n > 0 && (s[n - 1] == ' ' || s[n - 1] == '\t' || s[n - 1] == '\r'))
+        s[--n] = '\0';
     return s;
 }
 
@@ -432,11 +494,10 @@ static int fail(const struct ck *ck, const char *k1, const char *k2, const char 
 }
 
 /* REQ(condition, key, other key or NULL, message...) */
-#define REQ(cond, k1, k2, ...)                                                                            \
-    do {                                                                                                  \
-        if (!(cond)) return fail(ck, k1, k2, __VA_ARGS__);                                                \
+#define REQ(cond, k1, k2, ...)                             \
+    do {                                                   \
+        if (!(cond)) return fail(ck, k1, k2, __VA_ARGS__); \
     } while (0)
-
 
 /* A SocketCAN interface name the kernel accepts (dev_valid_name): 1..IFNAMSIZ-1
  * characters, no '/', ':' or blank, not "." or "..". */
@@ -502,6 +563,7 @@ static int check_globals(const struct fw_config *c, const struct ck *ck)
         "vision_timeout_ms must be <= 2000 (propagation beyond is not trusted)");
     REQ(c->gc_per_s > 0.0 && c->gc_per_s <= 50.0, "gc_per_s", NULL, "gc_per_s must be in (0, 50]");
     REQ(c->feedforward == 0 || c->feedforward == 1, "feedforward", NULL, "feedforward must be 0 or 1");
+    REQ(c->hold_integral == 0 || c->hold_integral == 1, "hold_integral", NULL, "hold_integral must be 0 or 1");
     REQ(c->jd_cond_max >= 2.0 && c->jd_cond_max <= 1e6, "jd_cond_max", NULL, "jd_cond_max must be 2..1e6");
     REQ(c->tracking_pos_max_m > 0.0 && c->tracking_pos_max_m <= 1.0, "tracking_pos_max_m", NULL,
         "tracking_pos_max_m must be in (0, 1]");
@@ -510,7 +572,8 @@ static int check_globals(const struct fw_config *c, const struct ck *ck)
     REQ(c->encoder_vision_max_m > 0.0 && c->encoder_vision_max_m <= c->tracking_pos_max_m, "encoder_vision_max_m",
         "tracking_pos_max_m", "encoder_vision_max_m must be in (0, tracking_pos_max_m]");
     REQ(c->encoder_vision_max_rad > 0.0 && c->encoder_vision_max_rad <= c->tracking_psi_max_rad,
-        "encoder_vision_max_rad", "tracking_psi_max_rad", "encoder_vision_max_rad must be in (0, tracking_psi_max_rad]");
+        "encoder_vision_max_rad", "tracking_psi_max_rad",
+        "encoder_vision_max_rad must be in (0, tracking_psi_max_rad]");
     REQ(c->start_pos_max_m > 0.0 && c->start_pos_max_m <= c->tracking_pos_max_m, "start_pos_max_m",
         "tracking_pos_max_m", "start_pos_max_m must be in (0, tracking_pos_max_m]");
     REQ(c->start_psi_max_rad > 0.0 && c->start_psi_max_rad <= c->tracking_psi_max_rad, "start_psi_max_rad",
@@ -521,8 +584,8 @@ static int check_globals(const struct fw_config *c, const struct ck *ck)
         "hold_after_end_s must be 0..60");
     REQ(c->traj_fk_max_m > 0.0 && c->traj_fk_max_m <= c->start_pos_max_m, "traj_fk_max_m", "start_pos_max_m",
         "traj_fk_max_m must be in (0, start_pos_max_m]");
-    REQ(c->traj_fk_max_rad > 0.0 && c->traj_fk_max_rad <= c->start_psi_max_rad, "traj_fk_max_rad",
-        "start_psi_max_rad", "traj_fk_max_rad must be in (0, start_psi_max_rad]");
+    REQ(c->traj_fk_max_rad > 0.0 && c->traj_fk_max_rad <= c->start_psi_max_rad, "traj_fk_max_rad", "start_psi_max_rad",
+        "traj_fk_max_rad must be in (0, start_psi_max_rad]");
     REQ(c->traj_rest_max_rad_s > 0.0 && c->traj_rest_max_rad_s <= 1.0, "traj_rest_max_rad_s", NULL,
         "traj_rest_max_rad_s must be in (0, 1]");
     REQ(c->status_period_cycles >= 1 && c->status_period_cycles <= 1000, "status_period_cycles", NULL,
@@ -560,8 +623,8 @@ static int check_joint(const struct fw_config *c, int j, const struct ck *ck)
         "joint%d_rated_torque_mNm must be in (0, 100000]", n);
     REQ(jc->velocity_lsb_rpm > 0.0 && jc->velocity_lsb_rpm <= 100.0, JK(a, n, "velocity_lsb_rpm"), NULL,
         "joint%d_velocity_lsb_rpm must be in (0, 100]", n);
-    REQ(jc->min_rad < jc->max_rad && jc->min_rad >= -pi && jc->max_rad <= pi, JK(a, n, "min_rad"),
-        JK(b, n, "max_rad"), "joint%d: need -pi <= min_rad < max_rad <= pi", n);
+    REQ(jc->min_rad < jc->max_rad && jc->min_rad >= -pi && jc->max_rad <= pi, JK(a, n, "min_rad"), JK(b, n, "max_rad"),
+        "joint%d: need -pi <= min_rad < max_rad <= pi", n);
     REQ(jc->rate_max_rad_s > 0.0 && jc->rate_max_rad_s <= 10.0, JK(a, n, "rate_max_rad_s"), NULL,
         "joint%d_rate_max_rad_s must be in (0, 10]", n);
     REQ(jc->rate_cmd_max_rad_s > 0.0 && jc->rate_cmd_max_rad_s <= jc->rate_max_rad_s, JK(a, n, "rate_cmd_max_rad_s"),
@@ -607,10 +670,10 @@ static int check_robot(const struct fw_config *c, const struct ck *ck)
             i + 1);
         REQ(l->inertia > 0.0 && l->inertia <= 100.0, LK(i, "inertia_kgm2"), NULL,
             "robot_link%d_inertia_kgm2 must be in (0, 100]", i + 1);
-        REQ(fabs(l->com[0]) <= l->length, LK(i, "com_x_m"), NULL, "robot_link%d_com_x_m must lie within one link length",
-            i + 1);
-        REQ(fabs(l->com[1]) <= l->length, LK(i, "com_y_m"), NULL, "robot_link%d_com_y_m must lie within one link length",
-            i + 1);
+        REQ(fabs(l->com[0]) <= l->length, LK(i, "com_x_m"), NULL,
+            "robot_link%d_com_x_m must lie within one link length", i + 1);
+        REQ(fabs(l->com[1]) <= l->length, LK(i, "com_y_m"), NULL,
+            "robot_link%d_com_y_m must lie within one link length", i + 1);
     }
 #undef LK
     REQ(ffd_params_check(r) == FFD_OK, NULL, NULL, "robot_*: masses, inertias and lengths must be finite and > 0");
@@ -638,7 +701,8 @@ static int check_cob_ids(const struct fw_config *c, const struct ck *ck)
     }
     char hb[40];
     for (int a = 0; a < nids; a++)
-        for (int b = 0; b < a; b++) REQ(ids[a] != ids[b], names[a], names[b], "COB-id 0x%03X is used twice", ids[a]);
+        for (int b = 0; b < a; b++)
+            REQ(ids[a] != ids[b], names[a], names[b], "COB-id 0x%03X is used twice", ids[a]);
     for (int a = 0; a < nids; a++)
         for (int j = 0; j < FW_NJ; j++)
             REQ(ids[a] != 0x700u + c->joint[j].node_id, names[a], JK(hb, j + 1, "node_id"),

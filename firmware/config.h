@@ -20,38 +20,38 @@ enum { FW_NJ = 3 };
 
 /* One joint drive (CiA 402 node) and its joint controller. */
 struct fw_joint_config {
-    uint32_t node_id;                /* CANopen node id 1..127 */
-    uint32_t rpdo_cob_id;            /* RPDO1 COB-id (default 0x200 + node) */
-    uint32_t tpdo_cob_id;            /* TPDO1 COB-id (default 0x180 + node) */
-    double encoder_counts_per_rev;   /* absolute joint encoder increments per revolution */
-    double encoder_offset_counts;    /* position actual value at theta = 0 */
-    int32_t direction;               /* +1 or -1: sign between drive and joint (theta of eq. 1) */
-    double gear_ratio;               /* harmonic drive ratio, motor turns per joint turn */
-    double rated_torque_mNm;         /* motor rated torque (drive 0x6076), mN m */
-    double velocity_lsb_rpm;         /* motor rpm per LSB of the 16-bit velocity object 0x2C01 */
-    double min_rad, max_rad;         /* joint position limits */
-    double rate_max_rad_s;           /* measured joint rate limit (fault) */
-    double rate_cmd_max_rad_s;       /* saturation of the eq. (23) joint rate command */
-    double torque_max_Nm;            /* joint torque output limit of the PID */
-    double kp_Nm_per_rad;            /* PID gains */
+    uint32_t node_id;              /* CANopen node id 1..127 */
+    uint32_t rpdo_cob_id;          /* RPDO1 COB-id (default 0x200 + node) */
+    uint32_t tpdo_cob_id;          /* TPDO1 COB-id (default 0x180 + node) */
+    double encoder_counts_per_rev; /* absolute joint encoder increments per revolution */
+    double encoder_offset_counts;  /* position actual value at theta = 0 */
+    int32_t direction;             /* +1 or -1: sign between drive and joint (theta of eq. 1) */
+    double gear_ratio;             /* harmonic drive ratio, motor turns per joint turn */
+    double rated_torque_mNm;       /* motor rated torque (drive 0x6076), mN m */
+    double velocity_lsb_rpm;       /* motor rpm per LSB of the 16-bit velocity object 0x2C01 */
+    double min_rad, max_rad;       /* joint position limits */
+    double rate_max_rad_s;         /* measured joint rate limit (fault) */
+    double rate_cmd_max_rad_s;     /* saturation of the eq. (23) joint rate command */
+    double torque_max_Nm;          /* joint torque output limit of the PID */
+    double kp_Nm_per_rad;          /* PID gains */
     double ki_Nm_per_rad_s;
     double kd_Nm_s_per_rad;
-    double integral_max_Nm;          /* anti-windup: |ki * integral| limit */
-    double track_max_rad;            /* |theta_set - theta| limit (fault) */
-    double accel_max_rad_s2;         /* joint acceleration limit of a stored trajectory */
+    double integral_max_Nm;  /* anti-windup: |ki * integral| limit */
+    double track_max_rad;    /* |theta_set - theta| limit (fault) */
+    double accel_max_rad_s2; /* joint acceleration limit of a stored trajectory */
 };
 
 struct fw_config {
-    uint32_t rate_hz;                /* control rate, 1..600 (bus load, docs/can.md) */
-    double time_dilation;            /* wall-clock period = dilation / rate_hz (HIL under qemu), >= 1 */
-    int32_t sched_fifo_priority;     /* 0: normal scheduling, 1..99: SCHED_FIFO priority */
-    int32_t lockstep;                /* 1: simulator-released ticks (seam.h), virtual CAN only; 0 on a board */
+    uint32_t rate_hz;            /* control rate, 1..600 (bus load, docs/can.md) */
+    double time_dilation;        /* wall-clock period = dilation / rate_hz (HIL under qemu), >= 1 */
+    int32_t sched_fifo_priority; /* 0: normal scheduling, 1..99: SCHED_FIFO priority */
+    int32_t lockstep;            /* 1: simulator-released ticks (seam.h), virtual CAN only; 0 on a board */
     char can_interface[32];
-    uint32_t master_node_id;         /* firmware heartbeat producer node id */
+    uint32_t master_node_id; /* firmware heartbeat producer node id */
     uint32_t sync_cob_id;
-    uint32_t sync_counter_overflow;  /* CiA 301 0x1019: 0 = SYNC without counter, else 2..240 */
+    uint32_t sync_counter_overflow; /* CiA 301 0x1019: 0 = SYNC without counter, else 2..240 */
     uint32_t master_heartbeat_ms;
-    uint32_t heartbeat_timeout_ms;   /* drive heartbeat consumer time */
+    uint32_t heartbeat_timeout_ms; /* drive heartbeat consumer time */
     uint32_t boot_timeout_ms;
     uint32_t enable_timeout_ms;
     uint32_t stop_timeout_ms;
@@ -60,25 +60,26 @@ struct fw_config {
     uint32_t overrun_max_consecutive;
     uint32_t vision_udp_port;
     char vision_bind_address[64];
-    char vision_sender_address[64];  /* datagrams only from this IPv4 address ("0.0.0.0": any) */
-    uint32_t vision_sender_port;     /* ... and this source port (0: any) */
+    char vision_sender_address[64]; /* datagrams only from this IPv4 address ("0.0.0.0": any) */
+    uint32_t vision_sender_port;    /* ... and this source port (0: any) */
     uint32_t vision_stale_ms;
     uint32_t vision_timeout_ms;
-    double gc_per_s;                 /* g_c of eq. (23) */
-    int32_t feedforward;             /* 1: add the reference gripper velocity to eq. (23) */
-    double jd_cond_max;              /* condition number limit of J_D */
-    double tracking_pos_max_m;       /* |r_g,ref - r_g| limit (fault) */
-    double tracking_psi_max_rad;     /* |psi_g,ref - psi_g| limit (fault) */
-    double encoder_vision_max_m;     /* |FK(vision chaser, encoders) - vision gripper| limit at each fix (fault) */
-    double encoder_vision_max_rad;   /* same for the gripper orientation (fault) */
-    double start_pos_max_m;          /* start refused when farther from sample 0 */
+    double gc_per_s;               /* g_c of eq. (23) */
+    int32_t feedforward;           /* 1: add the reference gripper velocity to eq. (23) */
+    int32_t hold_integral;         /* 1: integral on the Cartesian error while holding the final pose */
+    double jd_cond_max;            /* condition number limit of J_D */
+    double tracking_pos_max_m;     /* |r_g,ref - r_g| limit (fault) */
+    double tracking_psi_max_rad;   /* |psi_g,ref - psi_g| limit (fault) */
+    double encoder_vision_max_m;   /* |FK(vision chaser, encoders) - vision gripper| limit at each fix (fault) */
+    double encoder_vision_max_rad; /* same for the gripper orientation (fault) */
+    double start_pos_max_m;        /* start refused when farther from sample 0 */
     double start_psi_max_rad;
     uint32_t torque_saturation_max_cycles;
-    double hold_after_end_s;         /* hold the final reference after the last sample */
-    double traj_fk_max_m;            /* stored trajectory: |gripper reference - FK(chaser, joints)| limit */
+    double hold_after_end_s; /* hold the final reference after the last sample */
+    double traj_fk_max_m;    /* stored trajectory: |gripper reference - FK(chaser, joints)| limit */
     double traj_fk_max_rad;
-    double traj_rest_max_rad_s;      /* stored trajectory: joint rates of the first step (starts at rest) */
-    uint32_t status_period_cycles;   /* status snapshot publication period */
+    double traj_rest_max_rad_s;    /* stored trajectory: joint rates of the first step (starts at rest) */
+    uint32_t status_period_cycles; /* status snapshot publication period */
     char traj_path[256];
     char log_dir[256];
     char serial_device[128];         /* empty: no link server */

@@ -137,7 +137,8 @@ ffd_status fw_estimator_propagate(fw_estimator *e, const ffd_params *p, const do
     ffd_zero_momentum_move(z, vch);
     const double fk[3] = {z->pts[6], z->pts[7], e->chaser[2] + theta[0] + theta[1] + theta[2]};
     /* Keep the vision fix's absolute pose, move it by the kinematic change since. */
-    for (int i = 0; i < 2; i++) e->gripper[i] = e->gripper_fix[i] + fk[i] - e->fk_fix[i];
+    for (int i = 0; i < 2; i++)
+        e->gripper[i] = e->gripper_fix[i] + fk[i] - e->fk_fix[i];
     e->gripper[2] = ffd_wrap_angle(e->gripper_fix[2] + ffd_wrap_angle(fk[2] - e->fk_fix[2]));
     for (int i = 0; i < 3; i++)
         if (!isfinite(e->gripper[i]) || !isfinite(e->chaser[i])) return FFD_NONFINITE;

@@ -20,17 +20,17 @@
  * solve fails, FFD_NONFINITE on a non-finite input or result. *cond receives
  * cond(J_D) (2-norm). err_out (3) receives the pose error. */
 ffd_status fw_control_law(const ffd_params *p, const double q[6], const double pose[3], const double pose_ref[3],
-                          const double vel_ref[3], double g_c, int feedforward, double cond_max,
-                          double dtheta_cmd[3], double *cond, double err_out[3]);
+                          const double vel_ref[3], double g_c, int feedforward, double cond_max, double dtheta_cmd[3],
+                          double *cond, double err_out[3]);
 
 /* Per-joint PID tracking the integrated position set-point (section 3.5). */
 typedef struct {
-    double kp;          /* N m / rad */
-    double ki;          /* N m / (rad s) */
-    double kd;          /* N m s / rad */
-    double i_max;       /* N m, anti-windup bound of |ki * integral| */
-    double out_max;     /* N m, output limit */
-    double integral;    /* rad s, state */
+    double kp;       /* N m / rad */
+    double ki;       /* N m / (rad s) */
+    double kd;       /* N m s / rad */
+    double i_max;    /* N m, anti-windup bound of |ki * integral| */
+    double out_max;  /* N m, output limit */
+    double integral; /* rad s, state */
 } fw_pid;
 
 /* tau = kp e + ki integral(e) + kd de, saturated to +-out_max; e = set-point
@@ -72,10 +72,10 @@ ffd_status fw_control_law_at(const ffd_zero_momentum *z, const double pose[3], c
  * (ffd_chaser_velocity, eqs. 9-10) and the kinematics (ffd_gripper_pose). */
 typedef struct {
     int have_fix;
-    double gripper_fix[3];   /* vision gripper pose at the last fix */
-    double fk_fix[3];        /* kinematic gripper pose at the last fix */
-    double chaser[3];        /* current chaser pose estimate */
-    double gripper[3];       /* current gripper pose estimate */
+    double gripper_fix[3]; /* vision gripper pose at the last fix */
+    double fk_fix[3];      /* kinematic gripper pose at the last fix */
+    double chaser[3];      /* current chaser pose estimate */
+    double gripper[3];     /* current gripper pose estimate */
 } fw_estimator;
 
 /* A vision fix with the joint angles theta measured in the same cycle. z: NULL, or receives the
@@ -84,7 +84,7 @@ ffd_status fw_estimator_fix(fw_estimator *e, const ffd_params *p, const double g
                             const double theta[3], ffd_zero_momentum *z);
 /* Propagate one period dt with measured theta and dtheta (no fix this cycle).
  * z receives the zero-momentum context of the propagated estimate (chaser, theta). */
-ffd_status fw_estimator_propagate(fw_estimator *e, const ffd_params *p, const double theta[3],
-                                  const double dtheta[3], double dt, ffd_zero_momentum *z);
+ffd_status fw_estimator_propagate(fw_estimator *e, const ffd_params *p, const double theta[3], const double dtheta[3],
+                                  double dt, ffd_zero_momentum *z);
 
 #endif /* FW_CONTROL_H */

@@ -22,13 +22,16 @@ int fw_core_init(struct fw_core *c, const struct fw_config *cfg, const ffd_param
         cia402_drive_init(&c->drive[j].cia);
         c->drive[j].nmt.start_due = 1;
         const struct fw_joint_config *jc = &cfg->joint[j];
-        c->pid[j] = (fw_pid){jc->kp_Nm_per_rad, jc->ki_Nm_per_rad_s, jc->kd_Nm_s_per_rad, jc->integral_max_Nm,
-                             jc->torque_max_Nm, 0.0};
+        c->pid[j] = (fw_pid){jc->kp_Nm_per_rad,   jc->ki_Nm_per_rad_s, jc->kd_Nm_s_per_rad,
+                             jc->integral_max_Nm, jc->torque_max_Nm,   0.0};
     }
     return 0;
 }
 
-void fw_core_continue_runs(struct fw_core *c, uint32_t last_run_id) { c->run_id = last_run_id; }
+void fw_core_continue_runs(struct fw_core *c, uint32_t last_run_id)
+{
+    c->run_id = last_run_id;
+}
 
 static int is_active(enum fw_state s)
 {
@@ -67,8 +70,8 @@ static void check_request(struct fw_core *c, int j, uint64_t now)
 {
     struct fw_drive *d = &c->drive[j];
     uint16_t index = d->check == FW_CHECK_MODE ? 0x6061 : 0x6076;
-    d->sdo_tx_due = co_sdo_upload(&d->sdo, (uint8_t)c->cfg->joint[j].node_id, index, 0, d->sdo_buf,
-                                  sizeof d->sdo_buf, sdo_timeout_ns, now, &d->sdo_tx) == 0;
+    d->sdo_tx_due = co_sdo_upload(&d->sdo, (uint8_t)c->cfg->joint[j].node_id, index, 0, d->sdo_buf, sizeof d->sdo_buf,
+                                  sdo_timeout_ns, now, &d->sdo_tx) == 0;
 }
 
 static void begin_checks(struct fw_core *c, uint64_t now)
@@ -168,8 +171,8 @@ static int drive_frame(struct fw_core *c, int j, const struct fw_can_frame *f, u
 static void handle_frame(struct fw_core *c, const struct fw_can_frame *f, uint64_t now)
 {
     if (f->flags & FW_CAN_ERROR) {
-        int passive = (f->id & FW_CAN_ERR_CRTL) &&
-                      (f->data[1] & (FW_CAN_ERR_CRTL_RX_PASSIVE | FW_CAN_ERR_CRTL_TX_PASSIVE));
+        int passive =
+            (f->id & FW_CAN_ERR_CRTL) && (f->data[1] & (FW_CAN_ERR_CRTL_RX_PASSIVE | FW_CAN_ERR_CRTL_TX_PASSIVE));
         if ((f->id & FW_CAN_ERR_BUSOFF) || passive) latch(c, FW_FAULT_CAN_BUS, 0, f->id, now);
         return;
     }
@@ -296,7 +299,9 @@ static void handle_command(struct fw_core *c, const struct fw_in *in)
     if (in->cmd == FW_CMD_NONE || in->cmd_seq == c->cmd_seq_done) return;
     c->cmd_seq_done = in->cmd_seq;
     switch (in->cmd) {
-    case FW_CMD_START: start_command(c, in); break;
+    case FW_CMD_START:
+        start_command(c, in);
+        break;
     case FW_CMD_STOP:
         c->cmd_result = FW_CMD_OK;
         if (is_active(c->state)) set_state(c, FW_STATE_STOPPING, in->now_ns);
@@ -318,8 +323,11 @@ static void handle_command(struct fw_core *c, const struct fw_in *in)
             c->cmd_result = c->faults ? FW_CMD_E_STATE : FW_CMD_OK;
         }
         break;
-    case FW_CMD_NONE: break;
-    default: c->cmd_result = FW_CMD_E_UNKNOWN; break;
+    case FW_CMD_NONE:
+        break;
+    default:
+        c->cmd_result = FW_CMD_E_UNKNOWN;
+        break;
     }
 }
 
@@ -355,7 +363,7 @@ static void track(struct fw_core *c, int hold, const ffd_zero_momentum *zm, uint
         }
         zm = &here;
     }
-    if (hold) {
+    if (hold && cfg->hold_integral) {
         /* Settling on the held final reference: the integral on the Cartesian error takes the
          * place of the (zero) reference velocity; its correction stays below 5 mm/s, 0.5 deg/s. */
         static const double settle_max[3] = {0.005, 0.005, 0.0087};
@@ -391,7 +399,8 @@ static void track(struct fw_core *c, int hold, const ffd_zero_momentum *zm, uint
         }
         int sat = 0;
         /* Damping from the zero-momentum joint inertia of this configuration. */
-        c->pid[j].kd = fw_joint_damping(jc->kp_Nm_per_rad, jc->kd_Nm_s_per_rad, zm->joint_inertia[4 * j], FW_JOINT_ZETA_MIN);
+        c->pid[j].kd =
+            fw_joint_damping(jc->kp_Nm_per_rad, jc->kd_Nm_s_per_rad, zm->joint_inertia[4 * j], FW_JOINT_ZETA_MIN);
         c->torque[j] = fw_pid_step(&c->pid[j], e, w - c->dtheta[j], c->step_dt, &sat);
         if (!isfinite(c->torque[j])) {
             latch(c, FW_FAULT_NONFINITE, jc->node_id, 2, now);
@@ -429,7 +438,9 @@ static struct co_rpdo rpdo_of(const struct fw_core *c, int j)
         r.target_torque_pm = co_torque_to_pm(&c->cfg->joint[j], c->torque[j]);
         break;
     case FW_STATE_STOPPING:
-    case FW_STATE_FAULT: r.controlword = CIA402_CW_QUICK_STOP; break;
+    case FW_STATE_FAULT:
+        r.controlword = CIA402_CW_QUICK_STOP;
+        break;
     case FW_STATE_SHUTDOWN:
         r.controlword = c->shutdown_cycles_done == UINT32_MAX ? CIA402_CW_DISABLE_VOLTAGE : CIA402_CW_QUICK_STOP;
         break;
@@ -458,7 +469,8 @@ static void stage_drives(struct fw_core *c, const struct fw_in *in)
 {
     const struct fw_config *cfg = c->cfg;
     uint64_t now = in->now_ns;
-    for (uint32_t i = 0; i < in->n_frames && i < FW_IN_MAX_FRAMES; i++) handle_frame(c, &in->frames[i], now);
+    for (uint32_t i = 0; i < in->n_frames && i < FW_IN_MAX_FRAMES; i++)
+        handle_frame(c, &in->frames[i], now);
     for (int j = 0; j < FW_NJ; j++) {
         struct fw_drive *d = &c->drive[j];
         uint32_t node = cfg->joint[j].node_id;
@@ -494,7 +506,8 @@ static int stage_vision(struct fw_core *c, const struct fw_in *in, ffd_zero_mome
     int have_zm = 0;
     if (got) {
         /* Only a powered arm runs eq. (23) this cycle: prepare M(q) for it, not for an idle one. */
-        es = fw_estimator_fix(&c->est, &c->params, best.gripper, best.chaser, c->theta, is_active(c->state) ? zm : NULL);
+        es =
+            fw_estimator_fix(&c->est, &c->params, best.gripper, best.chaser, c->theta, is_active(c->state) ? zm : NULL);
         have_zm = es == FFD_OK && is_active(c->state);
     } else if (c->est.have_fix) {
         es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->step_dt, zm);
@@ -579,17 +592,21 @@ static void shutdown_step(struct fw_core *c, uint64_t now)
     if (c->shutdown_cycles_done >= c->cfg->shutdown_cycles && (all_quick_stops_over(c) || timed_out))
         c->shutdown_cycles_done = UINT32_MAX; /* this cycle: Disable voltage + NMT Reset communication */
     else
-        c->shutdown_cycles_done++;             /* this cycle: quick stop number shutdown_cycles_done */
+        c->shutdown_cycles_done++; /* this cycle: quick stop number shutdown_cycles_done */
 }
 
 /* Stage 7. State machine (docs/firmware.md, "States"). */
 static void stage_states(struct fw_core *c, const ffd_zero_momentum *zm, uint64_t now, struct fw_out *out)
 {
     const struct fw_config *cfg = c->cfg;
-    for (int j = 0; j < FW_NJ; j++) c->torque[j] = 0.0;
+    for (int j = 0; j < FW_NJ; j++)
+        c->torque[j] = 0.0;
     switch (c->state) {
-    case FW_STATE_BOOT: boot_step(c, now); break;
-    case FW_STATE_IDLE: break;
+    case FW_STATE_BOOT:
+        boot_step(c, now);
+        break;
+    case FW_STATE_IDLE:
+        break;
     case FW_STATE_ENABLING:
         check_timeouts(c, now);
         if (c->state != FW_STATE_ENABLING) break;
@@ -615,21 +632,28 @@ static void stage_states(struct fw_core *c, const ffd_zero_momentum *zm, uint64_
     case FW_STATE_HOLDING:
         track(c, 1, zm, now);
         if (c->state == FW_STATE_HOLDING) {
-            if (c->hold_left <= c->step_ticks) set_state(c, FW_STATE_STOPPING, now);
-            else c->hold_left -= c->step_ticks;
+            if (c->hold_left <= c->step_ticks)
+                set_state(c, FW_STATE_STOPPING, now);
+            else
+                c->hold_left -= c->step_ticks;
         }
         break;
     case FW_STATE_STOPPING:
-        if (all_quick_stops_over(c)) set_state(c, FW_STATE_IDLE, now);
-        else if (now - c->state_since_ns > (uint64_t)cfg->stop_timeout_ms * ms_ns) latch(c, FW_FAULT_DRIVE, 0, 0, now);
+        if (all_quick_stops_over(c))
+            set_state(c, FW_STATE_IDLE, now);
+        else if (now - c->state_since_ns > (uint64_t)cfg->stop_timeout_ms * ms_ns)
+            latch(c, FW_FAULT_DRIVE, 0, 0, now);
         break;
     case FW_STATE_FAULT:
         if (c->log_tail && --c->log_tail == 0) out->run_ended = 1;
         break;
-    case FW_STATE_SHUTDOWN: shutdown_step(c, now); break;
+    case FW_STATE_SHUTDOWN:
+        shutdown_step(c, now);
+        break;
     }
     if (c->state != FW_STATE_RUNNING && c->state != FW_STATE_HOLDING)
-        for (int j = 0; j < FW_NJ; j++) c->torque[j] = 0.0;
+        for (int j = 0; j < FW_NJ; j++)
+            c->torque[j] = 0.0;
     if (c->run_active && c->state == FW_STATE_IDLE) out->run_ended = 1; /* normal end, stop, or reset */
 }
 
@@ -707,8 +731,8 @@ static void stage_telemetry(struct fw_core *c, uint64_t now, struct fw_out *out)
         r->overruns = c->overruns;
         if (out->run_ended) c->run_active = 0;
     }
-    out->traj_locked = c->state == FW_STATE_ENABLING || c->state == FW_STATE_RUNNING ||
-                       c->state == FW_STATE_HOLDING || c->state == FW_STATE_STOPPING;
+    out->traj_locked = c->state == FW_STATE_ENABLING || c->state == FW_STATE_RUNNING || c->state == FW_STATE_HOLDING ||
+                       c->state == FW_STATE_STOPPING;
 }
 
 void fw_core_step(struct fw_core *c, const struct fw_in *in, struct fw_out *out)

@@ -26,37 +26,37 @@ struct fw_dgram {
 
 /* Everything the hardware seam gathered for one tick. */
 struct fw_in {
-    uint64_t now_ns;                 /* nominal time of this tick (dilation removed) */
+    uint64_t now_ns; /* nominal time of this tick (dilation removed) */
     uint32_t n_frames;
     struct fw_can_frame frames[FW_IN_MAX_FRAMES];
     uint32_t n_dgrams;
     struct fw_dgram dgrams[FW_IN_MAX_DGRAMS];
-    uint32_t overruns;               /* ticks missed before this one (0: on time) */
-    uint32_t late_us;                /* nominal wake-up lateness of this tick */
-    uint32_t tx_failed;              /* frames the socket refused in the previous cycle */
-    int signal;                      /* SIGTERM/SIGINT received */
-    enum fw_cmd cmd;                 /* command from the mailbox, FW_CMD_NONE if none */
+    uint32_t overruns;  /* ticks missed before this one (0: on time) */
+    uint32_t late_us;   /* nominal wake-up lateness of this tick */
+    uint32_t tx_failed; /* frames the socket refused in the previous cycle */
+    int signal;         /* SIGTERM/SIGINT received */
+    enum fw_cmd cmd;    /* command from the mailbox, FW_CMD_NONE if none */
     uint32_t cmd_seq;
-    const uint8_t *traj;             /* validated trajectory image (NULL: none) */
+    const uint8_t *traj; /* validated trajectory image (NULL: none) */
     uint32_t traj_count;
 };
 
 /* One telemetry record per cycle of a run (docs/firmware.md, "Telemetry"). */
 struct fw_telemetry {
     uint64_t cycle;
-    double t_s;              /* nominal time since the run's start command */
+    double t_s; /* nominal time since the run's start command */
     uint32_t run_id;
     uint32_t state;
     uint32_t sample_index;
-    double ref[3];           /* r_g,ref, psi_g,ref */
-    double pose[3];          /* measured / propagated gripper pose */
+    double ref[3];  /* r_g,ref, psi_g,ref */
+    double pose[3]; /* measured / propagated gripper pose */
     uint32_t vision_age_ms;
-    double chaser[3];        /* chaser pose estimate */
-    double theta[3];         /* measured joint angles */
-    double dtheta[3];        /* measured joint rates */
-    double theta_set[3];     /* integrated eq. (23) set-points */
-    double dtheta_cmd[3];    /* eq. (23) joint rates */
-    double torque_Nm[3];     /* PID outputs sent */
+    double chaser[3];     /* chaser pose estimate */
+    double theta[3];      /* measured joint angles */
+    double dtheta[3];     /* measured joint rates */
+    double theta_set[3];  /* integrated eq. (23) set-points */
+    double dtheta_cmd[3]; /* eq. (23) joint rates */
+    double torque_Nm[3];  /* PID outputs sent */
     double cond_jd;
     uint32_t faults;
     uint64_t overruns;
@@ -65,12 +65,12 @@ struct fw_telemetry {
 struct fw_out {
     uint32_t n_frames;
     struct fw_can_frame frames[FW_OUT_MAX_FRAMES];
-    int rec_valid;           /* rec holds this cycle's telemetry */
+    int rec_valid; /* rec holds this cycle's telemetry */
     struct fw_telemetry rec;
-    int run_started;         /* a new run began this cycle (rec.run_id) */
-    int run_ended;           /* the current run's log is complete after rec */
-    int exit_now;            /* SHUTDOWN finished: motors safe, the daemon may exit */
-    int traj_locked;         /* 1 while a trajectory may not be replaced */
+    int run_started; /* a new run began this cycle (rec.run_id) */
+    int run_ended;   /* the current run's log is complete after rec */
+    int exit_now;    /* SHUTDOWN finished: motors safe, the daemon may exit */
+    int traj_locked; /* 1 while a trajectory may not be replaced */
 };
 
 /* The master's view of one drive: CiA 301 NMT slave, heartbeat and EMCY consumer, CiA 402 process data. */
@@ -79,19 +79,19 @@ struct fw_drive {
     struct co_hb_consumer hb;
     struct co_emcy_consumer emcy;
     struct cia402_drive cia;
-    struct co_sdo_client sdo;        /* the checks before enable (docs/can.md section 7) */
+    struct co_sdo_client sdo; /* the checks before enable (docs/can.md section 7) */
     uint8_t sdo_buf[4];
-    int check;                       /* next object to check before enable, FW_CHECK_DONE when passed */
-    int sdo_tx_due;                  /* sdo_tx goes out with this cycle's frames */
+    int check;      /* next object to check before enable, FW_CHECK_DONE when passed */
+    int sdo_tx_due; /* sdo_tx goes out with this cycle's frames */
     struct fw_can_frame sdo_tx;
 };
 
 struct fw_core {
     const struct fw_config *cfg;
     ffd_params params;
-    double dt;                       /* s, 1 / rate_hz */
-    uint32_t step_ticks;             /* periods since the previous executed tick: 1 + missed ticks */
-    double step_dt;                  /* s, step_ticks * dt: integration step of this cycle */
+    double dt;           /* s, 1 / rate_hz */
+    uint32_t step_ticks; /* periods since the previous executed tick: 1 + missed ticks */
+    double step_dt;      /* s, step_ticks * dt: integration step of this cycle */
     uint64_t period_ns;
     enum fw_state state;
     uint64_t cycle;
@@ -105,10 +105,10 @@ struct fw_core {
     uint32_t cmd_seq_done;
     int32_t cmd_result;
     /* vision */
-    struct fw_vision_rx vision_rx;   /* stream ordering and resynchronisation (vision.h) */
+    struct fw_vision_rx vision_rx; /* stream ordering and resynchronisation (vision.h) */
     uint32_t vision_bad;
     fw_estimator est;
-    double encoder_vision_err[2];    /* m, rad: |FK(vision chaser, encoders) - vision gripper| at the last fix */
+    double encoder_vision_err[2]; /* m, rad: |FK(vision chaser, encoders) - vision gripper| at the last fix */
     /* measurements */
     double theta[3], dtheta[3];
     /* run */
@@ -122,7 +122,7 @@ struct fw_core {
     uint32_t hold_left;
     double ref[3], err[3], cond;
     double theta_set[3], dtheta_cmd[3], torque[3];
-    double settle_integral[3];      /* m s, m s, rad s: Cartesian error integral while HOLDING (fw_settle_step) */
+    double settle_integral[3]; /* m s, m s, rad s: Cartesian error integral while HOLDING (fw_settle_step) */
     fw_pid pid[FW_NJ];
     uint32_t sat_cycles[FW_NJ];
     /* timing */
@@ -131,9 +131,9 @@ struct fw_core {
     uint32_t max_late_us;
     struct co_hb_producer master_hb;
     uint32_t shutdown_cycles_done;
-    uint8_t sync_counter;            /* last SYNC counter sent (0: none yet, or no counter) */
-    uint64_t now_ns;                 /* nominal time of the last step */
-    int run_new;                     /* a run was started in this step */
+    uint8_t sync_counter; /* last SYNC counter sent (0: none yet, or no counter) */
+    uint64_t now_ns;      /* nominal time of the last step */
+    int run_new;          /* a run was started in this step */
 };
 
 /* Set up for start-up (state BOOT). 0, or -1 if cfg fails fw_config_check. */

@@ -7,9 +7,9 @@
 #include "canopen.h"
 
 struct co_emcy_consumer {
-    uint16_t code;            /* last emergency error code (0x0000: error reset / no error) */
-    uint8_t error_register;   /* object 0x1001 as sent in the EMCY */
-    uint32_t count;           /* EMCY frames received */
+    uint16_t code;          /* last emergency error code (0x0000: error reset / no error) */
+    uint8_t error_register; /* object 0x1001 as sent in the EMCY */
+    uint32_t count;         /* EMCY frames received */
 };
 
 enum { CO_EMCY_CODE_UNREADABLE = 0xFFFF }; /* frame too short to carry an error code */

@@ -9,41 +9,41 @@
 /* cffi:begin */
 /* Firmware (RT loop) state, reported in fw_status.state. */
 enum fw_state {
-    FW_STATE_BOOT = 0,      /* NMT start sent, waiting for every drive's heartbeat and first TPDO */
-    FW_STATE_IDLE = 1,      /* drives switched on disabled, zero torque; trajectories may be replaced */
-    FW_STATE_ENABLING = 2,  /* CiA 402 sequence towards Operation enabled (start command accepted) */
-    FW_STATE_RUNNING = 3,   /* tracking the stored trajectory, eq. (23) + PID */
-    FW_STATE_HOLDING = 4,   /* trajectory ended: holding the final reference for hold_after_end_s */
-    FW_STATE_STOPPING = 5,  /* quick stop then disable voltage, back to IDLE */
-    FW_STATE_FAULT = 6,     /* fault reaction: quick stop + zero torque, latched until reset */
-    FW_STATE_SHUTDOWN = 7   /* SIGTERM/SIGINT: motors made safe, daemon exiting */
+    FW_STATE_BOOT = 0,     /* NMT start sent, waiting for every drive's heartbeat and first TPDO */
+    FW_STATE_IDLE = 1,     /* drives switched on disabled, zero torque; trajectories may be replaced */
+    FW_STATE_ENABLING = 2, /* CiA 402 sequence towards Operation enabled (start command accepted) */
+    FW_STATE_RUNNING = 3,  /* tracking the stored trajectory, eq. (23) + PID */
+    FW_STATE_HOLDING = 4,  /* trajectory ended: holding the final reference for hold_after_end_s */
+    FW_STATE_STOPPING = 5, /* quick stop then disable voltage, back to IDLE */
+    FW_STATE_FAULT = 6,    /* fault reaction: quick stop + zero torque, latched until reset */
+    FW_STATE_SHUTDOWN = 7  /* SIGTERM/SIGINT: motors made safe, daemon exiting */
 };
 
 /* Latched fault bits (fw_status.faults). The reaction to every one is the
  * same: every drive gets quick stop + zero target torque, the run ends,
  * and the bit stays set until FW_CMD_RESET_FAULTS. */
 enum fw_fault {
-    FW_FAULT_HEARTBEAT = 1u << 0,      /* drive heartbeat missing > heartbeat_timeout_ms, or not operational */
-    FW_FAULT_EMCY = 1u << 1,           /* EMCY frame with error code != 0 from a drive */
-    FW_FAULT_CAN_BUS = 1u << 2,        /* controller bus-off or error-passive (CAN error frame) */
-    FW_FAULT_TPDO = 1u << 3,           /* TPDO missing for more than tpdo_max_missed_cycles */
-    FW_FAULT_VISION = 1u << 4,         /* vision stale beyond vision_timeout_ms */
-    FW_FAULT_NONFINITE = 1u << 5,      /* NaN/inf anywhere in the loop */
-    FW_FAULT_SINGULAR = 1u << 6,       /* cond(J_D) above jd_cond_max */
-    FW_FAULT_JOINT_POSITION = 1u << 7, /* joint outside [jointN_min_rad, jointN_max_rad] */
-    FW_FAULT_JOINT_VELOCITY = 1u << 8, /* |joint rate| above jointN_rate_max_rad_s */
-    FW_FAULT_TORQUE = 1u << 9,         /* torque demand saturated > torque_saturation_max_cycles */
-    FW_FAULT_TRACKING = 1u << 10,      /* gripper or joint tracking error beyond its limit */
-    FW_FAULT_SIGNAL = 1u << 11,        /* SIGTERM / SIGINT received */
-    FW_FAULT_DRIVE = 1u << 12,         /* drive statusword reports Fault, or left Operation enabled */
-    FW_FAULT_ENABLE_TIMEOUT = 1u << 13,/* drive did not reach Operation enabled within enable_timeout_ms */
-    FW_FAULT_CAN_TX = 1u << 14,        /* a frame could not be queued on the CAN socket */
-    FW_FAULT_OVERRUN = 1u << 15,       /* more than overrun_max_consecutive deadline overruns in a row */
-    FW_FAULT_ENCODER = 1u << 16,       /* encoders disagree with vision: |FK(vision chaser, encoders) - vision
+    FW_FAULT_HEARTBEAT = 1u << 0,       /* drive heartbeat missing > heartbeat_timeout_ms, or not operational */
+    FW_FAULT_EMCY = 1u << 1,            /* EMCY frame with error code != 0 from a drive */
+    FW_FAULT_CAN_BUS = 1u << 2,         /* controller bus-off or error-passive (CAN error frame) */
+    FW_FAULT_TPDO = 1u << 3,            /* TPDO missing for more than tpdo_max_missed_cycles */
+    FW_FAULT_VISION = 1u << 4,          /* vision stale beyond vision_timeout_ms */
+    FW_FAULT_NONFINITE = 1u << 5,       /* NaN/inf anywhere in the loop */
+    FW_FAULT_SINGULAR = 1u << 6,        /* cond(J_D) above jd_cond_max */
+    FW_FAULT_JOINT_POSITION = 1u << 7,  /* joint outside [jointN_min_rad, jointN_max_rad] */
+    FW_FAULT_JOINT_VELOCITY = 1u << 8,  /* |joint rate| above jointN_rate_max_rad_s */
+    FW_FAULT_TORQUE = 1u << 9,          /* torque demand saturated > torque_saturation_max_cycles */
+    FW_FAULT_TRACKING = 1u << 10,       /* gripper or joint tracking error beyond its limit */
+    FW_FAULT_SIGNAL = 1u << 11,         /* SIGTERM / SIGINT received */
+    FW_FAULT_DRIVE = 1u << 12,          /* drive statusword reports Fault, or left Operation enabled */
+    FW_FAULT_ENABLE_TIMEOUT = 1u << 13, /* drive did not reach Operation enabled within enable_timeout_ms */
+    FW_FAULT_CAN_TX = 1u << 14,         /* a frame could not be queued on the CAN socket */
+    FW_FAULT_OVERRUN = 1u << 15,        /* more than overrun_max_consecutive deadline overruns in a row */
+    FW_FAULT_ENCODER = 1u << 16,        /* encoders disagree with vision: |FK(vision chaser, encoders) - vision
                                           gripper| above encoder_vision_max_m / _rad (stuck or slipped encoder) */
-    FW_FAULT_DRIVE_MODE = 1u << 17,    /* a drive not in cyclic synchronous torque mode: 0x6061 != 10 before
+    FW_FAULT_DRIVE_MODE = 1u << 17,     /* a drive not in cyclic synchronous torque mode: 0x6061 != 10 before
                                           enable, or Operation enabled with statusword bit 12 clear */
-    FW_FAULT_DRIVE_CONFIG = 1u << 18   /* before enable, the drive's rated torque 0x6076 differs from
+    FW_FAULT_DRIVE_CONFIG = 1u << 18    /* before enable, the drive's rated torque 0x6076 differs from
                                           jointN_rated_torque_mNm, or an SDO check got no valid answer */
 };
 enum { FW_FAULT_COUNT = 19 };

@@ -10,7 +10,10 @@ int co_hb_consumer_rx(struct co_hb_consumer *h, const struct fw_can_frame *f, ui
     return h->state;
 }
 
-int co_hb_consumer_operational(const struct co_hb_consumer *h) { return h->seen && h->state == CO_HB_OPERATIONAL; }
+int co_hb_consumer_operational(const struct co_hb_consumer *h)
+{
+    return h->seen && h->state == CO_HB_OPERATIONAL;
+}
 
 int co_hb_consumer_expired(const struct co_hb_consumer *h, uint64_t now, uint64_t timeout_ns)
 {

@@ -8,7 +8,7 @@
 
 struct co_hb_consumer {
     int seen;
-    uint8_t state;       /* NMT state of the last heartbeat (CO_HB_*; CO_HB_BOOTUP for a boot-up message) */
+    uint8_t state; /* NMT state of the last heartbeat (CO_HB_*; CO_HB_BOOTUP for a boot-up message) */
     uint64_t last_ns;
 };
 

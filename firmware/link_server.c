@@ -30,11 +30,11 @@
  */
 
 enum {
-    POLL_MS = 100,             /* exit request noticed within this */
-    UPLOAD_IDLE_MS = 30000,    /* an upload without traffic for this long is dropped */
-    CMD_WAIT_MS = 1000,        /* wait for the RT loop to process start/stop/reset */
-    TX_WAIT_MS = 2000,         /* give up writing a reply after this */
-    TAKEOVER_WAIT_MS = 500,    /* wait for the RT loop to show a committed image in its status */
+    POLL_MS = 100,          /* exit request noticed within this */
+    UPLOAD_IDLE_MS = 30000, /* an upload without traffic for this long is dropped */
+    CMD_WAIT_MS = 1000,     /* wait for the RT loop to process start/stop/reset */
+    TX_WAIT_MS = 2000,      /* give up writing a reply after this */
+    TAKEOVER_WAIT_MS = 500, /* wait for the RT loop to show a committed image in its status */
     RX_BUF = 4096
 };
 
@@ -101,8 +101,7 @@ static uint32_t control_rate(server *s)
 
 static void do_hello(server *s)
 {
-    if (s->up_active)
-        upload_drop(s);
+    if (s->up_active) upload_drop(s);
     link_hello_reply *h = &s->out.u.hello_reply;
     s->out.type = LINK_T_HELLO_REPLY;
     h->version = LINK_PROTO_VERSION;
@@ -124,11 +123,10 @@ static void do_status(server *s)
     fw_mailbox_status(s->mb, &st);
     link_status *o = &s->out.u.status;
     s->out.type = LINK_T_STATUS;
-#define COPY_S_(x, kind, name) o->name = st.name;
+#define COPY_S_(x, kind, name)    o->name = st.name;
 #define COPY_A_(x, kind, name, n) memcpy(o->name, st.name, sizeof o->name);
-    LINK_F_STATUS(COPY_S_, COPY_A_, ~) /* the snapshot has the STATUS fields under their own names */
-    if (o->rate_hz == 0)
-        o->rate_hz = s->mb->rate_hz; /* before the loop's first snapshot */
+    LINK_F_STATUS(COPY_S_, COPY_A_, ~)                /* the snapshot has the STATUS fields under their own names */
+    if (o->rate_hz == 0) o->rate_hz = s->mb->rate_hz; /* before the loop's first snapshot */
     o->upload_active = s->up_active ? 1 : 0;
     o->upload_received = s->up_received;
 }
@@ -140,7 +138,9 @@ static void busy_reason(server *s)
     fw_mailbox_status(s->mb, &st);
     if (st.state == FW_STATE_IDLE || st.state == FW_STATE_FAULT || st.state == FW_STATE_BOOT)
         reply_error(s, LINK_E_BUSY, "previous upload not yet taken over by the control loop (state %s): retry",
-                    st.state == FW_STATE_BOOT ? "boot" : st.state == FW_STATE_FAULT ? "fault" : "idle");
+                    st.state == FW_STATE_BOOT    ? "boot"
+                    : st.state == FW_STATE_FAULT ? "fault"
+                                                 : "idle");
     else
         reply_error(s, LINK_E_BUSY, "trajectory executing: abort it with host stop first");
 }
@@ -148,8 +148,7 @@ static void busy_reason(server *s)
 static void do_begin(server *s)
 {
     const link_upload_begin *b = &s->in.u.begin;
-    if (s->up_active)
-        upload_drop(s); /* a new BEGIN replaces an unfinished upload */
+    if (s->up_active) upload_drop(s); /* a new BEGIN replaces an unfinished upload */
     if (b->size > TRAJ_MAX_BYTES) {
         reply_error(s, LINK_E_TOO_LARGE, "%u bytes > firmware maximum %u (%u samples)", (unsigned)b->size,
                     (unsigned)TRAJ_MAX_BYTES, (unsigned)TRAJ_MAX_SAMPLES);
@@ -199,8 +198,7 @@ static void do_chunk(server *s)
         /* Early check of the header: a wrong rate or size fails now, not after the whole transfer. */
         traj_header h;
         traj_status ts = traj_parse_header(s->spare, s->up_received, control_rate(s), &h);
-        if (ts == TRAJ_OK && traj_image_size(h.count) != s->up_size)
-            ts = TRAJ_E_SIZE;
+        if (ts == TRAJ_OK && traj_image_size(h.count) != s->up_size) ts = TRAJ_E_SIZE;
         if (ts != TRAJ_OK) {
             reply_error(s, LINK_E_INVALID, "header: %s (control rate %u Hz)", traj_status_str(ts),
                         (unsigned)control_rate(s));
@@ -215,22 +213,19 @@ static void do_chunk(server *s)
 static int hash_file(const char *path, uint32_t expect_len, uint8_t out[32])
 {
     int fd = open(path, O_RDONLY | O_CLOEXEC);
-    if (fd < 0)
-        return -1;
+    if (fd < 0) return -1;
     traj_sha256_ctx h;
     traj_sha256_init(&h);
     uint8_t buf[4096];
     uint32_t total = 0;
     for (;;) {
         ssize_t k = read(fd, buf, sizeof buf);
-        if (k < 0 && errno == EINTR)
-            continue;
+        if (k < 0 && errno == EINTR) continue;
         if (k < 0) {
             close(fd);
             return -1;
         }
-        if (k == 0)
-            break;
+        if (k == 0) break;
         traj_sha256_update(&h, buf, (size_t)k);
         total += (uint32_t)k;
     }
@@ -246,8 +241,7 @@ static void do_commit(server *s)
         return;
     }
     if (s->up_received != s->up_size) {
-        reply_error(s, LINK_E_INCOMPLETE, "%u of %u bytes received", (unsigned)s->up_received,
-                    (unsigned)s->up_size);
+        reply_error(s, LINK_E_INCOMPLETE, "%u of %u bytes received", (unsigned)s->up_received, (unsigned)s->up_size);
         upload_drop(s);
         return;
     }
@@ -284,10 +278,8 @@ static void do_commit(server *s)
         return;
     }
     store_status ss = store_begin(&s->st, size);
-    if (ss == STORE_OK)
-        ss = store_write(&s->st, 0, spare, size);
-    if (ss == STORE_OK)
-        ss = store_flush(&s->st);
+    if (ss == STORE_OK) ss = store_write(&s->st, 0, spare, size);
+    if (ss == STORE_OK) ss = store_flush(&s->st);
     if (ss == STORE_OK) {
         uint8_t disk[32];
         if (hash_file(s->st.tmp, size, disk) != 0 || memcmp(disk, sha, 32) != 0) {
@@ -296,8 +288,7 @@ static void do_commit(server *s)
             return;
         }
     }
-    if (ss == STORE_OK)
-        ss = store_publish(&s->st);
+    if (ss == STORE_OK) ss = store_publish(&s->st);
     if (ss != STORE_OK) {
         int e = s->st.err;
         const char *what = s->st.what ? s->st.what : "store";
@@ -318,8 +309,7 @@ static void do_commit(server *s)
     const struct timespec ms = {0, 1000000L};
     for (int i = 0; i < TAKEOVER_WAIT_MS; i++) {
         fw_mailbox_status(s->mb, &now);
-        if (now.has_traj && now.traj_id == traj_id(h.hash))
-            break;
+        if (now.has_traj && now.traj_id == traj_id(h.hash)) break;
         nanosleep(&ms, NULL);
     }
     s->out.type = LINK_T_COMMITTED;
@@ -331,12 +321,18 @@ static void do_commit(server *s)
 static const char *cmd_result_str(int32_t r)
 {
     switch (r) {
-    case FW_CMD_E_STATE: return "not allowed in the current state";
-    case FW_CMD_E_NO_TRAJ: return "no valid trajectory stored: upload one";
-    case FW_CMD_E_FAULTS: return "faults latched: check `host status`, then reset";
-    case FW_CMD_E_START_POSE: return "measured gripper pose too far from the trajectory's first sample";
-    case FW_CMD_E_VISION: return "no fresh vision data";
-    default: return "unknown command result";
+    case FW_CMD_E_STATE:
+        return "not allowed in the current state";
+    case FW_CMD_E_NO_TRAJ:
+        return "no valid trajectory stored: upload one";
+    case FW_CMD_E_FAULTS:
+        return "faults latched: check `host status`, then reset";
+    case FW_CMD_E_START_POSE:
+        return "measured gripper pose too far from the trajectory's first sample";
+    case FW_CMD_E_VISION:
+        return "no fresh vision data";
+    default:
+        return "unknown command result";
     }
 }
 
@@ -362,12 +358,10 @@ static void do_command(server *s, enum fw_cmd cmd)
 static int log_size(const char *path, uint32_t *size)
 {
     struct stat sb;
-    if (stat(path, &sb) != 0)
-        return -1;
+    if (stat(path, &sb) != 0) return -1;
     /* Compare in 64 bits: with a 32-bit off_t (ARM without large-file
      * support) (off_t)UINT32_MAX is -1 and every size would read as 4 GiB. */
-    if (sb.st_size < 0)
-        return -1;
+    if (sb.st_size < 0) return -1;
     *size = (uint64_t)sb.st_size > UINT32_MAX ? UINT32_MAX : (uint32_t)sb.st_size;
     return 0;
 }
@@ -422,21 +416,43 @@ static void process(server *s)
     memset(&s->out, 0, sizeof s->out);
     s->out.seq = s->in.seq;
     switch (s->in.type) {
-    case LINK_T_HELLO: do_hello(s); break;
-    case LINK_T_GET_STATUS: do_status(s); break;
-    case LINK_T_UPLOAD_BEGIN: do_begin(s); break;
-    case LINK_T_UPLOAD_CHUNK: do_chunk(s); break;
-    case LINK_T_UPLOAD_COMMIT: do_commit(s); break;
+    case LINK_T_HELLO:
+        do_hello(s);
+        break;
+    case LINK_T_GET_STATUS:
+        do_status(s);
+        break;
+    case LINK_T_UPLOAD_BEGIN:
+        do_begin(s);
+        break;
+    case LINK_T_UPLOAD_CHUNK:
+        do_chunk(s);
+        break;
+    case LINK_T_UPLOAD_COMMIT:
+        do_commit(s);
+        break;
     case LINK_T_UPLOAD_ABORT:
         upload_drop(s);
         s->out.type = LINK_T_OK;
         break;
-    case LINK_T_START: do_command(s, FW_CMD_START); break;
-    case LINK_T_STOP: do_command(s, FW_CMD_STOP); break;
-    case LINK_T_RESET: do_command(s, FW_CMD_RESET_FAULTS); break;
-    case LINK_T_LOG_INFO: do_log_info(s); break;
-    case LINK_T_LOG_READ: do_log_read(s); break;
-    default: reply_error(s, LINK_E_BAD_MSG, "request type 0x%02x not handled", (unsigned)s->in.type); break;
+    case LINK_T_START:
+        do_command(s, FW_CMD_START);
+        break;
+    case LINK_T_STOP:
+        do_command(s, FW_CMD_STOP);
+        break;
+    case LINK_T_RESET:
+        do_command(s, FW_CMD_RESET_FAULTS);
+        break;
+    case LINK_T_LOG_INFO:
+        do_log_info(s);
+        break;
+    case LINK_T_LOG_READ:
+        do_log_read(s);
+        break;
+    default:
+        reply_error(s, LINK_E_BAD_MSG, "request type 0x%02x not handled", (unsigned)s->in.type);
+        break;
     }
 }
 
@@ -449,8 +465,7 @@ static void send_msg(server *s, int cache)
         snprintf(s->out.u.error.text, sizeof s->out.u.error.text, "firmware could not encode its reply");
         n = link_msg_encode(&s->out, s->tx, sizeof s->tx);
     }
-    if (cache)
-        link_session_store_reply(&s->sess, s->tx, n);
+    if (cache) link_session_store_reply(&s->sess, s->tx, n);
     write_all(s, s->tx, n);
 }
 
@@ -513,16 +528,14 @@ int link_server_run(const char *serial_device, struct fw_mailbox *mb, const char
         return -1;
     }
     s.fd = fw_seam_serial_open(serial_device, 0);
-    if (s.fd < 0)
-        return -1;
+    if (s.fd < 0) return -1;
     uint8_t rx[RX_BUF];
     const struct timespec backoff = {0, POLL_MS * 1000000L};
     while (!fw_mailbox_exit_requested(mb)) {
         if (s.fd < 0) { /* hung up: try the device again every POLL_MS (USB re-plugged, gadget reconnected) */
             nanosleep(&backoff, NULL);
             s.fd = fw_seam_serial_open(serial_device, 1);
-            if (s.fd >= 0)
-                link_decoder_init(&s.dec); /* a frame cut by the hang-up is not continued */
+            if (s.fd >= 0) link_decoder_init(&s.dec); /* a frame cut by the hang-up is not continued */
             continue;
         }
         long k = fw_seam_serial_read(s.fd, rx, sizeof rx, POLL_MS);
@@ -539,13 +552,10 @@ int link_server_run(const char *serial_device, struct fw_mailbox *mb, const char
             size_t used = 0;
             int st = link_decoder_feed(&s.dec, rx + off, (size_t)k - off, &used, &s.frame);
             off += used;
-            if (st == LINK_DEC_FRAME)
-                on_frame(&s);
+            if (st == LINK_DEC_FRAME) on_frame(&s);
         }
     }
-    if (s.up_active)
-        upload_drop(&s);
-    if (s.fd >= 0)
-        close(s.fd);
+    if (s.up_active) upload_drop(&s);
+    if (s.fd >= 0) close(s.fd);
     return 0;
 }

@@ -54,9 +54,15 @@ traj_status fw_mailbox_load_initial(struct fw_mailbox *mb, const char *traj_path
     return s;
 }
 
-void fw_mailbox_request_exit(struct fw_mailbox *mb) { atomic_store(&mb->exit_requested, 1); }
+void fw_mailbox_request_exit(struct fw_mailbox *mb)
+{
+    atomic_store(&mb->exit_requested, 1);
+}
 
-int fw_mailbox_exit_requested(struct fw_mailbox *mb) { return atomic_load(&mb->exit_requested); }
+int fw_mailbox_exit_requested(struct fw_mailbox *mb)
+{
+    return atomic_load(&mb->exit_requested);
+}
 
 void fw_mailbox_set_log(struct fw_mailbox *mb, const char *path, uint32_t run_id, int complete)
 {
@@ -199,8 +205,7 @@ int fw_mailbox_log_info(struct fw_mailbox *mb, char *path, size_t cap, uint32_t 
     return rc;
 }
 
-void fw_mailbox_set_joint_limits(struct fw_mailbox *mb, const double min[3], const double max[3],
-                                 const double vmax[3])
+void fw_mailbox_set_joint_limits(struct fw_mailbox *mb, const double min[3], const double max[3], const double vmax[3])
 {
     for (int i = 0; i < 3; i++) {
         mb->joint_min[i] = min[i];

@@ -34,9 +34,9 @@
 /* Commands from the link thread. */
 enum fw_cmd {
     FW_CMD_NONE = 0,
-    FW_CMD_START = 1,        /* enable drives and execute the stored trajectory */
-    FW_CMD_STOP = 2,         /* abort: quick stop, disable, IDLE (not a fault) */
-    FW_CMD_RESET_FAULTS = 3  /* clear latched faults (FAULT -> IDLE); drives get a CiA 402 fault reset */
+    FW_CMD_START = 1,       /* enable drives and execute the stored trajectory */
+    FW_CMD_STOP = 2,        /* abort: quick stop, disable, IDLE (not a fault) */
+    FW_CMD_RESET_FAULTS = 3 /* clear latched faults (FAULT -> IDLE); drives get a CiA 402 fault reset */
 };
 
 /* Result of a processed command (fw_status.cmd_result). */
@@ -56,10 +56,10 @@ enum fw_cmd_result {
  * loop leaves upload_active / upload_received at 0: the link thread knows them. */
 struct fw_status {
     LINK_F_STATUS(LINK_MEMBER_, LINK_ARRAY_, ~)
-    char version[24];         /* FW_VERSION */
-    uint64_t fault_cycle;     /* cycle number at which first_fault latched */
-    uint32_t cmd_seq_done;    /* sequence number of the last processed command */
-    uint32_t vision_bad;      /* datagrams rejected (checksum, format, sequence) since start-up */
+    char version[24];      /* FW_VERSION */
+    uint64_t fault_cycle;  /* cycle number at which first_fault latched */
+    uint32_t cmd_seq_done; /* sequence number of the last processed command */
+    uint32_t vision_bad;   /* datagrams rejected (checksum, format, sequence) since start-up */
 };
 
 /* Allocated by the daemon's main; treat the members as private. */
@@ -69,20 +69,20 @@ struct fw_mailbox {
     pthread_mutex_t cmd_lock;    /* link side only: serialises posters */
     pthread_mutex_t status_lock; /* RT: trylock only */
     struct fw_status status;
-    atomic_uint rt_state;        /* enum fw_state, lock-free mirror */
-    uint8_t *traj_buf[2];        /* two images of TRAJ_MAX_BYTES, allocated by fw_mailbox_init */
+    atomic_uint rt_state; /* enum fw_state, lock-free mirror */
+    uint8_t *traj_buf[2]; /* two images of TRAJ_MAX_BYTES, allocated by fw_mailbox_init */
     size_t traj_len[2];
-    atomic_int traj_active;      /* index used by the RT loop */
-    atomic_int traj_pending;     /* 1: the spare holds a new image for the RT loop to take over */
+    atomic_int traj_active;  /* index used by the RT loop */
+    atomic_int traj_pending; /* 1: the spare holds a new image for the RT loop to take over */
     uint32_t rate_hz;
     double joint_min[3], joint_max[3], joint_vmax[3]; /* configured limits (rad, rad/s); NaN: not given */
-    traj_limits limits;          /* what a stored trajectory must mean; set before the threads start */
+    traj_limits limits; /* what a stored trajectory must mean; set before the threads start */
     int limits_set;
     atomic_int exit_requested;
     pthread_mutex_t log_lock;
-    char log_path[256];          /* telemetry CSV of the current/last run */
+    char log_path[256]; /* telemetry CSV of the current/last run */
     uint32_t log_run_id;
-    int log_complete;            /* 1 once the run ended and the file is closed */
+    int log_complete; /* 1 once the run ended and the file is closed */
 };
 
 /* ---- daemon main (start-up / shutdown, not real time) ---- */
@@ -94,8 +94,7 @@ traj_status fw_mailbox_load_initial(struct fw_mailbox *mb, const char *traj_path
 void fw_mailbox_request_exit(struct fw_mailbox *mb);
 /* The configured joint limits (position rad, rate rad/s) the link reports in
  * HELLO; set before the link thread starts (NaN until then: "unknown"). */
-void fw_mailbox_set_joint_limits(struct fw_mailbox *mb, const double min[3], const double max[3],
-                                 const double vmax[3]);
+void fw_mailbox_set_joint_limits(struct fw_mailbox *mb, const double min[3], const double max[3], const double vmax[3]);
 /* The limits a new trajectory is checked against at COMMIT (traj_check_meaning);
  * set once before the link thread starts, then read-only. */
 void fw_mailbox_set_limits(struct fw_mailbox *mb, const traj_limits *lim);

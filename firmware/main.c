@@ -21,7 +21,10 @@
 /* The one static: set by the SIGTERM/SIGINT handler, polled by the loop every cycle. */
 static volatile sig_atomic_t stop_signal;
 
-static void on_signal(int sig) { stop_signal = sig; }
+static void on_signal(int sig)
+{
+    stop_signal = sig;
+}
 
 enum { EXIT_OK = 0, EXIT_RUNTIME = 1, EXIT_USAGE = 2, EXIT_CONFIG = 3, EXIT_SETUP = 4, GO_ON = -1 };
 
@@ -81,7 +84,8 @@ static int copy_opt(char *dst, size_t cap, const char *src, const char *name)
 static void prefault_stack(void)
 {
     volatile unsigned char buf[128 * 1024];
-    for (size_t i = 0; i < sizeof buf; i += 4096) buf[i] = 0;
+    for (size_t i = 0; i < sizeof buf; i += 4096)
+        buf[i] = 0;
 }
 
 /* Command line and configuration: GO_ON, or the exit status (--version, --help, --check-config
@@ -94,13 +98,20 @@ static int parse(int argc, char **argv, struct daemon *d)
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         const char **dst = NULL;
-        if (!strcmp(a, "--config")) dst = &d->config_path;
-        else if (!strcmp(a, "--serial")) dst = &opt_serial;
-        else if (!strcmp(a, "--can")) dst = &opt_can;
-        else if (!strcmp(a, "--traj")) dst = &opt_traj;
-        else if (!strcmp(a, "--log-dir")) dst = &opt_log;
-        else if (!strcmp(a, "--time-dilation")) dst = &opt_dil;
-        else if (!strcmp(a, "--check-config")) check_only = 1;
+        if (!strcmp(a, "--config"))
+            dst = &d->config_path;
+        else if (!strcmp(a, "--serial"))
+            dst = &opt_serial;
+        else if (!strcmp(a, "--can"))
+            dst = &opt_can;
+        else if (!strcmp(a, "--traj"))
+            dst = &opt_traj;
+        else if (!strcmp(a, "--log-dir"))
+            dst = &opt_log;
+        else if (!strcmp(a, "--time-dilation"))
+            dst = &opt_dil;
+        else if (!strcmp(a, "--check-config"))
+            check_only = 1;
         else if (!strcmp(a, "--version")) {
             printf("%s\n", FW_VERSION);
             return EXIT_OK;
@@ -337,10 +348,9 @@ static int shut_down(struct daemon *d, int rc)
         fprintf(stderr,
                 "ovf-fw: stopping (%s), %llu cycles, %llu overruns, faults 0x%04x (first %s, node %u, code 0x%x, "
                 "cycle %llu), telemetry dropped %u\n",
-                stop_signal ? "signal" : "error", (unsigned long long)core->cycle,
-                (unsigned long long)core->overruns, core->faults,
-                core->first_fault ? fw_fault_name(core->first_fault) : "none", core->fault_node, core->fault_code,
-                (unsigned long long)core->fault_cycle, atomic_load(&d->ring->dropped));
+                stop_signal ? "signal" : "error", (unsigned long long)core->cycle, (unsigned long long)core->overruns,
+                core->faults, core->first_fault ? fw_fault_name(core->first_fault) : "none", core->fault_node,
+                core->fault_code, (unsigned long long)core->fault_cycle, atomic_load(&d->ring->dropped));
     if (d->mb_ready) fw_mailbox_request_exit(d->mb);
     if (d->logger_started) {
         atomic_store(&d->lg->quit, 1);

@@ -6,8 +6,8 @@
 
 /* The master's view of one NMT slave. */
 struct co_nmt_slave {
-    int start_due;            /* boot-up or a non-operational heartbeat seen: start now */
-    uint64_t last_start_ns;   /* when NMT Start was last sent (0: never) */
+    int start_due;          /* boot-up or a non-operational heartbeat seen: start now */
+    uint64_t last_start_ns; /* when NMT Start was last sent (0: never) */
 };
 
 /* 1 when NMT Start remote node is to be sent to the slave now: a start is

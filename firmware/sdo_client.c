@@ -7,9 +7,19 @@ enum { IDLE, DOWN_INIT, DOWN_SEG, UP_INIT, UP_SEG };
 
 /* Command specifiers (byte 0, bits 7-5) and flags, CiA 301 SDO protocols. */
 enum {
-    CCS_DOWN_SEG = 0x00, CCS_DOWN_INIT = 0x20, CCS_UP_INIT = 0x40, CCS_UP_SEG = 0x60, CS_ABORT = 0x80,
-    SCS_UP_SEG = 0x00, SCS_DOWN_SEG = 0x20, SCS_UP_INIT = 0x40, SCS_DOWN_INIT = 0x60,
-    F_SIZE = 0x01, F_EXPEDITED = 0x02, F_LAST = 0x01, F_TOGGLE = 0x10
+    CCS_DOWN_SEG = 0x00,
+    CCS_DOWN_INIT = 0x20,
+    CCS_UP_INIT = 0x40,
+    CCS_UP_SEG = 0x60,
+    CS_ABORT = 0x80,
+    SCS_UP_SEG = 0x00,
+    SCS_DOWN_SEG = 0x20,
+    SCS_UP_INIT = 0x40,
+    SCS_DOWN_INIT = 0x60,
+    F_SIZE = 0x01,
+    F_EXPEDITED = 0x02,
+    F_LAST = 0x01,
+    F_TOGGLE = 0x10
 };
 
 static void frame(const struct co_sdo_client *c, uint8_t cmd, struct fw_can_frame *f)
@@ -29,7 +39,8 @@ static void mux(const struct co_sdo_client *c, struct fw_can_frame *f)
 
 static void put32(uint8_t *p, uint32_t v)
 {
-    for (int i = 0; i < 4; i++) p[i] = (uint8_t)(v >> (8 * i));
+    for (int i = 0; i < 4; i++)
+        p[i] = (uint8_t)(v >> (8 * i));
 }
 
 static uint32_t get32(const uint8_t *p)
@@ -53,8 +64,8 @@ static int begin(struct co_sdo_client *c, uint8_t node, uint16_t index, uint8_t 
     return 0;
 }
 
-int co_sdo_upload(struct co_sdo_client *c, uint8_t node, uint16_t index, uint8_t subindex, uint8_t *dst,
-                  uint32_t cap, uint64_t timeout_ns, uint64_t now, struct fw_can_frame *req)
+int co_sdo_upload(struct co_sdo_client *c, uint8_t node, uint16_t index, uint8_t subindex, uint8_t *dst, uint32_t cap,
+                  uint64_t timeout_ns, uint64_t now, struct fw_can_frame *req)
 {
     if (!dst || cap == 0 || begin(c, node, index, subindex, timeout_ns, now) != 0) return -1;
     c->dst = dst;
@@ -168,7 +179,8 @@ enum co_sdo_result co_sdo_rx(struct co_sdo_client *c, const struct fw_can_frame 
                              struct fw_can_frame *tx, int *have_tx)
 {
     *have_tx = 0;
-    if (c->state == IDLE || f->id != CO_SDO_RX_BASE + (uint32_t)c->node || (f->flags & FW_CAN_ERROR)) return CO_SDO_BUSY;
+    if (c->state == IDLE || f->id != CO_SDO_RX_BASE + (uint32_t)c->node || (f->flags & FW_CAN_ERROR))
+        return CO_SDO_BUSY;
     if (f->len != 8) return client_abort(c, CO_SDO_ABORT_COMMAND, tx, have_tx); /* SDOs are 8 bytes */
     const uint8_t *d = f->data;
     if ((d[0] & 0xE0) == CS_ABORT) {
@@ -193,7 +205,10 @@ enum co_sdo_result co_sdo_tick(struct co_sdo_client *c, uint64_t now, struct fw_
     return client_abort(c, CO_SDO_ABORT_TIMEOUT, tx, have_tx);
 }
 
-uint32_t co_sdo_uploaded(const struct co_sdo_client *c) { return c->done; }
+uint32_t co_sdo_uploaded(const struct co_sdo_client *c)
+{
+    return c->done;
+}
 
 const char *co_sdo_abort_text(uint32_t code)
 {

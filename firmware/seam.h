@@ -15,10 +15,10 @@ struct fw_seam {
     int can_fd;
     int udp_fd;
     struct sockaddr_in udp_sender; /* vision_sender_address:port, INADDR_ANY / 0 = any */
-    struct timespec next;      /* CLOCK_MONOTONIC wall time of the next tick */
-    uint64_t wall_period_ns;   /* nominal period x time dilation */
+    struct timespec next;          /* CLOCK_MONOTONIC wall time of the next tick */
+    uint64_t wall_period_ns;       /* nominal period x time dilation */
     uint64_t nominal_period_ns;
-    uint64_t tick;             /* ticks elapsed (nominal time = tick x nominal period) */
+    uint64_t tick; /* ticks elapsed (nominal time = tick x nominal period) */
     /* Lockstep (simulation only, fw_seam_lockstep_enable): what arrived before the tick's release,
      * handed to fw_seam_can_recv / fw_seam_udp_recv in arrival order. */
     int lockstep;

@@ -53,8 +53,9 @@ int fw_seam_can_open(struct fw_seam *s, const char *ifname)
         }
         /* qemu-user (HIL rig) does not forward SOL_CAN_RAW options; a board kernel always has them.
          * Bus-off then still shows as refused sends (FW_FAULT_CAN_TX) and heartbeat/TPDO timeouts. */
-        fprintf(stderr, "ovf-fw: warning: CAN error frames unavailable (%s): bus-off/error-passive are detected "
-                        "only through refused sends and heartbeat/TPDO timeouts\n",
+        fprintf(stderr,
+                "ovf-fw: warning: CAN error frames unavailable (%s): bus-off/error-passive are detected "
+                "only through refused sends and heartbeat/TPDO timeouts\n",
                 strerror(errno));
     }
     struct sockaddr_can addr;
@@ -93,7 +94,8 @@ int fw_seam_can_recv(struct fw_seam *s, struct fw_can_frame *out, uint32_t max)
 {
     uint32_t n = 0;
     if (s->lockstep) {
-        for (; n < max && n < s->lk_nframes; n++) out[n] = s->lk_frames[n];
+        for (; n < max && n < s->lk_nframes; n++)
+            out[n] = s->lk_frames[n];
         s->lk_nframes = 0;
         return (int)n;
     }
@@ -189,7 +191,8 @@ int fw_seam_udp_recv(struct fw_seam *s, struct fw_dgram *out, uint32_t max)
      * never leaves the newest pose queued behind older ones. */
     uint32_t n = 0, reads = 0;
     if (s->lockstep) {
-        for (; n < max && n < s->lk_ndgrams; n++) out[n] = s->lk_dgrams[n];
+        for (; n < max && n < s->lk_ndgrams; n++)
+            out[n] = s->lk_dgrams[n];
         s->lk_ndgrams = 0;
         return (int)n;
     }
@@ -248,8 +251,8 @@ static int lockstep_can(struct fw_seam *s, int *released, uint32_t *want, uint32
         if (r == 0) return 0;
         if (r == 2) continue;
         if (!(f.flags & FW_CAN_ERROR) && f.id == FW_LOCKSTEP_COB_ID) {
-            uint32_t counter = (uint32_t)f.data[0] | (uint32_t)f.data[1] << 8 | (uint32_t)f.data[2] << 16 |
-                               (uint32_t)f.data[3] << 24;
+            uint32_t counter =
+                (uint32_t)f.data[0] | (uint32_t)f.data[1] << 8 | (uint32_t)f.data[2] << 16 | (uint32_t)f.data[3] << 24;
             if (*released || f.len != 6 || counter != (uint32_t)(s->tick - 1)) {
                 fprintf(stderr, "ovf-fw: lockstep: release %u (len %u) at tick %llu: the simulator is out of step\n",
                         counter, f.len, (unsigned long long)s->tick);
@@ -261,8 +264,10 @@ static int lockstep_can(struct fw_seam *s, int *released, uint32_t *want, uint32
             continue;
         }
         (*got)++;
-        if (s->lk_nframes < FW_IN_MAX_FRAMES) s->lk_frames[s->lk_nframes++] = f;
-        else s->lk_lost++;
+        if (s->lk_nframes < FW_IN_MAX_FRAMES)
+            s->lk_frames[s->lk_nframes++] = f;
+        else
+            s->lk_lost++;
     }
     return 0;
 }
@@ -286,8 +291,10 @@ static int lockstep_wait(struct fw_seam *s)
             if (r == 0) break;
             if (r == 2) continue; /* not from the vision sender: not the simulator's */
             got_dgrams++;
-            if (s->lk_ndgrams < FW_IN_MAX_DGRAMS) s->lk_dgrams[s->lk_ndgrams++] = g;
-            else s->lk_lost++;
+            if (s->lk_ndgrams < FW_IN_MAX_DGRAMS)
+                s->lk_dgrams[s->lk_ndgrams++] = g;
+            else
+                s->lk_lost++;
         }
         if (released && got_frames >= want[0] && got_dgrams >= want[1]) return 0;
         /* No wall-clock timeout: without the simulator there is no time. SIGTERM/SIGINT interrupt the
@@ -420,15 +427,24 @@ void fw_seam_close(struct fw_seam *s)
 static speed_t baud_code(long baud)
 {
     switch (baud) {
-    case 9600: return B9600;
-    case 19200: return B19200;
-    case 38400: return B38400;
-    case 57600: return B57600;
-    case 115200: return B115200;
-    case 230400: return B230400;
-    case 460800: return B460800;
-    case 921600: return B921600;
-    default: return 0;
+    case 9600:
+        return B9600;
+    case 19200:
+        return B19200;
+    case 38400:
+        return B38400;
+    case 57600:
+        return B57600;
+    case 115200:
+        return B115200;
+    case 230400:
+        return B230400;
+    case 460800:
+        return B460800;
+    case 921600:
+        return B921600;
+    default:
+        return 0;
     }
 }
 
@@ -444,8 +460,7 @@ int fw_seam_serial_open(const char *spec, int quiet)
     }
     memcpy(path, spec, n);
     path[n] = '\0';
-    if (at)
-        baud = strtol(at + 1, NULL, 10);
+    if (at) baud = strtol(at + 1, NULL, 10);
     speed_t sp = baud_code(baud);
     if (sp == 0) {
         fprintf(stderr, "link: unsupported baud rate %ld\n", baud);
@@ -453,8 +468,7 @@ int fw_seam_serial_open(const char *spec, int quiet)
     }
     int fd = open(path, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
     if (fd < 0) {
-        if (!quiet)
-            fprintf(stderr, "link: open %s: %s\n", path, strerror(errno));
+        if (!quiet) fprintf(stderr, "link: open %s: %s\n", path, strerror(errno));
         return -1;
     }
     struct termios tio;
@@ -479,18 +493,14 @@ long fw_seam_serial_read(int fd, uint8_t *buf, size_t cap, int timeout_ms)
 {
     struct pollfd pfd = {fd, POLLIN, 0};
     int pr = poll(&pfd, 1, timeout_ms);
-    if (pr < 0)
-        return errno == EINTR ? 0 : FW_SERIAL_HANGUP;
-    if (pr == 0)
-        return 0;
+    if (pr < 0) return errno == EINTR ? 0 : FW_SERIAL_HANGUP;
+    if (pr == 0) return 0;
     /* A hung-up pty or tty reports POLLIN together with POLLHUP and read()
      * then returns 0 at once, again and again: that is the end of the line,
      * not "no data" (a non-blocking read without data fails with EAGAIN). */
     ssize_t k = read(fd, buf, cap);
-    if (k > 0)
-        return (long)k;
-    if (k < 0 && (errno == EAGAIN || errno == EINTR) && !(pfd.revents & (POLLHUP | POLLERR | POLLNVAL)))
-        return 0;
+    if (k > 0) return (long)k;
+    if (k < 0 && (errno == EAGAIN || errno == EINTR) && !(pfd.revents & (POLLHUP | POLLERR | POLLNVAL))) return 0;
     return FW_SERIAL_HANGUP;
 }
 
@@ -505,11 +515,9 @@ int fw_seam_serial_write(int fd, const uint8_t *p, size_t len, int timeout_ms)
             len -= (size_t)k;
             continue;
         }
-        if (k < 0 && errno != EAGAIN && errno != EINTR)
-            return -1; /* line gone: the host times out and retries */
+        if (k < 0 && errno != EAGAIN && errno != EINTR) return -1; /* line gone: the host times out and retries */
         clock_gettime(CLOCK_MONOTONIC, &t);
-        if ((t.tv_sec - t0.tv_sec) * 1000 + (t.tv_nsec - t0.tv_nsec) / 1000000 > timeout_ms)
-            return -1;
+        if ((t.tv_sec - t0.tv_sec) * 1000 + (t.tv_nsec - t0.tv_nsec) / 1000000 > timeout_ms) return -1;
         struct pollfd pfd = {fd, POLLOUT, 0};
         (void)poll(&pfd, 1, 10);
     }

@@ -19,10 +19,10 @@ enum { STORE_PATH_MAX = 256 };
 
 typedef enum {
     STORE_OK = 0,
-    STORE_E_PATH = 1,   /* path too long or without a file name */
-    STORE_E_IO = 2,     /* a system call failed; errno kept in store.err */
-    STORE_E_RANGE = 3,  /* write beyond the announced size or the maximum */
-    STORE_E_STATE = 4   /* no temp file open, or one already open */
+    STORE_E_PATH = 1,  /* path too long or without a file name */
+    STORE_E_IO = 2,    /* a system call failed; errno kept in store.err */
+    STORE_E_RANGE = 3, /* write beyond the announced size or the maximum */
+    STORE_E_STATE = 4  /* no temp file open, or one already open */
 } store_status;
 
 /* The durability-relevant system calls, in the order they succeed (the
@@ -37,14 +37,14 @@ typedef enum {
 } store_op;
 
 typedef struct {
-    char path[STORE_PATH_MAX];      /* the published file */
-    char tmp[STORE_PATH_MAX + 8];   /* its candidate */
-    char dir[STORE_PATH_MAX];       /* folder to fsync after the rename */
-    int fd;                         /* candidate's descriptor while open, else -1 */
-    uint32_t size;                  /* announced size of the candidate */
-    uint32_t max;                   /* hard limit (bytes) */
-    int err;                        /* errno of the last STORE_E_IO */
-    const char *what;               /* the failing call of the last STORE_E_IO */
+    char path[STORE_PATH_MAX];    /* the published file */
+    char tmp[STORE_PATH_MAX + 8]; /* its candidate */
+    char dir[STORE_PATH_MAX];     /* folder to fsync after the rename */
+    int fd;                       /* candidate's descriptor while open, else -1 */
+    uint32_t size;                /* announced size of the candidate */
+    uint32_t max;                 /* hard limit (bytes) */
+    int err;                      /* errno of the last STORE_E_IO */
+    const char *what;             /* the failing call of the last STORE_E_IO */
     /* Recording seam (tests only; NULL in the firmware): called after each successful store_op. */
     void (*trace)(void *ctx, store_op op, uint32_t off, size_t len);
     void *trace_ctx;

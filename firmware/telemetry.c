@@ -44,10 +44,11 @@ int fw_tlm_pop(struct fw_tlm_ring *r, struct fw_tlm_entry *out)
 
 int fw_tlm_format_header(char *buf, size_t cap)
 {
-    int n = snprintf(buf, cap, "cycle,t,run_id,state,sample,x_ref,y_ref,psi_ref,x_g,y_g,psi_g,vision_age_ms,"
-                               "x_ch,y_ch,psi_ch,theta1,theta2,theta3,dtheta1,dtheta2,dtheta3,"
-                               "theta1_set,theta2_set,theta3_set,dtheta1_cmd,dtheta2_cmd,dtheta3_cmd,"
-                               "tau1,tau2,tau3,cond_jd,faults,overruns\n");
+    int n = snprintf(buf, cap,
+                     "cycle,t,run_id,state,sample,x_ref,y_ref,psi_ref,x_g,y_g,psi_g,vision_age_ms,"
+                     "x_ch,y_ch,psi_ch,theta1,theta2,theta3,dtheta1,dtheta2,dtheta3,"
+                     "theta1_set,theta2_set,theta3_set,dtheta1_cmd,dtheta2_cmd,dtheta3_cmd,"
+                     "tau1,tau2,tau3,cond_jd,faults,overruns\n");
     return n < 0 || (size_t)n >= cap ? -1 : n;
 }
 
@@ -56,12 +57,12 @@ int fw_tlm_format_record(char *buf, size_t cap, const struct fw_telemetry *t)
     int n = snprintf(buf, cap,
                      "%llu,%.6f,%u,%u,%u,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%u,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.6g,%.6g,%.6g,"
                      "%.7g,%.7g,%.7g,%.6g,%.6g,%.6g,%.5g,%.5g,%.5g,%.5g,0x%04x,%llu\n",
-                     (unsigned long long)t->cycle, t->t_s, t->run_id, t->state, t->sample_index, t->ref[0],
-                     t->ref[1], t->ref[2], t->pose[0], t->pose[1], t->pose[2], t->vision_age_ms, t->chaser[0],
-                     t->chaser[1], t->chaser[2], t->theta[0], t->theta[1], t->theta[2], t->dtheta[0], t->dtheta[1],
-                     t->dtheta[2], t->theta_set[0], t->theta_set[1], t->theta_set[2], t->dtheta_cmd[0],
-                     t->dtheta_cmd[1], t->dtheta_cmd[2], t->torque_Nm[0], t->torque_Nm[1], t->torque_Nm[2],
-                     t->cond_jd, t->faults, (unsigned long long)t->overruns);
+                     (unsigned long long)t->cycle, t->t_s, t->run_id, t->state, t->sample_index, t->ref[0], t->ref[1],
+                     t->ref[2], t->pose[0], t->pose[1], t->pose[2], t->vision_age_ms, t->chaser[0], t->chaser[1],
+                     t->chaser[2], t->theta[0], t->theta[1], t->theta[2], t->dtheta[0], t->dtheta[1], t->dtheta[2],
+                     t->theta_set[0], t->theta_set[1], t->theta_set[2], t->dtheta_cmd[0], t->dtheta_cmd[1],
+                     t->dtheta_cmd[2], t->torque_Nm[0], t->torque_Nm[1], t->torque_Nm[2], t->cond_jd, t->faults,
+                     (unsigned long long)t->overruns);
     return n < 0 || (size_t)n >= cap ? -1 : n;
 }
 

@@ -43,13 +43,13 @@ struct fw_tlm_writer {
     struct fw_tlm_ring *ring;
     struct fw_mailbox *mb;
     const char *dir;
-    atomic_int quit;     /* set to 1: drain what is left, close, return */
-    int failed;          /* a file could not be created or written (perror'd) */
-    int fd;              /* open run file, -1 if none */
+    atomic_int quit; /* set to 1: drain what is left, close, return */
+    int failed;      /* a file could not be created or written (perror'd) */
+    int fd;          /* open run file, -1 if none */
     char path[320];
     uint32_t run;
     size_t used;
-    char buf[65536];     /* lines not yet written */
+    char buf[65536]; /* lines not yet written */
 };
 
 void fw_tlm_writer_init(struct fw_tlm_writer *w, struct fw_tlm_ring *ring, struct fw_mailbox *mb, const char *dir);

@@ -18,7 +18,10 @@ static const uint32_t sha256_k[64] = {
     0x19a4c116u, 0x1e376c08u, 0x2748774cu, 0x34b0bcb5u, 0x391c0cb3u, 0x4ed8aa4au, 0x5b9cca4fu, 0x682e6ff3u,
     0x748f82eeu, 0x78a5636fu, 0x84c87814u, 0x8cc70208u, 0x90befffau, 0xa4506cebu, 0xbef9a3f7u, 0xc67178f2u};
 
-static uint32_t rotr32(uint32_t x, unsigned n) { return (x >> n) | (x << (32u - n)); }
+static uint32_t rotr32(uint32_t x, unsigned n)
+{
+    return (x >> n) | (x << (32u - n));
+}
 
 static void sha256_block(uint32_t st[8], const uint8_t b[64])
 {
@@ -100,7 +103,8 @@ void traj_sha256_final(traj_sha256_ctx *c, uint8_t out[32])
         c->block_len = 0;
     }
     memset(c->block + c->block_len, 0, 56u - c->block_len);
-    for (int i = 0; i < 8; i++) c->block[56 + i] = (uint8_t)(bits >> (56 - 8 * i));
+    for (int i = 0; i < 8; i++)
+        c->block[56 + i] = (uint8_t)(bits >> (56 - 8 * i));
     sha256_block(c->state, c->block);
     for (int i = 0; i < 8; i++) {
         out[4 * i] = (uint8_t)(c->state[i] >> 24);
@@ -120,7 +124,10 @@ void traj_sha256(const uint8_t *data, size_t len, uint8_t out[32])
 
 /* ---- little-endian helpers ---- */
 
-static uint16_t get_u16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
+static uint16_t get_u16(const uint8_t *p)
+{
+    return (uint16_t)(p[0] | (p[1] << 8));
+}
 static uint32_t get_u32(const uint8_t *p)
 {
     return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
@@ -132,7 +139,8 @@ static void put_u16(uint8_t *p, uint16_t v)
 }
 static void put_u32(uint8_t *p, uint32_t v)
 {
-    for (int i = 0; i < 4; i++) p[i] = (uint8_t)(v >> (8 * i));
+    for (int i = 0; i < 4; i++)
+        p[i] = (uint8_t)(v >> (8 * i));
 }
 static double get_f64(const uint8_t *p)
 {
@@ -141,7 +149,8 @@ static double get_f64(const uint8_t *p)
     memcpy(&d, p, sizeof d); /* the image is little-endian like the host: one load */
 #else
     uint64_t u = 0;
-    for (int i = 0; i < 8; i++) u |= (uint64_t)p[i] << (8 * i);
+    for (int i = 0; i < 8; i++)
+        u |= (uint64_t)p[i] << (8 * i);
     memcpy(&d, &u, sizeof d);
 #endif
     return d;
@@ -150,7 +159,8 @@ static void put_f64(uint8_t *p, double d)
 {
     uint64_t u;
     memcpy(&u, &d, sizeof u);
-    for (int i = 0; i < 8; i++) p[i] = (uint8_t)(u >> (8 * i));
+    for (int i = 0; i < 8; i++)
+        p[i] = (uint8_t)(u >> (8 * i));
 }
 
 /* ---- image ---- */
@@ -190,7 +200,8 @@ traj_status traj_encode(uint32_t rate_hz, uint32_t count, const double *samples,
     put_u32(out + 12, count);
     put_u16(out + 16, TRAJ_COLUMNS);
     put_u16(out + 18, TRAJ_SAMPLE_BYTES);
-    for (size_t i = 0; i < (size_t)count * TRAJ_COLUMNS; i++) put_f64(out + TRAJ_HEADER_BYTES + 8 * i, samples[i]);
+    for (size_t i = 0; i < (size_t)count * TRAJ_COLUMNS; i++)
+        put_f64(out + TRAJ_HEADER_BYTES + 8 * i, samples[i]);
     image_hash(out, n, out + 32);
     *out_len = n;
     return TRAJ_OK;
@@ -241,7 +252,8 @@ traj_status traj_validate(const uint8_t *buf, size_t len, uint32_t expected_rate
 void traj_sample(const uint8_t *image, uint32_t i, double out[10])
 {
     const uint8_t *p = image + TRAJ_HEADER_BYTES + (size_t)TRAJ_SAMPLE_BYTES * i;
-    for (int c = 0; c < TRAJ_COLUMNS; c++) out[c] = get_f64(p + 8 * c);
+    for (int c = 0; c < TRAJ_COLUMNS; c++)
+        out[c] = get_f64(p + 8 * c);
 }
 
 double traj_value(const uint8_t *image, uint32_t i, int col)
@@ -275,7 +287,8 @@ traj_status traj_load_file(const char *path, uint8_t *buf, size_t cap, size_t *l
 uint64_t traj_id(const uint8_t hash[32])
 {
     uint64_t id = 0;
-    for (int i = 0; i < 8; i++) id |= (uint64_t)hash[i] << (8 * i);
+    for (int i = 0; i < 8; i++)
+        id |= (uint64_t)hash[i] << (8 * i);
     return id;
 }
 
@@ -292,26 +305,46 @@ void traj_hash_hex(const uint8_t hash[32], char out[65])
 const char *traj_status_str(traj_status s)
 {
     switch (s) {
-    case TRAJ_OK: return "ok";
-    case TRAJ_E_SHORT: return "shorter than the 64-byte header";
-    case TRAJ_E_MAGIC: return "bad magic (not an OVFT trajectory)";
-    case TRAJ_E_VERSION: return "unsupported trajectory format version";
-    case TRAJ_E_HEADER: return "bad header layout (header size, columns, sample size or reserved bytes)";
-    case TRAJ_E_RATE: return "sample rate out of range or not the firmware's control rate";
-    case TRAJ_E_COUNT: return "sample count out of range (2..60000)";
-    case TRAJ_E_SIZE: return "length does not match header + count * 80 bytes";
-    case TRAJ_E_HASH: return "SHA-256 mismatch";
-    case TRAJ_E_NONFINITE: return "non-finite value in a sample";
-    case TRAJ_E_TIME: return "time column is not uniform i / rate_hz from 0";
-    case TRAJ_E_IO: return "file could not be read";
-    case TRAJ_E_TOO_BIG: return "image larger than the buffer (max 4800064 bytes)";
-    case TRAJ_E_ARG: return "bad argument";
-    case TRAJ_E_JOINT_RANGE: return "joint outside its configured range";
-    case TRAJ_E_JOINT_RATE: return "joint rate above its limit";
-    case TRAJ_E_JOINT_ACCEL: return "joint acceleration above its limit";
-    case TRAJ_E_JUMP: return "pose jumps faster than the joint rate limits allow";
-    case TRAJ_E_KINEMATICS: return "gripper reference inconsistent with the kinematics of the joints";
-    case TRAJ_E_NOT_AT_REST: return "first sample not at rest";
+    case TRAJ_OK:
+        return "ok";
+    case TRAJ_E_SHORT:
+        return "shorter than the 64-byte header";
+    case TRAJ_E_MAGIC:
+        return "bad magic (not an OVFT trajectory)";
+    case TRAJ_E_VERSION:
+        return "unsupported trajectory format version";
+    case TRAJ_E_HEADER:
+        return "bad header layout (header size, columns, sample size or reserved bytes)";
+    case TRAJ_E_RATE:
+        return "sample rate out of range or not the firmware's control rate";
+    case TRAJ_E_COUNT:
+        return "sample count out of range (2..60000)";
+    case TRAJ_E_SIZE:
+        return "length does not match header + count * 80 bytes";
+    case TRAJ_E_HASH:
+        return "SHA-256 mismatch";
+    case TRAJ_E_NONFINITE:
+        return "non-finite value in a sample";
+    case TRAJ_E_TIME:
+        return "time column is not uniform i / rate_hz from 0";
+    case TRAJ_E_IO:
+        return "file could not be read";
+    case TRAJ_E_TOO_BIG:
+        return "image larger than the buffer (max 4800064 bytes)";
+    case TRAJ_E_ARG:
+        return "bad argument";
+    case TRAJ_E_JOINT_RANGE:
+        return "joint outside its configured range";
+    case TRAJ_E_JOINT_RATE:
+        return "joint rate above its limit";
+    case TRAJ_E_JOINT_ACCEL:
+        return "joint acceleration above its limit";
+    case TRAJ_E_JUMP:
+        return "pose jumps faster than the joint rate limits allow";
+    case TRAJ_E_KINEMATICS:
+        return "gripper reference inconsistent with the kinematics of the joints";
+    case TRAJ_E_NOT_AT_REST:
+        return "first sample not at rest";
     }
     return "unknown trajectory status";
 }
@@ -340,11 +373,14 @@ static traj_status check_joints(const uint8_t *img, uint32_t i, double rate, con
         int col = TRAJ_COL_THETA1 + j;
         double th = traj_value(img, i, col);
         if (!(th >= lim->joint_min[j] && th <= lim->joint_max[j]))
-            return refuse(why, TRAJ_E_JOINT_RANGE, i, col, th, th < lim->joint_min[j] ? lim->joint_min[j] : lim->joint_max[j]);
+            return refuse(why, TRAJ_E_JOINT_RANGE, i, col, th,
+                          th < lim->joint_min[j] ? lim->joint_min[j] : lim->joint_max[j]);
         if (i == 0) continue;
         double v = (th - traj_value(img, i - 1, col)) * rate;
-        if (i == 1 && fabs(v) > lim->rest_max_rad_s) return refuse(why, TRAJ_E_NOT_AT_REST, 0, col, v, lim->rest_max_rad_s);
-        if (!(fabs(v) <= lim->joint_rate_max[j])) return refuse(why, TRAJ_E_JOINT_RATE, i, col, v, lim->joint_rate_max[j]);
+        if (i == 1 && fabs(v) > lim->rest_max_rad_s)
+            return refuse(why, TRAJ_E_NOT_AT_REST, 0, col, v, lim->rest_max_rad_s);
+        if (!(fabs(v) <= lim->joint_rate_max[j]))
+            return refuse(why, TRAJ_E_JOINT_RATE, i, col, v, lim->joint_rate_max[j]);
         if (i < 2) continue;
         double a = (th - 2.0 * traj_value(img, i - 1, col) + traj_value(img, i - 2, col)) * rate * rate;
         if (!(fabs(a) <= lim->joint_accel_max[j]))
@@ -354,7 +390,8 @@ static traj_status check_joints(const uint8_t *img, uint32_t i, double rate, con
 }
 
 /* Continuity of the pose columns over the step into sample i. */
-static traj_status check_jumps(const uint8_t *img, uint32_t i, double rate, double v_max, double w_max, traj_refusal *why)
+static traj_status check_jumps(const uint8_t *img, uint32_t i, double rate, double v_max, double w_max,
+                               traj_refusal *why)
 {
     static const int lin[4] = {TRAJ_COL_X, TRAJ_COL_Y, TRAJ_COL_X_CH, TRAJ_COL_Y_CH};
     static const int ang[2] = {TRAJ_COL_PSI, TRAJ_COL_PSI_CH};
@@ -383,7 +420,8 @@ traj_status traj_check_meaning(const uint8_t *image, const traj_limits *lim, tra
      * times the largest lever it has, the distance from the chaser's centre
      * (which turns with the arm's reaction, eq. 10) to the gripper. */
     double reach = hypot(lim->robot.mount[0], lim->robot.mount[1]), w_max = 0.0, v_max = 0.0;
-    for (int j = 0; j < 3; j++) reach += lim->robot.link[j].length;
+    for (int j = 0; j < 3; j++)
+        reach += lim->robot.link[j].length;
     for (int j = 0; j < 3; j++) {
         w_max += lim->joint_rate_max[j];
         v_max += lim->joint_rate_max[j] * reach;
@@ -411,10 +449,10 @@ void traj_refusal_str(const traj_refusal *why, char *out, size_t cap)
     if (!out || cap == 0) return;
     const char *col = traj_column_name(why->column);
     const char *what = why->status == TRAJ_E_JOINT_RATE || why->status == TRAJ_E_JUMP ? " rate"
-                       : why->status == TRAJ_E_JOINT_ACCEL                          ? " acceleration"
-                       : why->status == TRAJ_E_KINEMATICS                           ? " error"
-                       : why->status == TRAJ_E_NOT_AT_REST                          ? " rate"
-                                                                                    : "";
+                       : why->status == TRAJ_E_JOINT_ACCEL                            ? " acceleration"
+                       : why->status == TRAJ_E_KINEMATICS                             ? " error"
+                       : why->status == TRAJ_E_NOT_AT_REST                            ? " rate"
+                                                                                      : "";
     (void)snprintf(out, cap, "sample %u: %s: %s%s %.6g, limit %.6g", (unsigned)why->sample,
                    traj_status_str(why->status), col, what, why->value, why->limit);
 }

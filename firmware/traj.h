@@ -49,9 +49,9 @@ enum {
     TRAJ_SAMPLE_BYTES = 80,
     TRAJ_HASH_BYTES = 32,
     TRAJ_MAX_SAMPLES = 60000,
-    TRAJ_MAX_BYTES = 4800064,   /* TRAJ_HEADER_BYTES + TRAJ_SAMPLE_BYTES * TRAJ_MAX_SAMPLES */
+    TRAJ_MAX_BYTES = 4800064, /* TRAJ_HEADER_BYTES + TRAJ_SAMPLE_BYTES * TRAJ_MAX_SAMPLES */
     TRAJ_MAX_RATE_HZ = 2000,
-    TRAJ_TIME_TOL_NS = 1000,    /* |t_i - i/rate| tolerance, 1 us */
+    TRAJ_TIME_TOL_NS = 1000, /* |t_i - i/rate| tolerance, 1 us */
     /* The firmware's default control rate (config rate_hz; docs/can.md for
      * the bus load): the one definition the host's planner and upload read. */
     TRAJ_DEFAULT_RATE_HZ = 500
@@ -62,34 +62,36 @@ enum {
  * host/link/trajcsv.py and hil/ read it through traj_column_name).
  * C(NAME, csv name): t [s]; gripper reference x, y [m], psi [rad]; joint
  * angles theta1..3 [rad]; chaser base pose x_ch, y_ch [m], psi_ch [rad]. */
+/* clang-format off */
 #define TRAJ_COLUMN_LIST(C)                                                                        \
     C(T, t) C(X, x) C(Y, y) C(PSI, psi) C(THETA1, theta1) C(THETA2, theta2) C(THETA3, theta3)      \
     C(X_CH, x_ch) C(Y_CH, y_ch) C(PSI_CH, psi_ch)
+/* clang-format on */
 #define TRAJ_COL_ENUM_(NAME, name) TRAJ_COL_##NAME,
 enum { TRAJ_COLUMN_LIST(TRAJ_COL_ENUM_) TRAJ_COLUMNS };
 
 typedef enum {
     TRAJ_OK = 0,
-    TRAJ_E_SHORT = 1,      /* fewer bytes than a header */
-    TRAJ_E_MAGIC = 2,      /* not "OVFT" */
-    TRAJ_E_VERSION = 3,    /* unsupported format version */
-    TRAJ_E_HEADER = 4,     /* header_bytes/columns/sample_bytes/reserved wrong */
-    TRAJ_E_RATE = 5,       /* rate 0, above TRAJ_MAX_RATE_HZ, or not the expected rate */
-    TRAJ_E_COUNT = 6,      /* count < 2 or > TRAJ_MAX_SAMPLES */
-    TRAJ_E_SIZE = 7,       /* total length differs from header + count * 80 */
-    TRAJ_E_HASH = 8,       /* SHA-256 mismatch */
-    TRAJ_E_NONFINITE = 9,  /* NaN or infinity in a sample */
-    TRAJ_E_TIME = 10,      /* time column not i / rate_hz */
-    TRAJ_E_IO = 11,        /* file could not be opened or read (errno set) */
-    TRAJ_E_TOO_BIG = 12,   /* image larger than the caller's buffer */
-    TRAJ_E_ARG = 13,       /* NULL pointer or bad argument */
+    TRAJ_E_SHORT = 1,     /* fewer bytes than a header */
+    TRAJ_E_MAGIC = 2,     /* not "OVFT" */
+    TRAJ_E_VERSION = 3,   /* unsupported format version */
+    TRAJ_E_HEADER = 4,    /* header_bytes/columns/sample_bytes/reserved wrong */
+    TRAJ_E_RATE = 5,      /* rate 0, above TRAJ_MAX_RATE_HZ, or not the expected rate */
+    TRAJ_E_COUNT = 6,     /* count < 2 or > TRAJ_MAX_SAMPLES */
+    TRAJ_E_SIZE = 7,      /* total length differs from header + count * 80 */
+    TRAJ_E_HASH = 8,      /* SHA-256 mismatch */
+    TRAJ_E_NONFINITE = 9, /* NaN or infinity in a sample */
+    TRAJ_E_TIME = 10,     /* time column not i / rate_hz */
+    TRAJ_E_IO = 11,       /* file could not be opened or read (errno set) */
+    TRAJ_E_TOO_BIG = 12,  /* image larger than the caller's buffer */
+    TRAJ_E_ARG = 13,      /* NULL pointer or bad argument */
     /* meaning (traj_check_meaning) */
-    TRAJ_E_JOINT_RANGE = 14,   /* a joint outside its configured range */
-    TRAJ_E_JOINT_RATE = 15,    /* a joint rate above its limit */
-    TRAJ_E_JOINT_ACCEL = 16,   /* a joint acceleration above its limit */
-    TRAJ_E_JUMP = 17,          /* a pose column jumps faster than the joint rate limits can move it */
-    TRAJ_E_KINEMATICS = 18,    /* gripper reference differs from FK(chaser reference, joints) */
-    TRAJ_E_NOT_AT_REST = 19    /* the first sample is not at rest */
+    TRAJ_E_JOINT_RANGE = 14, /* a joint outside its configured range */
+    TRAJ_E_JOINT_RATE = 15,  /* a joint rate above its limit */
+    TRAJ_E_JOINT_ACCEL = 16, /* a joint acceleration above its limit */
+    TRAJ_E_JUMP = 17,        /* a pose column jumps faster than the joint rate limits can move it */
+    TRAJ_E_KINEMATICS = 18,  /* gripper reference differs from FK(chaser reference, joints) */
+    TRAJ_E_NOT_AT_REST = 19  /* the first sample is not at rest */
 } traj_status;
 
 typedef struct {
@@ -117,14 +119,13 @@ size_t traj_image_size(uint32_t count);
 /* Encode count samples (row-major, TRAJ_COLUMNS doubles each) into out;
  * computes the hash. *out_len receives the image size. Does not check
  * the samples (call traj_validate on the result for that). */
-traj_status traj_encode(uint32_t rate_hz, uint32_t count, const double *samples,
-                        uint8_t *out, size_t out_cap, size_t *out_len);
+traj_status traj_encode(uint32_t rate_hz, uint32_t count, const double *samples, uint8_t *out, size_t out_cap,
+                        size_t *out_len);
 
 /* Check the 64-byte header alone (magic, version, layout, rate, count) and
  * fill h; lets a receiver know the total size before the samples arrive.
  * expected_rate_hz = 0 accepts any rate in 1..TRAJ_MAX_RATE_HZ. */
-traj_status traj_parse_header(const uint8_t *buf, size_t len, uint32_t expected_rate_hz,
-                              traj_header *h);
+traj_status traj_parse_header(const uint8_t *buf, size_t len, uint32_t expected_rate_hz, traj_header *h);
 
 /* Full validation: header, exact size, hash, finite values, uniform time. */
 traj_status traj_validate(const uint8_t *buf, size_t len, uint32_t expected_rate_hz, traj_header *h);
@@ -137,8 +138,8 @@ double traj_value(const uint8_t *image, uint32_t i, int col);
 
 /* Read the file at path into buf (capacity cap) and validate it. On any
  * error buf's content is unspecified and *len is 0. */
-traj_status traj_load_file(const char *path, uint8_t *buf, size_t cap, size_t *len,
-                           uint32_t expected_rate_hz, traj_header *h);
+traj_status traj_load_file(const char *path, uint8_t *buf, size_t cap, size_t *len, uint32_t expected_rate_hz,
+                           traj_header *h);
 
 /* First 8 hash bytes, little-endian: the "stored trajectory id". */
 uint64_t traj_id(const uint8_t hash[32]);
@@ -154,11 +155,11 @@ const char *traj_column_name(int col);
 /* What a stored trajectory must mean for the robot (firmware/config.c
  * fw_config_traj_limits fills it from the configuration). */
 typedef struct {
-    double joint_min[3], joint_max[3];   /* rad */
-    double joint_rate_max[3];            /* rad/s, finite differences of successive samples */
-    double joint_accel_max[3];           /* rad/s^2, second differences */
-    double fk_max_m, fk_max_rad;         /* |gripper reference - FK(chaser reference, joints)|, eqs. (7)-(8) */
-    double rest_max_rad_s;               /* first step's joint rates: the run starts at rest */
+    double joint_min[3], joint_max[3]; /* rad */
+    double joint_rate_max[3];          /* rad/s, finite differences of successive samples */
+    double joint_accel_max[3];         /* rad/s^2, second differences */
+    double fk_max_m, fk_max_rad;       /* |gripper reference - FK(chaser reference, joints)|, eqs. (7)-(8) */
+    double rest_max_rad_s;             /* first step's joint rates: the run starts at rest */
     ffd_params robot;
 } traj_limits;
 

@@ -9,9 +9,9 @@ enum { FW_VISION_LEN = 76, FW_VISION_VERSION = 1, FW_VISION_FLAGS_BOTH = 3 };
 
 struct fw_vision_sample {
     uint32_t seq;
-    uint64_t timestamp_us;  /* vision system clock */
-    double gripper[3];      /* x_g [m], y_g [m], psi_g [rad] in Pi_ine */
-    double chaser[3];       /* x_ch [m], y_ch [m], psi_ch [rad] */
+    uint64_t timestamp_us; /* vision system clock */
+    double gripper[3];     /* x_g [m], y_g [m], psi_g [rad] in Pi_ine */
+    double chaser[3];      /* x_ch [m], y_ch [m], psi_ch [rad] */
 };
 
 enum fw_vision_error {
@@ -20,7 +20,7 @@ enum fw_vision_error {
     FW_VISION_E_MAGIC = 2,
     FW_VISION_E_VERSION = 3,
     FW_VISION_E_CRC = 4,
-    FW_VISION_E_FLAGS = 5,   /* reserved bits or a pose marked invalid */
+    FW_VISION_E_FLAGS = 5, /* reserved bits or a pose marked invalid */
     FW_VISION_E_NONFINITE = 6
 };
 
@@ -39,28 +39,28 @@ enum fw_vision_error {
  */
 enum {
     FW_VISION_RESYNC_COUNT = 3,
-    FW_VISION_MIN_PERIOD_US = 100,          /* vision rate at most 10 kHz */
+    FW_VISION_MIN_PERIOD_US = 100, /* vision rate at most 10 kHz */
     FW_VISION_CLOCK_SLACK_US = 1000000
 };
 
 struct fw_vision_rx {
-    int have;                /* a stream is established */
-    uint32_t seq;            /* its last accepted datagram */
+    int have;     /* a stream is established */
+    uint32_t seq; /* its last accepted datagram */
     uint64_t ts_us;
-    uint64_t rx_ns;          /* receive time (control tick) of that datagram */
-    uint32_t cand_n;         /* consecutive datagrams of a candidate new stream */
+    uint64_t rx_ns;  /* receive time (control tick) of that datagram */
+    uint32_t cand_n; /* consecutive datagrams of a candidate new stream */
     uint32_t cand_seq;
     uint64_t cand_ts_us;
     uint64_t cand_rx_ns;
-    uint32_t restarts;       /* resynchronisations to a new stream */
-    uint32_t prev_seq;       /* at the last resynchronisation: the stream left ... */
-    uint32_t new_seq;        /* ... and the one joined */
+    uint32_t restarts; /* resynchronisations to a new stream */
+    uint32_t prev_seq; /* at the last resynchronisation: the stream left ... */
+    uint32_t new_seq;  /* ... and the one joined */
 };
 
 enum fw_vision_verdict {
-    FW_VISION_ACCEPTED = 0,  /* continues the stream */
-    FW_VISION_RESYNCED = 1,  /* completed a new stream: accepted, restarts incremented */
-    FW_VISION_REJECTED = 2   /* out of order (kept as a candidate new stream) */
+    FW_VISION_ACCEPTED = 0, /* continues the stream */
+    FW_VISION_RESYNCED = 1, /* completed a new stream: accepted, restarts incremented */
+    FW_VISION_REJECTED = 2  /* out of order (kept as a candidate new stream) */
 };
 
 /* Decide on one parsed datagram received at now_ns (nominal tick time). */

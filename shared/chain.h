@@ -11,8 +11,8 @@
  * through the vectors k >= j only.
  */
 typedef struct {
-    int n;            /* number of vectors: 0 for the chaser CoM, up to 4 */
-    double w[4][2];   /* inertial-frame vectors, w[k] rotated by phi_k */
+    int n;          /* number of vectors: 0 for the chaser CoM, up to 4 */
+    double w[4][2]; /* inertial-frame vectors, w[k] rotated by phi_k */
 } ffd_chain;
 
 /* cos and sin of the absolute body angles phi_0..3 (phi_0 = psi_ch): every chain of one

@@ -75,32 +75,28 @@ void ffd_coriolis(const ffd_params *p, const double q[6], const double qd[6], do
 static int all_finite(int n, const double *v)
 {
     for (int i = 0; i < n; i++) {
-        if (!isfinite(v[i]))
-            return 0;
+        if (!isfinite(v[i])) return 0;
     }
     return 1;
 }
 
-ffd_status ffd_forward_dynamics(const ffd_params *p, const double q[6], const double qd[6],
-                                const double Q[6], double qdd[6])
+ffd_status ffd_forward_dynamics(const ffd_params *p, const double q[6], const double qd[6], const double Q[6],
+                                double qdd[6])
 {
-    if (!all_finite(6, q) || !all_finite(6, qd) || !all_finite(6, Q))
-        return FFD_NONFINITE;
+    if (!all_finite(6, q) || !all_finite(6, qd) || !all_finite(6, Q)) return FFD_NONFINITE;
     double M[36], c[6], rhs[6];
     ffd_mass_matrix(p, q, M);
     ffd_coriolis(p, q, qd, c);
     for (int i = 0; i < 6; i++)
         rhs[i] = Q[i] - c[i];
     const ffd_status st = ffd_solve(6, M, rhs, qdd); /* eq. (4) */
-    if (st != FFD_OK)
-        return st;
+    if (st != FFD_OK) return st;
     return all_finite(6, qdd) ? FFD_OK : FFD_NONFINITE;
 }
 
 ffd_status ffd_rk4_step(const ffd_params *p, double q[6], double qd[6], const double Q[6], double h)
 {
-    if (!isfinite(h))
-        return FFD_NONFINITE;
+    if (!isfinite(h)) return FFD_NONFINITE;
     /* State x = [qd; q], xdot = [qdd; qd] (eq. 4); classical RK4 with Q constant. */
     double kq[4][6], kv[4][6], qs[6], vs[6];
     static const double stage[4] = {0.0, 0.5, 0.5, 1.0};
@@ -110,8 +106,7 @@ ffd_status ffd_rk4_step(const ffd_params *p, double q[6], double qd[6], const do
             vs[i] = s == 0 ? qd[i] : qd[i] + stage[s] * h * kv[s - 1][i];
         }
         const ffd_status st = ffd_forward_dynamics(p, qs, vs, Q, kv[s]);
-        if (st != FFD_OK)
-            return st;
+        if (st != FFD_OK) return st;
         for (int i = 0; i < 6; i++)
             kq[s][i] = vs[i];
     }
@@ -120,8 +115,7 @@ ffd_status ffd_rk4_step(const ffd_params *p, double q[6], double qd[6], const do
         qn[i] = q[i] + h / 6.0 * (kq[0][i] + 2.0 * kq[1][i] + 2.0 * kq[2][i] + kq[3][i]);
         vn[i] = qd[i] + h / 6.0 * (kv[0][i] + 2.0 * kv[1][i] + 2.0 * kv[2][i] + kv[3][i]);
     }
-    if (!all_finite(6, qn) || !all_finite(6, vn))
-        return FFD_NONFINITE;
+    if (!all_finite(6, qn) || !all_finite(6, vn)) return FFD_NONFINITE;
     for (int i = 0; i < 6; i++) {
         q[i] = qn[i];
         qd[i] = vn[i];

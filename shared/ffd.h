@@ -21,37 +21,37 @@
 
 /* cffi:begin */
 enum {
-    FFD_NQ = 6,            /* generalised coordinates */
-    FFD_NJ = 3,            /* manipulator joints */
-    FFD_NB = 4             /* rigid bodies: chaser + 3 links */
+    FFD_NQ = 6, /* generalised coordinates */
+    FFD_NJ = 3, /* manipulator joints */
+    FFD_NB = 4  /* rigid bodies: chaser + 3 links */
 };
 
 typedef enum {
     FFD_OK = 0,
-    FFD_SINGULAR = 1,      /* a matrix was (numerically) singular; outputs untouched or zeroed */
-    FFD_BAD_ARG = 2,       /* out-of-range index or non-physical parameter */
-    FFD_NONFINITE = 3      /* a non-finite number appeared in the inputs or results */
+    FFD_SINGULAR = 1, /* a matrix was (numerically) singular; outputs untouched or zeroed */
+    FFD_BAD_ARG = 2,  /* out-of-range index or non-physical parameter */
+    FFD_NONFINITE = 3 /* a non-finite number appeared in the inputs or results */
 } ffd_status;
 
 typedef struct {
-    double length;         /* m, joint i to joint i+1 along the link x axis */
-    double mass;           /* kg */
-    double com[2];         /* m, centre of mass in the link frame */
-    double inertia;        /* kg m^2, about the link's own CoM */
+    double length;  /* m, joint i to joint i+1 along the link x axis */
+    double mass;    /* kg */
+    double com[2];  /* m, centre of mass in the link frame */
+    double inertia; /* kg m^2, about the link's own CoM */
 } ffd_link;
 
 typedef struct {
-    double mass;           /* kg, chaser */
-    double inertia;        /* kg m^2, chaser about its CoM */
-    double mount[2];       /* m, manipulator mounting point in the chaser frame (r_m) */
-    ffd_link link[3];      /* base outwards */
+    double mass;      /* kg, chaser */
+    double inertia;   /* kg m^2, chaser about its CoM */
+    double mount[2];  /* m, manipulator mounting point in the chaser frame (r_m) */
+    ffd_link link[3]; /* base outwards */
 } ffd_params;
 
 typedef struct {
-    double center[2];      /* m, geometric centre in the inertial frame */
-    double width;          /* m, along the rectangle's own x axis */
-    double height;         /* m, along its own y axis */
-    double angle;          /* rad, orientation of its x axis (alpha_i) */
+    double center[2]; /* m, geometric centre in the inertial frame */
+    double width;     /* m, along the rectangle's own x axis */
+    double height;    /* m, along its own y axis */
+    double angle;     /* rad, orientation of its x axis (alpha_i) */
 } ffd_rect;
 
 /* --- parameters (params.c) --- */
@@ -84,8 +84,8 @@ void ffd_mass_matrix(const ffd_params *p, const double q[6], double M[36]);
 /* Coriolis/centrifugal vector c = C(q, qd) qd. */
 void ffd_coriolis(const ffd_params *p, const double q[6], const double qd[6], double c[6]);
 /* qdd = M^-1 (Q - C qd), eq. (4). */
-ffd_status ffd_forward_dynamics(const ffd_params *p, const double q[6], const double qd[6],
-                                const double Q[6], double qdd[6]);
+ffd_status ffd_forward_dynamics(const ffd_params *p, const double q[6], const double qd[6], const double Q[6],
+                                double qdd[6]);
 /* One classical RK4 step of eq. (4) with Q held constant over the step; q and
  * qd are updated in place only when the whole step succeeds. */
 ffd_status ffd_rk4_step(const ffd_params *p, double q[6], double qd[6], const double Q[6], double h);
@@ -99,9 +99,9 @@ double ffd_kinetic_energy(const ffd_params *p, const double q[6], const double q
  * mass matrix: callers that want several Jacobians at the same q (the
  * planner's loop, the firmware's estimator) prepare it once. */
 typedef struct {
-    double reaction[9];    /* d[v_ch; omega_ch]/d dtheta under zero momentum, 3x3 row-major */
-    double pts[8];         /* kinematic pairs as ffd_joint_positions */
-    double chaser[2];      /* chaser CoM */
+    double reaction[9];      /* d[v_ch; omega_ch]/d dtheta under zero momentum, 3x3 row-major */
+    double pts[8];           /* kinematic pairs as ffd_joint_positions */
+    double chaser[2];        /* chaser CoM */
     double joint_inertia[9]; /* H* = M_tt + M_tc reaction (3x3): the inertia a joint torque meets under zero
                                 momentum; 0.5 dtheta^T H* dtheta is the kinetic energy of eqs. (9)-(10)'s motion */
 } ffd_zero_momentum;
@@ -121,15 +121,13 @@ void ffd_zero_momentum_move(ffd_zero_momentum *z, const double d[3]);
 
 /* Chaser velocity [vx, vy, omega] that keeps zero linear and angular momentum
  * for the joint rates dtheta (the free-floating base's reaction). */
-ffd_status ffd_chaser_velocity(const ffd_params *p, const double q[6], const double dtheta[3],
-                               double chaser_vel[3]);
+ffd_status ffd_chaser_velocity(const ffd_params *p, const double q[6], const double dtheta[3], double chaser_vel[3]);
 /* Dynamic Jacobian J_D (3x3): [v_g; omega_g] = J_D dtheta under zero momentum. */
 ffd_status ffd_dynamic_jacobian(const ffd_params *p, const double q[6], double JD[9]);
 /* Linear part (2x3) of the dynamic Jacobian of the point at distance s along
  * the x axis of link `link` (1..3) from its joint, taking only joints 1..link
  * into account (eq. 21): columns link+1..3 are zero. */
-ffd_status ffd_point_dynamic_jacobian(const ffd_params *p, const double q[6], int link, double s,
-                                      double J[6]);
+ffd_status ffd_point_dynamic_jacobian(const ffd_params *p, const double q[6], int link, double s, double J[6]);
 
 /* --- small fixed-size linear algebra (linalg.c) --- */
 /* Solve A x = b (A n x n, n <= 6) by partial-pivot Gaussian elimination;
@@ -152,8 +150,8 @@ ffd_status ffd_pinv_2xn(const double J[6], int n, double Jp[6]);
 /* --- planar geometry (geometry.c) --- */
 /* Closest points between segment a-b and the filled rectangle r. Returns the
  * distance (0 when they intersect; then both points are one common point). */
-double ffd_segment_rect_closest(const double a[2], const double b[2], const ffd_rect *r,
-                                double on_segment[2], double on_rect[2]);
+double ffd_segment_rect_closest(const double a[2], const double b[2], const ffd_rect *r, double on_segment[2],
+                                double on_rect[2]);
 /* 1 if segment a-b shares at least one point with the filled rectangle r. */
 int ffd_segment_rect_intersects(const double a[2], const double b[2], const ffd_rect *r);
 /* 1 if point x lies inside or on the filled rectangle r. */

@@ -28,8 +28,7 @@ static int clip(const double a[2], const double b[2], double hw, double hh, doub
     const double lo[2] = {-hw, -hh}, hi[2] = {hw, hh};
     for (int axis = 0; axis < 2; axis++) {
         if (d[axis] == 0.0) {
-            if (a[axis] < lo[axis] || a[axis] > hi[axis])
-                return 0;
+            if (a[axis] < lo[axis] || a[axis] > hi[axis]) return 0;
             continue;
         }
         double ta = (lo[axis] - a[axis]) / d[axis], tb = (hi[axis] - a[axis]) / d[axis];
@@ -40,8 +39,7 @@ static int clip(const double a[2], const double b[2], double hw, double hh, doub
         }
         t0 = fmax(t0, ta);
         t1 = fmin(t1, tb);
-        if (t0 > t1)
-            return 0;
+        if (t0 > t1) return 0;
     }
     *t_in = t0;
     return 1;
@@ -60,14 +58,13 @@ static void segment_closest(const double a[2], const double b[2], const double x
     const double d[2] = {b[0] - a[0], b[1] - a[1]};
     const double len2 = d[0] * d[0] + d[1] * d[1];
     double t = 0.0;
-    if (len2 > 0.0)
-        t = fmax(0.0, fmin(1.0, ((x[0] - a[0]) * d[0] + (x[1] - a[1]) * d[1]) / len2));
+    if (len2 > 0.0) t = fmax(0.0, fmin(1.0, ((x[0] - a[0]) * d[0] + (x[1] - a[1]) * d[1]) / len2));
     out[0] = a[0] + t * d[0];
     out[1] = a[1] + t * d[1];
 }
 
-double ffd_segment_rect_closest(const double a[2], const double b[2], const ffd_rect *r,
-                                double on_segment[2], double on_rect[2])
+double ffd_segment_rect_closest(const double a[2], const double b[2], const ffd_rect *r, double on_segment[2],
+                                double on_rect[2])
 {
     const double hw = 0.5 * r->width, hh = 0.5 * r->height;
     double la[2], lb[2], t;
@@ -132,8 +129,7 @@ static double orient(const double o[2], const double a[2], const double b[2])
 /* x on segment a-b, given that the three points are collinear. */
 static int on_collinear(const double a[2], const double b[2], const double x[2])
 {
-    return fmin(a[0], b[0]) <= x[0] && x[0] <= fmax(a[0], b[0]) && fmin(a[1], b[1]) <= x[1] &&
-           x[1] <= fmax(a[1], b[1]);
+    return fmin(a[0], b[0]) <= x[0] && x[0] <= fmax(a[0], b[0]) && fmin(a[1], b[1]) <= x[1] && x[1] <= fmax(a[1], b[1]);
 }
 
 static int segments_intersect(const double a[2], const double b[2], const double c[2], const double d[2])
@@ -147,8 +143,7 @@ static int segments_intersect(const double a[2], const double b[2], const double
 
 double ffd_segment_segment_distance(const double a[2], const double b[2], const double c[2], const double d[2])
 {
-    if (segments_intersect(a, b, c, d))
-        return 0.0;
+    if (segments_intersect(a, b, c, d)) return 0.0;
     /* Disjoint segments: the closest pair has an endpoint of one of them. */
     const double *ends[4] = {a, b, c, d};
     double best = INFINITY, on[2];
@@ -173,8 +168,7 @@ void ffd_rect_corners(const ffd_rect *r, double corners[8])
 double ffd_rect_rect_distance(const ffd_rect *r1, const ffd_rect *r2)
 {
     /* r2 inside r1 touches none of r1's sides; every other overlap does. */
-    if (ffd_point_in_rect(r2->center, r1))
-        return 0.0;
+    if (ffd_point_in_rect(r2->center, r1)) return 0.0;
     double c[8], best = INFINITY, on_seg[2], on_rect[2];
     ffd_rect_corners(r1, c);
     /* Disjoint convex sets: the distance is that of r1's boundary to filled r2. */

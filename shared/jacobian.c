@@ -29,8 +29,7 @@ ffd_status ffd_zero_momentum_prepare(const ffd_params *p, const double q[6], ffd
     z->chaser[0] = q[0];
     z->chaser[1] = q[1];
     ffd_status st = ffd_solve_multi(3, 3, Mch, Mchm, z->reaction);
-    if (st != FFD_OK)
-        return st;
+    if (st != FFD_OK) return st;
     /* Joint torques with the chaser reacting under zero momentum: tau = (M_tt + M_tc R) dtheta_dot
      * (the chaser rows of eq. 4 eliminated; R = -M_cc^-1 M_ct = reaction). */
     for (int r = 0; r < 3; r++)
@@ -45,8 +44,7 @@ ffd_status ffd_zero_momentum_prepare(const ffd_params *p, const double q[6], ffd
 
 ffd_status ffd_zero_momentum_point_jacobian(const ffd_zero_momentum *z, const double x[2], int link, double J[6])
 {
-    if (link < 1 || link > FFD_NJ || !isfinite(x[0]) || !isfinite(x[1]))
-        return FFD_BAD_ARG;
+    if (link < 1 || link > FFD_NJ || !isfinite(x[0]) || !isfinite(x[1])) return FFD_BAD_ARG;
     const double sx = -(x[1] - z->chaser[1]), sy = x[0] - z->chaser[0]; /* S (x - r_ch) */
     for (int j = 0; j < 3; j++) {
         double jx = 0.0, jy = 0.0;
@@ -92,13 +90,11 @@ void ffd_zero_momentum_move(ffd_zero_momentum *z, const double d[3])
     z->chaser[1] += d[1];
 }
 
-ffd_status ffd_chaser_velocity(const ffd_params *p, const double q[6], const double dtheta[3],
-                               double chaser_vel[3])
+ffd_status ffd_chaser_velocity(const ffd_params *p, const double q[6], const double dtheta[3], double chaser_vel[3])
 {
     ffd_zero_momentum z;
     const ffd_status st = ffd_zero_momentum_prepare(p, q, &z);
-    if (st != FFD_OK)
-        return st;
+    if (st != FFD_OK) return st;
     ffd_zero_momentum_chaser_velocity(&z, dtheta, chaser_vel);
     return FFD_OK;
 }
@@ -107,25 +103,20 @@ ffd_status ffd_dynamic_jacobian(const ffd_params *p, const double q[6], double J
 {
     ffd_zero_momentum z;
     const ffd_status st = ffd_zero_momentum_prepare(p, q, &z);
-    if (st != FFD_OK)
-        return st;
+    if (st != FFD_OK) return st;
     ffd_zero_momentum_dynamic_jacobian(&z, JD);
     for (int i = 0; i < 9; i++) {
-        if (!isfinite(JD[i]))
-            return FFD_NONFINITE;
+        if (!isfinite(JD[i])) return FFD_NONFINITE;
     }
     return FFD_OK;
 }
 
-ffd_status ffd_point_dynamic_jacobian(const ffd_params *p, const double q[6], int link, double s,
-                                      double J[6])
+ffd_status ffd_point_dynamic_jacobian(const ffd_params *p, const double q[6], int link, double s, double J[6])
 {
-    if (link < 1 || link > FFD_NJ || !isfinite(s))
-        return FFD_BAD_ARG;
+    if (link < 1 || link > FFD_NJ || !isfinite(s)) return FFD_BAD_ARG;
     ffd_zero_momentum z;
     const ffd_status st = ffd_zero_momentum_prepare(p, q, &z);
-    if (st != FFD_OK)
-        return st;
+    if (st != FFD_OK) return st;
     /* The point s metres along link `link` from its joint (eq. 21). */
     const double *a = &z.pts[2 * (link - 1)], *b = &z.pts[2 * link];
     const double f = s / p->link[link - 1].length;

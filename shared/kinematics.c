@@ -134,8 +134,7 @@ void ffd_gripper_pose(const ffd_params *p, const double q[6], double pose[3])
 ffd_status ffd_body_com(const ffd_params *p, const double q[6], int body, double com[2])
 {
     static const double origin[2] = {0.0, 0.0};
-    if (body < 0 || body >= FFD_NB)
-        return FFD_BAD_ARG;
+    if (body < 0 || body >= FFD_NB) return FFD_BAD_ARG;
     ffd_chain c;
     ffd_chain_of(p, q, body, body == 0 ? origin : p->link[body - 1].com, &c);
     ffd_chain_point(q, &c, com);
@@ -161,7 +160,7 @@ double ffd_wrap_angle(double a)
 {
     static const double pi = 3.14159265358979323846;
     if (a > pi || a <= -pi) {
-        a = fmod(a + pi, 2.0 * pi); /* (-2 pi, 2 pi), the sign of a + pi */
+        a = fmod(a + pi, 2.0 * pi);  /* (-2 pi, 2 pi), the sign of a + pi */
         if (a <= 0.0) a += 2.0 * pi; /* (0, 2 pi] */
         a -= pi;                     /* (-pi, pi] */
     }

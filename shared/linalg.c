@@ -8,31 +8,26 @@ static const double REL_PIVOT_TOL = 1e-12;
 
 ffd_status ffd_solve_multi(int n, int k, const double *A, const double *B, double *X)
 {
-    if (n < 1 || n > 6 || k < 1 || k > 6)
-        return FFD_BAD_ARG;
+    if (n < 1 || n > 6 || k < 1 || k > 6) return FFD_BAD_ARG;
     double a[6][6], b[6][6], scale = 0.0;
     for (int r = 0; r < n; r++) {
         for (int c = 0; c < n; c++) {
             a[r][c] = A[r * n + c];
-            if (!isfinite(a[r][c]))
-                return FFD_NONFINITE;
+            if (!isfinite(a[r][c])) return FFD_NONFINITE;
             if (fabs(a[r][c]) > scale) /* a[r][c] is finite here: same as fmax, without the call */
                 scale = fabs(a[r][c]);
         }
         for (int c = 0; c < k; c++)
             b[r][c] = B[r * k + c];
     }
-    if (scale == 0.0)
-        return FFD_SINGULAR;
+    if (scale == 0.0) return FFD_SINGULAR;
     /* Gaussian elimination with partial pivoting. */
     for (int col = 0; col < n; col++) {
         int piv = col;
         for (int r = col + 1; r < n; r++) {
-            if (fabs(a[r][col]) > fabs(a[piv][col]))
-                piv = r;
+            if (fabs(a[r][col]) > fabs(a[piv][col])) piv = r;
         }
-        if (fabs(a[piv][col]) <= REL_PIVOT_TOL * scale)
-            return FFD_SINGULAR;
+        if (fabs(a[piv][col]) <= REL_PIVOT_TOL * scale) return FFD_SINGULAR;
         if (piv != col) {
             for (int c = 0; c < n; c++) {
                 const double t = a[col][c];
@@ -62,8 +57,7 @@ ffd_status ffd_solve_multi(int n, int k, const double *A, const double *B, doubl
         }
     }
     for (int i = 0; i < n * k; i++) {
-        if (!isfinite(X[i]))
-            return FFD_NONFINITE;
+        if (!isfinite(X[i])) return FFD_NONFINITE;
     }
     return FFD_OK;
 }
@@ -89,8 +83,7 @@ static void sym3_eigenvalues(const double S[9], double ev[3])
         ev[1] = S[4];
         ev[2] = S[8];
     } else {
-        const double p2 = (S[0] - tr) * (S[0] - tr) + (S[4] - tr) * (S[4] - tr) + (S[8] - tr) * (S[8] - tr) +
-                          2.0 * p1;
+        const double p2 = (S[0] - tr) * (S[0] - tr) + (S[4] - tr) * (S[4] - tr) + (S[8] - tr) * (S[8] - tr) + 2.0 * p1;
         const double pp = sqrt(p2 / 6.0);
         double B[9];
         for (int i = 0; i < 9; i++)
@@ -149,16 +142,14 @@ double ffd_cond3(const double A[9])
 
 ffd_status ffd_pinv_2xn(const double J[6], int n, double Jp[6])
 {
-    if (n < 1 || n > 3)
-        return FFD_BAD_ARG;
+    if (n < 1 || n > 3) return FFD_BAD_ARG;
     for (int i = 0; i < 6; i++)
         Jp[i] = 0.0;
     /* J^+ = J^T (J J^T)^+, with the 2x2 Gram matrix G = J J^T decomposed
      * into eigenpairs; eigenvalues (sigma^2) below tol * max are dropped. */
     double g00 = 0.0, g01 = 0.0, g11 = 0.0;
     for (int j = 0; j < n; j++) {
-        if (!isfinite(J[j]) || !isfinite(J[3 + j]))
-            return FFD_NONFINITE;
+        if (!isfinite(J[j]) || !isfinite(J[3 + j])) return FFD_NONFINITE;
         g00 += J[j] * J[j];
         g01 += J[j] * J[3 + j];
         g11 += J[3 + j] * J[3 + j];
@@ -166,8 +157,7 @@ ffd_status ffd_pinv_2xn(const double J[6], int n, double Jp[6])
     const double mean = 0.5 * (g00 + g11);
     const double rad = hypot(0.5 * (g00 - g11), g01);
     const double l1 = mean + rad, l2 = mean - rad;
-    if (!(l1 > 0.0))
-        return FFD_SINGULAR;
+    if (!(l1 > 0.0)) return FFD_SINGULAR;
     /* Unit eigenvector of l1. */
     double u0, u1;
     if (fabs(g01) > 0.0 || g00 != g11) {

@@ -10,27 +10,36 @@ _Static_assert(sizeof(hilp_frame) == sizeof(struct can_frame), "hilp_frame must 
 _Static_assert(offsetof(hilp_frame, data) == offsetof(struct can_frame, data), "hilp_frame data offset");
 _Static_assert(offsetof(hilp_frame, dlc) == offsetof(struct can_frame, len), "hilp_frame dlc offset");
 
-#define COB_NMT 0x000u
-#define COB_HEARTBEAT 0x700u
-#define MODE_CST 10
-#define EMCY_HEARTBEAT 0x8130u       /* life guard error or heartbeat error */
-#define EMCY_PDO_LENGTH 0x8210u      /* PDO not processed due to length error */
+#define COB_NMT                  0x000u
+#define COB_HEARTBEAT            0x700u
+#define MODE_CST                 10
+#define EMCY_HEARTBEAT           0x8130u /* life guard error or heartbeat error */
+#define EMCY_PDO_LENGTH          0x8210u /* PDO not processed due to length error */
 #define EMCY_PDO_LENGTH_EXCEEDED 0x8220u
-#define ERR_REG_GENERIC 0x01u
-#define ERR_REG_CURRENT 0x02u
-#define ERR_REG_COMMUNICATION 0x10u
-#define SW_VOLTAGE_ENABLED 0x0010u
-#define SW_REMOTE 0x0200u
-#define SW_INTERNAL_LIMIT 0x0800u
-#define SW_FOLLOWS_TARGET 0x1000u    /* cyclic synchronous modes: the drive follows the target */
-#define FAULT_REACTION_S 0.001       /* torque off, brake applied: one cycle of the drive's 1 kHz loop */
+#define ERR_REG_GENERIC          0x01u
+#define ERR_REG_CURRENT          0x02u
+#define ERR_REG_COMMUNICATION    0x10u
+#define SW_VOLTAGE_ENABLED       0x0010u
+#define SW_REMOTE                0x0200u
+#define SW_INTERNAL_LIMIT        0x0800u
+#define SW_FOLLOWS_TARGET        0x1000u /* cyclic synchronous modes: the drive follows the target */
+#define FAULT_REACTION_S         0.001   /* torque off, brake applied: one cycle of the drive's 1 kHz loop */
 
 /* Bits 0-3, 5, 6 of the statusword per state (CiA 402 table 30). */
 static const uint16_t STATUSWORD[8] = {0x0000, 0x0040, 0x0021, 0x0023, 0x0027, 0x0007, 0x000F, 0x0008};
 
-static int slot(uint16_t index, uint8_t sub) { return hilp_od_slot(index, sub); }
-static int64_t od(const hilp_drive_emu *d, uint16_t index, uint8_t sub) { return d->od[slot(index, sub)]; }
-static double ms(const hilp_drive_emu *d, uint16_t index) { return (double)od(d, index, 0) / 1000.0; }
+static int slot(uint16_t index, uint8_t sub)
+{
+    return hilp_od_slot(index, sub);
+}
+static int64_t od(const hilp_drive_emu *d, uint16_t index, uint8_t sub)
+{
+    return d->od[slot(index, sub)];
+}
+static double ms(const hilp_drive_emu *d, uint16_t index)
+{
+    return (double)od(d, index, 0) / 1000.0;
+}
 
 void hilp_bus_default(hilp_bus *b)
 {
@@ -49,8 +58,7 @@ static void emit(drive_ctx *x, uint32_t id, uint8_t dlc, const uint8_t *data)
     memset(f, 0, sizeof *f);
     f->id = id;
     f->dlc = dlc;
-    if (dlc)
-        memcpy(f->data, data, dlc);
+    if (dlc) memcpy(f->data, data, dlc);
 }
 
 /* EMCY (CiA 301 7.2.7): error code, error register 0x1001, 5 manufacturer bytes; recorded in 0x1003. */
@@ -61,12 +69,10 @@ static void emcy(drive_ctx *x, hilp_drive_emu *d, uint16_t code)
         for (int i = 4; i > 1; i--)
             d->od[k + i] = d->od[k + i - 1];
         d->od[k + 1] = code;
-        if (d->od[k] < 4)
-            d->od[k]++;
+        if (d->od[k] < 4) d->od[k]++;
     }
     uint32_t cob = (uint32_t)od(d, 0x1014, 0);
-    if (d->nmt == HILP_NMT_STOPPED || (cob & 0x80000000u))
-        return;
+    if (d->nmt == HILP_NMT_STOPPED || (cob & 0x80000000u)) return;
     uint8_t data[8] = {(uint8_t)code, (uint8_t)(code >> 8), (uint8_t)od(d, 0x1001, 0), 0, 0, 0, 0, 0};
     emit(x, cob & 0x7FF, 8, data);
     d->emcy_sent++;
@@ -75,8 +81,7 @@ static void emcy(drive_ctx *x, hilp_drive_emu *d, uint16_t code)
 static void raise_fault(drive_ctx *x, hilp_drive_emu *d, double t, uint16_t code, unsigned reg)
 {
     d->od[slot(0x1001, 0)] |= (int64_t)(reg | ERR_REG_GENERIC);
-    if (d->state == HILP_FAULT || d->state == HILP_FAULT_REACTION)
-        return;
+    if (d->state == HILP_FAULT || d->state == HILP_FAULT_REACTION) return;
     d->state = d->pending = HILP_FAULT_REACTION;
     d->pending_at = t + FAULT_REACTION_S;
     d->torque_Nm = 0.0;
@@ -86,15 +91,13 @@ static void raise_fault(drive_ctx *x, hilp_drive_emu *d, double t, uint16_t code
 
 uint16_t hilp_statusword(const hilp_bus *b, const hilp_config *c, int joint)
 {
-    if (joint < 0 || joint > 2)
-        return 0;
+    if (joint < 0 || joint > 2) return 0;
     const hilp_drive_emu *d = &b->drive[joint];
     unsigned st = (unsigned)d->state;
     uint16_t sw = (uint16_t)((st < 8 ? STATUSWORD[st] : 0) | SW_REMOTE);
     if (d->state != HILP_NOT_READY)
         sw |= SW_VOLTAGE_ENABLED; /* the power stage's supply is on once the drive is initialised */
-    if (d->state == HILP_OPERATION_ENABLED && od(d, 0x6061, 0) == MODE_CST)
-        sw |= SW_FOLLOWS_TARGET;
+    if (d->state == HILP_OPERATION_ENABLED && od(d, 0x6061, 0) == MODE_CST) sw |= SW_FOLLOWS_TARGET;
     if (c && d->state == HILP_OPERATION_ENABLED && (c->effects & HILP_TORQUE_LIMIT) &&
         fabs(d->torque_Nm) > c->torque_limit_Nm)
         sw |= SW_INTERNAL_LIMIT;
@@ -103,9 +106,9 @@ uint16_t hilp_statusword(const hilp_bus *b, const hilp_config *c, int joint)
 
 const char *hilp_state_name(hilp_cia402 st)
 {
-    static const char *const NAMES[8] = {"not ready to switch on", "switch on disabled", "ready to switch on",
-                                         "switched on", "operation enabled", "quick stop active",
-                                         "fault reaction active", "fault"};
+    static const char *const NAMES[8] = {
+        "not ready to switch on", "switch on disabled", "ready to switch on",    "switched on",
+        "operation enabled",      "quick stop active",  "fault reaction active", "fault"};
     unsigned i = (unsigned)st;
     return i < 8 ? NAMES[i] : "?";
 }
@@ -131,40 +134,30 @@ static hilp_cia402 transition(const hilp_drive_emu *d, uint16_t cw, double *dela
     case HILP_SWITCH_ON_DISABLED:
         return shutdown && !refuse ? HILP_READY_TO_SWITCH_ON : st; /* 2 */
     case HILP_READY_TO_SWITCH_ON:
-        if (disable_voltage || quick_stop)
-            return HILP_SWITCH_ON_DISABLED; /* 7 */
+        if (disable_voltage || quick_stop) return HILP_SWITCH_ON_DISABLED; /* 7 */
         if (switch_on && !refuse) {
             *delay = ms(d, 0x2100);
             return HILP_SWITCHED_ON; /* 3; with bit 3 set, 4 follows by itself */
         }
         return st;
     case HILP_SWITCHED_ON:
-        if (disable_voltage || quick_stop)
-            return HILP_SWITCH_ON_DISABLED; /* 10 */
-        if (shutdown)
-            return HILP_READY_TO_SWITCH_ON; /* 6 */
+        if (disable_voltage || quick_stop) return HILP_SWITCH_ON_DISABLED; /* 10 */
+        if (shutdown) return HILP_READY_TO_SWITCH_ON;                      /* 6 */
         if (enable && !refuse) {
             *delay = ms(d, 0x2101) + ms(d, 0x2102); /* the holding brake opens before torque is on */
-            return HILP_OPERATION_ENABLED; /* 4 */
+            return HILP_OPERATION_ENABLED;          /* 4 */
         }
         return st;
     case HILP_OPERATION_ENABLED:
-        if (disable_voltage)
-            return HILP_SWITCH_ON_DISABLED; /* 9 */
-        if (quick_stop)
-            return HILP_QUICK_STOP_ACTIVE; /* 11 */
-        if (shutdown)
-            return HILP_READY_TO_SWITCH_ON; /* 8 */
-        if (!enable)
-            return HILP_SWITCHED_ON; /* 5: disable operation */
+        if (disable_voltage) return HILP_SWITCH_ON_DISABLED; /* 9 */
+        if (quick_stop) return HILP_QUICK_STOP_ACTIVE;       /* 11 */
+        if (shutdown) return HILP_READY_TO_SWITCH_ON;        /* 8 */
+        if (!enable) return HILP_SWITCHED_ON;                /* 5: disable operation */
         return st;
     case HILP_QUICK_STOP_ACTIVE:
-        if (qs_option < 5)
-            return st; /* 0-4: the drive leaves by itself when the quick stop is done (12) */
-        if (disable_voltage)
-            return HILP_SWITCH_ON_DISABLED; /* 12 */
-        if (enable && !quick_stop)
-            return HILP_OPERATION_ENABLED; /* 16 */
+        if (qs_option < 5) return st; /* 0-4: the drive leaves by itself when the quick stop is done (12) */
+        if (disable_voltage) return HILP_SWITCH_ON_DISABLED;      /* 12 */
+        if (enable && !quick_stop) return HILP_OPERATION_ENABLED; /* 16 */
         return st;
     default:
         return st;
@@ -189,8 +182,7 @@ static void enter(drive_ctx *x, hilp_drive_emu *d, hilp_cia402 st, double t)
         d->od[slot(0x603F, 0)] = 0;
         emcy(x, d, 0x0000); /* error reset */
     }
-    if (st != HILP_OPERATION_ENABLED && st != HILP_QUICK_STOP_ACTIVE)
-        d->torque_Nm = 0.0;
+    if (st != HILP_OPERATION_ENABLED && st != HILP_QUICK_STOP_ACTIVE) d->torque_Nm = 0.0;
 }
 
 /* The state machine at time t with the current controlword: the drive's own transitions (1, 14),
@@ -202,8 +194,7 @@ static void evaluate(drive_ctx *x, hilp_drive_emu *d, double t)
     for (int guard = 0; guard < 8; guard++) {
         if (d->state == HILP_NOT_READY || d->state == HILP_FAULT_REACTION) {
             double at = d->state == HILP_NOT_READY ? d->ready_at : d->pending_at;
-            if (!d->booted || t < at - 1e-12)
-                break;
+            if (!d->booted || t < at - 1e-12) break;
             enter(x, d, d->state == HILP_NOT_READY ? HILP_SWITCH_ON_DISABLED : HILP_FAULT, t); /* 1, 14 */
             continue;
         }
@@ -212,15 +203,13 @@ static void evaluate(drive_ctx *x, hilp_drive_emu *d, double t)
         d->cw_prev = cw;
         if (d->pending != d->state) {
             if (next == d->pending) {
-                if (t < d->pending_at - 1e-12)
-                    break;
+                if (t < d->pending_at - 1e-12) break;
                 enter(x, d, next, t);
                 continue;
             }
             d->pending = d->state; /* the command changed: cancelled */
         }
-        if (next == d->state)
-            break;
+        if (next == d->state) break;
         if (delay > 0.0) {
             d->pending = next;
             d->pending_at = t + delay;
@@ -233,14 +222,12 @@ static void evaluate(drive_ctx *x, hilp_drive_emu *d, double t)
 /* The quick stop ramp (option codes 1-8) at time t for the period ahead; done: 12 for 1-4. */
 static void quick_stop_ramp(drive_ctx *x, hilp_drive_emu *d, double t, double ahead)
 {
-    if (d->state != HILP_QUICK_STOP_ACTIVE)
-        return;
+    if (d->state != HILP_QUICK_STOP_ACTIVE) return;
     double ramp = ms(d, 0x2103);
     double frac = ramp <= 0.0 ? 0.0 : 1.0 - (t - d->qs_started + ahead) / ramp;
     if (frac <= 0.0) {
         frac = 0.0;
-        if (od(d, 0x605A, 0) < 5)
-            enter(x, d, HILP_SWITCH_ON_DISABLED, t); /* 12 */
+        if (od(d, 0x605A, 0) < 5) enter(x, d, HILP_SWITCH_ON_DISABLED, t); /* 12 */
     }
     d->torque_Nm = d->qs_torque_Nm * frac;
 }
@@ -271,8 +258,7 @@ static void connection_lost(drive_ctx *x, hilp_drive_emu *d, double t)
 static void run_clock(drive_ctx *x, int joint, double t)
 {
     hilp_drive_emu *d = drive_of(x, joint);
-    if (!d->booted)
-        return;
+    if (!d->booted) return;
     if ((d->inject & HILP_INJ_FAULT) && d->state != HILP_NOT_READY) {
         d->fault_cause |= HILP_CAUSE_INJECTED;
         raise_fault(x, d, t, d->emcy_inject_code, ERR_REG_CURRENT);
@@ -294,8 +280,7 @@ static void run_clock(drive_ctx *x, int joint, double t)
         emit(x, COB_HEARTBEAT + (uint32_t)d->node_id, 1, &st);
     }
     hilp_frame r;
-    if (sdo_expired(d, t, &r))
-        emit(x, r.id, r.dlc, r.data);
+    if (sdo_expired(d, t, &r)) emit(x, r.id, r.dlc, r.data);
     d->clock = t;
 }
 
@@ -303,12 +288,14 @@ uint32_t drive_write(drive_ctx *x, int joint, int k, int64_t v, double now)
 {
     hilp_drive_emu *d = drive_of(x, joint);
     uint32_t abort = od_write(d, k, v);
-    if (!abort && k == slot(0x6040, 0))
-        evaluate(x, d, now);
+    if (!abort && k == slot(0x6040, 0)) evaluate(x, d, now);
     return abort;
 }
 
-int64_t drive_read(drive_ctx *x, int joint, int k) { return od_read(x->b, x->s, x->c, joint, k); }
+int64_t drive_read(drive_ctx *x, int joint, int k)
+{
+    return od_read(x->b, x->s, x->c, joint, k);
+}
 
 int64_t hilp_od_get(const hilp_bus *b, const hilp_state *s, const hilp_config *c, int joint, uint16_t index,
                     uint8_t sub)
@@ -321,8 +308,7 @@ int64_t hilp_od_get(const hilp_bus *b, const hilp_state *s, const hilp_config *c
 static int pdo_length(const hilp_drive_emu *d, int tx, int n)
 {
     uint16_t comm = (uint16_t)((tx ? 0x1800 : 0x1400) + n);
-    if ((uint32_t)od(d, comm, 1) & 0x80000000u)
-        return -1;
+    if ((uint32_t)od(d, comm, 1) & 0x80000000u) return -1;
     int first = slot((uint16_t)(comm + 0x200), 0), bytes = 0;
     for (int i = 1; i <= d->od[first]; i++)
         bytes += (int)(d->od[first + i] & 0xFF) / 8;
@@ -343,8 +329,10 @@ static void rpdo_apply(drive_ctx *x, int joint, int n, const uint8_t *data, doub
         for (int b = 0; b < bytes; b++)
             u |= (uint32_t)data[at + b] << (8 * b);
         at += bytes;
-        int64_t v = e.type == OD_INTEGER8 ? (int8_t)u : e.type == OD_INTEGER16 ? (int16_t)u
-                  : e.type == OD_INTEGER32 ? (int32_t)u : (int64_t)u;
+        int64_t v = e.type == OD_INTEGER8    ? (int8_t)u
+                    : e.type == OD_INTEGER16 ? (int16_t)u
+                    : e.type == OD_INTEGER32 ? (int32_t)u
+                                             : (int64_t)u;
         (void)drive_write(x, joint, k, v, now); /* a refused value (unsupported mode) is ignored */
     }
 }
@@ -353,8 +341,7 @@ static void on_rpdo(drive_ctx *x, int joint, int n, const hilp_frame *f, double 
 {
     hilp_drive_emu *d = drive_of(x, joint);
     int len = pdo_length(d, 0, n);
-    if (len <= 0)
-        return;
+    if (len <= 0) return;
     if (f->dlc < len) {
         d->od[slot(0x1001, 0)] |= ERR_REG_COMMUNICATION | ERR_REG_GENERIC;
         emcy(x, d, EMCY_PDO_LENGTH); /* not processed */
@@ -378,8 +365,7 @@ static int tpdo_pack(drive_ctx *x, int joint, int n, uint8_t data[8])
 {
     hilp_drive_emu *d = drive_of(x, joint);
     int len = pdo_length(d, 1, n);
-    if (len < 0)
-        return -1;
+    if (len < 0) return -1;
     int first = slot((uint16_t)(0x1A00 + n), 0), at = 0;
     memset(data, 0, 8);
     for (int i = 1; i <= d->od[first]; i++) {
@@ -406,13 +392,11 @@ static void tpdo_send(drive_ctx *x, int joint, int n, const uint8_t *data, int l
 static void tpdos(drive_ctx *x, int joint, int sync)
 {
     hilp_drive_emu *d = drive_of(x, joint);
-    if (d->nmt != HILP_NMT_OPERATIONAL || (d->inject & HILP_INJ_NO_TPDO))
-        return;
+    if (d->nmt != HILP_NMT_OPERATIONAL || (d->inject & HILP_INJ_NO_TPDO)) return;
     for (int n = 0; n < 4; n++) {
         uint8_t data[8];
         int len = tpdo_pack(x, joint, n, data);
-        if (len < 0)
-            continue;
+        if (len < 0) continue;
         int64_t type = od(d, (uint16_t)(0x1800 + n), 2);
         int changed = d->tpdo_last_len[n] != len || memcmp(d->tpdo_last[n], data, 8) != 0;
         if (sync && type >= 1 && type <= 240) {
@@ -431,8 +415,7 @@ static void tpdos(drive_ctx *x, int joint, int sync)
 static void on_sync(drive_ctx *x, int joint, double t, double ahead)
 {
     hilp_drive_emu *d = drive_of(x, joint);
-    if (!d->booted)
-        return;
+    if (!d->booted) return;
     for (int n = 0; n < 4 && d->nmt == HILP_NMT_OPERATIONAL; n++)
         if (d->rpdo_latched_len[n] >= 0) {
             rpdo_apply(x, joint, n, d->rpdo_latched[n], t);
@@ -475,8 +458,7 @@ static void boot(drive_ctx *x, hilp_drive_emu *d, double now, int reset_applicat
         d->tpdo_syncs[n] = 0;
     }
     uint8_t zero = HILP_NMT_BOOTUP;
-    if (!(d->inject & HILP_INJ_NO_HEARTBEAT))
-        emit(x, COB_HEARTBEAT + (uint32_t)d->node_id, 1, &zero);
+    if (!(d->inject & HILP_INJ_NO_HEARTBEAT)) emit(x, COB_HEARTBEAT + (uint32_t)d->node_id, 1, &zero);
 }
 
 int hilp_bus_power_on(hilp_bus *b, double now, hilp_frame *out, int max_out)
@@ -492,8 +474,7 @@ int hilp_bus_power_on(hilp_bus *b, double now, hilp_frame *out, int max_out)
 
 static void on_nmt(drive_ctx *x, hilp_drive_emu *d, const hilp_frame *f, double now)
 {
-    if (!d->booted || f->dlc != 2 || (f->data[1] != 0 && f->data[1] != d->node_id))
-        return;
+    if (!d->booted || f->dlc != 2 || (f->data[1] != 0 && f->data[1] != d->node_id)) return;
     switch (f->data[0]) {
     case 0x01:
         d->nmt = HILP_NMT_OPERATIONAL;
@@ -518,8 +499,7 @@ static void on_nmt(drive_ctx *x, hilp_drive_emu *d, const hilp_frame *f, double 
 int hilp_bus_is_sync(const hilp_bus *b, const hilp_frame *f)
 {
     for (int j = 0; j < 3; j++)
-        if (f->id == ((uint32_t)od(&b->drive[j], 0x1005, 0) & 0x7FF) && f->dlc <= 1)
-            return 1;
+        if (f->id == ((uint32_t)od(&b->drive[j], 0x1005, 0) & 0x7FF) && f->dlc <= 1) return 1;
     return 0;
 }
 
@@ -535,8 +515,7 @@ static int sync_periods(hilp_drive_emu *d, hilp_state *s, const hilp_frame *f, i
     d->sync_counter = counter;
     if (prev >= 1 && prev <= overflow && counter >= 1 && counter <= overflow) {
         k = (int)((counter - prev + overflow) % overflow);
-        if (count && k == 0)
-            s->sync_repeats++;
+        if (count && k == 0) s->sync_repeats++;
         if (count && k > 1) {
             s->sync_jumps++;
             s->sync_skipped += k - 1;
@@ -558,19 +537,15 @@ static void on_frame(drive_ctx *x, const hilp_frame *f, double now, double perio
         int periods = -1;
         for (int j = 0; j < 3; j++) {
             hilp_drive_emu *d = &b->drive[j];
-            if (!d->booted || f->id != ((uint32_t)od(d, 0x1005, 0) & 0x7FF))
-                continue;
+            if (!d->booted || f->id != ((uint32_t)od(d, 0x1005, 0) & 0x7FF)) continue;
             int k = sync_periods(d, x->s, f, periods < 0);
-            if (periods < 0)
-                periods = k;
+            if (periods < 0) periods = k;
             on_sync(x, j, now, period * (k > 0 ? k : 1));
         }
-        if (periods < 0)
-            periods = 1;
+        if (periods < 0) periods = 1;
         double tau[3] = {b->drive[0].torque_Nm, b->drive[1].torque_Nm, b->drive[2].torque_Nm};
         ffd_status st = periods > 0 ? hilp_step(x->s, x->c, tau, period * periods) : FFD_OK;
-        if (st != FFD_OK && *status == FFD_OK)
-            *status = st;
+        if (st != FFD_OK && *status == FFD_OK) *status = st;
         if (st == FFD_OK) {
             x->s->syncs++;
             x->s->sync_periods += periods;
@@ -580,19 +555,16 @@ static void on_frame(drive_ctx *x, const hilp_frame *f, double now, double perio
     }
     for (int j = 0; j < 3 && !used; j++) {
         hilp_drive_emu *d = &b->drive[j];
-        if (!d->booted)
-            continue;
+        if (!d->booted) continue;
         if (f->id == ((uint32_t)od(d, 0x1200, 1) & 0x7FF)) {
             hilp_frame r;
-            if (d->nmt != HILP_NMT_STOPPED && sdo_server(x, j, f, now, &r))
-                emit(x, r.id, r.dlc, r.data);
+            if (d->nmt != HILP_NMT_STOPPED && sdo_server(x, j, f, now, &r)) emit(x, r.id, r.dlc, r.data);
             used = 1;
         }
         for (int n = 0; n < 4 && !used; n++) {
             uint32_t cob = (uint32_t)od(d, (uint16_t)(0x1400 + n), 1);
             if (!(cob & 0x80000000u) && f->id == (cob & 0x7FF)) {
-                if (d->nmt == HILP_NMT_OPERATIONAL)
-                    on_rpdo(x, j, n, f, now); /* PDOs only in NMT operational */
+                if (d->nmt == HILP_NMT_OPERATIONAL) on_rpdo(x, j, n, f, now); /* PDOs only in NMT operational */
                 used = 1;
             }
         }
@@ -600,8 +572,7 @@ static void on_frame(drive_ctx *x, const hilp_frame *f, double now, double perio
     for (int j = 0; j < 3; j++) {
         hilp_drive_emu *d = &b->drive[j];
         uint32_t consumer = (uint32_t)od(d, 0x1016, 1);
-        if ((consumer & 0xFFFF) == 0 || f->id != COB_HEARTBEAT + ((consumer >> 16) & 0x7F))
-            continue;
+        if ((consumer & 0xFFFF) == 0 || f->id != COB_HEARTBEAT + ((consumer >> 16) & 0x7F)) continue;
         used = 1; /* every drive consumes the firmware's heartbeat */
         if (f->dlc >= 1) {
             d->master_hb_seen = 1;
@@ -609,8 +580,7 @@ static void on_frame(drive_ctx *x, const hilp_frame *f, double now, double perio
             d->fault_cause &= ~(unsigned)HILP_CAUSE_HEARTBEAT;
         }
     }
-    if (!used)
-        b->frames_ignored++;
+    if (!used) b->frames_ignored++;
 }
 
 int hilp_bus_rx(hilp_bus *b, hilp_state *s, const hilp_config *c, const hilp_frame *in, int n_in, double now,
@@ -631,8 +601,7 @@ int hilp_bus_rx(hilp_bus *b, hilp_state *s, const hilp_config *c, const hilp_fra
 int hilp_bus_fault(hilp_bus *b, int joint, hilp_frame *out, int max_out)
 {
     drive_ctx x = {b, NULL, NULL, out, max_out, 0};
-    if (joint < 0 || joint > 2)
-        return 0;
+    if (joint < 0 || joint > 2) return 0;
     hilp_drive_emu *d = &b->drive[joint];
     raise_fault(&x, d, d->clock, d->emcy_inject_code, ERR_REG_CURRENT);
     return x.n;

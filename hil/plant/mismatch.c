@@ -4,7 +4,7 @@
 #include <math.h>
 #include <string.h>
 
-#define PI 3.14159265358979323846
+#define PI  3.14159265358979323846
 #define DEG (PI / 180.0)
 
 /* Viscous air film (mismatch.h): c = mu A / h, k = mu / h * integral r^2 dA. */
@@ -36,12 +36,14 @@ void hilp_uncertainty_default(hilp_uncertainty *u)
     u->vision_bias_rad = 0.2 * DEG;
 }
 
-static int bound_ok(double b) { return isfinite(b) && b >= 0.0; }
+static int bound_ok(double b)
+{
+    return isfinite(b) && b >= 0.0;
+}
 
 ffd_status hilp_uncertainty_check(const hilp_uncertainty *u)
 {
-    if ((u->effects & ~(unsigned)HILP_MM_ALL) != 0)
-        return FFD_BAD_ARG;
+    if ((u->effects & ~(unsigned)HILP_MM_ALL) != 0) return FFD_BAD_ARG;
     if (!bound_ok(u->mass_rel) || u->mass_rel >= 1.0 || !bound_ok(u->inertia_rel) || u->inertia_rel >= 1.0)
         return FFD_BAD_ARG;
     if (!bound_ok(u->com_m) || !bound_ok(u->length_m) || !bound_ok(u->mount_m) || !bound_ok(u->drift_m_s) ||
@@ -49,8 +51,7 @@ ffd_status hilp_uncertainty_check(const hilp_uncertainty *u)
         !bound_ok(u->vision_bias_rad))
         return FFD_BAD_ARG;
     for (int b = 0; b < 4; b++)
-        if (!bound_ok(u->drag_N_s_m[b]) || !bound_ok(u->drag_N_m_s[b]))
-            return FFD_BAD_ARG;
+        if (!bound_ok(u->drag_N_s_m[b]) || !bound_ok(u->drag_N_m_s[b])) return FFD_BAD_ARG;
     return FFD_OK;
 }
 
@@ -62,7 +63,10 @@ static uint64_t splitmix64(uint64_t *state)
     return z ^ (z >> 31);
 }
 
-double hilp_rng_uniform(uint64_t *state) { return (double)(splitmix64(state) >> 11) * 0x1.0p-53; }
+double hilp_rng_uniform(uint64_t *state)
+{
+    return (double)(splitmix64(state) >> 11) * 0x1.0p-53;
+}
 
 double hilp_rng_normal(uint64_t *state)
 {
@@ -80,18 +84,20 @@ static double draw(uint64_t *rng, unsigned effects, unsigned bit, double b)
 }
 
 static const char *const names[HILP_MM_NDRAWN] = {
-    "mass_chaser",    "mass_link1",     "mass_link2",     "mass_link3",     "inertia_chaser", "inertia_link1",
-    "inertia_link2",  "inertia_link3",  "com_link1_x",    "com_link1_y",    "com_link2_x",    "com_link2_y",
-    "com_link3_x",    "com_link3_y",    "length_link1",   "length_link2",   "length_link3",   "mount_x",
-    "mount_y",        "drift_vx",       "drift_vy",       "drift_omega",    "encoder_zero_1", "encoder_zero_2",
-    "encoder_zero_3", "vision_bias_x",  "vision_bias_y",  "vision_bias_psi"};
+    "mass_chaser",    "mass_link1",    "mass_link2",    "mass_link3",     "inertia_chaser", "inertia_link1",
+    "inertia_link2",  "inertia_link3", "com_link1_x",   "com_link1_y",    "com_link2_x",    "com_link2_y",
+    "com_link3_x",    "com_link3_y",   "length_link1",  "length_link2",   "length_link3",   "mount_x",
+    "mount_y",        "drift_vx",      "drift_vy",      "drift_omega",    "encoder_zero_1", "encoder_zero_2",
+    "encoder_zero_3", "vision_bias_x", "vision_bias_y", "vision_bias_psi"};
 
-const char *hilp_truth_name(int i) { return i >= 0 && i < HILP_MM_NDRAWN ? names[i] : NULL; }
+const char *hilp_truth_name(int i)
+{
+    return i >= 0 && i < HILP_MM_NDRAWN ? names[i] : NULL;
+}
 
 ffd_status hilp_truth_draw(const hilp_uncertainty *u, const ffd_params *nominal, uint64_t seed, hilp_truth *t)
 {
-    if (hilp_uncertainty_check(u) != FFD_OK || ffd_params_check(nominal) != FFD_OK)
-        return FFD_BAD_ARG;
+    if (hilp_uncertainty_check(u) != FFD_OK || ffd_params_check(nominal) != FFD_OK) return FFD_BAD_ARG;
     hilp_truth n;
     memset(&n, 0, sizeof n);
     n.seed = seed;
@@ -151,8 +157,7 @@ ffd_status hilp_truth_draw(const hilp_uncertainty *u, const ffd_params *nominal,
             n.drag_N_s_m[b] = u->drag_N_s_m[b];
             n.drag_N_m_s[b] = u->drag_N_m_s[b];
         }
-    if (ffd_params_check(&n.body) != FFD_OK)
-        return FFD_BAD_ARG; /* a CoM or length bound larger than the link itself */
+    if (ffd_params_check(&n.body) != FFD_OK) return FFD_BAD_ARG; /* a CoM or length bound larger than the link itself */
     *t = n;
     return FFD_OK;
 }
@@ -169,7 +174,8 @@ void hilp_truth_apply(const hilp_truth *t, hilp_config *c)
          * shift of d e cpr / 2 pi makes it read theta + e. */
         const hilp_drive *dr = &c->drive[j];
         if (t->encoder_zero_rad[j] != 0.0)
-            c->drive[j].offset_counts += (double)dr->direction * t->encoder_zero_rad[j] * dr->counts_per_rev / (2.0 * PI);
+            c->drive[j].offset_counts +=
+                (double)dr->direction * t->encoder_zero_rad[j] * dr->counts_per_rev / (2.0 * PI);
     }
 }
 
@@ -192,8 +198,7 @@ void hilp_drag_add(const ffd_params *p, const double c[4], const double k[4], co
     int any = 0;
     for (int b = 0; b < 4; b++)
         any |= c[b] != 0.0 || k[b] != 0.0;
-    if (!any)
-        return; /* no drag: Q untouched, bit for bit */
+    if (!any) return; /* no drag: Q untouched, bit for bit */
     double pts[8], o[4][2];
     ffd_joint_positions(p, q, pts);
     o[0][0] = q[0];
@@ -203,8 +208,7 @@ void hilp_drag_add(const ffd_params *p, const double c[4], const double k[4], co
         o[m][1] = pts[2 * (m - 1) + 1];
     }
     for (int b = 0; b < 4; b++) {
-        if (c[b] == 0.0 && k[b] == 0.0)
-            continue;
+        if (c[b] == 0.0 && k[b] == 0.0) continue;
         double r[2];
         (void)ffd_body_com(p, q, b, r); /* b in range */
         double v[2] = {qd[0], qd[1]}, omega = 0.0;

@@ -63,25 +63,25 @@ enum {
 };
 
 typedef struct {
-    unsigned effects;           /* HILP_MM_* bits; a cleared bit leaves that part nominal */
-    double mass_rel;            /* relative bound of every body mass */
-    double inertia_rel;         /* relative bound of every body inertia */
-    double com_m;               /* bound of each link CoM coordinate */
-    double length_m;            /* bound of each link length */
-    double mount_m;             /* bound of each mounting point coordinate */
-    double drag_N_s_m[4];       /* linear drag coefficient c_b: chaser, links 1..3 */
-    double drag_N_m_s[4];       /* rotational drag coefficient k_b */
-    double drift_m_s;           /* largest initial chaser speed (uniform over the disc) */
-    double drift_rad_s;         /* bound of the initial chaser angular rate */
-    double encoder_zero_rad;    /* bound of each joint encoder zero error */
-    double vision_bias_m;       /* bound of each camera position bias coordinate */
-    double vision_bias_rad;     /* bound of the camera orientation bias */
+    unsigned effects;        /* HILP_MM_* bits; a cleared bit leaves that part nominal */
+    double mass_rel;         /* relative bound of every body mass */
+    double inertia_rel;      /* relative bound of every body inertia */
+    double com_m;            /* bound of each link CoM coordinate */
+    double length_m;         /* bound of each link length */
+    double mount_m;          /* bound of each mounting point coordinate */
+    double drag_N_s_m[4];    /* linear drag coefficient c_b: chaser, links 1..3 */
+    double drag_N_m_s[4];    /* rotational drag coefficient k_b */
+    double drift_m_s;        /* largest initial chaser speed (uniform over the disc) */
+    double drift_rad_s;      /* bound of the initial chaser angular rate */
+    double encoder_zero_rad; /* bound of each joint encoder zero error */
+    double vision_bias_m;    /* bound of each camera position bias coordinate */
+    double vision_bias_rad;  /* bound of the camera orientation bias */
 } hilp_uncertainty;
 
 typedef struct {
     uint64_t seed;
-    ffd_params body;            /* the true body the plant integrates */
-    double drag_N_s_m[4];       /* 0 when drag is off */
+    ffd_params body;      /* the true body the plant integrates */
+    double drag_N_s_m[4]; /* 0 when drag is off */
     double drag_N_m_s[4];
     double drift[3];            /* initial chaser velocity [vx, vy, omega] */
     double encoder_zero_rad[3]; /* firmware reads theta_j + encoder_zero_rad[j] */

@@ -8,19 +8,19 @@
 
 #include "od.h"
 
-#define RO OD_RO
-#define RW OD_RW
-#define CO OD_CONST
-#define U8 OD_UNSIGNED8
-#define U16 OD_UNSIGNED16
-#define U32 OD_UNSIGNED32
-#define I8 OD_INTEGER8
-#define I16 OD_INTEGER16
-#define I32 OD_INTEGER32
-#define VS OD_VISIBLE_STRING
-#define P OD_PDO
-#define N OD_NODE
-#define C (OD_COMPUTED | OD_PDO)
+#define RO      OD_RO
+#define RW      OD_RW
+#define CO      OD_CONST
+#define U8      OD_UNSIGNED8
+#define U16     OD_UNSIGNED16
+#define U32     OD_UNSIGNED32
+#define I8      OD_INTEGER8
+#define I16     OD_INTEGER16
+#define I32     OD_INTEGER32
+#define VS      OD_VISIBLE_STRING
+#define P       OD_PDO
+#define N       OD_NODE
+#define C       (OD_COMPUTED | OD_PDO)
 #define HIGHEST "Highest sub-index supported"
 
 /* Every object but the PDO parameters (generated below), sorted by index and sub-index.
@@ -78,8 +78,8 @@ static const od_desc FIXED[] = {
     {0x6502, 0, U32, RO, 0, 0x00000280, NULL, "Supported drive modes", "Supported drive modes"}, /* CSP, CST */
 };
 #define NFIXED ((int)(sizeof FIXED / sizeof FIXED[0]))
-#define NLOW 23               /* FIXED entries below 0x1400 */
-#define NPDO (4 * (3 + 9) * 2) /* 4 RPDOs and 4 TPDOs: communication (3 subs) + mapping (9 subs) */
+#define NLOW   23                /* FIXED entries below 0x1400 */
+#define NPDO   (4 * (3 + 9) * 2) /* 4 RPDOs and 4 TPDOs: communication (3 subs) + mapping (9 subs) */
 #define NSLOTS (NFIXED + NPDO)
 _Static_assert(NSLOTS <= HILP_OD_SIZE, "HILP_OD_SIZE too small for the object dictionary");
 
@@ -92,8 +92,8 @@ static const char *const PDO_NAMES[2][2][4] = {
      {"TPDO1 mapping parameter", "TPDO2 mapping parameter", "TPDO3 mapping parameter", "TPDO4 mapping parameter"}},
 };
 static const char *const MAP_NAMES[9] = {"Number of mapped objects", "Mapped object 1", "Mapped object 2",
-                                         "Mapped object 3", "Mapped object 4", "Mapped object 5",
-                                         "Mapped object 6", "Mapped object 7", "Mapped object 8"};
+                                         "Mapped object 3",          "Mapped object 4", "Mapped object 5",
+                                         "Mapped object 6",          "Mapped object 7", "Mapped object 8"};
 /* RPDO1: controlword, target torque, modes of operation; TPDO1: statusword, position, velocity 16 bit
  * (docs/can.md sections 4-5). The others are disabled and unmapped. */
 static const int64_t MAP_DEFAULT[2][3] = {{0x60400010, 0x60710010, 0x60600008}, {0x60410010, 0x60640020, 0x2C010010}};
@@ -131,15 +131,13 @@ static void pdo_desc(int p, od_desc *e)
         e->name = MAP_NAMES[sub];
         e->type = sub == 0 ? U8 : U32;
         e->access = RW;
-        if (n == 0)
-            e->def = sub == 0 ? 3 : sub <= 3 ? MAP_DEFAULT[tx][sub - 1] : 0;
+        if (n == 0) e->def = sub == 0 ? 3 : sub <= 3 ? MAP_DEFAULT[tx][sub - 1] : 0;
     }
 }
 
 int od_desc_of(int k, od_desc *out)
 {
-    if (k < 0 || k >= NSLOTS)
-        return 0;
+    if (k < 0 || k >= NSLOTS) return 0;
     if (k < NLOW)
         *out = FIXED[k];
     else if (k < NLOW + NPDO)
@@ -154,10 +152,8 @@ int hilp_od_slot(uint16_t index, uint8_t sub)
     int tx = index >= 0x1800 && index <= 0x1A03, rx = index >= 0x1400 && index <= 0x1603;
     if (tx || rx) {
         int base = NLOW + (tx ? NPDO / 2 : 0), off = index - (tx ? 0x1800 : 0x1400);
-        if (off <= 3 && sub <= 2)
-            return base + off * 3 + sub;
-        if (off >= 0x200 && off <= 0x203 && sub <= 8)
-            return base + 12 + (off - 0x200) * 9 + sub;
+        if (off <= 3 && sub <= 2) return base + off * 3 + sub;
+        if (off >= 0x200 && off <= 0x203 && sub <= 8) return base + 12 + (off - 0x200) * 9 + sub;
         return -1;
     }
     uint32_t key = (uint32_t)index << 8 | sub;
@@ -165,8 +161,7 @@ int hilp_od_slot(uint16_t index, uint8_t sub)
     while (lo <= hi) {
         int mid = (lo + hi) / 2;
         uint32_t k = (uint32_t)FIXED[mid].index << 8 | FIXED[mid].sub;
-        if (k == key)
-            return mid < NLOW ? mid : mid + NPDO;
+        if (k == key) return mid < NLOW ? mid : mid + NPDO;
         if (k < key)
             lo = mid + 1;
         else
@@ -178,8 +173,7 @@ int hilp_od_slot(uint16_t index, uint8_t sub)
 int od_index_exists(uint16_t index)
 {
     for (int sub = 0; sub < 9; sub++)
-        if (hilp_od_slot(index, (uint8_t)sub) >= 0)
-            return 1;
+        if (hilp_od_slot(index, (uint8_t)sub) >= 0) return 1;
     return 0;
 }
 
@@ -228,16 +222,14 @@ static int64_t type_max(uint16_t t)
 /* CiA 301 restricted COB-ids (NMT, SYNC/EMCY range, TIME, SDO, heartbeat, LSS): not for a PDO. */
 static int cob_restricted(uint32_t id)
 {
-    return id == 0 || (id >= 0x001 && id <= 0x07F) || (id >= 0x101 && id <= 0x180) ||
-           (id >= 0x581 && id <= 0x5FF) || (id >= 0x601 && id <= 0x67F) || (id >= 0x6E0 && id <= 0x6FF) ||
-           (id >= 0x701 && id <= 0x7FF);
+    return id == 0 || (id >= 0x001 && id <= 0x07F) || (id >= 0x101 && id <= 0x180) || (id >= 0x581 && id <= 0x5FF) ||
+           (id >= 0x601 && id <= 0x67F) || (id >= 0x6E0 && id <= 0x6FF) || (id >= 0x701 && id <= 0x7FF);
 }
 
 /* Checks a PDO mapping of count entries starting at slot first + 1 (count from sub 0). */
 static uint32_t check_mapping(const hilp_drive_emu *d, int first, int64_t count, int rx)
 {
-    if (count > 8)
-        return SDO_MAP_LEN;
+    if (count > 8) return SDO_MAP_LEN;
     int bits = 0;
     for (int i = 1; i <= count; i++) {
         uint32_t m = (uint32_t)d->od[first + i];
@@ -266,18 +258,14 @@ static uint32_t check_value(const hilp_drive_emu *d, int k, const od_desc *e, in
             if (sdo && valid && !((uint32_t)v & 0x80000000u) && id != ((uint32_t)d->od[k] & 0x7FF))
                 return SDO_BAD_VALUE; /* a valid PDO's COB-id changes only through invalid */
         } else if (!map && e->sub == 2) {
-            if (v > 240 && v < 254)
-                return SDO_BAD_VALUE; /* reserved, and RTR-only types 252/253 are not supported */
+            if (v > 240 && v < 254) return SDO_BAD_VALUE; /* reserved, and RTR-only types 252/253 are not supported */
         } else if (map && !sdo) {
             return e->sub == 0 && v > 8 ? SDO_MAP_LEN : 0; /* entries checked by od_check_mappings */
         } else if (map) {
-            if (valid)
-                return SDO_UNSUPPORTED; /* mapping changes only while the PDO is invalid */
+            if (valid) return SDO_UNSUPPORTED; /* mapping changes only while the PDO is invalid */
             int first = k - e->sub;
-            if (e->sub == 0)
-                return check_mapping(d, first, v, rx);
-            if (d->od[first] != 0)
-                return SDO_UNSUPPORTED; /* entries only while sub 0 is 0 */
+            if (e->sub == 0) return check_mapping(d, first, v, rx);
+            if (d->od[first] != 0) return SDO_UNSUPPORTED; /* entries only while sub 0 is 0 */
         }
         return 0;
     }
@@ -302,35 +290,31 @@ static uint32_t check_value(const hilp_drive_emu *d, int k, const od_desc *e, in
 static uint32_t store(hilp_drive_emu *d, int k, int64_t v, int sdo)
 {
     od_desc e;
-    if (!od_desc_of(k, &e))
-        return SDO_NO_OBJECT;
-    if (e.access != RW)
-        return SDO_READ_ONLY;
-    if (v > type_max(e.type))
-        return SDO_VALUE_HIGH;
-    if (v < type_min(e.type))
-        return SDO_VALUE_LOW;
+    if (!od_desc_of(k, &e)) return SDO_NO_OBJECT;
+    if (e.access != RW) return SDO_READ_ONLY;
+    if (v > type_max(e.type)) return SDO_VALUE_HIGH;
+    if (v < type_min(e.type)) return SDO_VALUE_LOW;
     uint32_t abort = check_value(d, k, &e, v, sdo);
-    if (abort)
-        return abort;
+    if (abort) return abort;
     d->od[k] = v;
     if (e.index == 0x1003)
         for (int i = 1; i <= 4; i++)
             d->od[k + i] = 0;
-    if (e.index == 0x6060)
-        d->od[hilp_od_slot(0x6061, 0)] = v;
+    if (e.index == 0x6060) d->od[hilp_od_slot(0x6061, 0)] = v;
     return 0;
 }
 
-uint32_t od_write(hilp_drive_emu *d, int k, int64_t v) { return store(d, k, v, 1); }
+uint32_t od_write(hilp_drive_emu *d, int k, int64_t v)
+{
+    return store(d, k, v, 1);
+}
 
 uint32_t od_check_mappings(const hilp_drive_emu *d)
 {
     for (int n = 0; n < 8; n++) {
         int first = hilp_od_slot((uint16_t)((n < 4 ? 0x1600 : 0x1A00) + n % 4), 0);
         uint32_t abort = check_mapping(d, first, d->od[first], n < 4);
-        if (abort)
-            return abort;
+        if (abort) return abort;
     }
     return 0;
 }
@@ -353,11 +337,9 @@ static void ratio(double x, uint32_t *num, uint32_t *den)
 int64_t od_read(const hilp_bus *b, const hilp_state *s, const hilp_config *c, int joint, int k)
 {
     od_desc e;
-    if (!od_desc_of(k, &e) || joint < 0 || joint > 2)
-        return 0;
+    if (!od_desc_of(k, &e) || joint < 0 || joint > 2) return 0;
     const hilp_drive_emu *d = &b->drive[joint];
-    if (!(e.flags & OD_COMPUTED))
-        return d->od[k];
+    if (!(e.flags & OD_COMPUTED)) return d->od[k];
     const hilp_drive *dr = &c->drive[joint];
     uint32_t num, den;
     switch (e.index) {
@@ -375,7 +357,7 @@ int64_t od_read(const hilp_bus *b, const hilp_state *s, const hilp_config *c, in
         return (int64_t)round(dr->rated_torque_mNm);
     case 0x607E:
         return dr->direction < 0 ? 0xC0 : 0x00; /* position and velocity polarity */
-    case 0x608F: /* increments per joint turn = per gear_ratio motor revolutions */
+    case 0x608F:                                /* increments per joint turn = per gear_ratio motor revolutions */
         ratio(dr->gear_ratio, &num, &den);
         return e.sub == 1 ? (int64_t)round(dr->counts_per_rev * den) : (int64_t)num;
     case 0x6091:
@@ -404,14 +386,11 @@ void hilp_drive_init(hilp_drive_emu *d, int node_id)
 uint32_t hilp_drive_configure(hilp_drive_emu *d, uint16_t index, uint8_t sub, int64_t value)
 {
     int k = hilp_od_slot(index, sub);
-    if (k < 0)
-        return od_index_exists(index) ? SDO_NO_SUB : SDO_NO_OBJECT;
+    if (k < 0) return od_index_exists(index) ? SDO_NO_SUB : SDO_NO_OBJECT;
     hilp_drive_emu work = *d;
     uint32_t abort = store(&work, k, value, 0);
-    if (!abort && index >= 0x1600 && index <= 0x1A03 && sub == 0)
-        abort = od_check_mappings(&work);
-    if (abort)
-        return abort;
+    if (!abort && index >= 0x1600 && index <= 0x1A03 && sub == 0) abort = od_check_mappings(&work);
+    if (abort) return abort;
     for (int i = 0; i < HILP_OD_SIZE; i++)
         if (work.od[i] != d->od[i])
             work.od_init[i] = work.od[i]; /* with what od_write touched beside k (0x6061, 0x1003) */
@@ -419,15 +398,17 @@ uint32_t hilp_drive_configure(hilp_drive_emu *d, uint16_t index, uint8_t sub, in
     return 0;
 }
 
-static const char *access_name(uint8_t a) { return a == OD_RW ? "rw" : a == OD_CONST ? "const" : "ro"; }
+static const char *access_name(uint8_t a)
+{
+    return a == OD_RW ? "rw" : a == OD_CONST ? "const" : "ro";
+}
 
-int hilp_od_describe(int i, uint16_t *index, uint8_t *sub, uint16_t *data_type, const char **access,
-                     int *pdo_mappable, int64_t *default_value, int *node_relative, const char **text,
-                     const char **object_name, const char **name)
+int hilp_od_describe(int i, uint16_t *index, uint8_t *sub, uint16_t *data_type, const char **access, int *pdo_mappable,
+                     int64_t *default_value, int *node_relative, const char **text, const char **object_name,
+                     const char **name)
 {
     od_desc e;
-    if (!od_desc_of(i, &e))
-        return 0;
+    if (!od_desc_of(i, &e)) return 0;
     *index = e.index;
     *sub = e.sub;
     *data_type = e.type;
@@ -481,30 +462,27 @@ static int parse_value(const char *text, int node, int64_t *out)
     }
     char *end;
     long long v = strtoll(s, &end, 0);
-    if (*end)
-        return 0;
+    if (*end) return 0;
     *out = v + add;
     return 1;
 }
 
 typedef struct {
-    int slot;                 /* -1: not an entry section */
+    int slot; /* -1: not an entry section */
     char data_type[16], access[16], def[80], param[80];
     int has_def, has_param;
 } section;
 
 static int fail(char *err, size_t cap, int line, const char *what, unsigned index, unsigned sub)
 {
-    if (cap)
-        snprintf(err, cap, "line %d: %s (object 0x%04X sub %u)", line, what, index, sub);
+    if (cap) snprintf(err, cap, "line %d: %s (object 0x%04X sub %u)", line, what, index, sub);
     return -1;
 }
 
 /* Applies one finished section; 0, or -1 with err. */
 static int apply(hilp_drive_emu *d, const section *sec, int line, int *seen, char *err, size_t cap)
 {
-    if (sec->slot < 0)
-        return 0;
+    if (sec->slot < 0) return 0;
     od_desc e;
     od_desc_of(sec->slot, &e);
     int64_t type = 0;
@@ -519,16 +497,14 @@ static int apply(hilp_drive_emu *d, const section *sec, int line, int *seen, cha
         return fail(err, cap, line, "AccessType differs from the drive's", e.index, e.sub);
     seen[sec->slot] = 1;
     const char *value = sec->has_param ? sec->param : sec->has_def ? sec->def : NULL;
-    if (!value || (e.flags & OD_COMPUTED))
-        return 0;
+    if (!value || (e.flags & OD_COMPUTED)) return 0;
     if (e.type == OD_VISIBLE_STRING)
         return strcmp(value, e.text) == 0 ? 0 : fail(err, cap, line, "not this drive's string", e.index, e.sub);
     int64_t v;
     if (!parse_value(value, d->node_id, &v))
         return fail(err, cap, line, "value is not a CiA 306 integer", e.index, e.sub);
     if (e.access != OD_RW) {
-        if (v != d->od[sec->slot])
-            return fail(err, cap, line, "read-only value is not this drive's", e.index, e.sub);
+        if (v != d->od[sec->slot]) return fail(err, cap, line, "read-only value is not this drive's", e.index, e.sub);
         return 0;
     }
     uint32_t abort = store(d, sec->slot, v, 0);
@@ -551,20 +527,16 @@ int hilp_drive_load_dcf(hilp_drive_emu *d, const char *text, int complete, char 
         char buf[256];
         size_t n = 0;
         while (*p && *p != '\n') {
-            if (n + 1 < sizeof buf)
-                buf[n++] = *p;
+            if (n + 1 < sizeof buf) buf[n++] = *p;
             p++;
         }
-        if (*p)
-            p++;
+        if (*p) p++;
         buf[n] = 0;
         line++;
         trim(buf);
-        if (!buf[0] || buf[0] == ';')
-            continue;
+        if (!buf[0] || buf[0] == ';') continue;
         if (buf[0] == '[') {
-            if (apply(&work, &sec, line, seen, err, err_cap) != 0)
-                return -1;
+            if (apply(&work, &sec, line, seen, err, err_cap) != 0) return -1;
             loaded += sec.slot >= 0;
             memset(&sec, 0, sizeof sec);
             sec.slot = -1;
@@ -582,14 +554,12 @@ int hilp_drive_load_dcf(hilp_drive_emu *d, const char *text, int complete, char 
                         return fail(err, err_cap, line, "bad section name", index, 0);
                 }
                 sec.slot = hilp_od_slot((uint16_t)index, (uint8_t)sub);
-                if (sec.slot < 0)
-                    return fail(err, err_cap, line, "the drive has no such object", index, sub);
+                if (sec.slot < 0) return fail(err, err_cap, line, "the drive has no such object", index, sub);
             }
             continue;
         }
         char *eq = strchr(buf, '=');
-        if (!eq || sec.slot < 0)
-            continue;
+        if (!eq || sec.slot < 0) continue;
         *eq = 0;
         char *key = buf, *val = eq + 1;
         trim(key);
@@ -610,19 +580,16 @@ int hilp_drive_load_dcf(hilp_drive_emu *d, const char *text, int complete, char 
                 sec.slot = -1; /* ARRAY / RECORD header: its entries are the [....subN] sections */
         }
     }
-    if (apply(&work, &sec, line, seen, err, err_cap) != 0)
-        return -1;
+    if (apply(&work, &sec, line, seen, err, err_cap) != 0) return -1;
     loaded += sec.slot >= 0;
     uint32_t abort = od_check_mappings(&work);
     if (abort) {
-        if (err_cap)
-            snprintf(err, err_cap, "a PDO mapping is refused (SDO abort 0x%08X)", (unsigned)abort);
+        if (err_cap) snprintf(err, err_cap, "a PDO mapping is refused (SDO abort 0x%08X)", (unsigned)abort);
         return -1;
     }
     od_desc e;
     for (int k = 0; complete && od_desc_of(k, &e); k++)
-        if (!seen[k])
-            return fail(err, err_cap, line, "missing in the file", e.index, e.sub);
+        if (!seen[k]) return fail(err, err_cap, line, "missing in the file", e.index, e.sub);
     for (int k = 0; k < HILP_OD_SIZE; k++)
         work.od_init[k] = work.od[k];
     *d = work;

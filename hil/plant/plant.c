@@ -32,12 +32,14 @@ void hilp_config_default(hilp_config *c)
     c->substep_s = 0.002;
 }
 
-static int pos_finite(double x) { return isfinite(x) && x > 0.0; }
+static int pos_finite(double x)
+{
+    return isfinite(x) && x > 0.0;
+}
 
 ffd_status hilp_config_check(const hilp_config *c)
 {
-    if (ffd_params_check(&c->body) != FFD_OK)
-        return FFD_BAD_ARG;
+    if (ffd_params_check(&c->body) != FFD_OK) return FFD_BAD_ARG;
     for (int j = 0; j < 3; j++) {
         const hilp_drive *d = &c->drive[j];
         if (!pos_finite(d->gear_ratio) || !pos_finite(d->rated_torque_mNm) || !pos_finite(d->counts_per_rev) ||
@@ -45,8 +47,7 @@ ffd_status hilp_config_check(const hilp_config *c)
             (d->direction != 1 && d->direction != -1))
             return FFD_BAD_ARG;
     }
-    if ((c->effects & ~(unsigned)HILP_ALL_EFFECTS) != 0)
-        return FFD_BAD_ARG;
+    if ((c->effects & ~(unsigned)HILP_ALL_EFFECTS) != 0) return FFD_BAD_ARG;
     if (!isfinite(c->current_lag_s) || c->current_lag_s < 0.0 || !pos_finite(c->torque_limit_Nm) ||
         !isfinite(c->coulomb_Nm) || c->coulomb_Nm < 0.0 || !isfinite(c->viscous_Nm_s) || c->viscous_Nm_s < 0.0 ||
         !pos_finite(c->friction_vel_rad_s) || c->encoder_step_counts < 1 || !isfinite(c->tilt_force_N) ||
@@ -69,12 +70,9 @@ static ffd_status joint_inertia_min(const ffd_params *p, const double q[6], doub
         memset(e, 0, sizeof e);
         e[j] = 1.0;
         ffd_status st = ffd_solve(6, M, e, x);
-        if (st != FFD_OK)
-            return st;
-        if (!(x[j] > 0.0) || !isfinite(x[j]))
-            return FFD_SINGULAR;
-        if (x[j] > worst)
-            worst = x[j];
+        if (st != FFD_OK) return st;
+        if (!(x[j] > 0.0) || !isfinite(x[j])) return FFD_SINGULAR;
+        if (x[j] > worst) worst = x[j];
     }
     *out = 1.0 / worst;
     return FFD_OK;
@@ -82,39 +80,32 @@ static ffd_status joint_inertia_min(const ffd_params *p, const double q[6], doub
 
 ffd_status hilp_init(hilp_state *s, const hilp_config *c, const double q0[6])
 {
-    if (hilp_config_check(c) != FFD_OK)
-        return FFD_BAD_ARG;
+    if (hilp_config_check(c) != FFD_OK) return FFD_BAD_ARG;
     for (int i = 0; i < 6; i++)
-        if (!isfinite(q0[i]))
-            return FFD_NONFINITE;
+        if (!isfinite(q0[i])) return FFD_NONFINITE;
     hilp_state n;
     memset(&n, 0, sizeof n);
     memcpy(n.q, q0, sizeof n.q);
     ffd_status st = joint_inertia_min(&c->body, n.q, &n.inertia_min);
-    if (st != FFD_OK)
-        return st;
+    if (st != FFD_OK) return st;
     *s = n;
     return FFD_OK;
 }
 
 double hilp_torque_of_target(const hilp_config *c, int joint, int target_permille)
 {
-    if (joint < 0 || joint > 2)
-        return 0.0;
+    if (joint < 0 || joint > 2) return 0.0;
     const hilp_drive *d = &c->drive[joint];
     return (double)d->direction * (double)target_permille * d->gear_ratio * d->rated_torque_mNm * 1e-6;
 }
 
 int hilp_target_of_torque(const hilp_config *c, int joint, double tau_Nm)
 {
-    if (joint < 0 || joint > 2 || !isfinite(tau_Nm))
-        return 0;
+    if (joint < 0 || joint > 2 || !isfinite(tau_Nm)) return 0;
     const hilp_drive *d = &c->drive[joint];
     double v = round(1000.0 * (double)d->direction * tau_Nm / (d->gear_ratio * d->rated_torque_mNm / 1000.0));
-    if (v > 32767.0)
-        return 32767;
-    if (v < -32767.0)
-        return -32767;
+    if (v > 32767.0) return 32767;
+    if (v < -32767.0) return -32767;
     return (int)v;
 }
 
@@ -138,8 +129,7 @@ void hilp_measure(const hilp_state *s, const hilp_config *c, int joint, int32_t 
     double step = (c->effects & HILP_ENCODER_STEP) ? (double)c->encoder_step_counts : 1.0;
     double raw = d->offset_counts + (double)d->direction * s->q[3 + joint] * d->counts_per_rev / TWO_PI;
     double counts = floor(raw / step) * step;
-    if (!isfinite(counts) || fabs(counts) > 9.0e15)
-        counts = 0.0;
+    if (!isfinite(counts) || fabs(counts) > 9.0e15) counts = 0.0;
     /* A 32-bit position register wraps. */
     *position = (int32_t)(uint32_t)(uint64_t)(int64_t)counts;
     *velocity = (int16_t)fmax(-32767.0, fmin(32767.0, velocity_lsb(s, c, joint)));
@@ -147,8 +137,7 @@ void hilp_measure(const hilp_state *s, const hilp_config *c, int joint, int32_t 
 
 int32_t hilp_velocity32(const hilp_state *s, const hilp_config *c, int joint)
 {
-    if (joint < 0 || joint > 2)
-        return 0;
+    if (joint < 0 || joint > 2) return 0;
     return (int32_t)fmax(-2147483647.0, fmin(2147483647.0, velocity_lsb(s, c, joint)));
 }
 
@@ -159,25 +148,21 @@ static ffd_status constrain(const ffd_params *p, const double q[6], unsigned blo
 {
     int idx[3], nb = 0;
     for (int j = 0; j < 3; j++)
-        if (blocked & (1u << j))
-            idx[nb++] = 3 + j;
-    if (nb == 0)
-        return FFD_OK;
+        if (blocked & (1u << j)) idx[nb++] = 3 + j;
+    if (nb == 0) return FFD_OK;
     double M[36], E[18], X[18], A[9], r[3], lam[3];
     ffd_mass_matrix(p, q, M);
     memset(E, 0, sizeof E);
     for (int k = 0; k < nb; k++)
         E[idx[k] * 3 + k] = 1.0;
     ffd_status st = ffd_solve_multi(6, 3, M, E, X); /* X = M^-1 E (6 x 3, columns past nb unused) */
-    if (st != FFD_OK)
-        return st;
+    if (st != FFD_OK) return st;
     for (int a = 0; a < nb; a++) {
         r[a] = -v[idx[a]];
         for (int b = 0; b < nb; b++)
             A[a * nb + b] = X[idx[a] * 3 + b];
     }
-    if ((st = ffd_solve(nb, A, r, lam)) != FFD_OK)
-        return st;
+    if ((st = ffd_solve(nb, A, r, lam)) != FFD_OK) return st;
     for (int i = 0; i < 6; i++)
         for (int k = 0; k < nb; k++)
             v[i] += X[i * 3 + k] * lam[k];
@@ -197,8 +182,7 @@ static ffd_status deriv(const hilp_config *c, unsigned blocked, const double q[6
     }
     for (int j = 0; j < 3; j++) {
         double w = qd[3 + j], f = 0.0;
-        if (c->effects & HILP_FRICTION)
-            f = c->coulomb_Nm * tanh(w / c->friction_vel_rad_s) + c->viscous_Nm_s * w;
+        if (c->effects & HILP_FRICTION) f = c->coulomb_Nm * tanh(w / c->friction_vel_rad_s) + c->viscous_Nm_s * w;
         Q[3 + j] = tau[j] - f;
     }
     hilp_drag_add(&c->body, c->drag_N_s_m, c->drag_N_m_s, q, qd, Q); /* nothing while the coefficients are 0 */
@@ -225,31 +209,26 @@ static ffd_status rk4(const hilp_config *c, unsigned blocked, double q[6], doubl
     lagged(c, tau, cmd, 0.5 * h, tm);
     lagged(c, tau, cmd, h, tb);
     ffd_status st = deriv(c, blocked, q, qd, ta, k1q, k1v);
-    if (st != FFD_OK)
-        return st;
+    if (st != FFD_OK) return st;
     for (int i = 0; i < 6; i++) {
         tq[i] = q[i] + 0.5 * h * k1q[i];
         tv[i] = qd[i] + 0.5 * h * k1v[i];
     }
-    if ((st = deriv(c, blocked, tq, tv, tm, k2q, k2v)) != FFD_OK)
-        return st;
+    if ((st = deriv(c, blocked, tq, tv, tm, k2q, k2v)) != FFD_OK) return st;
     for (int i = 0; i < 6; i++) {
         tq[i] = q[i] + 0.5 * h * k2q[i];
         tv[i] = qd[i] + 0.5 * h * k2v[i];
     }
-    if ((st = deriv(c, blocked, tq, tv, tm, k3q, k3v)) != FFD_OK)
-        return st;
+    if ((st = deriv(c, blocked, tq, tv, tm, k3q, k3v)) != FFD_OK) return st;
     for (int i = 0; i < 6; i++) {
         tq[i] = q[i] + h * k3q[i];
         tv[i] = qd[i] + h * k3v[i];
     }
-    if ((st = deriv(c, blocked, tq, tv, tb, k4q, k4v)) != FFD_OK)
-        return st;
+    if ((st = deriv(c, blocked, tq, tv, tb, k4q, k4v)) != FFD_OK) return st;
     for (int i = 0; i < 6; i++) {
         q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i]);
         qd[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]);
-        if (!isfinite(q[i]) || !isfinite(qd[i]))
-            return FFD_NONFINITE;
+        if (!isfinite(q[i]) || !isfinite(qd[i])) return FFD_NONFINITE;
     }
     memcpy(tau, tb, 3 * sizeof(double));
     return FFD_OK;
@@ -257,15 +236,12 @@ static ffd_status rk4(const hilp_config *c, unsigned blocked, double q[6], doubl
 
 ffd_status hilp_step(hilp_state *s, const hilp_config *c, const double tau_Nm[3], double h)
 {
-    if (!isfinite(h) || h < 0.0)
-        return FFD_BAD_ARG;
+    if (!isfinite(h) || h < 0.0) return FFD_BAD_ARG;
     double cmd[3];
     for (int j = 0; j < 3; j++) {
-        if (!isfinite(tau_Nm[j]))
-            return FFD_NONFINITE;
+        if (!isfinite(tau_Nm[j])) return FFD_NONFINITE;
         cmd[j] = tau_Nm[j];
-        if (c->effects & HILP_TORQUE_LIMIT)
-            cmd[j] = fmax(-c->torque_limit_Nm, fmin(c->torque_limit_Nm, cmd[j]));
+        if (c->effects & HILP_TORQUE_LIMIT) cmd[j] = fmax(-c->torque_limit_Nm, fmin(c->torque_limit_Nm, cmd[j]));
     }
     /* Sub-steps: at most substep_s, and h * stiffness / inertia <= 1 for the friction's slope
      * at rest (RK4 is stable to 2.78 on the negative real axis; 1 keeps it accurate too). */
@@ -274,10 +250,8 @@ ffd_status hilp_step(hilp_state *s, const hilp_config *c, const double tau_Nm[3]
         double k = c->coulomb_Nm / c->friction_vel_rad_s + c->viscous_Nm_s;
         n = fmax(n, ceil(h * k / s->inertia_min - 1e-9));
     }
-    if (n < 1.0)
-        n = 1.0;
-    if (n > 1e6)
-        return FFD_BAD_ARG;
+    if (n < 1.0) n = 1.0;
+    if (n > 1e6) return FFD_BAD_ARG;
     double q[6], qd[6], tau[3];
     memcpy(q, s->q, sizeof q);
     memcpy(qd, s->qd, sizeof qd);
@@ -287,10 +261,8 @@ ffd_status hilp_step(hilp_state *s, const hilp_config *c, const double tau_Nm[3]
     unsigned blocked = s->blocked & 7u;
     for (long i = 0; i < steps && h > 0.0; i++) {
         ffd_status st = constrain(&c->body, q, blocked, qd); /* lock impact; then rounding only */
-        if (st == FFD_OK)
-            st = rk4(c, blocked, q, qd, tau, cmd, hs);
-        if (st != FFD_OK)
-            return st;
+        if (st == FFD_OK) st = rk4(c, blocked, q, qd, tau, cmd, hs);
+        if (st != FFD_OK) return st;
     }
     memcpy(s->q, q, sizeof q);
     memcpy(s->qd, qd, sizeof qd);
@@ -310,7 +282,6 @@ ffd_status hilp_sync(hilp_state *s, const hilp_config *c, const int16_t target_p
         tau[j] = enabled[j] ? hilp_torque_of_target(c, j, target_permille[j]) : 0.0;
     }
     ffd_status st = hilp_step(s, c, tau, h);
-    if (st == FFD_OK)
-        s->syncs++;
+    if (st == FFD_OK) s->syncs++;
     return st;
 }

@@ -57,12 +57,12 @@ enum {
 };
 
 typedef struct {
-    double gear_ratio;         /* G_j, motor turns per joint turn */
-    double rated_torque_mNm;   /* T_r,j, motor rated torque (object 0x6076), mN m */
-    int direction;             /* d_j, +1 or -1 */
-    double counts_per_rev;     /* encoder increments per joint revolution (output side) */
-    double offset_counts;      /* increment count at theta_j = 0 */
-    double velocity_lsb_rpm;   /* motor rpm per LSB of the 16-bit velocity object 0x2C01 */
+    double gear_ratio;       /* G_j, motor turns per joint turn */
+    double rated_torque_mNm; /* T_r,j, motor rated torque (object 0x6076), mN m */
+    int direction;           /* d_j, +1 or -1 */
+    double counts_per_rev;   /* encoder increments per joint revolution (output side) */
+    double offset_counts;    /* increment count at theta_j = 0 */
+    double velocity_lsb_rpm; /* motor rpm per LSB of the 16-bit velocity object 0x2C01 */
 } hilp_drive;
 
 typedef struct {
@@ -83,22 +83,22 @@ typedef struct {
 } hilp_config;
 
 typedef struct {
-    double q[6];               /* eq. (1) */
-    double qd[6];              /* eq. (2) */
-    double tau[3];             /* torque the current loops deliver now, joint side, N m */
-    double tau_cmd[3];         /* commanded joint torque after the limit, N m */
-    double t;                  /* nominal time since hilp_init, s */
-    long syncs;                /* hilp_sync calls */
-    long substeps;             /* RK4 sub-steps taken */
-    double inertia_min;        /* smallest effective joint inertia 1/max_j (M^-1)_jj at init, kg m^2 */
-    unsigned blocked;          /* bit j: joint j mechanically blocked (drill), set by the user */
+    double q[6];        /* eq. (1) */
+    double qd[6];       /* eq. (2) */
+    double tau[3];      /* torque the current loops deliver now, joint side, N m */
+    double tau_cmd[3];  /* commanded joint torque after the limit, N m */
+    double t;           /* nominal time since hilp_init, s */
+    long syncs;         /* hilp_sync calls */
+    long substeps;      /* RK4 sub-steps taken */
+    double inertia_min; /* smallest effective joint inertia 1/max_j (M^-1)_jj at init, kg m^2 */
+    unsigned blocked;   /* bit j: joint j mechanically blocked (drill), set by the user */
     /* The CiA 301 SYNC counter (hilp_bus_rx): a SYNC whose counter byte says k periods have passed
      * advances the plant by k periods; k > 1 is a jump (k - 1 periods the firmware skipped), k = 0
      * a repeat (the plant does not move). Without the byte every SYNC is one period. */
-    long sync_periods;         /* periods advanced on SYNCs */
-    long sync_jumps;           /* SYNCs whose counter skipped values */
-    long sync_skipped;         /* periods skipped in those jumps */
-    long sync_repeats;         /* SYNCs that repeated the previous counter value */
+    long sync_periods; /* periods advanced on SYNCs */
+    long sync_jumps;   /* SYNCs whose counter skipped values */
+    long sync_skipped; /* periods skipped in those jumps */
+    long sync_repeats; /* SYNCs that repeated the previous counter value */
 } hilp_state;
 
 /* The documented defaults (see above). */
@@ -113,8 +113,7 @@ double hilp_torque_of_target(const hilp_config *c, int joint, int target_permill
 /* The inverse, rounded and saturated to int16, as the firmware encodes it (docs/can.md section 4). */
 int hilp_target_of_torque(const hilp_config *c, int joint, double tau_Nm);
 /* Encoder readings of joint (0..2) for the current state. */
-void hilp_measure(const hilp_state *s, const hilp_config *c, int joint, int32_t *position,
-                  int16_t *velocity);
+void hilp_measure(const hilp_state *s, const hilp_config *c, int joint, int32_t *position, int16_t *velocity);
 /* The same velocity with 32 bits (0x606C; saturated to +-2^31 - 1 instead of +-32767). */
 int32_t hilp_velocity32(const hilp_state *s, const hilp_config *c, int joint);
 /* Advances by h seconds with the joint torque commands tau_Nm (joint side, before the limit). */
@@ -124,8 +123,8 @@ ffd_status hilp_step(hilp_state *s, const hilp_config *c, const double tau_Nm[3]
  * Operation enabled), else 0; the encoders are sampled (position, velocity: the TPDO contents of
  * this SYNC), then the plant advances by the nominal period h. On error the state is unchanged
  * and the readings are still those of the current state. */
-ffd_status hilp_sync(hilp_state *s, const hilp_config *c, const int16_t target_permille[3],
-                     const int enabled[3], double h, int32_t position[3], int16_t velocity[3]);
+ffd_status hilp_sync(hilp_state *s, const hilp_config *c, const int16_t target_permille[3], const int enabled[3],
+                     double h, int32_t position[3], int16_t velocity[3]);
 
 /* --- CiA 301/402 drive emulation on the bus (drive.c, od.c, sdo.c), drives/README.md ---
  * Three simulated drives as pure state machines: the rig hands them every frame the firmware sent,
@@ -142,12 +141,7 @@ ffd_status hilp_sync(hilp_state *s, const hilp_config *c, const int16_t target_p
  * RPDOs, samples its encoder, sends its synchronous TPDOs, and then the plant advances (by the
  * periods the SYNC counter says, see hilp_state), so one hilp_bus_rx call per SYNC does a whole
  * control cycle of the plant side. */
-enum {
-    HILP_NMT_BOOTUP = 0,
-    HILP_NMT_STOPPED = 4,
-    HILP_NMT_OPERATIONAL = 5,
-    HILP_NMT_PRE_OPERATIONAL = 127
-};
+enum { HILP_NMT_BOOTUP = 0, HILP_NMT_STOPPED = 4, HILP_NMT_OPERATIONAL = 5, HILP_NMT_PRE_OPERATIONAL = 127 };
 
 typedef enum {
     HILP_NOT_READY = 0,
@@ -178,8 +172,8 @@ enum { HILP_CAUSE_HEARTBEAT = 1, HILP_CAUSE_INJECTED = 2 };
  * AF_CAN socket reads into / writes from an array of these directly (recv_into a cffi buffer).
  * Frames with the EFF/RTR/ERR flag bits set in id match no COB-id and are ignored. */
 typedef struct {
-    uint32_t id;               /* 11-bit COB-id (can_id) */
-    uint8_t dlc;               /* len */
+    uint32_t id; /* 11-bit COB-id (can_id) */
+    uint8_t dlc; /* len */
     uint8_t pad;
     uint8_t res0;
     uint8_t len8_dlc;
@@ -189,53 +183,53 @@ typedef struct {
 enum { HILP_OD_SIZE = 160, HILP_SDO_BUF = 64 };
 
 typedef struct {
-    int node_id;               /* 1..127 (switches or LSS: not an object) */
-    int64_t od[HILP_OD_SIZE];  /* object values, slot = hilp_od_slot(index, sub) */
+    int node_id;                   /* 1..127 (switches or LSS: not an object) */
+    int64_t od[HILP_OD_SIZE];      /* object values, slot = hilp_od_slot(index, sub) */
     int64_t od_init[HILP_OD_SIZE]; /* values at power-on / reset: built-in defaults or a DCF */
-    int nmt;                   /* HILP_NMT_* */
+    int nmt;                       /* HILP_NMT_* */
     hilp_cia402 state;
     int booted;
-    double clock;              /* the drive's own time: nominal time it has run up to, s */
-    double ready_at;           /* end of the power-on initialisation (Not ready to switch on) */
-    hilp_cia402 pending;       /* transition under way (its delay), or == state */
-    double pending_at;         /* when it completes */
-    uint16_t cw_prev;          /* controlword of the previous evaluation (fault reset edge) */
-    double torque_Nm;          /* joint torque command now (before the drive's limit) */
+    double clock;        /* the drive's own time: nominal time it has run up to, s */
+    double ready_at;     /* end of the power-on initialisation (Not ready to switch on) */
+    hilp_cia402 pending; /* transition under way (its delay), or == state */
+    double pending_at;   /* when it completes */
+    uint16_t cw_prev;    /* controlword of the previous evaluation (fault reset edge) */
+    double torque_Nm;    /* joint torque command now (before the drive's limit) */
     int master_hb_seen;
     double last_master_hb;
     double last_hb_sent;
     double qs_started;
     double qs_torque_Nm;
-    unsigned fault_cause;      /* HILP_CAUSE_* still present */
-    unsigned inject;           /* HILP_INJ_* */
-    uint16_t emcy_inject_code; /* code used by hilp_bus_fault / HILP_INJ_FAULT (0x2310 over current) */
-    int32_t last_position;     /* encoder sample of the last SYNC (0x6064) */
-    int32_t last_velocity;     /* its velocity (0x606C; 0x2C01 is it saturated to 16 bits) */
+    unsigned fault_cause;       /* HILP_CAUSE_* still present */
+    unsigned inject;            /* HILP_INJ_* */
+    uint16_t emcy_inject_code;  /* code used by hilp_bus_fault / HILP_INJ_FAULT (0x2310 over current) */
+    int32_t last_position;      /* encoder sample of the last SYNC (0x6064) */
+    int32_t last_velocity;      /* its velocity (0x606C; 0x2C01 is it saturated to 16 bits) */
     uint8_t rpdo_latched[4][8]; /* synchronous RPDO data waiting for the next SYNC */
-    int rpdo_latched_len[4];   /* -1: none */
-    int tpdo_syncs[4];         /* SYNCs since the last transmission (types 1..240) */
-    uint8_t tpdo_last[4][8];   /* data of the last transmission (types 0, 254, 255: on change) */
-    int tpdo_last_len[4];      /* -1: none yet */
-    int sdo_mode;              /* 0 idle, 1 segmented download, 2 segmented upload */
+    int rpdo_latched_len[4];    /* -1: none */
+    int tpdo_syncs[4];          /* SYNCs since the last transmission (types 1..240) */
+    uint8_t tpdo_last[4][8];    /* data of the last transmission (types 0, 254, 255: on change) */
+    int tpdo_last_len[4];       /* -1: none yet */
+    int sdo_mode;               /* 0 idle, 1 segmented download, 2 segmented upload */
     int sdo_slot;
     int sdo_toggle;
     int sdo_size;
     int sdo_done;
-    double sdo_last;           /* time of the last segment (server timeout) */
+    double sdo_last; /* time of the last segment (server timeout) */
     uint8_t sdo_buf[HILP_SDO_BUF];
-    int sync_counter;          /* last SYNC counter value seen, -1 none */
+    int sync_counter; /* last SYNC counter value seen, -1 none */
     long emcy_sent;
     long tpdo_sent;
-    long sdo_aborts;           /* abort frames the server sent */
+    long sdo_aborts; /* abort frames the server sent */
 } hilp_drive_emu;
 
 typedef struct {
     hilp_drive_emu drive[3];
-    double now;                /* nominal time of the last call, s */
+    double now; /* nominal time of the last call, s */
     long syncs;
     long frames_in;
-    long frames_ignored;       /* not for any drive (other ids, wrong DLC SYNC...) */
-    long out_overflow;         /* frames that did not fit into out */
+    long frames_ignored; /* not for any drive (other ids, wrong DLC SYNC...) */
+    long out_overflow;   /* frames that did not fit into out */
 } hilp_bus;
 
 /* Drives of nodes 1, 2, 3 with the built-in object dictionary (= drives/ovf-drive.eds), powered off. */
@@ -259,9 +253,9 @@ int hilp_drive_load_dcf(hilp_drive_emu *d, const char *text, int complete, char 
 /* Describes slot i (0.. while it returns 1): index, sub, CiA 301 data type, access ("ro", "rw",
  * "const"), PDO mappable, built-in default (plus the node id if node_relative; text for a
  * VISIBLE_STRING), the object's and the entry's names. */
-int hilp_od_describe(int i, uint16_t *index, uint8_t *sub, uint16_t *data_type, const char **access,
-                     int *pdo_mappable, int64_t *default_value, int *node_relative, const char **text,
-                     const char **object_name, const char **name);
+int hilp_od_describe(int i, uint16_t *index, uint8_t *sub, uint16_t *data_type, const char **access, int *pdo_mappable,
+                     int64_t *default_value, int *node_relative, const char **text, const char **object_name,
+                     const char **name);
 
 /* Power on at nominal time now: each drive sends its boot-up message (0x700 + n, 0x00), enters
  * pre-operational and Not ready to switch on, and reaches Switch on disabled by itself after its
@@ -294,8 +288,8 @@ const char *hilp_state_name(hilp_cia402 st);
  * drives answer. Each frame, in either direction, is lost with probability loss (a xorshift
  * generator on *rng, seed it non-zero). Returns 1 if a SYNC was processed, 0 on timeout (time
  * still passed for heartbeats), -1 on a socket error (errno set). *status as hilp_bus_rx. */
-int hilp_bus_pump(int fd, hilp_bus *b, hilp_state *s, const hilp_config *c, double now, double period,
-                  int timeout_ms, double loss, uint64_t *rng, ffd_status *status);
+int hilp_bus_pump(int fd, hilp_bus *b, hilp_state *s, const hilp_config *c, double now, double period, int timeout_ms,
+                  double loss, uint64_t *rng, ffd_status *status);
 /* cffi:end */
 
 #endif /* HILP_PLANT_H */

@@ -68,13 +68,10 @@ static int64_t decode(const od_desc *e, const uint8_t *p, int n)
 /* Size check of a download of n bytes into e, then the write. */
 static uint32_t download(drive_ctx *x, int joint, int k, const od_desc *e, const uint8_t *p, int n, double now)
 {
-    if (e->access != OD_RW)
-        return SDO_READ_ONLY;
+    if (e->access != OD_RW) return SDO_READ_ONLY;
     int size = od_size(e);
-    if (n > size)
-        return SDO_TOO_LONG;
-    if (n < size)
-        return SDO_TOO_SHORT;
+    if (n > size) return SDO_TOO_LONG;
+    if (n < size) return SDO_TOO_SHORT;
     return drive_write(x, joint, k, decode(e, p, n), now);
 }
 
@@ -100,8 +97,7 @@ int sdo_server(drive_ctx *x, int joint, const hilp_frame *f, double now, hilp_fr
     uint8_t sub = b[3];
     od_desc e;
     uint32_t abort;
-    if (f->dlc != 8)
-        return 0; /* not an SDO */
+    if (f->dlc != 8) return 0; /* not an SDO */
     d->sdo_last = now;
     switch (ccs) {
     case 4: /* abort from the client */
@@ -110,22 +106,17 @@ int sdo_server(drive_ctx *x, int joint, const hilp_frame *f, double now, hilp_fr
     case 1: { /* initiate download */
         d->sdo_mode = 0;
         int k = lookup(index, sub, &e, &abort);
-        if (k < 0)
-            return abort_frame(d, r, index, sub, abort);
+        if (k < 0) return abort_frame(d, r, index, sub, abort);
         int expedited = (b[0] & 0x02) != 0, sized = (b[0] & 0x01) != 0;
         if (expedited) {
             int n = sized ? 4 - ((b[0] >> 2) & 3) : od_size(&e);
             abort = download(x, joint, k, &e, b + 4, n > 4 ? 4 : n, now);
-            if (abort)
-                return abort_frame(d, r, index, sub, abort);
+            if (abort) return abort_frame(d, r, index, sub, abort);
         } else {
-            if (e.access != OD_RW)
-                return abort_frame(d, r, index, sub, SDO_READ_ONLY);
+            if (e.access != OD_RW) return abort_frame(d, r, index, sub, SDO_READ_ONLY);
             uint32_t size = sized ? get32(b + 4) : (uint32_t)od_size(&e);
-            if (size > (uint32_t)od_size(&e))
-                return abort_frame(d, r, index, sub, SDO_TOO_LONG);
-            if (size < (uint32_t)od_size(&e))
-                return abort_frame(d, r, index, sub, SDO_TOO_SHORT);
+            if (size > (uint32_t)od_size(&e)) return abort_frame(d, r, index, sub, SDO_TOO_LONG);
+            if (size < (uint32_t)od_size(&e)) return abort_frame(d, r, index, sub, SDO_TOO_SHORT);
             d->sdo_mode = 1;
             d->sdo_slot = k;
             d->sdo_toggle = 0;
@@ -139,22 +130,17 @@ int sdo_server(drive_ctx *x, int joint, const hilp_frame *f, double now, hilp_fr
     case 0: { /* download segment */
         int k = d->sdo_slot;
         slot_id(k, &index, &sub);
-        if (d->sdo_mode != 1)
-            return abort_frame(d, r, index, sub, SDO_BAD_COMMAND);
+        if (d->sdo_mode != 1) return abort_frame(d, r, index, sub, SDO_BAD_COMMAND);
         int t = (b[0] >> 4) & 1, n = 7 - ((b[0] >> 1) & 7), last = b[0] & 1;
-        if (t != d->sdo_toggle)
-            return abort_frame(d, r, index, sub, SDO_TOGGLE);
-        if (d->sdo_done + n > d->sdo_size)
-            return abort_frame(d, r, index, sub, SDO_TOO_LONG);
+        if (t != d->sdo_toggle) return abort_frame(d, r, index, sub, SDO_TOGGLE);
+        if (d->sdo_done + n > d->sdo_size) return abort_frame(d, r, index, sub, SDO_TOO_LONG);
         memcpy(d->sdo_buf + d->sdo_done, b + 1, (size_t)n);
         d->sdo_done += n;
         if (last) {
             od_desc_of(k, &e);
-            if (d->sdo_done < d->sdo_size)
-                return abort_frame(d, r, index, sub, SDO_TOO_SHORT);
+            if (d->sdo_done < d->sdo_size) return abort_frame(d, r, index, sub, SDO_TOO_SHORT);
             abort = download(x, joint, k, &e, d->sdo_buf, d->sdo_done, now);
-            if (abort)
-                return abort_frame(d, r, index, sub, abort);
+            if (abort) return abort_frame(d, r, index, sub, abort);
             d->sdo_mode = 0;
         }
         response(d, r, (uint8_t)(0x20 | (t << 4)));
@@ -164,8 +150,7 @@ int sdo_server(drive_ctx *x, int joint, const hilp_frame *f, double now, hilp_fr
     case 2: { /* initiate upload */
         d->sdo_mode = 0;
         int k = lookup(index, sub, &e, &abort);
-        if (k < 0)
-            return abort_frame(d, r, index, sub, abort);
+        if (k < 0) return abort_frame(d, r, index, sub, abort);
         int size = od_size(&e);
         if (e.type != OD_VISIBLE_STRING && size <= 4) {
             uint32_t v = (uint32_t)drive_read(x, joint, k);
@@ -176,8 +161,7 @@ int sdo_server(drive_ctx *x, int joint, const hilp_frame *f, double now, hilp_fr
                 r->data[i] = 0;
             return 1;
         }
-        if (size > HILP_SDO_BUF)
-            return abort_frame(d, r, index, sub, SDO_TYPE_LEN);
+        if (size > HILP_SDO_BUF) return abort_frame(d, r, index, sub, SDO_TYPE_LEN);
         memcpy(d->sdo_buf, e.text, (size_t)size);
         d->sdo_mode = 2;
         d->sdo_slot = k;
@@ -191,21 +175,17 @@ int sdo_server(drive_ctx *x, int joint, const hilp_frame *f, double now, hilp_fr
     }
     case 3: { /* upload segment */
         slot_id(d->sdo_slot, &index, &sub);
-        if (d->sdo_mode != 2)
-            return abort_frame(d, r, index, sub, SDO_BAD_COMMAND);
+        if (d->sdo_mode != 2) return abort_frame(d, r, index, sub, SDO_BAD_COMMAND);
         int t = (b[0] >> 4) & 1;
-        if (t != d->sdo_toggle)
-            return abort_frame(d, r, index, sub, SDO_TOGGLE);
+        if (t != d->sdo_toggle) return abort_frame(d, r, index, sub, SDO_TOGGLE);
         int n = d->sdo_size - d->sdo_done;
-        if (n > 7)
-            n = 7;
+        if (n > 7) n = 7;
         int last = d->sdo_done + n == d->sdo_size;
         response(d, r, (uint8_t)((t << 4) | ((7 - n) << 1) | last));
         memcpy(r->data + 1, d->sdo_buf + d->sdo_done, (size_t)n);
         d->sdo_done += n;
         d->sdo_toggle ^= 1;
-        if (last)
-            d->sdo_mode = 0;
+        if (last) d->sdo_mode = 0;
         return 1;
     }
     default: /* block transfers (5, 6) and reserved specifiers */
@@ -215,8 +195,7 @@ int sdo_server(drive_ctx *x, int joint, const hilp_frame *f, double now, hilp_fr
 
 int sdo_expired(hilp_drive_emu *d, double now, hilp_frame *r)
 {
-    if (d->sdo_mode == 0 || now - d->sdo_last <= SDO_SERVER_TIMEOUT_S)
-        return 0;
+    if (d->sdo_mode == 0 || now - d->sdo_last <= SDO_SERVER_TIMEOUT_S) return 0;
     uint16_t index;
     uint8_t sub;
     slot_id(d->sdo_slot, &index, &sub);

@@ -56,8 +56,7 @@ static int roundtrip(const char *iface)
 {
     int tx = open_bound(iface);
     int rx = open_bound(iface);
-    if (tx < 0 || rx < 0)
-        return 1;
+    if (tx < 0 || rx < 0) return 1;
     /* Only our frame: the rig may run other traffic on the same bus. */
     struct can_filter flt = {.can_id = 0x123, .can_mask = CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG};
     setsockopt(rx, SOL_CAN_RAW, CAN_RAW_FILTER, &flt, sizeof flt);
@@ -126,7 +125,6 @@ static int bench(long n)
 
 int main(int argc, char **argv)
 {
-    if (argc >= 2 && strcmp(argv[1], "--bench") == 0)
-        return bench(argc >= 3 ? atol(argv[2]) : 1000000L);
+    if (argc >= 2 && strcmp(argv[1], "--bench") == 0) return bench(argc >= 3 ? atol(argv[2]) : 1000000L);
     return roundtrip(argc >= 2 ? argv[1] : "vcan0");
 }

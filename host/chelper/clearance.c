@@ -36,7 +36,8 @@ static void link_obstacle(const ovf_shape *s, const double pts[8], int row, ovf_
             const double a[2] = {pts[2 * j], pts[2 * j + 1]};
             const double b[2] = {pts[2 * j + 2], pts[2 * j + 3]};
             const double r = 0.5 * s->width[j];
-            if (point_segment_distance(s->obstacles[i].center, a, b) - half_diag - r >= c->clearance[OVF_KIND_OBSTACLE]) {
+            if (point_segment_distance(s->obstacles[i].center, a, b) - half_diag - r >=
+                c->clearance[OVF_KIND_OBSTACLE]) {
                 continue;
             }
             double on_seg[2], on_rect[2];

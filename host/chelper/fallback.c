@@ -70,8 +70,7 @@ static void put_row(const ovf_problem *pr, row_buf *b, const double q[6])
  * zero momentum, in checked sub-steps of at most sub_step; stops before the
  * first state that is not free. Returns the sub-steps done; *total gets the
  * sub-steps of the whole edge. */
-static int follow_edge(const ovf_problem *pr, double sub_step, double q[6], const double d[3], row_buf *b,
-                       int *total)
+static int follow_edge(const ovf_problem *pr, double sub_step, double q[6], const double d[3], row_buf *b, int *total)
 {
     const int n = (int)fmax(1.0, ceil(norm3(d) / sub_step));
     const double thd[3] = {d[0] / n, d[1] / n, d[2] / n};
@@ -148,7 +147,8 @@ static int target_joints(const ovf_problem *pr, const double q[6], double elbow,
     const double c = cos(q[2]), s = sin(q[2]);
     const double m[2] = {q[0] + c * p->mount[0] - s * p->mount[1], q[1] + s * p->mount[0] + c * p->mount[1]};
     const double l1 = p->link[0].length, l2 = p->link[1].length, l3 = p->link[2].length;
-    const double w[2] = {pr->target[0] - l3 * cos(pr->target[2]) - m[0], pr->target[1] - l3 * sin(pr->target[2]) - m[1]};
+    const double w[2] = {pr->target[0] - l3 * cos(pr->target[2]) - m[0],
+                         pr->target[1] - l3 * sin(pr->target[2]) - m[1]};
     const double c2 = (w[0] * w[0] + w[1] * w[1] - l1 * l1 - l2 * l2) / (2.0 * l1 * l2);
     if (!(fabs(c2) <= 1.0)) {
         return 0;
@@ -277,8 +277,7 @@ static int grow(const ovf_problem *pr, const ovf_rrt_config *cfg, double *nodes,
 {
     unsigned long long rng = cfg->seed;
     double tried = INFINITY;
-    for (res->iterations = 0; res->iterations < cfg->max_iterations && res->nodes < cfg->max_nodes;
-         res->iterations++) {
+    for (res->iterations = 0; res->iterations < cfg->max_iterations && res->nodes < cfg->max_nodes; res->iterations++) {
         double th[3];
         const int aimed = sample(pr, cfg, &nodes[6L * res->best_node], &rng, th);
         int id = nearest(pr, nodes, res->nodes, th);
@@ -331,8 +330,8 @@ ovf_outcome ovf_rrt_plan(const ovf_problem *pr, const ovf_rrt_config *cfg, const
     res->best_pos_err = INFINITY;
     ovf_clearances_init(&res->clear);
     if (cfg->max_nodes < 1 || path_rows < 1 || !(cfg->step > 0.0 && cfg->sub_step > 0.0) ||
-        !(pr->step_pos > 0.0 && pr->step_ang > 0.0) || ffd_params_check(&pr->params) != FFD_OK ||
-        !ovf_finite(q0, 6) || !state_free(pr, q0)) {
+        !(pr->step_pos > 0.0 && pr->step_ang > 0.0) || ffd_params_check(&pr->params) != FFD_OK || !ovf_finite(q0, 6) ||
+        !state_free(pr, q0)) {
         return OVF_BAD_ARG;
     }
     memcpy(nodes, q0, 6 * sizeof(double));
@@ -355,7 +354,7 @@ ovf_outcome ovf_rrt_plan(const ovf_problem *pr, const ovf_rrt_config *cfg, const
     m = shortcut(pr, cfg, q0, nodes, chain, m, parent); /* the tree's parents are no longer needed */
     row_buf b = {path, 0, path_rows};
     if (!build_path(pr, cfg, q0, nodes, chain, m, &b)) {
-        return OVF_BUDGET;          /* more rows than path_rows */
+        return OVF_BUDGET; /* more rows than path_rows */
     }
     res->rows = b.n;
     res->waypoints = m;

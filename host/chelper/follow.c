@@ -6,8 +6,7 @@
 #include "ovf_util.h"
 
 /* Derivative of the reference-following simulation at one reference row. */
-static ffd_status follow_deriv(const ffd_params *p, const double q[6], const double ref[6], double k_fb,
-                               double qdot[6])
+static ffd_status follow_deriv(const ffd_params *p, const double q[6], const double ref[6], double k_fb, double qdot[6])
 {
     double pose[3], JD[9], u[3], thd[3], cv[3];
     ffd_zero_momentum z;
@@ -15,14 +14,14 @@ static ffd_status follow_deriv(const ffd_params *p, const double q[6], const dou
     if (st != FFD_OK) {
         return st;
     }
-    pose[0] = z.pts[6];                        /* eqs. (7)-(8) from the same evaluation */
+    pose[0] = z.pts[6]; /* eqs. (7)-(8) from the same evaluation */
     pose[1] = z.pts[7];
     pose[2] = q[2] + q[3] + q[4] + q[5];
     ffd_zero_momentum_dynamic_jacobian(&z, JD);
     for (int i = 0; i < 3; i++) {
         u[i] = ref[3 + i] + k_fb * (ref[i] - pose[i]);
     }
-    st = ffd_solve(3, JD, u, thd);            /* eq. (10): thd = J_D^-1 [v_g; w_g] */
+    st = ffd_solve(3, JD, u, thd); /* eq. (10): thd = J_D^-1 [v_g; w_g] */
     if (st != FFD_OK) {
         return st;
     }
@@ -72,8 +71,8 @@ static ffd_status follow_step(const ffd_params *p, double q[6], double H, const 
  * A shorter last step takes the intervals that remain. The midpoint of every
  * step lies on the half-interval grid of ref.
  */
-ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, int m, const double *ref,
-                      double k_fb, double *q_out)
+ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, int m, const double *ref, double k_fb,
+                      double *q_out)
 {
     if (n < 0 || m < 1 || !(h > 0.0) || ffd_params_check(p) != FFD_OK || !ovf_finite(q0, 6)) {
         return FFD_BAD_ARG;
@@ -81,8 +80,8 @@ ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, 
     double q[6], d[6], d_prev[6];
     memcpy(q, q0, sizeof q);
     memcpy(q_out, q, sizeof q);
-    int j = 0;                                   /* output index of the current node */
-    int last = 0;                                /* intervals of the step into node j */
+    int j = 0;    /* output index of the current node */
+    int last = 0; /* intervals of the step into node j */
     for (;;) {
         ffd_status st = follow_deriv(p, q, &ref[6L * (2 * j)], k_fb, d);
         if (st != FFD_OK) {

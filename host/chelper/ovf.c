@@ -59,8 +59,8 @@ static void closest_points(const ovf_problem *pr, const double pts[8], const dou
         }
         f->d[i] = best;
         double on_seg[2], on_rect[2];
-        f->blocked[i] = ffd_segment_rect_closest(rg, pT, &s->obstacles[i], on_seg, on_rect) <=
-                        0.5 * s->width[2] + s->margin;
+        f->blocked[i] =
+            ffd_segment_rect_closest(rg, pT, &s->obstacles[i], on_seg, on_rect) <= 0.5 * s->width[2] + s->margin;
         /* eq. (11): no attraction while an obstacle within d_a lies on the way. */
         if (best <= pr->k.da && f->blocked[i]) {
             f->attraction_off = 1;
@@ -108,10 +108,10 @@ static int repulsive_force(const ovf_coeffs *k, int gamma_i, int i, double e, ov
 {
     const double d = f->d[i];
     if (!(d > 0.0 && d < k->d0)) {
-        return 0;                                       /* eq. (14): U_i = 0 */
+        return 0; /* eq. (14): U_i = 0 */
     }
     const double inv = 1.0 / d - 1.0 / k->d0;
-    const double U = 0.5 * k->gP * inv * inv;           /* eq. (15) */
+    const double U = 0.5 * k->gP * inv * inv; /* eq. (15) */
     /* eq. (16): the unit vector of the potential's gradient, taken as the
      * text says pointing away from the obstacle, from (p_D)_i to (p_r)_i. */
     const double eta[2] = {(f->pr[i][0] - f->pD[i][0]) / d, (f->pr[i][1] - f->pD[i][1]) / d};
@@ -154,7 +154,7 @@ static ffd_status repulsion(const ovf_problem *pr, const int gamma[8], const ffd
             return FFD_BAD_ARG;
         }
         if (ffd_pinv_2xn(Jp, j, Jpinv) != FFD_OK) {
-            continue;                                   /* zero Jacobian: the point cannot move */
+            continue; /* zero Jacobian: the point cannot move */
         }
         const double fr0 = pr->k.gv * f->FR[i][0], fr1 = pr->k.gv * f->FR[i][1];
         for (int r = 0; r < 3; r++) {
@@ -164,8 +164,8 @@ static ffd_status repulsion(const ovf_problem *pr, const int gamma[8], const ffd
     return FFD_OK;
 }
 
-ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const double q[6],
-                             double thd_des[3], ovf_forces *forces)
+ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const double q[6], double thd_des[3],
+                             ovf_forces *forces)
 {
     ovf_forces local;
     ovf_forces *f = (forces != NULL) ? forces : &local;
@@ -177,11 +177,11 @@ ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const do
         return FFD_SINGULAR;
     }
     const double *pts = z.pts;
-    const double pose[3] = {pts[6], pts[7], q[2] + q[3] + q[4] + q[5]};   /* eqs. (7)-(8) */
+    const double pose[3] = {pts[6], pts[7], q[2] + q[3] + q[4] + q[5]}; /* eqs. (7)-(8) */
     const double rg[2] = {pose[0], pose[1]};
     const double pT[2] = {pr->target[0], pr->target[1]};
     const double ex = pT[0] - rg[0], ey = pT[1] - rg[1];
-    const double e = hypot(ex, ey);                 /* ||p_T - r_g|| */
+    const double e = hypot(ex, ey); /* ||p_T - r_g|| */
     const double dpsi = ffd_wrap_angle(pr->target[2] - pose[2]);
 
     closest_points(pr, pts, rg, pT, f);
@@ -214,7 +214,6 @@ static int kin_deriv(const ffd_params *p, const double q[6], const double thd[3]
     ffd_q_from_pose(cv, thd, qdot);
     return 1;
 }
-
 
 /* One RK4 step of the kinematic limit with thd held over the step. */
 int ovf_kin_step(const ffd_params *p, double q[6], double qd[6], const double thd[3], double h)
@@ -278,8 +277,7 @@ static double step_for_rates(const ovf_problem *pr, const double JD[9], const do
  * attraction lets h_k grow again, so h_k and the scale factors are iterated
  * to their fixed point a few times. thd_des is updated. Returns h_k (0 when
  * nothing moves). */
-static double kinematic_step(const ovf_problem *pr, const ovf_forces *f, double thd_des[3], double epos,
-                             double epsi)
+static double kinematic_step(const ovf_problem *pr, const ovf_forces *f, double thd_des[3], double epos, double epsi)
 {
     const double fa = hypot(f->FA[0], f->FA[1]);
     const double ta = fabs(f->FA[2]);
@@ -329,8 +327,8 @@ static int plan_args_ok(const ovf_problem *pr, const double q0[6], int path_rows
     return !(pr->shape.n_obstacles < 0 || pr->shape.n_obstacles > OVF_MAX_OBSTACLES || pr->max_steps < 0 ||
              path_rows < pr->max_steps + 1 || ffd_params_check(&pr->params) != FFD_OK ||
              (pr->mode == OVF_DYNAMIC && !(pr->h > 0.0)) ||
-             (pr->mode == OVF_KINEMATIC && !(pr->step_pos > 0.0 && pr->step_ang > 0.0)) ||
-             !ovf_finite(q0, 6) || (pr->mode != OVF_DYNAMIC && pr->mode != OVF_KINEMATIC));
+             (pr->mode == OVF_KINEMATIC && !(pr->step_pos > 0.0 && pr->step_ang > 0.0)) || !ovf_finite(q0, 6) ||
+             (pr->mode != OVF_DYNAMIC && pr->mode != OVF_KINEMATIC));
 }
 
 /* Progress of the loop towards the target: the stall detector's state. */
@@ -345,7 +343,7 @@ typedef struct {
 static int stop_reason(const ovf_problem *pr, const double q[6], const double pose[3], ffd_status rates, int step,
                        ovf_progress *pg, ovf_result *res)
 {
-    const double rho = 0.1;     /* m per rad: weight of orientation in the progress measure */
+    const double rho = 0.1; /* m per rad: weight of orientation in the progress measure */
     ovf_state_clearances(&pr->params, &pr->shape, q, step, &res->clear);
     res->min_clearance = res->clear.clearance[OVF_KIND_OBSTACLE];
     const double epos = hypot(pr->target[0] - pose[0], pr->target[1] - pose[1]);
@@ -395,8 +393,8 @@ static int advance(const ovf_problem *pr, double q[6], double qd[6], const doubl
     return ffd_rk4_step(&pr->params, q, qd, Q, h) == FFD_OK && ovf_finite(q, 6) && ovf_finite(qd, 6);
 }
 
-ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[6], double *path,
-                     int path_rows, ovf_result *res)
+ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[6], double *path, int path_rows,
+                     ovf_result *res)
 {
     memset(res, 0, sizeof *res);
     res->outcome = OVF_BAD_ARG;
@@ -426,7 +424,7 @@ ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[
             const double epos = hypot(pr->target[0] - pose[0], pr->target[1] - pose[1]);
             h = kinematic_step(pr, &f, thd_des, epos, fabs(ffd_wrap_angle(pr->target[2] - pose[2])));
             if (!(h > 0.0)) {
-                out = OVF_STALLED;      /* the field vanishes: nothing drives the arm */
+                out = OVF_STALLED; /* the field vanishes: nothing drives the arm */
                 break;
             }
         }

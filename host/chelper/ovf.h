@@ -15,31 +15,31 @@
 
 /* cffi:begin */
 enum {
-    OVF_MAX_OBSTACLES = 8,     /* m <= 8, so at most 2^8 gamma sets (eq. 18) */
-    OVF_ROW = 9                /* doubles per stored path row: q[6] then pose[3] */
+    OVF_MAX_OBSTACLES = 8, /* m <= 8, so at most 2^8 gamma sets (eq. 18) */
+    OVF_ROW = 9            /* doubles per stored path row: q[6] then pose[3] */
 };
 
 typedef enum {
-    OVF_REACHED = 0,           /* gripper within tolerance of p_T and psi_T */
-    OVF_COLLISION = 1,         /* a collision of one of the ovf_kind kinds */
-    OVF_BUDGET = 2,            /* step budget exhausted */
-    OVF_STALLED = 3,           /* no progress towards the target for stall_steps steps */
-    OVF_NUMERIC = 4,           /* singular dynamic Jacobian or non-finite state */
-    OVF_BAD_ARG = 5,           /* invalid problem description */
-    OVF_JOINT_LIMIT = 6        /* a joint left its range [joint_lo, joint_hi] */
+    OVF_REACHED = 0,    /* gripper within tolerance of p_T and psi_T */
+    OVF_COLLISION = 1,  /* a collision of one of the ovf_kind kinds */
+    OVF_BUDGET = 2,     /* step budget exhausted */
+    OVF_STALLED = 3,    /* no progress towards the target for stall_steps steps */
+    OVF_NUMERIC = 4,    /* singular dynamic Jacobian or non-finite state */
+    OVF_BAD_ARG = 5,    /* invalid problem description */
+    OVF_JOINT_LIMIT = 6 /* a joint left its range [joint_lo, joint_hi] */
 } ovf_outcome;
 
 typedef enum {
-    OVF_DYNAMIC = 0,           /* eqs. (21)-(22)-(4): torques g_u (thd_des - thd), RK4 of eq. (4) */
-    OVF_KINEMATIC = 1          /* limit g_u -> inf: thd = thd_des, chaser from zero momentum;
+    OVF_DYNAMIC = 0,  /* eqs. (21)-(22)-(4): torques g_u (thd_des - thd), RK4 of eq. (4) */
+    OVF_KINEMATIC = 1 /* limit g_u -> inf: thd = thd_des, chaser from zero momentum;
                                   the step is chosen per step from step_pos/step_ang */
 } ovf_mode;
 
 typedef enum {
-    OVF_KIND_OBSTACLE = 0,     /* a link capsule within the margin of an obstacle */
-    OVF_KIND_SELF = 1,         /* two non-adjacent link capsules touching (links 1 and 3) */
-    OVF_KIND_CHASER = 2,       /* link 2 or 3 touching the chaser body */
-    OVF_KIND_BODY = 3,         /* the chaser body within the margin of an obstacle */
+    OVF_KIND_OBSTACLE = 0, /* a link capsule within the margin of an obstacle */
+    OVF_KIND_SELF = 1,     /* two non-adjacent link capsules touching (links 1 and 3) */
+    OVF_KIND_CHASER = 2,   /* link 2 or 3 touching the chaser body */
+    OVF_KIND_BODY = 3,     /* the chaser body within the margin of an obstacle */
     OVF_KINDS = 4
 } ovf_kind;
 
@@ -47,77 +47,77 @@ typedef enum {
 typedef struct {
     int n_obstacles;
     ffd_rect obstacles[8];
-    double width[3];           /* m, link i is the capsule of its segment +- width[i] / 2 (0: a segment) */
-    double chaser_size[2];     /* m, chaser body [w, h], a rectangle centred on its CoM in its frame (0: none) */
-    double margin;             /* m, safety distance beyond the capsules and the body to the obstacles */
+    double width[3];       /* m, link i is the capsule of its segment +- width[i] / 2 (0: a segment) */
+    double chaser_size[2]; /* m, chaser body [w, h], a rectangle centred on its CoM in its frame (0: none) */
+    double margin;         /* m, safety distance beyond the capsules and the body to the obstacles */
 } ovf_shape;
 
 /* Smallest surface distances per ovf_kind (1e300: nothing of that kind) and where they occur. */
 typedef struct {
-    double clearance[4];       /* m */
-    int obstacle[4];           /* obstacle index (kinds OBSTACLE, BODY), else -1 */
-    int link[4];               /* link 1..3 (OBSTACLE, CHASER; SELF: the outer one of the pair), else 0 */
-    int row[4];                /* row of the path (or step) where it occurs */
+    double clearance[4]; /* m */
+    int obstacle[4];     /* obstacle index (kinds OBSTACLE, BODY), else -1 */
+    int link[4];         /* link 1..3 (OBSTACLE, CHASER; SELF: the outer one of the pair), else 0 */
+    int row[4];          /* row of the path (or step) where it occurs */
 } ovf_clearances;
 
 /* The constant coefficients of section 4.2, in the paper's names. */
 typedef struct {
-    double gA1, gA2, gA3, gA4, gA5;   /* attraction, eqs. (12)-(13) */
-    double da;                        /* m, attraction cut-off distance, eq. (11) */
-    double gP;                        /* FIRAS gain, eq. (15) */
-    double d0;                        /* m, range of the potential, eq. (14) */
-    double gw, gh;                    /* eq. (19) */
-    double dv;                        /* m, eq. (19) */
-    double gR1, gR2, gR3;             /* repulsion, eq. (20) */
-    double gv;                        /* rate gain, eq. (21) (the overall gain scale) */
-    double gu;                        /* torque gain, eq. (22) */
+    double gA1, gA2, gA3, gA4, gA5; /* attraction, eqs. (12)-(13) */
+    double da;                      /* m, attraction cut-off distance, eq. (11) */
+    double gP;                      /* FIRAS gain, eq. (15) */
+    double d0;                      /* m, range of the potential, eq. (14) */
+    double gw, gh;                  /* eq. (19) */
+    double dv;                      /* m, eq. (19) */
+    double gR1, gR2, gR3;           /* repulsion, eq. (20) */
+    double gv;                      /* rate gain, eq. (21) (the overall gain scale) */
+    double gu;                      /* torque gain, eq. (22) */
 } ovf_coeffs;
 
 typedef struct {
     ffd_params params;
     ovf_coeffs k;
-    ovf_shape shape;           /* obstacles, capsule widths, chaser body, margin */
-    double joint_lo[3];        /* rad, joint ranges (-inf / inf: unlimited) */
+    ovf_shape shape;    /* obstacles, capsule widths, chaser body, margin */
+    double joint_lo[3]; /* rad, joint ranges (-inf / inf: unlimited) */
     double joint_hi[3];
-    double target[3];          /* p_T (m) and psi_T (rad) */
-    double tol_pos;            /* m, termination tolerance on |p_T - r_g| */
-    double tol_psi;            /* rad, termination tolerance on |psi_T - psi_g| (wrapped) */
-    double h;                  /* s, RK4 step of the dynamic loop */
-    double step_pos;           /* m, kinematic limit: largest gripper displacement per step */
-    double step_ang;           /* rad, kinematic limit: largest gripper/joint rotation per step */
-    int max_steps;             /* step budget */
-    int stall_steps;           /* give up when the best error has not improved for this many steps (0: never) */
-    int mode;                  /* ovf_mode */
+    double target[3]; /* p_T (m) and psi_T (rad) */
+    double tol_pos;   /* m, termination tolerance on |p_T - r_g| */
+    double tol_psi;   /* rad, termination tolerance on |psi_T - psi_g| (wrapped) */
+    double h;         /* s, RK4 step of the dynamic loop */
+    double step_pos;  /* m, kinematic limit: largest gripper displacement per step */
+    double step_ang;  /* rad, kinematic limit: largest gripper/joint rotation per step */
+    int max_steps;    /* step budget */
+    int stall_steps;  /* give up when the best error has not improved for this many steps (0: never) */
+    int mode;         /* ovf_mode */
 } ovf_problem;
 
 /* What one evaluation of eqs. (11)-(21) found (for tests and diagnostics). */
 typedef struct {
-    double FA[3];              /* [F_A; tau_A], eqs. (11)-(13) */
-    double FR[8][2];           /* (F_R)_i, eq. (20), inertial frame */
-    double d[8];               /* d_i, closest distance link-obstacle */
-    double pr[8][2];           /* (p_r)_i, point on the manipulator */
-    double pD[8][2];           /* (p_D)_i, point on the obstacle */
-    int link[8];               /* link (1..3) on which (p_r)_i lies */
-    int blocked[8];            /* segment r_g p_T intersects obstacle i */
-    int attraction_off;        /* eq. (11) second case */
-    double th_force[3];        /* J_D^-1 g_v [F_A; 0]: joint rates of the attractive force */
-    double th_torque[3];       /* J_D^-1 g_v [0; tau_A]: joint rates of the attractive torque */
-    double th_rep[3];          /* sum of the repulsive terms of eq. (21) */
-    double JD[9];              /* the dynamic Jacobian at q */
+    double FA[3];        /* [F_A; tau_A], eqs. (11)-(13) */
+    double FR[8][2];     /* (F_R)_i, eq. (20), inertial frame */
+    double d[8];         /* d_i, closest distance link-obstacle */
+    double pr[8][2];     /* (p_r)_i, point on the manipulator */
+    double pD[8][2];     /* (p_D)_i, point on the obstacle */
+    int link[8];         /* link (1..3) on which (p_r)_i lies */
+    int blocked[8];      /* segment r_g p_T intersects obstacle i */
+    int attraction_off;  /* eq. (11) second case */
+    double th_force[3];  /* J_D^-1 g_v [F_A; 0]: joint rates of the attractive force */
+    double th_torque[3]; /* J_D^-1 g_v [0; tau_A]: joint rates of the attractive torque */
+    double th_rep[3];    /* sum of the repulsive terms of eq. (21) */
+    double JD[9];        /* the dynamic Jacobian at q */
 } ovf_forces;
 
 typedef struct {
-    int outcome;               /* ovf_outcome */
-    int steps;                 /* RK4 steps taken; the path has steps + 1 rows */
-    double min_clearance;      /* m, smallest link-obstacle distance along the path (1e300 without obstacles) */
-    ovf_clearances clear;      /* per kind along the path; on OVF_COLLISION the kind is collision_kind */
-    int collision_kind;        /* ovf_kind of the collision that stopped the loop, -1 otherwise */
-    int limit_joint;           /* joint (1..3) that left its range on OVF_JOINT_LIMIT, else 0 */
-    double best_pos_err;       /* m, closest approach to p_T */
-    double best_psi_err;       /* rad, |psi error| at the closest approach */
-    double final_err[3];       /* x, y, psi (wrapped) errors target - gripper at the last row */
-    double max_rate;           /* rad/s, largest |thd_des| seen */
-    double plan_time;          /* s, time integrated (sum of the steps) */
+    int outcome;          /* ovf_outcome */
+    int steps;            /* RK4 steps taken; the path has steps + 1 rows */
+    double min_clearance; /* m, smallest link-obstacle distance along the path (1e300 without obstacles) */
+    ovf_clearances clear; /* per kind along the path; on OVF_COLLISION the kind is collision_kind */
+    int collision_kind;   /* ovf_kind of the collision that stopped the loop, -1 otherwise */
+    int limit_joint;      /* joint (1..3) that left its range on OVF_JOINT_LIMIT, else 0 */
+    double best_pos_err;  /* m, closest approach to p_T */
+    double best_psi_err;  /* rad, |psi error| at the closest approach */
+    double final_err[3];  /* x, y, psi (wrapped) errors target - gripper at the last row */
+    double max_rate;      /* rad/s, largest |thd_des| seen */
+    double plan_time;     /* s, time integrated (sum of the steps) */
 } ovf_result;
 
 /* gamma_i of eq. (18) for set z (1 .. 2^m), i = 1 .. m; returns -1 or +1. */
@@ -133,8 +133,8 @@ ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const do
  * (or the kinematic limit) until the gripper is within tolerance, collides,
  * stalls or the budget runs out. Rows q[6], pose[3] are written to path
  * (capacity path_rows rows, >= max_steps + 1). */
-ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[6], double *path,
-                     int path_rows, ovf_result *res);
+ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[6], double *path, int path_rows,
+                     ovf_result *res);
 
 /* Free-floating simulation of a gripper reference (section 3.4 / eq. 10):
  * thd = J_D^-1 ([v_g; w_g]_ref + k_fb (pose_ref - pose)), chaser velocity from
@@ -142,8 +142,8 @@ ovf_outcome ovf_plan(const ovf_problem *pr, const int gamma[8], const double q0[
  * rows in between by cubic Hermite interpolation. ref has 2n + 1 rows of 6
  * doubles [x, y, psi, vx, vy, w] at times j h / 2. q_out gets n + 1 rows of 6.
  * Returns FFD_OK or the first ffd failure. */
-ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, int m, const double *ref,
-                      double k_fb, double *q_out);
+ffd_status ovf_follow(const ffd_params *p, const double q0[6], int n, double h, int m, const double *ref, double k_fb,
+                      double *q_out);
 
 /* Resets c: no clearance known yet. */
 void ovf_clearances_init(ovf_clearances *c);
@@ -163,8 +163,8 @@ void ovf_spline_second(int n, const double *u, const double *y, double *m, doubl
  * spline and its time derivative, with the time law u = 10 tau^3 - 15 tau^4
  * + 6 tau^5, tau = t / t_f (zero speed and acceleration at both ends). out
  * rows: x, y, psi, vx, vy, omega. */
-void ovf_spline_reference(int n, const double *u, const double *y, const double *m, double t_f, const double *t,
-                          int nt, double *out);
+void ovf_spline_reference(int n, const double *u, const double *y, const double *m, double t_f, const double *t, int nt,
+                          double *out);
 
 /* Gripper poses (eqs. 7-8) of n rows of q (stride 6) into poses (stride 3). */
 void ovf_gripper_poses(const ffd_params *p, const double *q_rows, int n, double *poses);
@@ -180,24 +180,24 @@ ffd_status ovf_rk4_steps(const ffd_params *p, double q[6], double qd[6], const d
  * re-integrated). Deterministic under seed; bounded by max_iterations. */
 typedef struct {
     unsigned long long seed;
-    int max_iterations;        /* step budget: tree extensions */
-    int max_nodes;             /* capacity of the caller's tree buffers */
-    double step;               /* rad, largest joint-space length of one tree edge */
-    double sub_step;           /* rad, largest joint change between two checked states */
-    double goal_bias;          /* fraction of samples aimed at the target (inverse kinematics) */
-    double connect_radius;     /* m, gripper distance to p_T below which a node tries the goal region */
-    int shortcuts;             /* shortcut attempts */
+    int max_iterations;    /* step budget: tree extensions */
+    int max_nodes;         /* capacity of the caller's tree buffers */
+    double step;           /* rad, largest joint-space length of one tree edge */
+    double sub_step;       /* rad, largest joint change between two checked states */
+    double goal_bias;      /* fraction of samples aimed at the target (inverse kinematics) */
+    double connect_radius; /* m, gripper distance to p_T below which a node tries the goal region */
+    int shortcuts;         /* shortcut attempts */
 } ovf_rrt_config;
 
 typedef struct {
-    int outcome;               /* OVF_REACHED, OVF_BUDGET (no path within the budget), OVF_BAD_ARG */
-    int iterations;            /* tree extensions used */
-    int nodes;                 /* tree size */
-    int rows;                  /* rows written to path */
-    int waypoints;             /* joint waypoints of the final path */
-    double best_pos_err;       /* m, closest gripper approach to p_T of the tree */
-    int best_node;             /* that node */
-    ovf_clearances clear;      /* along the final path */
+    int outcome;          /* OVF_REACHED, OVF_BUDGET (no path within the budget), OVF_BAD_ARG */
+    int iterations;       /* tree extensions used */
+    int nodes;            /* tree size */
+    int rows;             /* rows written to path */
+    int waypoints;        /* joint waypoints of the final path */
+    double best_pos_err;  /* m, closest gripper approach to p_T of the tree */
+    int best_node;        /* that node */
+    ovf_clearances clear; /* along the final path */
 } ovf_rrt_result;
 
 /* Plans from q0 with the problem's target, collision model, joint ranges

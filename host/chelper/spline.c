@@ -18,7 +18,8 @@ void ovf_spline_second(int n, const double *u, const double *y, double *m, doubl
         const double denom = 2.0 * (hl + hr) - (k > 1 ? hl * work[k - 1] : 0.0);
         work[k] = hr / denom;
         for (int c = 0; c < 3; c++) {
-            const double rhs = 6.0 * ((y[3 * (k + 1) + c] - y[3 * k + c]) / hr - (y[3 * k + c] - y[3 * (k - 1) + c]) / hl);
+            const double rhs =
+                6.0 * ((y[3 * (k + 1) + c] - y[3 * k + c]) / hr - (y[3 * k + c] - y[3 * (k - 1) + c]) / hl);
             m[3 * k + c] = (rhs - (k > 1 ? hl * m[3 * (k - 1) + c] : 0.0)) / denom;
         }
     }
@@ -29,8 +30,8 @@ void ovf_spline_second(int n, const double *u, const double *y, double *m, doubl
     }
 }
 
-void ovf_spline_reference(int n, const double *u, const double *y, const double *m, double t_f, const double *t,
-                          int nt, double *out)
+void ovf_spline_reference(int n, const double *u, const double *y, const double *m, double t_f, const double *t, int nt,
+                          double *out)
 {
     for (int r = 0; r < nt; r++) {
         double tau = t[r] / t_f;

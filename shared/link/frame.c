@@ -13,22 +13,19 @@ size_t link_cobs_encode(const uint8_t *in, size_t len, uint8_t *out, size_t cap)
 {
     /* Each block: a code byte (1 + number of non-zero bytes, 0xFF for a full
      * block without an implied zero) followed by those bytes. */
-    if (cap == 0)
-        return 0;
+    if (cap == 0) return 0;
     size_t code_at = 0, o = 1;
     uint8_t code = 1;
     for (size_t i = 0; i < len; i++) {
         if (in[i] != 0) {
-            if (o >= cap)
-                return 0;
+            if (o >= cap) return 0;
             out[o++] = in[i];
             code++;
         }
         if (in[i] == 0 || code == 0xFF) {
             out[code_at] = code;
             code = 1;
-            if (o >= cap)
-                return 0;
+            if (o >= cap) return 0;
             code_at = o++;
         }
     }
@@ -41,41 +38,34 @@ long link_cobs_decode(const uint8_t *in, size_t len, uint8_t *out, size_t cap)
     size_t i = 0, o = 0;
     while (i < len) {
         uint8_t code = in[i++];
-        if (code == 0)
-            return -1;
+        if (code == 0) return -1;
         for (uint8_t k = 1; k < code; k++) {
-            if (i >= len || in[i] == 0 || o >= cap)
-                return -1;
+            if (i >= len || in[i] == 0 || o >= cap) return -1;
             out[o++] = in[i++];
         }
         if (code != 0xFF && i < len) {
-            if (o >= cap)
-                return -1;
+            if (o >= cap) return -1;
             out[o++] = 0;
         }
     }
     return (long)o;
 }
 
-size_t link_frame_encode(uint8_t type, uint16_t seq, const uint8_t *payload, size_t len,
-                         uint8_t *out, size_t cap)
+size_t link_frame_encode(uint8_t type, uint16_t seq, const uint8_t *payload, size_t len, uint8_t *out, size_t cap)
 {
     uint8_t raw[LINK_MAX_RAW];
-    if (len > LINK_MAX_PAYLOAD || cap < 2)
-        return 0;
+    if (len > LINK_MAX_PAYLOAD || cap < 2) return 0;
     raw[0] = type;
     raw[1] = (uint8_t)seq;
     raw[2] = (uint8_t)(seq >> 8);
-    if (len > 0)
-        memcpy(raw + LINK_HDR_SIZE, payload, len);
+    if (len > 0) memcpy(raw + LINK_HDR_SIZE, payload, len);
     size_t n = LINK_HDR_SIZE + len;
     uint32_t crc = link_crc32(raw, n);
     for (int i = 0; i < 4; i++)
         raw[n++] = (uint8_t)(crc >> (8 * i));
     out[0] = 0;
     size_t enc = link_cobs_encode(raw, n, out + 1, cap - 2);
-    if (enc == 0)
-        return 0;
+    if (enc == 0) return 0;
     out[1 + enc] = 0;
     return enc + 2;
 }
@@ -102,8 +92,8 @@ static int finish(link_decoder *d, link_frame *out)
             st = LINK_DEC_SHORT;
         } else {
             size_t body = (size_t)n - LINK_CRC_SIZE;
-            uint32_t crc = (uint32_t)raw[body] | (uint32_t)raw[body + 1] << 8 |
-                           (uint32_t)raw[body + 2] << 16 | (uint32_t)raw[body + 3] << 24;
+            uint32_t crc = (uint32_t)raw[body] | (uint32_t)raw[body + 1] << 8 | (uint32_t)raw[body + 2] << 16 |
+                           (uint32_t)raw[body + 3] << 24;
             if (crc != link_crc32(raw, body)) {
                 d->crc_errors++;
                 st = LINK_DEC_CRC;
@@ -127,8 +117,7 @@ int link_decoder_feed(link_decoder *d, const uint8_t *data, size_t len, size_t *
     for (size_t i = 0; i < len; i++) {
         uint8_t b = data[i];
         if (b == 0) {
-            if (d->len == 0 && !d->overflow)
-                continue; /* empty frame: delimiter run between frames */
+            if (d->len == 0 && !d->overflow) continue; /* empty frame: delimiter run between frames */
             *used = i + 1;
             return finish(d, out);
         }

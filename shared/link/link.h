@@ -26,16 +26,16 @@
 /* cffi:begin */
 enum {
     LINK_PROTO_VERSION = 1,
-    LINK_CHUNK_MAX = 1024,     /* trajectory / log bytes carried by one frame */
-    LINK_MAX_PAYLOAD = 1032,   /* largest message body (chunk: offset + len + data) */
-    LINK_HDR_SIZE = 3,         /* type, seq */
+    LINK_CHUNK_MAX = 1024,   /* trajectory / log bytes carried by one frame */
+    LINK_MAX_PAYLOAD = 1032, /* largest message body (chunk: offset + len + data) */
+    LINK_HDR_SIZE = 3,       /* type, seq */
     LINK_CRC_SIZE = 4,
-    LINK_MAX_RAW = 1039,       /* header + payload + crc */
-    LINK_MAX_ENCODED = 1046,   /* leading 0 + COBS worst case (raw + raw/254 + 1) + trailing 0 */
-    LINK_TEXT_MAX = 64,        /* error texts, including the terminating NUL */
-    LINK_VERSION_MAX = 32,     /* firmware version string, including the NUL */
-    LINK_SHA_SIZE = 32,        /* SHA-256 digest */
-    LINK_WINDOW = 8            /* most requests a host may have outstanding */
+    LINK_MAX_RAW = 1039,     /* header + payload + crc */
+    LINK_MAX_ENCODED = 1046, /* leading 0 + COBS worst case (raw + raw/254 + 1) + trailing 0 */
+    LINK_TEXT_MAX = 64,      /* error texts, including the terminating NUL */
+    LINK_VERSION_MAX = 32,   /* firmware version string, including the NUL */
+    LINK_SHA_SIZE = 32,      /* SHA-256 digest */
+    LINK_WINDOW = 8          /* most requests a host may have outstanding */
 };
 
 /*
@@ -52,19 +52,20 @@ enum {
  * 0..LINK_CHUNK_MAX counting the DATA bytes after it, RLEN a u16 in
  * 1..LINK_CHUNK_MAX (a requested length), DATA[n] the LEN bytes.
  */
-#define LINK_CT_U8 uint8_t
-#define LINK_CT_U16 uint16_t
-#define LINK_CT_U32 uint32_t
-#define LINK_CT_U64 uint64_t
-#define LINK_CT_I32 int32_t
-#define LINK_CT_F64 double
-#define LINK_CT_BOOL uint8_t
+#define LINK_CT_U8    uint8_t
+#define LINK_CT_U16   uint16_t
+#define LINK_CT_U32   uint32_t
+#define LINK_CT_U64   uint64_t
+#define LINK_CT_I32   int32_t
+#define LINK_CT_F64   double
+#define LINK_CT_BOOL  uint8_t
 #define LINK_CT_BYTES uint8_t
-#define LINK_CT_TEXT char
-#define LINK_CT_LEN uint16_t
-#define LINK_CT_RLEN uint16_t
-#define LINK_CT_DATA uint8_t
+#define LINK_CT_TEXT  char
+#define LINK_CT_LEN   uint16_t
+#define LINK_CT_RLEN  uint16_t
+#define LINK_CT_DATA  uint8_t
 
+/* clang-format off */
 /* T(NAME, code, body): requests go host -> firmware, replies (>= 0x80) back. */
 #define LINK_TYPES(T)                                                                              \
     T(HELLO, 0x01, hello)             /* open a session; must be first; protocol version check */  \
@@ -141,34 +142,35 @@ enum {
 #define LINK_F_LOG_READ(S, A, x) S(x, U32, offset) S(x, RLEN, len)
 #define LINK_F_RESYNC(S, A, x) S(x, U16, expected)
 
+/* clang-format on */
 #define LINK_TYPE_ENUM_(NAME, code, body) LINK_T_##NAME = code,
 typedef enum { LINK_TYPES(LINK_TYPE_ENUM_) } link_type;
 
 typedef enum {
     LINK_E_NONE = 0,
-    LINK_E_VERSION = 1,      /* protocol version not supported */
-    LINK_E_NO_SESSION = 2,   /* request before HELLO (or after the firmware restarted) */
-    LINK_E_BAD_MSG = 3,      /* unknown type or malformed body */
-    LINK_E_BUSY = 4,         /* a trajectory is executing: cannot replace it */
-    LINK_E_TOO_LARGE = 5,    /* larger than the firmware's maximum */
-    LINK_E_NO_UPLOAD = 6,    /* chunk/commit without UPLOAD_BEGIN */
-    LINK_E_OFFSET = 7,       /* chunk not at the next expected offset */
-    LINK_E_INCOMPLETE = 8,   /* commit before all bytes arrived */
-    LINK_E_HASH = 9,         /* SHA-256 of received bytes differs */
-    LINK_E_INVALID = 10,     /* the firmware's own validation rejected the trajectory */
-    LINK_E_IO = 11,          /* storage failed; previous trajectory kept */
-    LINK_E_STATE = 12,       /* not possible in the current state (start without trajectory, fault latched...) */
-    LINK_E_NO_LOG = 13,      /* no telemetry log available */
-    LINK_E_RANGE = 14        /* read beyond the end of the log */
+    LINK_E_VERSION = 1,    /* protocol version not supported */
+    LINK_E_NO_SESSION = 2, /* request before HELLO (or after the firmware restarted) */
+    LINK_E_BAD_MSG = 3,    /* unknown type or malformed body */
+    LINK_E_BUSY = 4,       /* a trajectory is executing: cannot replace it */
+    LINK_E_TOO_LARGE = 5,  /* larger than the firmware's maximum */
+    LINK_E_NO_UPLOAD = 6,  /* chunk/commit without UPLOAD_BEGIN */
+    LINK_E_OFFSET = 7,     /* chunk not at the next expected offset */
+    LINK_E_INCOMPLETE = 8, /* commit before all bytes arrived */
+    LINK_E_HASH = 9,       /* SHA-256 of received bytes differs */
+    LINK_E_INVALID = 10,   /* the firmware's own validation rejected the trajectory */
+    LINK_E_IO = 11,        /* storage failed; previous trajectory kept */
+    LINK_E_STATE = 12,     /* not possible in the current state (start without trajectory, fault latched...) */
+    LINK_E_NO_LOG = 13,    /* no telemetry log available */
+    LINK_E_RANGE = 14      /* read beyond the end of the log */
 } link_error_code;
 
 typedef enum {
-    LINK_DEC_NONE = 0,       /* need more bytes */
-    LINK_DEC_FRAME = 1,      /* one good frame in *out */
-    LINK_DEC_CRC = 2,        /* a frame with a wrong CRC was dropped */
-    LINK_DEC_COBS = 3,       /* a frame with invalid COBS encoding was dropped */
-    LINK_DEC_OVERFLOW = 4,   /* a frame longer than LINK_MAX_ENCODED was dropped */
-    LINK_DEC_SHORT = 5       /* a frame shorter than header + crc was dropped */
+    LINK_DEC_NONE = 0,     /* need more bytes */
+    LINK_DEC_FRAME = 1,    /* one good frame in *out */
+    LINK_DEC_CRC = 2,      /* a frame with a wrong CRC was dropped */
+    LINK_DEC_COBS = 3,     /* a frame with invalid COBS encoding was dropped */
+    LINK_DEC_OVERFLOW = 4, /* a frame longer than LINK_MAX_ENCODED was dropped */
+    LINK_DEC_SHORT = 5     /* a frame shorter than header + crc was dropped */
 } link_dec_status;
 
 typedef enum {
@@ -182,60 +184,75 @@ typedef enum {
 typedef struct {
     uint8_t type;
     uint16_t seq;
-    uint16_t len;                       /* payload bytes */
+    uint16_t len; /* payload bytes */
     uint8_t payload[1032];
 } link_frame;
 
 typedef struct {
-    uint8_t buf[1046];                  /* encoded bytes since the last delimiter */
+    uint8_t buf[1046]; /* encoded bytes since the last delimiter */
     uint32_t len;
     uint8_t overflow;
     uint32_t frames, crc_errors, cobs_errors, overflows, shorts;
 } link_decoder;
 
-#define LINK_MEMBER_(x, kind, name) LINK_CT_##kind name;
+#define LINK_MEMBER_(x, kind, name)   LINK_CT_##kind name;
 #define LINK_ARRAY_(x, kind, name, n) LINK_CT_##kind name[n];
-#define LINK_STRUCT_(member, type, fields) typedef struct { fields(LINK_MEMBER_, LINK_ARRAY_, ~) } type;
+#define LINK_STRUCT_(member, type, fields)   \
+    typedef struct {                         \
+        fields(LINK_MEMBER_, LINK_ARRAY_, ~) \
+    } type;
 LINK_BODIES(LINK_STRUCT_)
 
 #define LINK_UNION_(member, type, fields) type member;
 typedef struct {
-    uint8_t type;                       /* link_type */
+    uint8_t type; /* link_type */
     uint16_t seq;
-    union { LINK_BODIES(LINK_UNION_) } u;
+    union {
+        LINK_BODIES(LINK_UNION_)
+    } u;
 } link_msg;
 
 typedef enum {
-    LINK_K_U8, LINK_K_U16, LINK_K_U32, LINK_K_U64, LINK_K_I32, LINK_K_F64,
-    LINK_K_BOOL, LINK_K_BYTES, LINK_K_TEXT, LINK_K_LEN, LINK_K_RLEN, LINK_K_DATA
+    LINK_K_U8,
+    LINK_K_U16,
+    LINK_K_U32,
+    LINK_K_U64,
+    LINK_K_I32,
+    LINK_K_F64,
+    LINK_K_BOOL,
+    LINK_K_BYTES,
+    LINK_K_TEXT,
+    LINK_K_LEN,
+    LINK_K_RLEN,
+    LINK_K_DATA
 } link_kind;
 
 /* One field of a body: the host iterates these (name = the struct member). */
 typedef struct {
     const char *name;
-    uint8_t kind;                       /* link_kind */
-    uint16_t count;                     /* array length; 1 for a scalar */
-    uint16_t offset;                    /* offsetof in the body struct */
+    uint8_t kind;    /* link_kind */
+    uint16_t count;  /* array length; 1 for a scalar */
+    uint16_t offset; /* offsetof in the body struct */
 } link_field;
 
 typedef struct {
-    const char *member;                 /* of link_msg.u; "" for an empty body */
+    const char *member; /* of link_msg.u; "" for an empty body */
     const link_field *fields;
     uint8_t nfields;
 } link_body;
 
 typedef struct {
     uint8_t active;
-    uint32_t nonce;                     /* of the HELLO that opened the session */
+    uint32_t nonce; /* of the HELLO that opened the session */
     uint16_t hello_seq;
-    uint16_t expected;                  /* next new seq */
-    uint16_t reply_len;                 /* cached encoded reply to seq expected-1 */
+    uint16_t expected;  /* next new seq */
+    uint16_t reply_len; /* cached encoded reply to seq expected-1 */
     uint8_t reply[1046];
 } link_session;
 
 /* --- checks (crc.c; the SHA-256 is the trajectory format's, firmware/traj.h) --- */
 uint32_t link_crc32(const uint8_t *data, size_t len);
-uint32_t link_crc32_update(uint32_t crc, const uint8_t *data, size_t len);  /* start with 0 */
+uint32_t link_crc32_update(uint32_t crc, const uint8_t *data, size_t len); /* start with 0 */
 
 /* --- COBS and frames (frame.c) --- */
 /* Encoded length, or 0 if it does not fit in cap. */
@@ -243,8 +260,7 @@ size_t link_cobs_encode(const uint8_t *in, size_t len, uint8_t *out, size_t cap)
 /* Decoded length, or -1 on invalid input or if it does not fit in cap. */
 long link_cobs_decode(const uint8_t *in, size_t len, uint8_t *out, size_t cap);
 /* One complete wire frame (with both delimiters); 0 if payload too long or cap too small. */
-size_t link_frame_encode(uint8_t type, uint16_t seq, const uint8_t *payload, size_t len,
-                         uint8_t *out, size_t cap);
+size_t link_frame_encode(uint8_t type, uint16_t seq, const uint8_t *payload, size_t len, uint8_t *out, size_t cap);
 void link_decoder_init(link_decoder *d);
 /* Consumes bytes from data until one frame completes (or is dropped); *used
  * gets the bytes consumed. Returns a link_dec_status; LINK_DEC_NONE means all

@@ -24,21 +24,17 @@ int link_session_classify(link_session *s, const link_msg *m)
         s->reply_len = 0;
         return LINK_SEQ_NEW;
     }
-    if (!s->active)
-        return LINK_SEQ_NO_SESSION;
+    if (!s->active) return LINK_SEQ_NO_SESSION;
     int16_t d = (int16_t)(uint16_t)(m->seq - s->expected);
-    if (d == 0)
-        return LINK_SEQ_NEW;
-    if (d < 0)
-        return s->reply_len > 0 ? LINK_SEQ_REPEAT : LINK_SEQ_GAP;
+    if (d == 0) return LINK_SEQ_NEW;
+    if (d < 0) return s->reply_len > 0 ? LINK_SEQ_REPEAT : LINK_SEQ_GAP;
     return LINK_SEQ_GAP;
 }
 
 void link_session_store_reply(link_session *s, const uint8_t *frame, size_t len)
 {
     s->expected = (uint16_t)(s->expected + 1);
-    if (len > sizeof s->reply)
-        len = 0;
+    if (len > sizeof s->reply) len = 0;
     memcpy(s->reply, frame, len);
     s->reply_len = (uint16_t)len;
 }

@@ -37,7 +37,8 @@ static double bound_of(const hilp_uncertainty *u, const ffd_params *p, int i)
 
 static void test_names_and_check(void)
 {
-    for (int i = 0; i < HILP_MM_NDRAWN; i++) CHECK(hilp_truth_name(i) != NULL);
+    for (int i = 0; i < HILP_MM_NDRAWN; i++)
+        CHECK(hilp_truth_name(i) != NULL);
     CHECK(hilp_truth_name(HILP_MM_NDRAWN) == NULL);
     CHECK(hilp_truth_name(-1) == NULL);
     CHECK(strcmp(hilp_truth_name(22), "encoder_zero_1") == 0);
@@ -64,7 +65,8 @@ static void test_names_and_check(void)
     b.length_m = 10.0;
     hilp_truth t;
     int refused = 0;
-    for (uint64_t s = 0; s < 20; s++) refused += hilp_truth_draw(&b, &p, s, &t) == FFD_BAD_ARG;
+    for (uint64_t s = 0; s < 20; s++)
+        refused += hilp_truth_draw(&b, &p, s, &t) == FFD_BAD_ARG;
     CHECK(refused > 0);
 }
 
@@ -104,7 +106,8 @@ static void test_draws_bounded_and_seeded(void)
     /* Uniform over +-bound: 2000 draws come within 1 % of each bound and average near zero. */
     for (int i = 0; i < HILP_MM_NDRAWN; i++) {
         if (!(largest[i] > 0.99 && fabs(mean[i]) < 0.06)) {
-            fprintf(stderr, "drawn %s: largest %.3f of its bound, mean %.3f\n", hilp_truth_name(i), largest[i], mean[i]);
+            fprintf(stderr, "drawn %s: largest %.3f of its bound, mean %.3f\n", hilp_truth_name(i), largest[i],
+                    mean[i]);
             CHECK(0);
         }
     }
@@ -112,7 +115,8 @@ static void test_draws_bounded_and_seeded(void)
     CHECK(hilp_truth_draw(&u, &p, 1, &a) == FFD_OK);
     CHECK(hilp_truth_draw(&u, &p, 2, &b) == FFD_OK);
     int differ = 0;
-    for (int i = 0; i < HILP_MM_NDRAWN; i++) differ += a.drawn[i] != b.drawn[i];
+    for (int i = 0; i < HILP_MM_NDRAWN; i++)
+        differ += a.drawn[i] != b.drawn[i];
     CHECK(differ == HILP_MM_NDRAWN);
 }
 
@@ -128,12 +132,15 @@ static void test_switches_independent(void)
     hilp_truth a, b;
     CHECK(hilp_truth_draw(&u, &p, 7, &a) == FFD_OK);
     CHECK(hilp_truth_draw(&off, &p, 7, &b) == FFD_OK);
-    for (int i = 0; i < 25; i++) CHECK(a.drawn[i] == b.drawn[i]);
-    for (int i = 25; i < 28; i++) CHECK(b.drawn[i] == 0.0 && a.drawn[i] != 0.0);
+    for (int i = 0; i < 25; i++)
+        CHECK(a.drawn[i] == b.drawn[i]);
+    for (int i = 25; i < 28; i++)
+        CHECK(b.drawn[i] == 0.0 && a.drawn[i] != 0.0);
     off = u;
     off.effects &= ~(unsigned)HILP_MM_DRAG;
     CHECK(hilp_truth_draw(&off, &p, 7, &b) == FFD_OK);
-    for (int k = 0; k < 4; k++) CHECK(b.drag_N_s_m[k] == 0.0 && b.drag_N_m_s[k] == 0.0);
+    for (int k = 0; k < 4; k++)
+        CHECK(b.drag_N_s_m[k] == 0.0 && b.drag_N_m_s[k] == 0.0);
     CHECK(memcmp(a.drawn, b.drawn, sizeof a.drawn) == 0);
 }
 
@@ -186,7 +193,8 @@ static void test_drag_power(void)
     double Q[6] = {0, 0, 0, 0, 0, 0};
     hilp_drag_add(&p, c, k, q, qd, Q);
     double power = 0.0;
-    for (int i = 0; i < 6; i++) power += qd[i] * Q[i];
+    for (int i = 0; i < 6; i++)
+        power += qd[i] * Q[i];
     double expect = 0.0, h = 1e-6;
     for (int b = 0; b < 4; b++) {
         double qp[6], qm[6], rp[2], rm[2];
@@ -197,7 +205,8 @@ static void test_drag_power(void)
         CHECK(ffd_body_com(&p, qp, b, rp) == FFD_OK);
         CHECK(ffd_body_com(&p, qm, b, rm) == FFD_OK);
         double vx = (rp[0] - rm[0]) / (2 * h), vy = (rp[1] - rm[1]) / (2 * h), w = qd[2];
-        for (int j = 1; j <= b; j++) w += qd[2 + j];
+        for (int j = 1; j <= b; j++)
+            w += qd[2 + j];
         expect -= c[b] * (vx * vx + vy * vy) + k[b] * w * w;
     }
     CHECK(power < 0.0);
@@ -279,7 +288,8 @@ static void test_drag_decay_rate(void)
     double lin0[2], ang0, lin[2], ang;
     ffd_momentum(&c.body, s.q, s.qd, lin0, &ang0);
     const double zero[3] = {0, 0, 0};
-    for (int k = 0; k < 1000; k++) CHECK(hilp_step(&s, &c, zero, 0.002) == FFD_OK);
+    for (int k = 0; k < 1000; k++)
+        CHECK(hilp_step(&s, &c, zero, 0.002) == FFD_OK);
     ffd_momentum(&c.body, s.q, s.qd, lin, &ang);
     /* Only the chaser is braked, so it falls behind the system's CoM (v_ch <= P / m_total) and the
      * momentum decays a little slower than a rigid body's exp(-c t / m_total), never faster; the

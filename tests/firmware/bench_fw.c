@@ -15,7 +15,8 @@ static struct sim s;
  * callgrind --toggle-collect=replay and the qemu trace can isolate it. */
 __attribute__((noinline)) static void replay(struct fw_core *c, const struct fw_in *rec, int n, struct fw_out *out)
 {
-    for (int i = 0; i < n; i++) fw_core_step(c, &rec[i], out);
+    for (int i = 0; i < n; i++)
+        fw_core_step(c, &rec[i], out);
 }
 
 static double now_s(void)
@@ -39,7 +40,8 @@ int main(int argc, char **argv)
         fprintf(stderr, "bench_fw: closed loop did not start\n");
         return 1;
     }
-    for (int k = 0; k < 100; k++) sim_step(&s);
+    for (int k = 0; k < 100; k++)
+        sim_step(&s);
     /* record n cycles of real inputs (frames, datagrams) together with the core state before them */
     struct fw_in *rec = malloc(sizeof(struct fw_in) * (size_t)n);
     struct fw_core *start = malloc(sizeof *start), *c = malloc(sizeof *c);

@@ -30,15 +30,15 @@
 #define SIM_DEG (3.14159265358979323846 / 180.0)
 
 struct sim_drive {
-    enum cia402_state st;   /* CiA 402 state (as the drive's statusword decodes) */
-    int operational;        /* NMT operational */
-    int hb_enabled;         /* 0: error control silent (no heartbeat, no boot-up): HILP_INJ_NO_HEARTBEAT */
-    int tpdo_enabled;       /* 0: TPDO stops: HILP_INJ_NO_TPDO */
-    int refuse_enable;      /* 1: takes no transition towards Operation enabled: HILP_INJ_REFUSE_ENABLE */
-    int blocked;            /* 1: joint mechanically blocked: hilp_state.blocked */
-    int stuck;              /* 1: encoder stuck at its last reading: HILP_INJ_ENCODER_STUCK */
-    uint64_t last_hb_ns;    /* nominal time of the drive's last heartbeat / boot-up */
-    enum cia402_state st_seen;  /* the view's values after the last tick, to see a test's writes */
+    enum cia402_state st;      /* CiA 402 state (as the drive's statusword decodes) */
+    int operational;           /* NMT operational */
+    int hb_enabled;            /* 0: error control silent (no heartbeat, no boot-up): HILP_INJ_NO_HEARTBEAT */
+    int tpdo_enabled;          /* 0: TPDO stops: HILP_INJ_NO_TPDO */
+    int refuse_enable;         /* 1: takes no transition towards Operation enabled: HILP_INJ_REFUSE_ENABLE */
+    int blocked;               /* 1: joint mechanically blocked: hilp_state.blocked */
+    int stuck;                 /* 1: encoder stuck at its last reading: HILP_INJ_ENCODER_STUCK */
+    uint64_t last_hb_ns;       /* nominal time of the drive's last heartbeat / boot-up */
+    enum cia402_state st_seen; /* the view's values after the last tick, to see a test's writes */
     int operational_seen;
 };
 
@@ -53,7 +53,7 @@ struct sim {
     hilp_config plant_cfg;
     hilp_state plant;
     hilp_bus bus;
-    ffd_status plant_status;       /* first failure of the plant (FFD_OK while it integrates) */
+    ffd_status plant_status; /* first failure of the plant (FFD_OK while it integrates) */
     uint64_t tick;
     uint64_t period_ns;
     struct fw_can_frame pending[FW_IN_MAX_FRAMES];
@@ -64,9 +64,9 @@ struct sim {
     uint64_t vision_period_ns;
     uint64_t last_vision_ns;
     uint32_t vision_seq;
-    double vision_gripper_offset[3];  /* added to the true gripper pose sent (inconsistent with the encoders) */
-    double vision_scene_offset[2];    /* added to the gripper and chaser positions sent (consistent) */
-    int inject_dgram_on;              /* 1: inject_dgram is added to every tick's datagrams */
+    double vision_gripper_offset[3]; /* added to the true gripper pose sent (inconsistent with the encoders) */
+    double vision_scene_offset[2];   /* added to the gripper and chaser positions sent (consistent) */
+    int inject_dgram_on;             /* 1: inject_dgram is added to every tick's datagrams */
     struct fw_dgram inject_dgram;
     enum fw_cmd cmd;
     uint32_t cmd_seq;
@@ -227,8 +227,7 @@ static inline void sim_read_views(struct sim *s)
 }
 
 /* Hands frames to the C drives at nominal time now; what they send is delivered at the next tick. */
-static inline void sim_bus(struct sim *s, const struct fw_can_frame *in, uint32_t n_in, uint64_t now_ns,
-                           int power_on)
+static inline void sim_bus(struct sim *s, const struct fw_can_frame *in, uint32_t n_in, uint64_t now_ns, int power_on)
 {
     hilp_frame hin[FW_OUT_MAX_FRAMES], hout[32];
     uint32_t n = n_in < FW_OUT_MAX_FRAMES ? n_in : FW_OUT_MAX_FRAMES;
@@ -240,9 +239,8 @@ static inline void sim_bus(struct sim *s, const struct fw_can_frame *in, uint32_
     }
     ffd_status st = FFD_OK;
     int nout = power_on ? hilp_bus_power_on(&s->bus, 0.0, hout, 32)
-                                         : hilp_bus_rx(&s->bus, &s->plant, &s->plant_cfg, hin, (int)n,
-                                                       (double)now_ns * 1e-9, 1.0 / (double)s->cfg.rate_hz, hout,
-                                                       32, &st);
+                        : hilp_bus_rx(&s->bus, &s->plant, &s->plant_cfg, hin, (int)n, (double)now_ns * 1e-9,
+                                      1.0 / (double)s->cfg.rate_hz, hout, 32, &st);
     if (st != FFD_OK && s->plant_status == FFD_OK) s->plant_status = st;
     for (int i = 0; i < nout; i++) {
         struct fw_can_frame f = {hout[i].id, hout[i].dlc, 0, {0}};
@@ -259,7 +257,8 @@ static inline void sim_step(struct sim *s)
     in->now_ns = now;
     sim_apply_views(s);
     sim_bus(s, NULL, 0, now, s->tick == 0); /* power on at tick 0, then the drives' own clock: heartbeats due now */
-    for (uint32_t i = 0; i < s->ninject; i++) sim_push(s, &s->inject[i]);
+    for (uint32_t i = 0; i < s->ninject; i++)
+        sim_push(s, &s->inject[i]);
     s->ninject = 0;
     memcpy(in->frames, s->pending, sizeof(struct fw_can_frame) * s->npending);
     in->n_frames = s->npending;
@@ -309,9 +308,12 @@ static inline int sim_make_traj(struct sim *s, double duration_s, const double d
         double t = (double)i / s->cfg.rate_hz, u = t / duration_s, sh = 3 * u * u - 2 * u * u * u;
         double *r = smp + (size_t)TRAJ_COLUMNS * i;
         r[0] = t;
-        for (int k = 0; k < 3; k++) r[1 + k] = g0[k] + d[k] * sh;
-        for (int k = 0; k < 3; k++) r[4 + k] = q0[3 + k];
-        for (int k = 0; k < 3; k++) r[7 + k] = q0[k];
+        for (int k = 0; k < 3; k++)
+            r[1 + k] = g0[k] + d[k] * sh;
+        for (int k = 0; k < 3; k++)
+            r[4 + k] = q0[3 + k];
+        for (int k = 0; k < 3; k++)
+            r[7 + k] = q0[k];
     }
     traj_status st = traj_encode(s->cfg.rate_hz, n, smp, s->traj, traj_image_size(n), &s->traj_len);
     free(smp);

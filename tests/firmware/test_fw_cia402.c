@@ -46,7 +46,8 @@ static void test_enable_sequence(void)
     CHECK(nmt == 3);
     CHECK(s.core.state == FW_STATE_BOOT);
     CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
-    for (int j = 0; j < FW_NJ; j++) CHECK(sim_last_cw(&s, j) == 0x0000 && s.d[j].operational);
+    for (int j = 0; j < FW_NJ; j++)
+        CHECK(sim_last_cw(&s, j) == 0x0000 && s.d[j].operational);
     sim_command(&s, FW_CMD_START);
     uint16_t seq[16];
     int n = 0, sdo_before_enable = 0;
@@ -63,7 +64,8 @@ static void test_enable_sequence(void)
     /* Disable voltage while 0x6061 and 0x6076 are read by SDO, then the CiA 402 sequence */
     CHECK(n == 4 && seq[0] == 0x0000 && seq[1] == 0x0006 && seq[2] == 0x0007 && seq[3] == 0x000F);
     CHECK(sdo_before_enable);
-    for (int j = 0; j < FW_NJ; j++) CHECK(s.d[j].st == CIA402_OPERATION_ENABLED);
+    for (int j = 0; j < FW_NJ; j++)
+        CHECK(s.d[j].st == CIA402_OPERATION_ENABLED);
     /* second START while running is refused */
     sim_command(&s, FW_CMD_START);
     sim_step(&s);
@@ -75,7 +77,8 @@ static void test_enable_sequence(void)
     CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
     /* the drives finish their quick stop ramp (0x605A = 2: 10 ms = 5 cycles) before they reach
      * Switch on disabled by themselves; CiA 402 lets Disable voltage cut it short only for 5-8 */
-    for (int k = 0; k < 5; k++) sim_step(&s);
+    for (int k = 0; k < 5; k++)
+        sim_step(&s);
     for (int j = 0; j < FW_NJ; j++) {
         CHECK(sim_last_cw(&s, j) == 0x0000);
         CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);
@@ -94,18 +97,21 @@ static void test_start_refusals(void)
     const double d[3] = {0.02, 0.0, 0.0};
     CHECK(sim_make_traj(&s, 1.0, d) == 0);
     s.vision_gripper_offset[1] = 0.05; /* gripper 5 cm from the first sample */
-    for (int k = 0; k < 10; k++) sim_step(&s);
+    for (int k = 0; k < 10; k++)
+        sim_step(&s);
     sim_command(&s, FW_CMD_START);
     sim_step(&s);
     CHECK(s.core.cmd_result == FW_CMD_E_START_POSE && s.core.state == FW_STATE_IDLE);
     s.vision_gripper_offset[1] = 0.0;
     s.vision_enabled = 0;
-    for (int k = 0; k < 30; k++) sim_step(&s); /* 60 ms without vision > vision_stale_ms */
+    for (int k = 0; k < 30; k++)
+        sim_step(&s); /* 60 ms without vision > vision_stale_ms */
     sim_command(&s, FW_CMD_START);
     sim_step(&s);
     CHECK(s.core.cmd_result == FW_CMD_E_VISION && s.core.state == FW_STATE_IDLE);
     s.vision_enabled = 1;
-    for (int k = 0; k < 10; k++) sim_step(&s);
+    for (int k = 0; k < 10; k++)
+        sim_step(&s);
     sim_command(&s, FW_CMD_START);
     sim_step(&s);
     CHECK(s.core.cmd_result == FW_CMD_OK && s.core.state == FW_STATE_ENABLING);
@@ -134,7 +140,8 @@ static void test_sync_counter(void)
         s.overruns = k == 20 ? 2 : 0;
         sim_step(&s);
         int periods = 1 + (int)s.overruns;
-        for (int i = 0; i < periods; i++) expect = expect == 0 ? 1 : expect % 4 + 1;
+        for (int i = 0; i < periods; i++)
+            expect = expect == 0 ? 1 : expect % 4 + 1;
         if (k == 0) expect = 1; /* the first SYNC is 1 whatever the ticks before it */
         for (uint32_t i = 0; i < s.out.n_frames; i++)
             if (s.out.frames[i].id == s.cfg.sync_cob_id) {
@@ -173,7 +180,8 @@ static void test_drive_not_in_torque_mode(void)
         csp_drive_2();
         sim_step(&s);
         CHECK(s.core.state != FW_STATE_RUNNING);
-        for (int j = 0; j < FW_NJ; j++) torque |= s.core.torque[j] != 0.0;
+        for (int j = 0; j < FW_NJ; j++)
+            torque |= s.core.torque[j] != 0.0;
     }
     CHECK(s.core.first_fault == FW_FAULT_DRIVE_MODE && s.core.fault_node == 2 && !torque);
     CHECK(k == 252); /* the step of FW_FAULT_ENABLE_TIMEOUT: enable_timeout_ms = 500 ms = 250 cycles after the start */
@@ -182,11 +190,13 @@ static void test_drive_not_in_torque_mode(void)
            s.core.fault_node, s.core.fault_code);
     /* while RUNNING: the next cycle */
     sim_command(&s, FW_CMD_RESET_FAULTS);
-    for (int i = 0; i < 10; i++) sim_step(&s);
+    for (int i = 0; i < 10; i++)
+        sim_step(&s);
     CHECK(s.core.state == FW_STATE_IDLE && s.core.faults == 0);
     sim_command(&s, FW_CMD_START);
     CHECK(sim_run_until(&s, FW_STATE_RUNNING, 500) >= 0);
-    for (int i = 0; i < 20; i++) sim_step(&s);
+    for (int i = 0; i < 20; i++)
+        sim_step(&s);
     CHECK(s.core.state == FW_STATE_RUNNING && s.core.faults == 0);
     csp_drive_2();
     sim_step(&s);
@@ -217,7 +227,9 @@ static void test_checks_before_enable(void)
         for (k = 0; k < 100 && !s.core.faults && s.core.state != FW_STATE_RUNNING; k++) {
             struct fw_can_frame *a = sdo_answer(2);
             if (variant == 0 && a && a->data[1] == 0x61 && a->data[2] == 0x60) a->data[4] = 8; /* 0x6061 = CSP */
-            if (variant == 2) while ((a = sdo_answer(3)) != NULL) a->id = 0x7FF; /* node 3 has no SDO server */
+            if (variant == 2)
+                while ((a = sdo_answer(3)) != NULL)
+                    a->id = 0x7FF; /* node 3 has no SDO server */
             sim_step(&s);
             for (int j = 0; j < FW_NJ; j++) { /* Shutdown, Switch on, Enable operation never sent */
                 uint16_t cw = sim_last_cw(&s, j);
@@ -225,7 +237,8 @@ static void test_checks_before_enable(void)
             }
         }
         CHECK(!enabled && s.core.state == FW_STATE_FAULT);
-        if (variant == 0) CHECK(s.core.first_fault == FW_FAULT_DRIVE_MODE && s.core.fault_node == 2 && s.core.fault_code == 8);
+        if (variant == 0)
+            CHECK(s.core.first_fault == FW_FAULT_DRIVE_MODE && s.core.fault_node == 2 && s.core.fault_code == 8);
         if (variant == 1)
             CHECK(s.core.first_fault == FW_FAULT_DRIVE_CONFIG && s.core.fault_node == 1 && s.core.fault_code == 100);
         if (variant == 2) {
@@ -233,7 +246,9 @@ static void test_checks_before_enable(void)
             CHECK(s.core.fault_code == CO_SDO_ABORT_TIMEOUT && k == 51); /* 100 ms SDO timeout */
         }
         printf("check before enable (%s): fault %s node %u code 0x%x after %d cycles\n",
-               variant == 0 ? "0x6061 = 8" : variant == 1 ? "0x6076 = 100 mN m, config 120" : "no SDO answer",
+               variant == 0   ? "0x6061 = 8"
+               : variant == 1 ? "0x6076 = 100 mN m, config 120"
+                              : "no SDO answer",
                fw_fault_name(s.core.first_fault), s.core.fault_node, s.core.fault_code, k);
         sim_free(&s);
     }

@@ -37,13 +37,14 @@ int main(void)
     CHECK(memcmp(&e, &c, sizeof c) == 0);
     /* values, hex, comments, spaces, joint keys */
     fw_config_defaults(&c);
-    CHECK(fw_config_parse(&c, "# comment\n  rate_hz = 250  # two fifty\n\njoint2_gear_ratio=160\r\n"
-                              "sync_cob_id = 0x090\ncan_interface = vcan0\nfeedforward = 0\n",
+    CHECK(fw_config_parse(&c,
+                          "# comment\n  rate_hz = 250  # two fifty\n\njoint2_gear_ratio=160\r\n"
+                          "sync_cob_id = 0x090\ncan_interface = vcan0\nfeedforward = 0\n",
                           err, sizeof err) == 0);
     CHECK(c.rate_hz == 250 && c.joint[1].gear_ratio == 160.0 && c.sync_cob_id == 0x90);
     CHECK(strcmp(c.can_interface, "vcan0") == 0 && c.feedforward == 0);
     /* rejected */
-    rejects("rate_hz = 1000\n", "rate_hz");          /* bus load above 50 % */
+    rejects("rate_hz = 1000\n", "rate_hz"); /* bus load above 50 % */
     rejects("rate_hz = 500x\n", "line 1");
     rejects("\nrate_hz = -5\n", "line 2");
     rejects("nonsense = 1\n", "unknown key");
@@ -122,8 +123,10 @@ int main(void)
     }
     /* every value prints as text that parses back to the same value */
     fw_config_defaults(&e);
-    CHECK(fw_config_parse(&e, "joint2_gear_ratio = 0.1e3\nrobot_link1_mass_kg = 2.8100000000000001\n"
-                              "log_dir = /tmp/runs#1\n", err, sizeof err) == 0);
+    CHECK(fw_config_parse(&e,
+                          "joint2_gear_ratio = 0.1e3\nrobot_link1_mass_kg = 2.8100000000000001\n"
+                          "log_dir = /tmp/runs#1\n",
+                          err, sizeof err) == 0);
     static char all[16384];
     size_t used = 0;
     for (size_t i = 0;; i++) {

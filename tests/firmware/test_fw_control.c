@@ -90,7 +90,8 @@ static void test_estimator(void)
     fw_estimator ez = e;
     CHECK(fw_estimator_fix(&ez, &p, g, q, q + 3, &z) == FFD_OK);
     CHECK(fw_estimator_fix(&e, &p, g, q, q + 3, NULL) == FFD_OK);
-    for (int i = 0; i < 3; i++) CHECK(ez.fk_fix[i] == e.fk_fix[i]); /* the context's gripper is the kinematic one */
+    for (int i = 0; i < 3; i++)
+        CHECK(ez.fk_fix[i] == e.fk_fix[i]); /* the context's gripper is the kinematic one */
     /* joint rates (0.2, -0.3, 0.25) rad/s with zero momentum, 0.2 s = 100 cycles without vision */
     double w[3] = {0.2, -0.3, 0.25}, vch[3];
     int ok = 1;
@@ -99,11 +100,15 @@ static void test_estimator(void)
         ok &= ffd_chaser_velocity(&p, q, w, vch) == FFD_OK;
         double qm[6], vm[3];
         memcpy(qm, q, sizeof qm);
-        for (int i = 0; i < 3; i++) qm[i] += 0.001 * vch[i];
-        for (int i = 0; i < 3; i++) qm[3 + i] += 0.001 * w[i];
+        for (int i = 0; i < 3; i++)
+            qm[i] += 0.001 * vch[i];
+        for (int i = 0; i < 3; i++)
+            qm[3 + i] += 0.001 * w[i];
         ok &= ffd_chaser_velocity(&p, qm, w, vm) == FFD_OK;
-        for (int i = 0; i < 3; i++) q[i] += 0.002 * vm[i];
-        for (int i = 0; i < 3; i++) q[3 + i] += 0.002 * w[i];
+        for (int i = 0; i < 3; i++)
+            q[i] += 0.002 * vm[i];
+        for (int i = 0; i < 3; i++)
+            q[3 + i] += 0.002 * w[i];
         ok &= fw_estimator_propagate(&e, &p, q + 3, w, 0.002, &z) == FFD_OK;
     }
     CHECK(ok);
@@ -112,7 +117,8 @@ static void test_estimator(void)
     ffd_q_from_pose(e.chaser, q + 3, qe);
     CHECK(ffd_dynamic_jacobian(&p, qe, JD) == FFD_OK);
     ffd_zero_momentum_dynamic_jacobian(&z, JDz);
-    for (int i = 0; i < 9; i++) CHECK_NEAR(JDz[i], JD[i], 1e-12);
+    for (int i = 0; i < 9; i++)
+        CHECK_NEAR(JDz[i], JD[i], 1e-12);
     ffd_gripper_pose(&p, q, g);
     CHECK_NEAR(e.gripper[0], g[0], 5e-4);
     CHECK_NEAR(e.gripper[1], g[1], 5e-4);
@@ -164,8 +170,8 @@ static void test_closed_loop(void)
     double rms1, fin1, psi1, rms0, fin0, psi0;
     CHECK(closed_loop(1, &rms1, &fin1, &psi1) == 0);
     CHECK(closed_loop(0, &rms0, &fin0, &psi0) == 0);
-    CHECK(rms1 < 2e-3);      /* with feed-forward: mm-level tracking */
-    CHECK(fin1 < 1e-3);      /* after the hold */
+    CHECK(rms1 < 2e-3); /* with feed-forward: mm-level tracking */
+    CHECK(fin1 < 1e-3); /* after the hold */
     CHECK(psi1 < 0.2 * SIM_DEG);
     CHECK(fin0 < 2e-3);
     CHECK(rms1 < 0.5 * rms0); /* feed-forward removes the proportional law's lag */

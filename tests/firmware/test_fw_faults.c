@@ -46,9 +46,11 @@ static void check_latched_and_reset(uint32_t bit, const char *name)
     CHECK(s.core.cmd_result == FW_CMD_OK);
     CHECK(s.core.state == FW_STATE_IDLE);
     CHECK(s.core.faults == 0);
-    for (int j = 0; j < FW_NJ; j++) CHECK(sim_last_cw(&s, j) == CIA402_CW_FAULT_RESET);
+    for (int j = 0; j < FW_NJ; j++)
+        CHECK(sim_last_cw(&s, j) == CIA402_CW_FAULT_RESET);
     sim_step(&s);
-    for (int j = 0; j < FW_NJ; j++) CHECK(sim_last_cw(&s, j) == CIA402_CW_DISABLE_VOLTAGE);
+    for (int j = 0; j < FW_NJ; j++)
+        CHECK(sim_last_cw(&s, j) == CIA402_CW_DISABLE_VOLTAGE);
     CHECK(s.core.faults == 0);
 }
 
@@ -67,7 +69,8 @@ static int setup_run(void)
 {
     if (setup() != 0) return -1;
     int r = sim_boot_and_run(&s);
-    for (int k = 0; k < 50 && r == 0; k++) sim_step(&s); /* well inside the run */
+    for (int k = 0; k < 50 && r == 0; k++)
+        sim_step(&s); /* well inside the run */
     return r == 0 && s.core.state == FW_STATE_RUNNING ? 0 : -1;
 }
 
@@ -77,7 +80,8 @@ static void test_emcy(void)
     /* EMCY with error code 0 ("no error") is not a fault */
     struct fw_can_frame f = {0x080 + 2, 8, 0, {0x00, 0x00, 0x00, 0, 0, 0, 0, 0}};
     s.inject[s.ninject++] = f;
-    for (int k = 0; k < 5; k++) sim_step(&s);
+    for (int k = 0; k < 5; k++)
+        sim_step(&s);
     CHECK(s.core.faults == 0 && s.core.state == FW_STATE_RUNNING);
     f.data[0] = 0x10;
     f.data[1] = 0x23; /* 0x2310 continuous over-current */
@@ -95,7 +99,8 @@ static void test_heartbeat(void)
 {
     CHECK(setup_run() == 0);
     /* stop drive 2's heartbeat right after one was sent */
-    while (s.d[1].last_hb_ns != (s.tick - 1) * s.period_ns) sim_step(&s);
+    while (s.d[1].last_hb_ns != (s.tick - 1) * s.period_ns)
+        sim_step(&s);
     uint64_t last_hb_tick = s.tick - 1;
     s.d[1].hb_enabled = 0;
     int k = react(FW_FAULT_HEARTBEAT, 400);
@@ -125,7 +130,8 @@ static void test_can_bus(void)
     /* error warning only: no fault */
     struct fw_can_frame f = {FW_CAN_ERR_CRTL, 8, FW_CAN_ERROR, {0, 0x04, 0, 0, 0, 0, 0, 0}};
     s.inject[s.ninject++] = f;
-    for (int k = 0; k < 3; k++) sim_step(&s);
+    for (int k = 0; k < 3; k++)
+        sim_step(&s);
     CHECK(s.core.faults == 0);
     f.data[1] = FW_CAN_ERR_CRTL_TX_PASSIVE;
     s.inject[s.ninject++] = f;
@@ -161,7 +167,8 @@ static void test_tpdo(void)
 static void test_vision(void)
 {
     CHECK(setup_run() == 0);
-    while (s.last_vision_ns != (s.tick - 1) * s.period_ns) sim_step(&s);
+    while (s.last_vision_ns != (s.tick - 1) * s.period_ns)
+        sim_step(&s);
     uint64_t last = s.tick - 1;
     s.vision_enabled = 0;
     /* 150 ms of dropout: the pose is propagated from encoders + zero momentum, no fault */
@@ -215,10 +222,10 @@ static void test_vision_rejects(void)
         memcpy(dg[i].data, good, FW_VISION_LEN);
         dg[i].len = FW_VISION_LEN;
     }
-    dg[0].data[30] ^= 1;  /* CRC mismatch */
-    dg[1].len = 75;       /* wrong length */
+    dg[0].data[30] ^= 1; /* CRC mismatch */
+    dg[1].len = 75;      /* wrong length */
     struct fw_vision_sample old = v;
-    old.seq = seq0;       /* not newer */
+    old.seq = seq0; /* not newer */
     fw_vision_encode(&old, dg[2].data);
     struct fw_vision_sample frozen = v;
     frozen.seq = seq0 + 2;
@@ -272,7 +279,8 @@ static void test_singular(void)
     int k, torque_seen = 0, first_tracking = -1;
     for (k = 0; k < 100; k++) {
         int all_enabled = 1;
-        for (int j = 0; j < FW_NJ; j++) all_enabled &= s.d[j].st == CIA402_OPERATION_ENABLED;
+        for (int j = 0; j < FW_NJ; j++)
+            all_enabled &= s.d[j].st == CIA402_OPERATION_ENABLED;
         sim_step(&s);
         for (uint32_t i = 0; i < s.out.n_frames; i++)
             if (s.out.frames[i].id >= 0x201 && s.out.frames[i].id <= 0x203)
@@ -297,7 +305,8 @@ static void test_joint_position(void)
     s.cfg.joint[0].max_rad = q0[3] + 0.02;
     CHECK(sim_init_cfg(&s) == 0);
     CHECK(sim_boot_and_run(&s) == 0);
-    for (int k = 0; k < 20; k++) sim_step(&s);
+    for (int k = 0; k < 20; k++)
+        sim_step(&s);
     s.q[3] = q0[3] + 0.021;
     int k = react(FW_FAULT_JOINT_POSITION, 10);
     CHECK(k == 1 && s.core.first_fault == FW_FAULT_JOINT_POSITION && s.core.fault_code == 1);
@@ -315,7 +324,8 @@ static void test_joint_velocity(void)
     CHECK(k == 1 && s.core.first_fault == FW_FAULT_JOINT_VELOCITY && s.core.fault_code == 2);
     report("joint_velocity", k - 1, "after the TPDO carrying |dtheta2| > joint2_rate_max_rad_s");
     s.qd[4] = 0.0;
-    for (int j = 0; j < 6; j++) s.qd[j] = 0.0;
+    for (int j = 0; j < 6; j++)
+        s.qd[j] = 0.0;
     check_latched_and_reset(FW_FAULT_JOINT_VELOCITY, "joint velocity");
     sim_free(&s);
 }
@@ -361,7 +371,8 @@ static void test_tracking(void)
     CHECK(sim_init_cfg(&s) == 0);
     CHECK(sim_boot_and_run(&s) == 0);
     s.d[2].blocked = 1;
-    for (k = 0; k < 3000 && !s.core.faults; k++) sim_step(&s);
+    for (k = 0; k < 3000 && !s.core.faults; k++)
+        sim_step(&s);
     CHECK(s.core.first_fault == FW_FAULT_TRACKING && s.core.fault_code == 3 && sim_outputs_safe(&s));
     sim_free(&s);
 }
@@ -383,7 +394,8 @@ static void test_encoder(void)
     /* Below the limit (vision noise, latency) nothing happens. */
     CHECK(setup_run() == 0);
     s.vision_gripper_offset[0] = 0.008;
-    for (int i = 0; i < 200; i++) sim_step(&s);
+    for (int i = 0; i < 200; i++)
+        sim_step(&s);
     CHECK(s.core.faults == 0 && s.core.state == FW_STATE_RUNNING);
     CHECK(s.core.encoder_vision_err[0] > 0.007 && s.core.encoder_vision_err[0] < 0.009);
     s.vision_gripper_offset[0] = 0.0;
@@ -392,14 +404,16 @@ static void test_encoder(void)
     /* A stuck encoder (joint 2 repeats its last position): eq. (23) keeps
      * tracking the vision pose while the arm strays; the check stops it. */
     CHECK(setup_run() == 0);
-    for (int i = 0; i < 20; i++) sim_step(&s);
+    for (int i = 0; i < 20; i++)
+        sim_step(&s);
     s.d[1].stuck = 1;
     k = react(FW_FAULT_ENCODER, 3000);
     CHECK(k > 0 && s.core.first_fault == FW_FAULT_ENCODER);
     report("encoder-stuck", k, "joint 2 encoder stuck on a moving arm, until the mismatch passes 10 mm");
     double g[3];
     ffd_gripper_pose(&s.p, s.q, g);
-    printf("encoder stuck: arm stopped with the gripper %.1f mm off FK(encoders)\n", s.core.encoder_vision_err[0] * 1e3);
+    printf("encoder stuck: arm stopped with the gripper %.1f mm off FK(encoders)\n",
+           s.core.encoder_vision_err[0] * 1e3);
     s.d[1].stuck = 0;
     sim_free(&s);
 }
@@ -438,9 +452,11 @@ static void test_signal(void)
     s.signal = 0;
     CHECK(fw_core_init(&s.core, &s.cfg, &s.p) == 0);
     CHECK(sim_run_until(&s, FW_STATE_IDLE, 2000) >= 0);
-    for (int i = 0; i < 20; i++) sim_step(&s);
+    for (int i = 0; i < 20; i++)
+        sim_step(&s);
     CHECK(s.core.state == FW_STATE_IDLE && s.core.faults == 0);
-    for (int j = 0; j < FW_NJ; j++) CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);
+    for (int j = 0; j < FW_NJ; j++)
+        CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);
     sim_command(&s, FW_CMD_START);
     CHECK(sim_run_until(&s, FW_STATE_RUNNING, 500) >= 0);
     sim_free(&s);
@@ -455,7 +471,8 @@ static void test_stop_waits_for_quick_stop(void)
     int saw_qsa = 0, disable_in_qsa = 0;
     for (int k = 0; k < 100 && (k == 0 || s.core.state == FW_STATE_STOPPING); k++) {
         int qsa[FW_NJ];
-        for (int j = 0; j < FW_NJ; j++) qsa[j] = s.d[j].st == CIA402_QUICK_STOP_ACTIVE; /* what the core sees now */
+        for (int j = 0; j < FW_NJ; j++)
+            qsa[j] = s.d[j].st == CIA402_QUICK_STOP_ACTIVE; /* what the core sees now */
         sim_step(&s);
         for (int j = 0; j < FW_NJ; j++) {
             saw_qsa |= qsa[j];
@@ -464,7 +481,8 @@ static void test_stop_waits_for_quick_stop(void)
     }
     CHECK(saw_qsa && !disable_in_qsa);
     CHECK(s.core.state == FW_STATE_IDLE && s.core.faults == 0);
-    for (int j = 0; j < FW_NJ; j++) CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);
+    for (int j = 0; j < FW_NJ; j++)
+        CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);
     sim_free(&s);
 }
 
@@ -478,8 +496,10 @@ static void test_drive_fault_in_idle(void)
     sim_command(&s, FW_CMD_RESET_FAULTS);
     sim_step(&s);
     CHECK(s.core.cmd_result == FW_CMD_OK && s.core.state == FW_STATE_IDLE);
-    for (int j = 0; j < FW_NJ; j++) CHECK(sim_last_cw(&s, j) == CIA402_CW_FAULT_RESET);
-    for (int k = 0; k < 5; k++) sim_step(&s);
+    for (int j = 0; j < FW_NJ; j++)
+        CHECK(sim_last_cw(&s, j) == CIA402_CW_FAULT_RESET);
+    for (int k = 0; k < 5; k++)
+        sim_step(&s);
     s.d[1].st = CIA402_FAULT;
     int k = react(FW_FAULT_DRIVE, 10);
     CHECK(k >= 0 && s.core.first_fault == FW_FAULT_DRIVE && s.core.fault_node == 2);
@@ -489,7 +509,8 @@ static void test_drive_fault_in_idle(void)
     sim_step(&s);
     CHECK(s.core.cmd_result == FW_CMD_E_FAULTS);
     check_latched_and_reset(FW_FAULT_DRIVE, "drive-idle");
-    for (int k2 = 0; k2 < 10; k2++) sim_step(&s);
+    for (int k2 = 0; k2 < 10; k2++)
+        sim_step(&s);
     CHECK(s.d[1].st == CIA402_SWITCH_ON_DISABLED && s.core.state == FW_STATE_IDLE && s.core.faults == 0);
     sim_free(&s);
 }
@@ -573,7 +594,8 @@ static void test_emergency_frames(void)
     CHECK(setup_run() == 0);
     fw_core_emergency_frames(&s.core, &s.out);
     CHECK(sim_outputs_safe(&s));
-    for (int j = 0; j < FW_NJ; j++) CHECK(sim_last_cw(&s, j) == CIA402_CW_QUICK_STOP);
+    for (int j = 0; j < FW_NJ; j++)
+        CHECK(sim_last_cw(&s, j) == CIA402_CW_QUICK_STOP);
     int nmt = 0;
     for (uint32_t i = 0; i < s.out.n_frames; i++)
         nmt += s.out.frames[i].id == 0 && s.out.frames[i].data[0] == CO_NMT_PRE_OPERATIONAL;
@@ -598,8 +620,10 @@ static void test_idle_faults_and_stop(void)
     CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
     CHECK(s.core.faults == 0);
     /* Switch on disabled once the drives' quick stop ramp (0x605A = 2, 10 ms = 5 cycles) is done */
-    for (int k = 0; k < 5; k++) sim_step(&s);
-    for (int j = 0; j < FW_NJ; j++) CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);
+    for (int k = 0; k < 5; k++)
+        sim_step(&s);
+    for (int j = 0; j < FW_NJ; j++)
+        CHECK(s.d[j].st == CIA402_SWITCH_ON_DISABLED);
     sim_free(&s);
 }
 

@@ -158,13 +158,16 @@ int main(void)
     int hl = fw_tlm_format_header(line, sizeof line);
     CHECK(hl > 0 && fw_tlm_format_record(line + hl, sizeof line - (size_t)hl, &t) > 0);
     CHECK(fw_tlm_format_record(line, 20, &t) == -1); /* too small: refused, not truncated silently */
-    CHECK(fw_tlm_format_header(line, sizeof line) == hl && fw_tlm_format_record(line + hl, sizeof line - (size_t)hl, &t) > 0);
+    CHECK(fw_tlm_format_header(line, sizeof line) == hl &&
+          fw_tlm_format_record(line + hl, sizeof line - (size_t)hl, &t) > 0);
     CHECK(strncmp(line, "cycle,t,run_id,state,sample,x_ref", 33) == 0);
     char *rec = strchr(line, '\n') + 1;
     CHECK(strncmp(rec, "42,0.000000,0,0,0,1.25,", 23) == 0);
     int commas_h = 0, commas_r = 0;
-    for (char *p = line; p < rec; p++) commas_h += *p == ',';
-    for (char *p = rec; *p; p++) commas_r += *p == ',';
+    for (char *p = line; p < rec; p++)
+        commas_h += *p == ',';
+    for (char *p = rec; *p; p++)
+        commas_r += *p == ',';
     CHECK(commas_h == 32 && commas_r == 32);
     CHECK(strstr(rec, ",0x0010,") != NULL);
     return CTEST_END("test_fw_mailbox");

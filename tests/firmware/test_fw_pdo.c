@@ -70,7 +70,7 @@ int main(void)
     CHECK_NEAR(co_joint_angle_rad(j, 131072), pi / 2, 1e-12);
     CHECK_NEAR(co_joint_angle_rad(j, -262144), -pi, 1e-12);
     CHECK_NEAR(co_joint_rate_rad_s(j, 1000), 1000 * 2 * pi / 60 / 100, 1e-12);
-    CHECK(co_torque_to_pm(j, 5.0) == 500);   /* 5 N m / (100 * 0.1 N m) = 0.5 = 500 per mille */
+    CHECK(co_torque_to_pm(j, 5.0) == 500);    /* 5 N m / (100 * 0.1 N m) = 0.5 = 500 per mille */
     CHECK(co_torque_to_pm(j, -0.0104) == -1); /* rounding */
     CHECK(co_torque_to_pm(j, 1e9) == 32767);  /* saturation */
     CHECK(co_torque_to_pm(j, -1e9) == -32767);

@@ -29,17 +29,20 @@ int main(void)
     CHECK(sat == 1);
     /* integral accumulates e dt */
     p = make(0, 10, 0, 2, 5);
-    for (int k = 0; k < 100; k++) (void)fw_pid_step(&p, 0.05, 0, dt, &sat);
+    for (int k = 0; k < 100; k++)
+        (void)fw_pid_step(&p, 0.05, 0, dt, &sat);
     CHECK_NEAR(p.integral, 100 * 0.05 * dt, 1e-12);
     CHECK_NEAR(fw_pid_step(&p, 0.0, 0, dt, &sat), 10 * 100 * 0.05 * dt, 1e-12);
     /* integral clamp: |ki * integral| <= i_max */
     p = make(0, 10, 0, 2, 5);
-    for (int k = 0; k < 100000; k++) (void)fw_pid_step(&p, 0.5, 0, dt, &sat);
+    for (int k = 0; k < 100000; k++)
+        (void)fw_pid_step(&p, 0.5, 0, dt, &sat);
     CHECK_NEAR(p.ki * p.integral, 2.0, 1e-12);
     CHECK(sat == 0);
     /* anti-windup: while saturated by a large error, the integral does not grow ... */
     p = make(30, 10, 0, 5, 5);
-    for (int k = 0; k < 5000; k++) (void)fw_pid_step(&p, 1.0, 0, dt, &sat);
+    for (int k = 0; k < 5000; k++)
+        (void)fw_pid_step(&p, 1.0, 0, dt, &sat);
     CHECK(sat == 1);
     CHECK(p.integral == 0.0);
     /* ... so when the error reverses the output leaves saturation at once */
@@ -49,7 +52,7 @@ int main(void)
     /* without anti-windup (reference) an integral of 5000 * dt would have held the output at +5 */
     /* integrating towards leaving saturation is allowed */
     p = make(30, 10, 0, 5, 5);
-    p.integral = 0.4; /* ki * integral = 4 */
+    p.integral = 0.4;                         /* ki * integral = 4 */
     (void)fw_pid_step(&p, -1.0, 0, dt, &sat); /* u = -30 + 4 -> saturated negative, e < 0 pushes further */
     CHECK_NEAR(p.integral, 0.4, 0);
     (void)fw_pid_step(&p, 0.1, 0, dt, &sat); /* u = 3 + 4 = 7 saturated positive, e > 0: frozen */

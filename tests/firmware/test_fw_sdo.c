@@ -20,7 +20,10 @@ static enum co_sdo_result answer(uint8_t node, const uint8_t d[8], uint64_t now)
     return co_sdo_rx(&c, &f, now, &tx, &have_tx);
 }
 
-static int sent(uint8_t node, const uint8_t d[8]) { return tx.id == CO_SDO_TX_BASE + (uint32_t)node && tx.len == 8 && !memcmp(tx.data, d, 8); }
+static int sent(uint8_t node, const uint8_t d[8])
+{
+    return tx.id == CO_SDO_TX_BASE + (uint32_t)node && tx.len == 8 && !memcmp(tx.data, d, 8);
+}
 
 static void test_expedited(void)
 {

@@ -31,8 +31,8 @@ static void send_frame(uint32_t id, const uint8_t *data, uint8_t len)
 
 static void send_release(uint32_t counter, uint8_t frames, uint8_t dgrams)
 {
-    uint8_t d[6] = {(uint8_t)counter, (uint8_t)(counter >> 8), (uint8_t)(counter >> 16), (uint8_t)(counter >> 24),
-                    frames, dgrams};
+    uint8_t d[6] = {
+        (uint8_t)counter, (uint8_t)(counter >> 8), (uint8_t)(counter >> 16), (uint8_t)(counter >> 24), frames, dgrams};
     send_frame(FW_LOCKSTEP_COB_ID, d, sizeof d);
 }
 

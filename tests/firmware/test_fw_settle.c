@@ -19,7 +19,8 @@ static double hold(double g_c, double d, double t_s, int settle, int *crossings)
     for (int i = 0; i < (int)lround(t_s / dt); i++) {
         double err[3] = {-x[0], -x[1], -x[2]}; /* reference r = 0 */
         if (settle) fw_settle_step(integral, err, g_c, dt, vmax, vel);
-        for (int k = 0; k < 3; k++) x[k] += dt * (g_c * err[k] + vel[k] + d);
+        for (int k = 0; k < 3; k++)
+            x[k] += dt * (g_c * err[k] + vel[k] + d);
         if (i > 0 && err[0] * prev < 0.0) (*crossings)++;
         prev = err[0];
     }
@@ -43,7 +44,8 @@ int main(void)
     /* Anti-windup: against a disturbance larger than its authority the correction stays at vel_max. */
     double integral[3] = {0, 0, 0}, vel[3];
     const double big[3] = {1.0, -1.0, 1.0}, vmax[3] = {0.005, 0.005, 0.0087};
-    for (int i = 0; i < 10000; i++) fw_settle_step(integral, big, g_c, 0.002, vmax, vel);
+    for (int i = 0; i < 10000; i++)
+        fw_settle_step(integral, big, g_c, 0.002, vmax, vel);
     CHECK_NEAR(vel[0], 0.005, 1e-12);
     CHECK_NEAR(vel[1], -0.005, 1e-12);
     CHECK_NEAR(vel[2], 0.0087, 1e-12);

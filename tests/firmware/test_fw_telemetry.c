@@ -53,7 +53,8 @@ int main(void)
     CHECK(sim_make_traj(&s, 1.0, d) == 0);
     CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
     /* nothing logged while idle */
-    for (int k = 0; k < 50; k++) step_and_log();
+    for (int k = 0; k < 50; k++)
+        step_and_log();
     CHECK(fw_tlm_writer_drain(&w) == 0);
     char path[320];
     uint32_t run = 0;
@@ -90,9 +91,11 @@ int main(void)
 
     /* run 2 ends in a fault: logged 250 cycles into the fault reaction, then closed */
     sim_command(&s, FW_CMD_START);
-    for (int k = 0; k < 100; k++) step_and_log();
+    for (int k = 0; k < 100; k++)
+        step_and_log();
     s.d[1].tpdo_enabled = 0;
-    for (int k = 0; k < 400; k++) step_and_log();
+    for (int k = 0; k < 400; k++)
+        step_and_log();
     CHECK(s.core.state == FW_STATE_FAULT);
     (void)fw_tlm_writer_drain(&w);
     CHECK(fw_mailbox_log_info(&mb, path, sizeof path, &run, &complete) == 0);
@@ -106,8 +109,8 @@ int main(void)
     /* a restarted daemon continues after the newest log and never replaces one */
     CHECK(fw_tlm_last_run(dir) == 2);
     char other[400];
-    snprintf(other, sizeof other, "touch '%s/run-000009.csv' '%s/run-000011.txt' '%s/run-12.csv' '%s/xrun-000013.csv'", dir,
-             dir, dir, dir);
+    snprintf(other, sizeof other, "touch '%s/run-000009.csv' '%s/run-000011.txt' '%s/run-12.csv' '%s/xrun-000013.csv'",
+             dir, dir, dir, dir);
     CHECK(system(other) == 0);
     CHECK(fw_tlm_last_run(dir) == 9);
     CHECK(fw_tlm_last_run("/nonexistent/dir") == 0);
@@ -118,9 +121,11 @@ int main(void)
     CHECK(s.core.run_id == 2 && s.core.state == FW_STATE_FAULT);
     s.d[1].tpdo_enabled = 1;
     sim_command(&s, FW_CMD_RESET_FAULTS);
-    for (int k = 0; k < 10; k++) step_and_log();
+    for (int k = 0; k < 10; k++)
+        step_and_log();
     sim_command(&s, FW_CMD_START);
-    for (int k = 0; k < 20; k++) step_and_log();
+    for (int k = 0; k < 20; k++)
+        step_and_log();
     CHECK(s.core.run_id == 3 && s.core.state == FW_STATE_RUNNING);
     (void)fw_tlm_writer_drain(&w);
     CHECK(w.failed == 1); /* refused, reported */
@@ -130,7 +135,8 @@ int main(void)
     sim_command(&s, FW_CMD_STOP);
     CHECK(sim_run_until(&s, FW_STATE_IDLE, 200) >= 0);
     sim_command(&s, FW_CMD_START);
-    for (int k = 0; k < 5; k++) step_and_log();
+    for (int k = 0; k < 5; k++)
+        step_and_log();
     CHECK(s.core.run_id == 10);
 
     /* thread body: quit drains and returns */

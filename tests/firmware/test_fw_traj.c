@@ -22,7 +22,8 @@ static void fk_row(const ffd_params *p, int i)
     double q[6], g[3];
     ffd_q_from_pose(&rows[i][TRAJ_COL_X_CH], &rows[i][TRAJ_COL_THETA1], q);
     ffd_gripper_pose(p, q, g);
-    for (int k = 0; k < 3; k++) rows[i][TRAJ_COL_X + k] = g[k];
+    for (int k = 0; k < 3; k++)
+        rows[i][TRAJ_COL_X + k] = g[k];
 }
 
 /* A consistent 2 s manoeuvre: joints on a cosine bump from rest, chaser drifting, gripper by FK. */
@@ -94,15 +95,18 @@ static void test_meaning(void)
     refused(&lim, TRAJ_E_JOINT_ACCEL, 99, TRAJ_COL_THETA3, "acceleration");
     /* a 1 m jump of the gripper reference */
     manoeuvre(p);
-    for (int i = 400; i < MN; i++) rows[i][TRAJ_COL_X] += 1.0;
+    for (int i = 400; i < MN; i++)
+        rows[i][TRAJ_COL_X] += 1.0;
     refused(&lim, TRAJ_E_JUMP, 400, TRAJ_COL_X, "sample 400");
     /* a reference 0.5 m off the joints' kinematics, smooth */
     manoeuvre(p);
-    for (int i = 0; i < MN; i++) rows[i][TRAJ_COL_Y] += 0.5;
+    for (int i = 0; i < MN; i++)
+        rows[i][TRAJ_COL_Y] += 0.5;
     refused(&lim, TRAJ_E_KINEMATICS, 0, TRAJ_COL_X, "inconsistent with the kinematics");
     /* drifting off the kinematics from sample 700: refused where it passes traj_fk_max_m = 2 mm */
     manoeuvre(p);
-    for (int i = 700; i < MN; i++) rows[i][TRAJ_COL_X] += 1.5e-5 * (double)(i - 700); /* 2 mm at 833.3 */
+    for (int i = 700; i < MN; i++)
+        rows[i][TRAJ_COL_X] += 1.5e-5 * (double)(i - 700); /* 2 mm at 833.3 */
     refused(&lim, TRAJ_E_KINEMATICS, 834, TRAJ_COL_X, "sample 834");
     /* the chaser teleports (gripper consistent with it) */
     manoeuvre(p);
@@ -143,7 +147,8 @@ static void hex_is(const uint8_t h[32], const char *want)
 
 static void le32(uint8_t *p, uint32_t v)
 {
-    for (int i = 0; i < 4; i++) p[i] = (uint8_t)(v >> (8 * i));
+    for (int i = 0; i < 4; i++)
+        p[i] = (uint8_t)(v >> (8 * i));
 }
 
 int main(void)
@@ -159,7 +164,8 @@ int main(void)
     /* incremental in odd pieces equals one shot */
     traj_sha256_ctx c;
     traj_sha256_init(&c);
-    for (size_t i = 0; i < strlen(m); i += 7) traj_sha256_update(&c, (const uint8_t *)m + i, strlen(m) - i < 7 ? strlen(m) - i : 7);
+    for (size_t i = 0; i < strlen(m); i += 7)
+        traj_sha256_update(&c, (const uint8_t *)m + i, strlen(m) - i < 7 ? strlen(m) - i : 7);
     uint8_t h2[32];
     traj_sha256_final(&c, h2);
     CHECK(memcmp(h, h2, 32) == 0);
@@ -168,7 +174,8 @@ int main(void)
     enum { N = 501 };
     static double smp[N * TRAJ_COLUMNS], back[TRAJ_COLUMNS];
     for (int i = 0; i < N; i++)
-        for (int k = 0; k < TRAJ_COLUMNS; k++) smp[i * TRAJ_COLUMNS + k] = k == 0 ? i / 500.0 : sin(0.01 * i + k);
+        for (int k = 0; k < TRAJ_COLUMNS; k++)
+            smp[i * TRAJ_COLUMNS + k] = k == 0 ? i / 500.0 : sin(0.01 * i + k);
     size_t cap = traj_image_size(N), len = 0;
     CHECK(cap == 64 + 80 * N);
     uint8_t *img = malloc(cap + 16);
@@ -179,12 +186,13 @@ int main(void)
     CHECK(th.rate_hz == 500 && th.count == N);
     CHECK(traj_validate(img, len, 0, NULL) == TRAJ_OK);
     traj_sample(img, 123, back);
-    for (int k = 0; k < TRAJ_COLUMNS; k++) CHECK(back[k] == smp[123 * TRAJ_COLUMNS + k]);
+    for (int k = 0; k < TRAJ_COLUMNS; k++)
+        CHECK(back[k] == smp[123 * TRAJ_COLUMNS + k]);
     CHECK(traj_value(img, 500, TRAJ_COL_PSI_CH) == smp[500 * TRAJ_COLUMNS + 9]);
-    CHECK(traj_id(th.hash) == ((uint64_t)th.hash[0] | ((uint64_t)th.hash[1] << 8) | ((uint64_t)th.hash[7] << 56) |
-                               ((uint64_t)th.hash[2] << 16) | ((uint64_t)th.hash[3] << 24) |
-                               ((uint64_t)th.hash[4] << 32) | ((uint64_t)th.hash[5] << 40) |
-                               ((uint64_t)th.hash[6] << 48)));
+    CHECK(traj_id(th.hash) ==
+          ((uint64_t)th.hash[0] | ((uint64_t)th.hash[1] << 8) | ((uint64_t)th.hash[7] << 56) |
+           ((uint64_t)th.hash[2] << 16) | ((uint64_t)th.hash[3] << 24) | ((uint64_t)th.hash[4] << 32) |
+           ((uint64_t)th.hash[5] << 40) | ((uint64_t)th.hash[6] << 48)));
     /* the hash covers header fields and samples: SHA-256(bytes 0..31 || samples) */
     traj_sha256_init(&c);
     traj_sha256_update(&c, img, 32);
@@ -212,16 +220,16 @@ int main(void)
     MUT(bad[16] = 9, TRAJ_E_HEADER);
     MUT(bad[18] = 72, TRAJ_E_HEADER);
     MUT(bad[25] = 1, TRAJ_E_HEADER);
-    MUT(le32(bad + 8, 250), TRAJ_E_RATE);     /* not the control rate */
+    MUT(le32(bad + 8, 250), TRAJ_E_RATE); /* not the control rate */
     MUT(le32(bad + 8, 0), TRAJ_E_RATE);
     MUT(le32(bad + 8, 2001), TRAJ_E_RATE);
     MUT(le32(bad + 12, 1), TRAJ_E_COUNT);
     MUT(le32(bad + 12, 60001), TRAJ_E_COUNT);
-    MUT(le32(bad + 12, N - 1), TRAJ_E_SIZE);  /* truncated or extended */
+    MUT(le32(bad + 12, N - 1), TRAJ_E_SIZE); /* truncated or extended */
     MUT(blen = cap - 80, TRAJ_E_SIZE);
     MUT(blen = cap + 1, TRAJ_E_SIZE);
     MUT(bad[64 + 80 * 200 + 17] ^= 0x01, TRAJ_E_HASH); /* one flipped bit in the samples */
-    MUT(bad[40] ^= 0x80, TRAJ_E_HASH);                /* in the stored hash */
+    MUT(bad[40] ^= 0x80, TRAJ_E_HASH);                 /* in the stored hash */
     CHECK(traj_parse_header(img, 64, 500, &th) == TRAJ_OK && th.count == N);
     CHECK(traj_parse_header(img, 64, 250, &th) == TRAJ_E_RATE);
     /* non-finite value and non-uniform time, with a correct hash */
@@ -238,7 +246,8 @@ int main(void)
     smp[10 * TRAJ_COLUMNS + 0] -= 1.5e-6; /* within 1 us */
     CHECK(traj_encode(500, N, smp, bad, cap, &len) == TRAJ_OK);
     CHECK(traj_validate(bad, len, 500, NULL) == TRAJ_OK);
-    for (int s = 0; s <= TRAJ_E_ARG; s++) CHECK(strlen(traj_status_str((traj_status)s)) > 0);
+    for (int s = 0; s <= TRAJ_E_ARG; s++)
+        CHECK(strlen(traj_status_str((traj_status)s)) > 0);
 
     /* files */
     char path[] = "/tmp/test_fw_traj_XXXXXX";

@@ -28,7 +28,8 @@ static void test_stream_order_and_restart(void)
     uint64_t now = 1000000000ull;
     uint32_t seq = 500;
     uint64_t ts = 77000000ull;
-    for (int i = 0; i < 10; i++, seq++, ts += 10000, now += 10000000ull) CHECK(offer(&rx, seq, ts, now) == FW_VISION_ACCEPTED);
+    for (int i = 0; i < 10; i++, seq++, ts += 10000, now += 10000000ull)
+        CHECK(offer(&rx, seq, ts, now) == FW_VISION_ACCEPTED);
     /* lost datagrams: seq jumps by 5 over 50 ms, still the stream */
     seq += 4, ts += 40000, now += 40000000ull;
     CHECK(offer(&rx, seq, ts, now) == FW_VISION_ACCEPTED);
@@ -129,7 +130,8 @@ static void test_seam_sender_and_flood(void)
     n = fw_seam_udp_recv(&seam, out, FW_IN_MAX_DGRAMS);
     CHECK(n == FW_IN_MAX_DGRAMS);
     for (int i = 0; i < n; i++)
-        CHECK(fw_vision_parse(out[i].data, out[i].len, &w) == FW_VISION_OK && w.seq == 140u - FW_IN_MAX_DGRAMS + (uint32_t)i);
+        CHECK(fw_vision_parse(out[i].data, out[i].len, &w) == FW_VISION_OK &&
+              w.seq == 140u - FW_IN_MAX_DGRAMS + (uint32_t)i);
     CHECK(fw_seam_udp_recv(&seam, out, FW_IN_MAX_DGRAMS) == 0);
     close(good);
     close(bad);
@@ -140,12 +142,15 @@ int main(void)
 {
     CHECK(fw_crc32((const uint8_t *)"123456789", 9) == 0xCBF43926u); /* CRC-32/ISO-HDLC check value */
     CHECK(fw_crc32((const uint8_t *)"", 0) == 0);
-    struct fw_vision_sample v = {0x01020304u, 0x1122334455667788ull, {1.0, 0.55, -1.5707963267948966}, {0.2, 0.7, -0.25}},
+    struct fw_vision_sample v = {0x01020304u,
+                                 0x1122334455667788ull,
+                                 {1.0, 0.55, -1.5707963267948966},
+                                 {0.2, 0.7, -0.25}},
                             w;
     uint8_t b[FW_VISION_LEN];
     fw_vision_encode(&v, b);
-    const uint8_t head[24] = {'O', 'V', 'F', 'V', 1, 0, 3, 0, 0x04, 0x03, 0x02, 0x01, 0, 0, 0, 0,
-                              0x88, 0x77, 0x66, 0x55, 0x44, 0x33, 0x22, 0x11};
+    const uint8_t head[24] = {'O', 'V', 'F', 'V', 1,    0,    3,    0,    0x04, 0x03, 0x02, 0x01,
+                              0,   0,   0,   0,   0x88, 0x77, 0x66, 0x55, 0x44, 0x33, 0x22, 0x11};
     CHECK(memcmp(b, head, 24) == 0);
     const uint8_t one[8] = {0, 0, 0, 0, 0, 0, 0xF0, 0x3F}; /* 1.0 little-endian */
     CHECK(memcmp(b + 24, one, 8) == 0);
@@ -153,7 +158,8 @@ int main(void)
     CHECK(crc == fw_crc32(b, 72));
     CHECK(fw_vision_parse(b, FW_VISION_LEN, &w) == FW_VISION_OK);
     CHECK(w.seq == v.seq && w.timestamp_us == v.timestamp_us);
-    for (int i = 0; i < 3; i++) CHECK(w.gripper[i] == v.gripper[i] && w.chaser[i] == v.chaser[i]);
+    for (int i = 0; i < 3; i++)
+        CHECK(w.gripper[i] == v.gripper[i] && w.chaser[i] == v.chaser[i]);
     uint8_t m[FW_VISION_LEN + 4];
     /* each single-bit flip anywhere is caught */
     int caught = 0;
@@ -166,10 +172,11 @@ int main(void)
     CHECK(fw_vision_parse(b, 75, &w) == FW_VISION_E_LEN);
     memcpy(m, b, FW_VISION_LEN);
     CHECK(fw_vision_parse(m, 77, &w) == FW_VISION_E_LEN);
-#define RECRC(buf)                                                           \
-    do {                                                                     \
-        uint32_t c_ = fw_crc32(buf, 72);                                     \
-        for (int k_ = 0; k_ < 4; k_++) (buf)[72 + k_] = (uint8_t)(c_ >> (8 * k_)); \
+#define RECRC(buf)                                      \
+    do {                                                \
+        uint32_t c_ = fw_crc32(buf, 72);                \
+        for (int k_ = 0; k_ < 4; k_++)                  \
+            (buf)[72 + k_] = (uint8_t)(c_ >> (8 * k_)); \
     } while (0)
     memcpy(m, b, FW_VISION_LEN);
     m[3] = 'X';

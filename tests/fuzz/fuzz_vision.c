@@ -35,7 +35,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
                 rejected_run++;
             } else {
                 if (rx.seq != s.seq || rx.ts_us != s.timestamp_us || rx.rx_ns != now) abort();
-                if (v == FW_VISION_RESYNCED && (rejected_run + 1 < FW_VISION_RESYNC_COUNT || rx.restarts != before.restarts + 1))
+                if (v == FW_VISION_RESYNCED &&
+                    (rejected_run + 1 < FW_VISION_RESYNC_COUNT || rx.restarts != before.restarts + 1))
                     abort();
                 rejected_run = 0;
             }

@@ -127,7 +127,8 @@ int main(void)
     s.trace = rec;
     s.trace_ctx = &t;
     CHECK(store_begin(&s, SIZE) == STORE_OK);
-    for (uint32_t off = 0; off < SIZE; off += CHUNK) CHECK(store_write(&s, off, new_v + off, CHUNK) == STORE_OK);
+    for (uint32_t off = 0; off < SIZE; off += CHUNK)
+        CHECK(store_write(&s, off, new_v + off, CHUNK) == STORE_OK);
     CHECK(store_flush(&s) == STORE_OK);
     CHECK(store_publish(&s) == STORE_OK);
     CHECK(t.n == 2 + SIZE / CHUNK + 3);
@@ -135,8 +136,9 @@ int main(void)
     int after_ok = 0;
     int bad = check_trace(&t, &states, &after_ok);
     CHECK(bad == 0 && after_ok);
-    printf("store crash states: %d calls recorded, %ld crash states enumerated, %d without exactly one complete version\n",
-           t.n, states, bad);
+    printf(
+        "store crash states: %d calls recorded, %ld crash states enumerated, %d without exactly one complete version\n",
+        t.n, states, bad);
 
     /* the checker can fail: without the candidate's fsync, a state has the rename but not the data */
     struct trace m = {0};

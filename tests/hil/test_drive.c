@@ -25,8 +25,7 @@ static hilp_frame frame(uint32_t id, uint8_t dlc, const uint8_t *data)
     memset(&f, 0, sizeof f);
     f.id = id;
     f.dlc = dlc;
-    if (dlc)
-        memcpy(f.data, data, dlc);
+    if (dlc) memcpy(f.data, data, dlc);
     return f;
 }
 
@@ -61,8 +60,7 @@ static void cycle(uint16_t cw, const int16_t tq[3])
 static const hilp_frame *find(uint32_t id)
 {
     for (int i = 0; i < nout; i++)
-        if (out[i].id == id)
-            return &out[i];
+        if (out[i].id == id) return &out[i];
     return NULL;
 }
 
@@ -75,8 +73,7 @@ static uint16_t tpdo_sw(int node)
 static int32_t tpdo_pos(int node)
 {
     const hilp_frame *f = find(0x180u + (uint32_t)node);
-    if (!f)
-        return 0;
+    if (!f) return 0;
     return (int32_t)((uint32_t)f->data[2] | ((uint32_t)f->data[3] << 8) | ((uint32_t)f->data[4] << 16) |
                      ((uint32_t)f->data[5] << 24));
 }
@@ -110,8 +107,7 @@ static void wait_until(double t)
 /* Past the power-on initialisation (0x2104, 20 ms): Switch on disabled. */
 static void settle(void)
 {
-    if (now < 0.020)
-        wait_until(0.020);
+    if (now < 0.020) wait_until(0.020);
 }
 
 static void enable_all(void)
@@ -260,8 +256,7 @@ static void test_heartbeats(void)
             hilp_frame f = frame(0x77F, 1, &s);
             rx(&f, 1);
             for (int i = 0; i < nout; i++)
-                if (out[i].id >= 0x701 && out[i].id <= 0x703)
-                    hb[out[i].id - 0x701]++;
+                if (out[i].id >= 0x701 && out[i].id <= 0x703) hb[out[i].id - 0x701]++;
         }
         cycle(0x0000, ZERO);
         for (int i = 0; i < nout; i++)
@@ -283,8 +278,7 @@ static void test_heartbeats(void)
             if (out[i].id >= 0x081 && out[i].id <= 0x083) {
                 emcy++;
                 CHECK(out[i].data[0] == 0x30 && out[i].data[1] == 0x81);
-                if (t_emcy < 0)
-                    t_emcy = now;
+                if (t_emcy < 0) t_emcy = now;
             }
     }
     CHECK(emcy == 3);
@@ -302,8 +296,7 @@ static void test_heartbeats(void)
     for (int k = 0; k < 200; k++) {
         cycle(0x000F, tq);
         CHECK(find(0x181) == NULL);
-        if (find(0x701))
-            hb0++;
+        if (find(0x701)) hb0++;
     }
     CHECK(hb0 == 0);
     CHECK(tpdo_pos(2) == stuck);
@@ -369,8 +362,7 @@ static void test_pump(void)
         while (recv(fw, &r, sizeof r, MSG_DONTWAIT) == (ssize_t)sizeof r)
             if (r.id >= 0x181 && r.id <= 0x183) {
                 tpdos++;
-                if (r.id == 0x181)
-                    sw = (uint16_t)(r.data[0] | (r.data[1] << 8));
+                if (r.id == 0x181) sw = (uint16_t)(r.data[0] | (r.data[1] << 8));
             }
         CHECK(tpdos == 3);
     }
@@ -412,13 +404,17 @@ static uint32_t sdo_read(int node, uint16_t index, uint8_t sub, int *aborted)
 /* Expedited download of size bytes; 0 or the abort code. */
 static uint32_t sdo_write(int node, uint16_t index, uint8_t sub, uint32_t v, int size)
 {
-    uint8_t req[8] = {(uint8_t)(0x23 | ((4 - size) << 2)), (uint8_t)index, (uint8_t)(index >> 8), sub,
-                      (uint8_t)v, (uint8_t)(v >> 8), (uint8_t)(v >> 16), (uint8_t)(v >> 24)};
+    uint8_t req[8] = {(uint8_t)(0x23 | ((4 - size) << 2)),
+                      (uint8_t)index,
+                      (uint8_t)(index >> 8),
+                      sub,
+                      (uint8_t)v,
+                      (uint8_t)(v >> 8),
+                      (uint8_t)(v >> 16),
+                      (uint8_t)(v >> 24)};
     const hilp_frame *r = sdo(node, req);
-    if (r == NULL)
-        return 0xFFFFFFFFu;
-    if (r->data[0] == 0x80)
-        return le32(r->data + 4);
+    if (r == NULL) return 0xFFFFFFFFu;
+    if (r->data[0] == 0x80) return le32(r->data + 4);
     return r->data[0] == 0x60 && r->data[1] == req[1] && r->data[2] == req[2] && r->data[3] == sub ? 0 : 1;
 }
 
@@ -429,7 +425,7 @@ static void test_sdo_server(void)
     int ab;
     CHECK(sdo_read(1, 0x1000, 0, &ab) == 0x00020192 && !ab);
     CHECK(sdo_read(2, 0x1018, 1, &ab) == 0x004F5646 && !ab);
-    CHECK(sdo_read(2, 0x1018, 4, &ab) == 2 && !ab); /* serial number: the node id */
+    CHECK(sdo_read(2, 0x1018, 4, &ab) == 2 && !ab);   /* serial number: the node id */
     CHECK(sdo_read(1, 0x6076, 0, &ab) == 100 && !ab); /* rated torque the scaling depends on */
     CHECK(sdo_read(1, 0x6091, 1, &ab) == 100 && sdo_read(1, 0x6091, 2, &ab) == 1);
     CHECK(sdo_read(1, 0x608F, 1, &ab) == 524288 && sdo_read(1, 0x608F, 2, &ab) == 100);
@@ -438,12 +434,12 @@ static void test_sdo_server(void)
     CHECK(sdo(1, up)->data[0] == 0x4F);
     CHECK(sdo_write(1, 0x1017, 0, 250, 2) == 0 && sdo_read(1, 0x1017, 0, &ab) == 250);
     /* abort codes (CiA 301 table 22) */
-    CHECK(sdo_write(1, 0x1234, 0, 1, 1) == 0x06020000);  /* no object */
-    CHECK(sdo_write(1, 0x1018, 9, 1, 4) == 0x06090011);  /* no sub-index */
-    CHECK(sdo_write(1, 0x1000, 0, 1, 4) == 0x06010002);  /* read only */
-    CHECK(sdo_write(1, 0x1017, 0, 1, 4) == 0x06070012);  /* 4 bytes into UNSIGNED16 */
+    CHECK(sdo_write(1, 0x1234, 0, 1, 1) == 0x06020000); /* no object */
+    CHECK(sdo_write(1, 0x1018, 9, 1, 4) == 0x06090011); /* no sub-index */
+    CHECK(sdo_write(1, 0x1000, 0, 1, 4) == 0x06010002); /* read only */
+    CHECK(sdo_write(1, 0x1017, 0, 1, 4) == 0x06070012); /* 4 bytes into UNSIGNED16 */
     CHECK(sdo_write(1, 0x1017, 0, 1, 1) == 0x06070013);
-    CHECK(sdo_write(1, 0x6060, 0, 3, 1) == 0x06090030);  /* profile position: not supported (0x6502) */
+    CHECK(sdo_write(1, 0x6060, 0, 3, 1) == 0x06090030); /* profile position: not supported (0x6502) */
     CHECK(sdo_write(1, 0x605A, 0, 9, 2) == 0x06090030);
     CHECK(sdo_write(1, 0x1400, 1, 0x705, 4) == 0x06090030); /* a heartbeat COB-id for an RPDO */
     uint8_t block[8] = {0xC0, 0x00, 0x10, 0, 0, 0, 0, 0};
@@ -459,8 +455,7 @@ static void test_sdo_server(void)
         uint8_t seg[8] = {(uint8_t)(0x60 | (t << 4)), 0, 0, 0, 0, 0, 0, 0};
         r = sdo(1, seg);
         CHECK(r && (r->data[0] >> 5) == 0 && ((r->data[0] >> 4) & 1) == t);
-        if (!r)
-            break;
+        if (!r) break;
         int n = 7 - ((r->data[0] >> 1) & 7);
         memcpy(name + got, r->data + 1, (size_t)n);
         got += n;
@@ -499,14 +494,14 @@ static void test_pdo_mapping(void)
     CHECK(sdo_write(1, 0x1A00, 1, 0x60610008, 4) == 0x06010000);
     CHECK(sdo_write(1, 0x1801, 1, 0x80000281, 4) == 0);
     CHECK(sdo_write(1, 0x1A01, 0, 0, 1) == 0);
-    CHECK(sdo_write(1, 0x1A01, 1, 0x60400010, 4) == 0);       /* written, checked at sub 0 */
+    CHECK(sdo_write(1, 0x1A01, 1, 0x60400010, 4) == 0); /* written, checked at sub 0 */
     CHECK(sdo_write(1, 0x1A01, 1, 0x60610008, 4) == 0);
     CHECK(sdo_write(1, 0x1A01, 2, 0x60770010, 4) == 0);
     CHECK(sdo_write(1, 0x1A01, 3, 0x60760020, 4) == 0);
-    CHECK(sdo_write(1, 0x1A01, 0, 3, 1) == 0x06040041);        /* 0x6076 is not mappable */
+    CHECK(sdo_write(1, 0x1A01, 0, 3, 1) == 0x06040041); /* 0x6076 is not mappable */
     CHECK(sdo_write(1, 0x1A01, 0, 9, 1) == 0x06040042);
     CHECK(sdo_write(1, 0x1A01, 0, 2, 1) == 0);
-    CHECK(sdo_write(1, 0x1801, 1, 0x00000281, 4) == 0);        /* valid again */
+    CHECK(sdo_write(1, 0x1801, 1, 0x00000281, 4) == 0);          /* valid again */
     CHECK(sdo_write(1, 0x1801, 1, 0x00000282, 4) == 0x06090030); /* COB-id only through invalid */
     /* an RPDO cannot map a read-only object */
     CHECK(sdo_write(1, 0x1401, 1, 0x80000301, 4) == 0 && sdo_write(1, 0x1601, 1, 0x60410010, 4) == 0);
@@ -566,7 +561,7 @@ static void test_delays_and_own_clock(void)
     CHECK(bus.drive[0].state == HILP_SWITCHED_ON); /* switch-on delay 5 ms, then 4 by itself */
     wait_until(0.374);
     CHECK(sdo_read(1, 0x6041, 0, &ab) == 0x0233);
-    wait_until(0.375);                             /* enable 20 ms + brake 300 ms */
+    wait_until(0.375); /* enable 20 ms + brake 300 ms */
     CHECK(sdo_read(1, 0x6041, 0, &ab) == 0x1237 && sdo_read(1, 0x6061, 0, &ab) == 10);
     /* a changed command cancels a transition under way */
     CHECK(sdo_write(1, 0x6040, 0, 0x07, 2) == 0);
@@ -647,7 +642,8 @@ static void test_fault_reset_needs_cause_gone(void)
     cycle(0x0000, ZERO);
     cycle(0x0080, ZERO);
     CHECK(bus.drive[0].state == HILP_SWITCH_ON_DISABLED);
-    CHECK(hilp_od_get(&bus, &plant, &cfg, 0, 0x1003, 0) == 1 && hilp_od_get(&bus, &plant, &cfg, 0, 0x1003, 1) == 0x8130);
+    CHECK(hilp_od_get(&bus, &plant, &cfg, 0, 0x1003, 0) == 1 &&
+          hilp_od_get(&bus, &plant, &cfg, 0, 0x1003, 1) == 0x8130);
 }
 
 /* Statusword bits 4, 9, 11, 12 and the modes display: a drive in CSP ignores the target torque. */
@@ -719,8 +715,7 @@ static void test_eds_and_dcf(void)
     static char text[200000];
     FILE *fp = fopen("drives/ovf-drive.eds", "rb");
     CHECK(fp != NULL);
-    if (!fp)
-        return;
+    if (!fp) return;
     size_t n = fread(text, 1, sizeof text - 1, fp);
     fclose(fp);
     text[n] = 0;
@@ -730,8 +725,7 @@ static void test_eds_and_dcf(void)
     char err[160] = "";
     int loaded = hilp_drive_load_dcf(&a, text, 1, err, sizeof err);
     CHECK(loaded > 100);
-    if (loaded < 0)
-        fprintf(stderr, "%s\n", err);
+    if (loaded < 0) fprintf(stderr, "%s\n", err);
     CHECK(memcmp(a.od_init, b.od_init, sizeof a.od_init) == 0); /* DefaultValues = built-in defaults */
     /* slots in index / sub-index order, each found again by its address (the lookup's premise) */
     uint16_t ix, prev_ix = 0;
@@ -757,8 +751,10 @@ static void test_eds_and_dcf(void)
     CHECK(strstr(err, "missing") != NULL);
     CHECK(hilp_drive_load_dcf(&a, "[1F80]\nDataType=0x0007\nAccessType=rw\n", 0, err, sizeof err) == -1);
     CHECK(strstr(err, "no such object") != NULL);
-    CHECK(hilp_drive_load_dcf(&a, "[1017]\nObjectType=0x7\nDataType=0x0007\nAccessType=rw\n", 0, err, sizeof err) == -1);
-    CHECK(hilp_drive_load_dcf(&a, "[1018sub1]\nDataType=0x0007\nAccessType=ro\nDefaultValue=7\n", 0, err, sizeof err) == -1);
+    CHECK(hilp_drive_load_dcf(&a, "[1017]\nObjectType=0x7\nDataType=0x0007\nAccessType=rw\n", 0, err, sizeof err) ==
+          -1);
+    CHECK(hilp_drive_load_dcf(&a, "[1018sub1]\nDataType=0x0007\nAccessType=ro\nDefaultValue=7\n", 0, err, sizeof err) ==
+          -1);
     CHECK(hilp_drive_load_dcf(&a, "[6060]\nObjectType=0x7\nDataType=0x0002\nAccessType=rw\nParameterValue=3\n", 0, err,
                               sizeof err) == -1);
     CHECK(a.od_init[hilp_od_slot(0x1017, 0)] == 50); /* a refused file changes nothing */

@@ -64,8 +64,7 @@ static void test_torque_scaling(void)
     CHECK(hilp_target_of_torque(&c, 1, 1.234) == -123);
     CHECK_NEAR(hilp_torque_of_target(&c, 1, -123), 1.23, 1e-12);
     for (int t = -3000; t <= 3000; t += 7)
-        if (hilp_target_of_torque(&c, 1, hilp_torque_of_target(&c, 1, t)) != t)
-            CHECK(0);
+        if (hilp_target_of_torque(&c, 1, hilp_torque_of_target(&c, 1, t)) != t) CHECK(0);
 }
 
 static void test_encoder(void)
@@ -219,8 +218,7 @@ static void test_friction_dissipates(void)
     for (int k = 0; k < 1500; k++) {
         hilp_step(&s, &c, zero, 0.002);
         double e1 = kinetic(&c, &s);
-        if (e1 > e + 1e-12)
-            monotone = 0;
+        if (e1 > e + 1e-12) monotone = 0;
         e = e1;
     }
     CHECK(monotone);

@@ -72,8 +72,7 @@ static void test_free_space_rates(void)
     CHECK(ffd_dynamic_jacobian(&pr.params, Q0, JD) == FFD_OK);
     const double e = hypot(0.2, 0.1);
     const double mag = 100.0 * (exp(-70.0 * e) + 2.5);
-    const double expect[3] = {1e-3 * mag * 0.2 / e, 1e-3 * mag * 0.1 / e,
-                              -1e-3 * 100.0 * (exp(-70.0 * 0.3) + 2.5)};
+    const double expect[3] = {1e-3 * mag * 0.2 / e, 1e-3 * mag * 0.1 / e, -1e-3 * 100.0 * (exp(-70.0 * 0.3) + 2.5)};
     for (int r = 0; r < 3; r++) {
         const double v = JD[3 * r] * thd[0] + JD[3 * r + 1] * thd[1] + JD[3 * r + 2] * thd[2];
         CHECK_NEAR(v, expect[r], 1e-9);

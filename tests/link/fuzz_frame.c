@@ -11,19 +11,15 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
  * damaged one is never delivered as a different frame. Gets the fuzzer past the CRC. */
 static void built_frame(const uint8_t *data, size_t size)
 {
-    if (size < 5)
-        return;
+    if (size < 5) return;
     size_t plen = size - 5;
-    if (plen > LINK_MAX_PAYLOAD)
-        plen = LINK_MAX_PAYLOAD;
+    if (plen > LINK_MAX_PAYLOAD) plen = LINK_MAX_PAYLOAD;
     uint8_t wire[LINK_MAX_ENCODED];
     size_t w = link_frame_encode(data[3], (uint16_t)(data[4] | data[2] << 8), data + 5, plen, wire, sizeof wire);
-    if (w == 0)
-        abort();
+    if (w == 0) abort();
     int flip = data[1] & 1;
     size_t bit = ((size_t)data[1] << 3 | data[2]) % (w * 8);
-    if (flip)
-        wire[bit / 8] ^= (uint8_t)(1u << (bit % 8));
+    if (flip) wire[bit / 8] ^= (uint8_t)(1u << (bit % 8));
     link_decoder d;
     link_frame f;
     link_decoder_init(&d);
@@ -32,19 +28,15 @@ static void built_frame(const uint8_t *data, size_t size)
     while (off < w) {
         int st = link_decoder_feed(&d, wire + off, w - off, &used, &f);
         off += used;
-        if (st != LINK_DEC_FRAME)
-            continue;
+        if (st != LINK_DEC_FRAME) continue;
         frames++;
         int same = f.type == data[3] && f.seq == (uint16_t)(data[4] | data[2] << 8) && f.len == plen &&
                    memcmp(f.payload, data + 5, plen) == 0;
-        if (!same)
-            abort(); /* a damaged frame got through the CRC */
+        if (!same) abort(); /* a damaged frame got through the CRC */
     }
-    if (!flip && frames != 1)
-        abort();
+    if (!flip && frames != 1) abort();
     link_msg m;
-    if (frames == 1)
-        (void)link_msg_decode(&f, &m);
+    if (frames == 1) (void)link_msg_decode(&f, &m);
 }
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
@@ -63,17 +55,14 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         size_t n = size - off < step ? size - off : step;
         size_t used = 0;
         int st = link_decoder_feed(&d, data + off, n, &used, &f);
-        if (used == 0 || used > n)
-            abort(); /* always progresses, never over-consumes */
+        if (used == 0 || used > n) abort(); /* always progresses, never over-consumes */
         off += used;
         if (st == LINK_DEC_FRAME) {
-            if (f.len > LINK_MAX_PAYLOAD)
-                abort();
+            if (f.len > LINK_MAX_PAYLOAD) abort();
             /* a decoded frame re-encodes to a frame that decodes to the same thing */
             uint8_t wire[LINK_MAX_ENCODED];
             size_t w = link_frame_encode(f.type, f.seq, f.payload, f.len, wire, sizeof wire);
-            if (w == 0)
-                abort();
+            if (w == 0) abort();
             link_decoder d2;
             link_frame g;
             link_decoder_init(&d2);
@@ -93,15 +82,12 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     /* COBS alone: decode of arbitrary input never overruns; encode/decode is the identity */
     uint8_t out[2400];
     long k = link_cobs_decode(data, size, out, sizeof out);
-    if (k > (long)size)
-        abort();
+    if (k > (long)size) abort();
     if (size <= 2048) {
         size_t e = link_cobs_encode(data, size, out, sizeof out);
         uint8_t back[2100];
-        if (e == 0 || memchr(out, 0, e) != NULL)
-            abort();
-        if (link_cobs_decode(out, e, back, sizeof back) != (long)size || memcmp(back, data, size) != 0)
-            abort();
+        if (e == 0 || memchr(out, 0, e) != NULL) abort();
+        if (link_cobs_decode(out, e, back, sizeof back) != (long)size || memcmp(back, data, size) != 0) abort();
     }
     return 0;
 }

@@ -67,8 +67,7 @@ static void *rt_loop(void *arg)
     char path[512] = "";
     const struct timespec tick = {0, 1000000L};
     while (!*a->stop && !fw_mailbox_exit_requested(mb)) {
-        if (st.state == FW_STATE_BOOT && g_drives_up)
-            st.state = FW_STATE_IDLE;
+        if (st.state == FW_STATE_BOOT && g_drives_up) st.state = FW_STATE_IDLE;
         int idle = st.state == FW_STATE_IDLE || st.state == FW_STATE_FAULT;
         size_t len = 0;
         int replaced = 0;
@@ -104,13 +103,11 @@ static void *rt_loop(void *arg)
                     st.state = FW_STATE_RUNNING;
                 }
             } else if (cmd == FW_CMD_STOP) {
-                if (st.state == FW_STATE_RUNNING)
-                    st.state = FW_STATE_IDLE;
+                if (st.state == FW_STATE_RUNNING) st.state = FW_STATE_IDLE;
             } else if (cmd == FW_CMD_RESET_FAULTS) {
                 st.faults = 0;
                 st.first_fault = 0;
-                if (st.state == FW_STATE_FAULT)
-                    st.state = FW_STATE_IDLE;
+                if (st.state == FW_STATE_FAULT) st.state = FW_STATE_IDLE;
             } else {
                 st.cmd_result = FW_CMD_E_UNKNOWN;
             }
@@ -127,8 +124,7 @@ static void *rt_loop(void *arg)
             }
             st.sample_index = sample;
             if (sample >= st.traj_samples) {
-                if (log)
-                    fclose(log);
+                if (log) fclose(log);
                 log = NULL;
                 fw_mailbox_set_log(mb, path, st.run_id, 1);
                 st.state = FW_STATE_IDLE;
@@ -144,8 +140,7 @@ static void *rt_loop(void *arg)
         (void)fw_mailbox_rt_publish(mb, &st);
         nanosleep(&tick, NULL);
     }
-    if (log)
-        fclose(log);
+    if (log) fclose(log);
     return NULL;
 }
 
@@ -183,8 +178,7 @@ int main(int argc, char **argv)
     sigaction(SIGUSR1, &sa, NULL);
     uint32_t faults = 0;
     int boot = argc > 5 && strcmp(argv[5], "boot") == 0;
-    if (argc > 5 && !boot)
-        faults = (uint32_t)strtoul(argv[5], NULL, 0);
+    if (argc > 5 && !boot) faults = (uint32_t)strtoul(argv[5], NULL, 0);
     rt_args a = {&g_mb, argv[3], faults, boot, &g_stop};
     pthread_t rt;
     if (pthread_create(&rt, NULL, rt_loop, &a) != 0) {

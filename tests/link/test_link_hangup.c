@@ -24,7 +24,7 @@ CTEST_STATE;
  * read() = 0 never blocks, so its CPU time grows with no switch at all.
  */
 enum {
-    WAKEUPS = 10,                      /* back-off waits to observe after the hang-up */
+    WAKEUPS = 10,                       /* back-off waits to observe after the hang-up */
     CPU_PER_WAKEUP_NS = 5 * 1000 * 1000 /* generous even under qemu-arm (one reopen attempt) */
 };
 
@@ -50,11 +50,9 @@ static long voluntary_switches(pid_t tid)
     snprintf(path, sizeof path, "/proc/self/task/%d/status", (int)tid);
     FILE *f = fopen(path, "r");
     long n = -1;
-    if (f == NULL)
-        return -1;
+    if (f == NULL) return -1;
     while (fgets(line, sizeof line, f))
-        if (sscanf(line, "voluntary_ctxt_switches: %ld", &n) == 1)
-            break;
+        if (sscanf(line, "voluntary_ctxt_switches: %ld", &n) == 1) break;
     fclose(f);
     return n;
 }
@@ -62,8 +60,7 @@ static long voluntary_switches(pid_t tid)
 static int64_t cpu_ns(clockid_t clk)
 {
     struct timespec ts;
-    if (clock_gettime(clk, &ts) != 0)
-        return -1;
+    if (clock_gettime(clk, &ts) != 0) return -1;
     return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
 }
 
@@ -75,16 +72,14 @@ static int read_reply(int master, link_msg *out)
     link_decoder_init(&d);
     for (int i = 0; i < 600; i++) {
         struct pollfd pfd = {master, POLLIN, 0};
-        if (poll(&pfd, 1, 100) <= 0)
-            continue;
+        if (poll(&pfd, 1, 100) <= 0) continue;
         uint8_t buf[256];
         ssize_t k = read(master, buf, sizeof buf);
         for (size_t off = 0; k > 0 && off < (size_t)k;) {
             size_t used = 0;
             int st = link_decoder_feed(&d, buf + off, (size_t)k - off, &used, &f);
             off += used;
-            if (st == LINK_DEC_FRAME)
-                return link_msg_decode(&f, out);
+            if (st == LINK_DEC_FRAME) return link_msg_decode(&f, out);
         }
     }
     return -1;

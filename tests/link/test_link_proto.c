@@ -73,8 +73,8 @@ static void test_cobs(void)
     uint8_t small[10];
     CHECK(link_cobs_encode(buf, 20, small, sizeof small) == 0);
     /* invalid encodings are rejected */
-    const uint8_t bad1[] = {0x05, 0x01, 0x02};  /* block runs past the end */
-    const uint8_t bad2[] = {0x02, 0x00, 0x01};  /* zero inside */
+    const uint8_t bad1[] = {0x05, 0x01, 0x02}; /* block runs past the end */
+    const uint8_t bad2[] = {0x02, 0x00, 0x01}; /* zero inside */
     uint8_t out[16];
     CHECK(link_cobs_decode(bad1, sizeof bad1, out, sizeof out) < 0);
     CHECK(link_cobs_decode(bad2, sizeof bad2, out, sizeof out) < 0);
@@ -119,8 +119,7 @@ static void test_frames(void)
         copy[bit / 8] ^= (uint8_t)(1u << (bit % 8));
         link_decoder_init(&d);
         errors = 0;
-        if (feed_all(&d, copy, n, &f, &errors) > 0)
-            undetected++; /* any frame out of a damaged one is a miss */
+        if (feed_all(&d, copy, n, &f, &errors) > 0) undetected++; /* any frame out of a damaged one is a miss */
     }
     CHECK(undetected == 0);
     /* garbage, a truncated frame and an oversized run before a good frame: the good one still comes out */
@@ -161,8 +160,7 @@ static void roundtrip(link_msg *m)
         CHECK(link_msg_decode(&f, &back) == LINK_E_BAD_MSG);
     }
     f.len = (uint16_t)(a + 1);
-    if (f.len <= LINK_MAX_PAYLOAD)
-        CHECK(link_msg_decode(&f, &back) == LINK_E_BAD_MSG);
+    if (f.len <= LINK_MAX_PAYLOAD) CHECK(link_msg_decode(&f, &back) == LINK_E_BAD_MSG);
 }
 
 static void test_messages(void)
@@ -204,7 +202,7 @@ static void test_messages(void)
     strcpy(m.u.error.text, "trajectory executing");
     roundtrip(&m);
     const int empties[] = {LINK_T_GET_STATUS, LINK_T_UPLOAD_ABORT, LINK_T_START, LINK_T_STOP,
-                           LINK_T_RESET, LINK_T_LOG_INFO, LINK_T_OK};
+                           LINK_T_RESET,      LINK_T_LOG_INFO,     LINK_T_OK};
     for (size_t i = 0; i < sizeof empties / sizeof empties[0]; i++) {
         memset(&m, 0, sizeof m);
         m.type = (uint8_t)empties[i];

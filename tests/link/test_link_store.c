@@ -28,15 +28,12 @@ static int is_version(const char *path, uint8_t *v)
 {
     static uint8_t buf[SIZE + 1];
     int fd = open(path, O_RDONLY);
-    if (fd < 0)
-        return 0;
+    if (fd < 0) return 0;
     ssize_t n = read(fd, buf, sizeof buf);
     close(fd);
-    if (n != SIZE)
-        return 0;
+    if (n != SIZE) return 0;
     for (long i = 1; i < SIZE; i++)
-        if (buf[i] != buf[0])
-            return 0;
+        if (buf[i] != buf[0]) return 0;
     *v = buf[0];
     return 1;
 }
@@ -45,13 +42,10 @@ static int write_version(store *s, uint8_t v)
 {
     static uint8_t buf[SIZE];
     memset(buf, v, sizeof buf);
-    if (store_begin(s, SIZE) != STORE_OK)
-        return -1;
+    if (store_begin(s, SIZE) != STORE_OK) return -1;
     for (uint32_t off = 0; off < SIZE; off += 4096) /* many writes: more points to be killed at */
-        if (store_write(s, off, buf + off, 4096) != STORE_OK)
-            return -1;
-    if (store_flush(s) != STORE_OK)
-        return -1;
+        if (store_write(s, off, buf + off, 4096) != STORE_OK) return -1;
+    if (store_flush(s) != STORE_OK) return -1;
     return store_publish(s) == STORE_OK ? 0 : -1;
 }
 
@@ -105,17 +99,14 @@ int main(void)
         if (pid == 0) {
             close(pfd[0]);
             store c;
-            if (store_init(&c, path, SIZE) != STORE_OK)
-                _exit(3);
+            if (store_init(&c, path, SIZE) != STORE_OK) _exit(3);
             for (uint8_t k = 2;; k = (uint8_t)(k == 250 ? 2 : k + 1))
-                if (write_version(&c, k) != 0 || write(pfd[1], &k, 1) != 1)
-                    _exit(4);
+                if (write_version(&c, k) != 0 || write(pfd[1], &k, 1) != 1) _exit(4);
         }
         close(pfd[1]);
         uint8_t done;
         for (int k = 0; k < t % 3; k++)
-            if (read(pfd[0], &done, 1) != 1)
-                break; /* the child died on its own: counted below */
+            if (read(pfd[0], &done, 1) != 1) break; /* the child died on its own: counted below */
         seed = seed * 1103515245u + 12345u;
         struct timespec ts = {0, (long)(seed >> 8) % 8000000L}; /* 0..8 ms */
         nanosleep(&ts, NULL);
@@ -123,8 +114,7 @@ int main(void)
         int status = 0;
         waitpid(pid, &status, 0);
         close(pfd[0]);
-        if (!(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL))
-            bad++; /* the child failed on its own */
+        if (!(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL)) bad++; /* the child failed on its own */
         if (!is_version(path, &v))
             bad++; /* a mix, a partial file or nothing */
         else

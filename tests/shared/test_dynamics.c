@@ -15,8 +15,7 @@ static int is_positive_definite(const double M[36])
         double d = M[j * 6 + j];
         for (int k = 0; k < j; k++)
             d -= L[j * 6 + k] * L[j * 6 + k];
-        if (!(d > 0.0))
-            return 0;
+        if (!(d > 0.0)) return 0;
         L[j * 6 + j] = sqrt(d);
         for (int i = j + 1; i < 6; i++) {
             double v = M[i * 6 + j];
@@ -170,8 +169,7 @@ static double energy_drift(const ffd_params *p, double h, double T)
     const double e0 = ffd_kinetic_energy(p, q, qd);
     const int n = (int)lround(T / h);
     for (int i = 0; i < n; i++) {
-        if (ffd_rk4_step(p, q, qd, Q, h) != FFD_OK)
-            return INFINITY;
+        if (ffd_rk4_step(p, q, qd, Q, h) != FFD_OK) return INFINITY;
     }
     return fabs(ffd_kinetic_energy(p, q, qd) - e0) / e0;
 }
@@ -181,8 +179,8 @@ static void test_energy_convergence(const ffd_params *p)
     const double T = 4.0;
     const double e1 = energy_drift(p, 0.02, T), e2 = energy_drift(p, 0.01, T), e3 = energy_drift(p, 0.005, T);
     const double r1 = log2(e1 / e2), r2 = log2(e2 / e3);
-    printf("  torque-free energy drift over %.0f s: h=20 ms %.2e, 10 ms %.2e, 5 ms %.2e; order %.2f, %.2f\n", T, e1,
-           e2, e3, r1, r2);
+    printf("  torque-free energy drift over %.0f s: h=20 ms %.2e, 10 ms %.2e, 5 ms %.2e; order %.2f, %.2f\n", T, e1, e2,
+           e3, r1, r2);
     CHECK(e3 < 1e-8);
     /* RK4: halving the step divides the error by about 2^4 (order ~4; a
      * local order of 5 shows up when the drift is dominated by one step). */

@@ -38,7 +38,8 @@ static void test_segment_segment(uint64_t *s)
         }
         if (t % 10 == 0) { /* collinear overlapping and end-to-end cases */
             c[0] = a[0] + 0.5 * (b[0] - a[0]), c[1] = a[1] + 0.5 * (b[1] - a[1]);
-            d[0] = b[0] + (t % 20 == 0 ? 0.3 : 0.0) * (b[0] - a[0]), d[1] = b[1] + (t % 20 == 0 ? 0.3 : 0.0) * (b[1] - a[1]);
+            d[0] = b[0] + (t % 20 == 0 ? 0.3 : 0.0) * (b[0] - a[0]),
+            d[1] = b[1] + (t % 20 == 0 ? 0.3 : 0.0) * (b[1] - a[1]);
         }
         const double dist = ffd_segment_segment_distance(a, b, c, d);
         CHECK_NEAR(dist, ffd_segment_segment_distance(d, c, b, a), 1e-12);
@@ -76,7 +77,8 @@ static void test_rect_rect(uint64_t *s)
         const double uy[2] = {corners[6] - corners[0], corners[7] - corners[1]};
         for (int i = 0; i <= n; i++) {
             for (int j = 0; j <= n; j++) {
-                const double x[2] = {corners[0] + ux[0] * i / n + uy[0] * j / n, corners[1] + ux[1] * i / n + uy[1] * j / n};
+                const double x[2] = {corners[0] + ux[0] * i / n + uy[0] * j / n,
+                                     corners[1] + ux[1] * i / n + uy[1] * j / n};
                 brute = fmin(brute, point_rect_distance(x, &r[1]));
             }
         }

@@ -15,8 +15,7 @@ static int constrained_step(const ffd_params *p, const double q[6], const double
     for (int s = 0; s < 4; s++) {
         for (int i = 0; i < 6; i++)
             qs[i] = s == 0 ? q[i] : q[i] + stage[s] * h * k[s - 1][i];
-        if (ffd_chaser_velocity(p, qs, dtheta, k[s]) != FFD_OK)
-            return 0;
+        if (ffd_chaser_velocity(p, qs, dtheta, k[s]) != FFD_OK) return 0;
         for (int j = 0; j < 3; j++)
             k[s][3 + j] = dtheta[j];
     }

@@ -70,8 +70,7 @@ static void test_inverse_and_cond(void)
         double A[9], Ai[9];
         for (int i = 0; i < 9; i++)
             A[i] = rnd_uniform(&s, -1, 1);
-        if (ffd_inv3(A, Ai) != FFD_OK)
-            continue;
+        if (ffd_inv3(A, Ai) != FFD_OK) continue;
         matmul(3, 3, 3, A, Ai, I3);
         const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
         CHECK(maxdiff(9, I3, I) < 1e-9);
