@@ -17,6 +17,7 @@ import numpy.typing as npt
 from hil import fwconf
 from hil.paths import SCENARIO
 from host._shared import lib
+from host.dynamics import wrap_angle
 from host.link import framing
 
 Array = npt.NDArray[np.float64]
@@ -102,10 +103,6 @@ def load_truth(run_dir: Path) -> tuple[dict[str, int], Array]:
     return {f: i for i, f in enumerate(fields)}, raw.reshape(-1, len(fields))
 
 
-def wrap(a: Array | float) -> Any:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
-
-
 def gripper_path(q: Array) -> Array:
     from host import dynamics
 
@@ -175,19 +172,19 @@ def analyse_track(run_dir: Path, res: dict[str, Any], ref: Array, sc: Scenario) 
     i_ref = np.arange(len(tr)) - k_en - 1
     run = (i_ref >= 0) & (i_ref < n_ref)
     e_pos = np.hypot(g[run, 0] - ref[i_ref[run], 1], g[run, 1] - ref[i_ref[run], 2])
-    e_psi = np.abs(wrap(g[run, 2] - ref[i_ref[run], 3]))
+    e_psi = np.abs(wrap_angle(g[run, 2] - ref[i_ref[run], 3]))
     fin = g[k_last]
     tx, ty, tpsi = sc.target
     out["final_error"] = {
         "x_m": abs(fin[0] - tx),
         "y_m": abs(fin[1] - ty),
-        "psi_deg": math.degrees(abs(float(wrap(fin[2] - tpsi)))),
+        "psi_deg": math.degrees(abs(float(wrap_angle(fin[2] - tpsi)))),
     }
     k_tf = min(k_en + n_ref, len(tr) - 1)
     out["error_at_tf"] = {
         "x_m": abs(g[k_tf, 0] - tx),
         "y_m": abs(g[k_tf, 1] - ty),
-        "psi_deg": math.degrees(abs(float(wrap(g[k_tf, 2] - tpsi)))),
+        "psi_deg": math.degrees(abs(float(wrap_angle(g[k_tf, 2] - tpsi)))),
     }
     out["tracking"] = {
         "rms_pos_m": float(np.sqrt(np.mean(e_pos**2))),
@@ -196,10 +193,10 @@ def analyse_track(run_dir: Path, res: dict[str, Any], ref: Array, sc: Scenario) 
         "max_psi_deg": math.degrees(float(e_psi.max())),
     }
     psi_ch = q[:, 2]
-    d_ch = np.abs(wrap(psi_ch[run] - ref[i_ref[run], 9]))
+    d_ch = np.abs(wrap_angle(psi_ch[run] - ref[i_ref[run], 9]))
     out["chaser_drift"] = {
         "max_vs_planner_deg": math.degrees(float(d_ch.max())),
-        "final_vs_planner_deg": math.degrees(float(wrap(psi_ch[k_last] - ref[-1, 9]))),
+        "final_vs_planner_deg": math.degrees(float(wrap_angle(psi_ch[k_last] - ref[-1, 9]))),
         "final_psi_ch_deg": math.degrees(float(psi_ch[k_last])),
         "planner_final_psi_ch_deg": math.degrees(float(ref[-1, 9])),
     }

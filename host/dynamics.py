@@ -198,6 +198,11 @@ def pinv_2xn(J: npt.ArrayLike, n: int) -> Array:
     return out.reshape(3, 2)
 
 
+def wrap_angle(a: npt.ArrayLike) -> Array:
+    """Angles (scalar or array) wrapped to (-pi, pi] by ffd_wrap_angle: the project's one convention."""
+    return np.asarray(np.vectorize(lib.ffd_wrap_angle, otypes=[np.float64])(np.asarray(a, dtype=np.float64)))
+
+
 def cond3(A: npt.ArrayLike) -> float:
     """2-norm condition number of a 3 x 3 matrix (1e300 when singular)."""
     return float(lib.ffd_cond3(_in(A, 9, "A")))

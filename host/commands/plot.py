@@ -175,10 +175,6 @@ def load_run(path: Path) -> Run:
     return Run(path, {k: v[running] for k, v in table.items()})
 
 
-def wrap(a: float) -> float:
-    return math.remainder(a, 2.0 * math.pi)
-
-
 @dataclass(frozen=True)
 class Table2:
     """Final gripper errors (absolute values): X, Y in mm, orientation in deg, reference and per run."""
@@ -206,10 +202,12 @@ class Table2:
 def final_errors(
     pose: tuple[float, float, float], desired: tuple[float, float, float]
 ) -> tuple[float, float, float]:
+    from host.dynamics import wrap_angle
+
     return (
         abs(pose[0] - desired[0]) * 1e3,
         abs(pose[1] - desired[1]) * 1e3,
-        abs(math.degrees(wrap(pose[2] - desired[2]))),
+        abs(math.degrees(float(wrap_angle(pose[2] - desired[2])))),
     )
 
 

@@ -103,3 +103,15 @@ def test_bad_parameters_and_shapes_are_reported() -> None:
         dynamics.gripper_pose(dynamics.Params(), [0.0, 1.0])
     with pytest.raises(DynamicsError, match="out of range"):
         dynamics.point_dynamic_jacobian(dynamics.Params(), PAPER_Q0, 4, 0.1)
+
+
+def test_wrap_angle_is_the_shared_convention() -> None:
+    """(-pi, pi]: pi stays, -pi becomes pi; arrays element-wise; same sine and cosine as the input."""
+    assert dynamics.wrap_angle(math.pi) == math.pi
+    assert dynamics.wrap_angle(-math.pi) == math.pi
+    a = np.linspace(-50.0, 50.0, 1001)
+    w = dynamics.wrap_angle(a)
+    assert w.shape == a.shape
+    assert np.all((w > -math.pi) & (w <= math.pi))
+    np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-12)
+    np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
