@@ -51,11 +51,11 @@ firmware-native: $(FW_NATIVE_BIN)
 FW_BENCH_NATIVE := $(NATIVE)/firmware/bench_fw
 FW_BENCH_ARM    := $(ARM)/firmware/bench_fw
 
-$(FW_BENCH_NATIVE): tests/firmware/bench_fw.c $(wildcard tests/firmware/*.h) $(FW_NATIVE_LIB) $(NATIVE_LIBFFD)
-	$(CC) $(NATIVE_CFLAGS) $(FW_TEST_CFLAGS) $< $(FW_NATIVE_LIB) $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+$(FW_BENCH_NATIVE): tests/firmware/bench_fw.c $(wildcard tests/firmware/*.h) $(FW_NATIVE_LIB) $(NATIVE)/hil/plant/libhilplant.a $(NATIVE_LIBFFD)
+	$(CC) $(NATIVE_CFLAGS) $(FW_TEST_CFLAGS) $< $(filter %.a,$^) $(LDLIBS) -o $@
 
-$(FW_BENCH_ARM): tests/firmware/bench_fw.c $(wildcard tests/firmware/*.h) $(FW_ARM_LIB) $(ARM_LIBFFD)
-	$(ARM_CC) $(ARM_CFLAGS) $(FW_TEST_CFLAGS) $< $(FW_ARM_LIB) $(ARM_LIBPLANT) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+$(FW_BENCH_ARM): tests/firmware/bench_fw.c $(wildcard tests/firmware/*.h) $(FW_ARM_LIB) $(ARM)/hil/plant/libhilplant.a $(ARM_LIBFFD)
+	$(ARM_CC) $(ARM_CFLAGS) $(FW_TEST_CFLAGS) $< $(filter %.a,$^) $(ARM_LDFLAGS) $(LDLIBS) -o $@
 
 bench-fw: $(FW_BENCH_NATIVE) $(FW_BENCH_ARM)
 	$(PY) tests/firmware/bench_fw.py --native $(FW_BENCH_NATIVE) --arm $(FW_BENCH_ARM) --qemu $(QEMU_ARM)

@@ -29,26 +29,59 @@ void ffd_mass_matrix(const ffd_params *p, const double q[6], double M[36])
     ffd_mass_matrix_rot(p, &rot, M);
 }
 
+/* v turned by the body angle phi_k. */
+static void turn(const ffd_rotations *rot, int k, double v0, double v1, double out[2])
+{
+    out[0] = rot->c[k] * v0 - rot->s[k] * v1;
+    out[1] = rot->s[k] * v0 + rot->c[k] * v1;
+}
+
 void ffd_mass_matrix_rot(const ffd_params *p, const ffd_rotations *rot, double M[36])
 {
-    /* M = sum_b m_b Jv_b^T Jv_b + I_b Jw_b^T Jw_b, with Jw_b = [0 0 1 1..1 0..0]
-     * (body b turns with psi_ch and joints 1..b). */
-    for (int i = 0; i < 36; i++)
-        M[i] = 0.0;
-    for (int b = 0; b < FFD_NB; b++) {
-        ffd_chain c;
-        double J[12];
-        com_chain(p, rot, b, &c);
-        ffd_chain_jacobian(&c, J);
-        const double m = body_mass(p, b), inertia = body_inertia(p, b);
-        for (int r = 0; r < 6; r++) {
-            for (int s = 0; s < 6; s++)
-                M[r * 6 + s] += m * (J[r] * J[s] + J[6 + r] * J[6 + s]);
+    /* M = sum_b m_b Jv_b^T Jv_b + I_b Jw_b^T Jw_b, with Jw_b = [0 0 1 1..1 0..0] (body b turns with
+     * psi_ch and joints 1..b). Link b's CoM is r_ch + w_0 + ... + w_b (its chain: the mounting
+     * point, the links before it, its own CoM offset), so Jv_b = [I_2, S W_0, ..., S W_b, 0] with
+     * the tail sums W_j = w_j + ... + w_b (S: the 90 degree turn): the position block is
+     * m_total I_2, the position-angle entries m_b S W_j and the angle block m_b W_i . W_j + I_b for
+     * i, j <= b, summed over the bodies (the chaser's CoM is r_ch: it adds only its mass and I_0).
+     * Only the upper triangle is formed (M is symmetric) and the zeros of Jv_b are skipped. */
+    double mt = p->mass, lin[2][4] = {{0.0}}, ang[4][4] = {{p->inertia}};
+    double head[4][2]; /* head[j] = w_j + ... + w_{b-1}: the chain up to joint b, from vector j on */
+    turn(rot, 0, p->mount[0], p->mount[1], head[0]);
+    for (int b = 1; b < FFD_NB; b++) {
+        const ffd_link *l = &p->link[b - 1];
+        double W[4][2], w[2];
+        turn(rot, b, l->com[0], l->com[1], w);
+        for (int j = 0; j < b; j++) {
+            W[j][0] = head[j][0] + w[0];
+            W[j][1] = head[j][1] + w[1];
         }
-        for (int r = 2; r <= 2 + b; r++) {
-            for (int s = 2; s <= 2 + b; s++)
-                M[r * 6 + s] += inertia;
+        W[b][0] = w[0];
+        W[b][1] = w[1];
+        mt += l->mass;
+        for (int i = 0; i <= b; i++) {
+            lin[0][i] += l->mass * -W[i][1];
+            lin[1][i] += l->mass * W[i][0];
+            for (int j = i; j <= b; j++)
+                ang[i][j] = ang[i][j] + l->mass * (W[i][1] * W[j][1] + W[i][0] * W[j][0]) + l->inertia;
         }
+        if (b + 1 < FFD_NB) { /* the full link b joins the head of the next link's chain */
+            turn(rot, b, l->length, 0.0, w);
+            for (int j = 0; j < b; j++) {
+                head[j][0] += w[0];
+                head[j][1] += w[1];
+            }
+            head[b][0] = w[0];
+            head[b][1] = w[1];
+        }
+    }
+    M[0] = M[7] = mt;
+    M[1] = M[6] = 0.0;
+    for (int j = 0; j < 4; j++) {
+        M[2 + j] = M[(2 + j) * 6] = lin[0][j];
+        M[6 + 2 + j] = M[(2 + j) * 6 + 1] = lin[1][j];
+        for (int i = 0; i <= j; i++)
+            M[(2 + i) * 6 + 2 + j] = M[(2 + j) * 6 + 2 + i] = ang[i][j];
     }
 }
 

@@ -13,32 +13,46 @@
  * S the 90 degree rotation, p_j joint j), becomes J dtheta with
  *   J[:, j] = S (x - p_j) + [e_x e_y S (x - r_ch)] R[:, j]          (eq. 10).
  */
+/* Pivots of the chaser block below this fraction of its largest |entry| count as singular (as in ffd_solve). */
+static const double REL_PIVOT_TOL = 1e-12;
+
 ffd_status ffd_zero_momentum_prepare(const ffd_params *p, const double q[6], ffd_zero_momentum *z)
 {
-    double M[36], Mch[9], Mchm[9];
+    double M[36];
     ffd_rotations rot; /* one set of body-angle rotations for M(q) and the kinematic pairs */
     ffd_rotations_of(q, &rot);
     ffd_mass_matrix_rot(p, &rot, M);
-    for (int r = 0; r < 3; r++) {
-        for (int c = 0; c < 3; c++) {
-            Mch[r * 3 + c] = M[r * 6 + c];
-            Mchm[r * 3 + c] = -M[r * 6 + 3 + c];
-        }
-    }
     ffd_joint_positions_rot(p, q, &rot, z->pts);
     z->chaser[0] = q[0];
     z->chaser[1] = q[1];
-    ffd_status st = ffd_solve_multi(3, 3, Mch, Mchm, z->reaction);
-    if (st != FFD_OK) return st;
-    /* Joint torques with the chaser reacting under zero momentum: tau = (M_tt + M_tc R) dtheta_dot
-     * (the chaser rows of eq. 4 eliminated; R = -M_cc^-1 M_ct = reaction). */
-    for (int r = 0; r < 3; r++)
-        for (int c = 0; c < 3; c++) {
+    /* reaction = M_cc^-1 (-M_ct). The chaser block M_cc = [m 0 u0; 0 m u1; u0 u1 I] (m the total
+     * mass) is symmetric positive definite, so Gaussian elimination needs no pivoting: with
+     * f = u / m, the pivots are m, m and the Schur complement I - f . u. */
+    const double m = M[0], u0 = M[2], u1 = M[8], inertia = M[14];
+    if (!isfinite(m) || !isfinite(u0) || !isfinite(u1) || !isfinite(inertia)) return FFD_NONFINITE;
+    const double f0 = u0 / m, f1 = u1 / m, schur = inertia - f0 * u0 - f1 * u1;
+    const double scale = fmax(fmax(fabs(m), fabs(u0)), fmax(fabs(u1), fabs(inertia)));
+    if (!(fabs(m) > REL_PIVOT_TOL * scale) || !(fabs(schur) > REL_PIVOT_TOL * scale)) return FFD_SINGULAR;
+    for (int j = 0; j < 3; j++) {
+        const double b0 = -M[3 + j], b1 = -M[9 + j], b2 = -M[15 + j];
+        const double w = (b2 - f0 * b0 - f1 * b1) / schur;
+        z->reaction[6 + j] = w;
+        z->reaction[3 + j] = (b1 - u1 * w) / m;
+        z->reaction[j] = (b0 - u0 * w) / m;
+    }
+    for (int i = 0; i < 9; i++) {
+        if (!isfinite(z->reaction[i])) return FFD_NONFINITE;
+    }
+    /* Joint torques with the chaser reacting under zero momentum: tau = H* dtheta_dot, the chaser
+     * rows of eq. (4) eliminated: H* = M_tt + M_tc reaction = M_tt - M_tc M_cc^-1 M_ct, symmetric. */
+    for (int r = 0; r < 3; r++) {
+        for (int c = r; c < 3; c++) {
             double h = M[(3 + r) * 6 + 3 + c];
             for (int k = 0; k < 3; k++)
                 h += M[(3 + r) * 6 + k] * z->reaction[k * 3 + c];
-            z->joint_inertia[r * 3 + c] = h;
+            z->joint_inertia[r * 3 + c] = z->joint_inertia[c * 3 + r] = h;
         }
+    }
     return FFD_OK;
 }
 

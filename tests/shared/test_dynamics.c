@@ -31,6 +31,7 @@ static void test_mass_matrix(const ffd_params *p)
 {
     uint64_t s = 7;
     int spd = 0, symmetric = 0;
+    double worst_energy = 0.0;
     for (int trial = 0; trial < 500; trial++) {
         double q[6], M[36];
         rnd_config(&s, q);
@@ -49,7 +50,31 @@ static void test_mass_matrix(const ffd_params *p)
         CHECK_NEAR(M[0], mtot, 1e-12);
         CHECK_NEAR(M[7], mtot, 1e-12);
         CHECK_NEAR(M[1], 0.0, 1e-12);
+        /* 0.5 qd^T M qd against the bodies' kinetic energies, their CoM velocities by central
+         * differences of the forward kinematics (independent of how M is formed). */
+        double qd[6], qp[6], qm[6], e_m = 0.0, e_b = 0.0;
+        const double h = 1e-6;
+        for (int i = 0; i < 6; i++)
+            qd[i] = rnd_uniform(&s, -1.0, 1.0);
+        for (int i = 0; i < 6; i++) {
+            qp[i] = q[i] + h * qd[i];
+            qm[i] = q[i] - h * qd[i];
+            for (int j = 0; j < 6; j++)
+                e_m += 0.5 * qd[i] * M[i * 6 + j] * qd[j];
+        }
+        for (int b = 0; b < FFD_NB; b++) {
+            double rp[2], rm[2], rate = qd[2];
+            CHECK(ffd_body_com(p, qp, b, rp) == FFD_OK && ffd_body_com(p, qm, b, rm) == FFD_OK);
+            for (int j = 1; j <= b; j++)
+                rate += qd[2 + j];
+            const double vx = (rp[0] - rm[0]) / (2.0 * h), vy = (rp[1] - rm[1]) / (2.0 * h);
+            const double m = b == 0 ? p->mass : p->link[b - 1].mass, I = b == 0 ? p->inertia : p->link[b - 1].inertia;
+            e_b += 0.5 * m * (vx * vx + vy * vy) + 0.5 * I * rate * rate;
+        }
+        worst_energy = fmax(worst_energy, fabs(e_m - e_b) / e_b);
     }
+    printf("  M(q) against the bodies' kinetic energies: worst relative error %.2e\n", worst_energy);
+    CHECK(worst_energy < 1e-8);
     CHECK(symmetric == 500);
     CHECK(spd == 500);
 }
