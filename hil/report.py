@@ -5,9 +5,7 @@ from __future__ import annotations
 import json
 import math
 import sys
-import tomllib
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,9 +14,11 @@ import numpy.typing as npt
 
 from hil import fwconf
 from hil.paths import SCENARIO
-from host._shared import lib
+from host import dynamics
+from host._shared import ffi, lib
 from host.dynamics import wrap_angle
 from host.link import framing
+from host.plan.scenario import Scenario, load
 
 Array = npt.NDArray[np.float64]
 
@@ -73,29 +73,6 @@ def fault_names(bits: int) -> list[str]:
     return framing.fault_names(bits)
 
 
-@dataclass
-class Scenario:
-    target: tuple[float, float, float]
-    obstacles: list[tuple[tuple[float, float], float, float, float]]
-
-
-def load_scenario(path: Path) -> Scenario:
-    s = tomllib.loads(path.read_text())
-    t = s["target"]
-    obs = [
-        (
-            (float(o["center"][0]), float(o["center"][1])),
-            float(o["width"]),
-            float(o["height"]),
-            math.radians(float(o.get("orientation_deg", 0.0))),
-        )
-        for o in s.get("obstacles", [])
-    ]
-    return Scenario(
-        (float(t["position"][0]), float(t["position"][1]), math.radians(float(t["orientation_deg"]))), obs
-    )
-
-
 def load_truth(run_dir: Path) -> tuple[dict[str, int], Array]:
     sim = json.loads((run_dir / "sim.json").read_text())
     fields: list[str] = sim["fields"]
@@ -103,20 +80,20 @@ def load_truth(run_dir: Path) -> tuple[dict[str, int], Array]:
     return {f: i for i, f in enumerate(fields)}, raw.reshape(-1, len(fields))
 
 
-def gripper_path(q: Array) -> Array:
-    from host import dynamics
+def target(sc: Scenario) -> tuple[float, float, float]:
+    """The target pose (x, y, psi) of the scenario."""
+    return (sc.target_position[0], sc.target_position[1], sc.target_orientation)
 
-    p = dynamics.Params()
+
+def gripper_path(q: Array, sc: Scenario) -> Array:
+    p = sc.params()
     return np.array([dynamics.gripper_pose(p, row) for row in q])
 
 
 def min_clearance(q: Array, sc: Scenario) -> tuple[float, int]:
     """Smallest distance between the three link segments and any obstacle, and the row where it occurs."""
-    from host import dynamics
-    from host._shared import ffi, lib
-
-    p = dynamics.Params()
-    rects = [dynamics.Rect(c, w, h, a).to_c() for c, w, h, a in sc.obstacles]
+    p = sc.params()
+    rects = [o.to_c() for o in sc.obstacles]
     if not rects:
         return math.inf, -1
     a = ffi.new("double[2]")
@@ -165,7 +142,7 @@ def analyse_track(run_dir: Path, res: dict[str, Any], ref: Array, sc: Scenario) 
     k_en = int(np.argmax(enabled))
     k_last = int(len(enabled) - 1 - np.argmax(enabled[::-1]))  # last enabled row: end of HOLDING
     q = tr[:, ix["q0"] : ix["q0"] + 6]
-    g = gripper_path(q)
+    g = gripper_path(q, sc)
     n_ref = ref.shape[0]
     # Sample i of the reference is commanded at SYNC k_en + 1 + i (the firmware enters RUNNING on the
     # cycle after it saw all drives enabled) and acts until the next SYNC.
@@ -174,7 +151,7 @@ def analyse_track(run_dir: Path, res: dict[str, Any], ref: Array, sc: Scenario) 
     e_pos = np.hypot(g[run, 0] - ref[i_ref[run], 1], g[run, 1] - ref[i_ref[run], 2])
     e_psi = np.abs(wrap_angle(g[run, 2] - ref[i_ref[run], 3]))
     fin = g[k_last]
-    tx, ty, tpsi = sc.target
+    tx, ty, tpsi = target(sc)
     out["final_error"] = {
         "x_m": abs(fin[0] - tx),
         "y_m": abs(fin[1] - ty),
@@ -205,6 +182,43 @@ def analyse_track(run_dir: Path, res: dict[str, Any], ref: Array, sc: Scenario) 
     out["min_clearance_t_s"] = float(tr[k_en + where, ix["t"]] - tr[k_en, ix["t"]]) if where >= 0 else None
     out["path_xy"] = g[k_en : k_last + 1 : 5, :2].round(5).tolist()
     return out
+
+
+def drill_bound(kind: str, rate: float, cfg: dict[str, str], dist: dict[str, Any]) -> int:
+    """Cycles from the injection within which the drives must be safe, per fault kind."""
+    hb = fwconf.num(cfg, "heartbeat_timeout_ms") / 1000.0
+    vt = fwconf.num(cfg, "vision_timeout_ms") / 1000.0
+    lat = float(dist.get("vision_latency_s", 0.0)) + 1.0 / float(dist.get("vision_rate_hz", 50.0))
+    bounds = {
+        # the last heartbeat may have left up to one producer period before the injection
+        "heartbeat-stop": math.ceil((hb + 0.1) * rate) + 2,
+        "emcy": 2,
+        "bus-quiet": fwconf.integer(cfg, "tpdo_max_missed_cycles") + 2,
+        "vision-freeze": math.ceil((vt + lat) * rate) + 2,
+        "encoder-stick": math.ceil(ENCODER_STICK_BOUND_S * rate),
+    }
+    return bounds[kind]
+
+
+def drill_deviation(
+    out: dict[str, Any], tr: Array, ix: dict[str, int], k_inj: int, ref: Array, sc: Scenario
+) -> None:
+    """How far the true gripper strayed from the reference until the drives were safe, and clearance."""
+    k = tr[:, ix["k"]].astype(int)
+    st = tr[:, [ix["state0"], ix["state1"], ix["state2"]]]
+    q = tr[:, ix["q0"] : ix["q0"] + 6]
+    enabled = np.all(st == OP_ENABLED, axis=1)
+    if not enabled.any():
+        return
+    k_en = int(np.argmax(enabled))
+    k_end = (
+        len(tr) if out["safe_cycles"] is None else min(len(tr), k_inj + out["safe_cycles"] - int(k[0]) + 1)
+    )
+    rows = np.arange(k_en + 1, max(k_en + 2, k_end))
+    i_ref = np.clip(rows - k_en - 1, 0, ref.shape[0] - 1)
+    g = gripper_path(q[rows], sc)
+    out["max_deviation_m"] = float(np.max(np.hypot(g[:, 0] - ref[i_ref, 1], g[:, 1] - ref[i_ref, 2])))
+    out["min_clearance_m"], _ = min_clearance(q[k_en:], sc)
 
 
 def analyse_drill(
@@ -245,20 +259,7 @@ def analyse_drill(
         out["safe_nominal_s_recorded"] = float((k[-1] - k_safe) * period)
     else:
         out["stays_safe"] = False
-    rate = 1.0 / period
-    hb = fwconf.num(cfg, "heartbeat_timeout_ms") / 1000.0
-    vt = fwconf.num(cfg, "vision_timeout_ms") / 1000.0
-    dist = res.get("disturbances", {})
-    lat = float(dist.get("vision_latency_s", 0.0)) + 1.0 / float(dist.get("vision_rate_hz", 50.0))
-    bounds = {
-        # the last heartbeat may have left up to one producer period before the injection
-        "heartbeat-stop": math.ceil((hb + 0.1) * rate) + 2,
-        "emcy": 2,
-        "bus-quiet": fwconf.integer(cfg, "tpdo_max_missed_cycles") + 2,
-        "vision-freeze": math.ceil((vt + lat) * rate) + 2,
-        "encoder-stick": math.ceil(ENCODER_STICK_BOUND_S * rate),
-    }
-    out["bound_cycles"] = bounds[f["kind"]]
+    out["bound_cycles"] = drill_bound(f["kind"], 1.0 / period, cfg, res.get("disturbances", {}))
     out["reaction_ms"] = None if out["reaction_cycles"] is None else out["reaction_cycles"] * period * 1000
     stend = res.get("status_end") or {}
     faults = int(stend.get("faults", 0))
@@ -273,23 +274,10 @@ def analyse_drill(
             f"fault {out['fw_first_fault']} latched at cycle {int(fault_cycle)}, before the injection at "
             f"SYNC {k_inj}: the drill was not exercised"
         )
-    # How far the true gripper strayed from the reference until the drives were safe, and clearance.
-    q = tr[:, ix["q0"] : ix["q0"] + 6]
-    enabled = np.all(st == OP_ENABLED, axis=1)
     out["max_deviation_m"] = None
     out["min_clearance_m"] = None
-    if ref is not None and sc is not None and enabled.any():
-        k_en = int(np.argmax(enabled))
-        k_end = (
-            len(tr)
-            if out["safe_cycles"] is None
-            else min(len(tr), k_inj + out["safe_cycles"] - int(k[0]) + 1)
-        )
-        rows = np.arange(k_en + 1, max(k_en + 2, k_end))
-        i_ref = np.clip(rows - k_en - 1, 0, ref.shape[0] - 1)
-        g = gripper_path(q[rows])
-        out["max_deviation_m"] = float(np.max(np.hypot(g[:, 0] - ref[i_ref, 1], g[:, 1] - ref[i_ref, 2])))
-        out["min_clearance_m"], _ = min_clearance(q[k_en:], sc)
+    if ref is not None and sc is not None:
+        drill_deviation(out, tr, ix, k_inj, ref, sc)
     dev_ok = out["max_deviation_m"] is None or out["max_deviation_m"] <= fwconf.num(cfg, "tracking_pos_max_m")
     out["ok"] = bool(
         "invalid" not in out
@@ -329,13 +317,13 @@ def plot(out: Path, ref: Array, runs: list[dict[str, Any]], sc: Scenario) -> Non
     from matplotlib.patches import Rectangle
 
     fig, ax = plt.subplots(figsize=(7, 6))
-    for c, w, h, a in sc.obstacles:
+    for o in sc.obstacles:
         ax.add_patch(
             Rectangle(
-                (c[0] - w / 2, c[1] - h / 2),
-                w,
-                h,
-                angle=math.degrees(a),
+                (o.center[0] - o.width / 2, o.center[1] - o.height / 2),
+                o.width,
+                o.height,
+                angle=math.degrees(o.angle),
                 rotation_point="center",
                 color="0.6",
                 label="obstacle",
@@ -349,7 +337,7 @@ def plot(out: Path, ref: Array, runs: list[dict[str, Any]], sc: Scenario) -> Non
         xy = np.array(m["path_xy"])
         style = "-" if r["feedforward"] else ":"
         ax.plot(xy[:, 0], xy[:, 1], style, lw=1, label=f"{r['name']}")
-    ax.plot([sc.target[0]], [sc.target[1]], "r+", ms=14, mew=2, label="target")
+    ax.plot([sc.target_position[0]], [sc.target_position[1]], "r+", ms=14, mew=2, label="target")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.set_title("Gripper trajectory on the XY plane (HIL, cf. Fig. 2)")
@@ -395,7 +383,9 @@ def sync_latency(run_dir: Path) -> dict[str, Any]:
     }
 
 
-def judge_track(entry: dict[str, Any], rd: Path, res: dict[str, Any], ref: Array, sc: Scenario) -> None:
+def judge_track(
+    entry: dict[str, Any], rd: Path, res: dict[str, Any], cfg: dict[str, str], ref: Array, sc: Scenario
+) -> None:
     m = analyse_track(rd, res, ref, sc)
     entry["metrics"] = m
     fe = m["final_error"]
@@ -406,6 +396,31 @@ def judge_track(entry: dict[str, Any], rd: Path, res: dict[str, Any], ref: Array
     entry["ok"] = bool(
         (within or not entry["feedforward"]) and m["min_clearance_m"] > 0.0 and not entry["faults"]
     )
+
+
+def judge_drill(
+    entry: dict[str, Any], rd: Path, res: dict[str, Any], cfg: dict[str, str], ref: Array, sc: Scenario
+) -> None:
+    entry["drill"] = analyse_drill(rd, res, cfg, ref, sc)
+    entry["ok"] = entry["drill"]["ok"]
+    entry["invalid"] = entry["drill"].get("invalid")
+
+
+def judge_upload_cut(
+    entry: dict[str, Any], rd: Path, res: dict[str, Any], cfg: dict[str, str], ref: Array, sc: Scenario
+) -> None:
+    entry["drill"] = analyse_upload_cut(rd, res)
+    entry["ok"] = entry["drill"]["ok"]
+
+
+# How each kind of run (hil/rig/runs.py KINDS) is judged; each sets entry["ok"].
+JUDGES: dict[str, Callable[[dict[str, Any], Path, dict[str, Any], dict[str, str], Array, Scenario], None]] = {
+    "track": judge_track,
+    "drill": judge_drill,
+    "upload-cut": judge_upload_cut,
+}
+PLANT_KEYS = ("syncs", "nominal_s", "max_wall_lag_s", "sim_cpu_per_sync_us", "frames_dropped", "vision_sent")
+SYNC_COUNTER_KEYS = ("sync_periods", "sync_jumps", "sync_skipped", "sync_repeats")
 
 
 def judge_realtime(entry: dict[str, Any], rd: Path) -> None:
@@ -423,11 +438,8 @@ def judge_realtime(entry: dict[str, Any], rd: Path) -> None:
         entry["realtime"] = "graded: no overruns"
 
 
-def judge_run(out: Path, rdef: dict[str, Any], ref: Array, sc: Scenario) -> dict[str, Any]:
-    """One run's entry in report.json, with ok and, if it failed, why."""
-    rd = out / "runs" / rdef["name"]
-    res = json.loads((rd / "result.json").read_text()) if (rd / "result.json").is_file() else {}
-    entry: dict[str, Any] = {
+def new_entry(rdef: dict[str, Any], res: dict[str, Any]) -> dict[str, Any]:
+    return {
         "name": rdef["name"],
         "kind": rdef["kind"],
         "seed": rdef["seed"],
@@ -440,28 +452,35 @@ def judge_run(out: Path, rdef: dict[str, Any], ref: Array, sc: Scenario) -> dict
         "dilation": res.get("dilation"),
         "attempt": res.get("attempt"),
     }
-    if (rd / "sim.json").is_file():
-        sim = json.loads((rd / "sim.json").read_text())
-        keys = (
-            "syncs",
-            "nominal_s",
-            "max_wall_lag_s",
-            "sim_cpu_per_sync_us",
-            "frames_dropped",
-            "vision_sent",
-        )
-        entry["plant"] = {k: sim[k] for k in keys}
-        # the CiA 301 SYNC counter as the plant's drives read it (hil/sim.py, hilp_state)
-        counter = {
-            k: sim[k] for k in ("sync_periods", "sync_jumps", "sync_skipped", "sync_repeats") if k in sim
-        }
-        entry["sync_counter"] = counter or None
+
+
+def plant_figures(entry: dict[str, Any], rd: Path) -> None:
+    """The plant process's own figures (sim.json), the CiA 301 SYNC counter as its drives read it."""
+    if not (rd / "sim.json").is_file():
+        return
+    sim = json.loads((rd / "sim.json").read_text())
+    entry["plant"] = {k: sim[k] for k in PLANT_KEYS}
+    counter = {k: sim[k] for k in SYNC_COUNTER_KEYS if k in sim}
+    entry["sync_counter"] = counter or None
+
+
+def firmware_figures(entry: dict[str, Any], rd: Path, res: dict[str, Any]) -> None:
+    """Overruns and faults as the firmware reported them at the end (its log, its status)."""
     tel = read_telemetry(rd / "telemetry.csv")
     stend = res.get("status_end") or {}
     entry["overruns"] = int(stend.get("overruns", tel["overruns"][-1] if tel else -1))
     # overruns while the run itself was flown (the count above is since the daemon's start)
     entry["overruns_in_run"] = int(tel["overruns"][-1] - tel["overruns"][0]) if tel else None
     entry["faults"] = fault_names(int(stend.get("faults", 0)))
+
+
+def judge_run(out: Path, rdef: dict[str, Any], ref: Array, sc: Scenario) -> dict[str, Any]:
+    """One run's entry in report.json, with ok and, if it failed, why."""
+    rd = out / "runs" / rdef["name"]
+    res = json.loads((rd / "result.json").read_text()) if (rd / "result.json").is_file() else {}
+    entry = new_entry(rdef, res)
+    plant_figures(entry, rd)
+    firmware_figures(entry, rd, res)
     try:
         if entry["error"]:
             raise RuntimeError(entry["error"])
@@ -470,16 +489,9 @@ def judge_run(out: Path, rdef: dict[str, Any], ref: Array, sc: Scenario) -> dict
                 f"the start took effect at cycle {res.get('start_cycle')}, not at the tick after the hold "
                 f"({res.get('start_hold_cycle')} + 1): this flight is not reproducible"
             )
-        cfg = fwconf.load(rd / "ovf-fw.conf")
-        if rdef["kind"] == "track":
-            judge_track(entry, rd, res, ref, sc)
-        elif rdef["kind"] == "drill":
-            entry["drill"] = analyse_drill(rd, res, cfg, ref, sc)
-            entry["ok"] = entry["drill"]["ok"]
-            entry["invalid"] = entry["drill"].get("invalid")
-        else:
-            entry["drill"] = analyse_upload_cut(rd, res)
-            entry["ok"] = entry["drill"]["ok"]
+        if rdef["kind"] not in JUDGES:
+            raise RuntimeError(f"no judge for runs of kind {rdef['kind']!r}")
+        JUDGES[rdef["kind"]](entry, rd, res, fwconf.load(rd / "ovf-fw.conf"), ref, sc)
     except (OSError, ValueError, KeyError, RuntimeError) as e:
         entry["ok"] = False
         entry["error"] = entry["error"] or str(e)
@@ -547,7 +559,7 @@ def reproducibility(out: Path, runs: list[dict[str, Any]]) -> list[dict[str, Any
 
 
 def main(out: Path, rig_wall_s: float | None = None) -> int:
-    sc = load_scenario(SCENARIO)
+    sc = load(SCENARIO)
     ref = np.loadtxt(out / "traj.csv", delimiter=",", skiprows=1)
     fly = json.loads((out / "fly.json").read_text()) if (out / "fly.json").is_file() else {}
     runs = [judge_run(out, rdef, ref, sc) for rdef in fly.get("runs", [])]

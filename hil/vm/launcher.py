@@ -372,21 +372,24 @@ def _gc_jobs(jobs: Path, max_age_s: float = 3600.0) -> None:
             continue
 
 
-def run_guest(opts: Options) -> int:
-    t0 = time.monotonic()
+def guest_inputs(opts: Options, vmdir: Path) -> tuple[Path, initramfs.Kernel] | None:
+    """The initramfs and kernel to boot, or None (logged) if they cannot be had."""
     if shutil.which(QEMU) is None:
         log(f"{QEMU} not found: apt-get install qemu-system-x86")
-        return RC_GUEST_FAILED
-    vmdir = opts.build_dir / "hil" / "vm"
+        return None
     try:
         initrd, kernel = initramfs.build(vmdir)
     except (initramfs.BuildError, OSError) as e:
         log(f"cannot build the guest initramfs: {e}")
-        return RC_GUEST_FAILED
+        return None
     if not os.access(kernel.image, os.R_OK):
         log(f"{kernel.image} is not readable by this user (Debian makes it 0600); run as root or chmod it")
-        return RC_GUEST_FAILED
+        return None
+    return initrd, kernel
 
+
+def shared_dirs(opts: Options) -> list[Path]:
+    """The host directories the guest mounts writable (created if missing)."""
     rw = [p.resolve() for p in (opts.rw or [opts.build_dir])]
     # The guest mounts fresh tmpfs on TMPFS_DIRS. A checkout under one of them
     # (CI may clone into /tmp) is not seen through the read-only root share:
@@ -400,6 +403,11 @@ def run_guest(opts: Options) -> int:
             rw.append(opts.cwd)
     for p in rw:
         p.mkdir(parents=True, exist_ok=True)
+    return rw
+
+
+def make_job(opts: Options, vmdir: Path, rw: list[Path]) -> Path:
+    """A fresh job directory: the guest's script, environment, shares and output files."""
     jobs = vmdir / "jobs"
     jobs.mkdir(parents=True, exist_ok=True)
     _gc_jobs(jobs)
@@ -413,25 +421,34 @@ def run_guest(opts: Options) -> int:
     (jobdir / "rw.list").write_text("".join(f"rw{i} {p}\n" for i, p in enumerate(rw)))
     for name in ("stdout", "stderr"):
         (jobdir / name).touch()
+    return jobdir
 
-    image = kernel.image
+
+def boot_image(opts: Options, kernel: initramfs.Kernel, vmdir: Path) -> Path:
+    """The kernel image to boot: the extracted vmlinux with --pvh (if it can be had), else the bzImage."""
     if opts.pvh:
         try:
-            image = initramfs.extract_vmlinux(kernel, vmdir) or kernel.image
+            return initramfs.extract_vmlinux(kernel, vmdir) or kernel.image
         except OSError as e:
             log(f"cannot extract vmlinux ({e}), booting the bzImage")
-    cmd = qemu_command(opts, image, initrd, jobdir, rw)
-    if opts.verbose:
-        log("qemu: " + " ".join(shlex.quote(c) for c in cmd))
-    log(
-        f"booting guest (kernel {kernel.version}, {opts.smp} vCPU TCG, {opts.mem_mb} MiB), "
-        f"job {jobdir.relative_to(opts.build_dir) if jobdir.is_relative_to(opts.build_dir) else jobdir}"
-    )
+    return kernel.image
+
+
+@dataclass
+class GuestEnd:
+    """How the guest ended: the command's exit status (from the job's rc file), a timeout, qemu's own."""
+
+    rc: int | None = None
+    timed_out: bool = False
+    qemu_rc: int | None = None
+
+
+def supervise(opts: Options, cmd: list[str], jobdir: Path, vmdir: Path, t0: float) -> GuestEnd:
+    """qemu until it stops or the timeout passes, the job's output copied through meanwhile."""
     console_path = jobdir / "console.log"
     tails = [_Tail(jobdir / "stdout", sys.stdout.buffer), _Tail(jobdir / "stderr", sys.stderr.buffer)]
     booted = threading.Event()
-    rc: int | None = None
-    timed_out = False
+    end = GuestEnd()
     proc: subprocess.Popen[bytes] | None = None
     old_handlers = {s: signal.signal(s, _raise_terminated) for s in (signal.SIGTERM, signal.SIGHUP)}
     try:
@@ -449,15 +466,7 @@ def run_guest(opts: Options) -> int:
                 target=_console_reader, args=(proc.stdout, logf, opts.verbose, booted, t0), daemon=True
             )
             reader.start()
-            deadline = t0 + opts.timeout_s
-            while proc.poll() is None:
-                for t in tails:
-                    t.pump()
-                if time.monotonic() > deadline:
-                    timed_out = True
-                    log(f"timeout after {opts.timeout_s:.0f} s, killing the guest")
-                    break
-                time.sleep(0.05)
+            end.timed_out = pump_until_exit(proc, tails, t0 + opts.timeout_s, opts.timeout_s)
             _kill_group(proc)
             reader.join(5)
         for t in tails:
@@ -465,31 +474,68 @@ def run_guest(opts: Options) -> int:
         rcfile = jobdir / "rc"
         if rcfile.is_file():
             with contextlib.suppress(ValueError):
-                rc = int(rcfile.read_text().strip())
+                end.rc = int(rcfile.read_text().strip())
     except (KeyboardInterrupt, _TerminatedError):
         log("interrupted, killing the guest")
-        rc = 130
+        end.rc = 130
     finally:
         if proc is not None:
             _kill_group(proc)
+            end.qemu_rc = proc.returncode
         for s, h in old_handlers.items():
             signal.signal(s, h)
         with contextlib.suppress(OSError):
             shutil.copyfile(console_path, vmdir / "last-console.log")
+    return end
 
-    t_end = time.monotonic()
-    if timed_out:
-        rc = RC_TIMEOUT
-    elif rc is None:
-        log(
-            f"the guest stopped without an exit status (qemu {proc.returncode if proc else '?'}); "
-            f"console: {vmdir / 'last-console.log'}"
-        )
+
+def pump_until_exit(
+    proc: subprocess.Popen[bytes], tails: list[_Tail], deadline: float, timeout_s: float
+) -> bool:
+    """Copies the job's output until qemu exits; True if the deadline passed first."""
+    while proc.poll() is None:
+        for t in tails:
+            t.pump()
+        if time.monotonic() > deadline:
+            log(f"timeout after {timeout_s:.0f} s, killing the guest")
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def guest_status(end: GuestEnd, vmdir: Path, jobdir: Path, t0: float) -> int:
+    """The exit status of run-on-vcan for how the guest ended (logged)."""
+    if end.timed_out:
+        return RC_TIMEOUT
+    if end.rc is None:
+        qemu = "?" if end.qemu_rc is None else end.qemu_rc
+        log(f"the guest stopped without an exit status (qemu {qemu}); console: {vmdir / 'last-console.log'}")
         with contextlib.suppress(OSError):
-            sys.stderr.write("".join(console_path.read_text(errors="replace").splitlines(True)[-20:]))
-        rc = RC_GUEST_FAILED
-    else:
-        log(f"command exited with {rc}; total {t_end - t0:.1f} s wall")
+            text = (jobdir / "console.log").read_text(errors="replace")
+            sys.stderr.write("".join(text.splitlines(True)[-20:]))
+        return RC_GUEST_FAILED
+    log(f"command exited with {end.rc}; total {time.monotonic() - t0:.1f} s wall")
+    return end.rc
+
+
+def run_guest(opts: Options) -> int:
+    """CMD inside a qemu TCG guest with vcan: boot, supervise, the command's exit status."""
+    t0 = time.monotonic()
+    vmdir = opts.build_dir / "hil" / "vm"
+    inputs = guest_inputs(opts, vmdir)
+    if inputs is None:
+        return RC_GUEST_FAILED
+    initrd, kernel = inputs
+    rw = shared_dirs(opts)
+    jobdir = make_job(opts, vmdir, rw)
+    cmd = qemu_command(opts, boot_image(opts, kernel, vmdir), initrd, jobdir, rw)
+    if opts.verbose:
+        log("qemu: " + " ".join(shlex.quote(c) for c in cmd))
+    log(
+        f"booting guest (kernel {kernel.version}, {opts.smp} vCPU TCG, {opts.mem_mb} MiB), "
+        f"job {jobdir.relative_to(opts.build_dir) if jobdir.is_relative_to(opts.build_dir) else jobdir}"
+    )
+    rc = guest_status(supervise(opts, cmd, jobdir, vmdir, t0), vmdir, jobdir, t0)
     if not opts.keep and rc != RC_GUEST_FAILED:
         shutil.rmtree(jobdir, ignore_errors=True)
     return rc
@@ -511,7 +557,7 @@ def choose_mode(opts: Options) -> tuple[str, str]:
     return "direct", f"{why}, {why2}"
 
 
-def parse_args(argv: list[str]) -> Options:
+def argument_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="run-on-vcan",
         description="Run CMD where a SocketCAN vcan interface is up: directly if this kernel has "
@@ -593,6 +639,11 @@ def parse_args(argv: list[str]) -> Options:
     ap.add_argument("-v", "--verbose", action="store_true", help="show the guest console")
     ap.add_argument("--keep", action="store_true", help="keep the job directory")
     ap.add_argument("cmd", nargs=argparse.REMAINDER, help="-- CMD ARGS...")
+    return ap
+
+
+def parse_args(argv: list[str]) -> Options:
+    ap = argument_parser()
     a = ap.parse_args(argv)
     cmd = list(a.cmd)
     if cmd and cmd[0] == "--":

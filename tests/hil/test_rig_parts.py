@@ -1,7 +1,8 @@
-"""HIL rig, small parts: firmware config reader, disturbance switches, the cuttable pty cable, run list."""
+"""HIL rig, small parts: firmware config reader, disturbance switches, the cuttable pty cable, run table."""
 
 from __future__ import annotations
 
+import ast
 import os
 import sys
 import time
@@ -10,9 +11,11 @@ from pathlib import Path
 
 import pytest
 
-from hil import fwconf, rig
+from hil import fwconf, report
 from hil.disturb import NONE, SWITCHES, Disturbances
+from hil.paths import REPO
 from hil.ptylink import PtyLink
+from hil.rig import cli, config, procedure, runs
 
 
 def test_config_parse_comments_defaults_and_errors() -> None:
@@ -95,21 +98,21 @@ def test_pty_cable_passes_bytes_both_ways_and_can_be_cut() -> None:
 
 
 def test_default_run_list() -> None:
-    runs = rig.default_runs(6, 2, True)
-    names = [r.name for r in runs]
-    nominal = [r for r in runs if r.name.startswith("nominal-")]
+    table = runs.default_runs(6, 2, True)
+    names = [r.name for r in table]
+    nominal = [r for r in table if r.name.startswith("nominal-")]
     assert [r.name for r in nominal] == [f"nominal-{i}" for i in range(1, 7)] and len(
         {r.seed for r in nominal}
     ) == 6
     assert all(r.clock == "lockstep" and not r.hogs for r in nominal)
     # one real-time flight, and the twin of a nominal run beside CPU hogs
-    assert [r.name for r in runs if r.clock == "realtime"] == ["realtime-1"]
-    twin = [r for r in runs if r.hogs]
+    assert [r.name for r in table if r.clock == "realtime"] == ["realtime-1"]
+    twin = [r for r in table if r.hogs]
     assert len(twin) == 1 and any(
         (n.seed, n.kind, n.feedforward) == (twin[0].seed, "track", 1) for n in nominal
     )
-    assert [r.feedforward for r in runs if r.name.startswith("ff-off")] == [0, 0]
-    assert {r.fault["kind"] for r in runs if r.fault} == {
+    assert [r.feedforward for r in table if r.name.startswith("ff-off")] == [0, 0]
+    assert {r.fault["kind"] for r in table if r.fault} == {
         "heartbeat-stop",
         "emcy",
         "bus-quiet",
@@ -137,3 +140,63 @@ def test_hogs_run_beside_a_command_and_are_gone_after_it(tmp_path: Path) -> None
         hogs.main(["1", "--timeout", "0.5", "--", sys.executable, "-c", "import time; time.sleep(30)"]) == 1
     )
     assert hogs.main(["1"]) == 2
+
+
+def test_every_run_kind_has_a_procedure_and_a_judge_and_bad_runs_are_refused() -> None:
+    assert set(procedure.PROCEDURES) == set(runs.KINDS) == set(report.JUDGES)
+    with pytest.raises(ValueError, match="kind 'hover' is not one of"):
+        runs.RunDef("x", "hover", 1)
+    with pytest.raises(ValueError, match="clock 'fast'"):
+        runs.RunDef("x", "track", 1, clock="fast")
+
+
+def test_lockstep_holds_start_end_and_the_link_runs_first_tick(tmp_path: Path) -> None:
+    traj = tmp_path / "traj.csv"
+    traj.write_text("t,x\n0.0,1\n0.01,1\n12.5,1\n")
+    cfg = {"hold_after_end_s": "1.5"}
+    track = procedure.lockstep_holds(procedure.PROCEDURES["track"], traj, cfg, via_link=False)
+    assert track == [runs.HOLD_START_S, pytest.approx(runs.HOLD_START_S + 12.5 + 1.5 + runs.HOLD_END_AFTER_S)]
+    cut = procedure.lockstep_holds(procedure.PROCEDURES["upload-cut"], traj, cfg, via_link=True)
+    t_end = runs.HOLD_START_S + runs.START_AT_S
+    assert cut == [0.0, runs.HOLD_START_S, t_end, t_end + procedure.END_HOLD_GAP_S]
+    drill = procedure.lockstep_holds(procedure.PROCEDURES["drill"], traj, cfg, via_link=False)
+    assert drill == [runs.HOLD_START_S, runs.HOLD_START_S + runs.DRILL_RECORD_S]
+
+
+def test_run_config_binds_the_rig_keys(tmp_path: Path) -> None:
+    rd = runs.RunDef("nominal-3", "track", 3, feedforward=0)
+    cfg = fwconf.parse(fwconf.render(config.run_config(rd, tmp_path, "vcan2", 2, 1.0, True), "t"))
+    assert (cfg["can_interface"], cfg["feedforward"], cfg["lockstep"]) == ("vcan2", "0", "1")
+    assert int(cfg["vision_udp_port"]) == config.VISION_PORT0 + 2 and int(cfg["rate_hz"]) == runs.HIL_RATE_HZ
+    assert set(fwconf.RIG_KEYS) <= set(cfg)
+    assert cfg["traj_path"].startswith(str(tmp_path))
+
+
+def test_selecting_runs_and_the_fly_command() -> None:
+    a = cli.parser().parse_args(["all", "--only", "nominal-2,drill-emcy", "--without", "friction", "-n", "3"])
+    sel = cli.select_runs(a)
+    assert [r.name for r in sel] == ["nominal-2", "drill-emcy"] and all(
+        r.dist["coulomb_nm"] == 0.0 for r in sel
+    )
+    cmd = cli.fly_command(a)
+    assert cmd[cmd.index("--only") + 1] == "nominal-2,drill-emcy" and cmd[-2:] == ["--parallel", "3"]
+
+
+def test_rig_and_report_import_no_function_body_modules() -> None:
+    """No import hidden in a function body (circles, e.g. report <-> rig, show up at the top)."""
+    for path in [*sorted((REPO / "hil" / "rig").glob("*.py")), REPO / "hil" / "report.py"]:
+        tree = ast.parse(path.read_text())
+        for fn in ast.walk(tree):
+            if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+                inner = [
+                    (n.module or "") if isinstance(n, ast.ImportFrom) else n.names[0].name
+                    for n in ast.walk(fn)
+                    if isinstance(n, ast.Import | ast.ImportFrom)
+                ]
+                # matplotlib only where a figure is drawn (its import costs ~1 s)
+                allowed = [m for m in inner if m.startswith("matplotlib")]
+                assert len(inner) == len(allowed), f"{path.name}: {fn.name} imports inside its body"
+    assert not any(
+        isinstance(n, ast.ImportFrom) and (n.module or "").startswith("hil.rig")
+        for n in ast.walk(ast.parse((REPO / "hil" / "report.py").read_text()))
+    )

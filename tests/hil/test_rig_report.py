@@ -16,6 +16,7 @@ import pytest
 from hil import report, vision
 from hil.paths import SCENARIO
 from hil.sim import RECORD_FIELDS
+from host.plan import scenario
 
 Q0 = [0.2, 0.7, 0.0, math.radians(80.5), math.radians(-119.51), math.radians(-51.0)]
 
@@ -26,7 +27,7 @@ def test_stats_min_max_avg() -> None:
 
 
 def test_min_clearance_of_the_paper_start_and_of_a_collision() -> None:
-    sc = report.load_scenario(SCENARIO)
+    sc = scenario.load(SCENARIO)
     d, _ = report.min_clearance(np.array([Q0]), sc)
     # the gripper starts at (1.00, 0.55); the obstacle's left edge is at x = 1.2 - 0.06 = 1.14
     assert 0.0 < d <= 0.14 + 1e-6

@@ -1,0 +1,68 @@
+"""The firmware configuration of one HIL run and where a run's files go."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from hil import fwconf
+from hil.paths import REPO
+from hil.rig.runs import HIL_RATE_HZ, RunDef
+
+# Joint PID gains for the HIL rate (the firmware's defaults are starting values for 500 Hz; at 100 Hz,
+# with one period of measurement and one of command delay, joints 1-2 oscillate at ~8 rad/s and the
+# gripper ends 10-25 mm off). Per joint kp = I w^2, kd = 2 zeta I w, ki = 0.3 kp with the effective
+# joint inertias I ~ (0.6, 0.3, 0.06) kg m^2 of the paper's arm, w = 10 rad/s, zeta ~ 1.4 (docs/hil.md).
+HIL_GAINS = {
+    "joint1_kp_Nm_per_rad": "60", "joint1_kd_Nm_s_per_rad": "16", "joint1_ki_Nm_per_rad_s": "18",
+    "joint2_kp_Nm_per_rad": "30", "joint2_kd_Nm_s_per_rad": "8", "joint2_ki_Nm_per_rad_s": "9",
+    "joint3_kp_Nm_per_rad": "6", "joint3_kd_Nm_s_per_rad": "1.6", "joint3_ki_Nm_per_rad_s": "1.8",
+}  # fmt: skip
+VISION_PORT0 = 5005  # slot s of the parallel flights uses VISION_PORT0 + s
+
+
+def run_dir(out: Path, name: str) -> Path:
+    """A run's directory: its config, the plant's truth, the firmware's log, result.json."""
+    return out / "runs" / name
+
+
+def base_config() -> dict[str, str]:
+    """The repository's firmware configuration (firmware/ovf-fw.conf), the start of every run's."""
+    path = REPO / "firmware" / "ovf-fw.conf"
+    return fwconf.load(path) if path.is_file() else {}
+
+
+def run_config(
+    rd: RunDef, rdir: Path, iface: str, slot: int, dilation: float, lockstep: bool
+) -> dict[str, str]:
+    """The keys of one run: the rig's rate, bus, port and storage, the HIL gains, and every key the
+    plant reads (fwconf.RIG_KEYS) written out, so that the plant and the firmware read the same numbers."""
+    cfg = base_config()
+    cfg.update(
+        {
+            "rate_hz": str(HIL_RATE_HZ),
+            "time_dilation": str(dilation),
+            "can_interface": iface,
+            "vision_bind_address": "127.0.0.1",
+            "feedforward": str(rd.feedforward),
+            "traj_path": str(rdir / "fw-store" / "trajectory.bin"),
+            "vision_udp_port": str(VISION_PORT0 + slot),
+            "log_dir": str(rdir / "fw-runs"),
+            "serial_device": "",
+            "lockstep": "1" if lockstep else "0",
+        }
+    )
+    if os.environ.get("HIL_FW_GAINS", "hil") == "hil":  # HIL_FW_GAINS=firmware: keep ovf-fw.conf's
+        cfg.update(HIL_GAINS)
+    for k in list(fwconf.RIG_KEYS) + [f"joint{j}_{k}" for j in (1, 2, 3) for k in fwconf.RIG_JOINT_KEYS]:
+        cfg.setdefault(k, fwconf.get(cfg, k))
+    return cfg
+
+
+def write_config(rd: RunDef, rdir: Path, iface: str, slot: int, dilation: float, lockstep: bool) -> Path:
+    """rdir/ovf-fw.conf for the run (and its empty trajectory store)."""
+    cfg = run_config(rd, rdir, iface, slot, dilation, lockstep)
+    (rdir / "fw-store").mkdir(parents=True, exist_ok=True)
+    path = rdir / "ovf-fw.conf"
+    path.write_text(fwconf.render(cfg, f"HIL run {rd.name} (written by hil/rig)"))
+    return path
