@@ -9,6 +9,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from host.argtypes import whole_number
 from host.errors import UsageError
 from host.link import framing, ops
 from host.link.client import Client
@@ -43,7 +44,9 @@ def register(sub: Any) -> None:
     )
     ops.add_link_args(p)
     p.add_argument("--interval", type=interval, default=0.5, help="seconds between refreshes (default 0.5)")
-    p.add_argument("--count", type=count, help="stop after this many refreshes (default: until Ctrl-C)")
+    p.add_argument(
+        "--count", type=whole_number(1), help="stop after this many refreshes (default: until Ctrl-C)"
+    )
     p.add_argument("--plot", action="store_true", help="also plot tracking error and joints in a live window")
     p.set_defaults(func=run)
 
@@ -55,16 +58,6 @@ def interval(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
     if not (math.isfinite(v) and 0.05 <= v <= 3600.0):
         raise argparse.ArgumentTypeError(f"expected 0.05 to 3600 s, got {text}")
-    return v
-
-
-def count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a number >= 1, got {v}")
     return v
 
 

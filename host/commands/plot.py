@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from host.argtypes import whole_number
 from host.errors import HostError, UsageError
 from host.outputs import check_folder
 
@@ -82,7 +83,9 @@ def register(sub: Any) -> None:
         metavar="N,N,...",
         help="write only these of Figs. 2,3,4,5, each into its own file (OUTPUT's name with -figN)",
     )
-    p.add_argument("--dpi", type=positive_int, default=150, help="resolution of a PNG (default 150)")
+    p.add_argument(
+        "--dpi", type=whole_number(0, inclusive=False), default=150, help="resolution of a PNG (default 150)"
+    )
     p.add_argument(
         "--target",
         type=float,
@@ -102,16 +105,6 @@ def figure_list(text: str) -> tuple[int, ...]:
     if bad:
         raise argparse.ArgumentTypeError(f"no Fig. {bad[0]}: the figures are {', '.join(map(str, FIGURES))}")
     return nums
-
-
-def positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {v}")
-    return v
 
 
 def read_table(path: Path, wanted: tuple[str, ...]) -> dict[str, Array]:
