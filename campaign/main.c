@@ -10,6 +10,7 @@
 #include "campaign.h"
 #include "config.h"
 #include "faults.h"
+#include "keys.h"
 #include "traj.h"
 
 static const char usage[] =
@@ -18,15 +19,11 @@ static const char usage[] =
     "                    [--without NAME]... [--path FILE --decim N] [--list-keys]\n"
     "Runs seeds FIRST, FIRST+S, ... (COUNT runs) and prints one JSON object per run.\n";
 
-/* Keys of --set: the campaign's own sizes, one table (docs/campaign.md lists them). */
-struct key {
-    const char *name;
-    char kind; /* 'd' double, 'u' unsigned, 'i' int */
-    size_t offset;
-};
-#define KD(n, f) {n, 'd', offsetof(cmp_setup, f)}
-static const struct key keys[] = {
-    {"mm_effects", 'u', offsetof(cmp_setup, uncertainty.effects)},
+/* Keys of --set: the campaign's own sizes, one table (docs/campaign.md lists them); the fields are 32 bits wide. */
+_Static_assert(sizeof(unsigned) == 4 && sizeof(int) == 4, "FW_KEY_U32 and FW_KEY_I32 fields");
+#define KD(n, f) {n, FW_KEY_F64, offsetof(cmp_setup, f), 0}
+static const struct fw_key keys[] = {
+    {"mm_effects", FW_KEY_U32, offsetof(cmp_setup, uncertainty.effects), 0},
     KD("mass_rel", uncertainty.mass_rel),
     KD("inertia_rel", uncertainty.inertia_rel),
     KD("com_m", uncertainty.com_m),
@@ -37,13 +34,13 @@ static const struct key keys[] = {
     KD("encoder_zero_rad", uncertainty.encoder_zero_rad),
     KD("vision_bias_m", uncertainty.vision_bias_m),
     KD("vision_bias_rad", uncertainty.vision_bias_rad),
-    {"plant_effects", 'u', offsetof(cmp_setup, plant.effects)},
+    {"plant_effects", FW_KEY_U32, offsetof(cmp_setup, plant.effects), 0},
     KD("current_lag_s", plant.current_lag_s),
     KD("torque_limit_Nm", plant.torque_limit_Nm),
     KD("coulomb_Nm", plant.coulomb_Nm),
     KD("viscous_Nm_s", plant.viscous_Nm_s),
     KD("friction_vel_rad_s", plant.friction_vel_rad_s),
-    {"encoder_step_counts", 'i', offsetof(cmp_setup, plant.encoder_step_counts)},
+    {"encoder_step_counts", FW_KEY_I32, offsetof(cmp_setup, plant.encoder_step_counts), 0},
     KD("tilt_force_N", plant.tilt_force_N),
     KD("tilt_direction_rad", plant.tilt_direction_rad),
     KD("vision_rate_hz", vision_rate_hz),
@@ -102,32 +99,13 @@ static int without(cmp_setup *s, const char *name)
 
 static int set_key(cmp_setup *s, const char *kv)
 {
+    char name[64];
     const char *eq = strchr(kv, '=');
-    if (!eq) return -1;
-    size_t n = (size_t)(eq - kv);
-    for (size_t i = 0; i < sizeof keys / sizeof keys[0]; i++) {
-        if (strlen(keys[i].name) != n || strncmp(keys[i].name, kv, n) != 0) continue;
-        char *end;
-        errno = 0;
-        char *base = (char *)s + keys[i].offset;
-        if (keys[i].kind == 'd') {
-            double v = strtod(eq + 1, &end);
-            if (*end || end == eq + 1 || errno || !isfinite(v)) return -1;
-            memcpy(base, &v, sizeof v);
-        } else {
-            long v = strtol(eq + 1, &end, 0);
-            if (*end || end == eq + 1 || errno || v < 0 || v > 1000000) return -1;
-            if (keys[i].kind == 'u') {
-                unsigned u = (unsigned)v;
-                memcpy(base, &u, sizeof u);
-            } else {
-                int k = (int)v;
-                memcpy(base, &k, sizeof k);
-            }
-        }
-        return 0;
-    }
-    return -1;
+    if (!eq || (size_t)(eq - kv) >= sizeof name) return -1;
+    memcpy(name, kv, (size_t)(eq - kv));
+    name[eq - kv] = '\0';
+    const struct fw_key *k = fw_key_find(keys, sizeof keys / sizeof keys[0], name);
+    return k ? fw_key_set(k, s, eq + 1) : -1;
 }
 
 static int parse_list(const char *text, double *out, int n)

@@ -1,5 +1,6 @@
 /* config.c - firmware configuration defaults, table-driven "key = value" parser, value checks. */
 #include "config.h"
+#include "keys.h"
 #include "traj.h"
 
 #include <arpa/inet.h>
@@ -86,21 +87,12 @@ void fw_config_defaults(struct fw_config *c)
 
 /* ---- key table ---- */
 
-enum kind { K_U32, K_I32, K_F64, K_STR };
+#define KU(f) {#f, FW_KEY_U32, offsetof(struct fw_config, f), 0}
+#define KI(f) {#f, FW_KEY_I32, offsetof(struct fw_config, f), 0}
+#define KD(f) {#f, FW_KEY_F64, offsetof(struct fw_config, f), 0}
+#define KS(f) {#f, FW_KEY_STR, offsetof(struct fw_config, f), sizeof(((struct fw_config *)0)->f)}
 
-struct key {
-    const char *name;
-    enum kind kind;
-    size_t offset;
-    size_t size; /* K_STR: capacity */
-};
-
-#define KU(f) {#f, K_U32, offsetof(struct fw_config, f), 0}
-#define KI(f) {#f, K_I32, offsetof(struct fw_config, f), 0}
-#define KD(f) {#f, K_F64, offsetof(struct fw_config, f), 0}
-#define KS(f) {#f, K_STR, offsetof(struct fw_config, f), sizeof(((struct fw_config *)0)->f)}
-
-static const struct key global_keys[] = {
+static const struct fw_key global_keys[] = {
     KU(rate_hz),
     KD(time_dilation),
     KI(sched_fifo_priority),
@@ -142,7 +134,7 @@ static const struct key global_keys[] = {
     KS(traj_path),
     KS(log_dir),
     KS(serial_device),
-#define KR(name, f) {name, K_F64, offsetof(struct fw_config, robot.f), 0}
+#define KR(name, f) {name, FW_KEY_F64, offsetof(struct fw_config, robot.f), 0}
     KR("robot_chaser_mass_kg", mass),
     KR("robot_chaser_inertia_kgm2", inertia),
     KR("robot_mount_x_m", mount[0]),
@@ -156,11 +148,11 @@ static const struct key global_keys[] = {
     KL(3, 2),
 };
 
-#define JU(f) {#f, K_U32, offsetof(struct fw_joint_config, f), 0}
-#define JI(f) {#f, K_I32, offsetof(struct fw_joint_config, f), 0}
-#define JD(f) {#f, K_F64, offsetof(struct fw_joint_config, f), 0}
+#define JU(f) {#f, FW_KEY_U32, offsetof(struct fw_joint_config, f), 0}
+#define JI(f) {#f, FW_KEY_I32, offsetof(struct fw_joint_config, f), 0}
+#define JD(f) {#f, FW_KEY_F64, offsetof(struct fw_joint_config, f), 0}
 
-static const struct key joint_keys[] = {
+static const struct fw_key joint_keys[] = {
     JU(node_id),
     JU(rpdo_cob_id),
     JU(tpdo_cob_id),
@@ -212,7 +204,7 @@ static int key_index(const char *name)
 }
 
 /* The key at idx and the offset of the struct it belongs to within struct fw_config. */
-static const struct key *key_at(int idx, size_t *base)
+static const struct fw_key *key_at(int idx, size_t *base)
 {
     if (idx < N_GLOBAL) {
         *base = 0;
@@ -237,97 +229,19 @@ int fw_config_value(const struct fw_config *c, const char *key, char *out, size_
     int idx = key_index(key);
     if (idx < 0 || cap == 0) return -1;
     size_t base;
-    const struct key *k = key_at(idx, &base);
-    const char *p = (const char *)c + base + k->offset;
-    int n = -1;
-    switch (k->kind) {
-    case K_U32:
-        n = snprintf(out, cap, "%u", (unsigned)*(const uint32_t *)(const void *)p);
-        break;
-    case K_I32:
-        n = snprintf(out, cap, "%d", (int)*(const int32_t *)(const void *)p);
-        break;
-    case K_F64: {
-        /* the shortest of 15..17 significant digits that reads back exactly */
-        double v = *(const double *)(const void *)p;
-        for (int digits = 15; digits <= 17; digits++) {
-            n = snprintf(out, cap, "%.*g", digits, v);
-            if (n < 0 || (size_t)n >= cap || strtod(out, NULL) == v) break;
-        }
-        break;
-    }
-    case K_STR:
-        n = snprintf(out, cap, "%s", p);
-        break;
-    }
-    return n >= 0 && (size_t)n < cap ? 0 : -1;
+    const struct fw_key *k = key_at(idx, &base);
+    return fw_key_format(k, (const char *)c + base, out, cap);
 }
 
-/* Integers are decimal ("0500" is 500, never octal) or 0x-hex; nothing else
- * (no sign on unsigned keys, no blanks, no suffix). */
-static int parse_int(const char *val, int allow_minus, long long *out)
-{
-    const char *d = val;
-    int neg = 0, base = 10;
-    if (allow_minus && *d == '-') {
-        neg = 1;
-        d++;
-    }
-    if (d[0] == '0' && (d[1] == 'x' || d[1] == 'X')) {
-        base = 16;
-        d += 2;
-    }
-    if (!*d) return -1;
-    unsigned long long v = 0;
-    for (; *d; d++) {
-        int digit = (*d >= '0' && *d <= '9')               ? *d - '0'
-                    : base == 16 && *d >= 'a' && *d <= 'f' ? *d - 'a' + 10
-                    : base == 16 && *d >= 'A' && *d <= 'F' ? *d - 'A' + 10
-                                                           : -1;
-        if (digit < 0) return -1;
-        v = v * (unsigned)base + (unsigned)digit;
-        if (v > 0xFFFFFFFFull) return -1;
-    }
-    *out = neg ? -(long long)v : (long long)v;
-    return 0;
-}
-
-static int set_value(const struct key *k, void *base, const char *val, char *err, size_t cap, int line,
+static int set_value(const struct fw_key *k, void *base, const char *val, char *err, size_t cap, int line,
                      const char *full)
 {
-    char *end = NULL;
-    long long iv = 0;
-    errno = 0;
-    switch (k->kind) {
-    case K_U32:
-        if (parse_int(val, 0, &iv) != 0) break;
-        *(uint32_t *)(void *)((char *)base + k->offset) = (uint32_t)iv;
-        return 0;
-    case K_I32:
-        if (parse_int(val, 1, &iv) != 0 || iv < -2147483647LL || iv > 2147483647LL) break;
-        *(int32_t *)(void *)((char *)base + k->offset) = (int32_t)iv;
-        return 0;
-    case K_F64: {
-        double v = strtod(val, &end);
-        if (errno || end == val || *end || !isfinite(v)) break;
-        *(double *)(void *)((char *)base + k->offset) = v;
-        return 0;
-    }
-    case K_STR: {
-        size_t n = strlen(val);
-        if (n >= k->size) {
-            errf(err, cap, "line %d: %s: value longer than %zu characters", line, full, k->size - 1);
-            return -1;
-        }
-        memcpy((char *)base + k->offset, val, n + 1);
-        return 0;
-    }
-    }
-    errf(err, cap, "line %d: %s: '%s' is not a valid %s", line, full, val,
-         k->kind == K_U32   ? "unsigned integer (decimal or 0x-hex)"
-         : k->kind == K_I32 ? "integer (decimal or 0x-hex)"
-                            : "finite number");
-    return -1;
+    int r = fw_key_set(k, base, val);
+    if (r == -2)
+        errf(err, cap, "line %d: %s: value longer than %zu characters", line, full, k->size - 1);
+    else if (r != 0)
+        errf(err, cap, "line %d: %s: '%s' is not a valid %s", line, full, val, fw_key_kind_text(k->kind));
+    return r == 0 ? 0 : -1;
 }
 
 static char *trim(char *s)
@@ -419,7 +333,7 @@ int fw_config_parse(struct fw_config *c, const char *text, char *err, size_t err
         }
         set_on[idx] = lineno;
         size_t base;
-        const struct key *k = key_at(idx, &base);
+        const struct fw_key *k = key_at(idx, &base);
         if (set_value(k, (char *)c + base, val, err, err_cap, lineno, key) != 0) return -1;
     }
     /* CiA 301 predefined connection set: a drive given a node id listens and

@@ -1,5 +1,5 @@
 # firmware.mk - the ovf-fw daemon (ARM cross build and native build), its C unit tests and the control-cycle benchmark.
-FW_CORE_SRC := firmware/faults.c firmware/traj.c firmware/mailbox.c firmware/config.c firmware/canopen.c firmware/vision.c \
+FW_CORE_SRC := firmware/faults.c firmware/traj.c firmware/mailbox.c firmware/keys.c firmware/config.c firmware/canopen.c firmware/vision.c \
                firmware/nmt_master.c firmware/hb_consumer.c firmware/emcy_consumer.c firmware/cia402_master.c \
                firmware/sdo_client.c \
                firmware/control.c firmware/core.c firmware/telemetry.c firmware/seam_linux.c

@@ -14,18 +14,18 @@ import cffi
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# Every C module the host binds: (header, sources). The header's text between
+# Every C module the host binds: (header, its sources' patterns...). The header's text between
 # the cffi:begin and cffi:end markers is the one declaration of its API, used
 # by the C compiler and by cffi alike, so the two cannot drift apart.
 MODULES: list[tuple[str, list[str]]] = [
-    (header, sorted(str(p.relative_to(ROOT)) for p in ROOT.glob(pattern)))
-    for header, pattern in [
+    (header, sorted(str(p.relative_to(ROOT)) for pattern in patterns for p in ROOT.glob(pattern)))
+    for header, *patterns in [
         ("shared/ffd.h", "shared/*.c"),
         ("host/chelper/ovf.h", "host/chelper/*.c"),
         ("shared/link/link.h", "shared/link/*.c"),
         ("firmware/faults.h", "firmware/faults.c"),
         ("firmware/traj.h", "firmware/traj.c"),
-        ("firmware/config.h", "firmware/config.c"),
+        ("firmware/config.h", "firmware/config.c", "firmware/keys.c"),
         ("firmware/control.h", "firmware/control.c"),
         ("hil/plant/plant.h", "hil/plant/*.c"),
     ]

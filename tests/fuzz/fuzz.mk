@@ -1,6 +1,6 @@
 # fuzz.mk - libFuzzer targets of the firmware's parsers (config, vision) and the store's crash-state test.
 FW_FUZZERS      := $(patsubst tests/fuzz/fuzz_%.c,%,$(wildcard tests/fuzz/fuzz_*.c))
-FW_FUZZ_SRC     := firmware/config.c firmware/vision.c $(wildcard shared/*.c)
+FW_FUZZ_SRC     := firmware/keys.c firmware/config.c firmware/vision.c $(wildcard shared/*.c)
 FW_FUZZ_CFLAGS  := -std=c11 -g -O1 -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE \
                    -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined -Ishared -Ifirmware
 TEST_EXTRA      += fuzz-fw-ci
