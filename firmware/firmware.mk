@@ -2,8 +2,8 @@
 FW_CORE_SRC := firmware/faults.c firmware/traj.c firmware/mailbox.c firmware/keys.c firmware/config.c firmware/canopen.c firmware/vision.c \
                firmware/nmt_master.c firmware/hb_consumer.c firmware/emcy_consumer.c firmware/cia402_master.c \
                firmware/sdo_client.c \
-               firmware/control.c firmware/core.c firmware/telemetry.c firmware/seam_linux.c
-FW_HDR      := $(wildcard firmware/*.h) shared/ffd.h
+               firmware/control.c firmware/core.c firmware/telemetry.c firmware/trajmeta.c firmware/seam_linux.c
+FW_HDR      := $(wildcard firmware/*.h) shared/ffd.h shared/link/link.h
 FW_CFLAGS   := -pthread -Ishared -Ifirmware
 FW_DAEMON_SRC := firmware/main.c firmware/link_server.c firmware/store.c
 

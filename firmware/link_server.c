@@ -1,6 +1,7 @@
 /* link_server.c - the firmware end of the serial upload/command link (non-real-time thread, see docs/link.md). */
 #include <errno.h>
 #include <fcntl.h>
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -14,6 +15,7 @@
 #include "seam.h"
 #include "store.h"
 #include "traj.h"
+#include "trajmeta.h"
 
 /*
  * Runs in the daemon's link thread, never in the RT cycle: it only talks to
@@ -26,8 +28,12 @@
  * TRAJ_MAX_BYTES), its SHA-256 is computed on the fly, and on COMMIT the
  * image is validated again (traj_validate at the control rate), written to
  * <traj_path>.tmp, fsync'ed, read back and hashed, renamed over traj_path,
- * the folder fsync'ed, and only then handed to the RT loop.
+ * the folder fsync'ed, and only then handed to the RT loop. The upload's
+ * provenance (LINK_F_META) is published first, beside it (trajmeta.h).
  */
+
+_Static_assert(sizeof(ffd_params) == LINK_ROBOT_VALUES * sizeof(double), "HELLO_REPLY robot: ffd_params doubles");
+_Static_assert(sizeof(((link_hello_reply *)0)->robot) == sizeof(ffd_params), "HELLO_REPLY robot size");
 
 enum {
     POLL_MS = 100,          /* exit request noticed within this */
@@ -42,6 +48,9 @@ typedef struct {
     int fd;
     struct fw_mailbox *mb;
     store st;
+    store meta_st;      /* <traj_path>.meta */
+    traj_meta_set meta; /* its content */
+    traj_meta up_meta;  /* provenance of the upload in progress */
     link_session sess;
     link_decoder dec;
     /* upload in progress */
@@ -115,6 +124,12 @@ static void do_hello(server *s)
         h->joint_vmax[i] = s->mb->joint_vmax[i];
     }
     snprintf(h->fw_version, sizeof h->fw_version, "%s", FW_VERSION);
+    const traj_limits *lim = fw_mailbox_limits(s->mb);
+    if (lim != NULL)
+        memcpy(h->robot, &lim->robot, sizeof h->robot);
+    else
+        for (int i = 0; i < LINK_ROBOT_VALUES; i++)
+            h->robot[i] = (double)NAN; /* not configured: unknown */
 }
 
 static void do_status(server *s)
@@ -129,6 +144,12 @@ static void do_status(server *s)
     if (o->rate_hz == 0) o->rate_hz = s->mb->rate_hz; /* before the loop's first snapshot */
     o->upload_active = s->up_active ? 1 : 0;
     o->upload_received = s->up_received;
+    const traj_meta *m = o->has_traj ? trajmeta_find(&s->meta, o->traj_sha) : NULL;
+    if (m != NULL) { /* only the entry bound to the stored trajectory's hash */
+#define META_A_(x, kind, name, n) memcpy(o->name, m->name, sizeof o->name);
+        LINK_F_META(~, META_A_, ~)
+#undef META_A_
+    }
 }
 
 /* Why the spare buffer is not available: executing, or the previous upload not taken over yet. */
@@ -162,6 +183,14 @@ static void do_begin(server *s)
     uint8_t *spare = fw_mailbox_traj_spare(s->mb, &cap);
     if (spare == NULL || cap < b->size) {
         busy_reason(s);
+        return;
+    }
+    memset(&s->up_meta, 0, sizeof s->up_meta);
+#define META_A_(x, kind, name, n) memcpy(s->up_meta.name, b->name, sizeof s->up_meta.name);
+    LINK_F_META(~, META_A_, ~)
+#undef META_A_
+    if (!trajmeta_valid(&s->up_meta)) {
+        reply_error(s, LINK_E_INVALID, "metadata: scenario or planner text with a control character");
         return;
     }
     s->spare = spare;
@@ -234,6 +263,44 @@ static int hash_file(const char *path, uint32_t expect_len, uint8_t out[32])
     return total == expect_len ? 0 : -1;
 }
 
+/* The embedded hash of the trajectory file on disk now; 0, or -1 if there is none readable. */
+static int disk_hash(const server *s, uint8_t out[32])
+{
+    int fd = open(s->st.path, O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return -1;
+    ssize_t k = pread(fd, out, 32, 32);
+    (void)close(fd);
+    return k == 32 ? 0 : -1;
+}
+
+/* The provenance file for the upload with embedded hash `hash`, published before the trajectory
+ * (trajmeta.h: every crash leaves an entry for whichever trajectory survives). 0, or -1 replied. */
+static int publish_meta(server *s, const uint8_t hash[32])
+{
+    uint8_t disk[32];
+    traj_meta_set next;
+    memcpy(s->up_meta.traj_sha, hash, 32);
+    trajmeta_next(&s->meta, disk_hash(s, disk) == 0 ? disk : NULL, &s->up_meta, &next);
+    uint8_t buf[TRAJMETA_FILE_BYTES];
+    trajmeta_encode(&next, buf);
+    store_status ss = store_begin(&s->meta_st, sizeof buf);
+    if (ss == STORE_OK) ss = store_write(&s->meta_st, 0, buf, sizeof buf);
+    if (ss == STORE_OK) ss = store_flush(&s->meta_st);
+    if (ss == STORE_OK) ss = store_publish(&s->meta_st);
+    if (ss != STORE_OK) {
+        int e = s->meta_st.err;
+        const char *what = s->meta_st.what ? s->meta_st.what : "store";
+        store_abort(&s->meta_st);
+        /* the file on disk is the old one or the new one: both hold the stored trajectory's entry */
+        if (trajmeta_load(s->meta_st.path, &s->meta) != 0) memset(&s->meta, 0, sizeof s->meta);
+        reply_error(s, LINK_E_IO, "metadata %s: %s; previous trajectory kept",
+                    ss == STORE_E_IO ? what : store_status_str(ss), ss == STORE_E_IO ? strerror(e) : "");
+        return -1;
+    }
+    s->meta = next;
+    return 0;
+}
+
 static void do_commit(server *s)
 {
     if (!s->up_active) {
@@ -277,6 +344,7 @@ static void do_commit(server *s)
         reply_error(s, LINK_E_INVALID, "%s", msg);
         return;
     }
+    if (publish_meta(s, h.hash) != 0) return;
     store_status ss = store_begin(&s->st, size);
     if (ss == STORE_OK) ss = store_write(&s->st, 0, spare, size);
     if (ss == STORE_OK) ss = store_flush(&s->st);
@@ -527,6 +595,15 @@ int link_server_run(const char *serial_device, struct fw_mailbox *mb, const char
                 ss == STORE_E_IO ? strerror(s.st.err) : "");
         return -1;
     }
+    char meta_path[STORE_PATH_MAX];
+    ss = trajmeta_path(traj_path, meta_path, sizeof meta_path) != 0
+             ? STORE_E_PATH
+             : store_init(&s.meta_st, meta_path, TRAJMETA_FILE_BYTES);
+    if (ss != STORE_OK) {
+        fprintf(stderr, "link: storage %s.meta: %s\n", traj_path, store_status_str(ss));
+        return -1;
+    }
+    (void)trajmeta_load(meta_path, &s.meta); /* missing or damaged: no provenance known */
     s.fd = fw_seam_serial_open(serial_device, 0);
     if (s.fd < 0) return -1;
     uint8_t rx[RX_BUF];

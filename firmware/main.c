@@ -16,6 +16,7 @@
 #include "mailbox.h"
 #include "seam.h"
 #include "telemetry.h"
+#include "trajmeta.h"
 #include "traj.h"
 
 /* The one static: set by the SIGTERM/SIGINT handler, polled by the loop every cycle. */
@@ -42,6 +43,7 @@ struct daemon {
     int mb_ready, logger_started, link_started, ran;
     pthread_t logger_thread, link_thread;
     int link_rc;
+    char meta_path[300]; /* the stored trajectory's provenance file (trajmeta.h) */
 };
 
 static void *link_main(void *arg)
@@ -231,6 +233,8 @@ static int start_threads(struct daemon *d)
     }
     if (check_pthread(pthread_sigmask(SIG_BLOCK, &block, &old), "pthread_sigmask") != 0) return EXIT_SETUP;
     fw_tlm_writer_init(d->lg, d->ring, d->mb, d->cfg.log_dir);
+    if (trajmeta_path(d->cfg.traj_path, d->meta_path, sizeof d->meta_path) == 0)
+        fw_tlm_writer_set_meta(d->lg, d->meta_path);
     int rc = EXIT_OK;
     if (check_pthread(pthread_create(&d->logger_thread, NULL, fw_tlm_writer_main, d->lg), "pthread_create(logger)"))
         rc = EXIT_SETUP;

@@ -1,6 +1,8 @@
 /* telemetry.c - SPSC telemetry ring (acquire/release atomics) and CSV formatting of run logs. */
 #include "telemetry.h"
 
+#include "trajmeta.h"
+
 #include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
@@ -110,6 +112,31 @@ static void writer_append(struct fw_tlm_writer *w, const struct fw_telemetry *t,
     }
 }
 
+void fw_tlm_writer_set_meta(struct fw_tlm_writer *w, const char *meta_path)
+{
+    w->meta_path = meta_path;
+}
+
+/* The provenance lines after the column line: the flown trajectory (the loop's snapshot at the
+ * run's start: replacing it is refused while it runs) and its entry in the provenance file. */
+static void writer_append_meta(struct fw_tlm_writer *w)
+{
+    if (w->fd < 0 || w->mb == NULL) return;
+    struct fw_status st;
+    fw_mailbox_status(w->mb, &st);
+    traj_meta_set set;
+    const traj_meta *m = NULL;
+    if (w->meta_path != NULL && trajmeta_load(w->meta_path, &set) == 0) m = trajmeta_find(&set, st.traj_sha);
+    for (int attempt = 0; attempt < 2; attempt++) {
+        int n = trajmeta_format_log(st.traj_sha, m, w->buf + w->used, sizeof w->buf - w->used);
+        if (n >= 0) {
+            w->used += (size_t)n;
+            return;
+        }
+        writer_flush(w);
+    }
+}
+
 static void writer_close(struct fw_tlm_writer *w)
 {
     if (w->fd < 0) return;
@@ -143,6 +170,7 @@ int fw_tlm_writer_drain(struct fw_tlm_writer *w)
             }
             w->used = 0;
             writer_append(w, NULL, 1);
+            writer_append_meta(w);
             if (w->mb) fw_mailbox_set_log(w->mb, w->path, w->run, 0);
         }
         if (e.rec.run_id == w->run) writer_append(w, &e.rec, 0);

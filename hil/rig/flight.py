@@ -363,8 +363,8 @@ def first_cycle(telemetry: Path) -> int | None:
     try:
         with telemetry.open() as f:
             f.readline()
-            return int(f.readline().split(",", 1)[0])
-    except (OSError, ValueError):
+            return int(next(ln for ln in f if not ln.startswith("#")).split(",", 1)[0])  # after "# key: value"
+    except (OSError, ValueError, StopIteration):
         return None
 
 
@@ -372,5 +372,5 @@ def initial_state(traj: Path) -> list[float]:
     """q0 of the plant: the trajectory's first sample (chaser pose, joints)."""
     with traj.open() as f:
         f.readline()
-        v = [float(x) for x in f.readline().split(",")]
+        v = [float(x) for x in next(ln for ln in f if not ln.startswith("#")).split(",")]  # after "# key: value"
     return [v[lib.TRAJ_COL_X_CH + k] for k in range(3)] + [v[lib.TRAJ_COL_THETA1 + k] for k in range(3)]

@@ -94,7 +94,7 @@ def read_tail(c: Client, tail: Tail) -> None:
     data: bytes = c.request(lambda s: framing.log_read(s, off, size - off), "LOG_READ").fields["data"]
     # The last element is the line being written (or empty); the first is a fragment of a line, or
     # with off == 0 the header: the complete lines lie between.
-    complete = data.split(b"\n")[1:-1]
+    complete = [ln for ln in data.split(b"\n")[1:-1] if not ln.startswith(b"#")]  # not provenance lines
     if complete:
         fields = complete[-1].decode(errors="replace").strip().split(",")
         if len(fields) == len(tail.header):

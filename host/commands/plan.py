@@ -54,6 +54,8 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # Imported here so `host --help` and other subcommands stay fast.
+    from host import __version__
+    from host.link import provenance
     from host.outputs import check_folder
     from host.plan import csvout, planner, report, scenario
 
@@ -75,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
             plot.draw_failure(s, exc.best, str(exc), args.plot)
         raise
     table = csvout.rows(result.flight.t, result.flight.reference, result.flight.q)
-    csvout.write(args.output, table)
+    csvout.write(args.output, table, provenance.of_scenario(args.scenario, __version__))
     if args.plot:
         from host.plan import plot
 

@@ -108,7 +108,8 @@ def figure_list(text: str) -> tuple[int, ...]:
 
 
 def read_table(path: Path, wanted: tuple[str, ...]) -> dict[str, Array]:
-    """The wanted columns of a CSV by header name; a missing column, short row or bad number is named."""
+    """The wanted columns of a CSV by header name (its "# key: value" lines skipped); a missing
+    column, short row or bad number is named."""
     try:
         with path.open(newline="", encoding="utf-8") as f:
             rows = list(csv.reader(f))
@@ -128,7 +129,7 @@ def read_table(path: Path, wanted: tuple[str, ...]) -> dict[str, Array]:
     data = np.empty((len(rows) - 1, len(wanted)))
     n = 0
     for line, r in enumerate(rows[1:], 2):
-        if not r:
+        if not r or r[0].startswith("#"):  # provenance lines ("# key: value") below the column line
             continue
         if len(r) != len(header):
             raise UsageError(f"{path}:{line}: {len(r)} fields, the header has {len(header)}")

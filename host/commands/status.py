@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from typing import Any
 
-from host.link import framing, ops
+from host.link import framing, ops, provenance
 
 
 def register(sub: Any) -> None:
@@ -20,7 +21,13 @@ def as_json(port: str, info: dict[str, Any], st: dict[str, Any]) -> str:
     """The status snapshot and the firmware's HELLO answer, names resolved, bytes as hex."""
 
     def plain(v: Any) -> Any:
-        return v.hex() if isinstance(v, bytes) else v
+        if isinstance(v, bytes):
+            return v.hex()
+        if isinstance(v, float) and not math.isfinite(v):
+            return None  # not configured (NaN): JSON has no NaN
+        if isinstance(v, list):
+            return [plain(x) for x in v]
+        return v
 
     out = {"port": port, "firmware": {k: plain(v) for k, v in info.items()}}
     out.update({k: plain(v) for k, v in st.items()})
@@ -50,6 +57,14 @@ def run(args: argparse.Namespace) -> int:
             f"trajectory:  {st['traj_id']:016x}, {st['traj_samples']} samples at {st['traj_rate_hz']} Hz "
             f"({st['traj_samples'] / max(st['traj_rate_hz'], 1):.2f} s), hash {st['traj_sha'].hex()}"
         )
+        prov = provenance.of_status(st)
+        if prov.known:
+            print(
+                f"provenance:  scenario {prov.scenario}, sha256 {prov.scenario_sha or '-'}, "
+                f"planned by {prov.planner or '-'}"
+            )
+        else:
+            print("provenance:  none (uploaded without scenario metadata)")
     else:
         print("trajectory:  none stored (host upload)")
     if st["faults"]:

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
 from pathlib import Path
 from typing import Any
 
 from host import fwconfig
 from host._shared import ffi, lib
-from host.link import ops, trajcsv
+from host.link import ops, provenance, robotcheck, trajcsv
 from host.link.errors import RejectedError, TrajectoryError
 from host.link.progress import Progress
 
@@ -26,6 +27,15 @@ def register(sub: Any) -> None:
         default=None,
         help="firmware configuration with the joint limits (default firmware/ovf-fw.conf if present)",
     )
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help=(
+            "scenario TOML the trajectory was planned from, whose robot model must be the firmware's "
+            "(default: the scenario_file the CSV names, if it is still unchanged)"
+        ),
+    )
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=run)
 
@@ -34,8 +44,11 @@ def run(args: argparse.Namespace) -> int:
     table = trajcsv.read_csv(args.csv)
     rate = trajcsv.sample_rate(table, args.csv)
     limits = trajcsv.load_limits(args.config)
+    prov = provenance.of_csv(args.csv)
+    scenario_path, why = scenario_for(args.csv, prov, args.scenario)
     with ops.session_from(args) as c:
         info = c.info
+        robot_note = check_robot_model(info, scenario_path, why)
         if info["limits_known"]:
             limits = trajcsv.Limits(
                 rate_hz=info["rate_hz"],
@@ -61,8 +74,9 @@ def run(args: argparse.Namespace) -> int:
             f"limits from {limits.source}; firmware {info['fw_version']} on {args.port}",
             file=sys.stderr,
         )
+        print(f"upload: {describe(prov)}; {robot_note}", file=sys.stderr)
         prog = Progress("upload", quiet=args.quiet)
-        res = ops.upload(c, image, prog)
+        res = ops.upload(c, image, prog, prov.upload_fields())
         prog.finish()
     if res.pending:
         print(
@@ -96,3 +110,55 @@ def check_meaning(table: Any, rate: int, config: Path | None, csv: Path) -> None
         raise TrajectoryError(
             f"{csv}:{why.sample + 2}: {ffi.string(msg).decode()}: the firmware would refuse it at COMMIT"
         )
+
+
+def describe(prov: provenance.Provenance) -> str:
+    if not prov.known:
+        return "no provenance lines in the CSV (planned by an older `host plan`?): stored with empty metadata"
+    return f"scenario {prov.scenario} (sha256 {prov.scenario_sha[:16]}...), planned by {prov.planner}"
+
+
+def scenario_for(csv: Path, prov: provenance.Provenance, given: Path | None) -> tuple[Path | None, str]:
+    """The scenario file whose robot model is checked (None and why not): --scenario, which must be
+    the file the CSV was planned from when the CSV names one, else the CSV's unchanged scenario_file."""
+    if given is not None:
+        try:
+            sha = hashlib.sha256(given.read_bytes()).hexdigest()
+        except OSError as exc:
+            raise TrajectoryError(f"--scenario {given}: {exc.strerror or exc}") from None
+        if prov.scenario_sha and sha != prov.scenario_sha:
+            raise TrajectoryError(
+                f"--scenario {given} (sha256 {sha[:16]}...) is not the file {csv} was planned from "
+                f"({prov.scenario}, sha256 {prov.scenario_sha[:16]}...): give that file, or plan again"
+            )
+        return given, ""
+    if not prov.scenario_file:
+        return None, "robot model not checked: the CSV names no scenario file (give --scenario)"
+    path = Path(prov.scenario_file)
+    try:
+        sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return None, f"robot model not checked: {path} is not readable here (give --scenario)"
+    if sha != prov.scenario_sha:
+        return None, f"robot model not checked: {path} changed since planning (give --scenario)"
+    return path, ""
+
+
+def check_robot_model(info: dict[str, Any], scenario_path: Path | None, why: str) -> str:
+    """Refuses (exit 2) a scenario whose robot differs from the firmware's, naming both values."""
+    if scenario_path is None:
+        return why
+    from host.plan import scenario
+
+    fw = robotcheck.firmware_params(info["robot"])
+    if fw is None:
+        return "robot model not checked: the firmware reports none configured"
+    sc = scenario.load(scenario_path).params().c
+    bad = robotcheck.mismatches(fw, sc)
+    if bad:
+        lines = ", ".join(f"{k}: firmware {a:.9g}, scenario {b:.9g}" for k, a, b in bad)
+        raise TrajectoryError(
+            f"{scenario_path}: its robot is not the firmware's ({lines}; tolerance {robotcheck.REL_TOL:g} "
+            "relative): plan with the firmware's robot, or correct robot_* in the firmware's configuration"
+        )
+    return f"robot model of {scenario_path} matches the firmware's"

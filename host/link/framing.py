@@ -82,8 +82,9 @@ def simple(t: int, seq: int) -> bytes:
     return request(t, seq)
 
 
-def upload_begin(seq: int, size: int, sha: bytes) -> bytes:
-    return request(lib.LINK_T_UPLOAD_BEGIN, seq, size=size, sha=sha)
+def upload_begin(seq: int, size: int, sha: bytes, meta: dict[str, bytes] | None = None) -> bytes:
+    """BEGIN with the trajectory's provenance (host/link/provenance.py; absent fields stay empty)."""
+    return request(lib.LINK_T_UPLOAD_BEGIN, seq, size=size, sha=sha, **(meta or {}))
 
 
 def upload_chunk(seq: int, offset: int, data: bytes) -> bytes:

@@ -79,13 +79,16 @@ class UploadResult:
     pending: bool = False  # stored, but the control loop (still booting) has not taken it over yet
 
 
-def upload(c: Client, image: bytes, progress: Progress | None = None) -> UploadResult:
-    """BEGIN, pipelined CHUNKs, COMMIT (firmware validates + stores atomically), then read-back via STATUS."""
+def upload(
+    c: Client, image: bytes, progress: Progress | None = None, meta: dict[str, bytes] | None = None
+) -> UploadResult:
+    """BEGIN (with the provenance fields in meta), pipelined CHUNKs, COMMIT (firmware validates + stores
+    atomically with its provenance), then read-back via STATUS."""
     sha = framing.sha256(image)
     max_bytes = int(c.info.get("max_traj_bytes", len(image)))
     if len(image) > max_bytes:
         raise LinkError(f"trajectory image is {len(image)} bytes; the firmware accepts at most {max_bytes}")
-    c.request(lambda s: framing.upload_begin(s, len(image), sha), "UPLOAD_BEGIN")
+    c.request(lambda s: framing.upload_begin(s, len(image), sha, meta), "UPLOAD_BEGIN")
     chunk = max(1, min(int(c.info.get("chunk_max", framing.CHUNK_MAX)), framing.CHUNK_MAX))
     offsets = list(range(0, len(image), chunk))
 
@@ -134,6 +137,12 @@ def upload(c: Client, image: bytes, progress: Progress | None = None) -> UploadR
             f"read-back mismatch: firmware reports trajectory {st['traj_id']:016x}, sent {want_id:016x}: "
             "upload again; if it persists the firmware's storage is faulty"
         )
+    if meta is not None:
+        got = {k: st[k].encode() if isinstance(st[k], str) else st[k] for k in meta}
+        if got != meta:
+            raise IntegrityError(
+                f"read-back mismatch: the firmware stored the provenance {got}, sent {meta}: upload again"
+            )
     return UploadResult(want_id, sha, st["traj_sha"], len(image), c.retransmissions)
 
 

@@ -64,7 +64,8 @@ def read_csv(path: Path) -> Array:
         raise TrajectoryError(f"cannot read {path}: {exc.strerror or exc}") from None
     try:
         with f:
-            return _read_rows(csv.reader(f), path)
+            # provenance lines ("# key: value") read as empty rows: line numbers stay the file's
+            return _read_rows(csv.reader("\n" if ln.startswith("#") else ln for ln in f), path)
     except UnicodeDecodeError as exc:
         raise TrajectoryError(f"{path}: not UTF-8 text: not a `host plan` CSV ({exc.reason})") from None
     except csv.Error as exc:

@@ -25,7 +25,7 @@
 
 /* cffi:begin */
 enum {
-    LINK_PROTO_VERSION = 1,
+    LINK_PROTO_VERSION = 2,  /* 2: provenance metadata in BEGIN/STATUS, robot model in HELLO_REPLY */
     LINK_CHUNK_MAX = 1024,   /* trajectory / log bytes carried by one frame */
     LINK_MAX_PAYLOAD = 1032, /* largest message body (chunk: offset + len + data) */
     LINK_HDR_SIZE = 3,       /* type, seq */
@@ -35,6 +35,7 @@ enum {
     LINK_TEXT_MAX = 64,      /* error texts, including the terminating NUL */
     LINK_VERSION_MAX = 32,   /* firmware version string, including the NUL */
     LINK_SHA_SIZE = 32,      /* SHA-256 digest */
+    LINK_ROBOT_VALUES = 19,  /* doubles of ffd_params (shared/ffd.h) in its member order: the robot model */
     LINK_WINDOW = 8          /* most requests a host may have outstanding */
 };
 
@@ -92,7 +93,7 @@ enum {
 #define LINK_BODIES(B)                                                                             \
     B(hello, link_hello, LINK_F_HELLO)                                                             \
     B(hello_reply, link_hello_reply, LINK_F_HELLO_REPLY)                                           \
-    B(status, link_status, LINK_F_STATUS)                                                          \
+    B(status, link_status, LINK_F_STATUS_REPLY)                                                    \
     B(begin, link_upload_begin, LINK_F_BEGIN)                                                      \
     B(chunk, link_chunk, LINK_F_CHUNK)            /* UPLOAD_CHUNK and DATA */                      \
     B(commit, link_commit, LINK_F_COMMIT)                                                          \
@@ -109,7 +110,8 @@ enum {
     A(x, F64, joint_min, 3)             /* rad (firmware configuration) */                         \
     A(x, F64, joint_max, 3)             /* rad */                                                  \
     A(x, F64, joint_vmax, 3)            /* rad/s */                                                \
-    A(x, TEXT, fw_version, 32)
+    A(x, TEXT, fw_version, 32)                                                                     \
+    A(x, F64, robot, 19)                /* the configured ffd_params, member order (robot_* keys) */
 #define LINK_F_STATUS(S, A, x)                                                                     \
     S(x, U8, state)                     /* enum fw_state (firmware/faults.h) */                    \
     S(x, U32, faults)                   /* latched fault bits (docs/firmware.md) */                \
@@ -132,7 +134,16 @@ enum {
     S(x, U32, vision_age_ms)                                                                       \
     S(x, BOOL, upload_active)                                                                      \
     S(x, U32, upload_received)
-#define LINK_F_BEGIN(S, A, x) S(x, U32, size) A(x, BYTES, sha, 32)
+/* The loop's snapshot (struct fw_status, firmware/mailbox.h) and, from the link server, the
+ * provenance of the stored trajectory (empty when it was uploaded without). */
+#define LINK_F_STATUS_REPLY(S, A, x) LINK_F_STATUS(S, A, x) LINK_F_META(S, A, x)
+/* Provenance of a trajectory, sent with its upload and stored beside it (firmware/trajmeta.h):
+ * printable text (no control characters), empty and all-zero when unknown. */
+#define LINK_F_META(S, A, x)                                                                       \
+    A(x, TEXT, scenario, 64)            /* the scenario's name */                                  \
+    A(x, BYTES, scenario_sha, 32)       /* SHA-256 of the scenario file's bytes */                 \
+    A(x, TEXT, planner, 32)             /* version of the planner that wrote the CSV */
+#define LINK_F_BEGIN(S, A, x) S(x, U32, size) A(x, BYTES, sha, 32) LINK_F_META(S, A, x)
 #define LINK_F_CHUNK(S, A, x) S(x, U32, offset) S(x, LEN, len) A(x, DATA, data, 1024)
 #define LINK_F_COMMIT(S, A, x) A(x, BYTES, sha, 32)
 #define LINK_F_COMMITTED(S, A, x) S(x, U64, id) S(x, U32, bytes) A(x, BYTES, sha, 32)

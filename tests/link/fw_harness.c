@@ -11,6 +11,7 @@
 #include "../../firmware/config.h"
 #include "../../firmware/mailbox.h"
 #include "../../firmware/traj.h"
+#include "../../firmware/trajmeta.h"
 
 /*
  * Usage: fw_harness DEVICE[@BAUD] TRAJ_PATH LOG_DIR [RATE_HZ [FAULT_BITS]]
@@ -23,11 +24,16 @@
  * tracking error) and publishes the status snapshot every millisecond.
  * Used by tests/link (pty uploads, fault injection, power loss, bench); the
  * CAN-driven daemon itself is tested by the firmware and HIL suites.
+ * The robot model and limits are the configuration's defaults, or those of the
+ * file $FW_HARNESS_CONFIG (firmware/config.c syntax) if set.
+ * The run log starts like the daemon's: the column line, then the provenance
+ * lines of trajmeta_format_log.
  */
 
 typedef struct {
     struct fw_mailbox *mb;
     const char *log_dir;
+    const char *meta_path;
     uint32_t faults;
     int boot;
     volatile sig_atomic_t *stop;
@@ -98,6 +104,13 @@ static void *rt_loop(void *arg)
                     if (log)
                         fprintf(log, "cycle,t,sample,x_ref,y_ref,psi_ref,x_g,y_g,psi_g,x_ch,y_ch,psi_ch,"
                                      "theta1,theta2,theta3,faults\n");
+                    if (log) {
+                        traj_meta_set set;
+                        const traj_meta *m = NULL;
+                        char head[1024];
+                        if (trajmeta_load(a->meta_path, &set) == 0) m = trajmeta_find(&set, st.traj_sha);
+                        if (trajmeta_format_log(st.traj_sha, m, head, sizeof head) > 0) fputs(head, log);
+                    }
                     fw_mailbox_set_log(mb, path, st.run_id, 0);
                     sample = 0;
                     st.state = FW_STATE_RUNNING;
@@ -157,6 +170,12 @@ int main(int argc, char **argv)
     }
     struct fw_config cfg; /* the joint limits HELLO reports: the configuration's defaults, as the daemon's */
     fw_config_defaults(&cfg);
+    const char *cfg_path = getenv("FW_HARNESS_CONFIG");
+    char err[400];
+    if (cfg_path != NULL && fw_config_load(&cfg, cfg_path, err, sizeof err) != 0) {
+        fprintf(stderr, "fw_harness: %s\n", err);
+        return 2;
+    }
     double lo[3], hi[3], vmax[3];
     for (int i = 0; i < 3; i++) {
         lo[i] = cfg.joint[i].min_rad;
@@ -179,7 +198,9 @@ int main(int argc, char **argv)
     uint32_t faults = 0;
     int boot = argc > 5 && strcmp(argv[5], "boot") == 0;
     if (argc > 5 && !boot) faults = (uint32_t)strtoul(argv[5], NULL, 0);
-    rt_args a = {&g_mb, argv[3], faults, boot, &g_stop};
+    static char meta_path[600];
+    if (trajmeta_path(argv[2], meta_path, sizeof meta_path) != 0) return 2;
+    rt_args a = {&g_mb, argv[3], meta_path, faults, boot, &g_stop};
     pthread_t rt;
     if (pthread_create(&rt, NULL, rt_loop, &a) != 0) {
         perror("pthread_create");

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from host._shared import ffi, lib
-from host.link import framing, ops, trajcsv
+from host.link import framing, ops, provenance, trajcsv
 from host.link.errors import LinkError
 from link import trajgen
 from link.conftest import Firmware
@@ -27,12 +27,20 @@ def test_sigkill_during_upload_and_commit(harnesses: dict[str, Path], tmp_path: 
     rng = random.Random(int(os.environ.get("LINK_POWERLOSS_SEED", "5")))
     # 1.5 s at 500 Hz = 60 KB: ~0.7 s of transfer at 921600 baud, then the commit.
     images = [trajcsv.encode_image(trajgen.table(1.5, phase=0.3 * i), 500) for i in range(2)]
+    # each image with its own provenance: after every reboot the firmware must report the stored one's
+    metas = [
+        provenance.Provenance(f"image{i}", f"{i:02x}" * 32, f"planner {i}").upload_fields() for i in range(2)
+    ]
+
+    def meta_of(image: bytes) -> dict[str, bytes]:
+        return metas[images.index(image)]
+
     outcomes = {"old": 0, "new": 0, "commit-window kills": 0}
     with Relay(baud=921600, turnaround=0.001) as line:
         fw = Firmware(harnesses["native"], False, f"{line.fw_path}@921600", tmp_path).start()
         with ops.session(line.host_path, 921600) as c:
             t0 = time.monotonic()
-            ops.upload(c, images[0])
+            ops.upload(c, images[0], meta=metas[0])
             full = time.monotonic() - t0
         current = images[0]
         committed_at: list[float] = []
@@ -52,7 +60,7 @@ def test_sigkill_during_upload_and_commit(harnesses: dict[str, Path], tmp_path: 
                 def upload(new: bytes = new, errors: list[BaseException] = errors) -> None:
                     try:
                         with ops.session(line.host_path, 921600, retries=2) as cc:
-                            ops.upload(cc, new)
+                            ops.upload(cc, new, meta=meta_of(new))
                     except LinkError as exc:
                         errors.append(exc)
 
@@ -84,6 +92,10 @@ def test_sigkill_during_upload_and_commit(harnesses: dict[str, Path], tmp_path: 
                 with ops.session(line.host_path, 921600) as c:
                     st = ops.status(c)
                 assert st["has_traj"] and st["traj_sha"] == on_disk[32:64]
+                # the provenance file survived the same crash: the stored trajectory's entry, never the other's
+                assert st["scenario"].encode() == meta_of(on_disk)["scenario"], f"trial {trial}: provenance"
+                assert st["scenario_sha"] == meta_of(on_disk)["scenario_sha"]
+                assert not Path(str(fw.traj) + ".meta.tmp").exists()
                 current = on_disk
         finally:
             framing.upload_commit = orig_commit

@@ -16,7 +16,7 @@ import serial
 
 from host._shared import lib
 from host.cli import main
-from host.link import framing, ops, trajcsv
+from host.link import framing, ops, provenance, trajcsv
 from host.link.client import Client
 from host.link.errors import PortError, RejectedError, TrajectoryError, VersionMismatchError
 from host.link.framing import Reply
@@ -61,7 +61,11 @@ def test_upload_status_start_log(
     assert main(["log", "--port", line.host_path, "-o", str(log), "--quiet"]) == 0
     text = log.read_text().splitlines()
     assert text[0].startswith("cycle,t,sample,x_ref,y_ref,psi_ref,x_g,y_g,psi_g")
-    assert len(text) == rows.shape[0] + 1
+    head = provenance.parse(text)
+    # the flown trajectory named in the header; uploaded without provenance: its fields empty
+    assert head["traj_sha"] == image[32:64].hex()
+    assert all(head[k] == "" for k in provenance.META_FIELDS)
+    assert len([ln for ln in text if not ln.startswith("#")]) == rows.shape[0] + 1
     assert main(["stop", "--port", line.host_path]) == 0
 
 
