@@ -28,7 +28,7 @@ def test_two_runs_give_identical_bytes(tmp_path: Path, capsys: pytest.CaptureFix
 def test_rate_option_changes_only_the_sampling(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "r.csv"
     assert run_host(["plan", str(PAPER), "-o", str(out), "--rate", "100"], capsys)[0] == 0
-    lines = out.read_text().splitlines()
+    lines = [ln for ln in out.read_text().splitlines() if not ln.startswith("#")]  # not the provenance lines
     assert len(lines) == 1 + 16 * 100 + 1
     assert lines[-1].startswith("16.000000000,")
 
@@ -41,7 +41,7 @@ def test_low_and_high_rates_stay_accurate(
     out = tmp_path / "r.csv"
     status, _, stderr = run_host(["plan", str(PAPER), "-o", str(out), "--rate", rate], capsys)
     assert status == 0, stderr
-    rows = out.read_text().splitlines()
+    rows = [ln for ln in out.read_text().splitlines() if not ln.startswith("#")]  # not the provenance lines
     assert len(rows) == 2 + 16 * int(rate)
     last = [float(v) for v in rows[-1].split(",")]
     assert last[0] == 16.0

@@ -91,8 +91,13 @@ def test_sigkill_during_upload_and_commit(harnesses: dict[str, Path], tmp_path: 
                 assert on_disk is not None and _valid(on_disk) and on_disk in (current, new)
                 with ops.session(line.host_path, 921600) as c:
                     st = ops.status(c)
+                    for _ in range(1000):  # the rebooted loop's first snapshot (a busy machine delays it)
+                        if st["has_traj"]:
+                            break
+                        time.sleep(0.01)
+                        st = ops.status(c)
                 assert st["has_traj"] and st["traj_sha"] == on_disk[32:64]
-                # the provenance file survived the same crash: the stored trajectory's entry, never the other's
+                # the provenance survived the same crash: the stored trajectory's entry, never the other's
                 assert st["scenario"].encode() == meta_of(on_disk)["scenario"], f"trial {trial}: provenance"
                 assert st["scenario_sha"] == meta_of(on_disk)["scenario_sha"]
                 assert not Path(str(fw.traj) + ".meta.tmp").exists()

@@ -102,7 +102,11 @@ def test_upload_status_log_and_restart(
     # stored with the trajectory: a restarted firmware reports it again
     firmware.stop()
     firmware.start()
-    rc, out = _cli(capsys, "status", "--port", line.host_path)
+    for _ in range(1000):  # until the restarted loop's first snapshot shows the stored trajectory
+        rc, out = _cli(capsys, "status", "--port", line.host_path)
+        if "trajectory:  none" not in out:
+            break
+        time.sleep(0.01)
     assert rc == 0 and "scenario lab_run" in out, out
 
 

@@ -54,7 +54,7 @@ def test_monitor_follows_a_run_without_disturbing_it(
         time.sleep(0.2)
     log = tmp_path / "run.csv"
     assert main(["log", "--port", port, "-o", str(log), "--quiet"]) == 0
-    assert len(log.read_text().splitlines()) == rows.shape[0] + 1
+    assert len([ln for ln in log.read_text().splitlines() if not ln.startswith("#")]) == rows.shape[0] + 1
 
 
 @pytest.mark.parametrize(

@@ -146,7 +146,7 @@ def test_a_log_that_never_ran_names_its_states(
 ) -> None:
     _, logs = flown
     lines = logs[0].read_text().splitlines()
-    head = [lines[0]] + [ln for ln in lines[1:] if ln.split(",")[3] == "2"]
+    head = [lines[0]] + [ln for ln in lines[1:] if ln.startswith("#") or ln.split(",")[3] == "2"]
     log = tmp_path / "enabling.csv"
     log.write_text("\n".join(head) + "\n")
     assert main(["plot", str(log), "-o", str(tmp_path / "x.png")]) == 2
