@@ -57,7 +57,8 @@ void trajmeta_encode(const traj_meta_set *s, uint8_t out[TRAJMETA_FILE_BYTES])
     out[5] = (uint8_t)(TRAJMETA_VERSION >> 8);
     int n = s->count < 0 ? 0 : s->count > TRAJMETA_ENTRIES ? TRAJMETA_ENTRIES : s->count;
     out[6] = (uint8_t)n;
-    for (int i = 0; i < n; i++) put_entry(out + 8 + i * TRAJMETA_ENTRY_BYTES, &s->e[i]);
+    for (int i = 0; i < n; i++)
+        put_entry(out + 8 + i * TRAJMETA_ENTRY_BYTES, &s->e[i]);
     traj_sha256(out, TRAJMETA_FILE_BYTES - 32, out + TRAJMETA_FILE_BYTES - 32);
 }
 
@@ -145,8 +146,8 @@ int trajmeta_format_log(const uint8_t traj_sha[32], const traj_meta *m, char *bu
     size_t used = 0;
     int rc = put_hex(buf, cap, &used, "traj_sha", traj_sha, 1);
     /* The keys are the link's field names (LINK_F_META): one declaration for the wire and the log. */
-#define META_LINE_(x, kind, name, n)                                                                      \
-    if (rc == 0)                                                                                        \
+#define META_LINE_(x, kind, name, n)                                                                          \
+    if (rc == 0)                                                                                              \
         rc = LINK_K_##kind == LINK_K_BYTES ? put_hex(buf, cap, &used, #name, (const uint8_t *)e->name, known) \
                                            : put_text(buf, cap, &used, #name, (const char *)e->name);
     LINK_F_META(~, META_LINE_, ~)

@@ -24,6 +24,8 @@ static void step_and_log(void)
                           (s.out.run_started ? FW_TLM_START : 0u) | (s.out.run_ended ? FW_TLM_END : 0u));
 }
 
+static int g_provenance_lines; /* "# key: value" lines right after a column line, over every log read */
+
 static int count_lines(const char *path, char *first, size_t cap, char *last, size_t lcap)
 {
     FILE *f = fopen(path, "r");
@@ -31,6 +33,10 @@ static int count_lines(const char *path, char *first, size_t cap, char *last, si
     char line[1024];
     int n = 0;
     while (fgets(line, sizeof line, f)) {
+        if (line[0] == '#') { /* the provenance lines below the column line (trajmeta_format_log) */
+            g_provenance_lines += n == 1;
+            continue;
+        }
         if (n == 1) snprintf(first, cap, "%s", line);
         snprintf(last, lcap, "%s", line);
         n++;
@@ -79,7 +85,8 @@ int main(void)
     CHECK(strcmp(path, expect) == 0);
     char first[1024] = "", last[1024] = "";
     int lines = count_lines(path, first, sizeof first, last, sizeof last);
-    CHECK(lines == cycles + 1); /* header + one line per cycle of the run */
+    CHECK(lines == cycles + 1);     /* header + one line per cycle of the run */
+    CHECK(g_provenance_lines == 4); /* traj_sha, scenario, scenario_sha, planner */
     unsigned long long cyc;
     double t;
     unsigned rid, st, smp;

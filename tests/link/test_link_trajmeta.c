@@ -56,7 +56,8 @@ static void test_crash_combinations(void)
     enum { STEPS = 6 };
     int sequences = 0, bad = 0;
     int total = 1;
-    for (int i = 0; i < STEPS; i++) total *= 3;
+    for (int i = 0; i < STEPS; i++)
+        total *= 3;
     for (int code = 0; code < total; code++) {
         traj_meta_set file;
         memset(&file, 0, sizeof file);
