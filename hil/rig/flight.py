@@ -362,8 +362,8 @@ def first_cycle(telemetry: Path) -> int | None:
     """The firmware cycle of a run log's first record (the cycle that took the start command)."""
     try:
         with telemetry.open() as f:
-            f.readline()
-            return int(next(ln for ln in f if not ln.startswith("#")).split(",", 1)[0])  # after "# key: value"
+            f.readline()  # the column line; then the provenance lines ("# key: value")
+            return int(next(ln for ln in f if not ln.startswith("#")).split(",", 1)[0])
     except (OSError, ValueError, StopIteration):
         return None
 
@@ -371,6 +371,6 @@ def first_cycle(telemetry: Path) -> int | None:
 def initial_state(traj: Path) -> list[float]:
     """q0 of the plant: the trajectory's first sample (chaser pose, joints)."""
     with traj.open() as f:
-        f.readline()
-        v = [float(x) for x in next(ln for ln in f if not ln.startswith("#")).split(",")]  # after "# key: value"
+        f.readline()  # the column line; then the provenance lines ("# key: value")
+        v = [float(x) for x in next(ln for ln in f if not ln.startswith("#")).split(",")]
     return [v[lib.TRAJ_COL_X_CH + k] for k in range(3)] + [v[lib.TRAJ_COL_THETA1 + k] for k in range(3)]
