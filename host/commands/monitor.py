@@ -40,7 +40,6 @@ def register(sub: Any) -> None:
         help="live view of a run: state, faults, cycle, tracking error, joints, torques (read-only)",
         description=DESCRIPTION,
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ops.add_link_args(p)
     p.add_argument("--interval", type=interval, default=0.5, help="seconds between refreshes (default 0.5)")

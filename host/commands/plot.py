@@ -62,7 +62,6 @@ def register(sub: Any) -> None:
         help="plot runs against the reference (paper Figs. 2-5) and print their final errors (Table 2)",
         description=DESCRIPTION,
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="telemetry CSV(s) of `host log`")
     p.add_argument(
