@@ -14,13 +14,19 @@ HELP: dict[str, tuple[str | None, tuple[str, ...]]] = {
         (
             "host plan scenarios/paper.toml -o traj.csv",
             "host plan scenarios/paper.toml -o traj.csv --plot plan.png",
+            "host plan scenarios/paper.toml -o traj.csv --plot plan.pdf --figures 2,5   # plan-fig2.pdf, ...",
         ),
     ),
     "upload": (
         "Check a trajectory CSV against the robot (joint ranges and rates, the firmware's control rate, the "
-        "start pose), send it to the firmware, which validates and stores it atomically, and verify what was "
-        "stored by reading its hash back. A run in progress is never replaced.",
-        ("host upload traj.csv --port /dev/ttyUSB0", "OVF_BAUD=921600 host upload traj.csv"),
+        "start pose, the scenario's robot model against the firmware's), send it with its provenance "
+        "(scenario, its SHA-256, planner version) to the firmware, which validates and stores both "
+        "atomically, and verify what was stored by reading it back. A run in progress is never replaced.",
+        (
+            "host upload traj.csv --port /dev/ttyUSB0",
+            "OVF_BAUD=921600 host upload traj.csv",
+            "host upload traj.csv --scenario scenarios/paper.toml",
+        ),
     ),
     "status": (
         "Show the firmware's version, state, control rate and overruns, the stored trajectory, latched "

@@ -9,6 +9,8 @@ import time
 from typing import Any
 
 from host._shared import lib
+from host.argtypes import whole_number
+from host.commands.plot import figure_list
 from host.errors import UsageError
 from host.plan import config
 
@@ -31,7 +33,22 @@ def register(subparsers: Any) -> None:
         default=config.DEFAULT_RATE_HZ,
         help=f"output rate in Hz (default: the firmware control rate, {config.DEFAULT_RATE_HZ:g})",
     )
-    p.add_argument("--plot", metavar="PNG", help="also draw the paper's figures (Figs. 2-5) into this PNG")
+    p.add_argument(
+        "--plot",
+        metavar="FILE",
+        help="also draw the paper's figures (Figs. 2-5) into this file; the format follows the extension "
+        "(.png, .pdf, .svg, ...)",
+    )
+    p.add_argument(
+        "--figures",
+        type=figure_list,
+        metavar="N,N,...",
+        help="with --plot: only these of Figs. 2,3,4,5, each into its own file at a single column's width "
+        "(3.5 in; FILE's name with -figN)",
+    )
+    p.add_argument(
+        "--dpi", type=whole_number(1), default=300, help="resolution of a raster --plot (default 300)"
+    )
     p.add_argument(
         "--mode",
         choices=("auto", "kinematic", "dynamic"),
@@ -61,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     check_rate(args.rate)
+    if args.figures and not args.plot:
+        raise UsageError("--figures needs --plot FILE (the files are FILE's name with -figN)")
     if args.plot:
         check_plot_path(args.plot)
     s = scenario.load(args.scenario)
@@ -78,12 +97,13 @@ def run(args: argparse.Namespace) -> int:
         raise
     table = csvout.rows(result.flight.t, result.flight.reference, result.flight.q)
     csvout.write(args.output, table, provenance.of_scenario(args.scenario, __version__))
+    plots: list[str] = []
     if args.plot:
         from host.plan import plot
 
-        plot.draw(result, args.plot)
+        plots = [str(p) for p in plot.draw(result, args.plot, args.figures, args.dpi)]
     total = time.perf_counter() - t0
-    print(report.summary(result, args.output, total, args.plot))
+    print(report.summary(result, args.output, total, ", ".join(plots) or None))
     return 0
 
 
