@@ -127,12 +127,21 @@ class Client:
         what: str,
         progress: Progress | None = None,
         sizes: Sequence[int] | None = None,
+        reply_bytes: Sequence[int] | None = None,
     ) -> list[Reply]:
-        """Sends the requests with up to `window` outstanding (go-back-N on loss); replies in order."""
+        """Sends the requests with up to `window` outstanding (go-back-N on loss); replies in order.
+
+        The timeout covers the line time of what is outstanding both ways: the requests and, given
+        reply_bytes (the data each reply carries, e.g. LOG_READ's), their replies. A timeout shorter
+        than the replies queued on the line would resend requests whose answers are on their way,
+        and the repeated answers would keep the line busy past every later timeout."""
         n = len(builds)
         s0 = self.seq
         self.seq = (self.seq + n) & 0xFFFF
         frames = [b((s0 + i) & 0xFFFF) for i, b in enumerate(builds)]
+        # line bytes per request: its frame, plus its reply's data in a frame (worst-case framing)
+        reply_frame = framing.MAX_ENCODED - framing.CHUNK_MAX
+        wire = [len(f) + (reply_bytes[i] + reply_frame if reply_bytes else 0) for i, f in enumerate(frames)]
         replies: list[Reply | None] = [None] * n
         base = nxt = 0
         tries = 0
@@ -145,7 +154,7 @@ class Client:
                 self.t.write(frames[nxt])
                 nxt += 1
                 if nxt - base == 1 or deadline == 0.0:
-                    deadline = time.monotonic() + self._timeout(sum(len(f) for f in frames[base:nxt]))
+                    deadline = time.monotonic() + self._timeout(sum(wire[base:nxt]))
             left = deadline - time.monotonic()
             progressed = False
             goback: int | None = None
@@ -177,7 +186,7 @@ class Client:
                     progressed = True
             if progressed:
                 tries = 0
-                deadline = time.monotonic() + self._timeout(sum(len(f) for f in frames[base:nxt]))
+                deadline = time.monotonic() + self._timeout(sum(wire[base:nxt]))
                 if progress:
                     progress(done_units, total_units)
             if goback is not None:

@@ -187,7 +187,7 @@ def read_log(
                 progress(base + done, size)
 
         lens = [min(chunk, size - o) for o in offsets]
-        replies = c.pipeline([build(o) for o in offsets], "log download", shifted, lens)
+        replies = c.pipeline([build(o) for o in offsets], "log download", shifted, lens, reply_bytes=lens)
         parts = {int(r.fields["offset"]): r.fields["data"] for r in replies if r.type == lib.LINK_T_DATA}
         for o in offsets:
             if o not in parts:  # a cumulatively acknowledged read (its DATA reply lost) is simply read again

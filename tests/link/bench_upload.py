@@ -21,12 +21,10 @@ from link.relay import Relay  # noqa: E402
 
 
 def measure(
-    harness: list[str], baud: int, seconds: float, turnaround: float, work: Path
+    harness: list[str], baud: int, image: bytes, turnaround: float, work: Path
 ) -> tuple[float, int, int, float, int]:
     """(seconds, image bytes, retransmissions) of one upload from UPLOAD_BEGIN to the verified read-back,
     then (seconds, bytes) of downloading the log of flying it, from LOG_INFO to the file in place."""
-    rows = trajgen.table(seconds)
-    image = trajcsv.encode_image(rows, 500)
     with Relay(baud=baud, turnaround=turnaround) as relay:
         cmd = [*harness, f"{relay.fw_path}@{baud}", str(work / "traj.bin"), str(work)]
         fw = subprocess.Popen(cmd, stderr=subprocess.DEVNULL)
@@ -53,6 +51,9 @@ def main() -> int:
     ap.add_argument("--harness", type=Path, default=ROOT / "build/native/link/fw_harness")
     ap.add_argument("--arm", type=Path, help="also the ARM build of the harness, run under qemu-arm")
     ap.add_argument("--seconds", type=float, default=2.0, help="trajectory duration at 500 Hz (default 2 s)")
+    ap.add_argument(
+        "--csv", type=Path, help="upload this trajectory CSV of `host plan` instead (e.g. the paper's)"
+    )
     ap.add_argument("--turnaround", type=float, default=0.001, help="adapter latency each way (default 1 ms)")
     ap.add_argument("--target", type=float, default=0.85)
     args = ap.parse_args()
@@ -60,11 +61,16 @@ def main() -> int:
     qemu = shutil.which("qemu-arm-static") or shutil.which("qemu-arm")
     if args.arm and qemu:
         runs.append(("arm/qemu", [qemu, str(args.arm)]))
+    if args.csv:
+        table = trajcsv.read_csv(args.csv)
+        image = trajcsv.encode_image(table, trajcsv.sample_rate(table, args.csv))
+    else:
+        image = trajcsv.encode_image(trajgen.table(args.seconds), 500)
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
         for name, harness in runs:
             for baud in (115200, 921600):
-                dt, n, retx, log_dt, log_n = measure(harness, baud, args.seconds, args.turnaround, Path(tmp))
+                dt, n, retx, log_dt, log_n = measure(harness, baud, image, args.turnaround, Path(tmp))
                 line = baud / 10.0
                 ratio = n / dt / line
                 ok &= ratio >= args.target
