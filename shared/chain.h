@@ -24,9 +24,7 @@ typedef struct {
 void ffd_rotations_of(const double q[6], ffd_rotations *rot);
 
 /* The chain of the point at local offset `local` in the frame of body
- * `body` (0 chaser: offset from the chaser CoM; 1..3 link frames). */
-void ffd_chain_of(const ffd_params *p, const double q[6], int body, const double local[2], ffd_chain *c);
-/* The same from the rotations of q. */
+ * `body` (0 chaser: offset from the chaser CoM; 1..3 link frames), from the rotations of q. */
 void ffd_chain_of_rot(const ffd_params *p, const ffd_rotations *rot, int body, const double local[2], ffd_chain *c);
 /* ffd_joint_positions from the rotations of q. */
 void ffd_joint_positions_rot(const ffd_params *p, const double q[6], const ffd_rotations *rot, double pts[8]);

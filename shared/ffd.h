@@ -66,8 +66,6 @@ ffd_status ffd_params_check(const ffd_params *p);
 double ffd_wrap_angle(double a);
 /* q of eq. (1) from the chaser pose [x_ch, y_ch, psi_ch] and the joint angles theta[0..2]. */
 void ffd_q_from_pose(const double chaser[3], const double theta[3], double q[6]);
-/* Absolute angles: phi[0] = psi_ch, phi[1..3] = link angles. */
-void ffd_body_angles(const double q[6], double phi[4]);
 /* Kinematic pairs: pts[0..1] mounting point (joint 1), pts[2..3] joint 2,
  * pts[4..5] joint 3, pts[6..7] gripper. Link i is the segment pts[i] - pts[i+1]. */
 void ffd_joint_positions(const ffd_params *p, const double q[6], double pts[8]);

@@ -4,7 +4,8 @@
 #include "chain.h"
 #include "ffd.h"
 
-void ffd_body_angles(const double q[6], double phi[4])
+/* Absolute angles: phi[0] = psi_ch, phi[1..3] = link angles. */
+static void body_angles(const double q[6], double phi[4])
 {
     phi[0] = q[2];
     for (int i = 1; i <= FFD_NJ; i++)
@@ -14,7 +15,7 @@ void ffd_body_angles(const double q[6], double phi[4])
 void ffd_rotations_of(const double q[6], ffd_rotations *rot)
 {
     double phi[4];
-    ffd_body_angles(q, phi);
+    body_angles(q, phi);
     for (int k = 0; k < FFD_NB; k++) {
         rot->c[k] = cos(phi[k]);
         rot->s[k] = sin(phi[k]);
@@ -46,13 +47,6 @@ void ffd_chain_of_rot(const ffd_params *p, const ffd_rotations *rot, int body, c
         rotate(rot, k, along, c->w[c->n++]);
     }
     rotate(rot, body, local, c->w[c->n++]);
-}
-
-void ffd_chain_of(const ffd_params *p, const double q[6], int body, const double local[2], ffd_chain *c)
-{
-    ffd_rotations rot;
-    ffd_rotations_of(q, &rot);
-    ffd_chain_of_rot(p, &rot, body, local, c);
 }
 
 void ffd_chain_point(const double q[6], const ffd_chain *c, double r[2])
@@ -136,7 +130,9 @@ ffd_status ffd_body_com(const ffd_params *p, const double q[6], int body, double
     static const double origin[2] = {0.0, 0.0};
     if (body < 0 || body >= FFD_NB) return FFD_BAD_ARG;
     ffd_chain c;
-    ffd_chain_of(p, q, body, body == 0 ? origin : p->link[body - 1].com, &c);
+    ffd_rotations rot;
+    ffd_rotations_of(q, &rot);
+    ffd_chain_of_rot(p, &rot, body, body == 0 ? origin : p->link[body - 1].com, &c);
     ffd_chain_point(q, &c, com);
     return FFD_OK;
 }
