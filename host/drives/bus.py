@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -143,26 +144,32 @@ class Bus:
             self.nodes[n] = node
         return self.nodes[n]
 
+    def _transfer(self, n: int, ob: o.Obj, go: Callable[[Any], bytes | None]) -> bytes | None:
+        """One SDO transfer; an answer that belongs to an earlier, timed-out request (a slow node) is
+        dropped and the request made again, twice at most."""
+        for attempt in range(3):
+            try:
+                return go(self.node(n).sdo)
+            except SdoAbortedError as exc:
+                raise SdoTransferError(exc.code, abort_text(exc.code)) from exc
+            except SdoCommunicationError as exc:
+                if "instead" in str(exc) and attempt < 2:
+                    time.sleep(self.timeout_s)  # let the late answers arrive, then ask again
+                    continue
+                raise SdoTransferError(0, f"no SDO answer within {self.timeout_s:g} s ({exc})") from exc
+        raise AssertionError("unreachable")
+
     def upload(self, n: int, ob: o.Obj) -> int:
         """ob of node n, decoded; SdoTransferError on an abort or no answer."""
+        data = self._transfer(n, ob, lambda sdo: bytes(sdo.upload(ob.index, ob.sub)))
         try:
-            data = self.node(n).sdo.upload(ob.index, ob.sub)
-        except SdoAbortedError as exc:
-            raise SdoTransferError(exc.code, abort_text(exc.code)) from exc
-        except SdoCommunicationError as exc:
-            raise SdoTransferError(0, f"no SDO answer within {self.timeout_s:g} s ({exc})") from exc
-        try:
-            return o.decode(bytes(data), ob.data_type)
+            return o.decode(data or b"", ob.data_type)
         except ValueError as exc:
             raise SdoTransferError(0, f"bad answer: {exc}") from exc
 
     def download(self, n: int, ob: o.Obj, value: int) -> None:
-        try:
-            self.node(n).sdo.download(ob.index, ob.sub, o.encode(value, ob.data_type))
-        except SdoAbortedError as exc:
-            raise SdoTransferError(exc.code, abort_text(exc.code)) from exc
-        except SdoCommunicationError as exc:
-            raise SdoTransferError(0, f"no SDO answer within {self.timeout_s:g} s ({exc})") from exc
+        data = o.encode(value, ob.data_type)
+        self._transfer(n, ob, lambda sdo: sdo.download(ob.index, ob.sub, data))
 
     def nmt(self, n: int, command: int) -> None:
         """NMT command (0x01 start, 0x80 pre-operational, 0x81 reset node, 0x82 reset communication)."""

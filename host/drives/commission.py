@@ -95,6 +95,9 @@ def mismatches(plan: NodePlan, s: Snapshot) -> list[str]:
             scale = a / b if a and b else float("nan")
         if num is None or den is None:
             missing = [x for x in (r.num, r.den) if s.get(x) is None]
+            absent = [s.failed.get((x.index, x.sub)) for x in missing]
+            if all(f is not None and f.code in (0x06020000, 0x06090011) for f in absent):
+                continue  # a drive without the object: not checked (as the firmware's boot-up does)
             why = "; ".join(f"{x.ref}: {s.failed.get((x.index, x.sub), 'not read')}" for x in missing)
             out.append(
                 f"{head}: {r.name} {r.num.ref}/{r.den.ref}: expected {r.value:g} ({r.source}), actual: {why}"

@@ -173,6 +173,12 @@ def from_firmware(plan: NodePlan, cfg: dict[str, str], joint: int) -> None:
                        o.PDO_INVALID | o.COB_ID_MASK, True))  # fmt: skip
     plan.expect(Expect(o.pdo_cob(o.TPDO_COMM), integer(k + "tpdo_cob_id"), k + "tpdo_cob_id",
                        o.PDO_INVALID | o.COB_ID_MASK, True))  # fmt: skip
+    if k + "tpdo2_cob_id" in cfg:  # the firmware's two-TPDO layout (docs/can.md section 5)
+        plan.expect(Expect(o.pdo_cob(o.TPDO_COMM + 1), integer(k + "tpdo2_cob_id"), k + "tpdo2_cob_id",
+                           o.PDO_INVALID | o.COB_ID_MASK, True))  # fmt: skip
+    for ob, key in ((o.DEVICE_TYPE, "device_type"), (o.VENDOR, "vendor_id"), (o.PRODUCT, "product_code")):
+        if integer(k + key) if k + key in cfg else 0:  # 0: not checked by the firmware either
+            plan.expect(Expect(ob, integer(k + key), k + key))
     plan.expect(Expect(o.SYNC_COB_ID, integer("sync_cob_id"), "sync_cob_id", o.COB_ID_MASK))
     if "sync_counter_overflow" in cfg:
         plan.expect(Expect(o.SYNC_OVERFLOW, integer("sync_counter_overflow"), "sync_counter_overflow"))
@@ -212,6 +218,9 @@ def plans(
     out: list[NodePlan] = []
     for n in nodes:
         f = dcfs.get(n, eds)
+        key = f"joint{joints[n]}_dcf" if n in joints else ""
+        if f is None and cfg is not None and cfg.get(key, "").strip():
+            f = Path(cfg[key].strip())  # the DCF the firmware's boot-up configures this drive from
         if f is None:
             raise UsageError(f"node {n}: no configuration file: give --eds FILE or --dcf {n}=FILE")
         plan = NodePlan(n, f, f"joint{joints[n]}" if n in joints else f"node {n}")

@@ -198,3 +198,41 @@ def test_no_interface_no_answer_and_abort_codes(rig: Rig, capsys: pytest.Capture
     rc, out, _ = run(capsys, "configure", *args, "--node", "1", "--store")
     assert rc == 1
     assert any("0x1010:01" in ln and "SDO abort 0x06020000 (Object does not exist)" in ln for ln in out), out
+
+
+def test_a_drive_without_gear_and_encoder_objects_is_not_failed_for_them(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = EDS.read_text()
+    for head in (
+        "[6091]",
+        "[6091sub0]",
+        "[6091sub1]",
+        "[6091sub2]",
+        "[608F]",
+        "[608Fsub0]",
+        "[608Fsub1]",
+        "[608Fsub2]",
+    ):
+        start = text.index(head + "\n")
+        text = text[:start] + text[text.index("\n[", start + 1) + 1 :]
+    text = text.replace("39=0x608F\n40=0x6091\n", "").replace("SupportedObjects=41", "SupportedObjects=39")
+    eds = tmp_path / "plain.eds"
+    eds.write_text(text)
+    r = make_rig(nodes=(1,), eds=eds)
+    try:
+        args = [*r.host_args(), "--eds", str(eds), "--node", "1"]
+        cfg = tmp_path / "fw.conf"
+        cfg.write_text("joint2_node_id = 5\njoint3_node_id = 6\n")
+        rc, out, _ = run(capsys, "configure", *args, "--firmware-config", str(cfg))
+        assert rc == 0, out
+        assert not any("gear" in ln or "encoder" in ln for ln in out)
+        wrong = tmp_path / "fw2.conf"
+        wrong.write_text("joint2_node_id = 5\njoint3_node_id = 6\njoint1_rated_torque_mNm = 90\n")
+        rc, out, _ = run(capsys, "check", *args, "--firmware-config", str(wrong))
+        assert rc == 1 and [ln for ln in out if "expected" in ln] == [
+            "node 1 (joint1): 0x6076:00 motor rated torque (mN m): expected 90 (joint1_rated_torque_mNm), "
+            "actual 100"
+        ]
+    finally:
+        close(r)

@@ -66,7 +66,9 @@ class Rig:
         return ["--bustype", "virtual", "--channel", self.channel, "--timeout", "2", "--listen", "0.5"]
 
 
-def make_rig(units: dict[int, Units] | None = None, nodes: tuple[int, ...] = (1, 2, 3)) -> Rig:
+def make_rig(
+    units: dict[int, Units] | None = None, nodes: tuple[int, ...] = (1, 2, 3), eds: Path = EDS
+) -> Rig:
     channel = f"drives-test-{next(_channels)}-{time.monotonic_ns()}"
     net = canopen.Network()
     net.connect(interface="virtual", channel=channel)
@@ -75,7 +77,7 @@ def make_rig(units: dict[int, Units] | None = None, nodes: tuple[int, ...] = (1,
     for n in nodes:
         u = (units or {}).get(n, Units())
         rig.joints[n] = SimpleJoint(u)
-        rig.drives[n] = Cia402Drive(net, n, EDS, rig.joints[n], u, clock=rig.clock)
+        rig.drives[n] = Cia402Drive(net, n, eds, rig.joints[n], u, clock=rig.clock)
     for d in rig.drives.values():
         d.power_on()
     return rig
