@@ -60,11 +60,6 @@ test: test-c lint test-py $(TEST_EXTRA) $(HIL_TEST)
 test-busy:
 	$(PY) -m hil.hogs 2 --timeout 3600 -- $(MAKE) test
 
-# The HIL rig again with two CPU-hog processes running throughout (the layer whose verdict used to
-# depend on the machine's load; lockstep makes it the same). Run by .ci/run after `make test`.
-hil-busy:
-	$(PY) -m hil.hogs 2 --timeout 1800 -- $(MAKE) hil
-
 test-c: test-c-native test-c-arm
 
 test-c-native: $(addprefix $(NATIVE)/tests/,$(C_TESTS))

@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from hil import fwconf
-from hil.paths import SCENARIO
-from host import dynamics
+from hil import canlog, fwconf
+from hil.paths import REPO, SCENARIO
+from host import cli, dynamics
 from host._shared import ffi, lib
 from host.dynamics import wrap_angle
 from host.link import framing
@@ -65,6 +65,8 @@ CRITERIA = {
     "latched before the injection",
     "realtime": "graded as a tracking run without overruns, else reported as degraded",
     "reproducibility": "a run flown beside CPU hogs logs byte for byte what its twin logged",
+    "sync_counter": "the plant advanced on each SYNC by the periods its drives counted (CiA 301 counter)",
+    "can_log": "every run's bus in candump -L format (can.log) with NMT, SYNC, RPDO and TPDO frames",
 }
 
 
@@ -349,12 +351,43 @@ def plot(out: Path, ref: Array, runs: list[dict[str, Any]], sc: Scenario) -> Non
     plt.close(fig)
 
 
+def sync_steps(tr: Array, ix: dict[str, int], period: float) -> npt.NDArray[np.int64]:
+    """Periods the plant's dynamics advanced on each SYNC (truth.bin `t`, from 0 before the first)."""
+    t = tr[:, ix["t"]]
+    return np.rint(np.diff(np.concatenate(([0.0], t))) / period).astype(np.int64)
+
+
+def sync_counter(rd: Path, sim: dict[str, Any], cfg: dict[str, str]) -> dict[str, Any] | None:
+    """The CiA 301 SYNC counter as the plant's drives checked it (hilp_state's counts in sim.json),
+    against the periods the plant's dynamics advanced on each SYNC (truth.bin): both must agree.
+    None when the drives were not configured to read a counter (0x1019 = 0)."""
+    overflow = fwconf.integer(cfg, "sync_counter_overflow")
+    if overflow == 0 or not all(k in sim for k in SYNC_COUNTER_KEYS):
+        return None
+    out: dict[str, Any] = {"overflow": overflow, **{k: int(sim[k]) for k in SYNC_COUNTER_KEYS}}
+    ix, tr = load_truth(rd)
+    steps = sync_steps(tr, ix, float(sim["period_s"]))
+    plant = {
+        "sync_periods": int(steps.sum()),
+        "sync_jumps": int((steps > 1).sum()),
+        "sync_skipped": int((steps[steps > 1] - 1).sum()),
+        "sync_repeats": int((steps == 0).sum()),
+    }
+    out["syncs"] = len(steps)
+    out["wraps"] = int(plant["sync_periods"] // overflow)
+    out["plant_advanced"] = plant
+    out["plant_follows_counter"] = all(plant[k] == out[k] for k in plant)
+    return out
+
+
 def sync_latency(run_dir: Path) -> dict[str, Any]:
     """Real-time flight: when each SYNC reached the plant, against the firmware's periodic schedule.
 
     The plant stamps every SYNC with its wall-clock lag behind the schedule of the first one (truth.bin
-    `wall_lag`); a tick the firmware skipped shows as a gap of two or more periods and moves the schedule
-    on. Latency = arrival - schedule, relative to the earliest (fixed delays cancel): the wake-up
+    `wall_lag`). The firmware's tick n is due at T0 + n pw and skips the ticks it woke up a period or
+    more late for; the SYNC counter says which tick each SYNC left at (the periods the plant advanced);
+    without a counter, SYNC k left at the latest tick not after its arrival, and after the previous
+    SYNC's. Latency = arrival - schedule, relative to the earliest (fixed delays cancel): the wake-up
     lateness of the firmware's tick plus its computation up to the SYNC, plus the bus. Wall-clock ms."""
     ix, tr = load_truth(run_dir)
     sim = json.loads((run_dir / "sim.json").read_text())
@@ -363,12 +396,16 @@ def sync_latency(run_dir: Path) -> dict[str, Any]:
     arrival = tr[:, ix["wall_lag"]] + (k - k[0]) * pw
     if len(arrival) < 2:
         return {"error": "fewer than two SYNCs recorded"}
-    # The firmware's tick n is due at T0 + n pw and skips the ticks it woke up a period or more late
-    # for, so SYNC k left at the latest tick not after its arrival, and after the previous SYNC's.
     rel = arrival - arrival[0]
-    n = np.zeros(len(rel), dtype=np.int64)
-    for i in range(1, len(rel)):
-        n[i] = max(n[i - 1] + 1, int(np.floor(rel[i] / pw)))
+    conf = run_dir / "ovf-fw.conf"
+    counted = conf.is_file() and sync_counter(run_dir, sim, fwconf.load(conf)) is not None
+    if counted:
+        n = np.cumsum(sync_steps(tr, ix, float(sim["period_s"])))
+        n -= n[0]
+    else:
+        n = np.zeros(len(rel), dtype=np.int64)
+        for i in range(1, len(rel)):
+            n[i] = max(n[i - 1] + 1, int(np.floor(rel[i] / pw)))
     missed = np.diff(n) - 1
     lat = (rel - n * pw) * 1000.0
     lat -= lat.min()
@@ -378,7 +415,8 @@ def sync_latency(run_dir: Path) -> dict[str, Any]:
         "median_ms": float(np.median(lat)),
         "p99_ms": float(np.percentile(lat, 99)),
         "max_ms": float(lat.max()),
-        "skipped_ticks": int(missed.sum()),
+        "skipped_ticks": int(missed[missed > 0].sum()),
+        "skipped_ticks_from": "SYNC counter" if counted else "SYNC arrival times",
         "wall_period_ms": pw * 1000.0,
     }
 
@@ -455,13 +493,13 @@ def new_entry(rdef: dict[str, Any], res: dict[str, Any]) -> dict[str, Any]:
 
 
 def plant_figures(entry: dict[str, Any], rd: Path) -> None:
-    """The plant process's own figures (sim.json), the CiA 301 SYNC counter as its drives read it."""
+    """The plant process's own figures (sim.json), the CiA 301 SYNC counter as its drives checked it."""
     if not (rd / "sim.json").is_file():
         return
     sim = json.loads((rd / "sim.json").read_text())
     entry["plant"] = {k: sim[k] for k in PLANT_KEYS}
-    counter = {k: sim[k] for k in SYNC_COUNTER_KEYS if k in sim}
-    entry["sync_counter"] = counter or None
+    if (rd / "ovf-fw.conf").is_file() and (rd / "truth.bin").is_file():
+        entry["sync_counter"] = sync_counter(rd, sim, fwconf.load(rd / "ovf-fw.conf"))
 
 
 def firmware_figures(entry: dict[str, Any], rd: Path, res: dict[str, Any]) -> None:
@@ -488,6 +526,14 @@ def judge_run(out: Path, rdef: dict[str, Any], ref: Array, sc: Scenario) -> dict
             raise RuntimeError(
                 f"the start took effect at cycle {res.get('start_cycle')}, not at the tick after the hold "
                 f"({res.get('start_hold_cycle')} + 1): this flight is not reproducible"
+            )
+        entry["can_log"] = canlog.summary(rd / "can.log", fwconf.load(rd / "ovf-fw.conf"))
+        if not entry["can_log"]["ok"]:
+            raise RuntimeError(f"the bus log can.log has no {', '.join(entry['can_log']['missing'])} frames")
+        counter = entry.get("sync_counter")
+        if counter is not None and not counter["plant_follows_counter"]:
+            raise RuntimeError(
+                f"the plant did not advance by the periods its drives counted on the SYNC counter: {counter}"
             )
         if rdef["kind"] not in JUDGES:
             raise RuntimeError(f"no judge for runs of kind {rdef['kind']!r}")
@@ -558,13 +604,95 @@ def reproducibility(out: Path, runs: list[dict[str, Any]]) -> list[dict[str, Any
     return checks
 
 
-def main(out: Path, rig_wall_s: float | None = None) -> int:
+def compare_with(out: Path, other: Path, runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Each lockstep run against the run of the same name in another rig's results (e.g. the idle
+    machine's): the same firmware, byte-identical truth.bin and telemetry.csv, the same verdict."""
+    res: dict[str, Any] = {"with": shown(other), "runs": []}
+    try:
+        theirs = {r["name"]: r for r in json.loads((other / "report.json").read_text())["runs"]}
+        sha = [(d / "ovf-fw.sha256").read_text().split()[0] for d in (out, other)]
+    except (OSError, ValueError, KeyError, IndexError) as e:
+        res["error"] = f"no results to compare with in {other} ({e}): fly them first (make hil)"
+        res["ok"] = False
+        return res
+    res["same_firmware"] = sha[0] == sha[1]
+    for r in runs:
+        if r["clock"] != "lockstep":
+            continue
+        c: dict[str, Any] = {"run": r["name"], "present": r["name"] in theirs}
+        for f in ("truth.bin", "telemetry.csv"):
+            a, b = out / "runs" / r["name"] / f, other / "runs" / r["name"] / f
+            c[f] = a.is_file() and b.is_file() and a.read_bytes() == b.read_bytes()
+        c["same_verdict"] = c["present"] and theirs[r["name"]]["ok"] == r["ok"]
+        c["ok"] = bool(c["present"] and c["truth.bin"] and c["telemetry.csv"] and c["same_verdict"])
+        if not c["ok"]:
+            r["ok"] = False
+            r["error"] = r["error"] or f"differs from {r['name']} in {other}: {c}"
+        res["runs"].append(c)
+    res["ok"] = bool(res["same_firmware"] and res["runs"] and all(c["ok"] for c in res["runs"]))
+    return res
+
+
+FIGURES = "figures"  # out/FIGURES: `host plot` of the nominal runs (Figs. 2-5 of the paper)
+FIGURE_DPI = "100"
+
+
+def shown(path: Path) -> str:
+    """A path for report.json: relative to the repository when it is inside it."""
+    return str(path.relative_to(REPO)) if path.is_relative_to(REPO) else str(path)
+
+
+def host_figures(out: Path, runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Figs. 2-5 of the paper with every given run overlaid (`host plot --scenario`), one file each."""
+    logs = [out / "runs" / r["name"] / "telemetry.csv" for r in runs]
+    logs = [p for p in logs if p.is_file()]
+    if not logs:
+        return {"runs": [], "paths": [], "error": "no run log to plot"}
+    fig_dir = out / FIGURES
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    for old in fig_dir.glob("nominal*"):
+        old.unlink()
+    dst = fig_dir / "nominal.png"
+    argv = ["plot", *map(str, logs), "--reference", str(out / "traj.csv"), "--scenario", str(SCENARIO)]
+    rc = cli.main([*argv, "--figures", "2,3,4,5", "--dpi", FIGURE_DPI, "-o", str(dst)])
+    paths = sorted(fig_dir.glob("nominal-fig*.png"))
+    res: dict[str, Any] = {"runs": [p.parent.name for p in logs], "paths": [shown(p) for p in paths]}
+    if rc != 0 or not paths:
+        res["error"] = f"host plot exited with {rc}"
+    return res
+
+
+def figures(
+    out: Path, ref: Array, runs: list[dict[str, Any]], sc: Scenario, nominal: list[dict[str, Any]]
+) -> dict[str, Any]:
+    """paths.png (every run's gripper path) and `host plot` of the nominal runs: illustrations, whose
+    failure is reported, not fatal."""
+    res: dict[str, Any] = {"paths_png": shown(out / "paths.png")}
+    try:
+        plot(out / "paths.png", ref, runs, sc)
+    except Exception as e:
+        print(f"hil report: plot failed: {e!r}", file=sys.stderr)
+        res["paths_png"] = None
+    try:
+        res["host_plot"] = host_figures(out, nominal)
+    except Exception as e:
+        print(f"hil report: host plot failed: {e!r}", file=sys.stderr)
+        res["host_plot"] = {"error": repr(e)}
+    return res
+
+
+def main(out: Path, rig_wall_s: float | None = None, compare: Path | None = None) -> int:
+    """report.json (and the figures) of the flights in out; exit status 0 if every criterion holds.
+    With compare: every lockstep run must also match the run of the same name there."""
     sc = load(SCENARIO)
     ref = np.loadtxt(out / "traj.csv", delimiter=",", skiprows=1)
     fly = json.loads((out / "fly.json").read_text()) if (out / "fly.json").is_file() else {}
     runs = [judge_run(out, rdef, ref, sc) for rdef in fly.get("runs", [])]
     repro = reproducibility(out, runs)
+    compared = None if compare is None else compare_with(out, compare, runs)
     failures = [r["name"] for r in runs if not r["ok"]]
+    if compared is not None and not compared["ok"] and not failures:
+        failures = [f"comparison with {compare}: {compared.get('error', 'differs')}"]
     graded = [r for r in runs if r["kind"] == "track" and r["clock"] == "lockstep" and not r["hogs"]]
     report = {
         "pass": not failures and bool(runs),
@@ -594,20 +722,19 @@ def main(out: Path, rig_wall_s: float | None = None) -> int:
             if r["clock"] == "realtime" and r["kind"] == "track"
         },
         "reproducibility": repro,
+        **({} if compared is None else {"compared": compared}),
         "drills": {r["name"]: r.get("drill") for r in runs if r["kind"] != "track"},
         "runs": runs,
     }
+    report["figures"] = figures(out, ref, runs, sc, [r for r in graded if r["feedforward"]])
     (out / "report.json").write_text(json.dumps(report, indent=1))
-    try:
-        plot(out / "paths.png", ref, runs, sc)
-    except Exception as e:  # the plot is an illustration; its failure is reported, not fatal
-        print(f"hil report: plot failed: {e!r}", file=sys.stderr)
     print(summary_text(report))
     return 0 if report["pass"] else 1
 
 
-def summary_text(rep: dict[str, Any]) -> str:
-    lines = ["HIL report (build/hil/report.json)"]
+def table_lines(rep: dict[str, Any]) -> list[str]:
+    """The Table-2 summary of the graded runs, feed-forward on and off."""
+    lines: list[str] = []
     for key, title in (("feedforward_on", "feed-forward on"), ("feedforward_off", "feed-forward off")):
         t = rep["table2"][key]
         if not t["n"]:
@@ -630,6 +757,12 @@ def summary_text(rep: dict[str, Any]) -> str:
             )
         s = t["chaser_drift_max_deg"]
         lines.append(f"    {'chaser drift [deg]':22s}{s['min']:9.4f}  {s['max']:9.4f}  {s['avg']:9.4f}")
+    return lines
+
+
+def summary_text(rep: dict[str, Any]) -> str:
+    lines = ["HIL report (build/hil/report.json)"]
+    lines += table_lines(rep)
     for name, rt in rep["realtime"].items():
         lat = rt.get("latency") or {}
         fig = "/".join(f"{lat.get(k, math.nan):.2f}" for k in ("min_ms", "median_ms", "p99_ms", "max_ms"))
@@ -637,11 +770,27 @@ def summary_text(rep: dict[str, Any]) -> str:
             f"  {name}: SYNC latency min/median/p99/max {fig} ms wall, {rt['overruns']} overruns "
             f"-> {rt['realtime']}"
         )
+    counters = rep["sync_counter"]
+    if counters:
+        follow = [n for n, c in counters.items() if c["plant_follows_counter"]]
+        jumps = {n: c["sync_jumps"] for n, c in counters.items() if c["sync_jumps"]}
+        lines.append(
+            f"  SYNC counter 1..{max(c['overflow'] for c in counters.values())} in {len(counters)} runs: "
+            f"the plant followed it in {len(follow)}; jumps (skipped ticks) {jumps or 'none'}"
+        )
     for c in rep["reproducibility"]:
         same = {f: "identical" if c.get(f) else "DIFFERS" for f in ("truth.bin", "telemetry.csv")}
         lines.append(
             f"  {c['run']} ({c['hogs']} hogs) vs {c['twin']}: truth.bin {same['truth.bin']}, "
             f"telemetry.csv {same['telemetry.csv']}"
+        )
+    if "compared" in rep:
+        cmp = rep["compared"]
+        identical = [c["run"] for c in cmp["runs"] if c["ok"]]
+        why = "" if cmp["ok"] else " -> DIFFERS: " + cmp.get("error", str(cmp["runs"]))
+        lines.append(
+            f"  compared with {cmp['with']}: {len(identical)} of {len(cmp['runs'])} lockstep runs "
+            f"byte-identical with the same verdict{why}"
         )
     for name, d in rep["drills"].items():
         if d is None:

@@ -49,6 +49,12 @@ def parser() -> argparse.ArgumentParser:
         default=int(env("HIL_PARALLEL", "3")),
         help="runs flown at the same time, each on its own vcan (default 3; 1 without root)",
     )
+    ap.add_argument(
+        "--compare",
+        type=Path,
+        default=None,
+        help="report: every lockstep run must match the run of the same name in this rig output too",
+    )
     ap.add_argument("--run-spec", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--rig-wall", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--iface", default="vcan0", help=argparse.SUPPRESS)
@@ -102,7 +108,8 @@ def run_all(a: argparse.Namespace) -> int:
     if rc != 0:
         log(f"run-on-vcan failed with {rc}")
     wall = time.monotonic() - t0
-    rrc = step("hil.rig", "report", "--out", str(a.out), "--rig-wall", f"{wall:.1f}")
+    compare = ["--compare", str(a.compare)] if a.compare is not None else []
+    rrc = step("hil.rig", "report", "--out", str(a.out), "--rig-wall", f"{wall:.1f}", *compare)
     return rc or rrc
 
 
@@ -117,5 +124,5 @@ def main(argv: list[str] | None = None) -> int:
     if a.step == "fly":
         return fly_all(a.out, select_runs(a), a.port_kind, a.dilation, a.parallel)
     if a.step == "report":
-        return report.main(a.out, rig_wall_s=a.rig_wall)
+        return report.main(a.out, rig_wall_s=a.rig_wall, compare=a.compare)
     return run_all(a)

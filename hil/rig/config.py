@@ -18,6 +18,10 @@ HIL_GAINS = {
     "joint2_kp_Nm_per_rad": "30", "joint2_kd_Nm_s_per_rad": "8", "joint2_ki_Nm_per_rad_s": "9",
     "joint3_kp_Nm_per_rad": "6", "joint3_kd_Nm_s_per_rad": "1.6", "joint3_ki_Nm_per_rad_s": "1.8",
 }  # fmt: skip
+# The CiA 301 SYNC counter (0x1019) in every run: the firmware's SYNC carries it, the plant's drives
+# check it and the plant advances by the periods it counts (CiA 301 allows 2..240; 240 wraps every
+# 2.4 s at 100 Hz, several times per flight, and a stall would have to last 240 periods to alias).
+SYNC_COUNTER_OVERFLOW = 240
 VISION_PORT0 = 5005  # slot s of the parallel flights uses VISION_PORT0 + s
 
 
@@ -50,6 +54,7 @@ def run_config(
             "log_dir": str(rdir / "fw-runs"),
             "serial_device": "",
             "lockstep": "1" if lockstep else "0",
+            "sync_counter_overflow": str(SYNC_COUNTER_OVERFLOW),
         }
     )
     if os.environ.get("HIL_FW_GAINS", "hil") == "hil":  # HIL_FW_GAINS=firmware: keep ovf-fw.conf's

@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
+from hil import canlog
 from hil.disturb import Disturbances
 from hil.paths import FW_BIN, REPO
 from hil.ptylink import PtyLink
@@ -106,7 +107,15 @@ class Flight:
         """preexec_fn of the plant and the firmware."""
         (lockstep_child if self.lockstep else realtime_child)()
 
+    def start_bus_log(self) -> None:
+        """can.log: every frame on the run's vcan, from before the plant starts to after the firmware ends."""
+        self.procs.append(
+            canlog.record(self.iface, self.dir / "can.log", self.child if self.lockstep else None)
+        )
+        self.event("candump started")
+
     def start_sim(self, conf: Path, q0: list[float], holds: list[float] | None = None) -> None:
+        self.start_bus_log()
         dist = Disturbances(**self.rd.dist).as_dict()
         spec = {
             "fw_config": str(conf),

@@ -169,6 +169,7 @@ def test_run_config_binds_the_rig_keys(tmp_path: Path) -> None:
     assert (cfg["can_interface"], cfg["feedforward"], cfg["lockstep"]) == ("vcan2", "0", "1")
     assert int(cfg["vision_udp_port"]) == config.VISION_PORT0 + 2 and int(cfg["rate_hz"]) == runs.HIL_RATE_HZ
     assert set(fwconf.RIG_KEYS) <= set(cfg)
+    assert 2 <= int(cfg["sync_counter_overflow"]) <= 240  # CiA 301: the counter is on, in its range
     assert cfg["traj_path"].startswith(str(tmp_path))
 
 

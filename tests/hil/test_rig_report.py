@@ -9,11 +9,12 @@ import socket
 import struct
 import zlib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
-from hil import report, vision
+from hil import canlog, fwconf, report, vision
 from hil.paths import SCENARIO
 from hil.sim import RECORD_FIELDS
 from host.plan import scenario
@@ -119,6 +120,111 @@ def test_sync_latency_from_the_plants_arrival_times(tmp_path: Path) -> None:
     assert lat["skipped_ticks"] == 1 and lat["syncs"] == 40
     assert lat["min_ms"] == pytest.approx(0.0, abs=1e-9) and lat["max_ms"] == pytest.approx(7.0)
     assert lat["median_ms"] == pytest.approx(0.0, abs=1e-9)
+
+
+def counted_run(tmp: Path, steps: list[int], overflow: int = 240, pw: float = 0.04) -> dict[str, Any]:
+    """A real-time run whose SYNC k advanced the plant steps[k - 1] periods, each SYNC arriving on time
+    (the firmware's tick n at n pw; wall_lag is the arrival against k - 1 periods)."""
+    rows, n = [], 0
+    for k, step in enumerate(steps, start=1):
+        n += step
+        rows.append({"k": float(k), "t": n * 0.01, "wall_lag": (n - k) * pw})
+    write_truth(tmp, rows, k_inj=1)
+    jumps = [s for s in steps if s > 1]
+    sim: dict[str, Any] = json.loads((tmp / "sim.json").read_text()) | {
+        "dilation": pw / 0.01,
+        "sync_periods": sum(steps),
+        "sync_jumps": len(jumps),
+        "sync_skipped": sum(s - 1 for s in jumps),
+        "sync_repeats": steps.count(0),
+    }
+    (tmp / "sim.json").write_text(json.dumps(sim))
+    (tmp / "ovf-fw.conf").write_text(f"sync_counter_overflow = {overflow}\n")
+    return sim
+
+
+def test_sync_counter_figures_are_the_drives_and_the_plant_must_follow_them(tmp_path: Path) -> None:
+    steps = [1] * 10 + [3] + [1] * 5 + [0] + [1] * 300
+    sim = counted_run(tmp_path, steps)
+    c = report.sync_counter(tmp_path, sim, fwconf.load(tmp_path / "ovf-fw.conf"))
+    assert c is not None and c["plant_follows_counter"] and c["overflow"] == 240 and c["syncs"] == len(steps)
+    assert (c["sync_periods"], c["sync_jumps"], c["sync_skipped"], c["sync_repeats"]) == (sum(steps), 1, 2, 1)
+    assert c["wraps"] == sum(steps) // 240 == 1
+    # drives that counted a jump the plant did not make (or missed one it made)
+    wrong = report.sync_counter(tmp_path, sim | {"sync_skipped": 3}, {"sync_counter_overflow": "240"})
+    assert wrong is not None and not wrong["plant_follows_counter"]
+    # no counter configured: the drives checked nothing, so there are no figures
+    assert report.sync_counter(tmp_path, sim, {"sync_counter_overflow": "0"}) is None
+
+
+def test_sync_latency_takes_the_skipped_ticks_from_the_counter(tmp_path: Path) -> None:
+    """SYNC 10 reaches the plant 1.5 periods late (the plant was descheduled), but the firmware sent it
+    on time (the counter advanced by one): no skipped tick, a 60 ms latency; one real skip at SYNC 20."""
+    pw = 0.04
+    steps = [1] * 19 + [2] + [1] * 20
+    counted_run(tmp_path, steps, pw=pw)
+    ix, tr = report.load_truth(tmp_path)
+    tr[9, ix["wall_lag"]] += 1.5 * pw
+    tr.tofile(tmp_path / "truth.bin")
+    lat = report.sync_latency(tmp_path)
+    assert lat["skipped_ticks"] == 1 and lat["skipped_ticks_from"] == "SYNC counter"
+    assert lat["max_ms"] == pytest.approx(60.0) and lat["median_ms"] == pytest.approx(0.0, abs=1e-9)
+    (tmp_path / "ovf-fw.conf").write_text("sync_counter_overflow = 0\n")
+    # from arrival times alone the late SYNC looks like a skipped tick, and every later one a period late
+    alone = report.sync_latency(tmp_path)
+    assert alone["skipped_ticks_from"] == "SYNC arrival times" and alone["median_ms"] == pytest.approx(40.0)
+
+
+CANDUMP_LINES = [
+    "(1766170000.000100) vcan0 701#00",
+    "(1766170000.000200) vcan0 000#0100",
+    "(1766170000.010000) vcan0 201#0F00000000",
+    "(1766170000.010100) vcan0 080#01",
+    "(1766170000.010200) vcan0 181#0700000000000000",
+    "(1766170000.010300) vcan0 7FF#0100000001000000",
+    "(1766170000.020100) vcan0 080#02",
+    "(1766170000.020200) vcan0 081#1000000000000000",
+    "(1766170000.020300) vcan0 601#4061600000000000",
+    "(1766170000.020400) vcan0 20000080#0000000000000000",
+    "(1766170000.020500) vcan0 12345601#00",
+]
+
+
+def test_bus_log_is_read_by_python_can_and_needs_nmt_sync_and_both_pdos(tmp_path: Path) -> None:
+    cfg = fwconf.parse("")
+    log = tmp_path / "can.log"
+    log.write_text("\n".join(CANDUMP_LINES) + "\n")
+    s = canlog.summary(log, cfg)
+    assert s["ok"] and s["frames"] == len(CANDUMP_LINES) and s["wall_s"] == pytest.approx(0.0204)
+    assert s["by_kind"] == {"emcy": 1, "error": 1, "heartbeat": 1, "lockstep-release": 1, "nmt": 1,
+                            "other": 1, "rpdo": 1, "sdo-rx": 1, "sync": 2, "tpdo": 1}  # fmt: skip
+    assert s["sync_counter"] == {"syncs_with_counter": 2, "min": 1, "max": 2}
+    log.write_text("\n".join(ln for ln in CANDUMP_LINES if " 181#" not in ln and " 000#" not in ln) + "\n")
+    s = canlog.summary(log, cfg)
+    assert not s["ok"] and s["missing"] == ["nmt", "tpdo"]
+
+
+def test_compare_with_another_rig_output(tmp_path: Path) -> None:
+    def rig(name: str, truth: bytes, ok: bool) -> tuple[Path, list[dict[str, object]]]:
+        out = tmp_path / name
+        d = out / "runs" / "nominal-1"
+        d.mkdir(parents=True)
+        (d / "truth.bin").write_bytes(truth)
+        (d / "telemetry.csv").write_text("cycle\n1\n")
+        (out / "ovf-fw.sha256").write_text("ab12  build/arm/firmware/ovf-fw\n")
+        runs: list[dict[str, object]] = [{"name": "nominal-1", "clock": "lockstep", "ok": ok, "error": None}]
+        (out / "report.json").write_text(json.dumps({"runs": runs}))
+        return out, runs
+
+    idle, _ = rig("idle", b"abc", True)
+    busy, runs = rig("busy", b"abc", True)
+    c = report.compare_with(busy, idle, runs)
+    assert c["ok"] and c["runs"][0]["truth.bin"] and c["runs"][0]["same_verdict"]
+    (busy / "runs" / "nominal-1" / "truth.bin").write_bytes(b"abd")
+    c = report.compare_with(busy, idle, runs)
+    assert not c["ok"] and not c["runs"][0]["truth.bin"] and not runs[0]["ok"]
+    missing = report.compare_with(busy, tmp_path / "nowhere", runs)
+    assert not missing["ok"] and "make hil" in missing["error"]
 
 
 def test_reproducibility_compares_twins_byte_for_byte(tmp_path: Path) -> None:

@@ -1,0 +1,80 @@
+"""A HIL run's bus in can-utils `candump -L` format (can.log) and what is on it, read with python-can."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+import can
+
+from hil import fwconf
+from hil.sim import LOCKSTEP_COB_ID
+
+CANDUMP = "candump"  # can-utils
+COB_NMT = 0x000
+# CiA 301 function codes (bits 10..7 of an 11-bit COB-id) of the frames that are not configured ids.
+FC_EMCY, FC_SDO_TX, FC_SDO_RX, FC_HEARTBEAT = 0x080, 0x580, 0x600, 0x700
+# A run's bus log must show the master's network management, its SYNC and both PDO directions.
+REQUIRED = ("nmt", "sync", "rpdo", "tpdo")
+
+
+def record(iface: str, path: Path, preexec: Callable[[], None] | None = None) -> subprocess.Popen[bytes]:
+    """`candump -L iface` into path until the process is sent SIGTERM (it then flushes and exits)."""
+    exe = shutil.which(CANDUMP)
+    if exe is None:
+        raise RuntimeError(f"{CANDUMP} not found: apt-get install can-utils")
+    out: IO[bytes] = path.open("wb")
+    try:
+        return subprocess.Popen([exe, "-L", iface], stdout=out, stderr=subprocess.DEVNULL, preexec_fn=preexec)
+    finally:
+        out.close()  # the child holds its own descriptor
+
+
+def classify(cfg: dict[str, str]) -> Callable[[int], str]:
+    """The kind of a frame by its COB-id, with the ids of the run's firmware configuration."""
+    named = {COB_NMT: "nmt", fwconf.integer(cfg, "sync_cob_id"): "sync", LOCKSTEP_COB_ID: "lockstep-release"}
+    for j in (1, 2, 3):
+        named[fwconf.integer(cfg, f"joint{j}_rpdo_cob_id")] = "rpdo"
+        named[fwconf.integer(cfg, f"joint{j}_tpdo_cob_id")] = "tpdo"
+    by_function = {FC_EMCY: "emcy", FC_SDO_TX: "sdo-tx", FC_SDO_RX: "sdo-rx", FC_HEARTBEAT: "heartbeat"}
+
+    def kind(cob: int) -> str:
+        return named.get(cob) or by_function.get(cob & 0x780, "other")
+
+    return kind
+
+
+def summary(path: Path, cfg: dict[str, str]) -> dict[str, Any]:
+    """Frames per kind in a candump -L log (python-can's log reader), and whether the required are there."""
+    kind = classify(cfg)
+    counts: dict[str, int] = {}
+    counters: list[int] = []  # the SYNCs' CiA 301 counter bytes
+    first = last = None
+    with can.LogReader(str(path)) as reader:
+        for msg in reader:
+            if msg.is_error_frame:
+                k = "error"
+            else:
+                k = "other" if msg.is_extended_id else kind(int(msg.arbitration_id))
+            counts[k] = counts.get(k, 0) + 1
+            if k == "sync" and msg.dlc == 1:
+                counters.append(int(msg.data[0]))
+            first = msg.timestamp if first is None else first
+            last = msg.timestamp
+    missing = [k for k in REQUIRED if not counts.get(k)]
+    return {
+        "path": path.name,
+        "frames": sum(counts.values()),
+        "by_kind": dict(sorted(counts.items())),
+        "wall_s": None if first is None or last is None else round(last - first, 6),
+        "sync_counter": {
+            "syncs_with_counter": len(counters),
+            "min": min(counters, default=None),
+            "max": max(counters, default=None),
+        },
+        "missing": missing,
+        "ok": not missing,
+    }
