@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import shutil
 import subprocess
 from collections.abc import Callable
@@ -14,6 +15,7 @@ from hil import fwconf
 from hil.sim import LOCKSTEP_COB_ID
 
 CANDUMP = "candump"  # can-utils
+RCVBUF = 1 << 22  # candump's socket receive buffer (bytes): no frame lost while it is descheduled
 COB_NMT = 0x000
 # CiA 301 function codes (bits 10..7 of an 11-bit COB-id) of the frames that are not configured ids.
 FC_EMCY, FC_SDO_TX, FC_SDO_RX, FC_HEARTBEAT = 0x080, 0x580, 0x600, 0x700
@@ -28,7 +30,8 @@ def record(iface: str, path: Path, preexec: Callable[[], None] | None = None) ->
         raise RuntimeError(f"{CANDUMP} not found: apt-get install can-utils")
     out: IO[bytes] = path.open("wb")
     try:
-        return subprocess.Popen([exe, "-L", iface], stdout=out, stderr=subprocess.DEVNULL, preexec_fn=preexec)
+        cmd = [exe, "-L", "-r", str(RCVBUF), iface]
+        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.DEVNULL, preexec_fn=preexec)
     finally:
         out.close()  # the child holds its own descriptor
 
@@ -53,7 +56,11 @@ def summary(path: Path, cfg: dict[str, str]) -> dict[str, Any]:
     counts: dict[str, int] = {}
     counters: list[int] = []  # the SYNCs' CiA 301 counter bytes
     first = last = None
-    with can.LogReader(str(path)) as reader:
+    text = path.read_text()
+    complete = text[: text.rfind("\n") + 1]  # a line cut off by a killed candump is not a frame
+    lines = complete.splitlines(keepends=True)
+    frames = [ln for ln in lines if ln.startswith("(")]  # candump's own remarks are not frames
+    with can.CanutilsLogReader(io.StringIO("".join(frames))) as reader:
         for msg in reader:
             if msg.is_error_frame:
                 k = "error"
@@ -67,6 +74,8 @@ def summary(path: Path, cfg: dict[str, str]) -> dict[str, Any]:
     missing = [k for k in REQUIRED if not counts.get(k)]
     return {
         "path": path.name,
+        "torn_tail": len(complete) != len(text),
+        "other_lines": len(lines) - len(frames),
         "frames": sum(counts.values()),
         "by_kind": dict(sorted(counts.items())),
         "wall_s": None if first is None or last is None else round(last - first, 6),

@@ -19,6 +19,7 @@ from hil.rig.monitor import overload
 from hil.rig.prepare import TRAJ, TRAJ_ALT, log
 from hil.rig.runs import DILATION, RunDef
 
+ATTEMPTS = 2  # a real-time run the machine did not keep up with is flown once more
 RETRY_DILATION = 1.5  # a real-time run the machine did not keep up with flies once more, this much slower
 STAGGER_S = 5.0  # between the start-ups of the parallel slots (imports, firmware boot, upload)
 
@@ -56,12 +57,16 @@ def attempt(fl: Flight, out: Path) -> int:
 def fly_attempts(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int, mode: str) -> int:
     """The run; a real-time run that failed because the machine did not keep up once more, slower."""
     rc = 1
-    for n in range(2):
+    for n in range(ATTEMPTS):
         fl = Flight(rd, out, mode, iface, dil, port_kind, slot)
         fl.result["attempt"] = n + 1
         rc = attempt(fl, out)
         why = None if fl.lockstep else overload(fl.result, fl.dir, rd.kind, rc, fl.dilation)
         if why is None:
+            break
+        if n == ATTEMPTS - 1:  # the last attempt is the run's result, overloaded or not
+            fl.result["overloaded"] = why
+            fl.save()
             break
         fl.result["retried_because"] = why
         fl.save()

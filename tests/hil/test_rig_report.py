@@ -193,8 +193,12 @@ CANDUMP_LINES = [
 def test_bus_log_is_read_by_python_can_and_needs_nmt_sync_and_both_pdos(tmp_path: Path) -> None:
     cfg = fwconf.parse("")
     log = tmp_path / "can.log"
-    log.write_text("\n".join(CANDUMP_LINES) + "\n")
+    # a remark of candump's and a last line cut off by its end are not frames
+    log.write_text(
+        "\n".join([*CANDUMP_LINES[:5], "buffer adjusted", *CANDUMP_LINES[5:]]) + "\n(1766170000.03"
+    )
     s = canlog.summary(log, cfg)
+    assert s["torn_tail"] and s["other_lines"] == 1
     assert s["ok"] and s["frames"] == len(CANDUMP_LINES) and s["wall_s"] == pytest.approx(0.0204)
     assert s["by_kind"] == {"emcy": 1, "error": 1, "heartbeat": 1, "lockstep-release": 1, "nmt": 1,
                             "other": 1, "rpdo": 1, "sdo-rx": 1, "sync": 2, "tpdo": 1}  # fmt: skip
