@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import io
 import shutil
+import signal
 import subprocess
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
@@ -34,6 +36,39 @@ def record(iface: str, path: Path, preexec: Callable[[], None] | None = None) ->
         return subprocess.Popen(cmd, stdout=out, stderr=subprocess.DEVNULL, preexec_fn=preexec)
     finally:
         out.close()  # the child holds its own descriptor
+
+
+def idle(pid: int) -> tuple[bool, int]:
+    """(sleeping, CPU ticks used) of a process, from /proc/PID/stat."""
+    st = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return st[0] == "S", int(st[11]) + int(st[12])
+
+
+def stop(p: subprocess.Popen[bytes], timeout: float = 120.0) -> bool:
+    """Ends a recording once candump has written everything queued on its socket (it does not drain
+    the socket on SIGTERM, and a busy machine may leave it far behind the bus): after the bus went
+    quiet, it is drained when it sleeps (in select: nothing left to read) twice, 0.5 s apart, without
+    using CPU in between. True if it drained within timeout; it is signalled either way."""
+    t_end = time.monotonic() + timeout
+    drained, last = False, -1
+    while p.poll() is None and time.monotonic() < t_end:
+        try:
+            sleeping, ticks = idle(p.pid)
+        except (OSError, IndexError, ValueError):
+            break
+        if sleeping and ticks == last:
+            drained = True
+            break
+        last = ticks if sleeping else -1
+        time.sleep(0.5)
+    if p.poll() is None:
+        p.send_signal(signal.SIGTERM)
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+    return drained
 
 
 def classify(cfg: dict[str, str]) -> Callable[[int], str]:

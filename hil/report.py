@@ -66,7 +66,8 @@ CRITERIA = {
     "realtime": "graded as a tracking run without overruns, else reported as degraded",
     "reproducibility": "a run flown beside CPU hogs logs byte for byte what its twin logged",
     "sync_counter": "the plant advanced on each SYNC by the periods its drives counted (CiA 301 counter)",
-    "can_log": "every run's bus in candump -L format (can.log) with NMT, SYNC, RPDO and TPDO frames",
+    "can_log": "every run's bus in candump -L format (can.log) with NMT, SYNC, RPDO and TPDO frames and "
+    "every SYNC the plant took",
 }
 
 
@@ -527,9 +528,16 @@ def judge_run(out: Path, rdef: dict[str, Any], ref: Array, sc: Scenario) -> dict
                 f"the start took effect at cycle {res.get('start_cycle')}, not at the tick after the hold "
                 f"({res.get('start_hold_cycle')} + 1): this flight is not reproducible"
             )
-        entry["can_log"] = canlog.summary(rd / "can.log", fwconf.load(rd / "ovf-fw.conf"))
-        if not entry["can_log"]["ok"]:
-            raise RuntimeError(f"the bus log can.log has no {', '.join(entry['can_log']['missing'])} frames")
+        bus = entry["can_log"] = canlog.summary(rd / "can.log", fwconf.load(rd / "ovf-fw.conf"))
+        if not bus["ok"]:
+            raise RuntimeError(f"the bus log can.log has no {', '.join(bus['missing'])} frames")
+        # every SYNC the plant took is on the recording (the firmware may send more after the plant's end)
+        bus["complete"] = bus["by_kind"].get("sync", 0) >= entry.get("plant", {}).get("syncs", 0)
+        if not bus["complete"]:
+            raise RuntimeError(
+                f"the bus log can.log has {bus['by_kind'].get('sync', 0)} SYNCs, the plant took "
+                f"{entry['plant']['syncs']}: the recording lost frames"
+            )
         counter = entry.get("sync_counter")
         if counter is not None and not counter["plant_follows_counter"]:
             raise RuntimeError(

@@ -76,6 +76,7 @@ class Flight:
         self.files: list[IO[bytes]] = []
         self.sim: subprocess.Popen[bytes] | None = None
         self.fw: subprocess.Popen[bytes] | None = None
+        self.bus_log: subprocess.Popen[bytes] | None = None
         self.result: dict[str, Any] = {
             "name": rd.name,
             "kind": rd.kind,
@@ -109,9 +110,7 @@ class Flight:
 
     def start_bus_log(self) -> None:
         """can.log: every frame on the run's vcan, from before the plant starts to after the firmware ends."""
-        self.procs.append(
-            canlog.record(self.iface, self.dir / "can.log", self.child if self.lockstep else None)
-        )
+        self.bus_log = canlog.record(self.iface, self.dir / "can.log", self.child if self.lockstep else None)
         self.event("candump started")
 
     def start_sim(self, conf: Path, q0: list[float], holds: list[float] | None = None) -> None:
@@ -351,6 +350,8 @@ class Flight:
                 except subprocess.TimeoutExpired:
                     p.kill()
                     p.wait()
+        if self.bus_log is not None:  # the bus is quiet now: the recording ends once it caught up
+            self.result["can_log_drained"] = canlog.stop(self.bus_log)
 
     def close(self) -> None:
         self.monitor.stop()
