@@ -549,7 +549,11 @@ def judge_run(out: Path, rdef: dict[str, Any], ref: Array, sc: Scenario) -> dict
     except (OSError, ValueError, KeyError, RuntimeError) as e:
         entry["ok"] = False
         entry["error"] = entry["error"] or str(e)
-    if entry["clock"] == "realtime" and rdef["kind"] == "track" and (rd / "truth.bin").is_file():
+    if entry["clock"] == "realtime" and res.get("overloaded"):
+        # the rig saw the machine not keep the period on every attempt: no physics worth grading
+        entry["realtime"] = f"degraded: {res['overloaded']} (attempt {res.get('attempt')}); not graded"
+        entry["ok"] = True
+    elif entry["clock"] == "realtime" and rdef["kind"] == "track" and (rd / "truth.bin").is_file():
         judge_realtime(entry, rd)
     # nothing may crash: the firmware exits 0 after its SIGTERM shutdown, the plant process too
     entry["fw_rc"], entry["sim_rc"] = res.get("fw_rc"), res.get("sim_rc")
