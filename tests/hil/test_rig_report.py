@@ -299,3 +299,24 @@ def test_vision_rate_latency_noise_and_freeze() -> None:
     # frozen camera: the same datagram (sequence number and timestamp) again and again
     frozen = [d for t, d in got if t >= 0.22]
     assert len(frozen) >= 3 and all(f == frozen[0] for f in frozen)
+
+
+def test_an_overloaded_real_time_flight_is_degraded_and_a_lockstep_one_fails(tmp_path: Path) -> None:
+    sc = scenario.load(SCENARIO)
+    res: dict[str, Any] = {
+        "error": "RuntimeError('host start failed')",
+        "attempt": 2,
+        "fw_rc": 0,
+        "sim_rc": 0,
+    }
+    res["overloaded"] = "overload before the start (faults 0x8)"
+    rdef = {"name": "realtime-1", "kind": "track", "seed": 1, "feedforward": 1, "clock": "realtime"}
+    (tmp_path / "runs" / "realtime-1").mkdir(parents=True)
+    (tmp_path / "runs" / "realtime-1" / "result.json").write_text(json.dumps(res))
+    e = report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
+    assert e["ok"] and e["realtime"].startswith("degraded: overload before the start")
+    e = report.judge_run(tmp_path, rdef | {"clock": "lockstep"}, np.zeros((2, 10)), sc)
+    assert not e["ok"] and "host start failed" in e["error"]
+    res["fw_rc"] = -11  # a crash is a failure whatever the machine did
+    (tmp_path / "runs" / "realtime-1" / "result.json").write_text(json.dumps(res))
+    assert not report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)["ok"]
