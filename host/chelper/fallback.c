@@ -1,4 +1,4 @@
-/* fallback.c - the fallback planner (section 5's advice when OVF fails): goal-biased RRT in joint space under zero momentum. */
+/* fallback.c - the fallback planner (section 5's advice when OVF fails): RRT-Connect in joint space under zero momentum. */
 #include "ovf.h"
 
 #include <math.h>
@@ -37,7 +37,7 @@ static double norm3(const double d[3])
     return sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
 }
 
-/* A state the plan may pass through: inside the joint ranges and collision-free. */
+/* A state inside the joint ranges and collision-free. */
 static int state_free(const ovf_problem *pr, const double q[6])
 {
     if (ovf_joint_outside(pr, q)) {
@@ -47,6 +47,14 @@ static int state_free(const ovf_problem *pr, const double q[6])
     ovf_clearances_init(&c);
     ovf_state_clearances(&pr->params, &pr->shape, q, 0, &c);
     return !ovf_collision(&pr->shape, &c);
+}
+
+/* A state the plan may pass through: free, and J_D well enough conditioned
+ * that the gripper reference can be followed by J_D^-1 (eq. 10). */
+static int state_ok(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q[6])
+{
+    double JD[9];
+    return state_free(pr, q) && ffd_dynamic_jacobian(&pr->params, q, JD) == FFD_OK && ffd_cond3(JD) <= cfg->cond_max;
 }
 
 /* Path rows being written (rows may be NULL: feasibility only). */
@@ -70,15 +78,16 @@ static void put_row(const ovf_problem *pr, row_buf *b, const double q[6])
  * zero momentum, in checked sub-steps of at most sub_step; stops before the
  * first state that is not free. Returns the sub-steps done; *total gets the
  * sub-steps of the whole edge. */
-static int follow_edge(const ovf_problem *pr, double sub_step, double q[6], const double d[3], row_buf *b, int *total)
+static int follow_edge(const ovf_problem *pr, const ovf_rrt_config *cfg, double q[6], const double d[3], row_buf *b,
+                       int *total)
 {
-    const int n = (int)fmax(1.0, ceil(norm3(d) / sub_step));
+    const int n = (int)fmax(1.0, ceil(norm3(d) / cfg->sub_step));
     const double thd[3] = {d[0] / n, d[1] / n, d[2] / n};
     *total = n;
     for (int k = 0; k < n; k++) {
         double qn[6], qd[6];
         memcpy(qn, q, sizeof qn);
-        if (!ovf_kin_step(&pr->params, qn, qd, thd, 1.0) || !state_free(pr, qn)) {
+        if (!ovf_kin_step(&pr->params, qn, qd, thd, 1.0) || !state_ok(pr, cfg, qn)) {
             return k;
         }
         memcpy(q, qn, sizeof qn);
@@ -109,7 +118,7 @@ static int goal_rates(const ovf_problem *pr, const double q[6], const double dpo
 /* The goal region: from q (updated) the gripper is steered straight to p_T,
  * psi_T, each step at most step_pos / step_ang. 1 when it arrives within the
  * tolerances through free states only. */
-static int steer_to_goal(const ovf_problem *pr, double q[6], row_buf *b)
+static int steer_to_goal(const ovf_problem *pr, const ovf_rrt_config *cfg, double q[6], row_buf *b)
 {
     double pose[3];
     ffd_gripper_pose(&pr->params, q, pose);
@@ -131,7 +140,7 @@ static int steer_to_goal(const ovf_problem *pr, double q[6], row_buf *b)
             e[c] *= scale;
         }
         double thd[3], qd[6];
-        if (!goal_rates(pr, q, e, thd) || !ovf_kin_step(&pr->params, q, qd, thd, 1.0) || !state_free(pr, q)) {
+        if (!goal_rates(pr, q, e, thd) || !ovf_kin_step(&pr->params, q, qd, thd, 1.0) || !state_ok(pr, cfg, q)) {
             return 0;
         }
         put_row(pr, b, q);
@@ -139,168 +148,273 @@ static int steer_to_goal(const ovf_problem *pr, double q[6], row_buf *b)
     return 0;
 }
 
-/* Joint values that put the gripper at the target with the chaser where it
- * is in q (planar inverse kinematics, elbow sign `elbow`); 0 when out of reach. */
-static int target_joints(const ovf_problem *pr, const double q[6], double elbow, double th[3])
+/* The two trees in one node buffer: the start tree (0) in [0, cap), the goal tree (1) in [cap, 2 cap). */
+typedef struct {
+    double *nodes; /* q[6] per node */
+    int *parent;   /* -1 at a root */
+    int base[2];
+    int n[2];
+    int cap;
+    int circular[4]; /* psi_ch and the unlimited joints compare modulo a full turn */
+    double psi_mid;  /* rad, chaser orientations sampled: psi_mid +- psi_half (the roots' span and 0.2 rad) */
+    double psi_half;
+} forest;
+
+static double *node_q(const forest *f, int id)
 {
-    const ffd_params *p = &pr->params;
-    const double c = cos(q[2]), s = sin(q[2]);
-    const double m[2] = {q[0] + c * p->mount[0] - s * p->mount[1], q[1] + s * p->mount[0] + c * p->mount[1]};
-    const double l1 = p->link[0].length, l2 = p->link[1].length, l3 = p->link[2].length;
-    const double w[2] = {pr->target[0] - l3 * cos(pr->target[2]) - m[0],
-                         pr->target[1] - l3 * sin(pr->target[2]) - m[1]};
-    const double c2 = (w[0] * w[0] + w[1] * w[1] - l1 * l1 - l2 * l2) / (2.0 * l1 * l2);
-    if (!(fabs(c2) <= 1.0)) {
-        return 0;
-    }
-    const double t2 = elbow * acos(c2);
-    const double t1 = atan2(w[1], w[0]) - atan2(l2 * sin(t2), l1 + l2 * cos(t2)) - q[2];
-    th[0] = ffd_wrap_angle(t1);
-    th[1] = t2;
-    th[2] = ffd_wrap_angle(pr->target[2] - q[2] - t1 - t2);
-    for (int j = 0; j < 3; j++) {
-        /* A limited joint: the turn of the same angle that lies in its range, if any. */
-        while (!unlimited(pr, j) && th[j] < pr->joint_lo[j] && th[j] + 2.0 * RRT_PI <= pr->joint_hi[j]) {
-            th[j] += 2.0 * RRT_PI;
-        }
-        while (!unlimited(pr, j) && th[j] > pr->joint_hi[j] && th[j] - 2.0 * RRT_PI >= pr->joint_lo[j]) {
-            th[j] -= 2.0 * RRT_PI;
-        }
-    }
-    return 1;
+    return &f->nodes[6L * id];
 }
 
-/* A joint-space sample: aimed at the target from the chaser pose of the node
- * nearest to it (goal bias; returns 1), else uniform over the ranges (a full
- * turn for an unlimited joint). */
-static int sample(const ovf_problem *pr, const ovf_rrt_config *cfg, const double *best_q, unsigned long long *rng,
-                  double th[3])
+static double angle_gap(double d, int circular)
 {
-    if (uniform(rng) < cfg->goal_bias && target_joints(pr, best_q, uniform(rng) < 0.5 ? 1.0 : -1.0, th)) {
-        return 1;
-    }
-    for (int j = 0; j < 3; j++) {
-        const double lo = unlimited(pr, j) ? -RRT_PI : pr->joint_lo[j];
-        const double hi = unlimited(pr, j) ? RRT_PI : pr->joint_hi[j];
-        th[j] = lo + uniform(rng) * (hi - lo);
-    }
-    return 0;
+    d = fabs(d);
+    return (circular && d > RRT_PI) ? 2.0 * RRT_PI - d : d;
 }
 
-static int nearest(const ovf_problem *pr, const double *nodes, int n, const double th[3])
+/* Squared distance in (psi_ch, theta) between two nodes or a node and a sample (both wrapped where circular). */
+static double gap2(const forest *f, const double a[4], const double b[4], double best)
 {
-    int best = 0;
+    double sum = 0.0;
+    for (int k = 0; k < 4 && sum < best; k++) {
+        const double d = angle_gap(a[k] - b[k], f->circular[k]);
+        sum += d * d;
+    }
+    return sum;
+}
+
+/* The node of tree t nearest to x[4] = (psi_ch, theta): a linear scan with early exit per coordinate. */
+static int nearest(const forest *f, int t, const double x[4])
+{
+    int best = f->base[t];
     double best_d = INFINITY;
-    for (int i = 0; i < n; i++) {
-        double d[3];
-        joint_delta(pr, &nodes[6L * i + 3], th, d);
-        const double dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-        if (dd < best_d) {
-            best_d = dd;
+    for (int i = f->base[t]; i < f->base[t] + f->n[t]; i++) {
+        const double d = gap2(f, &f->nodes[6L * i + 2], x, best_d);
+        if (d < best_d) {
+            best_d = d;
             best = i;
         }
     }
     return best;
 }
 
-/* The path through the joint waypoints of chain[0..m) (chain[0] the root,
- * q0), each edge re-integrated from where the previous one ended, then the
- * goal region. 1 when it is free and reaches the target. */
-static int build_path(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], const double *nodes,
-                      const int *chain, int m, row_buf *b)
+/* Adds q to tree t under parent (angles wrapped where circular); -1 when the tree is full. */
+static int add_node(forest *f, int t, const double q[6], int parent)
 {
-    double q[6];
-    memcpy(q, q0, sizeof q);
-    b->n = 0;
-    put_row(pr, b, q);
-    for (int i = 1; i < m; i++) {
-        double d[3];
-        int total;
-        joint_delta(pr, &q[3], &nodes[6L * chain[i] + 3], d);
-        if (follow_edge(pr, cfg->sub_step, q, d, b, &total) != total) {
-            return 0;
-        }
-    }
-    return steer_to_goal(pr, q, b) && (b->rows == NULL || b->n <= b->cap);
-}
-
-/* Extends the tree from node `from` towards the joint values th by at most
- * one edge; returns the new node, -1 when blocked at once. */
-static int extend(const ovf_problem *pr, const ovf_rrt_config *cfg, double *nodes, int *parent, int from,
-                  const double th[3], ovf_rrt_result *res)
-{
-    double d[3], q[6];
-    joint_delta(pr, &nodes[6L * from + 3], th, d);
-    const double len = norm3(d);
-    for (int j = 0; j < 3 && len > cfg->step; j++) {
-        d[j] *= cfg->step / len;
-    }
-    memcpy(q, &nodes[6L * from], sizeof q);
-    row_buf none = {NULL, 0, 0};
-    int total;
-    if (res->nodes >= cfg->max_nodes || follow_edge(pr, cfg->sub_step, q, d, &none, &total) == 0) {
+    if (f->n[t] >= f->cap) {
         return -1;
     }
-    const int id = res->nodes++;
-    memcpy(&nodes[6L * id], q, sizeof q);
-    parent[id] = from;
+    const int id = f->base[t] + f->n[t]++;
+    double *x = node_q(f, id);
+    memmove(x, q, 6 * sizeof(double)); /* q may be x itself (a goal root written in place) */
+    for (int k = 0; k < 4; k++) {
+        x[2 + k] = f->circular[k] ? ffd_wrap_angle(x[2 + k]) : x[2 + k];
+    }
+    f->parent[id] = parent;
     return id;
 }
 
-/* Whether node id reaches the goal region. It is tried from the nodes that
- * come closest to the target pose, and from every 16th node within reach. */
-static int reaches_goal(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q[6], int id, double *tried,
-                        ovf_rrt_result *res)
+/* Extends tree t from node `from` towards the joint values th by at most one
+ * edge; returns the new node (*arrived: it has th's joint values), -1 when
+ * blocked at once. */
+static int extend(const ovf_problem *pr, const ovf_rrt_config *cfg, forest *f, int t, int from, const double th[3],
+                  int *arrived)
 {
-    double pose[3];
+    double d[3], q[6];
+    joint_delta(pr, &node_q(f, from)[3], th, d);
+    const double len = norm3(d);
+    *arrived = len <= cfg->step;
+    for (int j = 0; j < 3 && !*arrived; j++) {
+        d[j] *= cfg->step / len;
+    }
+    memcpy(q, node_q(f, from), sizeof q);
+    row_buf none = {NULL, 0, 0};
+    int total;
+    const int done = follow_edge(pr, cfg, q, d, &none, &total);
+    *arrived = *arrived && done == total;
+    return done == 0 ? -1 : add_node(f, t, q, from);
+}
+
+/* The path from `start` (the state at waypoint `from` of chain[0..m)) through
+ * the remaining joint waypoints, each edge re-integrated from where the
+ * previous one ended, then the goal region. states (may be NULL) gets the
+ * state at every waypoint k >= from. 1 when it is free and reaches the target. */
+static int build_path(const ovf_problem *pr, const ovf_rrt_config *cfg, const double start[6], const forest *f,
+                      const int *chain, int from, int m, row_buf *b, double *states)
+{
+    double q[6];
+    memcpy(q, start, sizeof q);
+    if (from == 0) {
+        b->n = 0;
+        put_row(pr, b, q);
+    }
+    if (states != NULL) {
+        memcpy(&states[6L * from], q, sizeof q);
+    }
+    for (int i = from + 1; i < m; i++) {
+        double d[3];
+        int total;
+        joint_delta(pr, &q[3], &node_q(f, chain[i])[3], d);
+        if (follow_edge(pr, cfg, q, d, b, &total) != total) {
+            return 0;
+        }
+        if (states != NULL) {
+            memcpy(&states[6L * i], q, sizeof q);
+        }
+    }
+    return steer_to_goal(pr, cfg, q, b) && (b->rows == NULL || b->n <= b->cap);
+}
+
+/* chain: the start tree's branch root .. a, then the goal tree's branch g .. its root. Returns its length. */
+static int join_branches(const forest *f, int a, int g, int *chain)
+{
+    int m = 0;
+    for (int i = a; i >= 0; i = f->parent[i]) {
+        chain[m++] = i;
+    }
+    for (int i = 0; i < m / 2; i++) {
+        const int t = chain[i];
+        chain[i] = chain[m - 1 - i];
+        chain[m - 1 - i] = t;
+    }
+    for (int i = g; i >= 0; i = f->parent[i]) {
+        chain[m++] = i;
+    }
+    return m;
+}
+
+/* What the search knows: the lever |p_T - C| that turns a chaser-orientation
+ * offset into a gripper offset, the closest approach, the last steering try. */
+typedef struct {
+    double lever;
+    double tried;
+} rrt_state;
+
+/* Whether start-tree node a reaches the goal region by steering alone; tried
+ * only from nodes nearer to the target pose than any before. */
+static int steers_home(const ovf_problem *pr, const ovf_rrt_config *cfg, const forest *f, int a, rrt_state *st,
+                       ovf_rrt_result *res)
+{
+    double pose[3], q[6];
+    memcpy(q, node_q(f, a), sizeof q);
     ffd_gripper_pose(&pr->params, q, pose);
     const double e = hypot(pr->target[0] - pose[0], pr->target[1] - pose[1]);
     if (e < res->best_pos_err) {
         res->best_pos_err = e;
-        res->best_node = id;
+        res->best_node = a;
     }
     const double metric = e + 0.1 * fabs(ffd_wrap_angle(pr->target[2] - pose[2]));
-    if (!(e < cfg->connect_radius && (metric < *tried || id % 16 == 0))) {
+    if (!(e < cfg->connect_radius && metric < st->tried)) {
         return 0;
     }
-    *tried = fmin(*tried, metric);
-    double qs[6];
+    st->tried = metric;
     row_buf none = {NULL, 0, 0};
-    memcpy(qs, q, sizeof qs);
-    return steer_to_goal(pr, qs, &none);
+    return steer_to_goal(pr, cfg, q, &none);
 }
 
-/* Grows the tree until a node reaches the goal region; returns that node, -1
- * when the budget runs out. A sample aimed at the target is followed edge
- * after edge until blocked (the "connect" step of RRT-Connect). */
-static int grow(const ovf_problem *pr, const ovf_rrt_config *cfg, double *nodes, int *parent, ovf_rrt_result *res)
+/* Trees meeting at start-tree node a and goal-tree node g (same joint
+ * values): a path when the chaser-orientation offset is small enough for
+ * the goal region. Returns the chain length, 0 when not. */
+static int try_meeting(const ovf_problem *pr, const ovf_rrt_config *cfg, const forest *f, int a, int g,
+                       const rrt_state *st, int *chain, ovf_rrt_result *res)
 {
-    unsigned long long rng = cfg->seed;
-    double tried = INFINITY;
-    for (res->iterations = 0; res->iterations < cfg->max_iterations && res->nodes < cfg->max_nodes; res->iterations++) {
-        double th[3];
-        const int aimed = sample(pr, cfg, &nodes[6L * res->best_node], &rng, th);
-        int id = nearest(pr, nodes, res->nodes, th);
-        for (int rep = 0; rep < (aimed ? 32 : 1); rep++) {
-            id = extend(pr, cfg, nodes, parent, id, th, res);
-            if (id < 0) {
-                break;
-            }
-            if (reaches_goal(pr, cfg, &nodes[6L * id], id, &tried, res)) {
-                return id;
-            }
+    const double delta = angle_gap(node_q(f, a)[2] - node_q(f, g)[2], 1);
+    if (delta * (st->lever + 0.1) > cfg->connect_radius) {
+        return 0;
+    }
+    res->connections++;
+    const int m = join_branches(f, a, g, chain);
+    int k = 0;
+    while (chain[k] != a) {
+        k++;
+    }
+    /* The start tree's branch is free as grown; the goal tree's branch, turned by delta, and the goal region are checked. */
+    row_buf none = {NULL, 0, 0};
+    return build_path(pr, cfg, node_q(f, a), f, chain, k, m, &none, NULL) ? m : 0;
+}
+
+/* A sample (psi_ch, theta): with probability goal_bias for the start tree a
+ * goal configuration, else uniform over the joint ranges (a full turn for an
+ * unlimited joint) and the chaser orientations between the roots. */
+static void sample(const ovf_problem *pr, const ovf_rrt_config *cfg, const forest *f, int t, unsigned long long *rng,
+                   double x[4])
+{
+    if (t == 0 && uniform(rng) < cfg->goal_bias) {
+        const int g = f->base[1] + (int)(uniform(rng) * f->n[1]) % f->n[1];
+        memcpy(x, &node_q(f, g)[2], 4 * sizeof(double));
+        return;
+    }
+    x[0] = ffd_wrap_angle(f->psi_mid + f->psi_half * (2.0 * uniform(rng) - 1.0));
+    for (int j = 0; j < 3; j++) {
+        const double lo = unlimited(pr, j) ? -RRT_PI : pr->joint_lo[j];
+        const double hi = unlimited(pr, j) ? RRT_PI : pr->joint_hi[j];
+        x[1 + j] = lo + uniform(rng) * (hi - lo);
+    }
+}
+
+/* Tree u follows node `to` of the other tree edge after edge until blocked
+ * or there (the "connect" step); returns the node of u that arrived, -1. */
+static int connect(const ovf_problem *pr, const ovf_rrt_config *cfg, forest *f, int u, int to, ovf_rrt_result *res)
+{
+    int id = nearest(f, u, &node_q(f, to)[2]);
+    double th[3];
+    memcpy(th, &node_q(f, to)[3], sizeof th);
+    while (res->iterations < cfg->max_iterations) {
+        int arrived;
+        res->iterations++;
+        id = extend(pr, cfg, f, u, id, th, &arrived);
+        if (id < 0) {
+            return -1;
+        }
+        if (arrived) {
+            return id;
         }
     }
     return -1;
 }
 
+/* RRT-Connect: the trees take turns; the one extended towards a sample is
+ * followed by the other. Returns the chain length of the path, 0 when the
+ * budget runs out. */
+static int grow(const ovf_problem *pr, const ovf_rrt_config *cfg, forest *f, rrt_state *st, int *chain,
+                ovf_rrt_result *res)
+{
+    unsigned long long rng = cfg->seed;
+    for (int t = 0; res->iterations < cfg->max_iterations; t = 1 - t) {
+        double x[4];
+        sample(pr, cfg, f, t, &rng, x);
+        int arrived;
+        res->iterations++;
+        const int id = extend(pr, cfg, f, t, nearest(f, t, x), &x[1], &arrived);
+        if (id < 0) {
+            continue;
+        }
+        if (t == 0 && steers_home(pr, cfg, f, id, st, res)) {
+            return join_branches(f, id, -1, chain);
+        }
+        const int other = connect(pr, cfg, f, 1 - t, id, res);
+        if (other < 0) {
+            continue;
+        }
+        const int m = try_meeting(pr, cfg, f, t == 0 ? id : other, t == 0 ? other : id, st, chain, res);
+        if (m > 0) {
+            return m;
+        }
+    }
+    return 0;
+}
+
 /* Drops joint waypoints while the re-integrated path stays free and reaches
- * the target; trial (m ints) is scratch. */
-static int shortcut(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], const double *nodes,
-                    int *chain, int m, int *trial)
+ * the target; states (m x 6) holds the state at every waypoint of the
+ * current chain, so a trial re-integrates only from the dropped span on;
+ * trial (m ints) is scratch. */
+static int shortcut(const ovf_problem *pr, const ovf_rrt_config *cfg, const forest *f, int *chain, int m,
+                    double *states, int *trial)
 {
     unsigned long long rng = cfg->seed ^ 0x5DEECE66DULL;
     row_buf none = {NULL, 0, 0};
+    if (!build_path(pr, cfg, states, f, chain, 0, m, &none, states)) {
+        return m;
+    }
     for (int s = 0; s < cfg->shortcuts && m > 2; s++) {
         int i = (int)(uniform(&rng) * m), j = (int)(uniform(&rng) * m);
         if (i > j) {
@@ -314,46 +428,77 @@ static int shortcut(const ovf_problem *pr, const ovf_rrt_config *cfg, const doub
         memcpy(trial, chain, sizeof(int) * (size_t)(i + 1));
         memcpy(&trial[i + 1], &chain[j], sizeof(int) * (size_t)(m - j));
         const int mt = m - (j - i - 1);
-        if (build_path(pr, cfg, q0, nodes, trial, mt, &none)) {
+        if (build_path(pr, cfg, &states[6L * i], f, trial, i, mt, &none, NULL)) {
             memcpy(chain, trial, sizeof(int) * (size_t)mt);
             m = mt;
+            (void)build_path(pr, cfg, &states[6L * i], f, chain, i, m, &none, states);
         }
     }
     return m;
 }
 
+static int rrt_args_ok(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], int path_rows)
+{
+    return cfg->max_nodes >= 4 && path_rows >= 1 && cfg->step > 0.0 && cfg->sub_step > 0.0 && cfg->goal_grid >= 1 &&
+           cfg->goal_roots >= 1 && cfg->cond_max >= 1.0 && pr->step_pos > 0.0 && pr->step_ang > 0.0 &&
+           pr->shape.n_obstacles >= 0 && pr->shape.n_obstacles <= OVF_MAX_OBSTACLES &&
+           ffd_params_check(&pr->params) == FFD_OK && ovf_finite(q0, 6) && state_free(pr, q0);
+}
+
+/* The two trees: the start tree rooted at q0, the goal tree at free goal configurations. 0 when there is none. */
+static int plant(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], forest *f, ovf_rrt_result *res)
+{
+    f->cap = cfg->max_nodes / 2;
+    f->base[0] = 0;
+    f->base[1] = f->cap;
+    f->circular[0] = 1;
+    for (int j = 0; j < 3; j++) {
+        f->circular[1 + j] = unlimited(pr, j);
+    }
+    (void)add_node(f, 0, q0, -1);
+    const int roots = cfg->goal_roots < f->cap ? cfg->goal_roots : f->cap;
+    ovf_goal_configs(pr, q0, cfg->goal_grid, cfg->goal_spacing, node_q(f, f->base[1]), roots, &res->goal);
+    f->psi_mid = ffd_wrap_angle(q0[2]);
+    f->psi_half = 0.0;
+    for (int i = 0; i < res->goal.written; i++) {
+        if (state_ok(pr, cfg, node_q(f, f->base[1] + i))) { /* moved down over dropped ones, wrapped */
+            const int id = add_node(f, 1, node_q(f, f->base[1] + i), -1);
+            f->psi_half = fmax(f->psi_half, angle_gap(node_q(f, id)[2] - f->psi_mid, 1));
+        }
+    }
+    f->psi_half = fmin(RRT_PI, f->psi_half + 0.2);
+    return res->goal.status == OVF_GOAL_OK && f->n[1] > 0;
+}
+
 ovf_outcome ovf_rrt_plan(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], double *nodes,
-                         int *parent, int *chain, double *path, int path_rows, ovf_rrt_result *res)
+                         int *parent, int *chain, double *work, double *path, int path_rows, ovf_rrt_result *res)
 {
     memset(res, 0, sizeof *res);
     res->outcome = OVF_BAD_ARG;
     res->best_pos_err = INFINITY;
     ovf_clearances_init(&res->clear);
-    if (cfg->max_nodes < 1 || path_rows < 1 || !(cfg->step > 0.0 && cfg->sub_step > 0.0) ||
-        !(pr->step_pos > 0.0 && pr->step_ang > 0.0) || ffd_params_check(&pr->params) != FFD_OK || !ovf_finite(q0, 6) ||
-        !state_free(pr, q0)) {
+    if (!rrt_args_ok(pr, cfg, q0, path_rows)) {
         return OVF_BAD_ARG;
     }
-    memcpy(nodes, q0, 6 * sizeof(double));
-    parent[0] = -1;
-    res->nodes = 1;
+    forest f = {nodes, parent, {0, 0}, {0, 0}, 0, {0, 0, 0, 0}, 0.0, 0.0};
+    if (!plant(pr, cfg, q0, &f, res)) {
+        res->outcome = OVF_INFEASIBLE;
+        return OVF_INFEASIBLE;
+    }
+    double com[2];
+    ffd_system_com(&pr->params, q0, com);
+    rrt_state st = {hypot(pr->target[0] - com[0], pr->target[1] - com[1]), INFINITY};
     res->outcome = OVF_BUDGET;
-    const int goal = grow(pr, cfg, nodes, parent, res);
-    if (goal < 0) {
+    int m = steers_home(pr, cfg, &f, 0, &st, res) ? join_branches(&f, 0, -1, chain) : 0;
+    m = m > 0 ? m : grow(pr, cfg, &f, &st, chain, res);
+    res->nodes = f.n[0] + f.n[1];
+    if (m == 0) {
         return OVF_BUDGET;
     }
-    int m = 0;
-    for (int i = goal; i >= 0; i = parent[i]) {
-        chain[m++] = i;
-    }
-    for (int i = 0; i < m / 2; i++) {
-        const int t = chain[i];
-        chain[i] = chain[m - 1 - i];
-        chain[m - 1 - i] = t;
-    }
-    m = shortcut(pr, cfg, q0, nodes, chain, m, parent); /* the tree's parents are no longer needed */
+    memcpy(work, q0, 6 * sizeof(double));
+    m = shortcut(pr, cfg, &f, chain, m, work, parent); /* the trees' parents are no longer needed */
     row_buf b = {path, 0, path_rows};
-    if (!build_path(pr, cfg, q0, nodes, chain, m, &b)) {
+    if (!build_path(pr, cfg, q0, &f, chain, 0, m, &b, NULL)) {
         return OVF_BUDGET; /* more rows than path_rows */
     }
     res->rows = b.n;

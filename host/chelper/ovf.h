@@ -20,13 +20,14 @@ enum {
 };
 
 typedef enum {
-    OVF_REACHED = 0,    /* gripper within tolerance of p_T and psi_T */
-    OVF_COLLISION = 1,  /* a collision of one of the ovf_kind kinds */
-    OVF_BUDGET = 2,     /* step budget exhausted */
-    OVF_STALLED = 3,    /* no progress towards the target for stall_steps steps */
-    OVF_NUMERIC = 4,    /* singular dynamic Jacobian or non-finite state */
-    OVF_BAD_ARG = 5,    /* invalid problem description */
-    OVF_JOINT_LIMIT = 6 /* a joint left its range [joint_lo, joint_hi] */
+    OVF_REACHED = 0,     /* gripper within tolerance of p_T and psi_T */
+    OVF_COLLISION = 1,   /* a collision of one of the ovf_kind kinds */
+    OVF_BUDGET = 2,      /* step budget exhausted */
+    OVF_STALLED = 3,     /* no progress towards the target for stall_steps steps */
+    OVF_NUMERIC = 4,     /* singular dynamic Jacobian or non-finite state */
+    OVF_BAD_ARG = 5,     /* invalid problem description */
+    OVF_JOINT_LIMIT = 6, /* a joint left its range [joint_lo, joint_hi] */
+    OVF_INFEASIBLE = 7   /* no free arm configuration puts the gripper at the target (ovf_goal_status) */
 } ovf_outcome;
 
 typedef enum {
@@ -171,41 +172,86 @@ void ovf_gripper_poses(const ffd_params *p, const double *q_rows, int n, double 
 /* n RK4 steps of eq. (4) under constant Q (ffd_rk4_step), for timing from
  * Python without per-call overhead (make bench). */
 ffd_status ovf_rk4_steps(const ffd_params *p, double q[6], double qd[6], const double Q[6], double h, int n);
-/* The fallback planner (fallback.c): a goal-biased RRT in joint space whose
- * edges are integrated under zero momentum (the chaser pose follows the
- * joints, a nonholonomic constraint), so every node carries the full q. A
- * node whose gripper lies within connect_radius of p_T tries the goal
- * region: the gripper steered straight to p_T, psi_T by J_D^-1 (eq. 10).
- * The path found is shortcut (joint waypoints dropped, the whole path
+/* Why the goal manifold has no free configuration (goal.c). */
+typedef enum {
+    OVF_GOAL_OK = 0,           /* free configurations with the gripper at the target exist */
+    OVF_GOAL_OUT_OF_REACH = 1, /* joint 3 at the target lies outside the annulus the arm reaches about the fixed CoM */
+    OVF_GOAL_LINK3 = 2,        /* link 3, fixed by the target pose, within the margin of an obstacle */
+    OVF_GOAL_RANGES = 3,       /* every configuration at the target has a joint outside its range */
+    OVF_GOAL_COLLIDES = 4      /* every configuration inside the ranges collides */
+} ovf_goal_status;
+
+typedef struct {
+    int status;             /* ovf_goal_status */
+    int feasible;           /* free configurations on the grid */
+    int written;            /* of them written to the caller's buffer */
+    int in_range;           /* configurations on the grid inside the joint ranges */
+    double need;            /* m, distance from the system CoM at which joint 3 must be at the target */
+    double reach_min;       /* m, the annulus joint 3 reaches about the CoM (any chaser pose) */
+    double reach_max;       /* m */
+    int obstacle;           /* OVF_GOAL_LINK3: the obstacle, else -1 */
+    double link3_clearance; /* m, OVF_GOAL_LINK3: link 3's clearance to it */
+    int joint;              /* OVF_GOAL_RANGES: the joint most often outside its range (1..3), else 0 */
+    int kind;               /* OVF_GOAL_COLLIDES: the ovf_kind most often in collision, else -1 */
+} ovf_goal_result;
+
+/* The goal manifold: zero linear momentum from rest keeps the system CoM
+ * where q0 has it, so the configurations with the gripper at p_T, psi_T form
+ * a curve parameterised by the chaser orientation (two elbow branches). It
+ * is sampled at `grid` chaser orientations, outwards from q0's; up to cap
+ * free configurations (in the ranges, no collision of any kind), those of
+ * every spacing-th orientation found free, are written to goals (cap x 6;
+ * NULL: counting only), nearest to q0's chaser orientation first. res says
+ * why there is none. */
+void ovf_goal_configs(const ovf_problem *pr, const double q0[6], int grid, int spacing, double *goals, int cap,
+                      ovf_goal_result *res);
+
+/* The fallback planner (fallback.c): RRT-Connect in the space of the joint
+ * angles and the chaser orientation, edges straight in joint space and
+ * integrated under zero momentum (the chaser pose follows the joints, a
+ * nonholonomic constraint), so every node carries the full q. One tree
+ * grows from q0, the other from free configurations of the goal manifold
+ * (ovf_goal_configs). Where the trees meet in joint space their chaser
+ * orientations differ by some delta (the whole system then ends turned by
+ * delta about its CoM); when that offsets the gripper by at most
+ * connect_radius, the joint path through both branches is re-integrated from
+ * q0 and the gripper steered straight to p_T, psi_T by J_D^-1 (eq. 10), the
+ * goal region. The path found is shortcut (joint waypoints dropped, the rest
  * re-integrated). Deterministic under seed; bounded by max_iterations. */
 typedef struct {
     unsigned long long seed;
-    int max_iterations;    /* step budget: tree extensions */
-    int max_nodes;         /* capacity of the caller's tree buffers */
+    int max_iterations;    /* step budget: tree edges, both trees */
+    int max_nodes;         /* capacity of the caller's node buffers (both trees) */
     double step;           /* rad, largest joint-space length of one tree edge */
     double sub_step;       /* rad, largest joint change between two checked states */
-    double goal_bias;      /* fraction of samples aimed at the target (inverse kinematics) */
-    double connect_radius; /* m, gripper distance to p_T below which a node tries the goal region */
+    double goal_bias;      /* fraction of the start tree's samples that are goal configurations */
+    double connect_radius; /* m, largest gripper offset the goal-region steering closes */
     int shortcuts;         /* shortcut attempts */
+    int goal_grid;         /* chaser orientations sampled on the goal manifold */
+    int goal_roots;        /* goal configurations rooting the second tree */
+    int goal_spacing;      /* of every goal_spacing-th free grid orientation, nearest to q0's first */
+    double cond_max;       /* largest condition number of J_D on the path (it is followed by J_D^-1) */
 } ovf_rrt_config;
 
 typedef struct {
-    int outcome;          /* OVF_REACHED, OVF_BUDGET (no path within the budget), OVF_BAD_ARG */
-    int iterations;       /* tree extensions used */
-    int nodes;            /* tree size */
+    int outcome;          /* OVF_REACHED, OVF_BUDGET (no path within the budget), OVF_INFEASIBLE, OVF_BAD_ARG */
+    int iterations;       /* tree edges used */
+    int nodes;            /* nodes of both trees */
     int rows;             /* rows written to path */
     int waypoints;        /* joint waypoints of the final path */
-    double best_pos_err;  /* m, closest gripper approach to p_T of the tree */
-    int best_node;        /* that node */
+    int connections;      /* meetings of the trees tried as a path */
+    double best_pos_err;  /* m, closest gripper approach to p_T of the start tree */
+    int best_node;        /* that node (its branch: parent) */
     ovf_clearances clear; /* along the final path */
+    ovf_goal_result goal; /* the goal manifold */
 } ovf_rrt_result;
 
 /* Plans from q0 with the problem's target, collision model, joint ranges
  * and tolerances (step_pos / step_ang bound the goal-region steps). Buffers:
- * nodes (max_nodes x 6), parent and chain (max_nodes ints each), path
- * (path_rows x OVF_ROW). */
+ * nodes and work (max_nodes x 6 each), parent and chain (max_nodes ints
+ * each), path (path_rows x OVF_ROW). */
 ovf_outcome ovf_rrt_plan(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], double *nodes,
-                         int *parent, int *chain, double *path, int path_rows, ovf_rrt_result *res);
+                         int *parent, int *chain, double *work, double *path, int path_rows, ovf_rrt_result *res);
 /* cffi:end */
 
 #endif /* OVF_H */

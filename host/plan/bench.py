@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import os
 import statistics
 import subprocess
 import sys
@@ -38,33 +40,70 @@ def _percentile(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
 
+def _features(s: scenario.Scenario) -> str:
+    """What makes a generated scenario hard, in a few words."""
+    parts = [f"{len(s.obstacles)} obstacle(s)"]
+    if s.widths[0] > 0.0:
+        parts.append(f"width {s.widths[0]:g}")
+    if any(math.isfinite(lo) for lo, _ in s.joint_ranges):
+        parts.append("joint ranges")
+    if s.chaser_size[0] > 0.0:
+        parts.append("chaser body")
+    return ", ".join(parts)
+
+
 def generated(n: int = GENERATED) -> int:
-    """Plans n generated scenarios with every planner: success rate, median and p95 planning time."""
+    """Plans n generated scenarios with every planner: success rate, median and p95 planning time
+    (wall clock and CPU time of this process, so the load of other processes shows), the infeasible
+    ones' refusals, and why auto fails where it fails."""
     scenarios = generate.scenarios(scenario.load(PAPER), n)
+    kinds = [generate.kind(s) for s in scenarios]
+    feasible = [i for i, k in enumerate(kinds) if k == "feasible"]
     solved: dict[str, set[int]] = {}
-    print(f"bench-plan: {n} generated scenarios (host/plan/generate.py, seed 2026)")
-    print(f"  {'planner':<9} {'solved':>12} {'median':>10} {'p95':>10} {'median ok':>10} {'p95 ok':>10}")
+    reasons: dict[int, str] = {}
+    print(
+        f"bench-plan: {n} generated scenarios (host/plan/generate.py, seed 2026): {len(feasible)} with a "
+        f"free arm configuration at the target, {n - len(feasible)} infeasible by construction; "
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+    )
+    print(
+        f"  {'planner':<9} {'solved':>9} {'median':>10} {'p95':>10} {'cpu med':>10} {'cpu p95':>10} "
+        f"{'median ok':>10} {'p95 ok':>10} {'refused in':>10}"
+    )
     for name in planner.PLANNERS[1:] + planner.PLANNERS[:1]:  # ovf, fallback, then auto
-        times, ok_times = [], []
+        times, cpu, ok_times, refusals = [], [], [], []
         solved[name] = set()
         for i, s in enumerate(scenarios):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 planner.plan(s, planner=name)
                 solved[name].add(i)
                 ok_times.append(time.perf_counter() - t0)
-            except HostError:
-                pass
-            times.append(time.perf_counter() - t0)
-        rate = f"{len(solved[name])}/{n}"
+            except HostError as e:
+                if name == "auto":
+                    reasons[i] = str(e)
+            dt = time.perf_counter() - t0
+            if kinds[i] == "feasible":
+                times.append(dt)
+                cpu.append(time.process_time() - c0)
+            else:
+                refusals.append(dt)
+        rate = f"{len(solved[name] & set(feasible))}/{len(feasible)}"
         print(
-            f"  {name:<9} {rate:>12} {_ms(_percentile(times, 50))} {_ms(_percentile(times, 95))} "
-            f"{_ms(_percentile(ok_times, 50))} {_ms(_percentile(ok_times, 95))}"
+            f"  {name:<9} {rate:>9} {_ms(_percentile(times, 50))} {_ms(_percentile(times, 95))} "
+            f"{_ms(_percentile(cpu, 50))} {_ms(_percentile(cpu, 95))} "
+            f"{_ms(_percentile(ok_times, 50))} {_ms(_percentile(ok_times, 95))} "
+            f"{_ms(max(refusals, default=0.0))}"
         )
+    wrong = sorted(i for i in solved["auto"] if kinds[i] != "feasible")
     missed = sorted((solved["ovf"] | solved["fallback"]) - solved["auto"])
-    unsolved = sorted(set(range(n)) - solved["ovf"] - solved["fallback"] - solved["auto"])
+    unsolved = sorted(set(feasible) - solved["auto"])
+    print(f"  infeasible ones planned (must be none): {wrong or 'none'}")
     print(f"  solved by ovf or fallback but not by auto: {missed or 'none'}")
-    print(f"  solved by no planner: {len(unsolved)} {unsolved[:20]}")
+    print(f"  feasible, not solved by auto: {len(unsolved)}")
+    for i in unsolved:
+        print(f"    [{i}] {_features(scenarios[i])}: {reasons.get(i, '')[:160]}")
+    print(f"  load average {os.getloadavg()[0]:.1f} at the end")
     return 0
 
 

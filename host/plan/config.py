@@ -50,6 +50,9 @@ FOLLOW_GAIN = 20.0
 # (m; orientation weighted by ORIENTATION_WEIGHT) of the reference.
 FOLLOW_MAX_STEP = 0.01
 FOLLOW_TOLERANCE = 1e-6
+# Where the simulation departs from the reference by more than the tolerance
+# (fast or sharply curved stretches), it is run again with this largest step (s).
+FOLLOW_FINE_STEP = 0.0025
 
 # Smoothing of the planned path: width (m of arc length) of the Gaussian
 # applied along the path, and the metre-per-radian weight of orientation in
@@ -57,20 +60,31 @@ FOLLOW_TOLERANCE = 1e-6
 SMOOTHING_SIGMA = 0.01
 ORIENTATION_WEIGHT = 0.1
 
-# Fallback planner (host/chelper/fallback.c): RRT in joint space under zero
-# momentum. Seed of the first run (the next seeds follow when the smoothed
-# reference of a path fails), step budget in tree extensions and nodes, edge
-# length and checked sub-step (rad in joint space), the fraction of samples
-# aimed at the target, the gripper distance (m) from which a node tries the
-# straight approach to the goal, shortcut attempts, and the row capacity of
-# one path.
+# The goal manifold (host/chelper/goal.c): chaser orientations at which the
+# arm configurations with the gripper at the target are checked before any
+# search (a target no free configuration reaches is refused at once).
+GOAL_GRID = 720
+
+# Fallback planner (host/chelper/fallback.c): RRT-Connect under zero momentum.
+# Seed of the first run (the next seeds follow, with what is left of the one
+# step budget, when the smoothed reference of a path fails), the step budget
+# in tree edges over all runs, at most FALLBACK_SEEDS runs, the node capacity
+# of both trees, edge length and checked sub-step (rad in joint space), the
+# fraction of the start tree's samples that are goal configurations, the
+# gripper offset (m) the straight approach to the goal closes and its step, shortcut
+# attempts, the goal configurations rooting the second tree, and the row
+# capacity of one path.
 FALLBACK_SEED = 1
 FALLBACK_SEEDS = 8
-FALLBACK_ITERATIONS = 16_000
+FALLBACK_ITERATIONS = 12_000
 FALLBACK_NODES = 20_000
 FALLBACK_STEP = 0.2
 FALLBACK_SUB_STEP = 0.02
-FALLBACK_GOAL_BIAS = 0.2
+FALLBACK_GOAL_BIAS = 0.0
 FALLBACK_CONNECT_RADIUS = 0.25
 FALLBACK_SHORTCUTS = 60
+FALLBACK_GOAL_ROOTS = 32
+FALLBACK_GOAL_SPACING = 30  # roots every 30th free grid orientation (15 deg), nearest the start's first
+FALLBACK_COND_MAX = 100.0  # largest condition number of J_D along the path (OVF's paths: 10-55)
+FALLBACK_GOAL_STEP = (5e-3, 1e-2)  # m, rad: the steering's largest gripper step, as fine as an edge's check
 FALLBACK_PATH_ROWS = 100_000

@@ -1,6 +1,8 @@
-"""Typed wrapper over the fallback planner (host/chelper/fallback.c): joint-space RRT under zero momentum."""
+"""Typed wrapper over the fallback planner (host/chelper/fallback.c): RRT-Connect under zero momentum."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -9,7 +11,10 @@ from host.plan import collision, config, ovf
 from host.plan.scenario import Scenario
 from host.plan.simulate import gripper_poses
 
-SETTING = ovf.Setting("fallback", 1.0, config.DYNAMIC_STEP, config.STEP_POSITION, config.STEP_ANGLE)
+# The goal-region steering moves the gripper by at most FALLBACK_GOAL_STEP (m, rad) per checked state.
+SETTING = ovf.Setting(
+    "fallback", 1.0, config.DYNAMIC_STEP, config.FALLBACK_GOAL_STEP[0], config.FALLBACK_GOAL_STEP[1]
+)
 
 
 def c_config(seed: int, iterations: int) -> object:
@@ -23,7 +28,54 @@ def c_config(seed: int, iterations: int) -> object:
     cfg.goal_bias = config.FALLBACK_GOAL_BIAS
     cfg.connect_radius = config.FALLBACK_CONNECT_RADIUS
     cfg.shortcuts = config.FALLBACK_SHORTCUTS
+    cfg.goal_grid = config.GOAL_GRID
+    cfg.goal_roots = config.FALLBACK_GOAL_ROOTS
+    cfg.goal_spacing = config.FALLBACK_GOAL_SPACING
+    cfg.cond_max = config.FALLBACK_COND_MAX
     return cfg
+
+
+def goal_manifold(s: Scenario) -> Any:
+    """The ovf_goal_result of the scenario: free arm configurations with the gripper at the target."""
+    pr = ovf.make_problem(s, SETTING, 0, 0)
+    res = ffi.new("ovf_goal_result *")
+    q0 = np.ascontiguousarray(s.q0, dtype=np.float64)
+    lib.ovf_goal_configs(pr, ffi.from_buffer("double[]", q0), config.GOAL_GRID, 1, ffi.NULL, 0, res)
+    return res
+
+
+def infeasible(s: Scenario, goal: Any = None) -> str:
+    """Why no planner can reach the target (empty when free configurations at the target exist).
+
+    Zero momentum keeps the system's centre of mass fixed, so the arm configurations with the
+    gripper at the target form one curve (over the chaser orientation); it is checked before
+    any search."""
+    g = goal if goal is not None else goal_manifold(s)
+    status = int(g.status)
+    if status == lib.OVF_GOAL_OUT_OF_REACH:
+        return (
+            f"the target is out of reach from any chaser pose: zero momentum keeps the system's centre "
+            f"of mass fixed, and joint 3 would have to lie {g.need:.3f} m from it, outside the "
+            f"[{g.reach_min:.3f}, {g.reach_max:.3f}] m the chaser and links 1-2 can reach"
+        )
+    if status == lib.OVF_GOAL_LINK3:
+        return (
+            f"link 3, fixed by the target pose, comes within {g.link3_clearance:.4f} m of "
+            f"obstacles[{g.obstacle}] (limit: half its width + margin): move or turn the target"
+        )
+    if status == lib.OVF_GOAL_RANGES:
+        return (
+            f"no arm configuration with the gripper at the target lies inside the joint ranges "
+            f"(checked at {config.GOAL_GRID} chaser orientations; joint {g.joint} is most often "
+            f"outside links[{g.joint - 1}].joint_range_deg)"
+        )
+    if status == lib.OVF_GOAL_COLLIDES:
+        return (
+            f"every arm configuration with the gripper at the target collides "
+            f"({g.in_range} inside the joint ranges at {config.GOAL_GRID} chaser orientations; "
+            f"most often {collision.KINDS[int(g.kind)]})"
+        )
+    return ""
 
 
 def run(
@@ -32,6 +84,7 @@ def run(
     """One run of the fallback planner from the scenario's initial state, as an attempt of the search."""
     pr = ovf.make_problem(s, SETTING, 0, 0)
     nodes = np.empty((config.FALLBACK_NODES, 6), dtype=np.float64)
+    work = np.empty((config.FALLBACK_NODES, 6), dtype=np.float64)
     parent = ffi.new("int[]", config.FALLBACK_NODES)
     chain = ffi.new("int[]", config.FALLBACK_NODES)
     path = np.empty((config.FALLBACK_PATH_ROWS, 9), dtype=np.float64)
@@ -44,6 +97,7 @@ def run(
         ffi.from_buffer("double[]", nodes),
         parent,
         chain,
+        ffi.from_buffer("double[]", work),
         ffi.from_buffer("double[]", path),
         config.FALLBACK_PATH_ROWS,
         res,
@@ -74,7 +128,11 @@ def run(
             config.STEP_POSITION,
             config.STEP_ANGLE,
             seed=seed,
-            detail=f"{res.iterations} extensions, {res.nodes} nodes, {res.waypoints} waypoints",
+            detail=(
+                f"{res.iterations} edges, {res.nodes} nodes, {res.connections} meetings, "
+                f"{res.waypoints} waypoints"
+            ),
+            iterations=int(res.iterations),
         ),
         outcome=int(res.outcome),
         steps=max(0, len(rows) - 1),
@@ -86,6 +144,7 @@ def run(
         plan_time=0.0,
         clearances=clear,
         collision_kind=None,
+        why=infeasible(s, res.goal) if res.outcome == lib.OVF_INFEASIBLE else "",
     )
 
 

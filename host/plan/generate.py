@@ -1,4 +1,4 @@
-"""Seeded generator of random planning scenarios (make bench-plan): obstacles, targets, widths, limits."""
+"""Seeded generator of random planning scenarios (make bench-plan): a documented feasible/infeasible mix."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from host.dynamics import Rect, gripper_pose
+from host._shared import lib
+from host.dynamics import Rect, gripper_pose, system_com
 from host.errors import UsageError
-from host.plan import collision, scenario
+from host.plan import fallback, scenario
 from host.plan.scenario import Scenario
 
 
@@ -60,46 +61,69 @@ def _variant(rng: random.Random, base: Scenario) -> Scenario:
     )
 
 
-def _arm_at_target(s: Scenario, elbow: float) -> tuple[float, ...] | None:
-    """q with the chaser at its start and the gripper at the target (planar inverse kinematics)."""
-    x, y, psi = s.q0[0], s.q0[1], s.q0[2]
-    c, si = math.cos(psi), math.sin(psi)
-    mx, my = x + c * s.mount[0] - si * s.mount[1], y + si * s.mount[0] + c * s.mount[1]
-    l1, l2, l3 = (link.length for link in s.links)
-    wx = s.target_position[0] - l3 * math.cos(s.target_orientation) - mx
-    wy = s.target_position[1] - l3 * math.sin(s.target_orientation) - my
-    c2 = (wx * wx + wy * wy - l1 * l1 - l2 * l2) / (2 * l1 * l2)
-    if abs(c2) > 1.0:
-        return None
-    t2 = elbow * math.acos(c2)
-    t1 = math.atan2(wy, wx) - math.atan2(l2 * math.sin(t2), l1 + l2 * math.cos(t2)) - psi
-    return (x, y, psi, t1, t2, s.target_orientation - psi - t1 - t2)
+# The mix of the generated set: the share of targets made infeasible on purpose (so the bench sees
+# refusals too), half out of reach of the arm from any chaser pose, half with link 3 (fixed by the
+# target pose) through an obstacle. Every other scenario has a free arm configuration at the target.
+INFEASIBLE_SHARE = 0.1
+
+
+def _out_of_reach(rng: random.Random, s: Scenario) -> Scenario:
+    """The target pushed radially beyond the arm's reach about the system CoM (which zero momentum fixes)."""
+    centre = system_com(s.params(), s.q0)
+    d = np.asarray(s.target_position) - centre
+    far = centre + d / max(float(np.hypot(*d)), 1e-9) * rng.uniform(2.0, 2.5)
+    return replace(s, target_position=(float(far[0]), float(far[1])))
+
+
+def _link3_blocked(rng: random.Random, s: Scenario) -> Scenario:
+    """An obstacle across the middle of link 3 at the target pose (the gripper itself stays outside it)."""
+    l3 = s.links[2].length
+    u = rng.uniform(0.35, 0.65)
+    c = (
+        s.target_position[0] - u * l3 * math.cos(s.target_orientation),
+        s.target_position[1] - u * l3 * math.sin(s.target_orientation),
+    )
+    bar = Rect(c, 0.04, 0.08, s.target_orientation + math.pi / 2)
+    return replace(s, obstacles=(*s.obstacles[:2], bar))
+
+
+def kind(s: Scenario) -> str:
+    """Kind: "feasible" when free arm configurations with the gripper at the target exist, else why not."""
+    g = fallback.goal_manifold(s)
+    return {
+        int(lib.OVF_GOAL_OK): "feasible",
+        int(lib.OVF_GOAL_OUT_OF_REACH): "out of reach",
+        int(lib.OVF_GOAL_LINK3): "link 3 blocked",
+        int(lib.OVF_GOAL_RANGES): "outside joint ranges",
+        int(lib.OVF_GOAL_COLLIDES): "goal collides",
+    }[int(g.status)]
 
 
 def _valid(s: Scenario) -> bool:
-    """A start that is free, a target outside every safe zone, and a free arm configuration at the
-    target (with the chaser where it starts): solvable in principle, not necessarily by every planner."""
+    """A start that is free and inside the joint ranges."""
     try:
         scenario.check_geometry(s)
     except UsageError:
         return False
-    zone = 0.5 * s.widths[2] + s.margin
-    if not all(collision.point_distance(s.target_position, o) > zone for o in s.obstacles):
-        return False
-    model = s.model()
-    for elbow in (1.0, -1.0):
-        q = _arm_at_target(s, elbow)
-        if q is not None and collision.path_clearances(s.params(), model, q).collision(model) is None:
-            return True
-    return False
+    return True
 
 
 def scenarios(base: Scenario, n: int, seed: int = 2026) -> list[Scenario]:
-    """n valid random variants of the base scenario (same system and OVF coefficients), fixed by the seed."""
+    """n random variants of the base scenario (same system and OVF coefficients), fixed by the seed:
+    round(n INFEASIBLE_SHARE) infeasible by construction (spread evenly), the others with a free
+    arm configuration at the target (solvable in principle, not necessarily by every planner)."""
     rng = random.Random(seed)
+    bad = round(n * INFEASIBLE_SHARE)
+    every = n // bad if bad else n + 1
     out: list[Scenario] = []
     while len(out) < n:
         s = _variant(rng, base)
-        if _valid(s):
-            out.append(replace(s, source=f"generated[{len(out)}]"))
+        if not _valid(s) or kind(s) != "feasible":
+            continue
+        i = len(out)
+        if bad and i % every == every - 1 and i // every < bad:
+            s = (_out_of_reach if (i // every) % 2 == 0 else _link3_blocked)(rng, s)
+            if not _valid(s) or kind(s) == "feasible":
+                continue
+        out.append(replace(s, source=f"generated[{i}]"))
     return out

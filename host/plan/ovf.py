@@ -23,6 +23,7 @@ OUTCOMES = {
     lib.OVF_NUMERIC: "singular dynamic Jacobian or non-finite state",
     lib.OVF_BAD_ARG: "invalid problem",
     lib.OVF_JOINT_LIMIT: "a joint reached the end of its range",
+    lib.OVF_INFEASIBLE: "no free arm configuration puts the gripper at the target",
 }
 
 
@@ -47,6 +48,7 @@ class Setting:
     step_ang: float  # rad, kinematic step
     seed: int = 0  # fallback only
     detail: str = ""  # fallback only: what the run used
+    iterations: int = 0  # fallback only: tree edges used of the step budget
 
     @property
     def planner(self) -> str:
@@ -54,7 +56,7 @@ class Setting:
 
     def describe(self) -> str:
         if self.mode == "fallback":
-            return f"RRT in joint space under zero momentum, seed {self.seed}, {self.detail}"
+            return f"RRT-Connect in joint space under zero momentum, seed {self.seed}, {self.detail}"
         if self.mode == "kinematic":
             return (
                 f"kinematic limit (g_u -> inf), step {self.step_pos * 1e3:g} mm / "
@@ -83,6 +85,7 @@ class Attempt:
     plan_time: float
     clearances: collision.Clearances  # per kind along the path
     collision_kind: int | None  # the kind that stopped the loop on OVF_COLLISION
+    why: str = ""  # the limiting constraint in words, when the outcome alone does not say it
 
     @property
     def reached(self) -> bool:
@@ -90,6 +93,8 @@ class Attempt:
 
     @property
     def reason(self) -> str:
+        if self.why:
+            return self.why
         kind = self.collision_kind
         if kind == collision.OBSTACLE:
             return f"a link hit an obstacle ({self.clearances.where(kind)})"

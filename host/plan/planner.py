@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from host._shared import lib
 from host.errors import DynamicsError, HostError, UsageError
 from host.plan import collision, config, fallback, ovf, simulate, smoothing
 from host.plan.scenario import Scenario
@@ -94,6 +95,8 @@ def _try_smoothing(
         path = smoothing.smooth(poses, sigma=sigma)
         try:
             flight = simulate.follow(s, path, rate, n)
+            if flight.tracking_err > config.FOLLOW_TOLERANCE:
+                flight = simulate.follow(s, path, rate, n, config.FOLLOW_FINE_STEP)
         except DynamicsError:
             reason = "the free-floating simulation of the smoothed reference meets a dynamic singularity"
             continue
@@ -147,6 +150,34 @@ def check_target(s: Scenario) -> None:
 PLANNERS = ("auto", "ovf", "fallback")
 
 
+def _start(s: Scenario, why: str) -> ovf.Attempt:
+    """The "attempt" of a target refused before any search: the initial state, with the reason."""
+    q0 = np.asarray(s.q0, dtype=np.float64)
+    pose = simulate.gripper_poses(s, q0[None, :])
+    err = (
+        s.target_position[0] - float(pose[0, 0]),
+        s.target_position[1] - float(pose[0, 1]),
+        float(np.angle(np.exp(1j * (s.target_orientation - float(pose[0, 2]))))),
+    )
+    clear = collision.path_clearances(s.params(), s.model(), q0)
+    return ovf.Attempt(
+        z=0,
+        gamma=(),
+        setting=fallback.SETTING,
+        outcome=int(lib.OVF_INFEASIBLE),
+        steps=0,
+        path=np.hstack((q0[None, :], pose)),
+        min_clearance=clear.value[collision.OBSTACLE],
+        best_pos_err=float(np.hypot(err[0], err[1])),
+        best_psi_err=abs(err[2]),
+        final_err=err,
+        plan_time=0.0,
+        clearances=clear,
+        collision_kind=None,
+        why=why,
+    )
+
+
 @dataclass
 class _Search:
     """What the search tried so far: every attempt, and why reached ones were not used."""
@@ -189,12 +220,17 @@ def _ovf_search(s: Scenario, mode: str, rate: float, n: int, search: _Search) ->
 
 
 def _fallback_search(s: Scenario, rate: float, n: int, search: _Search) -> Plan | None:
-    """The fallback planner, seed after seed, each with its share of the step budget."""
+    """The fallback planner with one step budget: the next seed gets what is left when the smoothed
+    reference of a path fails."""
+    left = config.FALLBACK_ITERATIONS
     for seed in range(config.FALLBACK_SEED, config.FALLBACK_SEED + config.FALLBACK_SEEDS):
-        attempt = fallback.run(s, seed, config.FALLBACK_ITERATIONS // config.FALLBACK_SEEDS)
+        attempt = fallback.run(s, seed, left)
         search.attempts.append(attempt)
         if attempt.reached and (found := _accept(s, attempt, rate, n, search)):
             return found
+        left -= attempt.setting.iterations
+        if not attempt.reached or left <= 0:
+            return None
     return None
 
 
@@ -254,6 +290,9 @@ def plan(
         raise UsageError(f"--planner: expected one of {', '.join(PLANNERS)}, got {planner!r}")
     n = samples(s.duration, rate)
     check_target(s)
+    why = fallback.infeasible(s)
+    if why:
+        raise PlanningError(f"no planner can reach the target: {why}", best=_start(s, why), scenario=s)
     search = _Search()
     found = None
     if planner in ("auto", "ovf"):

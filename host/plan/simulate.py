@@ -38,17 +38,19 @@ class Flight:
         return self.clearances.row[kind] * self.row_time
 
 
-def follow(s: Scenario, path: smoothing.SmoothPath, rate: float, n: int) -> Flight:
+def follow(
+    s: Scenario, path: smoothing.SmoothPath, rate: float, n: int, max_step: float = config.FOLLOW_MAX_STEP
+) -> Flight:
     """Integrates thd = J_D^-1 ([v_g; w_g]_ref + k (pose_ref - pose)) with RK4, sampled at the output rate.
 
-    RK4 steps of at most config.FOLLOW_MAX_STEP (RK4 of the feedback term
+    RK4 steps of at most max_step (RK4 of the feedback term
     needs k h < 2.8): several output intervals per step at high rates (rows in
     between by cubic Hermite interpolation), output intervals split at low ones.
     """
-    sub = max(1, math.ceil((1.0 / rate) / config.FOLLOW_MAX_STEP - 1e-9))
+    sub = max(1, math.ceil((1.0 / rate) / max_step - 1e-9))
     n_int = n * sub
     h = 1.0 / (rate * sub)
-    per_step = max(1, math.floor(config.FOLLOW_MAX_STEP / h + 1e-9))  # intervals per RK4 step
+    per_step = max(1, math.floor(max_step / h + 1e-9))  # intervals per RK4 step
     t_f = n / rate
     # The reference on the half-interval grid, only where the C loop reads it:
     # every interval end, and the midpoints of the RK4 steps (per_step intervals).

@@ -144,7 +144,7 @@ static void test_collision_detected(void)
 static void test_fallback_plan(void)
 {
     enum { NODES = 4000, ROWS = 20000 };
-    static double nodes[NODES * 6], path[ROWS * OVF_ROW], path2[ROWS * OVF_ROW];
+    static double nodes[NODES * 6], work[NODES * 6], path[ROWS * OVF_ROW], path2[ROWS * OVF_ROW];
     static int parent[NODES], chain[NODES];
     ovf_problem pr;
     paper_problem(&pr);
@@ -152,9 +152,9 @@ static void test_fallback_plan(void)
         pr.shape.width[j] = 0.06;
     }
     pr.shape.margin = 0.03;
-    const ovf_rrt_config cfg = {5, 3000, NODES, 0.2, 0.02, 0.2, 0.25, 60};
+    const ovf_rrt_config cfg = {5, 3000, NODES, 0.2, 0.02, 0.2, 0.25, 60, 720, 32, 4, 100.0};
     ovf_rrt_result res, res2;
-    CHECK(ovf_rrt_plan(&pr, &cfg, Q0, nodes, parent, chain, path, ROWS, &res) == OVF_REACHED);
+    CHECK(ovf_rrt_plan(&pr, &cfg, Q0, nodes, parent, chain, work, path, ROWS, &res) == OVF_REACHED);
     CHECK(res.rows > 10);
     double com0[2];
     ffd_system_com(&pr.params, Q0, com0);
@@ -180,8 +180,42 @@ static void test_fallback_plan(void)
     CHECK(jump <= 0.02 + 1e-12);
     const double *last = &path[(long)OVF_ROW * (res.rows - 1)];
     CHECK(hypot(last[6] - pr.target[0], last[7] - pr.target[1]) <= pr.tol_pos);
-    CHECK(ovf_rrt_plan(&pr, &cfg, Q0, nodes, parent, chain, path2, ROWS, &res2) == OVF_REACHED);
+    CHECK(ovf_rrt_plan(&pr, &cfg, Q0, nodes, parent, chain, work, path2, ROWS, &res2) == OVF_REACHED);
     CHECK(res2.rows == res.rows && memcmp(path, path2, sizeof(double) * OVF_ROW * (size_t)res.rows) == 0);
+}
+
+/* The goal manifold of the paper scenario: every configuration written has
+ * the gripper at the target and the system CoM where the start has it; a
+ * target beyond the reach annulus and one with link 3 through an obstacle
+ * are told apart. */
+static void test_goal_manifold(void)
+{
+    enum { CAP = 16 };
+    static double goals[CAP * 6];
+    ovf_problem pr;
+    paper_problem(&pr);
+    ovf_goal_result res;
+    ovf_goal_configs(&pr, Q0, 720, 1, goals, CAP, &res);
+    CHECK(res.status == OVF_GOAL_OK && res.written == CAP && res.feasible >= CAP);
+    double com0[2];
+    ffd_system_com(&pr.params, Q0, com0);
+    for (int i = 0; i < res.written; i++) {
+        double pose[3], com[2];
+        ffd_gripper_pose(&pr.params, &goals[6 * i], pose);
+        ffd_system_com(&pr.params, &goals[6 * i], com);
+        CHECK(hypot(pose[0] - pr.target[0], pose[1] - pr.target[1]) < 1e-9);
+        CHECK(fabs(ffd_wrap_angle(pose[2] - pr.target[2])) < 1e-9);
+        CHECK(hypot(com[0] - com0[0], com[1] - com0[1]) < 1e-9);
+    }
+    pr.target[0] = 2.3;
+    ovf_goal_configs(&pr, Q0, 720, 1, NULL, 0, &res);
+    CHECK(res.status == OVF_GOAL_OUT_OF_REACH && res.need > res.reach_max);
+    pr.target[0] = 1.35;
+    pr.shape.obstacles[0].center[0] = 1.35;
+    pr.shape.obstacles[0].center[1] = 0.7; /* across link 3, which hangs above the gripper */
+    pr.shape.obstacles[0].height = 0.05;
+    ovf_goal_configs(&pr, Q0, 720, 1, NULL, 0, &res);
+    CHECK(res.status == OVF_GOAL_LINK3 && res.obstacle == 0);
 }
 
 int main(void)
@@ -191,5 +225,6 @@ int main(void)
     test_paper_plan();
     test_collision_detected();
     test_fallback_plan();
+    test_goal_manifold();
     return CTEST_END("test_ovf");
 }

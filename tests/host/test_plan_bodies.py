@@ -145,12 +145,9 @@ def test_planner_fallback_only_and_failure_plot(tmp_path: Path, capsys: pytest.C
         capsys,
     )
     assert status == 0 and "planner:           fallback" in out
-    data = paper_data()
-    data["target"]["position"] = [2.5, 0.55]
     png = tmp_path / "fail.png"
-    src = write_scenario(tmp_path, data)
     status, _, err = run_host(
-        ["plan", str(src), "-o", str(tmp_path / "x.csv"), "--planner", "ovf", "--plot", str(png)], capsys
+        ["plan", str(WIDE), "-o", str(tmp_path / "x.csv"), "--planner", "ovf", "--plot", str(png)], capsys
     )
     assert status == 1 and png.stat().st_size > 10_000 and "no gamma set" in err
 

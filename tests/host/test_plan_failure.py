@@ -22,8 +22,7 @@ def _plan(tmp_path: Path, target: list[float], capsys: pytest.CaptureFixture[str
 def test_out_of_reach_target_exits_1_without_csv(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     status, stderr, out_dir = _plan(tmp_path, [2.5, 0.55], capsys)
     assert status == 1
-    assert "reached the target collision-free" in stderr
-    assert "closest approach" in stderr
+    assert "no planner can reach the target: the target is out of reach from any chaser pose" in stderr
     assert stderr.count("\n") == 1
     assert list(out_dir.iterdir()) == []  # neither the CSV nor a temporary file
 
