@@ -164,6 +164,33 @@ static ffd_status repulsion(const ovf_problem *pr, const int gamma[8], const ffd
     return FFD_OK;
 }
 
+/* Joint ranges in the field: within joint_band of an end of its range a
+ * joint's rate towards that end is scaled by its distance / joint_band, so
+ * the joint comes to rest at the end instead of passing it (the rate away
+ * from it is unchanged). Factors into f->stop_lo / stop_hi (1: free). */
+static void joint_stops(const ovf_problem *pr, const double q[6], ovf_forces *f)
+{
+    for (int j = 0; j < 3; j++) {
+        f->stop_lo[j] = 1.0;
+        f->stop_hi[j] = 1.0;
+        if (pr->joint_band > 0.0 && isfinite(pr->joint_lo[j]) && isfinite(pr->joint_hi[j])) {
+            f->stop_lo[j] = fmin(1.0, fmax(0.0, (q[3 + j] - pr->joint_lo[j]) / pr->joint_band));
+            f->stop_hi[j] = fmin(1.0, fmax(0.0, (pr->joint_hi[j] - q[3 + j]) / pr->joint_band));
+        }
+    }
+}
+
+/* thd with the joint stops applied (identity for unlimited joints). */
+static void apply_stops(const ovf_forces *f, double thd[3])
+{
+    for (int j = 0; j < 3; j++) {
+        const double s = thd[j] < 0.0 ? f->stop_lo[j] : f->stop_hi[j];
+        if (s < 1.0) {
+            thd[j] *= s;
+        }
+    }
+}
+
 ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const double q[6], double thd_des[3],
                              ovf_forces *forces)
 {
@@ -196,6 +223,8 @@ ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const do
     for (int r = 0; r < 3; r++) {
         thd_des[r] = f->th_force[r] + f->th_torque[r] + f->th_rep[r];
     }
+    joint_stops(pr, q, f);
+    apply_stops(f, thd_des);
     if (!ovf_finite(thd_des, 3)) {
         return FFD_NONFINITE;
     }
@@ -290,6 +319,7 @@ static double kinematic_step(const ovf_problem *pr, const ovf_forces *f, double 
         for (int r = 0; r < 3; r++) {
             thd[r] = a_force * f->th_force[r] + a_torque * f->th_torque[r] + f->th_rep[r];
         }
+        apply_stops(f, thd);
         const double h_next = step_for_rates(pr, f->JD, thd);
         if (!(h_next > 0.0) || h_next <= h * (1.0 + 1e-9) || it == 5) {
             /* h_k no longer grows (or the last iteration): keep this pair. */

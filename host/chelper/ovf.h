@@ -80,15 +80,16 @@ typedef struct {
     ovf_shape shape;    /* obstacles, capsule widths, chaser body, margin */
     double joint_lo[3]; /* rad, joint ranges (-inf / inf: unlimited) */
     double joint_hi[3];
-    double target[3]; /* p_T (m) and psi_T (rad) */
-    double tol_pos;   /* m, termination tolerance on |p_T - r_g| */
-    double tol_psi;   /* rad, termination tolerance on |psi_T - psi_g| (wrapped) */
-    double h;         /* s, RK4 step of the dynamic loop */
-    double step_pos;  /* m, kinematic limit: largest gripper displacement per step */
-    double step_ang;  /* rad, kinematic limit: largest gripper/joint rotation per step */
-    int max_steps;    /* step budget */
-    int stall_steps;  /* give up when the best error has not improved for this many steps (0: never) */
-    int mode;         /* ovf_mode */
+    double joint_band; /* rad, OVF brings a limited joint to rest within this distance of its range's ends (0: off) */
+    double target[3];  /* p_T (m) and psi_T (rad) */
+    double tol_pos;    /* m, termination tolerance on |p_T - r_g| */
+    double tol_psi;    /* rad, termination tolerance on |psi_T - psi_g| (wrapped) */
+    double h;          /* s, RK4 step of the dynamic loop */
+    double step_pos;   /* m, kinematic limit: largest gripper displacement per step */
+    double step_ang;   /* rad, kinematic limit: largest gripper/joint rotation per step */
+    int max_steps;     /* step budget */
+    int stall_steps;   /* give up when the best error has not improved for this many steps (0: never) */
+    int mode;          /* ovf_mode */
 } ovf_problem;
 
 /* What one evaluation of eqs. (11)-(21) found (for tests and diagnostics). */
@@ -105,6 +106,8 @@ typedef struct {
     double th_torque[3]; /* J_D^-1 g_v [0; tau_A]: joint rates of the attractive torque */
     double th_rep[3];    /* sum of the repulsive terms of eq. (21) */
     double JD[9];        /* the dynamic Jacobian at q */
+    double stop_lo[3];   /* factor (0..1) of a joint rate towards the lower end of its range (joint_band) */
+    double stop_hi[3];   /* the same towards the upper end */
 } ovf_forces;
 
 typedef struct {

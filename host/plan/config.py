@@ -19,6 +19,10 @@ TOL_ORIENTATION = math.radians(0.01)  # rad
 STEP_POSITION = 1e-3  # m
 STEP_ANGLE = 2e-3  # rad
 
+# Joint ranges in the OVF field: within this distance (rad) of an end of its
+# range a joint's rate towards that end is scaled down to zero at the end.
+JOINT_BAND = 0.1
+
 # Dynamic loop (eqs. 21-22-4): RK4 step and the default overall gain scale.
 DYNAMIC_STEP = 5e-3  # s
 DYNAMIC_GAIN_SCALE = 4e-4  # multiplies the printed g_v = 1

@@ -121,6 +121,7 @@ def make_problem(s: Scenario, setting: Setting, max_steps: int, stall_steps: int
     s.model().fill_c(pr.shape)
     pr.joint_lo = [lo for lo, _ in s.joint_ranges]
     pr.joint_hi = [hi for _, hi in s.joint_ranges]
+    pr.joint_band = config.JOINT_BAND
     pr.target = [s.target_position[0], s.target_position[1], s.target_orientation]
     pr.tol_pos = s.tol_position
     pr.tol_psi = s.tol_orientation

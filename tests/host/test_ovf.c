@@ -218,6 +218,35 @@ static void test_goal_manifold(void)
     CHECK(res.status == OVF_GOAL_LINK3 && res.obstacle == 0);
 }
 
+/* Joint stops: with joint 1's range ending at 90 deg (the free path turns
+ * it to 97 deg) the loop still reaches the target and every row stays in
+ * the ranges; without the band it stops at the limit. */
+static void test_joint_stops(void)
+{
+    enum { ROWS = 12001 };
+    static double path[ROWS * OVF_ROW];
+    ovf_problem pr;
+    paper_problem(&pr);
+    const double lo[3] = {-60.0, -170.0, -90.0}, hi[3] = {90.0, -10.0, 60.0};
+    for (int j = 0; j < 3; j++) {
+        pr.joint_lo[j] = lo[j] * PI / 180.0;
+        pr.joint_hi[j] = hi[j] * PI / 180.0;
+    }
+    const int gamma[8] = {-1, 1, 1, 1, 1, 1, 1, 1};
+    ovf_result res;
+    CHECK(ovf_plan(&pr, gamma, Q0, path, ROWS, &res) == OVF_JOINT_LIMIT && res.limit_joint == 1);
+    pr.joint_band = 0.1;
+    CHECK(ovf_plan(&pr, gamma, Q0, path, ROWS, &res) == OVF_REACHED);
+    int inside = 1;
+    for (int r = 0; r <= res.steps; r++) {
+        for (int j = 0; j < 3; j++) {
+            const double th = path[(long)OVF_ROW * r + 3 + j];
+            inside = inside && th >= pr.joint_lo[j] && th <= pr.joint_hi[j];
+        }
+    }
+    CHECK(inside);
+}
+
 int main(void)
 {
     test_gamma();
@@ -226,5 +255,6 @@ int main(void)
     test_collision_detected();
     test_fallback_plan();
     test_goal_manifold();
+    test_joint_stops();
     return CTEST_END("test_ovf");
 }

@@ -106,6 +106,23 @@ def test_joint_ranges_hold_along_the_flight(tmp_path: Path) -> None:
     assert theta2.min() >= -125.0 and theta2.max() <= -40.0
 
 
+def test_ovf_brings_a_limited_joint_to_rest_at_the_end_of_its_range(tmp_path: Path) -> None:
+    """The paper path turns joint 1 to 97 deg; with its range ending at 90 deg OVF itself plans
+    (the joint slows to rest at the end) and the path and the flight stay inside."""
+    data = paper_data()
+    ranges = [[-60.0, 90.0], [-170.0, -10.0], [-90.0, 60.0]]
+    for link, r in zip(data["links"], ranges, strict=True):
+        link["joint_range_deg"] = r
+    free = planner.plan(scenario.load(write_scenario(tmp_path, paper_data(), "free")))
+    assert np.degrees(free.attempt.path[:, 3].max()) > 95.0
+    p = planner.plan(scenario.load(write_scenario(tmp_path, data)), planner="ovf")
+    for rows in (p.attempt.path[:, 3:6], p.flight.q[:, 3:6]):
+        deg = np.degrees(rows)
+        assert (deg.min(axis=0) >= [lo for lo, _ in ranges]).all()
+        assert (deg.max(axis=0) <= [hi for _, hi in ranges]).all()
+    assert np.degrees(p.attempt.path[:, 3].max()) > 89.0  # it does go to the end of the range
+
+
 def test_too_short_duration_names_the_shortest_feasible_one(tmp_path: Path) -> None:
     data = paper_data()
     for link in data["links"]:
