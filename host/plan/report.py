@@ -43,11 +43,11 @@ def planner_line(p: Plan) -> str:
         return "ovf"
     ovf_tried = [a for a in p.attempts if a.setting.planner == "ovf"]
     if not ovf_tried:
-        return "fallback (RRT in joint space under zero momentum, OVF not tried)"
+        return "fallback (RRT-Connect under zero momentum, OVF not tried)"
     reasons = "; ".join(
         sorted({a.reason for a in ovf_tried if not a.reached}) or {"smoothed reference rejected"}
     )
-    return f"fallback (RRT in joint space under zero momentum; OVF: {len(ovf_tried)} attempts, {reasons})"
+    return f"fallback (RRT-Connect under zero momentum; OVF: {len(ovf_tried)} attempts, {reasons})"
 
 
 def summary(p: Plan, output: str, total_time: float, plot: str | None = None) -> str:
