@@ -94,8 +94,11 @@ def run(args: argparse.Namespace) -> int:
     iface = args.interface or (cfg["can_interface"] if cfg else "can0")
     plans: list[expected.NodePlan] = []
     if args.action != "scan":
-        if args.eds is None and not dcfs:
-            raise UsageError(f"{args.action} needs the configuration: --eds FILE and/or --dcf NODE=FILE")
+        if args.eds is None and not dcfs and not (cfg and any(cfg.get(f"joint{j}_dcf") for j in (1, 2, 3))):
+            raise UsageError(
+                f"{args.action} needs the configuration: --eds FILE, --dcf NODE=FILE, or jointN_dcf in "
+                "--firmware-config"
+            )
         nodes = args.node or (expected.joint_nodes(cfg) if cfg else sorted(dcfs))
         if nodes:
             plans = expected.plans(nodes, args.eds, dcfs, cfg)
