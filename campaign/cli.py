@@ -28,6 +28,27 @@ def extra_args(args: argparse.Namespace) -> list[str]:
     return out
 
 
+def firmware_keys(args: argparse.Namespace) -> dict[str, str]:
+    """Firmware configuration keys over the board's: the HIL rig's rate and gains (--rig), then --fw."""
+    keys: dict[str, str] = {}
+    if args.rig:
+        from hil import rig
+
+        keys["rate_hz"] = str(rig.HIL_RATE_HZ)
+        keys.update(rig.HIL_GAINS)
+    for kv in args.fw:
+        key, sep, value = kv.partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not key or not value:
+            raise UsageError(
+                f"campaign: --fw {kv!r}: KEY=VALUE (a firmware configuration key, docs/firmware.md)"
+            )
+        if key.startswith("robot_"):
+            raise UsageError(f"campaign: --fw {key}: the nominal model is the scenario's robot")
+        keys[key] = value
+    return keys
+
+
 def summary(rep: dict[str, Any]) -> str:
     fe = rep["final_error"]
     lines = [
@@ -57,7 +78,7 @@ def summary(rep: dict[str, Any]) -> str:
 
 def cmd_run(args: argparse.Namespace) -> int:
     out: Path = args.out
-    prep = prepare(args.scenario, out)
+    prep = prepare(args.scenario, out, firmware_keys(args))
     extra = extra_args(args)
     seeds = range(args.first, args.first + args.runs)
     t0 = time.monotonic()
@@ -71,7 +92,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     (out / "report.json").write_text(json.dumps(rep, indent=1) + "\n")
     (out / "settings.json").write_text(
-        json.dumps({"first_seed": args.first, "driver_args": [*prep.driver_args(), *extra]}, indent=1) + "\n"
+        json.dumps(
+            {
+                "first_seed": args.first,
+                "firmware": firmware_keys(args),
+                "driver_args": [*prep.driver_args(), *extra],
+            },
+            indent=1,
+        )
+        + "\n"
     )
     if not args.no_figures:
         figures.cdf(runs, out / "cdf.png", f"{rep['scenario']}: {len(runs)} mismatch runs")
@@ -94,7 +123,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     out: Path = args.out
-    prep = prepare(args.scenario, out)
+    prep = prepare(args.scenario, out, firmware_keys(args))
     d = out / f"seed-{args.seed}"
     d.mkdir(parents=True, exist_ok=True)
     run = replay(prep, args.seed, d / "path.csv", extra_args(args))
@@ -127,7 +156,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    prep = prepare(args.scenario, args.out)
+    prep = prepare(args.scenario, args.out, firmware_keys(args))
     jobs = args.jobs or jobs_default()
     t0 = time.monotonic()
     runs = run_seeds(prep, range(args.runs), (), jobs)
@@ -154,6 +183,18 @@ def parser() -> argparse.ArgumentParser:
             "--without", action="append", default=[], metavar="EFFECT", help="switch an effect off"
         )
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="size of an effect")
+        p.add_argument(
+            "--fw",
+            action="append",
+            default=[],
+            metavar="KEY=VALUE",
+            help="a firmware configuration key over firmware/ovf-fw.conf's (e.g. hold_integral=1)",
+        )
+        p.add_argument(
+            "--rig",
+            action="store_true",
+            help="fly the HIL rig's firmware configuration: its control rate and joint gains",
+        )
 
     p = sub.add_parser("run", help="N seeded runs -> report.json and figures")
     common(p)

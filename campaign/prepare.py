@@ -83,20 +83,39 @@ def robot_config(sc: scenario_mod.Scenario, base: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def control_rate() -> int:
-    """The firmware's control rate (its config, else its compiled default): the trajectory's sample rate."""
-    from host._shared import lib
+def firmware_config(overrides: dict[str, str] | None = None) -> str:
+    """The board's configuration text (firmware/ovf-fw.conf) with the keys of overrides set instead.
 
-    if BASE_CONFIG.is_file():
-        return int(fwconf.num(fwconf.load(BASE_CONFIG), "rate_hz"))
-    return int(lib.TRAJ_DEFAULT_RATE_HZ)
+    A key may be set only once: the board's line of an overridden key gives way. The firmware's
+    parser checks the result (a bad key or value is a UsageError naming it).
+    """
+    base = BASE_CONFIG.read_text() if BASE_CONFIG.is_file() else ""
+    over = dict(overrides or {})
+    kept = [ln for ln in base.splitlines() if ln.split("#", 1)[0].split("=", 1)[0].strip() not in over]
+    text = "\n".join(kept).rstrip() + "\n"
+    if over:
+        text += "# set by the campaign (--fw)\n" + "".join(f"{k} = {v}\n" for k, v in over.items())
+    try:
+        fwconf.parse(text)
+    except ValueError as e:
+        raise UsageError(f"campaign: firmware configuration refused: {e}") from None
+    return text
 
 
-def prepare(scenario: Path, out: Path) -> Prepared:
-    """Plans the scenario once (host plan) and writes the image and the config into out."""
+def control_rate(config_text: str) -> int:
+    """The firmware's control rate in that configuration (else its compiled default): the trajectory's sample rate."""
+    return int(fwconf.num(fwconf.parse(config_text), "rate_hz"))
+
+
+def prepare(scenario: Path, out: Path, fw: dict[str, str] | None = None) -> Prepared:
+    """Plans the scenario once (host plan) at the firmware's rate and writes the image and the config into out.
+
+    fw: firmware configuration keys set over the board's (e.g. the HIL rig's rate and gains).
+    """
     from host import cli
 
-    rate_hz = control_rate()
+    base = firmware_config(fw)
+    rate_hz = control_rate(base)
 
     sc = scenario_mod.load(scenario)
     out.mkdir(parents=True, exist_ok=True)
@@ -110,7 +129,6 @@ def prepare(scenario: Path, out: Path) -> Prepared:
     image = out / "traj.ovft"
     image.write_bytes(trajcsv.encode_image(table, trajcsv.sample_rate(table, csv)))
     config = out / "fw.conf"
-    base = BASE_CONFIG.read_text() if BASE_CONFIG.is_file() else ""
     config.write_text(robot_config(sc, base))
     obstacles = tuple((o.center[0], o.center[1], o.width, o.height, o.angle) for o in sc.obstacles)
     target = (sc.target_position[0], sc.target_position[1], sc.target_orientation)

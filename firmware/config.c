@@ -38,6 +38,8 @@ void fw_config_defaults(struct fw_config *c)
     c->gc_per_s = 2.0;
     c->feedforward = 1;
     c->hold_integral = 0;
+    c->drift_observer_s = 2.0;
+    c->joint_decoupling = 1;
     c->jd_cond_max = 100.0;
     c->tracking_pos_max_m = 0.10;
     c->tracking_psi_max_rad = 0.35;
@@ -118,6 +120,8 @@ static const struct fw_key global_keys[] = {
     KD(gc_per_s),
     KI(feedforward),
     KI(hold_integral),
+    KD(drift_observer_s),
+    KI(joint_decoupling),
     KD(jd_cond_max),
     KD(tracking_pos_max_m),
     KD(tracking_psi_max_rad),
@@ -478,6 +482,10 @@ static int check_globals(const struct fw_config *c, const struct ck *ck)
     REQ(c->gc_per_s > 0.0 && c->gc_per_s <= 50.0, "gc_per_s", NULL, "gc_per_s must be in (0, 50]");
     REQ(c->feedforward == 0 || c->feedforward == 1, "feedforward", NULL, "feedforward must be 0 or 1");
     REQ(c->hold_integral == 0 || c->hold_integral == 1, "hold_integral", NULL, "hold_integral must be 0 or 1");
+    REQ(c->joint_decoupling == 0 || c->joint_decoupling == 1, "joint_decoupling", NULL,
+        "joint_decoupling must be 0 or 1");
+    REQ(c->drift_observer_s == 0.0 || (c->drift_observer_s >= 0.1 && c->drift_observer_s <= 60.0), "drift_observer_s",
+        NULL, "drift_observer_s must be 0 (off) or 0.1..60 s");
     REQ(c->jd_cond_max >= 2.0 && c->jd_cond_max <= 1e6, "jd_cond_max", NULL, "jd_cond_max must be 2..1e6");
     REQ(c->tracking_pos_max_m > 0.0 && c->tracking_pos_max_m <= 1.0, "tracking_pos_max_m", NULL,
         "tracking_pos_max_m must be in (0, 1]");

@@ -67,6 +67,8 @@ struct fw_config {
     double gc_per_s;               /* g_c of eq. (23) */
     int32_t feedforward;           /* 1: add the reference gripper velocity to eq. (23) */
     int32_t hold_integral;         /* 1: integral on the Cartesian error while holding the final pose */
+    int32_t joint_decoupling;      /* 1: joint torques through H* diag(H*)^-1 (fw_joint_decouple) */
+    double drift_observer_s;       /* time constant of the estimator's drift observer (fw_estimator), 0: off */
     double jd_cond_max;            /* condition number limit of J_D */
     double tracking_pos_max_m;     /* |r_g,ref - r_g| limit (fault) */
     double tracking_psi_max_rad;   /* |psi_g,ref - psi_g| limit (fault) */

@@ -59,6 +59,31 @@ double fw_joint_damping(double kp, double kd, double inertia, double zeta)
     return k > kd ? k : kd;
 }
 
+unsigned fw_joint_decouple(const double H[9], const double u[3], const double d[3], const double tau_max[3],
+                           double tau[3])
+{
+    double w[3];
+    int ok = 1;
+    for (int j = 0; j < 3; j++) {
+        ok &= H[4 * j] > 0.0 && isfinite(H[4 * j]) && isfinite(d[j]);
+        w[j] = ok ? d[j] / H[4 * j] : 0.0;
+    }
+    unsigned clipped = 0;
+    for (int i = 0; i < 3; i++) {
+        double t = u[i] - d[i] + H[3 * i] * w[0] + H[3 * i + 1] * w[1] + H[3 * i + 2] * w[2];
+        if (!ok || !isfinite(t)) t = u[i];
+        if (t > tau_max[i]) {
+            t = tau_max[i];
+            clipped |= 1u << i;
+        } else if (t < -tau_max[i]) {
+            t = -tau_max[i];
+            clipped |= 1u << i;
+        }
+        tau[i] = t;
+    }
+    return clipped;
+}
+
 void fw_settle_step(double integral[3], const double err[3], double g_c, double dt, const double vel_max[3],
                     double vel[3])
 {
@@ -111,6 +136,20 @@ ffd_status fw_estimator_fix(fw_estimator *e, const ffd_params *p, const double g
     }
     for (int i = 0; i < 3; i++)
         if (!isfinite(e->fk_fix[i])) return FFD_NONFINITE;
+    if (e->have_fix && e->drift_tau_s > 0.0 && e->since_fix_s > 0.0) {
+        /* Innovation over the time since the last fix; a step longer than the time constant
+         * (a dropout) is taken as one time constant (no overshoot of the estimate). */
+        double gain = 1.0 / (e->drift_tau_s > e->since_fix_s ? e->drift_tau_s : e->since_fix_s);
+        double innov[3] = {gripper[0] - e->gripper[0], gripper[1] - e->gripper[1],
+                           ffd_wrap_angle(gripper[2] - e->gripper[2])};
+        for (int i = 0; i < 3; i++) {
+            double d = e->drift[i] + gain * innov[i];
+            e->drift[i] = isfinite(d) ? d : 0.0;
+        }
+    } else if (!(e->drift_tau_s > 0.0)) {
+        e->drift[0] = e->drift[1] = e->drift[2] = 0.0;
+    }
+    e->since_fix_s = 0.0;
     memcpy(e->gripper_fix, gripper, sizeof e->gripper_fix);
     memcpy(e->gripper, gripper, sizeof e->gripper);
     memcpy(e->chaser, chaser, sizeof e->chaser);
@@ -136,10 +175,12 @@ ffd_status fw_estimator_propagate(fw_estimator *e, const ffd_params *p, const do
      * its last kinematic pair is the gripper (eqs. 7-8). */
     ffd_zero_momentum_move(z, vch);
     const double fk[3] = {z->pts[6], z->pts[7], e->chaser[2] + theta[0] + theta[1] + theta[2]};
-    /* Keep the vision fix's absolute pose, move it by the kinematic change since. */
+    /* Keep the vision fix's absolute pose, move it by the kinematic change and the drift since. */
+    e->since_fix_s += dt;
     for (int i = 0; i < 2; i++)
-        e->gripper[i] = e->gripper_fix[i] + fk[i] - e->fk_fix[i];
-    e->gripper[2] = ffd_wrap_angle(e->gripper_fix[2] + ffd_wrap_angle(fk[2] - e->fk_fix[2]));
+        e->gripper[i] = e->gripper_fix[i] + fk[i] - e->fk_fix[i] + e->drift[i] * e->since_fix_s;
+    e->gripper[2] =
+        ffd_wrap_angle(e->gripper_fix[2] + ffd_wrap_angle(fk[2] - e->fk_fix[2]) + e->drift[2] * e->since_fix_s);
     for (int i = 0; i < 3; i++)
         if (!isfinite(e->gripper[i]) || !isfinite(e->chaser[i])) return FFD_NONFINITE;
     return FFD_OK;

@@ -47,6 +47,18 @@ double fw_pid_step(fw_pid *pid, double e, double de, double dt, int *saturated);
  * Returns max(kd, 2 zeta sqrt(kp inertia)); kd for a non-positive or non-finite inertia. */
 double fw_joint_damping(double kp, double kd, double inertia, double zeta);
 
+/* Decoupled joint damping: u (3) are the joint PIDs' torques, d (3) their damping parts
+ * kd (dtheta_set - dtheta), each kd sized for the joint's own zero-momentum inertia H*_jj
+ * (fw_joint_damping). tau = u + (H* diag(H*)^-1 - I) d: the damping acts on the arm as on three
+ * separate joints of inertia H*_jj (H* from ffd_zero_momentum.joint_inertia, row-major). Without
+ * it the coupled arm has a mode of smaller inertia than any H*_jj, damped by kd / H beyond what
+ * the control period allows (kd T / H near 1: it oscillates at the loop's Nyquist rate). The
+ * stiffness and integral parts stay per joint (a torque held against friction at rest is not
+ * passed to the other joints). Each tau is clipped to +-tau_max[j]; returns a bit mask of the
+ * clipped joints. A non-positive or non-finite diagonal leaves tau = u (clipped). */
+unsigned fw_joint_decouple(const double H[9], const double u[3], const double d[3], const double tau_max[3],
+                           double tau[3]);
+
 /* Settling while the final reference is held: an integral on the Cartesian error added to
  * eq. (23)'s velocity, vel = k_i integral(err) with k_i = g_c^2 / 4 (the outer loop
  * s^2 + g_c s + k_i is then critically damped), so a constant disturbance (joint friction
@@ -69,17 +81,30 @@ ffd_status fw_control_law_at(const ffd_zero_momentum *z, const double pose[3], c
 
 /* Gripper/chaser pose estimator: vision fixes, propagated between and during
  * short dropouts from the encoders with zero-momentum chaser motion
- * (ffd_chaser_velocity, eqs. 9-10) and the kinematics (ffd_gripper_pose). */
+ * (ffd_chaser_velocity, eqs. 9-10) and the kinematics (ffd_gripper_pose).
+ *
+ * Drift observer (drift_tau_s > 0): the zero-momentum model explains the gripper's motion by the
+ * joints' only; what the camera sees beyond it (the system's momentum at release, drag, tilt) is
+ * the drift velocity. Between fixes the estimate moves by it; at a fix the innovation (seen minus
+ * predicted pose) corrects it, drift += innovation / drift_tau_s: a first-order estimate of a
+ * constant drift with time constant drift_tau_s (its noise is about sqrt(2) sigma / drift_tau_s
+ * for a camera noise sigma). Both poses of an innovation lag by the camera latency alike, so the
+ * latency does not bias it. */
 typedef struct {
     int have_fix;
     double gripper_fix[3]; /* vision gripper pose at the last fix */
     double fk_fix[3];      /* kinematic gripper pose at the last fix */
     double chaser[3];      /* current chaser pose estimate */
     double gripper[3];     /* current gripper pose estimate */
+    double drift_tau_s;    /* drift observer time constant; 0: off (drift stays 0) */
+    double drift[3];       /* gripper velocity the joints do not explain: m/s, m/s, rad/s */
+    double since_fix_s;    /* time since the last fix */
 } fw_estimator;
 
 /* A vision fix with the joint angles theta measured in the same cycle. z: NULL, or receives the
- * zero-momentum context of (chaser, theta) for the control law of the same cycle. */
+ * zero-momentum context of (chaser, theta) for the control law of the same cycle. With a fix
+ * before it (have_fix), the innovation against the current estimate updates the drift
+ * (drift_tau_s > 0): propagate the estimate to this cycle first. */
 ffd_status fw_estimator_fix(fw_estimator *e, const ffd_params *p, const double gripper[3], const double chaser[3],
                             const double theta[3], ffd_zero_momentum *z);
 /* Propagate one period dt with measured theta and dtheta (no fix this cycle).

@@ -371,8 +371,12 @@ static void track(struct fw_core *c, int hold, const ffd_zero_momentum *zm, uint
                        ffd_wrap_angle(c->ref[2] - c->est.gripper[2])};
         fw_settle_step(c->settle_integral, e, cfg->gc_per_s, c->step_dt, settle_max, vel);
     }
-    ffd_status s = fw_control_law_at(zm, c->est.gripper, c->ref, vel, cfg->gc_per_s, hold ? 1 : cfg->feedforward,
-                                     cfg->jd_cond_max, c->dtheta_cmd, &c->cond, c->err);
+    /* The drift the joints do not cause (fw_estimator): the joints take it out of their velocity. */
+    int ff = hold || cfg->feedforward;
+    for (int i = 0; i < 3; i++)
+        vel[i] = (ff ? vel[i] : 0.0) - c->est.drift[i];
+    ffd_status s = fw_control_law_at(zm, c->est.gripper, c->ref, vel, cfg->gc_per_s, 1, cfg->jd_cond_max, c->dtheta_cmd,
+                                     &c->cond, c->err);
     if (s == FFD_SINGULAR) {
         latch(c, FW_FAULT_SINGULAR, 0, (uint32_t)fmin(c->cond, 4e9), now);
         return;
@@ -385,6 +389,8 @@ static void track(struct fw_core *c, int hold, const ffd_zero_momentum *zm, uint
         latch(c, FW_FAULT_TRACKING, 0, 0, now);
         return;
     }
+    int sat_j[FW_NJ] = {0};
+    double damp[FW_NJ] = {0.0, 0.0, 0.0};
     for (int j = 0; j < FW_NJ; j++) {
         const struct fw_joint_config *jc = &cfg->joint[j];
         double w = c->dtheta_cmd[j];
@@ -406,9 +412,21 @@ static void track(struct fw_core *c, int hold, const ffd_zero_momentum *zm, uint
             latch(c, FW_FAULT_NONFINITE, jc->node_id, 2, now);
             return;
         }
-        c->sat_cycles[j] = sat ? c->sat_cycles[j] + 1 : 0;
+        sat_j[j] = sat;
+        damp[j] = c->pid[j].kd * (w - c->dtheta[j]);
+    }
+    if (cfg->joint_decoupling) {
+        double u[3] = {c->torque[0], c->torque[1], c->torque[2]}, tmax[3];
+        for (int j = 0; j < FW_NJ; j++)
+            tmax[j] = cfg->joint[j].torque_max_Nm;
+        unsigned clipped = fw_joint_decouple(zm->joint_inertia, u, damp, tmax, c->torque);
+        for (int j = 0; j < FW_NJ; j++)
+            sat_j[j] |= (int)((clipped >> j) & 1u);
+    }
+    for (int j = 0; j < FW_NJ; j++) {
+        c->sat_cycles[j] = sat_j[j] ? c->sat_cycles[j] + 1 : 0;
         if (c->sat_cycles[j] > cfg->torque_saturation_max_cycles) {
-            latch(c, FW_FAULT_TORQUE, jc->node_id, (uint32_t)(j + 1), now);
+            latch(c, FW_FAULT_TORQUE, cfg->joint[j].node_id, (uint32_t)(j + 1), now);
             return;
         }
     }
@@ -504,10 +522,18 @@ static int stage_vision(struct fw_core *c, const struct fw_in *in, ffd_zero_mome
     }
     ffd_status es = FFD_OK;
     int have_zm = 0;
+    /* The drift observer learns while the arm is powered only: before, the encoders may not be
+     * read yet (a jump from 0 is no drift) and the chaser is held; off, the drift is 0. */
+    c->est.drift_tau_s = is_active(c->state) ? cfg->drift_observer_s : 0.0;
+    if (!(c->est.drift_tau_s > 0.0)) c->est.drift[0] = c->est.drift[1] = c->est.drift[2] = 0.0;
     if (got) {
+        /* The drift observer's innovation is against the estimate of this cycle. */
+        if (c->est.have_fix && c->est.drift_tau_s > 0.0)
+            es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->step_dt, zm);
         /* Only a powered arm runs eq. (23) this cycle: prepare M(q) for it, not for an idle one. */
-        es =
-            fw_estimator_fix(&c->est, &c->params, best.gripper, best.chaser, c->theta, is_active(c->state) ? zm : NULL);
+        if (es == FFD_OK)
+            es = fw_estimator_fix(&c->est, &c->params, best.gripper, best.chaser, c->theta,
+                                  is_active(c->state) ? zm : NULL);
         have_zm = es == FFD_OK && is_active(c->state);
     } else if (c->est.have_fix) {
         es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->step_dt, zm);

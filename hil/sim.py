@@ -66,6 +66,12 @@ class Spec:
     # print "HIL-SIM HOLD k t" and wait for a line on stdin (the rig's start and end points).
     lockstep: bool = False
     holds: list[float] = field(default_factory=list)
+    # Reality gap (hil/plant/mismatch.h, docs/campaign.md): the plant integrates the truth drawn from
+    # this seed (the campaign's draw of the same seed), the chaser drifts from the moment all drives
+    # are enabled (the release at START) and the camera reports through its bias about camera_centre
+    # (the scenario's target, the point it looks at). None: the nominal model.
+    mismatch_seed: int | None = None
+    camera_centre: list[float] | None = None
 
     @staticmethod
     def load(path: Path) -> Spec:
@@ -90,6 +96,15 @@ class Sim:
         self.sync_id = fwconf.integer(cfg, "sync_cob_id")
         self.master_hb_id = 0x700 + fwconf.integer(cfg, "master_node_id")
         self.c = plant.config(self.dist, cfg)
+        self.truth: Any = None
+        view = None
+        if spec.mismatch_seed is not None:
+            if spec.camera_centre is None or len(spec.camera_centre) != 2:
+                raise ValueError("a mismatch run needs camera_centre [x, y] (the scenario's target)")
+            self.truth = plant.truth(spec.mismatch_seed, ffi.addressof(self.c, "body"))
+            plant.apply_truth(self.truth, self.c)
+            cc = spec.camera_centre
+            view = plant.Camera(self.truth, (float(cc[0]), float(cc[1])))
         self.s = ffi.new("hilp_state *")
         st = lib.hilp_init(self.s, self.c, list(spec.q0))
         if st != lib.FFD_OK:
@@ -106,6 +121,7 @@ class Sim:
             self.dist.vision_noise_rad,
             spec.seed,
             fwconf.integer(cfg, "vision_udp_port"),
+            view=view,
         )
         self.faults = [Fault(**f) for f in spec.faults]
         for f in self.faults:
@@ -289,6 +305,9 @@ class Sim:
         if self.t_enabled is None:
             if self.all_enabled():
                 self.t_enabled = self.tdev
+                if self.truth is not None:  # released with its drift
+                    for i in range(3):
+                        self.s.qd[i] += self.truth.drift[i]
             else:
                 return
         for f in self.faults:
@@ -370,6 +389,13 @@ class Sim:
             "sync_skipped": int(self.s.sync_skipped),
             "sync_repeats": int(self.s.sync_repeats),
         }
+        if self.truth is not None:
+            summary["mismatch"] = {
+                "seed": self.spec.mismatch_seed,
+                "camera_centre": self.spec.camera_centre,
+                "true_body": plant.true_params(self.truth),
+                "drawn": plant.drawn(self.truth),
+            }
         (out / "sim.json").write_text(json.dumps(summary, indent=1))
         return summary
 

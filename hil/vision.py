@@ -8,7 +8,10 @@ import socket
 import struct
 import zlib
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
+
+Pose = tuple[float, float, float]
 
 MAGIC = b"OVFV"
 VERSION = 1
@@ -55,6 +58,8 @@ class VisionSystem:
     passed are taken (the plant state is known only at SYNC instants, so the exposure is the first
     SYNC at or after the nominal frame time) and queued; poll() sends those that are due.
     freeze() makes the camera repeat its last datagram (same sequence number and timestamp).
+    view, if given, is what the camera makes of a true pose before its noise (its bias,
+    hil.plant.Camera): applied alike to the gripper and the chaser.
     """
 
     def __init__(
@@ -66,7 +71,9 @@ class VisionSystem:
         seed: int,
         port: int,
         host: str = "127.0.0.1",
+        view: Callable[[Pose], Pose] | None = None,
     ) -> None:
+        self.view = view
         self.period = 1.0 / rate_hz
         self.latency = latency_s
         self.noise_m = noise_m
@@ -92,8 +99,8 @@ class VisionSystem:
             return
         while self.next_exposure <= t + 1e-9:
             self.next_exposure += self.period
-        g = gripper
-        c = chaser
+        g = gripper if self.view is None else self.view(gripper)
+        c = chaser if self.view is None else self.view(chaser)
         if self.noise_m > 0 or self.noise_rad > 0:
             gs = self.rng.gauss
             g = (g[0] + gs(0.0, self.noise_m), g[1] + gs(0.0, self.noise_m), g[2] + gs(0.0, self.noise_rad))

@@ -28,6 +28,7 @@ MODULES: list[tuple[str, list[str]]] = [
         ("firmware/config.h", "firmware/config.c", "firmware/keys.c"),
         ("firmware/control.h", "firmware/control.c"),
         ("hil/plant/plant.h", "hil/plant/*.c"),
+        ("hil/plant/mismatch.h",),  # its source is among the plant's
     ]
 ]
 

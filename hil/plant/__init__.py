@@ -1,4 +1,5 @@
-"""The C drives and plant (hil/plant/plant.h) from Python: configured from the rig's inputs; state names."""
+"""The C drives and plant (hil/plant/plant.h) from Python: configured from the rig's inputs; the drawn truth
+(hil/plant/mismatch.h); state names."""
 
 from __future__ import annotations
 
@@ -52,6 +53,68 @@ def config(dist: Disturbances | None = None, fw: dict[str, str] | None = None) -
     if lib.hilp_config_check(c) != lib.FFD_OK:
         raise ValueError("hil/plant rejected the plant configuration (hilp_config_check)")
     return c
+
+
+def truth(seed: int, nominal: Any) -> Any:
+    """The truth hilp_truth_draw draws from seed around the nominal body (an ffd_params), every effect
+    at its documented bound (hilp_uncertainty_default, docs/campaign.md): the campaign's draw of seed."""
+    u = ffi.new("hilp_uncertainty *")
+    lib.hilp_uncertainty_default(u)
+    t = ffi.new("hilp_truth *")
+    if lib.hilp_truth_draw(u, nominal, seed, t) != lib.FFD_OK:
+        raise ValueError(f"hil/plant: no truth can be drawn around this nominal body (seed {seed})")
+    return t
+
+
+def apply_truth(t: Any, c: Any) -> None:
+    """The plant config c integrates truth t: true body, drag, encoder zero errors (hilp_truth_apply)."""
+    lib.hilp_truth_apply(t, c)
+
+
+def drawn(t: Any) -> dict[str, float]:
+    """Every drawn value minus its nominal (SI) by its name (hilp_truth_name)."""
+    return {ffi.string(lib.hilp_truth_name(i)).decode(): float(t.drawn[i]) for i in range(lib.HILP_MM_NDRAWN)}
+
+
+def true_params(t: Any) -> dict[str, Any]:
+    """The true body of truth t as host.dynamics.Params keyword values (sim.json; Params(**v))."""
+    b = t.body
+    return {
+        "mass": float(b.mass),
+        "inertia": float(b.inertia),
+        "mount": [float(b.mount[0]), float(b.mount[1])],
+        "links": [
+            {"length": float(k.length), "mass": float(k.mass), "com": [float(k.com[0]), float(k.com[1])],
+             "inertia": float(k.inertia)}
+            for k in b.link
+        ],
+    }  # fmt: skip
+
+
+def true_body(values: dict[str, Any]) -> Any:
+    """host.dynamics.Params of true_params' values."""
+    from host import dynamics
+
+    links = tuple(
+        dynamics.Link(float(k["length"]), float(k["mass"]), (float(k["com"][0]), float(k["com"][1])),
+                      float(k["inertia"]))
+        for k in values["links"]
+    )  # fmt: skip
+    mount = (float(values["mount"][0]), float(values["mount"][1]))
+    return dynamics.Params(float(values["mass"]), float(values["inertia"]), mount, links)  # type: ignore[arg-type]
+
+
+class Camera:
+    """The camera's view of the truth t: every pose through its bias, centred on centre (hilp_camera_bias)."""
+
+    def __init__(self, t: Any, centre: tuple[float, float]) -> None:
+        self.t, self.centre = t, ffi.new("double[2]", list(centre))
+        self.pose, self.seen = ffi.new("double[3]"), ffi.new("double[3]")
+
+    def __call__(self, pose: tuple[float, float, float]) -> tuple[float, float, float]:
+        self.pose[0:3] = pose
+        lib.hilp_camera_bias(self.t, self.centre, self.pose, self.seen)
+        return self.seen[0], self.seen[1], self.seen[2]
 
 
 EDS = Path(__file__).resolve().parents[2] / "drives" / "ovf-drive.eds"

@@ -103,3 +103,31 @@ def test_bad_input_is_exit_2_with_one_line(prep: Prepared) -> None:
         cwd=REPO,
     )
     assert p.returncode == 2 and "nope.toml" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_firmware_keys_over_the_boards(tmp_path: Path) -> None:
+    """--fw / --rig: the key replaces the board's line (a key is set once), the firmware's parser
+    refuses a bad one, and the trajectory is planned at the configured control rate."""
+    from campaign import cli
+    from campaign.prepare import firmware_config
+    from hil import fwconf
+    from host.errors import UsageError
+    from host.link import trajcsv
+
+    text = firmware_config({"hold_integral": "1", "rate_hz": "100"})
+    vals = fwconf.parse(text)
+    assert vals["hold_integral"] == "1" and fwconf.num(vals, "rate_hz") == 100.0
+    assert sum(ln.split("=")[0].strip() == "rate_hz" for ln in text.splitlines()) == 1
+    with pytest.raises(UsageError, match="no_such_key"):
+        firmware_config({"no_such_key": "1"})
+    with pytest.raises(UsageError, match="rate_hz"):
+        firmware_config({"rate_hz": "5"})
+    args = cli.parser().parse_args(["run", "--rig", "--fw", "gc_per_s=3"])
+    keys = cli.firmware_keys(args)
+    assert keys["gc_per_s"] == "3" and "joint1_kp_Nm_per_rad" in keys and int(keys["rate_hz"]) < 500
+    with pytest.raises(UsageError, match="scenario"):
+        cli.firmware_keys(cli.parser().parse_args(["run", "--fw", "robot_chaser_mass_kg=1"]))
+    prep = prepare(SCENARIO, tmp_path, {"rate_hz": "100"})
+    table = trajcsv.read_csv(tmp_path / "traj.csv")
+    assert trajcsv.sample_rate(table, tmp_path / "traj.csv") == pytest.approx(100.0)
+    assert fwconf.num(fwconf.load(prep.config), "rate_hz") == 100.0

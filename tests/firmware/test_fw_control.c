@@ -129,6 +129,92 @@ static void test_estimator(void)
     CHECK(fabs(q[2]) > 1e-3);
 }
 
+/* Drift observer: the camera sees the gripper move at a constant velocity the joints (at rest) do
+ * not explain. With exact 50 Hz fixes the drift converges to it with the time constant; with
+ * noisy ones (+-0.3 mm, +-0.3 mrad uniform) it ends within the observer's noise; the propagation
+ * between fixes moves by it; with the observer off it stays 0. */
+static void test_drift_observer(void)
+{
+    ffd_params p;
+    ffd_params_paper(&p);
+    double q[6], g0[3];
+    sim_paper_q0(q);
+    ffd_gripper_pose(&p, q, g0);
+    const double v[3] = {0.002, -0.0015, 0.0017}; /* m/s, m/s, rad/s */
+    const double dt = 0.002, zero[3] = {0, 0, 0};
+    uint64_t rng = 12345;
+    ffd_zero_momentum z;
+    for (int run = 0; run < 3; run++) { /* off, exact fixes (tau 1 s), noisy fixes (tau 2 s) */
+        fw_estimator e;
+        memset(&e, 0, sizeof e);
+        e.drift_tau_s = run == 0 ? 0.0 : (double)run;
+        const double noise = run == 2 ? 0.6e-3 : 0.0;
+        int ok = 1;
+        double left_at_tau[3] = {0, 0, 0}, gap = 0.0;
+        for (int k = 0; k <= 10000; k++) { /* 20 s, a fix every 10th cycle */
+            double t = k * dt;
+            if (k > 0) ok &= fw_estimator_propagate(&e, &p, q + 3, zero, dt, &z) == FFD_OK;
+            if (k % 10 == 0) {
+                double seen[3];
+                for (int i = 0; i < 3; i++) {
+                    rng = rng * 6364136223846793005ull + 1442695040888963407ull;
+                    seen[i] = g0[i] + v[i] * t + noise * ((double)(rng >> 11) / 9007199254740992.0 - 0.5);
+                }
+                if (k == 9990) gap = fabs(e.gripper[0] - (g0[0] + v[0] * t)); /* propagated 18 ms */
+                ok &= fw_estimator_fix(&e, &p, seen, q, q + 3, NULL) == FFD_OK;
+                if (k == 500)
+                    for (int i = 0; i < 3; i++)
+                        left_at_tau[i] = (v[i] - e.drift[i]) / v[i];
+            }
+        }
+        CHECK(ok);
+        for (int i = 0; i < 3; i++) {
+            if (run == 0) {
+                CHECK(e.drift[i] == 0.0);
+            } else if (run == 1) {
+                CHECK(left_at_tau[i] > 0.3 && left_at_tau[i] < 0.45); /* e^-1 left after one time constant */
+                CHECK_NEAR(e.drift[i], v[i], 1e-9);
+            } else {
+                CHECK_NEAR(e.drift[i], v[i], 4e-4); /* noise 0.17 mm/s / tau, sigma about 0.1 mm/s */
+            }
+        }
+        if (run == 1) CHECK(gap < 1e-9);
+        if (run == 2) CHECK(gap < 1e-3);
+    }
+}
+
+/* Decoupled damping: with the damping parts d alone the joint accelerations H*^-1 tau are those of
+ * separate joints, d_j / H*_jj; stiffness and integral parts (u - d) pass unchanged; clipping is
+ * reported per joint; a bad inertia leaves tau = u. */
+static void test_joint_decouple(void)
+{
+    ffd_params p;
+    ffd_params_paper(&p);
+    double q[6];
+    sim_paper_q0(q);
+    ffd_zero_momentum z;
+    CHECK(ffd_zero_momentum_prepare(&p, q, &z) == FFD_OK);
+    const double *H = z.joint_inertia, big[3] = {1e9, 1e9, 1e9};
+    CHECK(fabs(H[1]) > 0.2 * H[0]); /* the paper's arm is strongly coupled */
+    double d[3] = {0.7, -0.4, 0.2}, tau[3], acc[3], Hinv[9], cond;
+    CHECK(fw_joint_decouple(H, d, d, big, tau) == 0u);
+    CHECK(ffd_inv3_cond(H, Hinv, &cond) == FFD_OK);
+    for (int i = 0; i < 3; i++) {
+        acc[i] = Hinv[3 * i] * tau[0] + Hinv[3 * i + 1] * tau[1] + Hinv[3 * i + 2] * tau[2];
+        CHECK_NEAR(acc[i], d[i] / H[4 * i], 1e-9);
+    }
+    const double u[3] = {1.5, -0.5, 0.3}, none[3] = {0, 0, 0};
+    CHECK(fw_joint_decouple(H, u, none, big, tau) == 0u);
+    for (int i = 0; i < 3; i++)
+        CHECK(tau[i] == u[i]);
+    const double lim[3] = {1.0, 1.0, 1.0};
+    CHECK(fw_joint_decouple(H, u, none, lim, tau) == 1u && tau[0] == 1.0 && tau[1] == -0.5);
+    double Hbad[9];
+    memcpy(Hbad, H, sizeof Hbad);
+    Hbad[4] = 0.0;
+    CHECK(fw_joint_decouple(Hbad, u, d, big, tau) == 0u && tau[0] == u[0] && tau[1] == u[1] && tau[2] == u[2]);
+}
+
 /* Closed loop: core + simulated drives + free-floating plant. Returns RMS and final gripper errors. */
 static int closed_loop(int feedforward, double *rms_m, double *final_m, double *final_psi)
 {
@@ -182,6 +268,8 @@ int main(void)
     test_law_identity();
     test_law_wrap_singular_nonfinite();
     test_estimator();
+    test_drift_observer();
+    test_joint_decouple();
     test_closed_loop();
     return CTEST_END("test_fw_control");
 }

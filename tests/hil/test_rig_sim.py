@@ -1,4 +1,4 @@
-"""HIL rig, plant side without a bus: the plant process fed scripted firmware frames."""
+"""HIL rig, plant side without a bus: the plant process fed scripted firmware frames (nominal and mismatch)."""
 
 from __future__ import annotations
 
@@ -6,15 +6,18 @@ import json
 import math
 import struct
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-from hil import fwconf
+from hil import fwconf, plant
 from hil.report import load_truth
 from hil.sim import Sim, Spec
+from host import dynamics
+from host._shared import ffi, lib
 
 Q0 = [0.2, 0.7, 0.0, math.radians(80.5), math.radians(-119.51), math.radians(-51.0)]
 
@@ -111,3 +114,55 @@ def test_summary_written(tmp_path: Path) -> None:
     s = json.loads((tmp_path / "sim.json").read_text())
     assert s["fields"][0] == "k" and s["syncs"] == 10
     assert (s["sync_periods"], s["sync_jumps"], s["sync_skipped"], s["sync_repeats"]) == (10, 0, 0, 0)
+
+
+CENTRE = [1.2, 1.5]
+
+
+def fly_spec(tmp: Path, sp: Spec, cycles: int = 40) -> tuple[Sim, dict[str, int], Any]:
+    port = ScriptPort(firmware_script(cycles, 0))
+    sim = Sim(sp, port)
+    port.sim = sim
+    sim.run()
+    ix, tr = load_truth(tmp)
+    return sim, ix, tr
+
+
+def test_the_plant_integrates_the_campaigns_truth_and_drifts_from_release(tmp_path: Path) -> None:
+    sp = replace(spec(tmp_path, tilt_force_n=0.0), mismatch_seed=17, camera_centre=CENTRE)
+    sim, ix, tr = fly_spec(tmp_path, sp)
+    nominal = ffi.new("ffd_params *")
+    lib.ffd_params_paper(nominal)
+    t = plant.truth(17, nominal)  # the campaign draws around the firmware's nominal model alike
+    assert sim.c.body.mass == t.body.mass and sim.c.body.link[2].length == t.body.link[2].length
+    assert sim.c.body.mass != nominal.mass
+    s = json.loads((tmp_path / "sim.json").read_text())
+    m = s["mismatch"]
+    assert m["seed"] == 17 and m["drawn"] == plant.drawn(t) and len(m["drawn"]) == lib.HILP_MM_NDRAWN
+    assert plant.true_body(m["true_body"]).c.link[1].com[0] == t.body.link[1].com[0]
+    # at rest until the drives are enabled (SYNC 3), then the chaser moves with the drift (no torque)
+    k_en = round(s["t_enabled"] / 0.01)  # spec(): 100 Hz
+    assert tr[k_en - 2, ix["qd0"]] == 0.0 and tr[k_en - 2, ix["qd2"]] == 0.0
+    assert tr[k_en + 2, ix["qd0"]] == pytest.approx(t.drift[0], rel=0.05, abs=2e-5)
+    assert tr[k_en + 2, ix["qd2"]] == pytest.approx(t.drift[2], rel=0.05, abs=2e-5)
+
+
+def test_the_camera_reports_through_its_bias_rigidly() -> None:
+    nominal = ffi.new("ffd_params *")
+    lib.ffd_params_paper(nominal)
+    t = plant.truth(3, nominal)
+    cam = plant.Camera(t, (CENTRE[0], CENTRE[1]))
+    xb, yb, pb = t.vision_bias
+    assert (xb, yb) != (0.0, 0.0) and pb != 0.0
+    # the point the camera looks at moves by the position bias only; every pose turns by psi_b
+    c = cam((CENTRE[0], CENTRE[1], 0.3))
+    assert c[0] == pytest.approx(CENTRE[0] + xb) and c[1] == pytest.approx(CENTRE[1] + yb)
+    assert c[2] == pytest.approx(0.3 + pb)
+    a, b = cam((0.5, 0.4, 0.0)), cam((1.3, 1.1, 1.0))
+    assert math.dist(a[:2], b[:2]) == pytest.approx(math.dist((0.5, 0.4), (1.3, 1.1)))  # rigid
+    assert dynamics.wrap_angle(b[2] - a[2]) == pytest.approx(1.0)
+
+
+def test_a_mismatch_run_needs_the_camera_centre(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="camera_centre"):
+        Sim(replace(spec(tmp_path), mismatch_seed=1), ScriptPort([]))
