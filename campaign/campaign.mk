@@ -35,16 +35,21 @@ bench-campaign: host $(CAMPAIGN_BIN)
 	@echo "== bench-campaign: seeded mismatch runs of scenarios/paper.toml"
 	@$(PY) -m campaign bench --runs 100 --out $(BUILD)/campaign-bench
 
-# CI: a small campaign and a check of its report (counts and simulated time only, no wall-clock bound).
+# CI: a small campaign in the board's firmware configuration and one in the HIL rig's (--rig: its control rate
+# and joint gains), and a check of each report (counts and simulated time only, no wall-clock bound).
 CAMPAIGN_CI_RUNS ?= 50
-# Seeds 0-49 end within target 47 times with the tracker of docs/campaign.md (28 before the inertia-derived damping);
-# the runs are a function of the seeds, so 45 leaves room for floating-point differences between machines only.
+# Seeds 0-49 end within target BOARD_WITHIN / RIG_WITHIN times with the tracker of docs/campaign.md; the runs are a
+# function of the seeds, so the bounds leave room for floating-point differences between machines only.
 CAMPAIGN_CI_MIN_WITHIN ?= 45
+CAMPAIGN_CI_RIG_MIN_WITHIN ?= 45
 TEST_EXTRA += campaign-ci
 campaign-ci: host $(CAMPAIGN_BIN)
 	$(PY) -m campaign run --runs $(CAMPAIGN_CI_RUNS) --out $(BUILD)/campaign-ci --quiet --no-figures
 	$(PY) -m campaign check $(BUILD)/campaign-ci/report.json --runs $(CAMPAIGN_CI_RUNS) --max-collisions 0 \
 	  --min-within $(CAMPAIGN_CI_MIN_WITHIN)
+	$(PY) -m campaign run --rig --runs $(CAMPAIGN_CI_RUNS) --out $(BUILD)/campaign-ci-rig --quiet --no-figures
+	$(PY) -m campaign check $(BUILD)/campaign-ci-rig/report.json --runs $(CAMPAIGN_CI_RUNS) --max-collisions 0 \
+	  --min-within $(CAMPAIGN_CI_RIG_MIN_WITHIN)
 
 # The Python tests drive the native driver (tests/campaign).
 test-py: $(CAMPAIGN_BIN)
