@@ -38,9 +38,10 @@ bench-campaign: host $(CAMPAIGN_BIN)
 # CI: a small campaign in the board's firmware configuration and one in the HIL rig's (--rig: its control rate
 # and joint gains), and a check of each report (counts and simulated time only, no wall-clock bound).
 CAMPAIGN_CI_RUNS ?= 50
-# Seeds 0-49 end within target BOARD_WITHIN / RIG_WITHIN times with the tracker of docs/campaign.md; the runs are a
-# function of the seeds, so the bounds leave room for floating-point differences between machines only.
-CAMPAIGN_CI_MIN_WITHIN ?= 45
+# Seeds 0-49 end within target 48 times in the board's configuration and 47 times in the rig's with the tracker of
+# docs/campaign.md (46 and 38 before the drift observer and the decoupled damping); the runs are a function of the
+# seeds, so the bounds leave room for floating-point differences between machines only.
+CAMPAIGN_CI_MIN_WITHIN ?= 46
 CAMPAIGN_CI_RIG_MIN_WITHIN ?= 45
 TEST_EXTRA += campaign-ci
 campaign-ci: host $(CAMPAIGN_BIN)

@@ -32,10 +32,11 @@ def firmware_keys(args: argparse.Namespace) -> dict[str, str]:
     """Firmware configuration keys over the board's: the HIL rig's rate and gains (--rig), then --fw."""
     keys: dict[str, str] = {}
     if args.rig:
-        from hil import rig
+        from hil.rig.config import HIL_GAINS
+        from hil.rig.runs import HIL_RATE_HZ
 
-        keys["rate_hz"] = str(rig.HIL_RATE_HZ)
-        keys.update(rig.HIL_GAINS)
+        keys["rate_hz"] = str(HIL_RATE_HZ)
+        keys.update(HIL_GAINS)
     for kv in args.fw:
         key, sep, value = kv.partition("=")
         key, value = key.strip(), value.strip()

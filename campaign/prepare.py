@@ -103,12 +103,12 @@ def firmware_config(overrides: dict[str, str] | None = None) -> str:
 
 
 def control_rate(config_text: str) -> int:
-    """The firmware's control rate in that configuration (else its compiled default): the trajectory's sample rate."""
+    """The firmware's control rate in that configuration (its default if unset): the trajectory's rate."""
     return int(fwconf.num(fwconf.parse(config_text), "rate_hz"))
 
 
 def prepare(scenario: Path, out: Path, fw: dict[str, str] | None = None) -> Prepared:
-    """Plans the scenario once (host plan) at the firmware's rate and writes the image and the config into out.
+    """Plans the scenario once (host plan) at the firmware's rate; writes the image and the config into out.
 
     fw: firmware configuration keys set over the board's (e.g. the HIL rig's rate and gains).
     """

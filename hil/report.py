@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import sys
@@ -12,7 +13,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from hil import canlog, fwconf
+from hil import canlog, fwconf, plant
 from hil.paths import REPO, SCENARIO
 from host import cli, dynamics
 from host._shared import ffi, lib
@@ -68,6 +69,8 @@ CRITERIA = {
     "sync_counter": "the plant advanced on each SYNC by the periods its drives counted (CiA 301 counter)",
     "can_log": "every run's bus in candump -L format (can.log) with NMT, SYNC, RPDO and TPDO frames and "
     "every SYNC the plant took",
+    "mismatch": "a run against the campaign's truth of its seed (docs/campaign.md): graded on the plant's "
+    "truth against the campaign's target (the same tolerance), no fault, no collision; not in table2",
 }
 
 
@@ -88,14 +91,20 @@ def target(sc: Scenario) -> tuple[float, float, float]:
     return (sc.target_position[0], sc.target_position[1], sc.target_orientation)
 
 
-def gripper_path(q: Array, sc: Scenario) -> Array:
-    p = sc.params()
+def true_body(run_dir: Path) -> dynamics.Params | None:
+    """The body a mismatch run's plant integrated (its drawn truth, sim.json); None: the nominal one."""
+    sim = json.loads((run_dir / "sim.json").read_text())
+    return plant.true_body(sim["mismatch"]["true_body"]) if "mismatch" in sim else None
+
+
+def gripper_path(q: Array, sc: Scenario, body: dynamics.Params | None = None) -> Array:
+    p = body or sc.params()
     return np.array([dynamics.gripper_pose(p, row) for row in q])
 
 
-def min_clearance(q: Array, sc: Scenario) -> tuple[float, int]:
+def min_clearance(q: Array, sc: Scenario, body: dynamics.Params | None = None) -> tuple[float, int]:
     """Smallest distance between the three link segments and any obstacle, and the row where it occurs."""
-    p = sc.params()
+    p = body or sc.params()
     rects = [o.to_c() for o in sc.obstacles]
     if not rects:
         return math.inf, -1
@@ -145,7 +154,8 @@ def analyse_track(run_dir: Path, res: dict[str, Any], ref: Array, sc: Scenario) 
     k_en = int(np.argmax(enabled))
     k_last = int(len(enabled) - 1 - np.argmax(enabled[::-1]))  # last enabled row: end of HOLDING
     q = tr[:, ix["q0"] : ix["q0"] + 6]
-    g = gripper_path(q, sc)
+    body = true_body(run_dir)  # a mismatch run is judged on the plant's truth
+    g = gripper_path(q, sc, body)
     n_ref = ref.shape[0]
     # Sample i of the reference is commanded at SYNC k_en + 1 + i (the firmware enters RUNNING on the
     # cycle after it saw all drives enabled) and acts until the next SYNC.
@@ -180,7 +190,7 @@ def analyse_track(run_dir: Path, res: dict[str, Any], ref: Array, sc: Scenario) 
         "final_psi_ch_deg": math.degrees(float(psi_ch[k_last])),
         "planner_final_psi_ch_deg": math.degrees(float(ref[-1, 9])),
     }
-    clear, where = min_clearance(q[k_en:], sc)
+    clear, where = min_clearance(q[k_en:], sc, body)
     out["min_clearance_m"] = clear
     out["min_clearance_t_s"] = float(tr[k_en + where, ix["t"]] - tr[k_en, ix["t"]]) if where >= 0 else None
     out["path_xy"] = g[k_en : k_last + 1 : 5, :2].round(5).tolist()
@@ -485,6 +495,7 @@ def new_entry(rdef: dict[str, Any], res: dict[str, Any]) -> dict[str, Any]:
         "feedforward": rdef["feedforward"],
         "clock": rdef.get("clock", "realtime"),
         "hogs": rdef.get("hogs", 0),
+        "mismatch": rdef.get("mismatch", False),
         "wall_s": res.get("wall_s"),
         "error": res.get("error"),
         "log_source": res.get("log_source"),
@@ -581,6 +592,20 @@ def table(group: list[dict[str, Any]]) -> dict[str, Any]:
             [float(r["overruns_in_run"]) for r in group if r["overruns_in_run"] is not None]
         ),
     }
+
+
+def mismatch_row(out: Path, r: dict[str, Any]) -> dict[str, Any]:
+    """A mismatch run beside the nominal ones: its final error on the truth against the campaign's
+    target, and the drawn values that matter most (camera bias, drift)."""
+    row: dict[str, Any] = {"seed": r["seed"], "ok": r["ok"], "within_target": r.get("within_target"),
+                           "faults": r.get("faults")}  # fmt: skip
+    m = r.get("metrics", {})
+    row["final_error"] = m.get("final_error")
+    row["min_clearance_m"] = m.get("min_clearance_m")
+    with contextlib.suppress(OSError, ValueError, KeyError):
+        drawn = json.loads((out / "runs" / r["name"] / "sim.json").read_text())["mismatch"]["drawn"]
+        row["drawn"] = {k: v for k, v in drawn.items() if k.startswith(("vision_bias", "drift"))}
+    return row
 
 
 def reproducibility(out: Path, runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -705,7 +730,11 @@ def main(out: Path, rig_wall_s: float | None = None, compare: Path | None = None
     failures = [r["name"] for r in runs if not r["ok"]]
     if compared is not None and not compared["ok"] and not failures:
         failures = [f"comparison with {compare}: {compared.get('error', 'differs')}"]
-    graded = [r for r in runs if r["kind"] == "track" and r["clock"] == "lockstep" and not r["hogs"]]
+    graded = [
+        r
+        for r in runs
+        if r["kind"] == "track" and r["clock"] == "lockstep" and not r["hogs"] and not r["mismatch"]
+    ]
     report = {
         "pass": not failures and bool(runs),
         "failures": failures,
@@ -735,6 +764,7 @@ def main(out: Path, rig_wall_s: float | None = None, compare: Path | None = None
         },
         "reproducibility": repro,
         **({} if compared is None else {"compared": compared}),
+        "mismatch": {r["name"]: mismatch_row(out, r) for r in runs if r["mismatch"]},
         "drills": {r["name"]: r.get("drill") for r in runs if r["kind"] != "track"},
         "runs": runs,
     }

@@ -19,7 +19,7 @@ from typing import IO, Any
 
 from hil import canlog
 from hil.disturb import Disturbances
-from hil.paths import FW_BIN, REPO
+from hil.paths import FW_BIN, REPO, SCENARIO
 from hil.ptylink import PtyLink
 from hil.rig import config
 from hil.rig.monitor import Monitor
@@ -31,6 +31,7 @@ from host.link import framing, ops, trajcsv
 from host.link.client import Client
 from host.link.errors import LinkError
 from host.link.transport import SerialTransport
+from host.plan import scenario
 
 LOCKSTEP_NICE = 15  # lockstep plant, firmware and CPU hogs; the real-time flight's at -5
 REALTIME_NICE = -5
@@ -128,6 +129,9 @@ class Flight:
             "lockstep": self.lockstep,
             "holds": holds or [],
         }
+        if self.rd.mismatch:  # the camera looks at the scenario's target
+            spec["mismatch_seed"] = self.rd.seed
+            spec["camera_centre"] = list(scenario.load(SCENARIO).target_position)
         self.result["disturbances"] = dist
         sp = self.dir / "sim-spec.json"
         sp.write_text(json.dumps(spec, indent=1))

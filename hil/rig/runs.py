@@ -35,6 +35,7 @@ class RunDef:
     dist: dict[str, Any] = field(default_factory=dict)
     clock: str = "lockstep"  # lockstep (simulator-released ticks) | realtime (the board's periodic clock)
     hogs: int = 0  # CPU-hog processes beside the flight (-1: one per CPU): the reproducibility twin
+    mismatch: bool = False  # the plant flies the truth the campaign draws from seed (docs/campaign.md)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -52,17 +53,22 @@ DRILLS: tuple[tuple[str, int, str, int], ...] = (
     ("drill-encoder-stick", 105, "encoder-stick", 1),
 )
 UPLOAD_CUT = RunDef("drill-upload-cut", "upload-cut", 106)
+# Mismatch runs (the reality gap, docs/campaign.md): the campaign's truth of these seeds, its drift at
+# release and camera bias; graded against the campaign's target (both end within it in the campaign
+# of the rig's firmware configuration, `make campaign CAMPAIGN_ARGS=--rig`).
+MISMATCH_SEEDS = (8, 13)
 
 
 def default_runs(n: int, n_ff_off: int, drills: bool) -> list[RunDef]:
     """The real-time flight first (the machine is quietest then), the n nominal runs, the twin of
     nominal-2 beside one CPU hog per core (it must log byte for byte what nominal-2 logged), the
-    feed-forward-off runs, the drills."""
+    feed-forward-off runs, the mismatch runs, the drills."""
     runs = [RunDef("realtime-1", "track", 1, clock="realtime")]
     runs += [RunDef(f"nominal-{i}", "track", i) for i in range(1, n + 1)]
     if n >= 2:
         runs.append(RunDef("repro-2", "track", 2, hogs=-1))
     runs += [RunDef(f"ff-off-{i}", "track", i, feedforward=0) for i in range(1, n_ff_off + 1)]
+    runs += [RunDef(f"mismatch-{s}", "track", s, mismatch=True) for s in MISMATCH_SEEDS]
     if drills:
         runs += [
             RunDef(name, "drill", seed, fault={"kind": kind, "at_s": START_AT_S, "joint": joint})

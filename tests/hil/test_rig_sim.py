@@ -1,4 +1,4 @@
-"""HIL rig, plant side without a bus: the plant process fed scripted firmware frames (nominal and mismatch)."""
+"""HIL rig, plant side without a bus: the plant process fed scripted firmware frames (nominal, mismatch)."""
 
 from __future__ import annotations
 
