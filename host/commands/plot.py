@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -380,6 +381,49 @@ def run(args: argparse.Namespace) -> int:
     for line in t2.lines([f"Run {i + 1}" for i in range(len(runs))], what):
         print(line)
     for i, r in enumerate(runs):
-        print(f"  Run {i + 1}: {r.path}")
+        print(f"  Run {i + 1}: {r.path}{provenance_note(r.path)}")
+    for warning in provenance_warnings(runs, args.reference, args.scenario):
+        print(f"host plot: warning: {warning}", file=sys.stderr)
     print(f"figures written to {', '.join(map(str, paths))}")
     return 0
+
+
+def provenance_note(log: Path) -> str:
+    """ " (scenario ..., trajectory ...)" from a run log's provenance lines, "" without them."""
+    from host.link import provenance
+
+    head = provenance.of_file(log)
+    parts = [f"scenario {head['scenario']}"] if head.get("scenario") else []
+    if head.get("traj_sha"):
+        parts.append(f"trajectory {head['traj_sha'][:16]}")
+    return f" ({', '.join(parts)})" if parts else ""
+
+
+def provenance_warnings(runs: list[Run], reference: Path | None, scenario: Path | None) -> list[str]:
+    """Where a run log's provenance lines say it flew another trajectory than --reference, or was
+    planned from another scenario file than --scenario (by SHA-256)."""
+    import hashlib
+
+    from host.link import provenance, trajcsv
+
+    ref_sha = sc_sha = ""
+    if reference is not None:
+        try:
+            table = trajcsv.read_csv(reference)
+            ref_sha = trajcsv.encode_image(table, trajcsv.sample_rate(table, reference))[32:64].hex()
+        except UsageError:
+            ref_sha = ""  # not an uploadable trajectory: nothing to compare
+    if scenario is not None:
+        sc_sha = hashlib.sha256(scenario.read_bytes()).hexdigest()
+    out = []
+    for i, r in enumerate(runs):
+        head = provenance.of_file(r.path)
+        if ref_sha and head.get("traj_sha") and head["traj_sha"] != ref_sha:
+            out.append(
+                f"run {i + 1} flew trajectory {head['traj_sha'][:16]}..., not {reference} ({ref_sha[:16]}...)"
+            )
+        if sc_sha and head.get("scenario_sha") and head["scenario_sha"] != sc_sha:
+            out.append(
+                f"run {i + 1} was planned from another scenario file than {scenario} ({head['scenario']})"
+            )
+    return out

@@ -153,3 +153,58 @@ def test_a_log_that_never_ran_names_its_states(
     err = capsys.readouterr().err
     assert "no row logged while running (states in the log: enabling)" in err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_provenance_of_the_logs_checked_against_reference_and_scenario(
+    flown: tuple[Path, list[Path]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import hashlib
+
+    from host.link import trajcsv
+
+    traj, logs = flown
+    table = trajcsv.read_csv(traj)
+    image_sha = trajcsv.encode_image(table, trajcsv.sample_rate(table, traj))[32:64].hex()
+    paper_sha = hashlib.sha256(PAPER.read_bytes()).hexdigest()
+    lines = logs[0].read_text().splitlines()
+
+    def with_header(name: str, traj_sha: str, scenario_sha: str) -> Path:
+        head = [
+            f"# traj_sha: {traj_sha}",
+            "# scenario: paper",
+            f"# scenario_sha: {scenario_sha}",
+            "# planner: x",
+        ]
+        p = tmp_path / name
+        p.write_text("\n".join([lines[0], *head, *lines[1:]]) + "\n")
+        return p
+
+    good = with_header("good.csv", image_sha, paper_sha)
+    argv = [
+        "plot",
+        str(good),
+        "--reference",
+        str(traj),
+        "--scenario",
+        str(PAPER),
+        "-o",
+        str(tmp_path / "g.png"),
+    ]
+    assert main(argv) == 0
+    out = capsys.readouterr()
+    assert f"(scenario paper, trajectory {image_sha[:16]})" in out.out and "warning" not in out.err
+    other = with_header("other.csv", "ab" * 32, "cd" * 32)
+    argv = [
+        "plot",
+        str(other),
+        "--reference",
+        str(traj),
+        "--scenario",
+        str(PAPER),
+        "-o",
+        str(tmp_path / "o.png"),
+    ]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert f"run 1 flew trajectory abababababababab..., not {traj}" in err
+    assert f"run 1 was planned from another scenario file than {PAPER}" in err
