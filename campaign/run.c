@@ -173,6 +173,7 @@ int cmp_run(const cmp_setup *s, uint64_t seed, cmp_result *r, FILE *path, int de
         abort_code |= hilp_drive_configure(d, 0x1005, 0, cfg->sync_cob_id);
         abort_code |= hilp_drive_configure(d, 0x1400, 1, jc->rpdo_cob_id);
         abort_code |= hilp_drive_configure(d, 0x1800, 1, jc->tpdo_cob_id);
+        abort_code |= hilp_drive_configure(d, 0x1801, 1, jc->tpdo2_cob_id);
         abort_code |= hilp_drive_configure(d, 0x1016, 1, (int64_t)((cfg->master_node_id << 16) | 300u));
     }
     if (abort_code)

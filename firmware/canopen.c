@@ -6,56 +6,144 @@
 
 static const double two_pi = 6.28318530717958647692;
 
-static void put16(uint8_t *p, uint16_t v)
+static const uint32_t RPDO1_MAP[] = {0x60400010u, 0x60710010u};
+static const uint32_t TPDO1_MAP[] = {0x60410010u, 0x60640020u};
+static const uint32_t TPDO2_MAP[] = {0x606C0020u};
+
+uint32_t co_pdo_layout(int tx, int n, const uint32_t **map)
 {
-    p[0] = (uint8_t)v;
-    p[1] = (uint8_t)(v >> 8);
+    *map = NULL;
+    if (!tx && n == 0) {
+        *map = RPDO1_MAP;
+        return sizeof RPDO1_MAP / sizeof RPDO1_MAP[0];
+    }
+    if (tx && n == 0) {
+        *map = TPDO1_MAP;
+        return sizeof TPDO1_MAP / sizeof TPDO1_MAP[0];
+    }
+    if (tx && n == 1) {
+        *map = TPDO2_MAP;
+        return sizeof TPDO2_MAP / sizeof TPDO2_MAP[0];
+    }
+    return 0;
 }
-static uint16_t get16(const uint8_t *p)
+
+uint8_t co_pdo_len(int tx, int n)
 {
-    return (uint16_t)(p[0] | (p[1] << 8));
+    const uint32_t *m;
+    uint32_t k = co_pdo_layout(tx, n, &m), bits = 0;
+    for (uint32_t i = 0; i < k; i++)
+        bits += m[i] & 0xFFu;
+    return (uint8_t)(bits / 8);
+}
+
+uint32_t co_pdo_cob_id(const struct fw_joint_config *jc, int tx, int n)
+{
+    if (!tx) return n == 0 ? jc->rpdo_cob_id : 0;
+    return n == 0 ? jc->tpdo_cob_id : n == 1 ? jc->tpdo2_cob_id : 0;
+}
+
+static void put_le(uint8_t *p, uint32_t v, int bytes)
+{
+    for (int i = 0; i < bytes; i++)
+        p[i] = (uint8_t)(v >> (8 * i));
+}
+
+static uint32_t get_le(const uint8_t *p, int bytes)
+{
+    uint32_t v = 0;
+    for (int i = 0; i < bytes; i++)
+        v |= (uint32_t)p[i] << (8 * i);
+    return v;
 }
 
 void co_pack_rpdo(uint32_t cob_id, const struct co_rpdo *p, struct fw_can_frame *f)
 {
+    const uint32_t *m;
+    uint32_t k = co_pdo_layout(0, 0, &m), at = 0;
     memset(f, 0, sizeof *f);
     f->id = cob_id;
-    f->len = CO_RPDO_LEN;
-    put16(f->data, p->controlword);
-    put16(f->data + 2, (uint16_t)p->target_torque_pm);
-    f->data[4] = (uint8_t)p->mode;
+    for (uint32_t i = 0; i < k; i++) {
+        int bytes = (int)(m[i] & 0xFFu) / 8;
+        uint16_t index = (uint16_t)(m[i] >> 16);
+        uint32_t v = index == 0x6040   ? p->controlword
+                     : index == 0x6071 ? (uint16_t)p->target_torque_pm
+                     : index == 0x6060 ? (uint8_t)p->mode
+                                       : 0u;
+        put_le(f->data + at, v, bytes);
+        at += (uint32_t)bytes;
+    }
+    f->len = (uint8_t)at;
 }
 
 int co_unpack_rpdo(const struct fw_can_frame *f, struct co_rpdo *p)
 {
-    if (f->len != CO_RPDO_LEN) return -1;
-    p->controlword = get16(f->data);
-    p->target_torque_pm = (int16_t)get16(f->data + 2);
-    p->mode = (int8_t)f->data[4];
+    const uint32_t *m;
+    uint32_t k = co_pdo_layout(0, 0, &m), at = 0;
+    if (f->len != co_pdo_len(0, 0)) return -1;
+    for (uint32_t i = 0; i < k; i++) {
+        int bytes = (int)(m[i] & 0xFFu) / 8;
+        uint32_t v = get_le(f->data + at, bytes);
+        switch (m[i] >> 16) {
+        case 0x6040:
+            p->controlword = (uint16_t)v;
+            break;
+        case 0x6071:
+            p->target_torque_pm = (int16_t)v;
+            break;
+        case 0x6060:
+            p->mode = (int8_t)v;
+            break;
+        default:
+            break;
+        }
+        at += (uint32_t)bytes;
+    }
     return 0;
 }
 
-void co_pack_tpdo(uint32_t cob_id, const struct co_tpdo *p, struct fw_can_frame *f)
+void co_pack_tpdo(int n, uint32_t cob_id, const struct co_tpdo *p, struct fw_can_frame *f)
 {
+    const uint32_t *m;
+    uint32_t k = co_pdo_layout(1, n, &m), at = 0;
     memset(f, 0, sizeof *f);
     f->id = cob_id;
-    f->len = CO_TPDO_LEN;
-    put16(f->data, p->statusword);
-    uint32_t pos = (uint32_t)p->position;
-    for (int i = 0; i < 4; i++)
-        f->data[2 + i] = (uint8_t)(pos >> (8 * i));
-    put16(f->data + 6, (uint16_t)p->velocity);
+    for (uint32_t i = 0; i < k; i++) {
+        int bytes = (int)(m[i] & 0xFFu) / 8;
+        uint16_t index = (uint16_t)(m[i] >> 16);
+        uint32_t v = index == 0x6041   ? p->statusword
+                     : index == 0x6064 ? (uint32_t)p->position
+                     : index == 0x606C ? (uint32_t)p->velocity
+                                       : 0u;
+        put_le(f->data + at, v, bytes);
+        at += (uint32_t)bytes;
+    }
+    f->len = (uint8_t)at;
 }
 
-int co_unpack_tpdo(const struct fw_can_frame *f, struct co_tpdo *p)
+int co_unpack_tpdo(int n, const struct fw_can_frame *f, struct co_tpdo *p)
 {
-    if (f->len != CO_TPDO_LEN) return -1;
-    p->statusword = get16(f->data);
-    uint32_t pos = 0;
-    for (int i = 0; i < 4; i++)
-        pos |= (uint32_t)f->data[2 + i] << (8 * i);
-    p->position = (int32_t)pos;
-    p->velocity = (int16_t)get16(f->data + 6);
+    const uint32_t *m;
+    uint32_t k = co_pdo_layout(1, n, &m), at = 0;
+    if (k == 0 || f->len != co_pdo_len(1, n)) return -1;
+    for (uint32_t i = 0; i < k; i++) {
+        int bytes = (int)(m[i] & 0xFFu) / 8;
+        uint32_t v = get_le(f->data + at, bytes);
+        switch (m[i] >> 16) {
+        case 0x6041:
+            p->statusword = (uint16_t)v;
+            break;
+        case 0x6064:
+            p->position = (int32_t)v;
+            break;
+        case 0x606C:
+            p->velocity = (int32_t)v;
+            break;
+        default:
+            break;
+        }
+        at += (uint32_t)bytes;
+    }
     return 0;
 }
 
@@ -158,7 +246,7 @@ double co_joint_angle_rad(const struct fw_joint_config *jc, int32_t position)
     return (double)jc->direction * two_pi * ((double)position - jc->encoder_offset_counts) / jc->encoder_counts_per_rev;
 }
 
-double co_joint_rate_rad_s(const struct fw_joint_config *jc, int16_t velocity)
+double co_joint_rate_rad_s(const struct fw_joint_config *jc, int32_t velocity)
 {
     return (double)jc->direction * (double)velocity * jc->velocity_lsb_rpm * (two_pi / 60.0) / jc->gear_ratio;
 }
@@ -181,11 +269,11 @@ int32_t co_joint_angle_to_position(const struct fw_joint_config *jc, double thet
     return (int32_t)lrint(sat(p, 2147483647.0));
 }
 
-int16_t co_joint_rate_to_velocity(const struct fw_joint_config *jc, double rate_rad_s)
+int32_t co_joint_rate_to_velocity(const struct fw_joint_config *jc, double rate_rad_s)
 {
     double v = (double)jc->direction * rate_rad_s * jc->gear_ratio / (two_pi / 60.0) / jc->velocity_lsb_rpm;
     if (!isfinite(v)) return 0;
-    return (int16_t)lrint(sat(v, 32767.0));
+    return (int32_t)lrint(sat(v, 2147483647.0));
 }
 
 double co_pm_to_torque_Nm(const struct fw_joint_config *jc, int16_t pm)

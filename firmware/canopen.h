@@ -39,9 +39,7 @@ enum {
     CO_HB_BOOTUP = 0x00,
     CO_HB_STOPPED = 0x04,
     CO_HB_OPERATIONAL = 0x05,
-    CO_HB_PRE_OPERATIONAL = 0x7F,
-    CO_RPDO_LEN = 5,
-    CO_TPDO_LEN = 8
+    CO_HB_PRE_OPERATIONAL = 0x7F
 };
 
 /* CiA 402 controlwords (docs/can.md, section 7) */
@@ -72,25 +70,43 @@ enum cia402_state {
     CIA402_UNKNOWN
 };
 
-/* RPDO1: controlword, target torque (per mille of rated torque), mode 10. */
+/* The firmware's process data (docs/can.md sections 4-5): the one declaration of its PDO layout,
+ * which the packing below, the boot-up's checks and the DCF check follow.
+ *   RPDO1 (0x1400/0x1600): 0x6040 controlword, 0x6071 target torque
+ *   TPDO1 (0x1800/0x1A00): 0x6041 statusword, 0x6064 position actual value
+ *   TPDO2 (0x1801/0x1A01): 0x606C velocity actual value
+ * Mapping entries are index << 16 | sub << 8 | bits (CiA 301). */
+enum { CO_N_RPDO = 1, CO_N_TPDO = 2 };
+/* Mapping of the firmware's PDO (tx 0: RPDO, 1: TPDO; n 0 = PDO1) in *map: the entry count, 0 for a
+ * PDO the firmware does not use. */
+uint32_t co_pdo_layout(int tx, int n, const uint32_t **map);
+/* Bytes of that PDO. */
+uint8_t co_pdo_len(int tx, int n);
+/* COB-ID the firmware uses for it (jointN_rpdo_cob_id, _tpdo_cob_id, _tpdo2_cob_id), 0 if none. */
+uint32_t co_pdo_cob_id(const struct fw_joint_config *jc, int tx, int n);
+
+/* RPDO1: controlword, target torque (per mille of rated torque); mode: 0x6060 where mapped (the
+ * firmware's layout does not: the boot-up writes 10 by SDO). */
 struct co_rpdo {
     uint16_t controlword;
     int16_t target_torque_pm;
     int8_t mode;
 };
-/* TPDO1: statusword, position actual (increments), 16-bit velocity (velocity_lsb_rpm units). */
+/* The drive's TPDO contents: statusword, position actual (increments), velocity actual
+ * (velocity_lsb_rpm units, 0x606C). */
 struct co_tpdo {
     uint16_t statusword;
     int32_t position;
-    int16_t velocity;
+    int32_t velocity;
 };
 
 void co_pack_rpdo(uint32_t cob_id, const struct co_rpdo *p, struct fw_can_frame *f);
-/* 0, or -1 if the frame is not 5 bytes long. */
+/* 0, or -1 if the frame's length is not RPDO1's. */
 int co_unpack_rpdo(const struct fw_can_frame *f, struct co_rpdo *p);
-void co_pack_tpdo(uint32_t cob_id, const struct co_tpdo *p, struct fw_can_frame *f);
-/* 0, or -1 if the frame is not 8 bytes long. */
-int co_unpack_tpdo(const struct fw_can_frame *f, struct co_tpdo *p);
+/* TPDO n (0, 1) with the objects it maps from p. */
+void co_pack_tpdo(int n, uint32_t cob_id, const struct co_tpdo *p, struct fw_can_frame *f);
+/* The objects TPDO n maps into p (the others are left alone): 0, or -1 if the length is not TPDO n's. */
+int co_unpack_tpdo(int n, const struct fw_can_frame *f, struct co_tpdo *p);
 void co_nmt(uint8_t command, uint8_t node, struct fw_can_frame *f);
 /* SYNC; counter 0: no data (DLC 0), else the CiA 301 counter byte (DLC 1). */
 void co_sync(uint32_t cob_id, uint8_t counter, struct fw_can_frame *f);
@@ -108,12 +124,12 @@ uint16_t cia402_enable_controlword(enum cia402_state s);
 
 /* Scaling of docs/can.md sections 4-5 for joint j's config. */
 double co_joint_angle_rad(const struct fw_joint_config *jc, int32_t position);
-double co_joint_rate_rad_s(const struct fw_joint_config *jc, int16_t velocity);
+double co_joint_rate_rad_s(const struct fw_joint_config *jc, int32_t velocity);
 /* Joint torque [N m] to target torque per mille, rounded and saturated to INTEGER16. */
 int16_t co_torque_to_pm(const struct fw_joint_config *jc, double tau_Nm);
 /* Inverses, for the simulated drives and the tests. */
 int32_t co_joint_angle_to_position(const struct fw_joint_config *jc, double theta_rad);
-int16_t co_joint_rate_to_velocity(const struct fw_joint_config *jc, double rate_rad_s);
+int32_t co_joint_rate_to_velocity(const struct fw_joint_config *jc, double rate_rad_s);
 double co_pm_to_torque_Nm(const struct fw_joint_config *jc, int16_t pm);
 
 #endif /* FW_CANOPEN_H */

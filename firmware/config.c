@@ -24,6 +24,7 @@ void fw_config_defaults(struct fw_config *c)
     c->master_heartbeat_ms = 100;
     c->heartbeat_timeout_ms = 300;
     c->boot_timeout_ms = 3000;
+    c->nmt_reset_communication = 1;
     c->enable_timeout_ms = 500;
     c->stop_timeout_ms = 200;
     c->tpdo_max_missed_cycles = 3;
@@ -66,6 +67,7 @@ void fw_config_defaults(struct fw_config *c)
         jc->node_id = (uint32_t)(j + 1);
         jc->rpdo_cob_id = 0x200u + jc->node_id;
         jc->tpdo_cob_id = 0x180u + jc->node_id;
+        jc->tpdo2_cob_id = 0x280u + jc->node_id;
         jc->encoder_counts_per_rev = 524288.0; /* 19-bit absolute encoder */
         jc->encoder_offset_counts = 0.0;
         jc->direction = 1;
@@ -106,6 +108,7 @@ static const struct fw_key global_keys[] = {
     KU(master_heartbeat_ms),
     KU(heartbeat_timeout_ms),
     KU(boot_timeout_ms),
+    KI(nmt_reset_communication),
     KU(enable_timeout_ms),
     KU(stop_timeout_ms),
     KU(tpdo_max_missed_cycles),
@@ -155,11 +158,17 @@ static const struct fw_key global_keys[] = {
 #define JU(f) {#f, FW_KEY_U32, offsetof(struct fw_joint_config, f), 0}
 #define JI(f) {#f, FW_KEY_I32, offsetof(struct fw_joint_config, f), 0}
 #define JD(f) {#f, FW_KEY_F64, offsetof(struct fw_joint_config, f), 0}
+#define JS(f) {#f, FW_KEY_STR, offsetof(struct fw_joint_config, f), sizeof(((struct fw_joint_config *)0)->f)}
 
 static const struct fw_key joint_keys[] = {
     JU(node_id),
     JU(rpdo_cob_id),
     JU(tpdo_cob_id),
+    JU(tpdo2_cob_id),
+    JS(dcf),
+    JU(device_type),
+    JU(vendor_id),
+    JU(product_code),
     JD(encoder_counts_per_rev),
     JD(encoder_offset_counts),
     JI(direction),
@@ -348,6 +357,7 @@ int fw_config_parse(struct fw_config *c, const char *text, char *err, size_t err
         if (!set_on[key_index(JK(k, j + 1, "node_id"))]) continue;
         if (!set_on[key_index(JK(k, j + 1, "rpdo_cob_id"))]) jc->rpdo_cob_id = 0x200u + jc->node_id;
         if (!set_on[key_index(JK(k, j + 1, "tpdo_cob_id"))]) jc->tpdo_cob_id = 0x180u + jc->node_id;
+        if (!set_on[key_index(JK(k, j + 1, "tpdo2_cob_id"))]) jc->tpdo2_cob_id = 0x280u + jc->node_id;
     }
     return check(c, set_on, err, err_cap);
 }
@@ -533,6 +543,8 @@ static int check_joint(const struct fw_config *c, int j, const struct ck *ck)
         "joint%d_rpdo_cob_id must be 0x181..0x57F", n);
     REQ(jc->tpdo_cob_id >= 0x181 && jc->tpdo_cob_id <= 0x57F, JK(a, n, "tpdo_cob_id"), NULL,
         "joint%d_tpdo_cob_id must be 0x181..0x57F", n);
+    REQ(jc->tpdo2_cob_id >= 0x181 && jc->tpdo2_cob_id <= 0x57F, JK(a, n, "tpdo2_cob_id"), NULL,
+        "joint%d_tpdo2_cob_id must be 0x181..0x57F", n);
     REQ(jc->encoder_counts_per_rev >= 256.0 && jc->encoder_counts_per_rev <= 1073741824.0 &&
             jc->encoder_counts_per_rev == floor(jc->encoder_counts_per_rev),
         JK(a, n, "encoder_counts_per_rev"), NULL, "joint%d_encoder_counts_per_rev must be an integer in 256..2^30", n);
@@ -605,8 +617,8 @@ static int check_robot(const struct fw_config *c, const struct ck *ck)
 /* Every COB-id the firmware sends or receives is distinct, and none is a heartbeat (0x700 + node). */
 static int check_cob_ids(const struct fw_config *c, const struct ck *ck)
 {
-    uint32_t ids[2 + 3 * FW_NJ];
-    char names[2 + 3 * FW_NJ][40];
+    uint32_t ids[2 + 4 * FW_NJ];
+    char names[2 + 4 * FW_NJ][40];
     int nids = 0;
     ids[nids] = c->sync_cob_id;
     snprintf(names[nids++], sizeof names[0], "sync_cob_id");
@@ -618,6 +630,8 @@ static int check_cob_ids(const struct fw_config *c, const struct ck *ck)
         snprintf(names[nids++], sizeof names[0], "joint%d_rpdo_cob_id", j + 1);
         ids[nids] = jc->tpdo_cob_id;
         snprintf(names[nids++], sizeof names[0], "joint%d_tpdo_cob_id", j + 1);
+        ids[nids] = jc->tpdo2_cob_id;
+        snprintf(names[nids++], sizeof names[0], "joint%d_tpdo2_cob_id", j + 1);
         ids[nids] = 0x080u + jc->node_id; /* EMCY */
         snprintf(names[nids++], sizeof names[0], "joint%d_node_id", j + 1);
     }

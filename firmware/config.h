@@ -23,12 +23,17 @@ struct fw_joint_config {
     uint32_t node_id;              /* CANopen node id 1..127 */
     uint32_t rpdo_cob_id;          /* RPDO1 COB-id (default 0x200 + node) */
     uint32_t tpdo_cob_id;          /* TPDO1 COB-id (default 0x180 + node) */
+    uint32_t tpdo2_cob_id;         /* TPDO2 COB-id (default 0x280 + node) */
+    char dcf[256];                 /* CiA 306 DCF/EDS the boot-up configures the drive from ("": none) */
+    uint32_t device_type;          /* expected 0x1000 (0: not checked) */
+    uint32_t vendor_id;            /* expected 0x1018 sub 1 (0: not checked) */
+    uint32_t product_code;         /* expected 0x1018 sub 2 (0: not checked) */
     double encoder_counts_per_rev; /* absolute joint encoder increments per revolution */
     double encoder_offset_counts;  /* position actual value at theta = 0 */
     int32_t direction;             /* +1 or -1: sign between drive and joint (theta of eq. 1) */
     double gear_ratio;             /* harmonic drive ratio, motor turns per joint turn */
     double rated_torque_mNm;       /* motor rated torque (drive 0x6076), mN m */
-    double velocity_lsb_rpm;       /* motor rpm per LSB of the 16-bit velocity object 0x2C01 */
+    double velocity_lsb_rpm;       /* motor rpm per LSB of the velocity actual value 0x606C */
     double min_rad, max_rad;       /* joint position limits */
     double rate_max_rad_s;         /* measured joint rate limit (fault) */
     double rate_cmd_max_rad_s;     /* saturation of the eq. (23) joint rate command */
@@ -53,6 +58,7 @@ struct fw_config {
     uint32_t master_heartbeat_ms;
     uint32_t heartbeat_timeout_ms; /* drive heartbeat consumer time */
     uint32_t boot_timeout_ms;
+    int32_t nmt_reset_communication; /* 1: boot-up starts with NMT Reset communication of each drive */
     uint32_t enable_timeout_ms;
     uint32_t stop_timeout_ms;
     uint32_t tpdo_max_missed_cycles;

@@ -19,12 +19,26 @@ int fw_core_init(struct fw_core *c, const struct fw_config *cfg, const ffd_param
     c->period_ns = 1000000000ull / cfg->rate_hz;
     c->state = FW_STATE_BOOT;
     for (int j = 0; j < FW_NJ; j++) {
-        cia402_drive_init(&c->drive[j].cia);
-        c->drive[j].nmt.start_due = 1;
+        struct fw_drive *d = &c->drive[j];
+        cia402_drive_init(&d->cia);
+        d->nmt.start_due = 1;
         const struct fw_joint_config *jc = &cfg->joint[j];
+        if (co_boot_plan_build(&d->plan, cfg, j, NULL, NULL, 0) != 0) return -1;
+        co_boot_restart(&d->boot, (uint8_t)jc->node_id, cfg->nmt_reset_communication, 0);
         c->pid[j] = (fw_pid){jc->kp_Nm_per_rad,   jc->ki_Nm_per_rad_s, jc->kd_Nm_s_per_rad,
                              jc->integral_max_Nm, jc->torque_max_Nm,   0.0};
     }
+    return 0;
+}
+
+int fw_core_set_dcf(struct fw_core *c, int joint, const struct co_dcf *dcf, char *err, size_t cap)
+{
+    if (joint < 0 || joint >= FW_NJ) return -1;
+    struct fw_drive *d = &c->drive[joint];
+    if (co_boot_check_dcf(dcf, c->cfg, joint, err, cap) != 0 ||
+        co_boot_plan_build(&d->plan, c->cfg, joint, dcf, err, cap) != 0)
+        return -1;
+    co_boot_restart(&d->boot, (uint8_t)c->cfg->joint[joint].node_id, c->cfg->nmt_reset_communication, 0);
     return 0;
 }
 
@@ -46,12 +60,16 @@ static void set_state(struct fw_core *c, enum fw_state s, uint64_t now)
 
 /* Latch a fault: the reaction (quick stop, zero torque) is applied by the
  * output stage of this same cycle. */
-static void latch(struct fw_core *c, uint32_t bit, uint32_t node, uint32_t code, uint64_t now)
+static void latch_detail(struct fw_core *c, uint32_t bit, uint32_t node, uint32_t code, uint32_t object,
+                         uint32_t expected, uint32_t abort, uint64_t now)
 {
     if (!(c->faults & bit) && c->first_fault == 0) {
         c->first_fault = bit;
         c->fault_node = node;
         c->fault_code = code;
+        c->fault_object = object;
+        c->fault_expected = expected;
+        c->fault_abort = abort;
         c->fault_cycle = c->cycle;
     }
     c->faults |= bit;
@@ -60,6 +78,30 @@ static void latch(struct fw_core *c, uint32_t bit, uint32_t node, uint32_t code,
         if (c->run_active) c->log_tail = 250;
         set_state(c, FW_STATE_FAULT, now);
     }
+}
+
+static void latch(struct fw_core *c, uint32_t bit, uint32_t node, uint32_t code, uint64_t now)
+{
+    latch_detail(c, bit, node, code, 0, 0, 0, now);
+}
+
+/* Drive j's boot-up (boot.h) reported ev: a failure latches its fault with the object, the expected
+ * and the actual value (or the SDO abort code); the end lets NMT Start go out. */
+static void boot_event(struct fw_core *c, int j, enum co_boot_event ev, uint64_t now)
+{
+    struct fw_drive *d = &c->drive[j];
+    if (ev == CO_BOOT_FINISHED) {
+        d->nmt.start_due = 1;
+        return;
+    }
+    if (ev != CO_BOOT_FAILED_NOW) return;
+    const struct co_boot *b = &d->boot;
+    uint32_t bit = b->failure == CO_BOOT_F_NO_BOOTUP  ? FW_FAULT_HEARTBEAT
+                   : b->failure == CO_BOOT_F_IDENTITY ? FW_FAULT_IDENTITY
+                                                      : FW_FAULT_DRIVE_CONFIG;
+    uint32_t object = b->failure == CO_BOOT_F_NO_BOOTUP ? 0 : (uint32_t)b->fail_index << 8 | b->fail_sub;
+    latch_detail(c, bit, c->cfg->joint[j].node_id, b->fail_abort ? b->fail_abort : b->fail_actual, object,
+                 b->fail_expected, b->fail_abort, now);
 }
 
 /* Before enable, per drive by SDO (docs/can.md section 7): the mode 0x6061 is cyclic synchronous
@@ -144,22 +186,31 @@ static int drive_frame(struct fw_core *c, int j, const struct fw_can_frame *f, u
 {
     const struct fw_joint_config *jc = &c->cfg->joint[j];
     struct fw_drive *d = &c->drive[j];
-    if (f->id == jc->tpdo_cob_id) {
-        (void)cia402_drive_rx_tpdo(&d->cia, f); /* a wrong length is ignored: missing TPDOs are supervised */
-        return 0;
-    }
+    for (int n = 0; n < CO_N_TPDO; n++)
+        if (f->id == co_pdo_cob_id(jc, 1, n)) {
+            (void)cia402_drive_rx_tpdo(&d->cia, n, f); /* a wrong length is ignored: missing TPDOs are supervised */
+            return 0;
+        }
     if (f->id == CO_EMCY_BASE + jc->node_id) {
         uint16_t code = co_emcy_consumer_rx(&d->emcy, f);
         if (code != 0) latch(c, FW_FAULT_EMCY, jc->node_id, code, now);
         return 0;
     }
     if (f->id == CO_SDO_RX_BASE + jc->node_id) {
-        check_frame(c, j, f, now);
+        if (co_boot_done(&d->boot)) {
+            check_frame(c, j, f, now);
+        } else {
+            int have_tx = 0;
+            enum co_boot_event ev = co_boot_rx(&d->boot, &d->plan, f, now, &d->boot_tx, &have_tx);
+            d->boot_tx_due |= have_tx;
+            boot_event(c, j, ev, now);
+        }
         return 0;
     }
     if (f->id == CO_HEARTBEAT_BASE + jc->node_id) {
         int st = co_hb_consumer_rx(&d->hb, f, now);
-        if (st >= 0 && st != CO_HB_OPERATIONAL) { /* boot-up (drive reset), stopped or pre-operational */
+        if (st == CO_HB_BOOTUP) co_boot_bootup(&d->boot, now); /* configured (again) before NMT Start */
+        if (st >= 0 && st != CO_HB_OPERATIONAL) {              /* boot-up (drive reset), stopped or pre-operational */
             d->nmt.start_due = 1;
             if (c->state != FW_STATE_BOOT) latch(c, FW_FAULT_HEARTBEAT, jc->node_id, (uint32_t)st, now);
         }
@@ -309,10 +360,19 @@ static void handle_command(struct fw_core *c, const struct fw_in *in)
     case FW_CMD_RESET_FAULTS:
         if (c->state == FW_STATE_FAULT || (c->state == FW_STATE_BOOT && c->faults)) {
             c->faults = c->first_fault = c->fault_node = c->fault_code = 0;
+            c->fault_object = c->fault_expected = c->fault_abort = 0;
             c->fault_cycle = 0;
             c->reset_phase = 1;
             c->log_tail = 0;
-            set_state(c, FW_STATE_IDLE, in->now_ns);
+            int booted = 1;
+            for (int j = 0; j < FW_NJ; j++) { /* a failed boot-up starts again */
+                struct fw_drive *d = &c->drive[j];
+                if (d->boot.phase == CO_BOOT_FAILED)
+                    co_boot_restart(&d->boot, (uint8_t)c->cfg->joint[j].node_id, c->cfg->nmt_reset_communication,
+                                    in->now_ns);
+                if (!co_boot_done(&d->boot)) booted = 0;
+            }
+            set_state(c, booted ? FW_STATE_IDLE : FW_STATE_BOOT, in->now_ns);
             c->cmd_result = FW_CMD_OK;
         } else if (c->state == FW_STATE_IDLE) {
             /* Nothing latched, but a drive may still be in Fault (e.g. it faulted while the
@@ -489,6 +549,15 @@ static void stage_drives(struct fw_core *c, const struct fw_in *in)
     uint64_t now = in->now_ns;
     for (uint32_t i = 0; i < in->n_frames && i < FW_IN_MAX_FRAMES; i++)
         handle_frame(c, &in->frames[i], now);
+    for (int j = 0; j < FW_NJ; j++) { /* boot-up: one SDO transfer at a time per drive, none once done */
+        struct fw_drive *d = &c->drive[j];
+        if (co_boot_done(&d->boot) || d->boot.phase == CO_BOOT_FAILED) continue;
+        int have_tx = 0;
+        enum co_boot_event ev =
+            co_boot_poll(&d->boot, &d->plan, now, (uint64_t)cfg->boot_timeout_ms * ms_ns, &d->boot_tx, &have_tx);
+        d->boot_tx_due |= have_tx;
+        boot_event(c, j, ev, now);
+    }
     for (int j = 0; j < FW_NJ; j++) {
         struct fw_drive *d = &c->drive[j];
         uint32_t node = cfg->joint[j].node_id;
@@ -597,16 +666,21 @@ static void stage_limits(struct fw_core *c, uint64_t now)
 /* BOOT: every drive operational (heartbeat) with a first TPDO, else a fault after boot_timeout_ms. */
 static void boot_step(struct fw_core *c, uint64_t now)
 {
-    int hb_ok = 1, ready = 1;
+    int hb_ok = 1, ready = 1, configuring = -1;
     for (int j = 0; j < FW_NJ; j++) {
         if (!co_hb_consumer_operational(&c->drive[j].hb)) hb_ok = 0;
         if (!c->drive[j].cia.tpdo_seen) ready = 0;
+        if (!co_boot_done(&c->drive[j].boot) && configuring < 0) configuring = j;
     }
     if (c->faults) return;
-    if (ready && hb_ok)
+    if (ready && hb_ok && configuring < 0)
         set_state(c, FW_STATE_IDLE, now);
-    else if (now - c->state_since_ns > (uint64_t)c->cfg->boot_timeout_ms * ms_ns)
-        latch(c, hb_ok ? FW_FAULT_TPDO : FW_FAULT_HEARTBEAT, 0, 0, now);
+    else if (now - c->state_since_ns > (uint64_t)c->cfg->boot_timeout_ms * ms_ns) {
+        if (configuring >= 0) /* its boot-up still under way (code: the step it is at) */
+            latch(c, FW_FAULT_DRIVE_CONFIG, c->cfg->joint[configuring].node_id, c->drive[configuring].boot.step, now);
+        else
+            latch(c, hb_ok ? FW_FAULT_TPDO : FW_FAULT_HEARTBEAT, 0, 0, now);
+    }
 }
 
 /* SHUTDOWN: quick stop for at least shutdown_cycles cycles and until every drive's quick stop is over
@@ -690,8 +764,14 @@ static void stage_outputs(struct fw_core *c, uint64_t now, struct fw_out *out)
 {
     const struct fw_config *cfg = c->cfg;
     struct fw_can_frame f;
+    for (int j = 0; j < FW_NJ; j++) { /* NMT Reset communication, then the boot-up's SDO requests */
+        if (!c->drive[j].boot_tx_due) continue;
+        emit(out, &c->drive[j].boot_tx);
+        c->drive[j].boot_tx_due = 0;
+    }
     for (int j = 0; j < FW_NJ && c->state != FW_STATE_SHUTDOWN; j++) {
         struct fw_drive *d = &c->drive[j];
+        if (!co_boot_done(&d->boot)) continue; /* configured first, then started */
         if (co_nmt_start_due(&d->nmt, co_hb_consumer_operational(&d->hb), now, 500 * ms_ns)) {
             co_nmt(CO_NMT_START, (uint8_t)cfg->joint[j].node_id, &f);
             emit(out, &f);
@@ -805,6 +885,9 @@ void fw_core_status(const struct fw_core *c, const traj_header *traj, struct fw_
     s->first_fault = c->first_fault;
     s->fault_node = c->fault_node;
     s->fault_code = c->fault_code;
+    s->fault_object = c->fault_object;
+    s->fault_expected = c->fault_expected;
+    s->fault_abort = c->fault_abort;
     s->fault_cycle = c->fault_cycle;
     if (traj) {
         s->has_traj = 1;

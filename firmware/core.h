@@ -4,10 +4,12 @@
 
 #include <stdint.h>
 
+#include "boot.h"
 #include "canopen.h"
 #include "cia402_master.h"
 #include "config.h"
 #include "control.h"
+#include "dcf.h"
 #include "emcy_consumer.h"
 #include "ffd.h"
 #include "hb_consumer.h"
@@ -17,7 +19,7 @@
 #include "vision.h"
 
 enum { FW_CHECK_MODE = 0, FW_CHECK_RATED_TORQUE = 1, FW_CHECK_DONE = 2 };
-enum { FW_IN_MAX_FRAMES = 64, FW_IN_MAX_DGRAMS = 8, FW_OUT_MAX_FRAMES = 16, FW_DGRAM_CAP = 80 };
+enum { FW_IN_MAX_FRAMES = 64, FW_IN_MAX_DGRAMS = 8, FW_OUT_MAX_FRAMES = 24, FW_DGRAM_CAP = 80 };
 
 struct fw_dgram {
     uint32_t len;
@@ -84,6 +86,10 @@ struct fw_drive {
     int check;      /* next object to check before enable, FW_CHECK_DONE when passed */
     int sdo_tx_due; /* sdo_tx goes out with this cycle's frames */
     struct fw_can_frame sdo_tx;
+    struct co_boot_plan plan; /* the boot-up's steps (boot.h): identity, configuration, read-back */
+    struct co_boot boot;
+    int boot_tx_due; /* boot_tx goes out with this cycle's frames */
+    struct fw_can_frame boot_tx;
 };
 
 struct fw_core {
@@ -99,6 +105,7 @@ struct fw_core {
     struct fw_drive drive[FW_NJ];
     /* faults */
     uint32_t faults, first_fault, fault_node, fault_code;
+    uint32_t fault_object, fault_expected, fault_abort; /* a boot-up / SDO fault: index << 8 | sub, ... */
     uint64_t fault_cycle;
     uint32_t reset_phase;
     /* commands */
@@ -138,6 +145,9 @@ struct fw_core {
 
 /* Set up for start-up (state BOOT). 0, or -1 if cfg fails fw_config_check. */
 int fw_core_init(struct fw_core *c, const struct fw_config *cfg, const ffd_params *p);
+/* Drive joint is configured at boot-up from dcf (dcf.h; parsed by the daemon at start-up): checked
+ * against the firmware's PDO layout and heartbeat settings (co_boot_check_dcf). 0, or -1 with err. */
+int fw_core_set_dcf(struct fw_core *c, int joint, const struct co_dcf *dcf, char *err, size_t cap);
 /* Run ids continue after last_run_id (the newest run log of a previous daemon). */
 void fw_core_continue_runs(struct fw_core *c, uint32_t last_run_id);
 /* One control cycle. No allocation, no I/O, no blocking. */

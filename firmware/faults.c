@@ -42,6 +42,8 @@ const char *fw_fault_name(uint32_t bit)
         return "drive_mode";
     case FW_FAULT_DRIVE_CONFIG:
         return "drive_config";
+    case FW_FAULT_IDENTITY:
+        return "identity";
     default:
         break;
     }

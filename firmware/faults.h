@@ -9,7 +9,7 @@
 /* cffi:begin */
 /* Firmware (RT loop) state, reported in fw_status.state. */
 enum fw_state {
-    FW_STATE_BOOT = 0,     /* NMT start sent, waiting for every drive's heartbeat and first TPDO */
+    FW_STATE_BOOT = 0,     /* boot-up: drives reset, checked and configured by SDO, started, first TPDOs */
     FW_STATE_IDLE = 1,     /* drives switched on disabled, zero torque; trajectories may be replaced */
     FW_STATE_ENABLING = 2, /* CiA 402 sequence towards Operation enabled (start command accepted) */
     FW_STATE_RUNNING = 3,  /* tracking the stored trajectory, eq. (23) + PID */
@@ -43,10 +43,13 @@ enum fw_fault {
                                           gripper| above encoder_vision_max_m / _rad (stuck or slipped encoder) */
     FW_FAULT_DRIVE_MODE = 1u << 17,     /* a drive not in cyclic synchronous torque mode: 0x6061 != 10 before
                                           enable, or Operation enabled with statusword bit 12 clear */
-    FW_FAULT_DRIVE_CONFIG = 1u << 18    /* before enable, the drive's rated torque 0x6076 differs from
-                                          jointN_rated_torque_mNm, or an SDO check got no valid answer */
+    FW_FAULT_DRIVE_CONFIG = 1u << 18,   /* boot-up: a configuration write refused, a PDO layout or a scaling
+                                          object (0x6076, 0x6091, 0x608F) differs from the configuration; before
+                                          enable, 0x6076 differs, or an SDO check got no valid answer */
+    FW_FAULT_IDENTITY = 1u << 19        /* boot-up: 0x1000 / 0x1018 differ from jointN_device_type, _vendor_id,
+                                          _product_code */
 };
-enum { FW_FAULT_COUNT = 19 };
+enum { FW_FAULT_COUNT = 20 };
 
 /* Short names ("heartbeat", "tracking", ...; "unknown" for anything else). */
 const char *fw_fault_name(uint32_t bit);

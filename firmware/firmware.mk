@@ -1,7 +1,7 @@
 # firmware.mk - the ovf-fw daemon (ARM cross build and native build), its C unit tests and the control-cycle benchmark.
 FW_CORE_SRC := firmware/faults.c firmware/traj.c firmware/mailbox.c firmware/keys.c firmware/config.c firmware/canopen.c firmware/vision.c \
                firmware/nmt_master.c firmware/hb_consumer.c firmware/emcy_consumer.c firmware/cia402_master.c \
-               firmware/sdo_client.c \
+               firmware/sdo_client.c firmware/dcf.c firmware/boot.c \
                firmware/control.c firmware/core.c firmware/telemetry.c firmware/trajmeta.c firmware/seam_linux.c
 FW_HDR      := $(wildcard firmware/*.h) shared/ffd.h shared/link/link.h
 FW_CFLAGS   := -pthread -Ishared -Ifirmware

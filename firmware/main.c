@@ -198,6 +198,22 @@ static int start_memory_and_io(struct daemon *d)
         fprintf(stderr, "ovf-fw: control core rejected the configuration or robot parameters\n");
         return EXIT_CONFIG;
     }
+    for (int k = 0; k < FW_NJ; k++) { /* the drives' configuration files, parsed once (docs/can.md section 6) */
+        const struct fw_joint_config *jc = &cfg->joint[k];
+        if (!jc->dcf[0]) continue;
+        char err[256];
+        struct co_dcf *dcf = malloc(sizeof *dcf);
+        if (!dcf) {
+            perror("ovf-fw: malloc");
+            return EXIT_SETUP;
+        }
+        int rc = co_dcf_load(dcf, jc->dcf, (uint8_t)jc->node_id, err, sizeof err);
+        if (rc != 0) fprintf(stderr, "ovf-fw: joint%d_dcf: %s\n", k + 1, err);
+        if (rc == 0 && (rc = fw_core_set_dcf(d->core, k, dcf, err, sizeof err)) != 0)
+            fprintf(stderr, "ovf-fw: joint%d_dcf %s: %s\n", k + 1, jc->dcf, err);
+        free(dcf);
+        if (rc != 0) return EXIT_CONFIG;
+    }
     traj_status ts = fw_mailbox_load_initial(d->mb, cfg->traj_path);
     if (ts != TRAJ_OK)
         fprintf(stderr, "ovf-fw: no trajectory loaded from %s: %s%s%s\n", cfg->traj_path, traj_status_str(ts),

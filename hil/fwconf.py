@@ -29,6 +29,7 @@ RIG_JOINT_KEYS: tuple[str, ...] = (
     "node_id",
     "rpdo_cob_id",
     "tpdo_cob_id",
+    "tpdo2_cob_id",
     "encoder_counts_per_rev",
     "encoder_offset_counts",
     "direction",

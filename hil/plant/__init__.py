@@ -144,6 +144,7 @@ def bus(fw: dict[str, str], eds: Path = EDS) -> Any:
         _configure(d, 0x1019, 0, fwconf.integer(fw, "sync_counter_overflow"))  # reads the counter
         _configure(d, 0x1400, 1, fwconf.integer(fw, k + "rpdo_cob_id"))
         _configure(d, 0x1800, 1, fwconf.integer(fw, k + "tpdo_cob_id"))
+        _configure(d, 0x1801, 1, fwconf.integer(fw, k + "tpdo2_cob_id"))
         consumer = int(d.od[lib.hilp_od_slot(0x1016, 1)]) & 0xFFFF  # the drive's own time, 300 ms
         _configure(d, 0x1016, 1, fwconf.integer(fw, "master_node_id") << 16 | consumer)
     return b

@@ -94,9 +94,12 @@ static const char *const PDO_NAMES[2][2][4] = {
 static const char *const MAP_NAMES[9] = {"Number of mapped objects", "Mapped object 1", "Mapped object 2",
                                          "Mapped object 3",          "Mapped object 4", "Mapped object 5",
                                          "Mapped object 6",          "Mapped object 7", "Mapped object 8"};
-/* RPDO1: controlword, target torque, modes of operation; TPDO1: statusword, position, velocity 16 bit
- * (docs/can.md sections 4-5). The others are disabled and unmapped. */
-static const int64_t MAP_DEFAULT[2][3] = {{0x60400010, 0x60710010, 0x60600008}, {0x60410010, 0x60640020, 0x2C010010}};
+/* RPDO1: controlword, target torque; TPDO1: statusword, position; TPDO2: velocity (docs/can.md
+ * sections 4-5, the firmware's layout: firmware/canopen.c co_pdo_layout). The others are disabled and
+ * unmapped. MAP_COUNT[tx][n] entries of MAP_DEFAULT[tx][n]. */
+static const int64_t MAP_DEFAULT[2][2][2] = {{{0x60400010, 0x60710010}, {0, 0}},
+                                             {{0x60410010, 0x60640020}, {0x606C0020, 0}}};
+static const int MAP_COUNT[2][4] = {{2, 0, 0, 0}, {2, 1, 0, 0}};
 
 /* Descriptor of PDO slot p (0..NPDO): RPDO communication, RPDO mapping, TPDO communication, TPDO
  * mapping, 4 of each. */
@@ -123,7 +126,7 @@ static void pdo_desc(int p, od_desc *e)
             e->def = 2;
         else if (sub == 1) {
             static const int64_t BASE[2][4] = {{0x200, 0x300, 0x400, 0x500}, {0x180, 0x280, 0x380, 0x480}};
-            e->def = BASE[tx][n] | (n ? 0x80000000 : 0);
+            e->def = BASE[tx][n] | (MAP_COUNT[tx][n] ? 0 : 0x80000000);
             e->flags = N;
         } else
             e->def = 1; /* synchronous, every SYNC */
@@ -131,7 +134,8 @@ static void pdo_desc(int p, od_desc *e)
         e->name = MAP_NAMES[sub];
         e->type = sub == 0 ? U8 : U32;
         e->access = RW;
-        if (n == 0) e->def = sub == 0 ? 3 : sub <= 3 ? MAP_DEFAULT[tx][sub - 1] : 0;
+        if (MAP_COUNT[tx][n])
+            e->def = sub == 0 ? MAP_COUNT[tx][n] : sub <= MAP_COUNT[tx][n] ? MAP_DEFAULT[tx][n][sub - 1] : 0;
     }
 }
 

@@ -118,6 +118,9 @@ enum {
     S(x, U32, first_fault)              /* the bit that latched first (0: none) */                 \
     S(x, U32, fault_node)               /* CANopen node concerned (0: none) */                     \
     S(x, U32, fault_code)               /* EMCY code, joint index, ... */                          \
+    S(x, U32, fault_object)             /* boot-up/SDO fault: index << 8 | sub (0: none) */        \
+    S(x, U32, fault_expected)           /* ... the value the firmware expected */                  \
+    S(x, U32, fault_abort)              /* ... the SDO abort code (0: a value differed) */         \
     S(x, U32, rate_hz)                  /* control rate */                                         \
     S(x, U64, cycles)                                                                              \
     S(x, U64, overruns)                 /* deadline overruns since start-up */                     \

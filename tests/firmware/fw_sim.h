@@ -112,6 +112,7 @@ static inline int sim_plant_init(struct sim *s)
         abort |= hilp_drive_configure(d, 0x1019, 0, s->cfg.sync_counter_overflow);
         abort |= hilp_drive_configure(d, 0x1400, 1, jc->rpdo_cob_id);
         abort |= hilp_drive_configure(d, 0x1800, 1, jc->tpdo_cob_id);
+        abort |= hilp_drive_configure(d, 0x1801, 1, jc->tpdo2_cob_id);
         abort |= hilp_drive_configure(d, 0x1016, 1, (int64_t)((s->cfg.master_node_id << 16) | 300u));
     }
     if (abort) return -1;

@@ -38,14 +38,27 @@ static void test_enable_sequence(void)
     CHECK(sim_init(&s) == 0);
     const double d[3] = {0.02, 0.0, 0.0};
     CHECK(sim_make_traj(&s, 1.0, d) == 0);
-    /* boot: NMT start to each node, then BOOT -> IDLE with Disable voltage */
+    /* boot: NMT Reset communication to each node, its SDO configuration, then NMT start to each node,
+     * then BOOT -> IDLE with Disable voltage */
     sim_step(&s);
-    int nmt = 0;
+    int reset = 0, start = 0, sdo_before_start = 1, sdo[FW_NJ] = {0};
     for (uint32_t i = 0; i < s.out.n_frames; i++)
-        if (s.out.frames[i].id == 0 && s.out.frames[i].data[0] == CO_NMT_START) nmt++;
-    CHECK(nmt == 3);
-    CHECK(s.core.state == FW_STATE_BOOT);
-    CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
+        if (s.out.frames[i].id == 0 && s.out.frames[i].data[0] == CO_NMT_RESET_COMMUNICATION) reset++;
+    CHECK(reset == 3);
+    for (int k = 0; k < 100 && s.core.state == FW_STATE_BOOT; k++) {
+        sim_step(&s);
+        for (uint32_t i = 0; i < s.out.n_frames; i++) {
+            const struct fw_can_frame *f = &s.out.frames[i];
+            if (f->id == 0 && f->data[0] == CO_NMT_START && f->data[1] >= 1 && f->data[1] <= 3) {
+                start++;
+                sdo_before_start &= sdo[f->data[1] - 1] > 0;
+            }
+            if (f->id >= 0x601 && f->id <= 0x603) sdo[f->id - 0x601]++;
+            if (f->id == 0 && f->data[0] == CO_NMT_RESET_COMMUNICATION) reset++;
+        }
+    }
+    CHECK(reset == 3 && start == 3 && sdo_before_start);
+    CHECK(s.core.state == FW_STATE_IDLE);
     for (int j = 0; j < FW_NJ; j++)
         CHECK(sim_last_cw(&s, j) == 0x0000 && s.d[j].operational);
     sim_command(&s, FW_CMD_START);
@@ -265,17 +278,25 @@ static void test_drive_leaves_operation(void)
     sim_step(&s);
     CHECK(s.core.first_fault == FW_FAULT_DRIVE && s.core.fault_node == 1 && sim_outputs_safe(&s));
     sim_free(&s);
-    /* a drive that reboots during IDLE gets NMT start again (boot-up message) */
+    /* a drive that reboots during IDLE (boot-up message) is configured again by SDO, then gets NMT start */
     CHECK(sim_init(&s) == 0);
     CHECK(sim_run_until(&s, FW_STATE_IDLE, 100) >= 0);
     s.d[2].operational = 0;
     struct fw_can_frame f = {0x703, 1, 0, {0}};
     s.inject[s.ninject++] = f;
+    int nmt = 0, sdo = 0, sdo_first = 0;
+    for (int k = 0; k < 60 && !nmt; k++) {
+        sim_step(&s);
+        for (uint32_t i = 0; i < s.out.n_frames; i++) {
+            if (s.out.frames[i].id == 0x603) sdo++;
+            if (s.out.frames[i].id == 0 && s.out.frames[i].data[0] == 1 && s.out.frames[i].data[1] == 3) {
+                nmt++;
+                sdo_first = sdo > 0;
+            }
+        }
+    }
     sim_step(&s);
-    int nmt = 0;
-    for (uint32_t i = 0; i < s.out.n_frames; i++)
-        if (s.out.frames[i].id == 0 && s.out.frames[i].data[0] == 1 && s.out.frames[i].data[1] == 3) nmt++;
-    CHECK(nmt == 1 && s.d[2].operational);
+    CHECK(nmt == 1 && sdo_first && s.d[2].operational);
     CHECK(s.core.faults & FW_FAULT_HEARTBEAT);
     sim_free(&s);
 }

@@ -43,14 +43,15 @@ static void nmt(uint8_t cmd, uint8_t node)
     rx(&f, 1);
 }
 
-/* One firmware cycle: the three RPDOs (same controlword, per-joint torque), then SYNC; time advances. */
+/* One firmware cycle: the three RPDO1s (controlword, per-joint torque: the default mapping), then SYNC;
+ * time advances. */
 static void cycle(uint16_t cw, const int16_t tq[3])
 {
     hilp_frame in[4];
     for (int j = 0; j < 3; j++) {
-        uint8_t d[5] = {(uint8_t)(cw & 0xFF), (uint8_t)(cw >> 8), (uint8_t)((uint16_t)tq[j] & 0xFF),
-                        (uint8_t)((uint16_t)tq[j] >> 8), 10};
-        in[j] = frame(0x201u + (uint32_t)j, 5, d);
+        uint8_t d[4] = {(uint8_t)(cw & 0xFF), (uint8_t)(cw >> 8), (uint8_t)((uint16_t)tq[j] & 0xFF),
+                        (uint8_t)((uint16_t)tq[j] >> 8)};
+        in[j] = frame(0x201u + (uint32_t)j, 4, d);
     }
     in[3] = frame(0x080, 0, NULL);
     rx(in, 4);
@@ -91,6 +92,8 @@ static void setup(void)
     double q0[6] = {0.2, 0.7, 0.0, 80.50 * d2r, -119.51 * d2r, -51.00 * d2r};
     CHECK(hilp_init(&plant, &cfg, q0) == FFD_OK);
     hilp_bus_default(&bus);
+    for (int j = 0; j < 3; j++) /* cyclic synchronous torque, as the firmware's boot-up writes it */
+        CHECK(hilp_drive_configure(&bus.drive[j], 0x6060, 0, 10) == 0);
     now = 0.0;
     nout = hilp_bus_power_on(&bus, now, out, 64);
 }
@@ -144,9 +147,13 @@ static void test_boot_and_enable(void)
     CHECK(tpdo_sw(1) == 0x0233);
     cycle(0x000F, ZERO);
     CHECK(tpdo_sw(1) == 0x1237 && tpdo_sw(3) == 0x1237);
-    /* The TPDO layout: position (int32 LE) and velocity (int16 LE) as hilp_measure gives them. */
+    /* The TPDO layout: TPDO1 statusword and position (int32 LE), TPDO2 velocity (int32 LE, 0x606C). */
     const hilp_frame *f = find(0x182);
-    CHECK(f != NULL && f->dlc == 8);
+    CHECK(f != NULL && f->dlc == 6);
+    const hilp_frame *f2 = find(0x282);
+    CHECK(f2 != NULL && f2->dlc == 4 &&
+          (int32_t)((uint32_t)f2->data[0] | (uint32_t)f2->data[1] << 8 | (uint32_t)f2->data[2] << 16 |
+                    (uint32_t)f2->data[3] << 24) == bus.drive[1].last_velocity);
     int32_t pos;
     int16_t vel;
     CHECK(tpdo_pos(2) == bus.drive[1].last_position);
@@ -236,8 +243,8 @@ static void test_faults(void)
     CHECK(hilp_od_get(&bus, &plant, &cfg, 1, 0x603F, 0) == 0 && hilp_od_get(&bus, &plant, &cfg, 1, 0x1001, 0) == 0);
     /* RPDO with the wrong length: EMCY 0x8210. */
     enable_all();
-    uint8_t d[4] = {0x0F, 0, 0, 0};
-    hilp_frame bad = frame(0x203, 4, d);
+    uint8_t d[3] = {0x0F, 0, 0};
+    hilp_frame bad = frame(0x203, 3, d);
     rx(&bad, 1);
     CHECK(emcy_code(3) == 0x8210);
 }
@@ -348,8 +355,8 @@ static void test_pump(void)
     uint16_t sw = 0;
     for (int k = 0; k < 4; k++) {
         for (int j = 0; j < 3; j++) {
-            uint8_t d[5] = {(uint8_t)cws[k], 0, 50, 0, 10};
-            f = frame(0x201u + (uint32_t)j, 5, d);
+            uint8_t d[4] = {(uint8_t)cws[k], 0, 50, 0};
+            f = frame(0x201u + (uint32_t)j, 4, d);
             CHECK(write(fw, &f, sizeof f) == (ssize_t)sizeof f);
         }
         f = frame(0x080, 0, NULL);
@@ -485,7 +492,7 @@ static void test_sdo_server(void)
     CHECK(sdo(1, up) == NULL);
 }
 
-/* PDO remapping by the CiA 301 procedure: TPDO2 carries 0x6061 and 0x6077. */
+/* PDO remapping by the CiA 301 procedure: drive 1's TPDO2 carries 0x6061 and 0x6077 instead of 0x606C. */
 static void test_pdo_mapping(void)
 {
     setup();
@@ -511,7 +518,7 @@ static void test_pdo_mapping(void)
     cycle(0x000F, ZERO);
     const hilp_frame *f = find(0x281);
     CHECK(f && f->dlc == 3 && f->data[0] == 10 && f->data[1] == 0 && f->data[2] == 0); /* CST, no torque */
-    CHECK(find(0x282) == NULL); /* drive 2 keeps its TPDO2 disabled */
+    CHECK(find(0x282) && find(0x282)->dlc == 4); /* drive 2 keeps its TPDO2: velocity, 32 bits */
     /* TPDO type 4: every 4th SYNC */
     CHECK(sdo_write(2, 0x1800, 2, 4, 1) == 0);
     int sent = 0;
@@ -527,7 +534,8 @@ static void test_pdo_mapping(void)
     CHECK(find(0x701) && find(0x701)->data[0] == 0x00 && bus.drive[0].nmt == HILP_NMT_PRE_OPERATIONAL);
     CHECK(bus.drive[0].state == HILP_OPERATION_ENABLED);
     int ab;
-    CHECK(sdo_read(1, 0x1017, 0, &ab) == 100 && sdo_read(1, 0x1801, 1, &ab) == 0x80000281);
+    CHECK(sdo_read(1, 0x1017, 0, &ab) == 100 && sdo_read(1, 0x1801, 1, &ab) == 0x281);
+    CHECK(sdo_read(1, 0x1A01, 0, &ab) == 1 && sdo_read(1, 0x1A01, 1, &ab) == 0x606C0020);
     /* ... the whole node: the state machine restarts too */
     nmt(0x81, 1);
     CHECK(bus.drive[0].state == HILP_NOT_READY);
@@ -655,15 +663,15 @@ static void test_statusword_and_modes(void)
     cycle(0x000F, big);
     CHECK(tpdo_sw(1) == 0x1A37 && tpdo_sw(2) == 0x1237); /* 11: internal limit active */
     hilp_frame in[2];
-    uint8_t csp[5] = {0x0F, 0, 100, 0, 8};
-    in[0] = frame(0x201, 5, csp);
+    CHECK(hilp_drive_configure(&bus.drive[0], 0x6060, 0, 8) == 0); /* cyclic synchronous position */
+    uint8_t csp[4] = {0x0F, 0, 100, 0};
+    in[0] = frame(0x201, 4, csp);
     in[1] = frame(0x080, 0, NULL);
     rx(in, 2);
     now += PERIOD;
     CHECK(tpdo_sw(1) == 0x0237 && plant.tau_cmd[0] == 0.0); /* 12 clear: target ignored */
     CHECK(hilp_od_get(&bus, &plant, &cfg, 0, 0x6061, 0) == 8);
-    uint8_t pp[5] = {0x0F, 0, 100, 0, 1}; /* profile position: refused, the mode stays */
-    in[0] = frame(0x201, 5, pp);
+    CHECK(hilp_drive_configure(&bus.drive[0], 0x6060, 0, 1) == 0x06090030); /* profile position: refused */
     rx(in, 2);
     CHECK(hilp_od_get(&bus, &plant, &cfg, 0, 0x6061, 0) == 8);
 }
@@ -673,13 +681,13 @@ static void test_emcy_codes(void)
 {
     setup();
     enable_all();
-    uint8_t d[6] = {0x0F, 0, 50, 0, 10, 0};
-    hilp_frame in[2] = {frame(0x201, 6, d), frame(0x080, 0, NULL)};
+    uint8_t d[5] = {0x0F, 0, 50, 0, 10};
+    hilp_frame in[2] = {frame(0x201, 5, d), frame(0x080, 0, NULL)};
     rx(in, 2);
     now += PERIOD;
     CHECK(emcy_code(1) == 0x8220 && find(0x081)->data[2] == 0x11);
     CHECK(bus.drive[0].state == HILP_OPERATION_ENABLED && plant.tau_cmd[0] == 0.5);
-    in[0] = frame(0x201, 4, d);
+    in[0] = frame(0x201, 3, d);
     d[2] = 80;
     rx(in, 2);
     CHECK(emcy_code(1) == 0x8210 && plant.tau_cmd[0] == 0.5);
