@@ -65,12 +65,7 @@ int co_boot_check_dcf(const struct co_dcf *dcf, const struct fw_config *cfg, int
         if (check_pdo(dcf, jc, 0, n, err, cap) != 0) return -1;
     for (int n = 0; n < CO_N_TPDO; n++)
         if (check_pdo(dcf, jc, 1, n, err, cap) != 0) return -1;
-    const struct co_dcf_entry *e = co_dcf_find(dcf, 0x6060, 0);
-    if (e && e->value != CIA402_MODE_CST) {
-        errf(err, cap, "modes of operation must be 10 (cyclic synchronous torque)", 0x6060, 0, NULL);
-        return -1;
-    }
-    e = co_dcf_find(dcf, 0x1017, 0);
+    const struct co_dcf_entry *e = co_dcf_find(dcf, 0x1017, 0);
     if (e && (e->value == 0 || e->value >= cfg->heartbeat_timeout_ms)) {
         errf(err, cap, "producer heartbeat time must be 1 .. heartbeat_timeout_ms - 1", 0x1017, 0, NULL);
         return -1;
@@ -172,7 +167,7 @@ int co_boot_plan_build(struct co_boot_plan *p, const struct fw_config *cfg, int 
     if (dcf) {
         for (uint32_t i = 0; i < dcf->n; i++) {
             const struct co_dcf_entry *e = &dcf->e[i];
-            if (!pdo_comm(e->index) && !pdo_mapping(e->index) && e->index != 0x6060)
+            if (!pdo_comm(e->index) && !pdo_mapping(e->index))
                 bad |= write_step(p, e->index, e->sub, e->size, e->value);
         }
         for (uint32_t i = 0; i < dcf->n; i++) {
@@ -303,8 +298,8 @@ static enum co_boot_event next(struct co_boot *b, const struct co_boot_plan *p, 
 }
 
 /* The current step's transfer ended with r. */
-static enum co_boot_event step_done(struct co_boot *b, const struct co_boot_plan *p, enum co_sdo_result r,
-                                    uint64_t now, struct fw_can_frame *tx, int *have_tx)
+static enum co_boot_event step_done(struct co_boot *b, const struct co_boot_plan *p, enum co_sdo_result r, uint64_t now,
+                                    struct fw_can_frame *tx, int *have_tx)
 {
     const struct co_boot_step *s = &p->s[b->step];
     b->started = 0;
@@ -357,7 +352,7 @@ enum co_boot_event co_boot_poll(struct co_boot *b, const struct co_boot_plan *p,
         b->since_ns = now;
         return CO_BOOT_BUSY;
     case CO_BOOT_WAIT_BOOTUP:
-        if (now - b->since_ns > bootup_timeout_ns) return fail(b, CO_BOOT_F_NO_BOOTUP, 0x1017, 0, 0, 0, 0);
+        if (now - b->since_ns > bootup_timeout_ns) return fail(b, CO_BOOT_F_NO_BOOTUP, 0, 0, 0, 0, 0);
         return CO_BOOT_BUSY;
     case CO_BOOT_SDO:
         if (!b->started) return next(b, p, now, tx, have_tx);

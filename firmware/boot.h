@@ -45,9 +45,9 @@ enum { CO_RB_RATED_TORQUE = 0, CO_RB_GEAR_MOTOR, CO_RB_GEAR_SHAFT, CO_RB_ENC_INC
 struct co_boot_step {
     uint16_t index;
     uint8_t sub;
-    uint8_t op;   /* enum co_boot_op */
-    uint8_t size; /* download size in bytes */
-    uint8_t what; /* EXPECT: enum co_boot_failure of a difference; READ: CO_RB_* slot */
+    uint8_t op;       /* enum co_boot_op */
+    uint8_t size;     /* download size in bytes */
+    uint8_t what;     /* EXPECT: enum co_boot_failure of a difference; READ: CO_RB_* slot */
     uint8_t optional; /* READ: "object does not exist" skips it */
     uint32_t value;   /* WRITE / EXPECT: the value */
     uint32_t mask;    /* EXPECT: bits compared */
@@ -81,7 +81,7 @@ struct co_boot {
 };
 
 /* Whether dcf configures the firmware's PDOs as it packs and unpacks them (COB-IDs of the
- * configuration, mappings of co_pdo_layout, TPDOs sent on every SYNC), 0x6060 (if given) is 10, and
+ * configuration, mappings of co_pdo_layout, TPDOs sent on every SYNC), and
  * the heartbeat objects fit the firmware's (0x1016 guards master_node_id longer than
  * master_heartbeat_ms; 0x1017 within 1..heartbeat_timeout_ms - 1). 0 or -1 with a message. */
 int co_boot_check_dcf(const struct co_dcf *dcf, const struct fw_config *cfg, int joint, char *err, size_t cap);

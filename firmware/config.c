@@ -447,8 +447,8 @@ static int valid_ipv4(const char *s)
 static int check_globals(const struct fw_config *c, const struct ck *ck)
 {
     const double pi = 3.14159265358979323846;
-    REQ(c->rate_hz >= 50 && c->rate_hz <= 600, "rate_hz", NULL,
-        "rate_hz = %u: must be 50..600 (CAN bus load < 50 %%, docs/can.md)", c->rate_hz);
+    REQ(c->rate_hz >= 50 && c->rate_hz <= 512, "rate_hz", NULL,
+        "rate_hz = %u: must be 50..512 (CAN bus load < 50 %%, docs/can.md section 8)", c->rate_hz);
     REQ(c->time_dilation >= 1.0 && c->time_dilation <= 1000.0, "time_dilation", NULL, "time_dilation must be 1..1000");
     REQ(c->lockstep == 0 || c->lockstep == 1, "lockstep", NULL,
         "lockstep must be 0 (the board's clock) or 1 (simulator-released ticks, virtual CAN only)");
@@ -468,6 +468,8 @@ static int check_globals(const struct fw_config *c, const struct ck *ck)
         "heartbeat_timeout_ms must be 20..10000");
     REQ(c->boot_timeout_ms >= 100 && c->boot_timeout_ms <= 60000, "boot_timeout_ms", NULL,
         "boot_timeout_ms must be 100..60000");
+    REQ(c->nmt_reset_communication == 0 || c->nmt_reset_communication == 1, "nmt_reset_communication", NULL,
+        "nmt_reset_communication must be 0 or 1");
     REQ(c->enable_timeout_ms >= 10 && c->enable_timeout_ms <= 10000, "enable_timeout_ms", NULL,
         "enable_timeout_ms must be 10..10000");
     REQ(c->stop_timeout_ms >= 10 && c->stop_timeout_ms <= 10000, "stop_timeout_ms", NULL,
@@ -565,8 +567,8 @@ static int check_joint(const struct fw_config *c, int j, const struct ck *ck)
         JK(b, n, "rate_max_rad_s"), "joint%d_rate_cmd_max_rad_s must be in (0, rate_max_rad_s]", n);
     /* The 16-bit velocity object must represent twice the rate limit (docs/can.md, section 5). */
     double lsb_rad_s = jc->velocity_lsb_rpm * 2.0 * pi / 60.0 / jc->gear_ratio;
-    REQ(2.0 * jc->rate_max_rad_s / lsb_rad_s <= 32767.0, JK(a, n, "velocity_lsb_rpm"), JK(b, n, "rate_max_rad_s"),
-        "joint%d: velocity_lsb_rpm too small: 2 x rate_max_rad_s does not fit the 16-bit velocity", n);
+    REQ(2.0 * jc->rate_max_rad_s / lsb_rad_s <= 2147483647.0, JK(a, n, "velocity_lsb_rpm"), JK(b, n, "rate_max_rad_s"),
+        "joint%d: velocity_lsb_rpm too small: 2 x rate_max_rad_s does not fit the 32-bit velocity 0x606C", n);
     REQ(lsb_rad_s <= jc->rate_max_rad_s / 50.0, JK(a, n, "velocity_lsb_rpm"), JK(b, n, "rate_max_rad_s"),
         "joint%d: velocity_lsb_rpm too coarse: resolution worse than rate_max_rad_s / 50", n);
     REQ(jc->torque_max_Nm > 0.0, JK(a, n, "torque_max_Nm"), NULL, "joint%d_torque_max_Nm must be > 0", n);

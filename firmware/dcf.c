@@ -11,7 +11,7 @@
 int co_dcf_configured(uint16_t index)
 {
     return index == 0x1016 || index == 0x1017 || (index >= 0x1400 && index <= 0x1BFF) || index == 0x6007 ||
-           index == 0x605A || index == 0x6060;
+           index == 0x605A;
 }
 
 /* One section being read. */
@@ -155,8 +155,8 @@ static int finish(struct parser *p)
     int size = type_size(s->data_type);
     char what[96];
     if (!size) {
-        snprintf(what, sizeof what, "0x%04X sub %u: DataType 0x%lX is not an integer type of CiA 301", s->index,
-                 s->sub, s->data_type);
+        snprintf(what, sizeof what, "0x%04X sub %u: DataType 0x%lX is not an integer type of CiA 301", s->index, s->sub,
+                 s->data_type);
         return fail(p, s->line, what);
     }
     int64_t v;

@@ -8,8 +8,8 @@
 /*
  * Of a DCF (or an EDS) only the objects the boot-up configures are kept (co_dcf_configured): the
  * heartbeat consumer 0x1016 and producer 0x1017, the PDO communication and mapping parameters
- * 0x1400-0x1BFF, the abort connection option 0x6007, the quick stop option 0x605A and the modes
- * of operation 0x6060. Writable entries only (AccessType rw, rww, rwr, wo); the value is the
+ * 0x1400-0x1BFF, the abort connection option 0x6007 and the quick stop option 0x605A (0x6060 is
+ * not taken from the file: the boot-up always writes 10, cyclic synchronous torque). Writable entries only (AccessType rw, rww, rwr, wo); the value is the
  * ParameterValue, else the DefaultValue (CiA 306: decimal, 0x hex, 0 octal, $NODEID + ...). No heap:
  * parsed once at start-up into the table.
  */

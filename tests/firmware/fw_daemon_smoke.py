@@ -17,61 +17,72 @@ from typing import Any
 import can
 
 MARK = "FW-SMOKE-JSON: "
+REPO = Path(__file__).resolve().parents[2]
+EDS = REPO / "drives" / "ovf-drive.eds"
+sys.path.insert(0, str(REPO))
 NODES = (1, 2, 3)
 
 
 class Drives:
-    """Three CiA 402 drives (docs/can.md): NMT, heartbeat, TPDO1 after each SYNC, controlword transitions."""
+    """The project's C drive model (hil/plant: object dictionary of drives/ovf-drive.eds, SDO server, NMT,
+    heartbeat, PDOs, CiA 402) and its plant, on the bus: the firmware's boot-up runs against it."""
 
-    def __init__(self, bus: Any) -> None:
+    def __init__(self, bus: Any, fw_text: str, dilation: float) -> None:
+        from hil import fwconf, plant  # the repo's C model through cffi
+        from host._shared import ffi, lib
+
+        self.ffi, self.lib = ffi, lib
         self.bus = bus
-        self.operational = dict.fromkeys(NODES, False)
-        self.sw = dict.fromkeys(NODES, 0x0040)
+        self.dilation = dilation
+        cfg = fwconf.parse(fw_text)
+        self.period = 1.0 / fwconf.num(cfg, "rate_hz")
+        self.c = plant.config(None, cfg)
+        self.s = ffi.new("hilp_state *")
+        q0 = [0.2, 0.7, 0.0, 1.405, -2.086, -0.890]
+        assert lib.hilp_init(self.s, self.c, q0) == lib.FFD_OK
+        self.b = plant.bus(cfg)
+        self.inb = ffi.new("hilp_frame[1]")
+        self.outb = ffi.new("hilp_frame[32]")
+        self.status = ffi.new("ffd_status *")
+        self.t0 = time.monotonic()
         self.stop = threading.Event()
+        self.pending_fault: int | None = None
 
-    def _send(self, cob: int, data: bytes) -> None:
-        try:
-            self.bus.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
-        except can.CanError:
-            pass
+    def now(self) -> float:
+        """The drives' nominal time: wall clock since power-on over the firmware's time dilation."""
+        return (time.monotonic() - self.t0) / self.dilation
+
+    def _send_out(self, n: int) -> None:
+        for i in range(n):
+            f = self.outb[i]
+            data = bytes(self.ffi.buffer(f.data)[0 : f.dlc])
+            try:
+                self.bus.send(can.Message(arbitration_id=int(f.id), data=data, is_extended_id=False))
+            except can.CanError:
+                pass
+
+    def fault(self, joint: int) -> None:
+        """A transient drive fault (EMCY 0x2310, Fault) in the model, from the drives' thread."""
+        self.pending_fault = joint
 
     def rx_loop(self) -> None:
+        lib = self.lib
+        self._send_out(lib.hilp_bus_power_on(self.b, self.now(), self.outb, 32))
         while not self.stop.is_set():
-            m = self.bus.recv(0.05)
-            if m is None or m.is_error_frame:
-                continue
-            data = bytes(m.data)
-            cob = m.arbitration_id
-            if cob == 0x000 and len(data) == 2:
-                for n in NODES:
-                    if data[1] in (0, n):
-                        self.operational[n] = data[0] == 0x01
-            elif 0x201 <= cob <= 0x203 and len(data) == 5:
-                n = cob - 0x200
-                cw = data[0] | data[1] << 8
-                sw = self.sw[n]
-                if not cw & 0x02:
-                    sw = 0x0040
-                elif not cw & 0x04:
-                    sw = 0x0007 if sw == 0x0027 else 0x0040
-                elif cw & 0x0F == 0x06:
-                    sw = 0x0021
-                elif cw & 0x0F == 0x07 and sw in (0x0021, 0x0027):
-                    sw = 0x0023
-                elif cw & 0x0F == 0x0F and sw == 0x0023:
-                    sw = 0x0027
-                self.sw[n] = sw
-            elif cob == 0x080 and len(data) == 0:
-                for n in NODES:
-                    if self.operational[n]:
-                        pos = (100000 * n).to_bytes(4, "little", signed=True)
-                        self._send(0x180 + n, self.sw[n].to_bytes(2, "little") + pos + b"\x00\x00")
-
-    def hb_loop(self) -> None:
-        while not self.stop.is_set():
-            for n in NODES:
-                self._send(0x700 + n, bytes([0x05 if self.operational[n] else 0x7F]))
-            time.sleep(0.1)
+            m = self.bus.recv(0.005)
+            if self.pending_fault is not None:
+                self._send_out(lib.hilp_bus_fault(self.b, self.pending_fault, self.outb, 32))
+                self.pending_fault = None
+            n_in = 0
+            if m is not None and not m.is_error_frame and not m.is_extended_id:
+                f = self.inb[0]
+                f.id, f.dlc = m.arbitration_id, len(m.data)
+                self.ffi.memmove(f.data, bytes(m.data), len(m.data))
+                n_in = 1
+            n = lib.hilp_bus_rx(
+                self.b, self.s, self.c, self.inb, n_in, self.now(), self.period, self.outb, 32, self.status
+            )
+            self._send_out(n)
 
 
 def candump_frames(path: Path, since: float = 0.0) -> list[tuple[float, int, bytes]]:
@@ -91,28 +102,29 @@ def candump_frames(path: Path, since: float = 0.0) -> list[tuple[float, int, byt
 
 
 def rpdo_cws(frames: list[tuple[float, int, bytes]]) -> list[int]:
-    return [d[0] | d[1] << 8 for _, cob, d in frames if 0x201 <= cob <= 0x203 and len(d) == 5]
+    return [d[0] | d[1] << 8 for _, cob, d in frames if 0x201 <= cob <= 0x203 and len(d) == 4]
 
 
 def run(cmd: list[str], iface: str, dilation: float, rate: int) -> dict[str, Any]:
     res: dict[str, Any] = {"cmd": cmd, "dilation": dilation}
     bus = can.Bus(interface="socketcan", channel=iface)
-    drives = Drives(bus)
-    threads = [
-        threading.Thread(target=drives.rx_loop, daemon=True),
-        threading.Thread(target=drives.hb_loop, daemon=True),
-    ]
-    for t in threads:
-        t.start()
     with tempfile.TemporaryDirectory() as tmp:
         conf = Path(tmp) / "ovf-fw.conf"
-        conf.write_text(
+        text = (
             f"rate_hz = {rate}\ntime_dilation = {dilation}\ncan_interface = {iface}\n"
             f"traj_path = {tmp}/none.bin\nlog_dir = {tmp}/runs\nvision_udp_port = 15005\n"
             "vision_bind_address = 127.0.0.1\n"
             # A TCG guest on a shared host wakes up late now and then: keep the smoke about the protocol.
             "tpdo_max_missed_cycles = 20\noverrun_max_consecutive = 200\n"
+            # the boot-up configures the drives from the shipped EDS and checks their identity
+            f"joint1_dcf = {EDS}\njoint2_dcf = {EDS}\njoint3_dcf = {EDS}\n"
+            "joint1_vendor_id = 0x004F5646\njoint2_product_code = 0x402\njoint3_device_type = 0x00020192\n"
         )
+        conf.write_text(text)
+        drives = Drives(bus, text, dilation)
+        threads = [threading.Thread(target=drives.rx_loop, daemon=True)]
+        for t in threads:
+            t.start()
         period = dilation / rate
         dump_path = Path(tmp) / "candump.log"
         with dump_path.open("w") as dump_file:
@@ -122,7 +134,7 @@ def run(cmd: list[str], iface: str, dilation: float, rate: int) -> dict[str, Any
             proc = subprocess.Popen([*cmd, "--config", str(conf)], stderr=subprocess.PIPE, text=True)
             time.sleep(max(1.5, 400 * period))  # boot + 400 cycles of IDLE
             t_emcy = time.time()
-            drives._send(0x082, bytes([0x10, 0x23, 0x03, 0, 0, 0, 0, 0]))  # EMCY 0x2310 from node 2
+            drives.fault(1)  # EMCY 0x2310 from node 2 (the model's transient over current)
             time.sleep(max(0.3, 50 * period))
             t_term = time.time()
             proc.send_signal(signal.SIGTERM)
@@ -140,6 +152,8 @@ def run(cmd: list[str], iface: str, dilation: float, rate: int) -> dict[str, Any
         frames = candump_frames(dump_path)
         boot = [f for f in frames if f[0] < t_emcy]
         res["nmt_start"] = sorted({d[1] for _, cob, d in boot if cob == 0 and d[0] == 0x01})
+        res["nmt_reset_at_boot"] = sorted({d[1] for _, cob, d in boot if cob == 0 and d[0] == 0x82})
+        res["sdo_requests"] = sum(1 for _, cob, _ in boot if 0x601 <= cob <= 0x603)
         syncs = [t for t, cob, d in boot if cob == 0x080 and len(d) == 0]
         res["syncs"] = len(syncs)
         if len(syncs) > 20:

@@ -61,7 +61,7 @@ int main(void)
     rejects("joint1_min_rad = 1\njoint1_max_rad = 0.5\n", "min_rad");
     rejects("joint2_max_rad = 4\n", "max_rad");
     rejects("joint1_encoder_counts_per_rev = 1000.5\n", "encoder_counts_per_rev");
-    rejects("joint1_velocity_lsb_rpm = 0.001\n", "too small");
+    rejects("joint1_velocity_lsb_rpm = 0.0000001\n", "too small"); /* 2 x rate_max beyond the 32-bit 0x606C */
     rejects("joint1_velocity_lsb_rpm = 50\n", "too coarse");
     rejects("joint1_torque_max_Nm = 400\n", "INTEGER16");
     rejects("joint1_rate_cmd_max_rad_s = 2\n", "rate_cmd_max_rad_s");

@@ -49,7 +49,9 @@ def test_boot_idle_emcy_and_sigterm(smoke: dict[str, Any], build: str) -> None:
     print(json.dumps(r))
     period_ms = r["dilation"] * 2.0
     assert r["rc"] == 0, r["stderr"]
-    assert r["nmt_start"] == [1, 2, 3]  # NMT start to every drive
+    assert r["nmt_reset_at_boot"] == [1, 2, 3]  # the boot-up resets every drive's communication
+    assert r["sdo_requests"] > 3 * 40  # identity, the DCF, 0x6060, read-back (docs/can.md 6)
+    assert r["nmt_start"] == [1, 2, 3]  # NMT start to every drive, once configured
     assert r["syncs"] > 100 and r["master_heartbeats"] >= 3
     assert r["tpdos"] >= 2 * r["syncs"]  # the drives answer (almost) every SYNC
     assert r["idle_cws"] == [0]  # IDLE: disable voltage, no fault latched

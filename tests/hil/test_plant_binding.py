@@ -67,6 +67,8 @@ def test_drive_sequence_through_cffi() -> None:
     cfg, st = _plant()
     bus = ffi.new("hilp_bus *")
     lib.hilp_bus_default(bus)
+    for j in range(3):  # cyclic synchronous torque, as the firmware's boot-up writes it by SDO
+        assert lib.hilp_drive_configure(ffi.addressof(bus.drive[j]), 0x6060, 0, 10) == 0
     out = ffi.new("hilp_frame[32]")
     status = ffi.new("ffd_status *")
     assert lib.hilp_bus_power_on(bus, 0.0, out, 32) == 3
@@ -77,13 +79,14 @@ def test_drive_sequence_through_cffi() -> None:
     for k, cw in enumerate([0x06, 0x07, 0x0F, 0x0F]):
         for j in range(3):
             f = inp[j]
-            f.id, f.dlc = 0x201 + j, 5
-            f.data[0:5] = [cw, 0, 100, 0, 10]  # 100 per mille = 1 N m
+            f.id, f.dlc = 0x201 + j, 4
+            f.data[0:4] = [cw, 0, 100, 0]  # 100 per mille = 1 N m
         inp[3].id, inp[3].dlc = 0x080, 0
         n = lib.hilp_bus_rx(bus, st, cfg, inp, 4, 0.02 + 0.002 * (k + 1), 0.002, out, 32, status)
         assert status[0] == lib.FFD_OK
         tpdo = [out[i] for i in range(n) if out[i].id == 0x181]
-        assert len(tpdo) == 1 and tpdo[0].dlc == 8
+        assert len(tpdo) == 1 and tpdo[0].dlc == 6  # TPDO1: statusword, position
+        assert [out[i].dlc for i in range(n) if out[i].id == 0x281] == [4]  # TPDO2: velocity 0x606C
         seen.append(tpdo[0].data[0] | tpdo[0].data[1] << 8)
     assert seen == [0x0231, 0x0233, 0x1237, 0x1237]  # bit 4 voltage enabled, 9 remote, 12 follows target
     assert list(st.tau_cmd) == [1.0, 1.0, 1.0]
@@ -99,6 +102,8 @@ def test_frame_is_a_struct_can_frame_and_pump_over_socketpair() -> None:
     cfg, st = _plant()
     bus = ffi.new("hilp_bus *")
     lib.hilp_bus_default(bus)
+    for j in range(3):  # cyclic synchronous torque, as the firmware's boot-up writes it by SDO
+        assert lib.hilp_drive_configure(ffi.addressof(bus.drive[j]), 0x6060, 0, 10) == 0
     out = ffi.new("hilp_frame[8]")
     status = ffi.new("ffd_status *")
     rng = ffi.new("uint64_t *", 1)
@@ -113,7 +118,7 @@ def test_frame_is_a_struct_can_frame_and_pump_over_socketpair() -> None:
         assert lib.hilp_bus_pump(pl.fileno(), bus, st, cfg, 0.02, 0.002, 20, 0.0, rng, status) == 0
         for k, cw in enumerate([0x06, 0x07, 0x0F]):
             for j in range(3):
-                fw.send(frame(0x201 + j, bytes([cw, 0, 100, 0, 10])))
+                fw.send(frame(0x201 + j, bytes([cw, 0, 100, 0])))
             fw.send(frame(0x080, b""))
             t = 0.02 + 0.002 * (k + 1)
             assert lib.hilp_bus_pump(pl.fileno(), bus, st, cfg, t, 0.002, 1000, 0.0, rng, status) == 1

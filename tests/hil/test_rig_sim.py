@@ -50,13 +50,15 @@ class ScriptPort:
 
 
 def firmware_script(cycles: int, torque_permille: int) -> list[tuple[int, bytes]]:
-    """What the firmware sends: NMT start, the enable sequence, then torque on joint 1 every cycle."""
-    out: list[tuple[int, bytes]] = [(0x000, bytes([1, 0]))]
+    """What the firmware sends: 0x6060 = 10 by SDO and NMT start (its boot-up), the enable sequence,
+    then torque on joint 1 every cycle."""
+    out: list[tuple[int, bytes]] = [(0x600 + n, bytes([0x2F, 0x60, 0x60, 0, 10, 0, 0, 0])) for n in (1, 2, 3)]
+    out.append((0x000, bytes([1, 0])))
     for k in range(cycles):
         cw = 0x0006 if k == 0 else 0x0007 if k == 1 else 0x000F
         for n in (1, 2, 3):
             tq = torque_permille if (n == 1 and k >= 3) else 0
-            out.append((0x200 + n, struct.pack("<Hhb", cw, tq, 10)))  # RPDO1, CST
+            out.append((0x200 + n, struct.pack("<Hh", cw, tq)))  # RPDO1: controlword, target torque
         out.append((0x080, b""))
         if k % 10 == 0:
             out.append((0x77F, bytes([5])))
@@ -90,7 +92,8 @@ def test_enables_applies_torque_and_reports_encoders(tmp_path: Path) -> None:
     assert tr[-1, ix["qd3"]] > 0.05
     tpdos = [d for c, d in sent if c == 0x181]
     assert len(tpdos) == 60
-    sw, pos, _ = struct.unpack("<HiH", tpdos[-1])
+    sw, pos = struct.unpack("<Hi", tpdos[-1])
+    assert len([d for c, d in sent if c == 0x281]) == 60  # TPDO2: velocity actual value, 32 bits
     assert sw & 0x006F == 0x0027  # Operation enabled
     # the last TPDO samples the state of the SYNC before the last step
     theta = 2 * math.pi * pos / 524288
