@@ -133,7 +133,7 @@ static int configure_pdo(struct co_boot_plan *p, const struct co_dcf *dcf, uint1
             }
             bad |= write_step(p, mapping, (uint8_t)s, m->size, m->value);
         }
-        bad |= write_step(p, mapping, 0, count->size, count->value);
+        if (count->value) bad |= write_step(p, mapping, 0, count->size, count->value);
     }
     if (!(cob->value & 0x80000000u)) bad |= write_step(p, comm, 1, cob->size, cob->value);
     if (bad) {

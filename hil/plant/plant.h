@@ -35,7 +35,8 @@
  * Measurement (sampled at the SYNC instant, before the plant moves on; docs/can.md section 5):
  *   position    0x6064 = offset + d_j * theta_j * counts_per_rev / 2 pi, rounded down to a multiple
  *               of encoder_step_counts [HILP_ENCODER_STEP] (off: 1 count), wrapped to int32
- *   velocity    0x2C01 = sat16(round(d_j * dtheta_j * G_j * 60 / 2 pi / velocity_lsb_rpm)), +-32767
+ *   velocity    0x606C = round(d_j * dtheta_j * G_j * 60 / 2 pi / velocity_lsb_rpm) (hilp_velocity32);
+ *               0x2C01 (hilp_measure) is it saturated to +-32767
  *
  * Defaults (hilp_config_default): the paper's Table 1 / section 4.1 body (ffd_params_paper), the
  * drives of docs/can.md / firmware/ovf-fw.conf (G 100, T_r 100 mN m, d +1, 2^19 counts/rev,
@@ -62,7 +63,7 @@ typedef struct {
     int direction;           /* d_j, +1 or -1 */
     double counts_per_rev;   /* encoder increments per joint revolution (output side) */
     double offset_counts;    /* increment count at theta_j = 0 */
-    double velocity_lsb_rpm; /* motor rpm per LSB of the 16-bit velocity object 0x2C01 */
+    double velocity_lsb_rpm; /* motor rpm per unit of the velocity objects 0x606C / 0x2C01 */
 } hilp_drive;
 
 typedef struct {

@@ -74,6 +74,14 @@ def run(args: argparse.Namespace) -> int:
             f"faults:      {latched} latched (first: {first}, "
             f"node {st['fault_node']}, code 0x{st['fault_code']:x}); clear with `host stop --reset-faults`"
         )
+        if st["fault_object"] or st["fault_abort"]:  # a drive's boot-up or SDO check (docs/can.md section 6)
+            obj = f"0x{st['fault_object'] >> 8:04X} sub {st['fault_object'] & 0xFF}"
+            what = (
+                f"SDO abort 0x{st['fault_abort']:08X}"
+                if st["fault_abort"]
+                else f"expected 0x{st['fault_expected']:X}, read 0x{st['fault_code']:X}"
+            )
+            print(f"drive:       node {st['fault_node']}, object {obj}: {what}")
     else:
         print("faults:      none")
     if st["run_id"]:

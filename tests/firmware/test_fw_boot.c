@@ -45,15 +45,16 @@ static void test_dcf_reader(void)
 {
     struct co_dcf d;
     char err[160];
-    const char *text = "[DeviceInfo]\nVendorNumber=0x4F5646\n"
-                       "[1017]\nParameterName=Producer heartbeat time\nDataType=0x0006\nAccessType=rw\n"
-                       "DefaultValue=100\nParameterValue=50 ; commissioned\n"
-                       "[1018]\nObjectType=0x9\nSubNumber=2\n[1018sub1]\nDataType=0x0007\nAccessType=ro\nDefaultValue=1\n"
-                       "[1800sub1]\nDataType=0x0007\nAccessType=rw\nDefaultValue=$NODEID+0x180\n"
-                       "[1A00]\nObjectType=0x9\n[1A00sub0]\nDataType=0x0005\nAccessType=rw\nDefaultValue=2\n"
-                       "[605A]\nDataType=0x0003\nAccessType=rw\nDefaultValue=-1\n"
-                       "[6060]\nDataType=0x0002\nAccessType=rw\nDefaultValue=0\n"
-                       "[1016sub1]\nDataType=0x0007\nAccessType=rw\nDefaultValue=0x007F012C\n";
+    const char *text =
+        "[DeviceInfo]\nVendorNumber=0x4F5646\n"
+        "[1017]\nParameterName=Producer heartbeat time\nDataType=0x0006\nAccessType=rw\n"
+        "DefaultValue=100\nParameterValue=50 ; commissioned\n"
+        "[1018]\nObjectType=0x9\nSubNumber=2\n[1018sub1]\nDataType=0x0007\nAccessType=ro\nDefaultValue=1\n"
+        "[1800sub1]\nDataType=0x0007\nAccessType=rw\nDefaultValue=$NODEID+0x180\n"
+        "[1A00]\nObjectType=0x9\n[1A00sub0]\nDataType=0x0005\nAccessType=rw\nDefaultValue=2\n"
+        "[605A]\nDataType=0x0003\nAccessType=rw\nDefaultValue=-1\n"
+        "[6060]\nDataType=0x0002\nAccessType=rw\nDefaultValue=0\n"
+        "[1016sub1]\nDataType=0x0007\nAccessType=rw\nDefaultValue=0x007F012C\n";
     CHECK(co_dcf_parse(&d, text, 3, err, sizeof err) == 0);
     CHECK(d.n == 5); /* 0x1018 is read-only, 0x6060 the firmware's own; headers carry no value */
     const struct co_dcf_entry *e = co_dcf_find(&d, 0x1017, 0);
@@ -71,8 +72,9 @@ static void test_dcf_reader(void)
     CHECK(co_dcf_parse(&d, "[1017]\nDataType=0x0006\nAccessType=rw\nDefaultValue=70000\n", 1, err, sizeof err) == -1);
     CHECK(co_dcf_parse(&d, "\n[1017]\nDataType=0x0009\nAccessType=rw\nDefaultValue=1\n", 1, err, sizeof err) == -1);
     CHECK(strstr(err, "line 2") && strstr(err, "DataType"));
-    CHECK(co_dcf_parse(&d, "[1017]\nDataType=6\nAccessType=rw\nDefaultValue=1\n[1017]\nDataType=6\nAccessType=rw\n"
-                           "DefaultValue=2\n",
+    CHECK(co_dcf_parse(&d,
+                       "[1017]\nDataType=6\nAccessType=rw\nDefaultValue=1\n[1017]\nDataType=6\nAccessType=rw\n"
+                       "DefaultValue=2\n",
                        1, err, sizeof err) == -1);
     CHECK(strstr(err, "twice") != NULL);
     CHECK(co_dcf_load(&d, "drives/no-such.dcf", 1, err, sizeof err) == -1 && strstr(err, "no-such.dcf"));
@@ -133,12 +135,12 @@ static void test_boot_with_dcf(void)
             uint16_t index = (uint16_t)(f->data[1] | f->data[2] << 8);
             uint32_t v = (uint32_t)f->data[4] | (uint32_t)f->data[5] << 8 | (uint32_t)f->data[6] << 16 |
                          (uint32_t)f->data[7] << 24;
-            int step = index == 0x1801 && f->data[3] == 1 && v == 0x80000282u ? 0
-                       : index == 0x1A01 && f->data[3] == 0 && (v & 0xFF) == 0 ? 1
+            int step = index == 0x1801 && f->data[3] == 1 && v == 0x80000282u   ? 0
+                       : index == 0x1A01 && f->data[3] == 0 && (v & 0xFF) == 0  ? 1
                        : index == 0x1A01 && f->data[3] == 1 && v == 0x606C0020u ? 2
-                       : index == 0x1A01 && f->data[3] == 0 && (v & 0xFF) == 1 ? 3
-                       : index == 0x1801 && f->data[3] == 1 && v == 0x282u     ? 4
-                                                                               : -1;
+                       : index == 0x1A01 && f->data[3] == 0 && (v & 0xFF) == 1  ? 3
+                       : index == 0x1801 && f->data[3] == 1 && v == 0x282u      ? 4
+                                                                                : -1;
             if (step >= 0 && n < 5) order[n++] = step;
         }
     }
@@ -246,8 +248,8 @@ static void test_scaling_readback(void)
         double rated, gear, counts;
         uint32_t object, expected, actual;
     } cases[] = {
-        {120.0, 100.0, 524288.0, 0x607600, 100, 120},    /* rated torque */
-        {100.0, 50.0, 524288.0, 0x609101, 100, 50},      /* gear ratio 50:1, 100:1 configured */
+        {120.0, 100.0, 524288.0, 0x607600, 100, 120},       /* rated torque */
+        {100.0, 50.0, 524288.0, 0x609101, 100, 50},         /* gear ratio 50:1, 100:1 configured */
         {100.0, 100.0, 262144.0, 0x608F01, 524288, 262144}, /* encoder increments per 100 motor turns */
     };
     for (unsigned i = 0; i < sizeof cases / sizeof cases[0]; i++) {
@@ -284,12 +286,13 @@ static void test_bootup_wait(void)
     for (; k < 2000 && s.core.state == FW_STATE_BOOT; k++) {
         sim_step(&s);
         for (uint32_t i = 0; i < s.out.n_frames; i++)
-            starts += s.out.frames[i].id == 0 && s.out.frames[i].data[0] == CO_NMT_START &&
-                      s.out.frames[i].data[1] == 1;
+            starts +=
+                s.out.frames[i].id == 0 && s.out.frames[i].data[0] == CO_NMT_START && s.out.frames[i].data[1] == 1;
     }
     CHECK(s.core.state == FW_STATE_FAULT && s.core.first_fault == FW_FAULT_HEARTBEAT && s.core.fault_node == 1);
     CHECK(starts == 0);
-    CHECK(k >= (int)(s.cfg.boot_timeout_ms * s.cfg.rate_hz / 1000) && k <= (int)(s.cfg.boot_timeout_ms * s.cfg.rate_hz / 1000) + 3);
+    CHECK(k >= (int)(s.cfg.boot_timeout_ms * s.cfg.rate_hz / 1000) &&
+          k <= (int)(s.cfg.boot_timeout_ms * s.cfg.rate_hz / 1000) + 3);
     s.d[0].hb_enabled = 1;
     sim_command(&s, FW_CMD_RESET_FAULTS);
     sim_step(&s);
