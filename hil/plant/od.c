@@ -66,15 +66,16 @@ static const od_desc FIXED[] = {
     {0x6064, 0, I32, RO, C, 0, NULL, "Position actual value", "Position actual value"},
     {0x606C, 0, I32, RO, C, 0, NULL, "Velocity actual value", "Velocity actual value"},
     {0x6071, 0, I16, RW, P, 0, NULL, "Target torque", "Target torque"},
-    {0x6076, 0, U32, RO, OD_COMPUTED, 0, NULL, "Motor rated torque", "Motor rated torque"},
+    {0x6072, 0, U16, RO, OD_COMPUTED, 400, NULL, "Max torque", "Max torque"},
+    {0x6076, 0, U32, RO, OD_COMPUTED, 100, NULL, "Motor rated torque", "Motor rated torque"},
     {0x6077, 0, I16, RO, C, 0, NULL, "Torque actual value", "Torque actual value"},
     {0x607E, 0, U8, RO, OD_COMPUTED, 0, NULL, "Polarity", "Polarity"},
     {0x608F, 0, U8, RO, 0, 2, NULL, "Position encoder resolution", HIGHEST},
-    {0x608F, 1, U32, RO, OD_COMPUTED, 0, NULL, "Position encoder resolution", "Encoder increments"},
-    {0x608F, 2, U32, RO, OD_COMPUTED, 0, NULL, "Position encoder resolution", "Motor revolutions"},
+    {0x608F, 1, U32, RO, OD_COMPUTED, 524288, NULL, "Position encoder resolution", "Encoder increments"},
+    {0x608F, 2, U32, RO, OD_COMPUTED, 100, NULL, "Position encoder resolution", "Motor revolutions"},
     {0x6091, 0, U8, RO, 0, 2, NULL, "Gear ratio", HIGHEST},
-    {0x6091, 1, U32, RO, OD_COMPUTED, 0, NULL, "Gear ratio", "Motor revolutions"},
-    {0x6091, 2, U32, RO, OD_COMPUTED, 0, NULL, "Gear ratio", "Shaft revolutions"},
+    {0x6091, 1, U32, RO, OD_COMPUTED, 100, NULL, "Gear ratio", "Motor revolutions"},
+    {0x6091, 2, U32, RO, OD_COMPUTED, 1, NULL, "Gear ratio", "Shaft revolutions"},
     {0x6502, 0, U32, RO, 0, 0x00000280, NULL, "Supported drive modes", "Supported drive modes"}, /* CSP, CST */
 };
 #define NFIXED ((int)(sizeof FIXED / sizeof FIXED[0]))
@@ -359,6 +360,9 @@ int64_t od_read(const hilp_bus *b, const hilp_state *s, const hilp_config *c, in
         return s ? hilp_target_of_torque(c, joint, s->tau[joint]) : 0;
     case 0x6076:
         return (int64_t)round(dr->rated_torque_mNm);
+    case 0x6072: /* the torque limit in per mille of 0x6076 (65535: none) */
+        if (!(c->effects & HILP_TORQUE_LIMIT)) return 65535;
+        return (int64_t)fmin(65535.0, round(c->torque_limit_Nm / (dr->gear_ratio * dr->rated_torque_mNm * 1e-6)));
     case 0x607E:
         return dr->direction < 0 ? 0xC0 : 0x00; /* position and velocity polarity */
     case 0x608F:                                /* increments per joint turn = per gear_ratio motor revolutions */

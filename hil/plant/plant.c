@@ -2,27 +2,38 @@
 #include "plant.h"
 
 #include "mismatch.h"
+#include "od.h"
 
 #include <math.h>
 #include <string.h>
 
 #define TWO_PI 6.283185307179586476925286766559
 
+/* Default value of a drive object (od.c's table, which drives/ovf-drive.eds is generated from). */
+static double od_default(uint16_t index, uint8_t sub)
+{
+    od_desc e;
+    return od_desc_of(hilp_od_slot(index, sub), &e) ? (double)e.def : 0.0;
+}
+
 void hilp_config_default(hilp_config *c)
 {
     memset(c, 0, sizeof *c);
     ffd_params_paper(&c->body);
+    /* the drive's scaling objects: gear ratio 0x6091, rated torque 0x6076, encoder resolution 0x608F
+     * (increments per 0x608F sub 2 motor revolutions), polarity 0x607E, max torque 0x6072 */
+    double gear = od_default(0x6091, 1) / od_default(0x6091, 2), rated = od_default(0x6076, 0);
     for (int j = 0; j < 3; j++) {
-        c->drive[j].gear_ratio = 100.0;
-        c->drive[j].rated_torque_mNm = 100.0;
-        c->drive[j].direction = 1;
-        c->drive[j].counts_per_rev = 524288.0; /* 19-bit absolute encoder */
+        c->drive[j].gear_ratio = gear;
+        c->drive[j].rated_torque_mNm = rated;
+        c->drive[j].direction = ((int)od_default(0x607E, 0) & 0xC0) ? -1 : 1;
+        c->drive[j].counts_per_rev = od_default(0x608F, 1) / od_default(0x608F, 2) * gear;
         c->drive[j].offset_counts = 0.0;
         c->drive[j].velocity_lsb_rpm = 1.0;
     }
     c->effects = HILP_ALL_EFFECTS;
     c->current_lag_s = 0.002;
-    c->torque_limit_Nm = 4.0;
+    c->torque_limit_Nm = od_default(0x6072, 0) * gear * rated * 1e-6;
     c->coulomb_Nm = 0.08;
     c->viscous_Nm_s = 0.05;
     c->friction_vel_rad_s = 0.01;

@@ -39,8 +39,9 @@
  *               0x2C01 (hilp_measure) is it saturated to +-32767
  *
  * Defaults (hilp_config_default): the paper's Table 1 / section 4.1 body (ffd_params_paper), the
- * drives of docs/can.md / firmware/ovf-fw.conf (G 100, T_r 100 mN m, d +1, 2^19 counts/rev,
- * offset 0, 1 rpm/LSB), and the effects of hil/disturb.py: lag 2 ms, limit 4 N m, Coulomb
+ * drives' scaling from the defaults of their object dictionary (od.c, drives/ovf-drive.eds: 0x6091
+ * G 100, 0x6076 T_r 100 mN m, 0x607E d +1, 0x608F 2^19 counts per joint turn, 0x6072 limit 400 per
+ * mille = 4 N m; offset 0, 1 rpm/LSB), and the effects of hil/disturb.py: lag 2 ms, Coulomb
  * 0.08 N m over 0.01 rad/s, viscous 0.05 N m s, encoder step 4 counts, tilt 3 mN at 30 deg;
  * every effect on. A cleared bit in `effects` switches that effect off, whatever its value.
  *

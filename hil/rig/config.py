@@ -59,6 +59,15 @@ def run_config(
     )
     if os.environ.get("HIL_FW_GAINS", "hil") == "hil":  # HIL_FW_GAINS=firmware: keep ovf-fw.conf's
         cfg.update(HIL_GAINS)
+    from hil import plant  # cffi: the boot-up configures the plant's drives from the shipped EDS
+
+    ident = plant.identity()
+    for j in (1, 2, 3):
+        if not cfg.get(f"joint{j}_dcf"):
+            cfg[f"joint{j}_dcf"] = str(plant.EDS)
+        for k, v in ident.items():
+            if cfg.get(f"joint{j}_{k}", "0") == "0":
+                cfg[f"joint{j}_{k}"] = f"0x{v:08X}"
     for k in list(fwconf.RIG_KEYS) + [f"joint{j}_{k}" for j in (1, 2, 3) for k in fwconf.RIG_JOINT_KEYS]:
         cfg.setdefault(k, fwconf.get(cfg, k))
     return cfg

@@ -146,7 +146,8 @@ static void test_boot_with_dcf(void)
     }
     CHECK(s.core.state == FW_STATE_IDLE && s.core.faults == 0);
     CHECK(n == 5 && order[0] == 0 && order[1] == 1 && order[2] == 2 && order[3] == 3 && order[4] == 4);
-    CHECK(downloads > 40); /* every PDO of the file, the heartbeats, 0x6007, 0x605A, 0x6060 */
+    /* 0x1016, 0x1017, 0x6007, 0x605A; RPDO1 and TPDO1 7 each, TPDO2 6, the 5 unused PDOs 3 each; 0x6060 */
+    CHECK(downloads == 4 + 7 + 7 + 6 + 5 * 3 + 1);
     for (int j = 0; j < FW_NJ; j++) {
         CHECK(hilp_od_get(&s.bus, &s.plant, &s.plant_cfg, j, 0x605A, 0) == 6);
         CHECK(hilp_od_get(&s.bus, &s.plant, &s.plant_cfg, j, 0x1017, 0) == 50);

@@ -229,3 +229,25 @@ def test_python_canopen_reads_the_eds_and_talks_to_the_sdo_server() -> None:
         th.join()
         net.disconnect()
         side.shutdown()
+
+
+def test_plant_scaling_defaults_are_the_eds() -> None:
+    """hilp_config_default's drive scaling is the one of drives/ovf-drive.eds (read here as plain INI)."""
+    import configparser
+
+    ini = configparser.ConfigParser()
+    ini.optionxform = str  # type: ignore[assignment,method-assign]
+    ini.read(plant.EDS)
+
+    def default(section: str) -> float:
+        return float(int(ini[section]["DefaultValue"], 0))
+
+    c = ffi.new("hilp_config *")
+    lib.hilp_config_default(c)
+    gear = default("6091sub1") / default("6091sub2")
+    for j in range(3):
+        d = c.drive[j]
+        assert d.gear_ratio == gear and d.rated_torque_mNm == default("6076")
+        assert d.counts_per_rev == default("608Fsub1") / default("608Fsub2") * gear
+        assert d.direction == (-1 if int(default("607E")) & 0xC0 else 1)
+    assert c.torque_limit_Nm == pytest.approx(default("6072") * gear * default("6076") * 1e-6, rel=1e-12)
