@@ -97,7 +97,17 @@ int main(void)
     fw_config_defaults(&c);
     CHECK(fw_config_parse(&c, "joint1_tpdo_cob_id = 0x1A0\njoint1_node_id = 9\n", err, sizeof err) == 0);
     CHECK(c.joint[0].rpdo_cob_id == 0x209 && c.joint[0].tpdo_cob_id == 0x1A0);
-    rejects("rate_hz = 08\n", "line 1"); /* in range as decimal? 8 < 50: a range error, with its line */
+    CHECK(c.joint[0].tpdo2_cob_id == 0x289); /* TPDO2 follows the node id too */
+    /* boot-up keys: the DCF path, the identity (0 = not checked), NMT Reset communication 0/1 */
+    fw_config_defaults(&c);
+    CHECK(c.nmt_reset_communication == 1 && c.joint[1].dcf[0] == 0 && c.joint[1].vendor_id == 0);
+    CHECK(fw_config_parse(&c, "joint2_dcf = /etc/ovf-fw/drive2.dcf\njoint2_vendor_id = 0x4F5646\n", err, sizeof err) ==
+          0);
+    CHECK(strcmp(c.joint[1].dcf, "/etc/ovf-fw/drive2.dcf") == 0 && c.joint[1].vendor_id == 0x4F5646);
+    rejects("nmt_reset_communication = 2\n", "nmt_reset_communication");
+    rejects("joint3_tpdo2_cob_id = 0x183\n", "used twice");
+    rejects("rate_hz = 513\n", "rate_hz"); /* 50 % bus load with TPDO1 + TPDO2 (docs/can.md section 8) */
+    rejects("rate_hz = 08\n", "line 1");   /* in range as decimal? 8 < 50: a range error, with its line */
     rejects("rate_hz = 5e2\n", "decimal or 0x-hex");
     rejects("rate_hz = +500\n", "decimal or 0x-hex");
     rejects("sync_cob_id = 0x\n", "line 1");
