@@ -42,7 +42,8 @@ def test_scan_lists_every_node_with_identity_and_mapping(
     rc, out, _ = run(capsys, "scan", *rig.host_args())
     text = "\n".join(out)
     assert rc == 0 and "node 2: NMT pre-operational" in text
-    assert "TPDO1: COB-ID 0x182 valid, type 1, map 0x6041:00/16 0x6064:00/32 0x2C01:00/16" in text
+    assert "TPDO1: COB-ID 0x182 valid, type 1, map 0x6041:00/16 0x6064:00/32\n" in text + "\n"
+    assert "TPDO2: COB-ID 0x282 valid, type 1, map 0x606C:00/32" in text
 
 
 def test_check_names_each_mismatch_and_configure_fixes_it(
@@ -85,14 +86,23 @@ def test_check_reports_scaling_objects_of_another_drive(capsys: pytest.CaptureFi
         close(r)
 
 
-TWO_TPDOS = """
+OLD_LAYOUT = """
 [1A00sub0]
 ParameterName=Number of mapped objects
 ObjectType=0x7
 DataType=0x0005
 AccessType=rw
-DefaultValue=3
-ParameterValue=2
+DefaultValue=2
+ParameterValue=3
+PDOMapping=0
+
+[1A00sub3]
+ParameterName=Mapped object 3
+ObjectType=0x7
+DataType=0x0007
+AccessType=rw
+DefaultValue=0
+ParameterValue=0x2C010010
 PDOMapping=0
 
 [1801sub1]
@@ -100,28 +110,10 @@ ParameterName=COB-ID
 ObjectType=0x7
 DataType=0x0007
 AccessType=rw
-DefaultValue=$NODEID+0x80000280
-ParameterValue=$NODEID+0x280
+DefaultValue=$NODEID+0x280
+ParameterValue=$NODEID+0x80000280
 PDOMapping=0
-
-[1A01sub0]
-ParameterName=Number of mapped objects
-ObjectType=0x7
-DataType=0x0005
-AccessType=rw
-DefaultValue=0
-ParameterValue=1
-PDOMapping=0
-
-[1A01sub1]
-ParameterName=Mapped object 1
-ObjectType=0x7
-DataType=0x0007
-AccessType=rw
-DefaultValue=0
-ParameterValue=0x606C0020
-PDOMapping=0
-"""
+"""  # one TPDO with statusword, position and the 16-bit velocity 0x2C01; TPDO2 off
 
 
 def dcf_with(tmp_path: Path, sections: str, name: str = "joint.dcf") -> Path:
@@ -138,15 +130,19 @@ def dcf_with(tmp_path: Path, sections: str, name: str = "joint.dcf") -> Path:
 
 
 def test_configure_remaps_pdos_per_dcf(rig: Rig, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    dcf = dcf_with(tmp_path, TWO_TPDOS)
-    args = [*rig.host_args(), "--dcf", f"2={dcf}", "--node", "2"]
-    rc, out, _ = run(capsys, "check", *args)
-    assert rc == 1
-    assert "node 2 (node 2): 0x1A00:00 Number of mapped objects: expected 2 (joint.dcf), actual 3" in out
-    assert "node 2 (node 2): 0x1801:01 COB-ID: expected 0x282, valid (joint.dcf), actual 0x80000282" in out
-    rc, out, _ = run(capsys, "configure", *args)
+    old = dcf_with(tmp_path, OLD_LAYOUT, "old.dcf")
+    rc, out, _ = run(capsys, "configure", *rig.host_args(), "--dcf", f"2={old}", "--node", "2")
     assert rc == 0, out
     d = rig.drives[2]
+    assert d.get(0x1A00, 0) == 3 and d.get(0x1A00, 3) == 0x2C010010 and d.get(0x1801, 1) == 0x80000282
+    args = [*rig.host_args(), "--dcf", f"2={EDS}", "--node", "2"]
+    rc, out, _ = run(capsys, "check", *args)
+    assert rc == 1
+    src = f"({EDS.name} DefaultValue)"
+    assert f"node 2 (node 2): 0x1A00:00 Number of mapped objects: expected 2 {src}, actual 3" in out
+    assert f"node 2 (node 2): 0x1801:01 COB-ID: expected 0x282, valid {src}, actual 0x80000282" in out
+    rc, out, _ = run(capsys, "configure", *args)
+    assert rc == 0, out
     assert d.get(0x1A00, 0) == 2 and d.get(0x1801, 1) == 0x282 and d.get(0x1A01, 1) == 0x606C0020
     # the drive now sends both TPDOs at SYNC, in the new layout
     rig.joints[2].angle_rad = 1.0
