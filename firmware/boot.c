@@ -215,9 +215,11 @@ void co_boot_restart(struct co_boot *b, uint8_t node, int reset, uint64_t now)
     b->since_ns = now;
 }
 
-void co_boot_bootup(struct co_boot *b, uint64_t now)
+void co_boot_heartbeat(struct co_boot *b, int state, uint64_t now)
 {
-    if (b->phase == CO_BOOT_WAIT_BOOTUP || b->phase == CO_BOOT_DONE) {
+    int bootup = state == CO_HB_BOOTUP;
+    if ((b->phase == CO_BOOT_WAIT_BOOTUP && (bootup || state == CO_HB_PRE_OPERATIONAL)) ||
+        (b->phase == CO_BOOT_DONE && bootup)) {
         uint8_t node = b->node;
         co_boot_restart(b, node, 0, now); /* its communication objects are the stored ones again */
     }
@@ -308,6 +310,7 @@ static enum co_boot_event step_done(struct co_boot *b, const struct co_boot_plan
         int missing = code == 0x06020000u || code == 0x06090011u; /* no such object / sub-index */
         if (s->op == CO_BOOT_READ && s->optional && missing && b->sdo.abort_by_server) {
             b->step++;
+            b->tries = 0;
             return next(b, p, now, tx, have_tx);
         }
         int failure = s->op == CO_BOOT_EXPECT ? s->what : CO_BOOT_F_CONFIG;
@@ -321,6 +324,7 @@ static enum co_boot_event step_done(struct co_boot *b, const struct co_boot_plan
         b->rb_have[s->what] = 1;
     }
     b->step++;
+    b->tries = 0;
     return next(b, p, now, tx, have_tx);
 }
 
@@ -361,6 +365,8 @@ enum co_boot_event co_boot_poll(struct co_boot *b, const struct co_boot_plan *p,
             if (r != CO_SDO_ABORTED) return CO_BOOT_BUSY;
             const struct co_boot_step *s = &p->s[b->step];
             b->started = 0;
+            if (++b->tries < CO_BOOT_SDO_TRIES)
+                return CO_BOOT_BUSY; /* the abort goes out now, the request again next */
             return fail(b, s->op == CO_BOOT_EXPECT ? s->what : CO_BOOT_F_CONFIG, s->index, s->sub, s->value, 0,
                         b->sdo.abort_code);
         }

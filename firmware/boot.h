@@ -27,9 +27,12 @@
  *     such object), compared with the firmware configuration.
  * The first difference, SDO abort or timeout ends the boot-up of that drive (CO_BOOT_FAILED) with
  * the object, the expected and the actual value (or the abort code). One SDO transfer at a time
- * per drive; each times out after CO_BOOT_SDO_TIMEOUT_MS of nominal time. No allocation.
+ * per drive; each times out after CO_BOOT_SDO_TIMEOUT_MS of nominal time and is tried
+ * CO_BOOT_SDO_TRIES times before the timeout ends the boot-up (a lost frame is not a failure). The
+ * wait after NMT Reset communication ends with the boot-up message or, if that was lost, the
+ * drive's first pre-operational heartbeat. No allocation.
  */
-enum { CO_BOOT_MAX_STEPS = 224, CO_BOOT_SDO_TIMEOUT_MS = 100 };
+enum { CO_BOOT_MAX_STEPS = 224, CO_BOOT_SDO_TIMEOUT_MS = 100, CO_BOOT_SDO_TRIES = 3 };
 
 enum co_boot_op { CO_BOOT_WRITE = 0, CO_BOOT_EXPECT = 1, CO_BOOT_READ = 2 };
 /* What a failed step means (fw_fault bit chosen by the core). */
@@ -69,6 +72,7 @@ struct co_boot {
     uint32_t step;
     uint64_t since_ns; /* start of the current phase */
     int started;       /* the current step's transfer is under way */
+    int tries;         /* transfers of the current step that timed out */
     struct co_sdo_client sdo;
     uint8_t buf[4];
     uint32_t rb[CO_RB_N];
@@ -92,8 +96,10 @@ int co_boot_plan_build(struct co_boot_plan *p, const struct fw_config *cfg, int 
 
 /* Begin (again) at NMT Reset communication (reset != 0) or at the SDO steps. */
 void co_boot_restart(struct co_boot *b, uint8_t node, int reset, uint64_t now);
-/* The drive's boot-up message arrived: the wait ends; a drive that had finished is configured again. */
-void co_boot_bootup(struct co_boot *b, uint64_t now);
+/* The drive's heartbeat or boot-up message with NMT state `state` (CO_HB_*): the wait ends on a
+ * boot-up message or a pre-operational heartbeat; a drive that had finished and sends a boot-up
+ * message (it reset itself) is configured again. */
+void co_boot_heartbeat(struct co_boot *b, int state, uint64_t now);
 /* A frame from the drive's SDO server. *tx: the next request when *have_tx. */
 enum co_boot_event co_boot_rx(struct co_boot *b, const struct co_boot_plan *p, const struct fw_can_frame *f,
                               uint64_t now, struct fw_can_frame *tx, int *have_tx);

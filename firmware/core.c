@@ -209,8 +209,8 @@ static int drive_frame(struct fw_core *c, int j, const struct fw_can_frame *f, u
     }
     if (f->id == CO_HEARTBEAT_BASE + jc->node_id) {
         int st = co_hb_consumer_rx(&d->hb, f, now);
-        if (st == CO_HB_BOOTUP) co_boot_bootup(&d->boot, now); /* configured (again) before NMT Start */
-        if (st >= 0 && st != CO_HB_OPERATIONAL) {              /* boot-up (drive reset), stopped or pre-operational */
+        if (st >= 0) co_boot_heartbeat(&d->boot, st, now); /* configured (again) before NMT Start */
+        if (st >= 0 && st != CO_HB_OPERATIONAL) {          /* boot-up (drive reset), stopped or pre-operational */
             d->nmt.start_due = 1;
             if (c->state != FW_STATE_BOOT) latch(c, FW_FAULT_HEARTBEAT, jc->node_id, (uint32_t)st, now);
         }

@@ -150,22 +150,6 @@ def bus(fw: dict[str, str], eds: Path = EDS) -> Any:
     return b
 
 
-def identity(eds: Path = EDS) -> dict[str, int]:
-    """The identity a drive of the EDS (or DCF) file reports: device type 0x1000, vendor-ID and product code
-    0x1018 sub 1 / sub 2, under the firmware's configuration key suffixes."""
-    d = ffi.new("hilp_drive_emu *")
-    lib.hilp_drive_init(d, 1)
-    err = ffi.new("char[200]")
-    if lib.hilp_drive_load_dcf(d, eds.read_bytes(), 1, err, 200) < 0:
-        raise ValueError(f"{eds}: {ffi.string(err).decode()}")
-    od = d.od
-    return {
-        "device_type": int(od[lib.hilp_od_slot(0x1000, 0)]),
-        "vendor_id": int(od[lib.hilp_od_slot(0x1018, 1)]),
-        "product_code": int(od[lib.hilp_od_slot(0x1018, 2)]),
-    }
-
-
 def state_name(code: int) -> str:
     """The CiA 402 name of a hilp_cia402 state code ("operation enabled"), from the C model."""
     return str(ffi.string(lib.hilp_state_name(code)).decode())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import configparser
 import os
 from pathlib import Path
 
@@ -23,6 +24,16 @@ HIL_GAINS = {
 # 2.4 s at 100 Hz, several times per flight, and a stall would have to last 240 periods to alias).
 SYNC_COUNTER_OVERFLOW = 240
 VISION_PORT0 = 5005  # slot s of the parallel flights uses VISION_PORT0 + s
+DRIVE_EDS = REPO / "drives" / "ovf-drive.eds"  # the plant's drives (hil/plant), the boot-up's DCF
+
+
+def drive_identity(eds: Path = DRIVE_EDS) -> dict[str, int]:
+    """The identity the EDS's drive reports (DefaultValue of 0x1000, 0x1018 sub 1 / 2), under the
+    firmware's configuration key suffixes (jointN_device_type, _vendor_id, _product_code)."""
+    ini = configparser.ConfigParser(interpolation=None)
+    ini.read(eds)
+    sections = {"device_type": "1000", "vendor_id": "1018sub1", "product_code": "1018sub2"}
+    return {k: int(ini[s]["DefaultValue"], 0) for k, s in sections.items()}
 
 
 def run_dir(out: Path, name: str) -> Path:
@@ -59,12 +70,10 @@ def run_config(
     )
     if os.environ.get("HIL_FW_GAINS", "hil") == "hil":  # HIL_FW_GAINS=firmware: keep ovf-fw.conf's
         cfg.update(HIL_GAINS)
-    from hil import plant  # cffi: the boot-up configures the plant's drives from the shipped EDS
-
-    ident = plant.identity()
+    ident = drive_identity()  # the boot-up configures the plant's drives from the shipped EDS
     for j in (1, 2, 3):
         if not cfg.get(f"joint{j}_dcf"):
-            cfg[f"joint{j}_dcf"] = str(plant.EDS)
+            cfg[f"joint{j}_dcf"] = str(DRIVE_EDS)
         for k, v in ident.items():
             if cfg.get(f"joint{j}_{k}", "0") == "0":
                 cfg[f"joint{j}_{k}"] = f"0x{v:08X}"

@@ -315,6 +315,52 @@ static void test_bootup_wait(void)
     sim_free(&s);
 }
 
+/* Drop the frames of id `id` the drives sent this tick (before the core sees them); how many. */
+static int drop_pending(uint32_t id, int max)
+{
+    int n = 0;
+    uint32_t k = 0;
+    for (uint32_t i = 0; i < s.npending; i++)
+        if (s.pending[i].id == id && n < max)
+            n++;
+        else
+            s.pending[k++] = s.pending[i];
+    s.npending = k;
+    return n;
+}
+
+/* Lost frames do not fail the boot-up: a lost SDO response is asked again after the timeout, a lost
+ * boot-up message is replaced by the drive's pre-operational heartbeat. */
+static void test_lost_frames(void)
+{
+    CHECK(sim_init(&s) == 0);
+    int lost_bootup = 0, lost_sdo = 0;
+    for (int k = 0; k < 400 && s.core.state == FW_STATE_BOOT; k++) {
+        sim_step(&s);
+        if (!lost_bootup) lost_bootup = drop_pending(0x701, 1);              /* node 1's boot-up after the reset */
+        if (lost_bootup && lost_sdo < 2) lost_sdo += drop_pending(0x582, 1); /* node 2: two responses lost */
+    }
+    CHECK(lost_bootup == 1 && lost_sdo == 2);
+    CHECK(s.core.state == FW_STATE_IDLE && s.core.faults == 0);
+    sim_free(&s);
+    /* a drive that never answers one object: after CO_BOOT_SDO_TRIES timeouts, FW_FAULT_DRIVE_CONFIG */
+    CHECK(sim_init(&s) == 0);
+    int lost = 0;
+    for (int k = 0; k < 1000 && s.core.state == FW_STATE_BOOT; k++) {
+        sim_step(&s);
+        for (uint32_t i = 0; i < s.npending; i++) /* every answer about 0x6076 from node 3 */
+            if (s.pending[i].id == 0x583 && s.pending[i].data[1] == 0x76 && s.pending[i].data[2] == 0x60) {
+                s.pending[i] = s.pending[--s.npending];
+                lost++;
+                break;
+            }
+    }
+    CHECK(lost == CO_BOOT_SDO_TRIES);
+    CHECK(s.core.first_fault == FW_FAULT_DRIVE_CONFIG && s.core.fault_node == 3 && s.core.fault_object == 0x607600 &&
+          s.core.fault_abort == 0x05040000);
+    sim_free(&s);
+}
+
 int main(void)
 {
     test_dcf_reader();
@@ -325,5 +371,6 @@ int main(void)
     test_scaling_readback();
     test_layout_check();
     test_bootup_wait();
+    test_lost_frames();
     return CTEST_END("test_fw_boot");
 }
