@@ -33,7 +33,7 @@ def register(sub: Any) -> None:
         default=None,
         help=(
             "scenario TOML the trajectory was planned from, whose robot model must be the firmware's "
-            "(default: the scenario_file the CSV names, if it is still unchanged)"
+            "(default: the scenario_file its provenance (CSV.meta) names, if it is still unchanged)"
         ),
     )
     p.add_argument("--quiet", action="store_true", help="no progress display")
@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     table = trajcsv.read_csv(args.csv)
     rate = trajcsv.sample_rate(table, args.csv)
     limits = trajcsv.load_limits(args.config)
-    prov = provenance.of_csv(args.csv)
+    prov, prov_source = provenance.of_csv(args.csv)
     scenario_path, why = scenario_for(args.csv, prov, args.scenario)
     with ops.session_from(args) as c:
         info = c.info
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
             f"limits from {limits.source}; firmware {info['fw_version']} on {args.port}",
             file=sys.stderr,
         )
-        print(f"upload: {describe(prov)}; {robot_note}", file=sys.stderr)
+        print(f"upload: {describe(prov, prov_source)}; {robot_note}", file=sys.stderr)
         prog = Progress("upload", quiet=args.quiet)
         res = ops.upload(c, image, prog, prov.upload_fields())
         prog.finish()
@@ -112,15 +112,16 @@ def check_meaning(table: Any, rate: int, config: Path | None, csv: Path) -> None
         )
 
 
-def describe(prov: provenance.Provenance) -> str:
+def describe(prov: provenance.Provenance, source: str) -> str:
     if not prov.known:
-        return "no provenance lines in the CSV (planned by an older `host plan`?): stored with empty metadata"
-    return f"scenario {prov.scenario} (sha256 {prov.scenario_sha[:16]}...), planned by {prov.planner}"
+        return f"no provenance: {source}: stored with empty metadata"
+    sha = prov.scenario_sha[:16]
+    return f"scenario {prov.scenario} (sha256 {sha}...), planned by {prov.planner} (from {source})"
 
 
 def scenario_for(csv: Path, prov: provenance.Provenance, given: Path | None) -> tuple[Path | None, str]:
     """The scenario file whose robot model is checked (None and why not): --scenario, which must be
-    the file the CSV was planned from when the CSV names one, else the CSV's unchanged scenario_file."""
+    the file the CSV was planned from when its provenance names one, else that unchanged scenario_file."""
     if given is not None:
         try:
             sha = hashlib.sha256(given.read_bytes()).hexdigest()
@@ -133,7 +134,7 @@ def scenario_for(csv: Path, prov: provenance.Provenance, given: Path | None) -> 
             )
         return given, ""
     if not prov.scenario_file:
-        return None, "robot model not checked: the CSV names no scenario file (give --scenario)"
+        return None, "robot model not checked: its provenance names no scenario file (give --scenario)"
     path = Path(prov.scenario_file)
     try:
         sha = hashlib.sha256(path.read_bytes()).hexdigest()

@@ -1,4 +1,4 @@
-"""Provenance of a trajectory (scenario, its SHA-256, planner version): CSV/log lines and upload fields."""
+"""Provenance of a trajectory (scenario, its SHA-256, planner version): plan sidecar, log lines, upload."""
 
 from __future__ import annotations
 
@@ -18,8 +18,13 @@ META_FIELDS: tuple[str, ...] = tuple(ffi.string(f.name).decode() for f in _FIELD
 TEXT_MAX: dict[str, int] = {
     ffi.string(f.name).decode(): int(f.count) - 1 for f in _FIELDS[2:] if f.kind == lib.LINK_K_TEXT
 }
-# The trajectory CSV's own extra line: the scenario file as given to `host plan` (host side only).
+# The sidecar's own extra lines: the scenario file as given to `host plan` (host side only) and the
+# SHA-256 of the CSV's bytes, which binds the sidecar to the CSV it was written with.
 SCENARIO_FILE = "scenario_file"
+CSV_SHA = "csv_sha256"
+# `host plan -o traj.csv` writes traj.csv (header and numbers only, so any CSV reader takes it) and
+# traj.csv.meta beside it (like the firmware's <traj_path>.meta).
+SIDECAR_SUFFIX = ".meta"
 # The run log's line naming the trajectory flown (the firmware's STATUS field name).
 TRAJ_SHA = "traj_sha"
 PREFIX = "# "
@@ -38,11 +43,11 @@ class Provenance:
     def known(self) -> bool:
         return bool(self.scenario or self.scenario_sha or self.planner)
 
-    def lines(self) -> list[str]:
-        """The "# key: value" lines `host plan` writes below the CSV's column line."""
-        out = [f"{PREFIX}{k}: {getattr(self, k)}" for k in META_FIELDS]
-        out.append(f"{PREFIX}{SCENARIO_FILE}: {self.scenario_file}")
-        return out
+    def sidecar_text(self, csv_bytes: bytes) -> str:
+        """The "key: value" lines of the sidecar of the CSV whose bytes are csv_bytes."""
+        out = [f"{k}: {getattr(self, k)}" for k in (*META_FIELDS, SCENARIO_FILE)]
+        out.append(f"{CSV_SHA}: {hashlib.sha256(csv_bytes).hexdigest()}")
+        return "\n".join(out) + "\n"
 
     def upload_fields(self) -> dict[str, bytes]:
         """BEGIN's metadata fields; the scenario name cut to what the link carries (whole characters)."""
@@ -101,9 +106,31 @@ def from_dict(d: dict[str, str]) -> Provenance:
     return Provenance(**{k: d.get(k, "") for k in (*META_FIELDS, SCENARIO_FILE)})
 
 
-def of_csv(path: Path) -> Provenance:
-    """The provenance lines of a trajectory CSV (empty if it has none)."""
-    return from_dict(of_file(path))
+def sidecar(csv: Path) -> Path:
+    """The provenance file `host plan` writes beside the trajectory CSV csv."""
+    return csv.with_name(csv.name + SIDECAR_SUFFIX)
+
+
+def of_csv(path: Path) -> tuple[Provenance, str]:
+    """The provenance of a trajectory CSV and where it came from: its sidecar when that was written
+    with these very bytes, else "# key: value" lines in the CSV itself (a hand-made file); empty with
+    the reason when neither holds."""
+    side = sidecar(path)
+    try:
+        text = side.read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        text = None
+    except OSError as exc:
+        return Provenance(), f"{side} unreadable ({exc.strerror or exc})"
+    if text is not None:
+        d = parse(f"{PREFIX}{ln}" for ln in text.splitlines())
+        if d.get(CSV_SHA) != hashlib.sha256(path.read_bytes()).hexdigest():
+            return Provenance(), f"{side} belongs to another version of {path.name} (its {CSV_SHA} differs)"
+        return from_dict(d), str(side)
+    inline = from_dict(of_file(path))
+    if inline.known:
+        return inline, f"the provenance lines of {path.name}"
+    return Provenance(), f"no {side.name} beside the CSV (planned by an older `host plan`?)"
 
 
 def of_file(path: Path, max_lines: int = 64) -> dict[str, str]:

@@ -1,4 +1,4 @@
-"""Writes the trajectory CSV atomically (temporary file, then rename): gripper reference, simulated state."""
+"""Writes the trajectory CSV and its provenance sidecar atomically (temporary file, then rename)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy.typing as npt
 
 from host.errors import HostError
 from host.link.columns import CSV_HEADER
-from host.link.provenance import Provenance
+from host.link.provenance import Provenance, sidecar
 
 Array = npt.NDArray[np.float64]
 
@@ -23,21 +23,26 @@ def rows(t: Array, reference: Array, q: Array) -> Array:
     return np.column_stack((t, reference[:, :3], q[:, 3:6], q[:, 0:3]))
 
 
-def format_rows(table: Array, provenance: Provenance | None = None) -> str:
-    """Fixed formatting (t to 1 ns, the rest to 12 significant digits), so equal plans give equal bytes;
-    the provenance lines ("# key: value", host/link/provenance.py) right below the column line."""
+def format_rows(table: Array) -> str:
+    """Fixed formatting (t to 1 ns, the rest to 12 significant digits), so equal plans give equal bytes."""
     fmt = "%.9f" + ",%.12g" * (table.shape[1] - 1)
     lines = [HEADER]
-    if provenance is not None:
-        lines.extend(provenance.lines())
     lines.extend(fmt % tuple(r) for r in table.tolist())
     return "\n".join(lines) + "\n"
 
 
 def write(path: str | Path, table: Array, provenance: Provenance | None = None) -> None:
-    """Writes the CSV next to its destination, then renames it into place."""
+    """Writes the CSV, then its provenance sidecar (host/link/provenance.py) bound to the CSV's bytes:
+    a crash between the two leaves a sidecar that names other bytes, which `host upload` ignores."""
     dest = Path(path)
-    text = format_rows(table, provenance)
+    text = format_rows(table)
+    _write_atomic(dest, text)
+    if provenance is not None:
+        _write_atomic(sidecar(dest), provenance.sidecar_text(text.encode("utf-8")))
+
+
+def _write_atomic(dest: Path, text: str) -> None:
+    """text into dest: a temporary file beside it, then a rename."""
     directory = dest.parent if str(dest.parent) else Path(".")
     try:
         directory.mkdir(parents=True, exist_ok=True)

@@ -82,7 +82,8 @@ def summary(p: Plan, output: str, total_time: float, plot: str | None = None) ->
         f"{p.path.max_deviation * 1e3:.2f} mm; tracking {f.tracking_err:.1e} m",
         f"  joints:            range [{theta.min():.3f}, {theta.max():.3f}] rad, "
         f"largest rate {rates.max():.3f} rad/s",
-        f"  trajectory:        {len(f.t)} rows at {p.rate:g} Hz, t_f = {f.t[-1]:g} s -> {output}",
+        f"  trajectory:        {len(f.t)} rows at {p.rate:g} Hz, t_f = {f.t[-1]:g} s -> {output} "
+        f"(provenance in {output}.meta)",
         f"  planning time:     {p.planning_time * 1e3:.1f} ms (command total {total_time * 1e3:.1f} ms)",
     ]
     if s.uses_shape:

@@ -1,4 +1,4 @@
-"""Provenance over the pty link against the firmware harness: plan CSV lines, upload, status, run log,
+"""Provenance over the pty link against the firmware harness: the plan's sidecar, upload, status, run log,
 restart, and the robot-model check of `host upload` (refused with both values named)."""
 
 from __future__ import annotations
@@ -53,20 +53,34 @@ def _wait_log_complete(port: str) -> None:
     raise AssertionError("the run never ended")
 
 
-def test_csv_carries_provenance(tmp_path: Path) -> None:
+def test_plan_sidecar_carries_provenance_and_the_csv_stays_plain(tmp_path: Path) -> None:
     sc = scenario_copy(tmp_path)
     csv, prov = planned_csv(tmp_path, sc)
-    lines = csv.read_text().splitlines()
-    assert lines[0] == ",".join(trajcsv.HEADER)
-    got = provenance.of_csv(csv)
-    assert got == prov
+    # the CSV is the column line and numbers only, the bytes a plan without provenance has
+    plain = tmp_path / "plain.csv"
+    csvout.write(plain, trajgen.table(1.0))
+    assert csv.read_bytes() == plain.read_bytes()
+    assert not provenance.sidecar(plain).exists()
+    got, source = provenance.of_csv(csv)
+    assert got == prov and source == str(provenance.sidecar(csv))
     assert got.scenario == "lab_run" and got.planner == f"ovf-host {__version__}"
     assert got.scenario_sha == hashlib.sha256(sc.read_bytes()).hexdigest()
     assert Path(got.scenario_file) == sc.resolve()
-    # the provenance lines do not change the table the upload reads
-    assert (
-        trajcsv.read_csv(csv) == trajcsv.read_csv(trajgen.write(tmp_path / "plain.csv", trajgen.table(1.0)))
-    ).all()
+
+
+def test_a_sidecar_of_other_bytes_is_not_believed(tmp_path: Path) -> None:
+    sc = scenario_copy(tmp_path)
+    csv, _ = planned_csv(tmp_path, sc)
+    # the CSV replaced (a crash between CSV and sidecar, an edit, another plan copied over it)
+    csvout.write(csv, trajgen.table(1.0, phase=0.5))
+    got, source = provenance.of_csv(csv)
+    assert not got.known and "another version" in source
+    # hand-made provenance lines in a CSV without a sidecar are read
+    provenance.sidecar(csv).unlink()
+    head, rest = csv.read_text().split("\n", 1)
+    csv.write_text(f"{head}\n# scenario: by_hand\n{rest}")
+    got, source = provenance.of_csv(csv)
+    assert got.scenario == "by_hand" and "provenance lines" in source
 
 
 def test_upload_status_log_and_restart(
@@ -119,7 +133,8 @@ def test_old_csv_uploads_with_empty_metadata(
     old = trajgen.write(tmp_path / "old.csv", trajgen.table(1.0, phase=0.5))
     rc, out = _cli(capsys, "upload", str(old), "--port", line.host_path, "--quiet")
     assert rc == 0, out
-    assert "no provenance lines" in out and "empty metadata" in out and "robot model not checked" in out
+    assert "no provenance: no old.csv.meta" in out and "empty metadata" in out
+    assert "robot model not checked" in out
     rc, out = _cli(capsys, "status", "--port", line.host_path)
     # the previous trajectory's provenance is not shown for the new one
     assert "provenance:  none" in out and "lab_run" not in out

@@ -74,9 +74,10 @@ def test_wheel_installs_in_a_fresh_venv_and_plans_the_paper_scenario(tmp_path: P
     run([str(venv / "bin/ovf-host"), "plan", str(ROOT / "scenarios/paper.toml"), "-o", "traj.csv"], work, env)
     with (work / "traj.csv").open(newline="") as f:
         lines = f.read().splitlines()
-    rows = list(csv.reader(ln for ln in lines if not ln.startswith("#")))
-    # the installed planner names itself and the scenario in the provenance lines
-    assert f"# planner: ovf-host {host.__version__}" in lines and "# scenario: paper" in lines
+    rows = list(csv.reader(lines))  # a plain CSV: the column line and numbers only
+    # the installed planner names itself and the scenario in the provenance sidecar
+    meta = (work / "traj.csv.meta").read_text().splitlines()
+    assert f"planner: ovf-host {host.__version__}" in meta and "scenario: paper" in meta
     # Section 4.2: a 16 s manoeuvre re-timed at the firmware's 500 Hz.
     assert rows[0][:4] == ["t", "x", "y", "psi"]
     assert abs(float(rows[-1][0]) - 16.0) < 1e-9 and len(rows) - 1 == 8001
