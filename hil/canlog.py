@@ -25,7 +25,7 @@ FC_EMCY, FC_SDO_TX, FC_SDO_RX, FC_HEARTBEAT = 0x080, 0x580, 0x600, 0x700
 REQUIRED = ("nmt", "sync", "rpdo", "tpdo")
 
 
-def record(iface: str, path: Path, preexec: Callable[[], None] | None = None) -> subprocess.Popen[bytes]:
+def record(iface: str, path: Path) -> subprocess.Popen[bytes]:
     """`candump -L iface` into path until the process is sent SIGTERM (it then flushes and exits)."""
     exe = shutil.which(CANDUMP)
     if exe is None:
@@ -33,7 +33,7 @@ def record(iface: str, path: Path, preexec: Callable[[], None] | None = None) ->
     out: IO[bytes] = path.open("wb")
     try:
         cmd = [exe, "-L", "-r", str(RCVBUF), iface]
-        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.DEVNULL, preexec_fn=preexec)
+        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.DEVNULL)
     finally:
         out.close()  # the child holds its own descriptor
 

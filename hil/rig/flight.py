@@ -110,8 +110,10 @@ class Flight:
         (lockstep_child if self.lockstep else realtime_child)()
 
     def start_bus_log(self) -> None:
-        """can.log: every frame on the run's vcan, from before the plant starts to after the firmware ends."""
-        self.bus_log = canlog.record(self.iface, self.dir / "can.log", self.child if self.lockstep else None)
+        """can.log: every frame on the run's vcan, from before the plant starts to after the firmware ends.
+        candump keeps the default priority, ahead of a lockstep flight's processes: behind them (and the
+        other flights) its socket queue overflowed while the flight ran as fast as the machine allows."""
+        self.bus_log = canlog.record(self.iface, self.dir / "can.log")
         self.event("candump started")
 
     def start_sim(self, conf: Path, q0: list[float], holds: list[float] | None = None) -> None:
