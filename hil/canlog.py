@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import shutil
-import signal
 import subprocess
 import time
 from collections.abc import Callable
@@ -13,7 +12,7 @@ from typing import IO, Any
 
 import can
 
-from hil import fwconf
+from hil import fwconf, procs
 from hil.sim import LOCKSTEP_COB_ID
 
 CANDUMP = "candump"  # can-utils
@@ -61,13 +60,7 @@ def stop(p: subprocess.Popen[bytes], timeout: float = 120.0) -> bool:
             break
         last = ticks if sleeping else -1
         time.sleep(0.5)
-    if p.poll() is None:
-        p.send_signal(signal.SIGTERM)
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+    procs.terminate(p, 10)
     return drained
 
 

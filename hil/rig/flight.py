@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
-from hil import canlog
+from hil import canlog, procs
 from hil.disturb import Disturbances
 from hil.paths import FW_BIN, REPO, SCENARIO
 from hil.ptylink import PtyLink
@@ -349,13 +349,7 @@ class Flight:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self.fw.wait(60)
         for p in reversed(self.procs):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(30)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+            procs.terminate(p, 30)
         if self.bus_log is not None:  # the bus is quiet now: the recording ends once it caught up
             self.result["can_log_drained"] = canlog.stop(self.bus_log)
 
