@@ -33,4 +33,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e '.[dev]'
+# Optional, never in CI: the parts of `make hil-armvm` (qemu-system-arm, Debian's armhf kernel and
+# busybox; docs/hil.md, "ARM kernel guest").
+if [ "${1:-}" = "--armvm" ]; then bash hil/armvm/setup.sh; fi
 echo "setup: done"

@@ -1,0 +1,24 @@
+# armvm.mk - optional `make hil-armvm`: the ARM firmware on Debian's armhf kernel under qemu-system-arm (-M virt) with vcan, beside a C bus partner; not part of `make test`.
+HIL_ARMVM_OUT := $(BUILD)/hil/armvm
+ARMVM_DRIVES_NATIVE := $(NATIVE)/hil/armvm/armvm-drives
+ARMVM_DRIVES_ARM := $(ARM)/hil/armvm/armvm-drives
+ARMVM_CFLAGS := -Ishared -Ifirmware -Ihil/plant
+
+.PHONY: hil-armvm hil-armvm-compare
+
+$(ARMVM_DRIVES_NATIVE): hil/armvm/drives.c $(FW_HDR) $(PLANT_HDR) $(FW_NATIVE_LIB) $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) $(ARMVM_CFLAGS) $< $(FW_NATIVE_LIB) $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+
+$(ARMVM_DRIVES_ARM): hil/armvm/drives.c $(FW_HDR) $(PLANT_HDR) $(FW_ARM_LIB) $(ARM_LIBPLANT) $(ARM_LIBFFD)
+	@mkdir -p $(@D)
+	$(ARM_CC) $(ARM_CFLAGS) $(ARMVM_CFLAGS) $< $(FW_ARM_LIB) $(ARM_LIBPLANT) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+
+# One boot of the ARM guest: cansmoke, the RK4 bench, the firmware against the drives (docs/hil.md, "ARM kernel guest").
+# Needs `bash tools/setup.sh --armvm` once (qemu-system-arm, the armhf kernel and busybox); says so if not.
+hil-armvm: $(FW_ARM_BIN) $(ARMVM_DRIVES_ARM) $(ARM)/hil/vm/cansmoke
+	python3 hil/armvm/run.py arm --out $(HIL_ARMVM_OUT)
+
+# The same workload on today's path: the x86 run-on-vcan guest, the firmware under qemu-arm.
+hil-armvm-compare: $(FW_ARM_BIN) $(ARMVM_DRIVES_NATIVE) $(ARM)/hil/vm/cansmoke hil-vm-initramfs
+	python3 hil/armvm/run.py x86 --out $(HIL_ARMVM_OUT)

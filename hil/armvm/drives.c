@@ -1,0 +1,449 @@
+/* drives.c - the rig's three drives and plant (hil/plant) as one C program on a vcan bus: starts the firmware, plays its drives, reports the SYNC/RPDO/TPDO exchange and the firmware's cost. */
+/*
+ * Usage: armvm-drives IFACE CONFIG EDS SECONDS -- FIRMWARE [ARGS...]
+ *
+ * The bus partner of `make hil-armvm` (docs/hil.md, "ARM kernel guest"). Built for ARM it runs inside the
+ * qemu-system-arm guest beside the natively running firmware; built for the host it runs the same
+ * workload in the run-on-vcan x86 guest with the firmware under qemu-arm (the comparison).
+ * The drives load EDS and are commissioned with the node and COB-ids of the firmware configuration
+ * CONFIG, read by the firmware's own parser, as the rig's drives are (hil/plant/__init__.py, bus()).
+ * The plant's nominal time is the wall clock since power-on over the configured time dilation.
+ * FIRMWARE runs with "--config CONFIG" appended for SECONDS of wall time, then gets SIGTERM; the
+ * drives keep answering until it has exited. A second raw socket records every frame (kernel
+ * receive time stamps) to count the exchange and time the SYNCs. Prints one line
+ * "ARMVM-JSON: {...}" on stdout; exit status 0 if the firmware booted the drives, ran the cyclic
+ * SYNC/RPDO/TPDO exchange and stopped cleanly, else 1 (2: usage or set-up error).
+ */
+#include <errno.h>
+#include <linux/can.h>
+#include <linux/can/raw.h>
+#include <net/if.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/ioctl.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
+#include <sys/time.h>
+#include <sys/types.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "config.h"
+#include "plant.h"
+
+enum { MAX_SYNCS = 1 << 20, EDS_MAX = 1 << 18, EXIT_GRACE_S = 60 };
+
+struct tally {
+    long sync, nmt_start, sdo_req, sdo_resp, master_hb, drive_hb, emcy, other;
+    long rpdo[FW_NJ], tpdo[FW_NJ];
+    double *sync_t; /* kernel receive times of the SYNCs, s */
+    long n_sync_t;
+    long ts_missing; /* frames without a time stamp */
+};
+
+static double mono_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
+}
+
+static int open_bound(const char *iface)
+{
+    int s = socket(PF_CAN, SOCK_RAW, CAN_RAW);
+    if (s < 0) {
+        fprintf(stderr, "armvm-drives: socket(PF_CAN): %s\n", strerror(errno));
+        return -1;
+    }
+    struct ifreq ifr;
+    memset(&ifr, 0, sizeof ifr);
+    strncpy(ifr.ifr_name, iface, IFNAMSIZ - 1);
+    struct sockaddr_can addr;
+    memset(&addr, 0, sizeof addr);
+    if (ioctl(s, SIOCGIFINDEX, &ifr) < 0) {
+        fprintf(stderr, "armvm-drives: %s: %s\n", iface, strerror(errno));
+        close(s);
+        return -1;
+    }
+    addr.can_family = AF_CAN;
+    addr.can_ifindex = ifr.ifr_ifindex;
+    if (bind(s, (struct sockaddr *)&addr, sizeof addr) < 0) {
+        fprintf(stderr, "armvm-drives: bind %s: %s\n", iface, strerror(errno));
+        close(s);
+        return -1;
+    }
+    return s;
+}
+
+static int configure(hilp_drive_emu *d, uint16_t index, uint8_t sub, int64_t value)
+{
+    uint32_t abort_code = hilp_drive_configure(d, index, sub, value);
+    if (abort_code == 0) return 0;
+    fprintf(stderr, "armvm-drives: drive %d: 0x%04X sub %u = 0x%llx refused (SDO abort 0x%08X)\n", d->node_id,
+            (unsigned)index, (unsigned)sub, (long long)value, (unsigned)abort_code);
+    return -1;
+}
+
+/* The drives of the rig: EDS, then the firmware's node and COB-ids, SYNC counter and master heartbeat. */
+static int commission(hilp_bus *b, const struct fw_config *cfg, const char *eds_text)
+{
+    char err[200];
+    hilp_bus_default(b);
+    for (int j = 0; j < FW_NJ; j++) {
+        const struct fw_joint_config *jc = &cfg->joint[j];
+        hilp_drive_emu *d = &b->drive[j];
+        hilp_drive_init(d, (int)jc->node_id);
+        if (hilp_drive_load_dcf(d, eds_text, 1, err, sizeof err) < 0) {
+            fprintf(stderr, "armvm-drives: EDS: %s\n", err);
+            return -1;
+        }
+        int64_t consumer = d->od[hilp_od_slot(0x1016, 1)] & 0xFFFF; /* the drive's own time */
+        if (configure(d, 0x1005, 0, cfg->sync_cob_id) || configure(d, 0x1019, 0, cfg->sync_counter_overflow) ||
+            configure(d, 0x1400, 1, jc->rpdo_cob_id) || configure(d, 0x1800, 1, jc->tpdo_cob_id) ||
+            configure(d, 0x1801, 1, jc->tpdo2_cob_id) ||
+            configure(d, 0x1016, 1, (int64_t)cfg->master_node_id << 16 | consumer))
+            return -1;
+    }
+    return 0;
+}
+
+static int plant_config(hilp_config *c, const struct fw_config *cfg)
+{
+    hilp_config_default(c);
+    for (int j = 0; j < FW_NJ; j++) {
+        const struct fw_joint_config *jc = &cfg->joint[j];
+        c->drive[j].gear_ratio = jc->gear_ratio;
+        c->drive[j].rated_torque_mNm = jc->rated_torque_mNm;
+        c->drive[j].direction = jc->direction;
+        c->drive[j].counts_per_rev = jc->encoder_counts_per_rev;
+        c->drive[j].offset_counts = jc->encoder_offset_counts;
+        c->drive[j].velocity_lsb_rpm = jc->velocity_lsb_rpm;
+    }
+    return hilp_config_check(c) == FFD_OK ? 0 : -1;
+}
+
+static void classify(struct tally *t, const struct fw_config *cfg, const struct can_frame *f, double ts, int have_ts)
+{
+    uint32_t id = f->can_id & CAN_SFF_MASK;
+    if (f->can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) {
+        t->other++;
+        return;
+    }
+    if (id == cfg->sync_cob_id) {
+        t->sync++;
+        if (!have_ts)
+            t->ts_missing++;
+        else if (t->n_sync_t < MAX_SYNCS)
+            t->sync_t[t->n_sync_t++] = ts;
+        return;
+    }
+    if (id == 0) {
+        if (f->can_dlc == 2 && f->data[0] == 0x01) t->nmt_start++;
+        return;
+    }
+    if (id == 0x700 + cfg->master_node_id) {
+        t->master_hb++;
+        return;
+    }
+    for (int j = 0; j < FW_NJ; j++) {
+        const struct fw_joint_config *jc = &cfg->joint[j];
+        if (id == jc->rpdo_cob_id) {
+            t->rpdo[j]++;
+            return;
+        }
+        if (id == jc->tpdo_cob_id || id == jc->tpdo2_cob_id) {
+            t->tpdo[j]++;
+            return;
+        }
+        if (id == 0x600 + jc->node_id) {
+            t->sdo_req++;
+            return;
+        }
+        if (id == 0x580 + jc->node_id) {
+            t->sdo_resp++;
+            return;
+        }
+        if (id == 0x80 + jc->node_id) {
+            t->emcy++;
+            return;
+        }
+        if (id == 0x700 + jc->node_id) { /* boot-up and heartbeat */
+            t->drive_hb++;
+            return;
+        }
+    }
+    t->other++;
+}
+
+/* Every frame the monitor socket holds now. 0, or -1 on a socket error. */
+static int drain(int mon, struct tally *t, const struct fw_config *cfg)
+{
+    for (;;) {
+        struct can_frame f;
+        char ctrl[CMSG_SPACE(sizeof(struct timeval)) + 64];
+        struct iovec iov = {.iov_base = &f, .iov_len = sizeof f};
+        struct msghdr mh;
+        memset(&mh, 0, sizeof mh);
+        mh.msg_iov = &iov;
+        mh.msg_iovlen = 1;
+        mh.msg_control = ctrl;
+        mh.msg_controllen = sizeof ctrl;
+        ssize_t n = recvmsg(mon, &mh, MSG_DONTWAIT);
+        if (n < 0) {
+            if (errno == EINTR) continue;
+            if (errno == EAGAIN || errno == EWOULDBLOCK) return 0;
+            fprintf(stderr, "armvm-drives: monitor recvmsg: %s\n", strerror(errno));
+            return -1;
+        }
+        if (n != (ssize_t)sizeof f) continue;
+        double ts = 0.0;
+        int have_ts = 0;
+        for (struct cmsghdr *cm = CMSG_FIRSTHDR(&mh); cm; cm = CMSG_NXTHDR(&mh, cm)) {
+            if (cm->cmsg_level == SOL_SOCKET && cm->cmsg_type == SCM_TIMESTAMP) {
+                struct timeval tv;
+                memcpy(&tv, CMSG_DATA(cm), sizeof tv);
+                ts = (double)tv.tv_sec + (double)tv.tv_usec * 1e-6;
+                have_ts = 1;
+            }
+        }
+        classify(t, cfg, &f, ts, have_ts);
+    }
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+static char *read_file(const char *path)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        fprintf(stderr, "armvm-drives: %s: %s\n", path, strerror(errno));
+        return NULL;
+    }
+    char *buf = malloc(EDS_MAX + 1);
+    size_t n = buf ? fread(buf, 1, EDS_MAX, f) : 0;
+    int bad = ferror(f) || n == EDS_MAX;
+    fclose(f);
+    if (!buf || bad) {
+        fprintf(stderr, "armvm-drives: %s: unreadable or larger than %d bytes\n", path, EDS_MAX);
+        free(buf);
+        return NULL;
+    }
+    buf[n] = '\0';
+    return buf;
+}
+
+/* CPU time (user + system) process pid has used so far, s; -1 if /proc cannot tell. */
+static double proc_cpu_s(pid_t pid)
+{
+    char path[64], buf[1024];
+    snprintf(path, sizeof path, "/proc/%d/stat", (int)pid);
+    FILE *f = fopen(path, "r");
+    if (!f) return -1.0;
+    size_t n = fread(buf, 1, sizeof buf - 1, f);
+    fclose(f);
+    buf[n] = '\0';
+    const char *p = strrchr(buf, ')'); /* after the command name: state is field 3, utime 14, stime 15 */
+    unsigned long long ut = 0, st = 0;
+    if (!p || sscanf(p + 2, "%*c %*d %*d %*d %*d %*d %*u %*u %*u %*u %*u %llu %llu", &ut, &st) != 2) return -1.0;
+    return (double)(ut + st) / (double)sysconf(_SC_CLK_TCK);
+}
+
+static double tv_s(struct timeval tv)
+{
+    return (double)tv.tv_sec + (double)tv.tv_usec * 1e-6;
+}
+
+int main(int argc, char **argv)
+{
+    if (argc < 7 || strcmp(argv[5], "--") != 0) {
+        fprintf(stderr, "usage: armvm-drives IFACE CONFIG EDS SECONDS -- FIRMWARE [ARGS...]\n");
+        return 2;
+    }
+    const char *iface = argv[1], *conf_path = argv[2], *eds_path = argv[3];
+    double seconds = atof(argv[4]);
+    static struct fw_config cfg;
+    char err[256];
+    fw_config_defaults(&cfg);
+    if (fw_config_load(&cfg, conf_path, err, sizeof err) != 0) {
+        fprintf(stderr, "armvm-drives: %s: %s\n", conf_path, err);
+        return 2;
+    }
+    char *eds = read_file(eds_path);
+    static hilp_bus bus;
+    static hilp_config pc;
+    static hilp_state ps;
+    const double q0[6] = {0.2, 0.7, 0.0, 1.405, -2.086, -0.890};
+    if (!eds || commission(&bus, &cfg, eds) != 0 || plant_config(&pc, &cfg) != 0 || hilp_init(&ps, &pc, q0) != FFD_OK) {
+        fprintf(stderr, "armvm-drives: cannot set up the drives and the plant\n");
+        return 2;
+    }
+    free(eds);
+    struct tally t;
+    memset(&t, 0, sizeof t);
+    t.sync_t = malloc(sizeof(double) * MAX_SYNCS);
+    int fd = open_bound(iface), mon = open_bound(iface);
+    int on = 1, rcvbuf = 4 << 20;
+    if (!t.sync_t || fd < 0 || mon < 0 || setsockopt(mon, SOL_SOCKET, SO_TIMESTAMP, &on, sizeof on) != 0) {
+        fprintf(stderr, "armvm-drives: cannot open the bus sockets\n");
+        return 2;
+    }
+    (void)setsockopt(mon, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf); /* capped by rmem_max: best effort */
+
+    const double period = 1.0 / (double)cfg.rate_hz, dilation = cfg.time_dilation;
+    const double wall_period = period * dilation;
+    int timeout_ms = (int)(wall_period * 1e3 / 2.0);
+    if (timeout_ms < 1) timeout_ms = 1;
+    const double t0 = mono_s();
+    hilp_frame out[32];
+    int n_out = hilp_bus_power_on(&bus, 0.0, out, 32);
+    for (int i = 0; i < n_out; i++)
+        if (send(fd, &out[i], sizeof out[i], 0) != (ssize_t)sizeof out[i]) {
+            fprintf(stderr, "armvm-drives: send boot-up: %s\n", strerror(errno));
+            return 2;
+        }
+
+    char **fw_argv = calloc((size_t)argc, sizeof *fw_argv);
+    if (!fw_argv) return 2;
+    int k = 0;
+    for (int i = 6; i < argc; i++)
+        fw_argv[k++] = argv[i];
+    fw_argv[k++] = "--config";
+    fw_argv[k++] = (char *)conf_path;
+    fw_argv[k] = NULL;
+    fflush(NULL);
+    pid_t pid = fork();
+    if (pid < 0) {
+        fprintf(stderr, "armvm-drives: fork: %s\n", strerror(errno));
+        return 2;
+    }
+    if (pid == 0) {
+        close(fd);
+        close(mon);
+        execvp(fw_argv[0], fw_argv);
+        fprintf(stderr, "armvm-drives: exec %s: %s\n", fw_argv[0], strerror(errno));
+        _exit(127);
+    }
+
+    uint64_t rng = 1;
+    ffd_status plant_status = FFD_OK;
+    long pumped_syncs = 0, pump_errors = 0;
+    int max_nmt[FW_NJ] = {0, 0, 0}, was_operational[FW_NJ] = {0, 0, 0};
+    int status = 0, exited = 0;
+    struct rusage fw_ru;
+    memset(&fw_ru, 0, sizeof fw_ru);
+    double t_term = 0.0, t_exit = 0.0, t_operational = -1.0, cpu_operational = -1.0, cpu_term = -1.0;
+    long syncs_operational = 0, syncs_term = 0;
+    for (;;) {
+        double now_wall = mono_s() - t0;
+        if (!exited && t_term == 0.0 && now_wall >= seconds) {
+            cpu_term = proc_cpu_s(pid);
+            syncs_term = t.sync;
+            (void)kill(pid, SIGTERM);
+            t_term = now_wall;
+        }
+        if (!exited) {
+            pid_t w = wait4(pid, &status, WNOHANG, &fw_ru);
+            if (w == pid) {
+                exited = 1;
+                t_exit = now_wall;
+            }
+        }
+        if (exited) break;
+        if (t_term > 0.0 && now_wall - t_term > EXIT_GRACE_S) {
+            (void)kill(pid, SIGKILL);
+            (void)wait4(pid, &status, 0, &fw_ru);
+            t_exit = now_wall;
+            break;
+        }
+        ffd_status st = FFD_OK;
+        int r = hilp_bus_pump(fd, &bus, &ps, &pc, now_wall / dilation, period, timeout_ms, 0.0, &rng, &st);
+        if (r < 0) pump_errors++;
+        if (r > 0) pumped_syncs++;
+        if (st != FFD_OK && plant_status == FFD_OK) plant_status = st;
+        int all = 1;
+        for (int j = 0; j < FW_NJ; j++) {
+            if (bus.drive[j].nmt == HILP_NMT_OPERATIONAL) was_operational[j] = 1;
+            all = all && bus.drive[j].nmt == HILP_NMT_OPERATIONAL;
+        }
+        if (drain(mon, &t, &cfg) != 0) break;
+        if (all && t_operational < 0.0) {
+            t_operational = now_wall;
+            cpu_operational = proc_cpu_s(pid);
+            syncs_operational = t.sync;
+        }
+    }
+    (void)drain(mon, &t, &cfg);
+    for (int j = 0; j < FW_NJ; j++)
+        max_nmt[j] = bus.drive[j].nmt;
+
+    /* SYNC intervals on the bus (kernel time stamps), in units of the wall-clock period. */
+    long ni = t.n_sync_t > 1 ? t.n_sync_t - 1 : 0;
+    double *iv = malloc(sizeof(double) * (size_t)(ni > 0 ? ni : 1));
+    if (!iv) return 2;
+    for (long i = 0; i < ni; i++)
+        iv[i] = (t.sync_t[i + 1] - t.sync_t[i]) / wall_period;
+    long i_max = 0;
+    for (long i = 1; i < ni; i++)
+        if (iv[i] > iv[i_max]) i_max = i;
+    double max_gap_at = ni ? t.sync_t[i_max] - t.sync_t[0] : 0.0;
+    qsort(iv, (size_t)ni, sizeof *iv, cmp_double);
+    long late = 0;
+    for (long i = 0; i < ni; i++)
+        late += iv[i] > 1.5;
+    double q_min = ni ? iv[0] : 0.0, q_med = ni ? iv[ni / 2] : 0.0, q_p99 = ni ? iv[(ni * 99) / 100] : 0.0,
+           q_max = ni ? iv[ni - 1] : 0.0;
+    double sync_span = t.n_sync_t > 1 ? t.sync_t[t.n_sync_t - 1] - t.sync_t[0] : 0.0;
+    struct rusage self;
+    getrusage(RUSAGE_SELF, &self);
+    double fw_cpu = tv_s(fw_ru.ru_utime) + tv_s(fw_ru.ru_stime);
+    long steady_syncs = syncs_term - syncs_operational;
+    double steady_us = cpu_operational >= 0.0 && cpu_term >= 0.0 && steady_syncs > 0
+                           ? (cpu_term - cpu_operational) * 1e6 / (double)steady_syncs
+                           : -1.0;
+    int fw_rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    int fw_sig = WIFSIGNALED(status) ? WTERMSIG(status) : 0;
+
+    int exchange = t.sync > 0 && plant_status == FFD_OK && pump_errors == 0 && t.ts_missing == 0;
+    for (int j = 0; j < FW_NJ; j++)
+        exchange = exchange && was_operational[j] && t.rpdo[j] > 0 && t.tpdo[j] > 0;
+    int ok = exchange && fw_rc == 0 && t_term > 0.0;
+
+    printf("ARMVM-JSON: {\"ok\": %s, \"iface\": \"%s\", \"rate_hz\": %u, \"time_dilation\": %g, "
+           "\"wall_period_ms\": %.3f, \"run_s\": %.3f, \"exit_after_sigterm_s\": %.3f, \"operational_after_s\": %.3f, "
+           "\"fw_rc\": %d, \"fw_signal\": %d, \"fw_cpu_s\": %.3f, \"fw_cpu_us_per_sync\": %.1f, "
+           "\"fw_user_s\": %.3f, \"fw_sys_s\": %.3f, \"fw_cpu_us_per_sync_operational\": %.1f, "
+           "\"syncs_operational\": %ld, "
+           "\"fw_max_rss_kb\": %ld, \"drives_cpu_s\": %.3f, "
+           "\"syncs\": %ld, \"plant_syncs\": %ld, \"sync_rate_hz\": %.3f, "
+           "\"sync_interval_periods\": {\"min\": %.3f, \"median\": %.3f, \"p99\": %.3f, \"max\": %.3f, "
+           "\"late_gt_1.5\": %ld, \"max_at_s\": %.3f}, "
+           "\"rpdo\": [%ld, %ld, %ld], \"tpdo\": [%ld, %ld, %ld], \"nmt_start\": %ld, \"sdo_requests\": %ld, "
+           "\"sdo_responses\": %ld, \"master_heartbeats\": %ld, \"drive_heartbeats\": %ld, \"emcy\": %ld, "
+           "\"other_frames\": %ld, "
+           "\"drives_operational\": [%d, %d, %d], \"drives_nmt_at_end\": [%d, %d, %d], "
+           "\"drives_state_at_end\": [\"%s\", \"%s\", \"%s\"], \"plant_status\": %d, \"pump_errors\": %ld, "
+           "\"sizeof_time_t\": %zu, \"sizeof_long\": %zu}\n",
+           ok ? "true" : "false", iface, (unsigned)cfg.rate_hz, cfg.time_dilation, wall_period * 1e3, t_term,
+           t_exit - t_term, t_operational, fw_rc, fw_sig, fw_cpu, t.sync ? fw_cpu * 1e6 / (double)t.sync : 0.0,
+           tv_s(fw_ru.ru_utime), tv_s(fw_ru.ru_stime), steady_us, steady_syncs, fw_ru.ru_maxrss,
+           tv_s(self.ru_utime) + tv_s(self.ru_stime), t.sync, pumped_syncs,
+           sync_span > 0.0 ? (double)(t.n_sync_t - 1) / sync_span : 0.0, q_min, q_med, q_p99, q_max, late, max_gap_at,
+           t.rpdo[0], t.rpdo[1], t.rpdo[2], t.tpdo[0], t.tpdo[1], t.tpdo[2], t.nmt_start, t.sdo_req, t.sdo_resp,
+           t.master_hb, t.drive_hb, t.emcy, t.other, was_operational[0], was_operational[1], was_operational[2],
+           max_nmt[0], max_nmt[1], max_nmt[2], hilp_state_name(bus.drive[0].state), hilp_state_name(bus.drive[1].state),
+           hilp_state_name(bus.drive[2].state), (int)plant_status, pump_errors, sizeof(time_t), sizeof(long));
+    fflush(stdout);
+    free(iv);
+    free(t.sync_t);
+    free(fw_argv);
+    close(fd);
+    close(mon);
+    return ok ? 0 : 1;
+}

@@ -1,0 +1,330 @@
+"""Runs the ARM firmware on an armhf kernel (qemu-system-arm -M virt) or the same job on the x86 guest."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+from hil.vm import initramfs  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+PARTS = REPO / "build" / "hil" / "armvm" / "parts"  # tools/setup.sh --armvm puts the armhf parts here
+SETUP_HINT = "bash tools/setup.sh --armvm"
+EDS = REPO / "drives" / "ovf-drive.eds"
+QEMU_SYSTEM_ARM = "qemu-system-arm"
+# The guest's kernel modules: AF_CAN sockets and the virtual bus (dependencies from modules.dep).
+WANTED_MODULES = ("can", "can_raw", "vcan")
+MARK = "ARMVM-"
+
+
+class SetupError(RuntimeError):
+    """A part is missing: the message says what to run."""
+
+
+@dataclass(frozen=True)
+class Workload:
+    """What both paths run: the same rate, dilation and duration."""
+
+    rate_hz: int
+    dilation: float
+    seconds: float
+    bench_iters: int
+
+
+def fw_conf(iface: str, w: Workload, eds: str, tmp: str) -> str:
+    """The firmware's configuration for the run: IDLE after the boot-up, the drives from eds."""
+    return (
+        f"rate_hz = {w.rate_hz}\ntime_dilation = {w.dilation}\ncan_interface = {iface}\n"
+        f"traj_path = {tmp}/none.bin\nlog_dir = {tmp}/runs\nvision_udp_port = 15005\n"
+        "vision_bind_address = 127.0.0.1\n"
+        # Both paths are emulated on a shared host: a late wake-up is measured, not a fault.
+        "tpdo_max_missed_cycles = 20\noverrun_max_consecutive = 200\n"
+        f"joint1_dcf = {eds}\njoint2_dcf = {eds}\njoint3_dcf = {eds}\n"
+        "joint1_vendor_id = 0x004F5646\njoint2_product_code = 0x402\njoint3_device_type = 0x00020192\n"
+    )
+
+
+def job_script(cansmoke: str, drives: str, firmware: str, conf: str, eds: str, tmp: str, w: Workload) -> str:
+    """The job both guests run (sh): CAN round trip, the RK4 bench, the firmware against the drives."""
+    return (
+        "set -u\n"
+        f"mkdir -p {tmp}/runs\n"
+        f'echo "{MARK}STEP: cansmoke $(cut -d" " -f1 /proc/uptime)"\n'
+        f"{cansmoke} vcan0 || exit 3\n"
+        f"{cansmoke} --bench {w.bench_iters} || exit 4\n"
+        f'echo "{MARK}STEP: firmware $(cut -d" " -f1 /proc/uptime) load $(cat /proc/loadavg)"\n'
+        f"{drives} vcan0 {conf} {eds} {w.seconds} -- {firmware}\n"
+        "rc=$?\n"
+        f'echo "{MARK}STEP: done $(cut -d" " -f1 /proc/uptime) load $(cat /proc/loadavg)"\n'
+        "exit $rc\n"
+    )
+
+
+def _kernel() -> initramfs.Kernel:
+    boot = PARTS / "kernel" / "boot"
+    images = sorted(boot.glob("vmlinuz-*-armmp")) if boot.is_dir() else []
+    if not images:
+        raise SetupError(f"no armhf kernel in {boot}: run `{SETUP_HINT}`")
+    version = images[-1].name.removeprefix("vmlinuz-")
+    moddir = PARTS / "kernel" / "lib" / "modules" / version
+    if not (moddir / "modules.dep").is_file():
+        raise SetupError(f"{moddir}/modules.dep missing: run `{SETUP_HINT}`")
+    return initramfs.Kernel(version, images[-1], moddir)
+
+
+def _busybox() -> Path:
+    bb = PARTS / "busybox" / "bin" / "busybox"
+    if not bb.is_file():
+        raise SetupError(f"no armhf busybox at {bb}: run `{SETUP_HINT}`")
+    return bb
+
+
+def build_arm_initramfs(out: Path, w: Workload) -> tuple[Path, initramfs.Kernel]:
+    """out/initramfs-arm.cpio: busybox, the CAN modules, init.sh, the static ARM programs, the job."""
+    kernel, busybox = _kernel(), _busybox()
+    progs = {
+        "ovf-fw": REPO / "build" / "arm" / "firmware" / "ovf-fw",
+        "armvm-drives": REPO / "build" / "arm" / "hil" / "armvm" / "armvm-drives",
+        "cansmoke": REPO / "build" / "arm" / "hil" / "vm" / "cansmoke",
+    }
+    for name, p in progs.items():
+        if not p.is_file():
+            raise SetupError(f"{p} missing ({name}): run `make hil-armvm`, it builds it")
+    dep = initramfs.parse_modules_dep((kernel.moddir / "modules.dep").read_text())
+    modules = initramfs.resolve_modules(dep, WANTED_MODULES, initramfs._builtin_names(kernel.moddir))
+    cp = initramfs.Cpio()
+    for d in ("bin", "sbin", "usr", "usr/bin", "usr/sbin", "dev", "proc", "sys", "tmp", "etc", "lib"):
+        cp.dir(d)
+    cp.dir("lib/modules")
+    cp.dir("armvm")
+    cp.chardev("dev/console", 5, 1)
+    cp.chardev("dev/null", 1, 3, 0o666)
+    cp.file("bin/busybox", busybox.read_bytes(), 0o755)
+    cp.symlink("bin/sh", "busybox")
+    cp.file("init", (HERE / "init.sh").read_bytes(), 0o755)
+    names = []
+    for rel in modules:
+        name = initramfs._modname(rel) + ".ko"
+        names.append(name)
+        cp.file(f"lib/modules/{name}", initramfs._read_module(kernel.moddir / rel))
+    cp.file("etc/modules.load", ("\n".join(names) + "\n").encode())
+    for name, p in progs.items():
+        cp.file(f"armvm/{name}", p.read_bytes(), 0o755)
+    cp.file("armvm/ovf-drive.eds", EDS.read_bytes())
+    cp.file("armvm/ovf-fw.conf", fw_conf("vcan0", w, "/armvm/ovf-drive.eds", "/tmp/armvm").encode())
+    job = job_script(
+        "./cansmoke",
+        "./armvm-drives",
+        "./ovf-fw",
+        "/armvm/ovf-fw.conf",
+        "/armvm/ovf-drive.eds",
+        "/tmp/armvm",
+        w,
+    )
+    cp.file("armvm/job.sh", job.encode(), 0o755)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "initramfs-arm.cpio"
+    path.write_bytes(cp.finish())
+    return path, kernel
+
+
+def parse_console(text: str) -> dict[str, Any]:
+    """The facts the job printed: boot, cansmoke, the bench, the drives' JSON, the firmware's stop line."""
+    res: dict[str, Any] = {}
+    m = re.search(r"ARMVM-BOOTED: ([0-9.]+) (\S+) (\S+)", text)
+    if m:
+        res["guest_uptime_at_boot_s"] = float(m.group(1))
+        res["kernel"], res["machine"] = m.group(2), m.group(3)
+    m = re.search(r"run-on-vcan-guest: booted in ([0-9.]+) s \(kernel (\S+)", text)
+    if m:
+        res["guest_uptime_at_boot_s"], res["kernel"] = float(m.group(1)), m.group(2)
+    m = re.search(r"cansmoke: OK \S+ .* round trip ([0-9]+) us", text)
+    res["cansmoke_ok"] = m is not None
+    if m:
+        res["cansmoke_roundtrip_us"] = int(m.group(1))
+    m = re.search(r"cansmoke: bench \d+ iterations ([0-9.]+) us/iter", text)
+    if m:
+        res["rk4_us_per_iter"] = float(m.group(1))
+    m = re.search(
+        r"ovf-fw: stopping \((\w+)\), (\d+) cycles, (\d+) overruns, faults (0x[0-9a-f]+) \(first (\S+)", text
+    )
+    if m:
+        res["fw_stop"] = {
+            "why": m.group(1),
+            "cycles": int(m.group(2)),
+            "overruns": int(m.group(3)),
+            "faults": m.group(4),
+            "first_fault": m.group(5),
+        }
+    for line in text.splitlines():
+        if "ARMVM-JSON: " in line:
+            res["drives"] = json.loads(line.split("ARMVM-JSON: ", 1)[1])
+        elif line.startswith("ARMVM-STEP: "):
+            res.setdefault("steps", []).append(line.removeprefix("ARMVM-STEP: ").strip())
+        elif line.startswith("ARMVM-FATAL: "):
+            res["fatal"] = line.removeprefix("ARMVM-FATAL: ")
+    m = re.search(r"ARMVM-RC: (\d+)", text)
+    if m:
+        res["job_rc"] = int(m.group(1))
+    return res
+
+
+def run_arm(out: Path, w: Workload, timeout_s: float) -> dict[str, Any]:
+    qemu = shutil.which(QEMU_SYSTEM_ARM)
+    if qemu is None:
+        raise SetupError(f"{QEMU_SYSTEM_ARM} not installed: run `{SETUP_HINT}`")
+    cpio, kernel = build_arm_initramfs(out, w)
+    cmd = [
+        qemu,
+        "-M",
+        "virt",
+        "-cpu",
+        "cortex-a15",
+        "-smp",
+        "1",
+        "-m",
+        "256",
+        "-nodefaults",
+        "-nographic",
+        "-no-reboot",
+        "-serial",
+        "stdio",
+        "-monitor",
+        "none",
+        "-kernel",
+        str(kernel.image),
+        "-initrd",
+        str(cpio),
+        "-append",
+        "console=ttyAMA0 panic=-1 quiet loglevel=3",
+    ]
+    console = out / "console-arm.log"
+    t0 = time.monotonic()
+    t_boot: float | None = None
+    lines: list[str] = []
+    with (
+        console.open("w") as log,
+        subprocess.Popen(
+            cmd,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            errors="replace",
+        ) as proc,
+    ):
+        assert proc.stdout is not None
+        deadline = t0 + timeout_s
+        for line in proc.stdout:
+            log.write(line)
+            log.flush()
+            lines.append(line)
+            if t_boot is None and line.startswith("ARMVM-BOOTED"):
+                t_boot = time.monotonic() - t0
+                print(f"armvm: ARM guest up after {t_boot:.1f} s (wall)", file=sys.stderr, flush=True)
+            if "ARMVM-" in line or "ovf-fw:" in line or "cansmoke:" in line:
+                print(f"[arm] {line.rstrip()}", file=sys.stderr, flush=True)
+            if time.monotonic() > deadline:
+                proc.kill()
+                break
+        proc.wait()
+    res = parse_console("".join(lines))
+    res.update(path="qemu-system-arm -M virt -cpu cortex-a15, armhf kernel", qemu_rc=proc.returncode)
+    res["boot_wall_s"] = None if t_boot is None else round(t_boot, 2)
+    res["total_wall_s"] = round(time.monotonic() - t0, 2)
+    res["initramfs_bytes"] = cpio.stat().st_size
+    return res
+
+
+def run_x86(out: Path, w: Workload, timeout_s: float) -> dict[str, Any]:
+    qemu_arm = shutil.which("qemu-arm-static") or "qemu-arm-static"
+    build = REPO / "build"
+    cansmoke = f"{qemu_arm} {build}/arm/hil/vm/cansmoke"
+    drives = str(build / "native" / "hil" / "armvm" / "armvm-drives")
+    fw = f"{qemu_arm} {build}/arm/firmware/ovf-fw"
+    out.mkdir(parents=True, exist_ok=True)
+    conf = out / "ovf-fw-x86.conf"
+    conf.write_text(fw_conf("vcan0", w, str(EDS), "/tmp/armvm"))
+    job = out / "job-x86.sh"
+    job.write_text(job_script(cansmoke, drives, fw, str(conf), str(EDS), "/tmp/armvm", w))
+    cmd = [
+        sys.executable,
+        str(REPO / "hil" / "vm" / "run-on-vcan"),
+        "--guest",
+        "-v",
+        "--timeout",
+        str(timeout_s),
+        "--",
+        "sh",
+        str(job),
+    ]
+    t0 = time.monotonic()
+    with tempfile.TemporaryFile("w+") as f:
+        proc = subprocess.run(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT, check=False)
+        f.seek(0)
+        text = f.read()
+    (out / "console-x86.log").write_text(text)
+    res = parse_console(text)
+    m = re.search(r"guest booted in ([0-9.]+) s \(wall", text)
+    res.update(path="qemu-arm (user mode) in the x86 run-on-vcan guest", run_on_vcan_rc=proc.returncode)
+    res["boot_wall_s"] = float(m.group(1)) if m else None
+    res["total_wall_s"] = round(time.monotonic() - t0, 2)
+    return res
+
+
+def verdict(res: dict[str, Any]) -> list[str]:
+    """What is wrong with a run ([] = it proved the exchange)."""
+    bad = []
+    if not res.get("cansmoke_ok"):
+        bad.append("cansmoke round trip missing")
+    d = res.get("drives")
+    if not isinstance(d, dict):
+        bad.append("no ARMVM-JSON line from the drives")
+    elif not d.get("ok"):
+        bad.append("the drives saw no complete SYNC/RPDO/TPDO exchange or the firmware did not stop cleanly")
+    if res.get("fatal"):
+        bad.append(f"guest: {res['fatal']}")
+    return bad
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("path", choices=("arm", "x86"), help="arm: qemu-system-arm guest; x86: today's path")
+    ap.add_argument("--out", type=Path, default=REPO / "build" / "hil" / "armvm")
+    ap.add_argument("--rate", type=int, default=500, help="firmware rate_hz")
+    ap.add_argument("--dilation", type=float, default=20.0, help="firmware time_dilation")
+    ap.add_argument("--seconds", type=float, default=60.0, help="wall seconds the firmware runs")
+    ap.add_argument("--bench", type=int, default=20000, help="RK4 iterations of the cansmoke bench")
+    ap.add_argument("--timeout", type=float, default=30 * 60.0, help="wall seconds for the whole boot")
+    a = ap.parse_args(argv)
+    w = Workload(a.rate, a.dilation, a.seconds, a.bench)
+    load0 = os.getloadavg()
+    try:
+        res = run_arm(a.out, w, a.timeout) if a.path == "arm" else run_x86(a.out, w, a.timeout)
+    except SetupError as e:
+        print(f"armvm: {e}", file=sys.stderr)
+        return 2
+    res["workload"] = w.__dict__
+    res["host_load_before"], res["host_load_after"] = load0, os.getloadavg()
+    res["problems"] = verdict(res)
+    path = a.out / f"result-{a.path}.json"
+    path.write_text(json.dumps(res, indent=1))
+    print(json.dumps(res, indent=1))
+    print(f"armvm: {path}: {'OK' if not res['problems'] else 'FAILED: ' + '; '.join(res['problems'])}")
+    return 0 if not res["problems"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
