@@ -6,10 +6,10 @@ import argparse
 import json
 import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +27,7 @@ QEMU_SYSTEM_ARM = "qemu-system-arm"
 # The guest's kernel modules: AF_CAN sockets and the virtual bus (dependencies from modules.dep).
 WANTED_MODULES = ("can", "can_raw", "vcan")
 MARK = "ARMVM-"
+CLOCKSOURCE = "/sys/devices/system/clocksource/clocksource0/current_clocksource"
 
 
 class SetupError(RuntimeError):
@@ -60,6 +61,7 @@ def job_script(cansmoke: str, drives: str, firmware: str, conf: str, eds: str, t
     """The job both guests run (sh): CAN round trip, the RK4 bench, the firmware against the drives."""
     return (
         "set -u\n"
+        f"echo {MARK}CLOCKSOURCE: $(cat {CLOCKSOURCE})\n"
         f"mkdir -p {tmp}/runs\n"
         f'echo "{MARK}STEP: cansmoke $(cut -d" " -f1 /proc/uptime)"\n'
         f"{cansmoke} vcan0 || exit 3\n"
@@ -158,7 +160,8 @@ def parse_console(text: str) -> dict[str, Any]:
     if m:
         res["rk4_us_per_iter"] = float(m.group(1))
     m = re.search(
-        r"ovf-fw: stopping \((\w+)\), (\d+) cycles, (\d+) overruns, faults (0x[0-9a-f]+) \(first (\S+)", text
+        r"ovf-fw: stopping \((\w+)\), (\d+) cycles, (\d+) overruns, faults (0x[0-9a-f]+) \(first ([^,\s]+)",
+        text,
     )
     if m:
         res["fw_stop"] = {
@@ -173,6 +176,8 @@ def parse_console(text: str) -> dict[str, Any]:
             res["drives"] = json.loads(line.split("ARMVM-JSON: ", 1)[1])
         elif line.startswith("ARMVM-STEP: "):
             res.setdefault("steps", []).append(line.removeprefix("ARMVM-STEP: ").strip())
+        elif line.startswith("ARMVM-CLOCKSOURCE: "):
+            res["guest_clocksource"] = line.split(": ", 1)[1].strip()
         elif line.startswith("ARMVM-FATAL: "):
             res["fatal"] = line.removeprefix("ARMVM-FATAL: ")
     m = re.search(r"ARMVM-RC: (\d+)", text)
@@ -181,38 +186,43 @@ def parse_console(text: str) -> dict[str, Any]:
     return res
 
 
-def run_arm(out: Path, w: Workload, timeout_s: float) -> dict[str, Any]:
-    qemu = shutil.which(QEMU_SYSTEM_ARM)
-    if qemu is None:
-        raise SetupError(f"{QEMU_SYSTEM_ARM} not installed: run `{SETUP_HINT}`")
-    cpio, kernel = build_arm_initramfs(out, w)
-    cmd = [
-        qemu,
-        "-M",
-        "virt",
-        "-cpu",
-        "cortex-a15",
-        "-smp",
-        "1",
-        "-m",
-        "256",
-        "-nodefaults",
-        "-nographic",
-        "-no-reboot",
-        "-serial",
-        "stdio",
-        "-monitor",
-        "none",
-        "-kernel",
-        str(kernel.image),
-        "-initrd",
-        str(cpio),
-        "-append",
-        "console=ttyAMA0 panic=-1 quiet loglevel=3",
-    ]
-    console = out / "console-arm.log"
-    t0 = time.monotonic()
-    t_boot: float | None = None
+def _tree_cpu_s(root: int) -> float:
+    """Host CPU time (user + system) of process root and all its descendants now, s."""
+    parent: dict[int, int] = {}
+    cpu: dict[int, float] = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            text = (d / "stat").read_text()
+        except OSError:
+            continue
+        f = text[text.rindex(")") + 2 :].split()
+        parent[int(d.name)] = int(f[1])
+        cpu[int(d.name)] = (int(f[11]) + int(f[12])) / tick
+    total, todo = 0.0, [root]
+    while todo:
+        pid = todo.pop()
+        total += cpu.get(pid, 0.0)
+        todo.extend(c for c, pp in parent.items() if pp == pid)
+    return total
+
+
+def _children_cpu_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _launch(
+    cmd: list[str], console: Path, timeout_s: float, tag: str
+) -> tuple[str, dict[str, list[float]], int]:
+    """Runs cmd (a guest), copies its output to console and, for the marker lines, to stderr.
+
+    Returns the output, {mark: [wall s since start, host CPU s of the guest's processes]} at the
+    boot line and at each job step, and the exit status (-9 after the timeout)."""
+    t0, cpu0 = time.monotonic(), _children_cpu_s()
+    marks: dict[str, list[float]] = {}
     lines: list[str] = []
     with (
         console.open("w") as log,
@@ -226,25 +236,62 @@ def run_arm(out: Path, w: Workload, timeout_s: float) -> dict[str, Any]:
         ) as proc,
     ):
         assert proc.stdout is not None
-        deadline = t0 + timeout_s
         for line in proc.stdout:
             log.write(line)
             log.flush()
             lines.append(line)
-            if t_boot is None and line.startswith("ARMVM-BOOTED"):
-                t_boot = time.monotonic() - t0
-                print(f"armvm: ARM guest up after {t_boot:.1f} s (wall)", file=sys.stderr, flush=True)
-            if "ARMVM-" in line or "ovf-fw:" in line or "cansmoke:" in line:
-                print(f"[arm] {line.rstrip()}", file=sys.stderr, flush=True)
-            if time.monotonic() > deadline:
+            key = None
+            if line.startswith("ARMVM-BOOTED") or "run-on-vcan: guest booted in" in line:
+                key = "booted"
+            elif line.startswith("ARMVM-STEP: "):
+                key = "step " + line.split()[1]
+            if key and key not in marks:
+                marks[key] = [round(time.monotonic() - t0, 2), round(_tree_cpu_s(proc.pid), 2)]
+            if key or "ARMVM-" in line or "ovf-fw:" in line or "cansmoke:" in line:
+                print(f"[{tag}] {line.rstrip()[:300]}", file=sys.stderr, flush=True)
+            if time.monotonic() - t0 > timeout_s:
                 proc.kill()
                 break
-        proc.wait()
-    res = parse_console("".join(lines))
-    res.update(path="qemu-system-arm -M virt -cpu cortex-a15, armhf kernel", qemu_rc=proc.returncode)
-    res["boot_wall_s"] = None if t_boot is None else round(t_boot, 2)
-    res["total_wall_s"] = round(time.monotonic() - t0, 2)
+        rc = proc.wait()
+    marks["end"] = [round(time.monotonic() - t0, 2), round(_children_cpu_s() - cpu0, 2)]
+    return "".join(lines), marks, rc
+
+
+def _costs(res: dict[str, Any], marks: dict[str, list[float]]) -> None:
+    """Wall and host CPU of the boot and of the firmware run (per SYNC: firmware, drives, kernel, qemu)."""
+    res["marks_wall_cpu_s"] = marks
+    if "booted" in marks:
+        res["boot_wall_s"], res["boot_host_cpu_s"] = marks["booted"]
+    fw, done = marks.get("step firmware"), marks.get("step done")
+    syncs = (res.get("drives") or {}).get("syncs", 0)
+    if fw and done and syncs:
+        res["run_host_cpu_s"] = round(done[1] - fw[1], 2)
+        res["host_cpu_ms_per_sync"] = round((done[1] - fw[1]) * 1e3 / syncs, 3)
+        res["host_cpu_share_during_run"] = round((done[1] - fw[1]) / (done[0] - fw[0]), 3)
+    up = {s.split()[0]: float(s.split()[1]) for s in res.get("steps", []) if len(s.split()) > 1}
+    if fw and done and "firmware" in up and "done" in up:
+        # The guest's clock against the host's over the run: < 1 when the guest loses time.
+        res["guest_clock_per_host_s"] = round((up["done"] - up["firmware"]) / (done[0] - fw[0]), 3)
+    res["total_wall_s"], res["total_host_cpu_s"] = marks["end"]
+
+
+def run_arm(out: Path, w: Workload, timeout_s: float) -> dict[str, Any]:
+    qemu = shutil.which(QEMU_SYSTEM_ARM)
+    if qemu is None:
+        raise SetupError(f"{QEMU_SYSTEM_ARM} not installed: run `{SETUP_HINT}`")
+    cpio, kernel = build_arm_initramfs(out, w)
+    cmd = [
+        qemu,
+        *("-M", "virt", "-cpu", "cortex-a15", "-smp", "1", "-m", "256"),
+        *("-nodefaults", "-nographic", "-no-reboot", "-serial", "stdio", "-monitor", "none"),
+        *("-kernel", str(kernel.image), "-initrd", str(cpio)),
+        *("-append", "console=ttyAMA0 panic=-1 quiet loglevel=3"),
+    ]
+    text, marks, rc = _launch(cmd, out / "console-arm.log", timeout_s, "arm")
+    res = parse_console(text)
+    res.update(path="qemu-system-arm -M virt -cpu cortex-a15, armhf kernel", qemu_rc=rc)
     res["initramfs_bytes"] = cpio.stat().st_size
+    _costs(res, marks)
     return res
 
 
@@ -259,28 +306,12 @@ def run_x86(out: Path, w: Workload, timeout_s: float) -> dict[str, Any]:
     conf.write_text(fw_conf("vcan0", w, str(EDS), "/tmp/armvm"))
     job = out / "job-x86.sh"
     job.write_text(job_script(cansmoke, drives, fw, str(conf), str(EDS), "/tmp/armvm", w))
-    cmd = [
-        sys.executable,
-        str(REPO / "hil" / "vm" / "run-on-vcan"),
-        "--guest",
-        "-v",
-        "--timeout",
-        str(timeout_s),
-        "--",
-        "sh",
-        str(job),
-    ]
-    t0 = time.monotonic()
-    with tempfile.TemporaryFile("w+") as f:
-        proc = subprocess.run(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT, check=False)
-        f.seek(0)
-        text = f.read()
-    (out / "console-x86.log").write_text(text)
+    launcher = REPO / "hil" / "vm" / "run-on-vcan"
+    cmd = [sys.executable, str(launcher), "--guest", "--timeout", str(timeout_s), "--", "sh", str(job)]
+    text, marks, rc = _launch(cmd, out / "console-x86.log", timeout_s + 60.0, "x86")
     res = parse_console(text)
-    m = re.search(r"guest booted in ([0-9.]+) s \(wall", text)
-    res.update(path="qemu-arm (user mode) in the x86 run-on-vcan guest", run_on_vcan_rc=proc.returncode)
-    res["boot_wall_s"] = float(m.group(1)) if m else None
-    res["total_wall_s"] = round(time.monotonic() - t0, 2)
+    res.update(path="qemu-arm (user mode) in the x86 run-on-vcan guest", run_on_vcan_rc=rc)
+    _costs(res, marks)
     return res
 
 
@@ -297,6 +328,21 @@ def verdict(res: dict[str, Any]) -> list[str]:
     if res.get("fatal"):
         bad.append(f"guest: {res['fatal']}")
     return bad
+
+
+def degraded(res: dict[str, Any]) -> list[str]:
+    """What the host's load did to a run that still proved the exchange (reported, not failed)."""
+    out = []
+    stop = res.get("fw_stop") or {}
+    if stop.get("overruns"):
+        out.append(f"{stop['overruns']} firmware overruns in {stop.get('cycles')} cycles")
+    if stop.get("first_fault") not in (None, "signal"):
+        out.append(f"firmware latched {stop['first_fault']} (faults {stop.get('faults')})")
+    d = res.get("drives") or {}
+    gap = (d.get("sync_interval_periods") or {}).get("max", 0.0)
+    if gap > 2.0:
+        out.append(f"longest SYNC gap {gap:.1f} periods")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -319,10 +365,13 @@ def main(argv: list[str] | None = None) -> int:
     res["workload"] = w.__dict__
     res["host_load_before"], res["host_load_after"] = load0, os.getloadavg()
     res["problems"] = verdict(res)
+    res["degraded"] = degraded(res)
     path = a.out / f"result-{a.path}.json"
     path.write_text(json.dumps(res, indent=1))
     print(json.dumps(res, indent=1))
     print(f"armvm: {path}: {'OK' if not res['problems'] else 'FAILED: ' + '; '.join(res['problems'])}")
+    if res["degraded"]:
+        print(f"armvm: degraded by the host's load: {'; '.join(res['degraded'])}")
     return 0 if not res["problems"] else 1
 
 
