@@ -65,6 +65,7 @@ def job_script(cansmoke: str, drives: str, firmware: str, conf: str, eds: str, t
         f"mkdir -p {tmp}/runs\n"
         f'echo "{MARK}STEP: cansmoke $(cut -d" " -f1 /proc/uptime)"\n'
         f"{cansmoke} vcan0 || exit 3\n"
+        f'echo "{MARK}STEP: bench $(cut -d" " -f1 /proc/uptime)"\n'
         f"{cansmoke} --bench {w.bench_iters} || exit 4\n"
         f'echo "{MARK}STEP: firmware $(cut -d" " -f1 /proc/uptime) load $(cat /proc/loadavg)"\n'
         f"{drives} vcan0 {conf} {eds} {w.seconds} -- {firmware}\n"
@@ -262,7 +263,9 @@ def _costs(res: dict[str, Any], marks: dict[str, list[float]]) -> None:
     res["marks_wall_cpu_s"] = marks
     if "booted" in marks:
         res["boot_wall_s"], res["boot_host_cpu_s"] = marks["booted"]
-    fw, done = marks.get("step firmware"), marks.get("step done")
+    bench, fw, done = marks.get("step bench"), marks.get("step firmware"), marks.get("step done")
+    if bench and fw:
+        res["bench_host_cpu_s"] = round(fw[1] - bench[1], 2)
     syncs = (res.get("drives") or {}).get("syncs", 0)
     if fw and done and syncs:
         res["run_host_cpu_s"] = round(done[1] - fw[1], 2)
@@ -352,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=int, default=500, help="firmware rate_hz")
     ap.add_argument("--dilation", type=float, default=20.0, help="firmware time_dilation")
     ap.add_argument("--seconds", type=float, default=60.0, help="wall seconds the firmware runs")
-    ap.add_argument("--bench", type=int, default=20000, help="RK4 iterations of the cansmoke bench")
+    ap.add_argument("--bench", type=int, default=200000, help="RK4 iterations of the cansmoke bench")
     ap.add_argument("--timeout", type=float, default=30 * 60.0, help="wall seconds for the whole boot")
     a = ap.parse_args(argv)
     w = Workload(a.rate, a.dilation, a.seconds, a.bench)
