@@ -299,6 +299,20 @@ static void send_emergency(struct daemon *d)
     }
 }
 
+/* Lockstep only (seam.h FW_LOCKSTEP_F_COMMAND): the simulator released this tick for a link command
+ * its host sent while the clock stood; the tick waits until the link thread has posted it (or
+ * SIGTERM/SIGINT ends the wait), so the command takes effect at this tick however busy the machine. No time passes in lockstep while the loop waits. */
+static enum fw_cmd lockstep_wait_command(struct daemon *d, uint32_t *seq)
+{
+    const struct timespec ms = {0, 1000000L};
+    enum fw_cmd cmd = FW_CMD_NONE;
+    while (cmd == FW_CMD_NONE && !stop_signal) {
+        (void)nanosleep(&ms, NULL);
+        cmd = fw_mailbox_rt_take_command(d->mb, d->core->cmd_seq_done, seq);
+    }
+    return cmd;
+}
+
 /* The real-time loop: no allocation, no blocking call except the tick sleep. Returns at the end
  * of SHUTDOWN (EXIT_OK) or when the clock fails (EXIT_RUNTIME, after the emergency frames). */
 static int run(struct daemon *d)
@@ -327,6 +341,8 @@ static int run(struct daemon *d)
         in->tx_failed = tx_failed + (nf < 0 ? 1u : 0u);
         in->signal = stop_signal != 0;
         in->cmd = fw_mailbox_rt_take_command(d->mb, core->cmd_seq_done, &in->cmd_seq);
+        if (in->cmd == FW_CMD_NONE && fw_seam_lockstep_takes_command(&d->seam))
+            in->cmd = lockstep_wait_command(d, &in->cmd_seq);
         size_t len;
         int replaced;
         in->traj = fw_mailbox_rt_traj(d->mb, !out->traj_locked && core->state != FW_STATE_ENABLING, &len, &replaced);

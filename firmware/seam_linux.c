@@ -1,4 +1,5 @@
 /* seam_linux.c - Linux implementation of the hardware seam: SocketCAN raw socket, UDP socket, clock_nanosleep or lockstep ticks. */
+#define _GNU_SOURCE /* sched_setaffinity, sched_getcpu, CPU_SET: the lockstep loop's pinning */
 #include "seam.h"
 
 #include <arpa/inet.h>
@@ -13,6 +14,7 @@
 #include <net/if_arp.h>
 #include <netinet/in.h>
 #include <poll.h>
+#include <sched.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -118,9 +120,51 @@ uint32_t fw_seam_can_send(struct fw_seam *s, const struct fw_can_frame *f, uint3
         cf.can_dlc = f[i].len;
         memcpy(cf.data, f[i].data, 8);
         ssize_t r = send(s->can_fd, &cf, sizeof cf, MSG_DONTWAIT);
-        if (r != (ssize_t)sizeof cf) failed++;
+        if (r != (ssize_t)sizeof cf) {
+            failed++;
+        } else if (s->lockstep) {
+            s->lk_sent++;
+            s->lk_digest = fw_seam_lockstep_digest(s->lk_digest, cf.can_id);
+        }
     }
     return failed;
+}
+
+uint16_t fw_seam_lockstep_digest(uint16_t d, uint32_t id)
+{
+    return (uint16_t)(d * 31u + (id & CAN_SFF_MASK) + 1u);
+}
+
+int fw_seam_lockstep_takes_command(const struct fw_seam *s)
+{
+    return s->lockstep && (s->lk_flags & FW_LOCKSTEP_F_COMMAND);
+}
+
+/* The tick end of tick n: it must get out (the simulator waits for it), so a full socket queue is
+ * waited out; -1 only on a socket error. */
+static int lockstep_tick_end(struct fw_seam *s, uint64_t n)
+{
+    struct can_frame cf;
+    memset(&cf, 0, sizeof cf);
+    cf.can_id = FW_LOCKSTEP_TICK_END_COB_ID;
+    cf.can_dlc = FW_LOCKSTEP_TICK_END_LEN;
+    uint32_t t = (uint32_t)n, c = s->lk_sent > 0xFFFFu ? 0xFFFFu : s->lk_sent;
+    uint8_t d[FW_LOCKSTEP_TICK_END_LEN] = {
+        (uint8_t)t, (uint8_t)(t >> 8), (uint8_t)(t >> 16),    (uint8_t)(t >> 24),
+        (uint8_t)c, (uint8_t)(c >> 8), (uint8_t)s->lk_digest, (uint8_t)(s->lk_digest >> 8)};
+    memcpy(cf.data, d, sizeof d);
+    for (;;) {
+        if (send(s->can_fd, &cf, sizeof cf, MSG_DONTWAIT) == (ssize_t)sizeof cf) break;
+        if (errno != EAGAIN && errno != EWOULDBLOCK && errno != ENOBUFS && errno != EINTR) {
+            perror("ovf-fw: lockstep: send(tick end)");
+            return -1;
+        }
+        struct pollfd p = {s->can_fd, POLLOUT, 0};
+        (void)poll(&p, 1, 1); /* ENOBUFS does not wake poll: retry after a millisecond */
+    }
+    s->lk_sent = 0;
+    s->lk_digest = 0;
+    return 0;
 }
 
 int fw_seam_udp_open(struct fw_seam *s, const char *address, uint32_t port, const char *sender, uint32_t sender_port)
@@ -226,11 +270,38 @@ static int64_t ts_diff_ns(const struct timespec *a, const struct timespec *b)
     return (int64_t)(a->tv_sec - b->tv_sec) * 1000000000LL + (a->tv_nsec - b->tv_nsec);
 }
 
+/* Pins the calling thread to the CPU it runs on (seam.h, "Order"). */
+static int pin_to_cpu(void)
+{
+    int cpu = sched_getcpu();
+    cpu_set_t set;
+    if (cpu < 0) {
+        /* no getcpu: the first CPU the thread may use */
+        if (sched_getaffinity(0, sizeof set, &set) != 0) return -1;
+        for (cpu = 0; cpu < CPU_SETSIZE && !CPU_ISSET(cpu, &set); cpu++) {
+        }
+        if (cpu == CPU_SETSIZE) return -1;
+    }
+    CPU_ZERO(&set);
+    CPU_SET(cpu, &set);
+    if (sched_setaffinity(0, sizeof set, &set) != 0) return -1;
+    return cpu;
+}
+
 int fw_seam_clock_start(struct fw_seam *s, uint32_t rate_hz, double time_dilation)
 {
     s->nominal_period_ns = 1000000000ull / rate_hz;
     s->wall_period_ns = (uint64_t)((double)s->nominal_period_ns * time_dilation);
     s->tick = 0;
+    if (s->lockstep) {
+        int cpu = pin_to_cpu();
+        if (cpu < 0) {
+            perror("ovf-fw: lockstep: cannot pin the loop to one CPU (its frames could overtake each other)");
+            return -1;
+        }
+        fprintf(stderr, "ovf-fw: lockstep: the loop runs on CPU %d only (its frames reach the bus in send order)\n",
+                cpu);
+    }
     if (clock_gettime(CLOCK_MONOTONIC, &s->next) != 0) {
         perror("ovf-fw: clock_gettime");
         return -1;
@@ -253,7 +324,7 @@ static int lockstep_can(struct fw_seam *s, int *released, uint32_t *want, uint32
         if (!(f.flags & FW_CAN_ERROR) && f.id == FW_LOCKSTEP_COB_ID) {
             uint32_t counter =
                 (uint32_t)f.data[0] | (uint32_t)f.data[1] << 8 | (uint32_t)f.data[2] << 16 | (uint32_t)f.data[3] << 24;
-            if (*released || f.len != 6 || counter != (uint32_t)(s->tick - 1)) {
+            if (*released || f.len != FW_LOCKSTEP_RELEASE_LEN || counter != (uint32_t)(s->tick - 1)) {
                 fprintf(stderr, "ovf-fw: lockstep: release %u (len %u) at tick %llu: the simulator is out of step\n",
                         counter, f.len, (unsigned long long)s->tick);
                 return -1;
@@ -261,6 +332,7 @@ static int lockstep_can(struct fw_seam *s, int *released, uint32_t *want, uint32
             *released = 1;
             want[0] = f.data[4];
             want[1] = f.data[5];
+            s->lk_flags = f.data[6];
             continue;
         }
         (*got)++;
@@ -276,7 +348,9 @@ static int lockstep_wait(struct fw_seam *s)
 {
     s->tick++;
     s->lk_nframes = s->lk_ndgrams = 0;
-    if (s->tick == 1) return 0; /* the simulator waits for this tick's SYNC */
+    s->lk_flags = 0;
+    if (s->tick == 1) return 0; /* the simulator waits for this tick's frames */
+    if (lockstep_tick_end(s, s->tick - 1) != 0) return -1;
     int released = 0;
     uint32_t want[2] = {0, 0}, got_frames = 0, got_dgrams = 0;
     for (;;) {
@@ -409,7 +483,9 @@ int fw_seam_lockstep_enable(struct fw_seam *s, const char *ifname)
         return -1;
     }
     s->lockstep = 1;
-    s->lk_nframes = s->lk_ndgrams = s->lk_lost = 0;
+    s->lk_nframes = s->lk_ndgrams = s->lk_lost = s->lk_sent = 0;
+    s->lk_digest = 0;
+    s->lk_flags = 0;
     fprintf(stderr,
             "ovf-fw: *** LOCKSTEP SIMULATION CLOCK on %s (%s): every tick waits for the simulator's release on "
             "CAN id 0x%03X; wall time plays no part. Never on a real machine. ***\n",
@@ -419,6 +495,8 @@ int fw_seam_lockstep_enable(struct fw_seam *s, const char *ifname)
 
 void fw_seam_close(struct fw_seam *s)
 {
+    /* the last tick's frames (the shutdown's NMT Reset communication): the simulator takes them too */
+    if (s->lockstep && s->can_fd >= 0 && s->tick > 0 && s->lk_sent > 0) (void)lockstep_tick_end(s, s->tick);
     if (s->can_fd >= 0) (void)close(s->can_fd);
     if (s->udp_fd >= 0) (void)close(s->udp_fd);
     s->can_fd = s->udp_fd = -1;

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import random
 import signal
 import struct
@@ -35,7 +36,38 @@ RECORD_FIELDS = (
     + ["rpdo_fresh", "vision_sent", "dropped"]
 )
 FAULT_KINDS = ("heartbeat-stop", "emcy", "bus-quiet", "vision-freeze", "encoder-stick")
-LOCKSTEP_COB_ID = 0x7FF  # FW_LOCKSTEP_COB_ID, firmware/seam.h
+# The lockstep frames (firmware/seam.h): the firmware's tick end (tick u32, frames u16, digest u16)
+# and the plant's release (tick u32, frames u8, datagrams u8, flags u8).
+LOCKSTEP_COB_ID = 0x7FF  # FW_LOCKSTEP_COB_ID: release, plant -> firmware
+TICK_END_COB_ID = 0x7FE  # FW_LOCKSTEP_TICK_END_COB_ID: tick end, firmware -> plant
+TICK_END = struct.Struct("<IHH")
+RELEASE = struct.Struct("<IBBB")
+RELEASE_TAKES_COMMAND = 1  # FW_LOCKSTEP_F_COMMAND
+HOLD_COMMAND = "command"  # the rig's answer to a hold when it sent a link command meanwhile
+MAX_TICK_FRAMES = 256  # frames of one firmware tick the plant takes at most (the firmware sends <= 24)
+
+
+def tick_digest(ids: list[int]) -> int:
+    """fw_seam_lockstep_digest over the ids, in order (firmware/seam.h)."""
+    d = 0
+    for i in ids:
+        d = (d * 31 + (i & 0x7FF) + 1) & 0xFFFF
+    return d
+
+
+class OutOfStepError(RuntimeError):
+    """The firmware's tick end does not match the frames the plant received for that tick."""
+
+
+def pin_to_cpu() -> int | None:
+    """Pins this (the plant's only sending) thread to the CPU it runs on, so that its frames and
+    datagrams reach the firmware in send order (firmware/seam.h, "Order"); the CPU, None if not."""
+    try:
+        cpu = int(Path("/proc/thread-self/stat").read_text().rsplit(")", 1)[1].split()[36])
+        os.sched_setaffinity(0, {cpu})
+    except (OSError, ValueError, IndexError):
+        return None
+    return cpu
 
 
 @dataclass
@@ -129,7 +161,7 @@ class Sim:
                 raise ValueError(f"unknown fault {f.kind!r}; known: {', '.join(FAULT_KINDS)}")
         # NMT, SYNC, the master's heartbeat, the RPDOs and the SDO requests (0x600 + node, CiA 301)
         sdo_rx = [0x600 + int(self.b.drive[j].node_id) for j in range(3)]
-        ids = [0x000, self.sync_id, self.master_hb_id, *self.rpdo_ids, *sdo_rx]
+        ids = [0x000, self.sync_id, self.master_hb_id, *self.rpdo_ids, *sdo_rx, TICK_END_COB_ID]
         self.port: Port = port if port is not None else open_port(spec.port_kind, spec.iface, ids)
         self.k = 0
         self.tdev = 0.0
@@ -141,26 +173,29 @@ class Sim:
         self.frames_in = 0
         self.frames_out = 0
         self.wall_first_sync: float | None = None
-        self.k_first = 0
+        self.tdev_first = 0.0  # tdev at the first SYNC (the wall-lag's reference)
+        self.tdev_sync = 0.0  # tdev at the last SYNC
         self.max_lag = 0.0
         self.max_gap = 0.0
         self.last_sync_wall = 0.0
         self.proc_time = 0.0
         self.stopping = False
         self.body = ffi.addressof(self.c, "body")
-        self.inb = ffi.new("hilp_frame[64]")
+        self.inb = ffi.new(f"hilp_frame[{MAX_TICK_FRAMES + 1}]")
         self.outb = ffi.new("hilp_frame[32]")
         self.status = ffi.new("ffd_status *")
         self.pose = ffi.new("double[3]")
         self.n_in = 0
         self.raw = self.port.sock if isinstance(self.port, RawPort) else None
-        self.inbufs = [ffi.buffer(self.inb + i, 16) for i in range(64)]
+        self.inbufs = [ffi.buffer(self.inb + i, 16) for i in range(MAX_TICK_FRAMES + 1)]
         self.outbufs = [ffi.buffer(self.outb + i, 16) for i in range(32)]
         self._timeout: float | None = None
         self.tx_errors = 0
         self.holds = sorted(spec.holds)
         self.release_frames = 0  # frames and datagrams sent since the last release
         self.release_dgrams = 0
+        self.ticks = 0  # lockstep: firmware ticks taken (their tick ends)
+        self.pinned_cpu: int | None = None
         if spec.lockstep and self.raw is None:
             raise ValueError("lockstep needs the raw CAN port (port_kind raw)")
 
@@ -207,7 +242,7 @@ class Sim:
             self._timeout = timeout
         try:
             self.raw.recv_into(self.inbufs[self.n_in], 16)
-        except TimeoutError:
+        except (TimeoutError, BlockingIOError):
             return None
         return int(self.inb[self.n_in].id) & 0x7FF
 
@@ -221,44 +256,82 @@ class Sim:
             raise FloatingPointError(f"hil/plant: status {self.status[0]} at t={self.s.t:.4f}")
         self.send_out(n)
 
-    def release(self) -> bool:
-        """Lockstep: the firmware's next tick may start (after a hold, once the rig says so); False
-        when the rig closed the plant's stdin instead."""
+    def release(self, tick: int) -> bool:
+        """Lockstep: the firmware's tick after `tick` may start (after a hold, once the rig says so);
+        False when the rig closed the plant's stdin instead."""
+        flags = 0
         if self.holds and self.tdev >= self.holds[0] - 1e-9:
             self.holds.pop(0)
-            print(f"HIL-SIM HOLD {self.k} {self.tdev:.6f}", flush=True)
-            if not sys.stdin.readline():
+            print(f"HIL-SIM HOLD {tick} {self.tdev:.6f}", flush=True)
+            line = sys.stdin.readline()
+            if not line:
                 return False
-        data = struct.pack("<IBB", self.k & 0xFFFFFFFF, self.release_frames, self.release_dgrams)
+            if line.strip() == HOLD_COMMAND:  # the next tick takes the link command sent meanwhile
+                flags |= RELEASE_TAKES_COMMAND
+        data = RELEASE.pack(tick & 0xFFFFFFFF, self.release_frames, self.release_dgrams, flags)
         assert self.raw is not None
         self.raw.send(struct.pack("<IB3x8s", LOCKSTEP_COB_ID, len(data), data))
         self.release_frames = self.release_dgrams = 0
         return True
 
+    def take_tick(self, tick: int, ids: list[int], digest: int) -> bool:
+        """Lockstep: every frame of firmware tick `tick` is here (inb[0..n_in), `ids` in arrival order):
+        the drives take them, the plant advances on the tick's SYNC, then the release. False when the
+        rig ended the flight at a hold."""
+        if tick != self.ticks + 1:
+            raise OutOfStepError(f"tick end {tick} after tick {self.ticks}: the firmware is out of step")
+        if tick_digest(ids) != digest:
+            raise OutOfStepError(
+                f"tick {tick}: its {len(ids)} frames arrived out of the firmware's send order "
+                f"(ids {', '.join(f'0x{i:03X}' for i in ids)}; digest {tick_digest(ids):#06x}, "
+                f"the firmware's {digest:#06x})"
+            )
+        self.ticks = tick
+        synced = self.sync_id in ids
+        if synced and self.k == 0:  # the drives power on with the firmware's first SYNC
+            self.send_out(lib.hilp_bus_power_on(self.b, self.tdev, self.outb, 32))
+        if synced:
+            self.tdev += self.period
+            t0 = time.perf_counter()
+            self.on_sync(time.monotonic())
+            self.proc_time += time.perf_counter() - t0
+        else:
+            self.rx()  # a tick without SYNC (this firmware sends one every tick): the drives take it now
+        return self.release(tick)
+
     def run_lockstep(self) -> dict[str, Any]:
-        """Nominal time only: the plant moves on each SYNC, the firmware's clock on each release."""
+        """Nominal time only: the plant moves on each SYNC, the firmware's clock on each release. A tick
+        is taken once its tick end and every frame it counts have arrived, whatever the delivery order."""
+        self.pinned_cpu = pin_to_cpu()
         print("HIL-SIM READY", flush=True)
-        while not self.stopping:
-            cob = self.recv(0.5)  # only to see self.stopping: no time passes without a SYNC
+        ids: list[int] = []  # the current tick's frames, in arrival order
+        end: tuple[int, int, int] | None = None  # its tick end: tick, frames, digest
+        while True:
+            # After SIGTERM only what is queued already: the firmware has ended (its last tick end sent).
+            cob = self.recv(0.0 if self.stopping else 0.5)
             if cob is None:
-                continue
-            self.frames_in += 1
-            if cob != self.sync_id and (cob in self.rpdo_ids or cob == self.master_hb_id) and self.lose():
-                continue
-            self.n_in += 1
-            if cob == self.sync_id:
-                if self.k == 0:  # the drives power on with the firmware's first tick
-                    self.send_out(lib.hilp_bus_power_on(self.b, self.tdev, self.outb, 32))
-                self.tdev += self.period
-                t0 = time.perf_counter()
-                self.on_sync(time.monotonic())
-                self.proc_time += time.perf_counter() - t0
-                if not self.release():
+                if self.stopping:
                     break
-            elif self.n_in >= 63:
-                self.rx()
-            if self.plant_t() > self.spec.max_nominal_s:
-                break
+                continue
+            if cob == TICK_END_COB_ID:
+                if end is not None:
+                    raise OutOfStepError(f"a second tick end before tick {end[0]}'s frames were all here")
+                end = TICK_END.unpack(bytes(ffi.buffer(self.inb[self.n_in].data)))
+            else:
+                self.frames_in += 1
+                ids.append(cob)
+                if len(ids) > MAX_TICK_FRAMES:
+                    raise OutOfStepError(f"more than {MAX_TICK_FRAMES} frames in one firmware tick")
+                lossy = cob in self.rpdo_ids or cob == self.master_hb_id
+                if not (lossy and self.lose()):
+                    self.n_in += 1
+            if end is not None and len(ids) >= end[1]:
+                if len(ids) > end[1]:
+                    raise OutOfStepError(f"tick {end[0]}: {len(ids)} frames, the firmware counted {end[1]}")
+                go_on = self.take_tick(end[0], ids, end[2])
+                ids, end = [], None
+                if not go_on or self.plant_t() > self.spec.max_nominal_s:
+                    break
         return self.finish()
 
     def run(self) -> dict[str, Any]:
@@ -327,18 +400,26 @@ class Sim:
                 d.inject |= lib.HILP_INJ_ENCODER_STUCK
 
     def on_sync(self, wall: float) -> None:
+        """A SYNC (tdev already one period on): the drives take the cycle's frames and the plant advances
+        by the periods its CiA 301 counter says; the device clock tdev follows them (a SYNC after k - 1
+        skipped ticks is k periods on), so the vision and the faults run on the plant's time."""
         if self.wall_first_sync is None:
-            self.wall_first_sync, self.k_first = wall, self.k + 1
+            self.wall_first_sync, self.tdev_first = wall, self.tdev
         else:
             self.max_gap = max(self.max_gap, wall - self.last_sync_wall)
         self.last_sync_wall = wall
         self.inject()
         self.k += 1
-        lag = wall - self.wall_first_sync - (self.k - self.k_first) * self.period * self.dilation
+        periods0 = int(self.s.sync_periods)
+        self.rx()
+        periods = int(self.s.sync_periods) - periods0  # 1 without the counter; 0 for a repeat
+        # never back: over a quiet bus (real time) tdev ran on with the wall clock meanwhile
+        self.tdev = max(self.tdev, self.tdev_sync + periods * self.period)
+        self.tdev_sync = self.tdev
+        lag = wall - self.wall_first_sync - (self.tdev - self.tdev_first) * self.dilation
         if self.spec.lockstep:
             lag = 0.0  # the firmware waits for the plant: no schedule to lag (and the log stays reproducible)
         self.max_lag = max(self.max_lag, lag)
-        self.rx()
         s, b = self.s, self.b
         q = ffi.unpack(s.q, 6)
         lib.ffd_gripper_pose(self.body, s.q, self.pose)
@@ -388,6 +469,9 @@ class Sim:
             "sync_jumps": int(self.s.sync_jumps),
             "sync_skipped": int(self.s.sync_skipped),
             "sync_repeats": int(self.s.sync_repeats),
+            # lockstep: the firmware ticks taken, and the CPU the plant's thread was pinned to
+            "lockstep_ticks": self.ticks,
+            "pinned_cpu": self.pinned_cpu,
         }
         if self.truth is not None:
             summary["mismatch"] = {

@@ -25,6 +25,7 @@ from hil.rig import config
 from hil.rig.monitor import Monitor
 from hil.rig.prepare import FW_COPY, log
 from hil.rig.runs import HIL_RATE_HZ, RunDef
+from hil.sim import HOLD_COMMAND
 from host import cli
 from host._shared import lib
 from host.link import framing, ops, trajcsv
@@ -250,23 +251,25 @@ class Flight:
                 return int(k)
         raise RuntimeError(f"the plant did not reach its next hold within {timeout:.0f} s wall")
 
-    def resume(self) -> None:
+    def resume(self, command: bool = False) -> None:
+        """Lets the plant's clock go on after a hold; command: the next tick takes the link command the
+        rig sent meanwhile (hil/sim.py HOLD_COMMAND)."""
         assert self.sim is not None and self.sim.stdin is not None
-        self.sim.stdin.write(b"go\n")
+        self.sim.stdin.write(f"{HOLD_COMMAND if command else 'go'}\n".encode())
         self.sim.stdin.flush()
 
     def command_at_hold(self, t: int, what: str) -> int:
         """A link command while the clock stands: the firmware's control loop takes it at the next tick.
 
-        The session is opened first, so that the command's request is the only traffic; the firmware's
-        link thread posts the command as soon as it has read the request and then waits (up to 1 s,
-        firmware/link_server.c) for the control loop. The clock is released once the firmware has read
-        every byte of it, plus a moment; the report checks that the command took effect at the tick
-        after the hold (`start_cycle`)."""
+        The session is opened first, so that the command's request is the only traffic. The clock goes
+        on with a release for a command (firmware/seam.h FW_LOCKSTEP_F_COMMAND): the firmware's next
+        tick starts only once its link thread has posted the command, however long that takes, so the
+        command takes effect at the tick after the hold by construction; the report still checks it
+        (`start_cycle`)."""
         res: dict[str, str] = {}
         t0 = time.monotonic()
         # A long first timeout: a retransmission would queue behind the request the link thread is
-        # still holding, and the clock is only released once the firmware has read what was sent.
+        # still holding.
         tr = SerialTransport(self.link.host_path, ops.DEFAULT_BAUD)
         try:
             c = Client(tr, retries=3, base_timeout=5.0)
@@ -279,13 +282,9 @@ class Flight:
                 except LinkError as e:
                     res["error"] = str(e)
 
-            sent = self.link.bytes_to_fw
             th = threading.Thread(target=send, daemon=True)
             th.start()
-            if not self.link.wait_read(sent, 60.0):
-                raise RuntimeError(f"{what}: the firmware did not read the request")
-            time.sleep(0.25)  # the link thread decodes and posts it (microseconds of work)
-            self.resume()
+            self.resume(command=True)
             th.join(120.0)
         finally:
             tr.close()
