@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import io
+import os
+import re
 import shutil
 import subprocess
+import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -16,23 +20,40 @@ from hil import fwconf, procs
 from hil.sim import LOCKSTEP_COB_ID
 
 CANDUMP = "candump"  # can-utils
-RCVBUF = 1 << 22  # candump's socket receive buffer (bytes): no frame lost while it is descheduled
+# candump's socket receive buffer (bytes; it asks SO_RCVBUFFORCE, root in the guest, else up to
+# net.core.rmem_max, which hil/vm/init.sh raises): ~8000 frames, seconds of a lockstep flight while
+# the recorder is descheduled.
+RCVBUF = 1 << 23
 COB_NMT = 0x000
 # CiA 301 function codes (bits 10..7 of an 11-bit COB-id) of the frames that are not configured ids.
 FC_EMCY, FC_SDO_TX, FC_SDO_RX, FC_HEARTBEAT = 0x080, 0x580, 0x600, 0x700
 # A run's bus log must show the master's network management, its SYNC and both PDO directions.
 REQUIRED = ("nmt", "sync", "rpdo", "tpdo")
+# candump -d: "DROPCOUNT: dropped 3 CAN frames on 'vcan0' socket (total drops 7)" (SO_RXQ_OVFL)
+DROPCOUNT = re.compile(r"^DROPCOUNT: .*\(total drops (\d+)\)")
 
 
-def record(iface: str, path: Path) -> subprocess.Popen[bytes]:
-    """`candump -L iface` into path until the process is sent SIGTERM (it then flushes and exits)."""
+@dataclass
+class Recording:
+    """A running `candump -L -d`: it writes to a file in the local temporary directory (tmpfs in the
+    guest: never waiting on the 9p share of the run directory while frames queue on its socket), moved
+    to `path` when it stops."""
+
+    proc: subprocess.Popen[bytes]
+    tmp: Path
+    path: Path
+
+
+def record(iface: str, path: Path) -> Recording:
+    """`candump -L -d iface` (log format, socket overflows reported) until stop()."""
     exe = shutil.which(CANDUMP)
     if exe is None:
         raise RuntimeError(f"{CANDUMP} not found: apt-get install can-utils")
-    out: IO[bytes] = path.open("wb")
+    fd, name = tempfile.mkstemp(prefix=f"can-{path.parent.name}-", suffix=".log")
+    out: IO[bytes] = os.fdopen(fd, "wb")
     try:
-        cmd = [exe, "-L", "-r", str(RCVBUF), iface]
-        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.DEVNULL)
+        cmd = [exe, "-L", "-d", "-r", str(RCVBUF), iface]
+        return Recording(subprocess.Popen(cmd, stdout=out, stderr=subprocess.DEVNULL), Path(name), path)
     finally:
         out.close()  # the child holds its own descriptor
 
@@ -43,11 +64,13 @@ def idle(pid: int) -> tuple[bool, int]:
     return st[0] == "S", int(st[11]) + int(st[12])
 
 
-def stop(p: subprocess.Popen[bytes], timeout: float = 120.0) -> bool:
+def stop(rec: Recording, timeout: float = 120.0) -> bool:
     """Ends a recording once candump has written everything queued on its socket (it does not drain
     the socket on SIGTERM, and a busy machine may leave it far behind the bus): after the bus went
     quiet, it is drained when it sleeps (in select: nothing left to read) twice, 0.5 s apart, without
-    using CPU in between. True if it drained within timeout; it is signalled either way."""
+    using CPU in between. True if it drained within timeout; it is signalled either way, and the log is
+    moved to its place."""
+    p = rec.proc
     t_end = time.monotonic() + timeout
     drained, last = False, -1
     while p.poll() is None and time.monotonic() < t_end:
@@ -61,6 +84,7 @@ def stop(p: subprocess.Popen[bytes], timeout: float = 120.0) -> bool:
         last = ticks if sleeping else -1
         time.sleep(0.5)
     procs.terminate(p, 10)
+    shutil.move(rec.tmp, rec.path)
     return drained
 
 
@@ -88,6 +112,7 @@ def summary(path: Path, cfg: dict[str, str]) -> dict[str, Any]:
     complete = text[: text.rfind("\n") + 1]  # a line cut off by a killed candump is not a frame
     lines = complete.splitlines(keepends=True)
     frames = [ln for ln in lines if ln.startswith("(")]  # candump's own remarks are not frames
+    drops = [int(m.group(1)) for ln in lines if (m := DROPCOUNT.match(ln))]
     with can.CanutilsLogReader(io.StringIO("".join(frames))) as reader:
         for msg in reader:
             if msg.is_error_frame:
@@ -114,4 +139,6 @@ def summary(path: Path, cfg: dict[str, str]) -> dict[str, Any]:
         },
         "missing": missing,
         "ok": not missing,
+        # frames the recorder's socket queue overflowed with (candump -d): the log is incomplete
+        "dropped": max(drops, default=0),
     }

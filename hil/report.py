@@ -68,7 +68,7 @@ CRITERIA = {
     "reproducibility": "a run flown beside CPU hogs logs byte for byte what its twin logged",
     "sync_counter": "the plant advanced on each SYNC by the periods its drives counted (CiA 301 counter)",
     "can_log": "every run's bus in candump -L format (can.log) with NMT, SYNC, RPDO and TPDO frames and "
-    "every SYNC the plant took (a recording that fell behind is reported with its run, not graded)",
+    "every SYNC the plant took, none lost by the recorder",
     "mismatch": "a run against the campaign's truth of its seed (docs/campaign.md): graded on the plant's "
     "truth against the campaign's target (the same tolerance), no fault, no collision; not in table2",
 }
@@ -542,15 +542,14 @@ def judge_run(out: Path, rdef: dict[str, Any], ref: Array, sc: Scenario) -> dict
         bus = entry["can_log"] = canlog.summary(rd / "can.log", fwconf.load(rd / "ovf-fw.conf"))
         if not bus["ok"]:
             raise RuntimeError(f"the bus log can.log has no {', '.join(bus['missing'])} frames")
-        # every SYNC the plant took is on the recording (the firmware may send more after the plant's end);
-        # candump can fall behind a flight that runs as fast as the machine allows: that is the recorder's
-        # loss, reported with the run, not a verdict on the firmware
+        # every SYNC the plant took is on the recording (the firmware may send more after the plant's end)
+        # and candump's socket lost nothing (candump -d)
         took = entry.get("plant", {}).get("syncs", 0)
-        bus["complete"] = bus["by_kind"].get("sync", 0) >= took
+        bus["complete"] = bus["by_kind"].get("sync", 0) >= took and bus["dropped"] == 0
         if not bus["complete"]:
-            bus["warning"] = (
-                f"the recording lost frames: {bus['by_kind'].get('sync', 0)} SYNCs on can.log, "
-                f"the plant took {took}"
+            raise RuntimeError(
+                f"the bus log can.log is incomplete: {bus['by_kind'].get('sync', 0)} SYNCs on it, the plant "
+                f"took {took}; the recorder's socket dropped {bus['dropped']} frames"
             )
         counter = entry.get("sync_counter")
         if counter is not None and not counter["plant_follows_counter"]:

@@ -78,7 +78,7 @@ class Flight:
         self.files: list[IO[bytes]] = []
         self.sim: subprocess.Popen[bytes] | None = None
         self.fw: subprocess.Popen[bytes] | None = None
-        self.bus_log: subprocess.Popen[bytes] | None = None
+        self.bus_log: canlog.Recording | None = None
         self.result: dict[str, Any] = {
             "name": rd.name,
             "kind": rd.kind,
@@ -112,8 +112,8 @@ class Flight:
 
     def start_bus_log(self) -> None:
         """can.log: every frame on the run's vcan, from before the plant starts to after the firmware ends.
-        candump keeps the default priority, ahead of a lockstep flight's processes: behind them (and the
-        other flights) its socket queue overflowed while the flight ran as fast as the machine allows."""
+        candump keeps the default priority, ahead of a lockstep flight's processes (it must keep up with a
+        flight that runs as fast as the machine allows); the report fails a recording that lost frames."""
         self.bus_log = canlog.record(self.iface, self.dir / "can.log")
         self.event("candump started")
 

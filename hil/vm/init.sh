@@ -41,6 +41,11 @@ mount -t 9p -o "trans=virtio,version=9p2000.L,ro,msize=$ROV_MSIZE,cache=$ROV_HOS
     || die "cannot mount the host root share"
 
 ip link set lo up || die "cannot bring up lo"
+# Socket receive buffers: the bus recorder (candump -r, hil/canlog.py) and the plant's CAN socket ask
+# for megabytes (a lockstep flight runs as fast as the machine allows); the kernel's default caps
+# SO_RCVBUF at 208 KiB.
+echo 16777216 > /proc/sys/net/core/rmem_max || die "cannot raise net.core.rmem_max"
+echo 1048576 > /proc/sys/net/core/rmem_default || die "cannot raise net.core.rmem_default"
 # busybox ip knows "type vcan" (it only passes the kind on); the host's iproute2 is the fallback.
 if ! ip link add dev "$ROV_IFACE" type vcan 2>/dev/null; then
     chroot /host /sbin/ip link add dev "$ROV_IFACE" type vcan || die "cannot create $ROV_IFACE"

@@ -320,3 +320,38 @@ def test_an_overloaded_real_time_flight_is_degraded_and_a_lockstep_one_fails(tmp
     res["fw_rc"] = -11  # a crash is a failure whatever the machine did
     (tmp_path / "runs" / "realtime-1" / "result.json").write_text(json.dumps(res))
     assert not report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)["ok"]
+
+
+def test_a_run_whose_bus_log_lost_frames_fails(tmp_path: Path) -> None:
+    sc = scenario.load(SCENARIO)
+    rd = tmp_path / "runs" / "nominal-1"
+    rd.mkdir(parents=True)
+    (rd / "result.json").write_text(json.dumps({"fw_rc": 0, "sim_rc": 0}))
+    (rd / "ovf-fw.conf").write_text("")
+    sim = dict.fromkeys(report.PLANT_KEYS, 0) | {"syncs": 2}
+    (rd / "sim.json").write_text(json.dumps(sim))
+    rdef = {"name": "nominal-1", "kind": "track", "seed": 1, "feedforward": 1, "clock": "lockstep"}
+    # candump -d reports its socket's overflows: the log then lacks frames, whatever SYNCs it has
+    drop = "DROPCOUNT: dropped 3 CAN frames on 'vcan0' socket (total drops 7)"
+    (rd / "can.log").write_text("\n".join([*CANDUMP_LINES[:3], drop, *CANDUMP_LINES[3:]]) + "\n")
+    assert canlog.summary(rd / "can.log", {})["dropped"] == 7
+    e = report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
+    assert not e["ok"] and "can.log is incomplete" in e["error"] and "dropped 7" in e["error"]
+    # every SYNC the plant took on the log and nothing dropped: the bus log passes (the judge comes next)
+    (rd / "can.log").write_text("\n".join(CANDUMP_LINES) + "\n")
+    e = report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
+    assert e["can_log"]["complete"] and "can.log" not in e["error"]
+    (rd / "sim.json").write_text(json.dumps(sim | {"syncs": 3}))  # a SYNC the plant took is missing
+    e = report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
+    assert not e["ok"] and "can.log is incomplete: 2 SYNCs on it, the plant took 3" in e["error"]
+
+
+def test_a_lockstep_start_that_missed_its_tick_fails_the_run(tmp_path: Path) -> None:
+    sc = scenario.load(SCENARIO)
+    rd = tmp_path / "runs" / "nominal-2"
+    rd.mkdir(parents=True)
+    late = {"fw_rc": 0, "sim_rc": 0, "start_on_time": False, "start_cycle": 202, "start_hold_cycle": 200}
+    (rd / "result.json").write_text(json.dumps(late))
+    rdef = {"name": "nominal-2", "kind": "track", "seed": 2, "feedforward": 1, "clock": "lockstep"}
+    e = report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
+    assert not e["ok"] and "cycle 202, not at the tick after the hold (200 + 1)" in e["error"]
