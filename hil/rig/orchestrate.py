@@ -10,7 +10,6 @@ import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
 
 from hil import hogs
 from hil.paths import REPO
@@ -20,7 +19,7 @@ from hil.rig.monitor import overload
 from hil.rig.prepare import TRAJ, TRAJ_ALT, log
 from hil.rig.runs import DILATION, RunDef
 
-ATTEMPTS = 2  # a run the machine did not keep up with (late start, overload) is flown once more
+ATTEMPTS = 2  # a real-time run the machine did not keep up with (overload) is flown once more
 RETRY_DILATION = 1.5  # a real-time run the machine did not keep up with flies once more, this much slower
 STAGGER_S = 5.0  # between the start-ups of the parallel slots (imports, firmware boot, upload)
 
@@ -55,18 +54,6 @@ def attempt(fl: Flight, out: Path) -> int:
         fl.close()
 
 
-def late_start(result: dict[str, Any]) -> str | None:
-    """Why a lockstep flight must be flown again, or None: the start command took effect a tick after
-    the one it was released for (the firmware's link thread had not posted it when the clock went on,
-    on a machine too busy for the rig's wait), so this flight is not the seed's reproducible one."""
-    if result.get("start_on_time") is not False:
-        return None
-    return (
-        f"the start took effect at cycle {result.get('start_cycle')}, not at "
-        f"{result.get('start_hold_cycle', 0) + 1}, the tick after the hold"
-    )
-
-
 def fly_attempts(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int, mode: str) -> int:
     """The run; once more if the machine did not keep up (a real-time run: slower)."""
     rc = 1
@@ -74,7 +61,8 @@ def fly_attempts(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, 
         fl = Flight(rd, out, mode, iface, dil, port_kind, slot)
         fl.result["attempt"] = n + 1
         rc = attempt(fl, out)
-        why = late_start(fl.result) if fl.lockstep else overload(fl.result, fl.dir, rd.kind, rc, fl.dilation)
+        # lockstep flights do not depend on the machine: flown once
+        why = None if fl.lockstep else overload(fl.result, fl.dir, rd.kind, rc, fl.dilation)
         if why is None:
             break
         if n == ATTEMPTS - 1:  # the last attempt is the run's result, overloaded or not
@@ -84,8 +72,8 @@ def fly_attempts(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, 
         fl.result["retried_because"] = why
         fl.save()
         shutil.move(str(fl.dir), str(fl.dir.with_name(f"{fl.dir.name}.attempt{n + 1}")))
-        dil *= 1.0 if fl.lockstep else RETRY_DILATION
-        log(f"{rd.name}: {why}; once more" + ("" if fl.lockstep else f" with dilation {dil:g}"))
+        dil *= RETRY_DILATION
+        log(f"{rd.name}: {why}; once more with dilation {dil:g}")
     return rc
 
 

@@ -15,7 +15,7 @@ from hil import fwconf, report
 from hil.disturb import NONE, SWITCHES, Disturbances
 from hil.paths import REPO
 from hil.ptylink import PtyLink
-from hil.rig import cli, config, orchestrate, procedure, runs
+from hil.rig import cli, config, procedure, runs
 
 
 def test_config_parse_comments_defaults_and_errors() -> None:
@@ -201,11 +201,3 @@ def test_rig_and_report_import_no_function_body_modules() -> None:
         isinstance(n, ast.ImportFrom) and (n.module or "").startswith("hil.rig")
         for n in ast.walk(ast.parse((REPO / "hil" / "report.py").read_text()))
     )
-
-
-def test_a_lockstep_flight_whose_start_missed_its_tick_is_flown_again() -> None:
-    late = orchestrate.late_start({"start_on_time": False, "start_cycle": 202, "start_hold_cycle": 200})
-    assert late is not None and "cycle 202, not at 201" in late
-    on_time = {"start_on_time": True, "start_cycle": 201, "start_hold_cycle": 200}
-    assert orchestrate.late_start(on_time) is None
-    assert orchestrate.late_start({"error": "plant process ended"}) is None  # a failure, not a late start
