@@ -44,6 +44,9 @@ TICK_END = struct.Struct("<IHH")
 RELEASE = struct.Struct("<IBBB")
 RELEASE_TAKES_COMMAND = 1  # FW_LOCKSTEP_F_COMMAND
 HOLD_COMMAND = "command"  # the rig's answer to a hold when it sent a link command meanwhile
+# CiA 301 function codes (COB-id bits 10..7) of the drives' frames the frame loss spares: EMCY and
+# SDO responses (the loss model is that of the PDOs and the heartbeats, docs/hil.md)
+UNLOST_FUNCTIONS = (0x080, 0x580)
 MAX_TICK_FRAMES = 256  # frames of one firmware tick the plant takes at most (the firmware sends <= 24)
 
 
@@ -212,7 +215,9 @@ class Sim:
     def send_out(self, n: int) -> None:
         outb, raw = self.outb, self.raw
         for i in range(n):
-            if self.quiet or self.lose():
+            # the disturbance loses TPDOs and heartbeats (docs/hil.md), never SDO responses or EMCY
+            lossy = int(outb[i].id) & 0x780 not in UNLOST_FUNCTIONS
+            if self.quiet or (lossy and self.lose()):
                 self.dropped += 1
                 continue
             if raw is not None:  # hilp_frame is a struct can_frame: straight from the C buffer

@@ -237,3 +237,20 @@ def test_the_device_clock_follows_the_sync_counter_in_real_time(tmp_path: Path) 
     plant_steps = np.diff(tr[:, ix["t"]]).round(12)
     assert np.array_equal(steps, plant_steps)  # the device clock moves with the plant
     assert sorted(set(steps.tolist())) == [0.01, 0.03]
+
+
+def test_the_frame_loss_spares_sdo_responses_and_emcy(tmp_path: Path) -> None:
+    """Loss 1: every RPDO, TPDO and heartbeat is lost; the drives' SDO responses still come."""
+    plant_end, fw_end = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sp = lockstep_spec(tmp_path)
+    sp.dist["frame_loss"] = 1.0
+    sim = Sim(sp, pair_port(plant_end))
+    th = threading.Thread(target=sim.run, daemon=True)
+    th.start()
+    fw = Firmware(fw_end, th)
+    for k in range(1, 6):
+        in_order(fw, k, tick_frames(k))
+        fw.wait_release()
+    sim.stopping = True
+    th.join(30.0)
+    assert sorted(set(fw.received)) == [0x581, 0x582, 0x583]  # the answers to the 0x6060 writes
