@@ -71,21 +71,21 @@ static void closest_points(const ovf_problem *pr, const double pts[8], const dou
 /* Attraction, eqs. (12)-(13), and its joint rates (eq. 21, attractive term
  * J_D^-1 g_v [F_A; tau_A]), kept as the force and torque parts so the
  * kinematic limit can bound its step. e = ||p_T - r_g||, (ex, ey) = p_T - r_g,
- * dpsi = psi_T - psi_g wrapped. */
-static ffd_status attraction(const ovf_coeffs *k, double e, double ex, double ey, double dpsi, ovf_forces *f)
+ * dpsi = psi_T - psi_g wrapped. With torque_blocked, eq. (11) switches off
+ * F_A only, and tau_A keeps acting while the gripper goes round the obstacle. */
+static ffd_status attraction(const ovf_coeffs *k, int torque_blocked, double e, double ex, double ey, double dpsi,
+                             ovf_forces *f)
 {
-    if (!f->attraction_off) {
-        if (e > 0.0) {
-            const double mag = k->gA1 * (exp(-k->gA2 * e) + k->gA3);
-            f->FA[0] = mag * ex / e;
-            f->FA[1] = mag * ey / e;
-        }
-        if (dpsi != 0.0) {
-            /* eq. (13) prints only the magnitude; the torque acts to reduce
-             * the orientation error: sign of (psi_T - psi_g), wrapped. */
-            const double mag = k->gA1 * (exp(-k->gA4 * fabs(dpsi)) + k->gA5);
-            f->FA[2] = (dpsi > 0.0) ? mag : -mag;
-        }
+    if (!f->attraction_off && e > 0.0) {
+        const double mag = k->gA1 * (exp(-k->gA2 * e) + k->gA3);
+        f->FA[0] = mag * ex / e;
+        f->FA[1] = mag * ey / e;
+    }
+    if ((!f->attraction_off || torque_blocked) && dpsi != 0.0) {
+        /* eq. (13) prints only the magnitude; the torque acts to reduce
+         * the orientation error: sign of (psi_T - psi_g), wrapped. */
+        const double mag = k->gA1 * (exp(-k->gA4 * fabs(dpsi)) + k->gA5);
+        f->FA[2] = (dpsi > 0.0) ? mag : -mag;
     }
     if (f->FA[0] != 0.0 || f->FA[1] != 0.0) {
         const double w[3] = {k->gv * f->FA[0], k->gv * f->FA[1], 0.0};
@@ -213,7 +213,7 @@ ffd_status ovf_desired_rates(const ovf_problem *pr, const int gamma[8], const do
 
     closest_points(pr, pts, rg, pT, f);
     ffd_zero_momentum_dynamic_jacobian(&z, f->JD);
-    ffd_status st = attraction(&pr->k, e, ex, ey, dpsi, f);
+    ffd_status st = attraction(&pr->k, pr->torque_blocked, e, ex, ey, dpsi, f);
     if (st == FFD_OK) {
         st = repulsion(pr, gamma, &z, e, f);
     }

@@ -80,16 +80,18 @@ typedef struct {
     ovf_shape shape;    /* obstacles, capsule widths, chaser body, margin */
     double joint_lo[3]; /* rad, joint ranges (-inf / inf: unlimited) */
     double joint_hi[3];
-    double joint_band; /* rad, OVF brings a limited joint to rest within this distance of its range's ends (0: off) */
-    double target[3];  /* p_T (m) and psi_T (rad) */
-    double tol_pos;    /* m, termination tolerance on |p_T - r_g| */
-    double tol_psi;    /* rad, termination tolerance on |psi_T - psi_g| (wrapped) */
-    double h;          /* s, RK4 step of the dynamic loop */
-    double step_pos;   /* m, kinematic limit: largest gripper displacement per step */
-    double step_ang;   /* rad, kinematic limit: largest gripper/joint rotation per step */
-    int max_steps;     /* step budget */
-    int stall_steps;   /* give up when the best error has not improved for this many steps (0: never) */
-    int mode;          /* ovf_mode */
+    double joint_band;  /* rad, OVF brings a limited joint to rest within this distance of its range's ends (0: off) */
+    double target[3];   /* p_T (m) and psi_T (rad) */
+    double tol_pos;     /* m, termination tolerance on |p_T - r_g| */
+    double tol_psi;     /* rad, termination tolerance on |psi_T - psi_g| (wrapped) */
+    double h;           /* s, RK4 step of the dynamic loop */
+    double step_pos;    /* m, kinematic limit: largest gripper displacement per step */
+    double step_ang;    /* rad, kinematic limit: largest gripper/joint rotation per step */
+    int max_steps;      /* step budget */
+    int stall_steps;    /* give up when the best error has not improved for this many steps (0: never) */
+    int mode;           /* ovf_mode */
+    int torque_blocked; /* 0: eq. (11) as printed, F_A and tau_A vanish while an obstacle within d_a blocks
+                           r_g p_T; 1: only F_A vanishes, tau_A goes on turning the gripper towards psi_T */
 } ovf_problem;
 
 /* What one evaluation of eqs. (11)-(21) found (for tests and diagnostics). */

@@ -49,6 +49,7 @@ class Setting:
     seed: int = 0  # fallback only
     detail: str = ""  # fallback only: what the run used
     iterations: int = 0  # fallback only: tree edges used of the step budget
+    torque_blocked: bool = False  # eq. (11) switches off F_A only; tau_A goes on acting (ovf_problem)
 
     @property
     def planner(self) -> str:
@@ -57,14 +58,15 @@ class Setting:
     def describe(self) -> str:
         if self.mode == "fallback":
             return f"RRT-Connect in joint space under zero momentum, seed {self.seed}, {self.detail}"
+        torque = ", tau_A acting while eq. (11) switches F_A off" if self.torque_blocked else ""
         if self.mode == "kinematic":
             return (
                 f"kinematic limit (g_u -> inf), step {self.step_pos * 1e3:g} mm / "
-                f"{self.step_ang * 1e3:g} mrad per step"
+                f"{self.step_ang * 1e3:g} mrad per step{torque}"
             )
         return (
             f"dynamic loop eqs. (21)-(22)-(4), g_v = {self.gain_scale:g} x printed, "
-            f"RK4 step {self.h * 1e3:g} ms"
+            f"RK4 step {self.h * 1e3:g} ms{torque}"
         )
 
 
@@ -134,6 +136,7 @@ def make_problem(s: Scenario, setting: Setting, max_steps: int, stall_steps: int
     pr.max_steps = max_steps
     pr.stall_steps = stall_steps
     pr.mode = lib.OVF_KINEMATIC if setting.mode == "kinematic" else lib.OVF_DYNAMIC
+    pr.torque_blocked = int(setting.torque_blocked)
     return pr
 
 

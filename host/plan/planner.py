@@ -19,10 +19,19 @@ SMOOTHING_LADDER = (config.SMOOTHING_SIGMA, config.SMOOTHING_SIGMA / 3.0, config
 
 
 def _kinematic() -> tuple[ovf.Setting, ...]:
-    # The kinematic path does not depend on g_v; the step is the only knob.
+    # The kinematic path does not depend on g_v; the step is one knob, the other whether tau_A
+    # goes on acting while eq. (11) switches F_A off (eq. 11 as printed first at every step).
     return tuple(
-        ovf.Setting("kinematic", 1.0, config.DYNAMIC_STEP, config.STEP_POSITION * f, config.STEP_ANGLE * f)
+        ovf.Setting(
+            "kinematic",
+            1.0,
+            config.DYNAMIC_STEP,
+            config.STEP_POSITION * f,
+            config.STEP_ANGLE * f,
+            torque_blocked=torque,
+        )
         for f in (1.0, 0.5, 2.0, 0.25)
+        for torque in (False, True)
     )
 
 

@@ -21,6 +21,16 @@ def paper_data() -> dict[str, Any]:
     return copy.deepcopy(tomllib.loads(PAPER.read_text()))
 
 
+def ovf_stalls_data() -> dict[str, Any]:
+    """The paper system with a target low beside a small obstacle, where OVF's field stalls or runs a
+    link into the obstacle for every gamma set and setting, while the fallback planner plans it."""
+    data = paper_data()
+    data["target"] = {"position": [0.84, 0.36], "orientation_deg": -147.0}
+    data["obstacles"] = [{"center": [0.94, 0.54], "width": 0.056, "height": 0.127, "orientation_deg": 0.0}]
+    data["planner"] = {"margin": 0.01}
+    return data
+
+
 def _value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"

@@ -137,6 +137,51 @@ static void test_collision_detected(void)
     CHECK(ovf_plan(&pr, gamma, Q0, path, 10, &res) == OVF_BAD_ARG); /* path too short for the budget */
 }
 
+/* The paper scenario with 6 cm links and a 3 cm margin. At the start the
+ * obstacle within d_a blocks r_g p_T: eq. (11) as printed switches F_A and
+ * tau_A off, torque_blocked F_A only. As printed the loop does not reach the
+ * target (link 3 comes down past the corner still tilted); with tau_A acting
+ * the gripper turns on the way round and reaches it, every state clear of the
+ * obstacle by more than the margin beyond the capsules. */
+static void test_torque_blocked(void)
+{
+    static double path[(12000 + 1) * OVF_ROW];
+    ovf_problem pr;
+    paper_problem(&pr);
+    for (int j = 0; j < 3; j++) {
+        pr.shape.width[j] = 0.06;
+    }
+    pr.shape.margin = 0.03;
+    const int gamma[8] = {-1, 1, 1, 1, 1, 1, 1, 1};
+    double thd[3];
+    ovf_forces f;
+    CHECK(ovf_desired_rates(&pr, gamma, Q0, thd, &f) == FFD_OK);
+    CHECK(f.attraction_off && f.FA[0] == 0.0 && f.FA[1] == 0.0 && f.FA[2] == 0.0);
+    pr.torque_blocked = 1;
+    CHECK(ovf_desired_rates(&pr, gamma, Q0, thd, &f) == FFD_OK);
+    CHECK(f.attraction_off && f.FA[0] == 0.0 && f.FA[1] == 0.0);
+    /* Start psi_g = psi_T exactly: no torque there either; turn the target by 0.2 rad. */
+    pr.target[2] += 0.2;
+    CHECK(ovf_desired_rates(&pr, gamma, Q0, thd, &f) == FFD_OK);
+    CHECK(f.attraction_off && f.FA[2] > 0.0);
+    pr.target[2] -= 0.2;
+
+    ovf_result res;
+    pr.torque_blocked = 0;
+    CHECK(ovf_plan(&pr, gamma, Q0, path, 12000 + 1, &res) != OVF_REACHED);
+    pr.torque_blocked = 1;
+    CHECK(ovf_plan(&pr, gamma, Q0, path, 12000 + 1, &res) == OVF_REACHED);
+    CHECK(hypot(res.final_err[0], res.final_err[1]) <= 1e-4);
+    int clear = 0;
+    for (int r = 0; r <= res.steps; r++) {
+        ovf_clearances c;
+        ovf_clearances_init(&c);
+        ovf_state_clearances(&pr.params, &pr.shape, &path[(long)OVF_ROW * r], r, &c);
+        clear += !ovf_collision(&pr.shape, &c) && c.clearance[OVF_KIND_OBSTACLE] > 0.03;
+    }
+    CHECK(clear == res.steps + 1);
+}
+
 /* The fallback planner on the paper scenario with 6 cm links and a 3 cm
  * margin: it reaches the target, every row is free, consecutive rows are
  * close, the system's centre of mass does not move (zero momentum from
@@ -253,6 +298,7 @@ int main(void)
     test_free_space_rates();
     test_paper_plan();
     test_collision_detected();
+    test_torque_blocked();
     test_fallback_plan();
     test_goal_manifold();
     test_joint_stops();

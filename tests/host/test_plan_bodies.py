@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from plan_helpers import ROOT, paper_data, run_host, write_scenario
+from plan_helpers import ROOT, ovf_stalls_data, paper_data, run_host, write_scenario
 
 from host import dynamics
 from host.errors import UsageError
@@ -50,10 +50,13 @@ def wide_plan() -> planner.Plan:
 def test_paper_with_wide_links_and_margin_plans_and_keeps_the_margin(wide_plan: planner.Plan) -> None:
     s = wide_plan.scenario
     assert s.widths == (0.06, 0.06, 0.06) and s.margin == 0.03
+    # OVF itself plans it, with tau_A acting while eq. (11) switches F_A off.
+    assert wide_plan.attempt.setting.planner == "ovf" and wide_plan.attempt.setting.torque_blocked
     err = wide_plan.flight.final_err
     assert math.hypot(err[0], err[1]) < 8e-4 and abs(err[2]) < math.radians(0.1319)
-    # Every output row, checked by an independent sampling of the capsules.
+    # Every output row and every planned state, checked by an independent sampling of the capsules.
     assert _link_obstacle_clearance(s, wide_plan.flight.q) > s.margin
+    assert _link_obstacle_clearance(s, wide_plan.attempt.path[:, :6]) > s.margin
     assert wide_plan.flight.clearances.collision(s.model()) is None
 
 
@@ -163,10 +166,14 @@ def test_planner_fallback_only_and_failure_plot(tmp_path: Path, capsys: pytest.C
     )
     assert status == 0 and "planner:           fallback" in out
     png = tmp_path / "fail.png"
+    stalls = write_scenario(tmp_path, ovf_stalls_data())
     status, _, err = run_host(
-        ["plan", str(WIDE), "-o", str(tmp_path / "x.csv"), "--planner", "ovf", "--plot", str(png)], capsys
+        ["plan", str(stalls), "-o", str(tmp_path / "x.csv"), "--planner", "ovf", "--plot", str(png)], capsys
     )
     assert status == 1 and png.stat().st_size > 10_000 and "no gamma set" in err
+    assert not (tmp_path / "x.csv").exists()
+    status, out, _ = run_host(["plan", str(stalls), "-o", str(tmp_path / "x.csv")], capsys)
+    assert status == 0 and "planner:           fallback" in out
 
 
 def test_target_inside_the_safe_zone_fails_naming_it(tmp_path: Path) -> None:

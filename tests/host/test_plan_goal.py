@@ -115,17 +115,20 @@ def test_refused_target_still_draws_the_failure_figure(
     assert status == 1 and "out of reach" in err and png.stat().st_size > 10_000
 
 
-def test_fallback_keeps_joint_ranges_where_only_it_plans(tmp_path: Path) -> None:
-    """The wide-link paper scenario with joint ranges: OVF fails, the fallback plans inside the ranges."""
+@pytest.mark.parametrize("which", ["ovf", "fallback"])
+def test_planners_keep_joint_ranges_that_bind(tmp_path: Path, which: str) -> None:
+    """The wide-link paper scenario with joint ranges: each planner plans inside the ranges."""
     data = tomllib.loads(WIDE.read_text())
-    ranges = [[-20.0, 120.0], [-140.0, -20.0], [-100.0, -30.0]]  # the unlimited plan turns joint 1 to 139 deg
+    ranges = [
+        [-20.0, 120.0],
+        [-140.0, -20.0],
+        [-100.0, -30.0],
+    ]  # the unlimited fallback turns joint 1 to 139 deg
     for link, r in zip(data["links"], ranges, strict=True):
         link["joint_range_deg"] = r
     s = scenario.load(write_scenario(tmp_path, data))
-    with pytest.raises(planner.PlanningError):
-        planner.plan(s, planner="ovf")
-    p = planner.plan(s)
-    assert p.attempt.setting.planner == "fallback"
+    p = planner.plan(s, planner=which)
+    assert p.attempt.setting.planner == which
     for rows in (p.attempt.path[:, 3:6], p.flight.q[:, 3:6]):
         deg = np.degrees(rows)
         assert (deg.min(axis=0) >= [lo for lo, _ in ranges]).all()
