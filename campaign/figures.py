@@ -11,7 +11,7 @@ import numpy.typing as npt
 
 from campaign.report import AXES, TARGET, final_error
 from campaign.runner import Run
-from hil.report import PAPER_TABLE2  # Table 2 of the paper: the HIL report's copy is the one declaration
+from hil.report.criteria import PAPER_TABLE2
 
 Array = npt.NDArray[np.float64]
 

@@ -9,9 +9,10 @@ from typing import Any
 import numpy as np
 
 from campaign.runner import Run
+from hil.report.criteria import MAX_ERR_PSI_DEG, MAX_ERR_X_M, MAX_ERR_Y_M
 
-# Capture tolerance on the plant's truth (the HIL rig's pass criteria, hil/report.py).
-TARGET = {"x_m": 0.002, "y_m": 0.002, "psi_deg": 0.2}
+# Capture tolerance on the plant's truth: the HIL rig's pass criteria.
+TARGET = {"x_m": MAX_ERR_X_M, "y_m": MAX_ERR_Y_M, "psi_deg": MAX_ERR_PSI_DEG}
 # The keys of report.json, in order: the schema (docs/campaign.md).
 KEYS = (
     "scenario",

@@ -11,10 +11,11 @@ from pathlib import Path
 
 import pytest
 
-from hil import fwconf, report
+from hil import fwconf
 from hil.disturb import NONE, SWITCHES, Disturbances
 from hil.paths import REPO
 from hil.ptylink import PtyLink
+from hil.report import judge
 from hil.rig import cli, config, procedure, runs
 
 
@@ -143,7 +144,7 @@ def test_hogs_run_beside_a_command_and_are_gone_after_it(tmp_path: Path) -> None
 
 
 def test_every_run_kind_has_a_procedure_and_a_judge_and_bad_runs_are_refused() -> None:
-    assert set(procedure.PROCEDURES) == set(runs.KINDS) == set(report.JUDGES)
+    assert set(procedure.PROCEDURES) == set(runs.KINDS) == set(judge.JUDGES)
     with pytest.raises(ValueError, match="kind 'hover' is not one of"):
         runs.RunDef("x", "hover", 1)
     with pytest.raises(ValueError, match="clock 'fast'"):
@@ -185,7 +186,8 @@ def test_selecting_runs_and_the_fly_command() -> None:
 
 def test_rig_and_report_import_no_function_body_modules() -> None:
     """No import hidden in a function body (circles, e.g. report <-> rig, show up at the top)."""
-    for path in [*sorted((REPO / "hil" / "rig").glob("*.py")), REPO / "hil" / "report.py"]:
+    report_files = sorted((REPO / "hil" / "report").glob("*.py"))
+    for path in [*sorted((REPO / "hil" / "rig").glob("*.py")), *report_files]:
         tree = ast.parse(path.read_text())
         for fn in ast.walk(tree):
             if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
@@ -197,7 +199,8 @@ def test_rig_and_report_import_no_function_body_modules() -> None:
                 # matplotlib only where a figure is drawn (its import costs ~1 s)
                 allowed = [m for m in inner if m.startswith("matplotlib")]
                 assert len(inner) == len(allowed), f"{path.name}: {fn.name} imports inside its body"
-    assert not any(
+    assert report_files and not any(
         isinstance(n, ast.ImportFrom) and (n.module or "").startswith("hil.rig")
-        for n in ast.walk(ast.parse((REPO / "hil" / "report.py").read_text()))
+        for path in report_files
+        for n in ast.walk(ast.parse(path.read_text()))
     )

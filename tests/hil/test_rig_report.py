@@ -14,8 +14,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hil import canlog, fwconf, report, vision
+from hil import canlog, fwconf, vision
 from hil.paths import SCENARIO
+from hil.report import bus, compare, drill, judge, runfiles, summary, track
 from hil.sim import RECORD_FIELDS
 from host.plan import scenario
 
@@ -23,18 +24,18 @@ Q0 = [0.2, 0.7, 0.0, math.radians(80.5), math.radians(-119.51), math.radians(-51
 
 
 def test_stats_min_max_avg() -> None:
-    assert report.stats([0.004, 0.001, 0.007]) == {"min": 0.001, "max": 0.007, "avg": pytest.approx(0.004)}
-    assert report.stats([]) == {"min": None, "max": None, "avg": None}
+    assert summary.stats([0.004, 0.001, 0.007]) == {"min": 0.001, "max": 0.007, "avg": pytest.approx(0.004)}
+    assert summary.stats([]) == {"min": None, "max": None, "avg": None}
 
 
 def test_min_clearance_of_the_paper_start_and_of_a_collision() -> None:
     sc = scenario.load(SCENARIO)
-    d, _ = report.min_clearance(np.array([Q0]), sc)
+    d, _ = track.min_clearance(np.array([Q0]), sc)
     # the gripper starts at (1.00, 0.55); the obstacle's left edge is at x = 1.2 - 0.06 = 1.14
     assert 0.0 < d <= 0.14 + 1e-6
     through = list(Q0)
     through[0] += 0.2  # the whole system 20 cm to the right: the last link crosses the obstacle
-    d2, _ = report.min_clearance(np.array([Q0, through]), sc)
+    d2, _ = track.min_clearance(np.array([Q0, through]), sc)
     assert d2 == 0.0
 
 
@@ -61,9 +62,14 @@ def drill_rows(k_cmd: int, k_safe: int, n: int = 80) -> list[dict[str, float]]:
         r = {"k": float(k), "t": k * 0.01}
         for j in range(3):
             if k < k_cmd:
-                r |= {f"cw{j}": 0x0F, f"state{j}": report.OP_ENABLED, f"tau_cmd{j}": 0.5, f"permille{j}": 50}
+                r |= {
+                    f"cw{j}": 0x0F,
+                    f"state{j}": runfiles.OP_ENABLED,
+                    f"tau_cmd{j}": 0.5,
+                    f"permille{j}": 50,
+                }
             elif k < k_safe:
-                r |= {f"cw{j}": 0x02, f"state{j}": report.QUICK_STOP, f"tau_cmd{j}": 0.2, f"permille{j}": 0}
+                r |= {f"cw{j}": 0x02, f"state{j}": runfiles.QUICK_STOP, f"tau_cmd{j}": 0.2, f"permille{j}": 0}
             else:
                 r |= {f"cw{j}": 0x02, f"state{j}": 1, f"tau_cmd{j}": 0.0, f"permille{j}": 0}
         rows.append(r)
@@ -73,7 +79,7 @@ def drill_rows(k_cmd: int, k_safe: int, n: int = 80) -> list[dict[str, float]]:
 def test_drill_reaction_counts_cycles_from_the_injection(tmp_path: Path) -> None:
     write_truth(tmp_path, drill_rows(k_cmd=42, k_safe=43), k_inj=41)
     res = {"status_end": {"faults": 2, "first_fault": 2}, "fw_rc": 0, "disturbances": {}}
-    d = report.analyse_drill(tmp_path, res, {"rate_hz": "100"})
+    d = drill.analyse_drill(tmp_path, res, {"rate_hz": "100"})
     assert (d["reaction_cycles"], d["safe_cycles"], d["bound_cycles"]) == (1, 2, 2)
     assert d["stays_safe"] and d["fw_first_fault"] == ["emcy"] and d["ok"]
 
@@ -81,10 +87,10 @@ def test_drill_reaction_counts_cycles_from_the_injection(tmp_path: Path) -> None
 def test_drill_fails_when_too_slow_or_wrong_fault(tmp_path: Path) -> None:
     write_truth(tmp_path, drill_rows(k_cmd=45, k_safe=50), k_inj=41)
     res = {"status_end": {"faults": 2, "first_fault": 2}, "fw_rc": 0}
-    assert not report.analyse_drill(tmp_path, res, {"rate_hz": "100"})["ok"]
+    assert not drill.analyse_drill(tmp_path, res, {"rate_hz": "100"})["ok"]
     write_truth(tmp_path, drill_rows(k_cmd=42, k_safe=43), k_inj=41)
     res = {"status_end": {"faults": 1 << 10, "first_fault": 1 << 10}, "fw_rc": 0}
-    assert not report.analyse_drill(tmp_path, res, {"rate_hz": "100"})["ok"]
+    assert not drill.analyse_drill(tmp_path, res, {"rate_hz": "100"})["ok"]
 
 
 def test_drill_fails_when_torque_comes_back(tmp_path: Path) -> None:
@@ -92,7 +98,7 @@ def test_drill_fails_when_torque_comes_back(tmp_path: Path) -> None:
     rows[60] |= {"tau_cmd1": 0.3}
     write_truth(tmp_path, rows, k_inj=41)
     res = {"status_end": {"faults": 2, "first_fault": 2}, "fw_rc": 0}
-    d = report.analyse_drill(tmp_path, res, {"rate_hz": "100"})
+    d = drill.analyse_drill(tmp_path, res, {"rate_hz": "100"})
     assert not d["stays_safe"] and not d["ok"]
 
 
@@ -100,10 +106,10 @@ def test_drill_invalid_when_a_fault_latched_before_the_injection(tmp_path: Path)
     write_truth(tmp_path, drill_rows(k_cmd=42, k_safe=43), k_inj=41)
     stend = {"faults": 2, "first_fault": 2, "fault_cycle": 30}
     res = {"status_end": stend, "fw_rc": 0, "disturbances": {}}
-    d = report.analyse_drill(tmp_path, res, {"rate_hz": "100"})
+    d = drill.analyse_drill(tmp_path, res, {"rate_hz": "100"})
     assert "before the injection" in d["invalid"] and not d["ok"]
     stend["fault_cycle"] = 42
-    assert "invalid" not in report.analyse_drill(tmp_path, res, {"rate_hz": "100"})
+    assert "invalid" not in drill.analyse_drill(tmp_path, res, {"rate_hz": "100"})
 
 
 def test_sync_latency_from_the_plants_arrival_times(tmp_path: Path) -> None:
@@ -116,7 +122,7 @@ def test_sync_latency_from_the_plants_arrival_times(tmp_path: Path) -> None:
     write_truth(tmp_path, rows, k_inj=1)
     sim = json.loads((tmp_path / "sim.json").read_text()) | {"dilation": 4.0}
     (tmp_path / "sim.json").write_text(json.dumps(sim))
-    lat = report.sync_latency(tmp_path)
+    lat = bus.sync_latency(tmp_path)
     assert lat["skipped_ticks"] == 1 and lat["syncs"] == 40
     assert lat["min_ms"] == pytest.approx(0.0, abs=1e-9) and lat["max_ms"] == pytest.approx(7.0)
     assert lat["median_ms"] == pytest.approx(0.0, abs=1e-9)
@@ -146,15 +152,15 @@ def counted_run(tmp: Path, steps: list[int], overflow: int = 240, pw: float = 0.
 def test_sync_counter_figures_are_the_drives_and_the_plant_must_follow_them(tmp_path: Path) -> None:
     steps = [1] * 10 + [3] + [1] * 5 + [0] + [1] * 300
     sim = counted_run(tmp_path, steps)
-    c = report.sync_counter(tmp_path, sim, fwconf.load(tmp_path / "ovf-fw.conf"))
+    c = bus.sync_counter(tmp_path, sim, fwconf.load(tmp_path / "ovf-fw.conf"))
     assert c is not None and c["plant_follows_counter"] and c["overflow"] == 240 and c["syncs"] == len(steps)
     assert (c["sync_periods"], c["sync_jumps"], c["sync_skipped"], c["sync_repeats"]) == (sum(steps), 1, 2, 1)
     assert c["wraps"] == sum(steps) // 240 == 1
     # drives that counted a jump the plant did not make (or missed one it made)
-    wrong = report.sync_counter(tmp_path, sim | {"sync_skipped": 3}, {"sync_counter_overflow": "240"})
+    wrong = bus.sync_counter(tmp_path, sim | {"sync_skipped": 3}, {"sync_counter_overflow": "240"})
     assert wrong is not None and not wrong["plant_follows_counter"]
     # no counter configured: the drives checked nothing, so there are no figures
-    assert report.sync_counter(tmp_path, sim, {"sync_counter_overflow": "0"}) is None
+    assert bus.sync_counter(tmp_path, sim, {"sync_counter_overflow": "0"}) is None
 
 
 def test_sync_latency_takes_the_skipped_ticks_from_the_counter(tmp_path: Path) -> None:
@@ -163,15 +169,15 @@ def test_sync_latency_takes_the_skipped_ticks_from_the_counter(tmp_path: Path) -
     pw = 0.04
     steps = [1] * 19 + [2] + [1] * 20
     counted_run(tmp_path, steps, pw=pw)
-    ix, tr = report.load_truth(tmp_path)
+    ix, tr = runfiles.load_truth(tmp_path)
     tr[9, ix["wall_lag"]] += 1.5 * pw
     tr.tofile(tmp_path / "truth.bin")
-    lat = report.sync_latency(tmp_path)
+    lat = bus.sync_latency(tmp_path)
     assert lat["skipped_ticks"] == 1 and lat["skipped_ticks_from"] == "SYNC counter"
     assert lat["max_ms"] == pytest.approx(60.0) and lat["median_ms"] == pytest.approx(0.0, abs=1e-9)
     (tmp_path / "ovf-fw.conf").write_text("sync_counter_overflow = 0\n")
     # from arrival times alone the late SYNC looks like a skipped tick, and every later one a period late
-    alone = report.sync_latency(tmp_path)
+    alone = bus.sync_latency(tmp_path)
     assert alone["skipped_ticks_from"] == "SYNC arrival times" and alone["median_ms"] == pytest.approx(40.0)
 
 
@@ -222,12 +228,12 @@ def test_compare_with_another_rig_output(tmp_path: Path) -> None:
 
     idle, _ = rig("idle", b"abc", True)
     busy, runs = rig("busy", b"abc", True)
-    c = report.compare_with(busy, idle, runs)
+    c = compare.compare_with(busy, idle, runs)
     assert c["ok"] and c["runs"][0]["truth.bin"] and c["runs"][0]["same_verdict"]
     (busy / "runs" / "nominal-1" / "truth.bin").write_bytes(b"abd")
-    c = report.compare_with(busy, idle, runs)
+    c = compare.compare_with(busy, idle, runs)
     assert not c["ok"] and not c["runs"][0]["truth.bin"] and not runs[0]["ok"]
-    missing = report.compare_with(busy, tmp_path / "nowhere", runs)
+    missing = compare.compare_with(busy, tmp_path / "nowhere", runs)
     assert not missing["ok"] and "make hil" in missing["error"]
 
 
@@ -241,7 +247,7 @@ def test_reproducibility_compares_twins_byte_for_byte(tmp_path: Path) -> None:
                 "ok": True, "error": None}  # fmt: skip
 
     runs = [run("nominal-2", 0, b"abc"), run("repro-2", -1, b"abc")]
-    assert report.reproducibility(tmp_path, runs) == [
+    assert compare.reproducibility(tmp_path, runs) == [
         {
             "run": "repro-2",
             "twin": "nominal-2",
@@ -252,7 +258,7 @@ def test_reproducibility_compares_twins_byte_for_byte(tmp_path: Path) -> None:
         }
     ]
     (tmp_path / "runs" / "repro-2" / "truth.bin").write_bytes(b"abd")
-    [c] = report.reproducibility(tmp_path, runs)
+    [c] = compare.reproducibility(tmp_path, runs)
     assert not c["ok"] and not c["truth.bin"] and not runs[1]["ok"]
 
 
@@ -313,13 +319,13 @@ def test_an_overloaded_real_time_flight_is_degraded_and_a_lockstep_one_fails(tmp
     rdef = {"name": "realtime-1", "kind": "track", "seed": 1, "feedforward": 1, "clock": "realtime"}
     (tmp_path / "runs" / "realtime-1").mkdir(parents=True)
     (tmp_path / "runs" / "realtime-1" / "result.json").write_text(json.dumps(res))
-    e = report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
+    e = judge.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
     assert e["ok"] and e["realtime"].startswith("degraded: overload before the start")
-    e = report.judge_run(tmp_path, rdef | {"clock": "lockstep"}, np.zeros((2, 10)), sc)
+    e = judge.judge_run(tmp_path, rdef | {"clock": "lockstep"}, np.zeros((2, 10)), sc)
     assert not e["ok"] and "host start failed" in e["error"]
     res["fw_rc"] = -11  # a crash is a failure whatever the machine did
     (tmp_path / "runs" / "realtime-1" / "result.json").write_text(json.dumps(res))
-    assert not report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)["ok"]
+    assert not judge.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)["ok"]
 
 
 def test_a_run_whose_bus_log_lost_frames_fails(tmp_path: Path) -> None:
@@ -328,21 +334,21 @@ def test_a_run_whose_bus_log_lost_frames_fails(tmp_path: Path) -> None:
     rd.mkdir(parents=True)
     (rd / "result.json").write_text(json.dumps({"fw_rc": 0, "sim_rc": 0}))
     (rd / "ovf-fw.conf").write_text("")
-    sim = dict.fromkeys(report.PLANT_KEYS, 0) | {"syncs": 2}
+    sim = dict.fromkeys(judge.PLANT_KEYS, 0) | {"syncs": 2}
     (rd / "sim.json").write_text(json.dumps(sim))
     rdef = {"name": "nominal-1", "kind": "track", "seed": 1, "feedforward": 1, "clock": "lockstep"}
     # candump -d reports its socket's overflows: the log then lacks frames, whatever SYNCs it has
     drop = "DROPCOUNT: dropped 3 CAN frames on 'vcan0' socket (total drops 7)"
     (rd / "can.log").write_text("\n".join([*CANDUMP_LINES[:3], drop, *CANDUMP_LINES[3:]]) + "\n")
     assert canlog.summary(rd / "can.log", {})["dropped"] == 7
-    e = report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
+    e = judge.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
     assert not e["ok"] and "can.log is incomplete" in e["error"] and "dropped 7" in e["error"]
     # every SYNC the plant took on the log and nothing dropped: the bus log passes (the judge comes next)
     (rd / "can.log").write_text("\n".join(CANDUMP_LINES) + "\n")
-    e = report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
+    e = judge.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
     assert e["can_log"]["complete"] and "can.log" not in e["error"]
     (rd / "sim.json").write_text(json.dumps(sim | {"syncs": 3}))  # a SYNC the plant took is missing
-    e = report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
+    e = judge.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
     assert not e["ok"] and "can.log is incomplete: 2 SYNCs on it, the plant took 3" in e["error"]
 
 
@@ -353,5 +359,5 @@ def test_a_lockstep_start_that_missed_its_tick_fails_the_run(tmp_path: Path) -> 
     late = {"fw_rc": 0, "sim_rc": 0, "start_on_time": False, "start_cycle": 202, "start_hold_cycle": 200}
     (rd / "result.json").write_text(json.dumps(late))
     rdef = {"name": "nominal-2", "kind": "track", "seed": 2, "feedforward": 1, "clock": "lockstep"}
-    e = report.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
+    e = judge.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
     assert not e["ok"] and "cycle 202, not at the tick after the hold (200 + 1)" in e["error"]

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from hil import fwconf, plant
-from hil.report import load_truth
+from hil.report.runfiles import load_truth
 from hil.sim import Sim, Spec
 from host import dynamics
 from host._shared import ffi, lib
