@@ -37,12 +37,6 @@ uint8_t co_pdo_len(int tx, int n)
     return (uint8_t)(bits / 8);
 }
 
-uint32_t co_pdo_cob_id(const struct fw_joint_config *jc, int tx, int n)
-{
-    if (!tx) return n == 0 ? jc->rpdo_cob_id : 0;
-    return n == 0 ? jc->tpdo_cob_id : n == 1 ? jc->tpdo2_cob_id : 0;
-}
-
 static void put_le(uint8_t *p, uint32_t v, int bytes)
 {
     for (int i = 0; i < bytes; i++)

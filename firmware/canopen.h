@@ -83,7 +83,11 @@ uint32_t co_pdo_layout(int tx, int n, const uint32_t **map);
 /* Bytes of that PDO. */
 uint8_t co_pdo_len(int tx, int n);
 /* COB-ID the firmware uses for it (jointN_rpdo_cob_id, _tpdo_cob_id, _tpdo2_cob_id), 0 if none. */
-uint32_t co_pdo_cob_id(const struct fw_joint_config *jc, int tx, int n);
+static inline uint32_t co_pdo_cob_id(const struct fw_joint_config *jc, int tx, int n)
+{
+    if (!tx) return n == 0 ? jc->rpdo_cob_id : 0;
+    return n == 0 ? jc->tpdo_cob_id : n == 1 ? jc->tpdo2_cob_id : 0;
+}
 
 /* RPDO1: controlword, target torque (per mille of rated torque); mode: 0x6060 where mapped (the
  * firmware's layout does not: the boot-up writes 10 by SDO). */

@@ -120,13 +120,19 @@ double fw_pid_step(fw_pid *pid, double e, double de, double dt, int *saturated)
 }
 
 ffd_status fw_estimator_fix(fw_estimator *e, const ffd_params *p, const double gripper[3], const double chaser[3],
-                            const double theta[3], ffd_zero_momentum *z)
+                            const double theta[3], ffd_zero_momentum *z, int z_at_estimate)
 {
     double q[6];
     ffd_q_from_pose(chaser, theta, q);
-    if (z) {
+    if (z && z_at_estimate && e->have_fix) {
+        /* The same joint angles, the chaser where it was seen: a rigid motion of the context. */
+        const double d[3] = {chaser[0] - e->chaser[0], chaser[1] - e->chaser[1], chaser[2] - e->chaser[2]};
+        ffd_zero_momentum_move(z, d);
+    } else if (z) {
         ffd_status s = ffd_zero_momentum_prepare(p, q, z);
         if (s != FFD_OK) return s;
+    }
+    if (z) {
         /* The context's last kinematic pair is the gripper (eqs. 7-8). */
         e->fk_fix[0] = z->pts[6];
         e->fk_fix[1] = z->pts[7];

@@ -102,11 +102,13 @@ typedef struct {
 } fw_estimator;
 
 /* A vision fix with the joint angles theta measured in the same cycle. z: NULL, or receives the
- * zero-momentum context of (chaser, theta) for the control law of the same cycle. With a fix
- * before it (have_fix), the innovation against the current estimate updates the drift
- * (drift_tau_s > 0): propagate the estimate to this cycle first. */
+ * zero-momentum context of (chaser, theta) for the control law of the same cycle; z_at_estimate:
+ * z holds the context of the current estimate at the same theta (fw_estimator_propagate's of this
+ * cycle), moved rigidly to the seen chaser instead of forming M(q) again. With a fix before it
+ * (have_fix), the innovation against the current estimate updates the drift (drift_tau_s > 0):
+ * propagate the estimate to this cycle first. */
 ffd_status fw_estimator_fix(fw_estimator *e, const ffd_params *p, const double gripper[3], const double chaser[3],
-                            const double theta[3], ffd_zero_momentum *z);
+                            const double theta[3], ffd_zero_momentum *z, int z_at_estimate);
 /* Propagate one period dt with measured theta and dtheta (no fix this cycle).
  * z receives the zero-momentum context of the propagated estimate (chaser, theta). */
 ffd_status fw_estimator_propagate(fw_estimator *e, const ffd_params *p, const double theta[3], const double dtheta[3],

@@ -286,7 +286,9 @@ static uint32_t drive_fault_code(const struct fw_drive *d)
 static uint32_t vision_age_ms(const struct fw_core *c, uint64_t now)
 {
     if (!c->vision_rx.have) return UINT32_MAX;
-    uint64_t age = (now - c->vision_rx.rx_ns) / ms_ns;
+    uint64_t ns = now - c->vision_rx.rx_ns;
+    if (ns <= UINT32_MAX) return (uint32_t)ns / (uint32_t)ms_ns; /* a 32-bit core divides this without a call */
+    uint64_t age = ns / ms_ns;
     return age > UINT32_MAX ? UINT32_MAX : (uint32_t)age;
 }
 
@@ -596,13 +598,14 @@ static int stage_vision(struct fw_core *c, const struct fw_in *in, ffd_zero_mome
     c->est.drift_tau_s = is_active(c->state) ? cfg->drift_observer_s : 0.0;
     if (!(c->est.drift_tau_s > 0.0)) c->est.drift[0] = c->est.drift[1] = c->est.drift[2] = 0.0;
     if (got) {
-        /* The drift observer's innovation is against the estimate of this cycle. */
-        if (c->est.have_fix && c->est.drift_tau_s > 0.0)
-            es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->step_dt, zm);
-        /* Only a powered arm runs eq. (23) this cycle: prepare M(q) for it, not for an idle one. */
+        /* The drift observer's innovation is against the estimate of this cycle; its context moves
+         * to the seen pose (one M(q) per cycle). */
+        int propagated = c->est.have_fix && c->est.drift_tau_s > 0.0;
+        if (propagated) es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->step_dt, zm);
+        /* Only a powered arm runs eq. (23) this cycle: the context is for it, not for an idle one. */
         if (es == FFD_OK)
             es = fw_estimator_fix(&c->est, &c->params, best.gripper, best.chaser, c->theta,
-                                  is_active(c->state) ? zm : NULL);
+                                  is_active(c->state) ? zm : NULL, propagated);
         have_zm = es == FFD_OK && is_active(c->state);
     } else if (c->est.have_fix) {
         es = fw_estimator_propagate(&c->est, &c->params, c->theta, c->dtheta, c->step_dt, zm);

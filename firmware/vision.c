@@ -50,12 +50,16 @@ static void put_le(uint8_t *p, uint64_t v, int n)
     for (int i = 0; i < n; i++)
         p[i] = (uint8_t)(v >> (8 * i));
 }
+/* Little-endian fields, in 32-bit halves: a 32-bit core reads each with a few instructions. */
+static uint32_t get_le32(const uint8_t *p)
+{
+    return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
+}
 static uint64_t get_le(const uint8_t *p, int n)
 {
-    uint64_t v = 0;
-    for (int i = 0; i < n; i++)
-        v |= (uint64_t)p[i] << (8 * i);
-    return v;
+    if (n == 2) return (uint64_t)p[0] | (uint64_t)p[1] << 8;
+    if (n == 4) return get_le32(p);
+    return (uint64_t)get_le32(p) | (uint64_t)get_le32(p + 4) << 32;
 }
 
 void fw_vision_encode(const struct fw_vision_sample *s, uint8_t out[76])
@@ -99,10 +103,12 @@ static int continues(uint32_t seq0, uint64_t ts0, uint64_t rx0, const struct fw_
 {
     if (s->timestamp_us <= ts0) return 0;
     uint64_t dts = s->timestamp_us - ts0;
-    uint64_t elapsed_us = now >= rx0 ? (now - rx0) / 1000u : 0;
+    uint64_t ns = now >= rx0 ? now - rx0 : 0; /* a 32-bit core divides 32 bits without a call */
+    uint64_t elapsed_us = ns <= UINT32_MAX ? (uint32_t)ns / 1000u : ns / 1000u;
     if (dts > elapsed_us + FW_VISION_CLOCK_SLACK_US) return 0;
     uint32_t dseq = s->seq - seq0; /* modulo 2^32: wraps like the sender's counter */
-    return dseq >= 1 && (uint64_t)dseq <= 1u + dts / FW_VISION_MIN_PERIOD_US;
+    /* dseq <= 1 + floor(dts / FW_VISION_MIN_PERIOD_US), without the 64-bit division */
+    return dseq >= 1 && (uint64_t)(dseq - 1u) * FW_VISION_MIN_PERIOD_US <= dts;
 }
 
 enum fw_vision_verdict fw_vision_rx_offer(struct fw_vision_rx *rx, const struct fw_vision_sample *s, uint64_t now_ns)

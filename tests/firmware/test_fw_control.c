@@ -88,8 +88,8 @@ static void test_estimator(void)
     ffd_zero_momentum z;
     CHECK(fw_estimator_propagate(&e, &p, q + 3, dth, 0.002, &z) == FFD_BAD_ARG);
     fw_estimator ez = e;
-    CHECK(fw_estimator_fix(&ez, &p, g, q, q + 3, &z) == FFD_OK);
-    CHECK(fw_estimator_fix(&e, &p, g, q, q + 3, NULL) == FFD_OK);
+    CHECK(fw_estimator_fix(&ez, &p, g, q, q + 3, &z, 0) == FFD_OK);
+    CHECK(fw_estimator_fix(&e, &p, g, q, q + 3, NULL, 0) == FFD_OK);
     for (int i = 0; i < 3; i++)
         CHECK(ez.fk_fix[i] == e.fk_fix[i]); /* the context's gripper is the kinematic one */
     /* joint rates (0.2, -0.3, 0.25) rad/s with zero momentum, 0.2 s = 100 cycles without vision */
@@ -127,6 +127,21 @@ static void test_estimator(void)
     CHECK_NEAR(e.chaser[2], q[2], 5e-4);
     /* the chaser really moved (the reaction is not negligible) */
     CHECK(fabs(q[2]) > 1e-3);
+    /* a fix at a chaser pose off the estimate: the propagated context moved there is the context
+     * of a new M(q) at the seen pose */
+    const double seen_ch[3] = {q[0] + 0.003, q[1] - 0.002, q[2] + 0.01};
+    fw_estimator moved = e, fresh = e;
+    ffd_zero_momentum zf;
+    CHECK(fw_estimator_fix(&moved, &p, g, seen_ch, q + 3, &z, 1) == FFD_OK);
+    CHECK(fw_estimator_fix(&fresh, &p, g, seen_ch, q + 3, &zf, 0) == FFD_OK);
+    ffd_zero_momentum_dynamic_jacobian(&z, JDz);
+    ffd_zero_momentum_dynamic_jacobian(&zf, JD);
+    for (int i = 0; i < 9; i++)
+        CHECK_NEAR(JDz[i], JD[i], 1e-12);
+    for (int i = 0; i < 8; i++)
+        CHECK_NEAR(z.pts[i], zf.pts[i], 1e-12);
+    for (int i = 0; i < 3; i++)
+        CHECK_NEAR(moved.fk_fix[i], fresh.fk_fix[i], 1e-12);
 }
 
 /* Drift observer: the camera sees the gripper move at a constant velocity the joints (at rest) do
@@ -161,7 +176,7 @@ static void test_drift_observer(void)
                     seen[i] = g0[i] + v[i] * t + noise * ((double)(rng >> 11) / 9007199254740992.0 - 0.5);
                 }
                 if (k == 9990) gap = fabs(e.gripper[0] - (g0[0] + v[0] * t)); /* propagated 18 ms */
-                ok &= fw_estimator_fix(&e, &p, seen, q, q + 3, NULL) == FFD_OK;
+                ok &= fw_estimator_fix(&e, &p, seen, q, q + 3, NULL, 0) == FFD_OK;
                 if (k == 500)
                     for (int i = 0; i < 3; i++)
                         left_at_tau[i] = (v[i] - e.drift[i]) / v[i];

@@ -73,6 +73,31 @@ static void test_stream_order_and_restart(void)
     CHECK(resynced == 0 && rx.seq == 10);
 }
 
+/* The bounds of a continuation: a sequence jump of at most 1 + dt / FW_VISION_MIN_PERIOD_US, a
+ * timestamp ahead by at most the receive time elapsed plus FW_VISION_CLOCK_SLACK_US, also after
+ * more than 2^32 ns (4.3 s) without a datagram. */
+static void test_stream_bounds(void)
+{
+    const uint64_t dts = 250; /* us: a jump of 1 + 250 / 100 = 3 at most */
+    for (uint32_t jump = 1; jump <= 4; jump++) {
+        struct fw_vision_rx rx;
+        memset(&rx, 0, sizeof rx);
+        CHECK(offer(&rx, 10, 5000, 1000000000ull) == FW_VISION_ACCEPTED);
+        CHECK((offer(&rx, 10 + jump, 5000 + dts, 1000000000ull + 250000ull) == FW_VISION_ACCEPTED) == (jump <= 3));
+    }
+    const uint64_t gaps_ns[] = {10000000ull, 6000000000ull}; /* 10 ms, 6 s */
+    for (int g = 0; g < 2; g++) {
+        const uint64_t most = gaps_ns[g] / 1000u + FW_VISION_CLOCK_SLACK_US;
+        for (int over = 0; over <= 1; over++) {
+            struct fw_vision_rx rx;
+            memset(&rx, 0, sizeof rx);
+            CHECK(offer(&rx, 1, 1000, 1000000000ull) == FW_VISION_ACCEPTED);
+            enum fw_vision_verdict v = offer(&rx, 2, 1000 + most + (uint64_t)over, 1000000000ull + gaps_ns[g]);
+            CHECK((v == FW_VISION_ACCEPTED) == !over);
+        }
+    }
+}
+
 static int udp_to(int fd, const char *to, uint16_t port, const uint8_t *data, size_t len)
 {
     struct sockaddr_in a;
@@ -206,6 +231,7 @@ int main(void)
     RECRC(m);
     CHECK(fw_vision_parse(m, FW_VISION_LEN, &w) == FW_VISION_E_NONFINITE);
     test_stream_order_and_restart();
+    test_stream_bounds();
     test_seam_sender_and_flood();
     return CTEST_END("test_fw_vision");
 }
