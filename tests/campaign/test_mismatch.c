@@ -4,19 +4,13 @@
 #include <string.h>
 
 #include "ctest.h"
+#include "paper.h"
 #include "mismatch.h"
 #include "plant.h"
 
 CTEST_STATE;
 
 static const double PI = 3.14159265358979323846;
-
-static void q_paper(double q[6])
-{
-    const double d2r = PI / 180.0;
-    double q0[6] = {0.2, 0.7, 0.0, 80.50 * d2r, -119.51 * d2r, -51.00 * d2r};
-    memcpy(q, q0, sizeof q0);
-}
 
 /* Bound of drawn value i (mismatch.h order), absolute. */
 static double bound_of(const hilp_uncertainty *u, const ffd_params *p, int i)
@@ -169,7 +163,7 @@ static void test_zero_is_nominal(void)
     hilp_truth_apply(&t, &c);
     CHECK(memcmp(&c, &nominal, sizeof c) == 0);
     double q0[6];
-    q_paper(q0);
+    paper_initial_q(q0);
     hilp_state a, b;
     CHECK(hilp_init(&a, &nominal, q0) == FFD_OK);
     CHECK(hilp_init(&b, &c, q0) == FFD_OK);
@@ -189,7 +183,7 @@ static void test_drag_power(void)
     ffd_params_paper(&p);
     const double c[4] = {0.03, 0.002, 0.004, 0.006}, k[4] = {0.001, 1e-4, 2e-4, 3e-4};
     double q[6], qd[6] = {0.01, -0.02, 0.05, 0.3, -0.4, 0.2};
-    q_paper(q);
+    paper_initial_q(q);
     double Q[6] = {0, 0, 0, 0, 0, 0};
     hilp_drag_add(&p, c, k, q, qd, Q);
     double power = 0.0;
@@ -242,7 +236,7 @@ static void test_drag_dissipates(void)
         c.effects = 0; /* no friction, no tilt: drag is the only force */
         if (on) hilp_truth_apply(&t, &c);
         double q0[6];
-        q_paper(q0);
+        paper_initial_q(q0);
         hilp_state s;
         CHECK(hilp_init(&s, &c, q0) == FFD_OK);
         memcpy(s.qd, t.drift, sizeof t.drift);
@@ -280,7 +274,7 @@ static void test_drag_decay_rate(void)
     c.effects = 0;
     c.drag_N_s_m[0] = 2.0;
     double q0[6];
-    q_paper(q0);
+    paper_initial_q(q0);
     hilp_state s;
     CHECK(hilp_init(&s, &c, q0) == FFD_OK);
     s.qd[0] = 0.01;
@@ -317,7 +311,7 @@ static void test_encoder_zero(void)
     c = nominal;
     hilp_truth_apply(&t, &c);
     double q0[6];
-    q_paper(q0);
+    paper_initial_q(q0);
     hilp_state s;
     CHECK(hilp_init(&s, &c, q0) == FFD_OK);
     for (int j = 0; j < 3; j++) {
@@ -354,7 +348,7 @@ static void test_camera_bias(void)
     CHECK_NEAR(sc[2], t.vision_bias[2], 1e-15);
     /* Seen by the biased camera, the encoders agree: FK from the seen chaser pose lands on the seen gripper. */
     double q[6], g[3], ch[3], sg[3], sch[3], fk[3];
-    q_paper(q);
+    paper_initial_q(q);
     ffd_gripper_pose(&p, q, g);
     ch[0] = q[0];
     ch[1] = q[1];

@@ -23,6 +23,7 @@
 #include "config.h"
 #include "core.h"
 #include "ffd.h"
+#include "paper.h"
 #include "plant.h"
 #include "traj.h"
 #include "vision.h"
@@ -78,16 +79,6 @@ struct sim {
     uint32_t overruns;
 };
 
-static inline void sim_paper_q0(double q[6])
-{
-    q[0] = 0.2;
-    q[1] = 0.7;
-    q[2] = 0.0;
-    q[3] = 80.50 * SIM_DEG;
-    q[4] = -119.51 * SIM_DEG;
-    q[5] = -51.00 * SIM_DEG;
-}
-
 /* The plant and its drives as the firmware configuration describes them (units, node and COB-ids). */
 static inline int sim_plant_init(struct sim *s)
 {
@@ -125,7 +116,7 @@ static inline int sim_init_cfg(struct sim *s)
 {
     ffd_params_paper(&s->p);
     if (fw_core_init(&s->core, &s->cfg, &s->p) != 0) return -1;
-    sim_paper_q0(s->q);
+    paper_initial_q(s->q);
     memset(s->qd, 0, sizeof s->qd);
     for (int j = 0; j < FW_NJ; j++) {
         s->d[j] = (struct sim_drive){CIA402_NOT_READY, 0, 1, 1, 0, 0, 0, 0, CIA402_NOT_READY, 0};
@@ -301,7 +292,7 @@ static inline int sim_make_traj(struct sim *s, double duration_s, const double d
     s->traj = malloc(traj_image_size(n));
     if (!smp || !s->traj) return -1;
     double q0[6], g0[3];
-    sim_paper_q0(q0);
+    paper_initial_q(q0);
     ffd_params p;
     ffd_params_paper(&p);
     ffd_gripper_pose(&p, q0, g0);

@@ -15,7 +15,7 @@ static void test_law_identity(void)
     ffd_params p;
     ffd_params_paper(&p);
     double q[6];
-    sim_paper_q0(q);
+    paper_initial_q(q);
     double pose[3], ref[3], vref[3] = {0.01, -0.02, 0.03}, w[3], cond, err[3], JD[9];
     ffd_gripper_pose(&p, q, pose);
     ref[0] = pose[0] + 0.01;
@@ -48,7 +48,7 @@ static void test_law_wrap_singular_nonfinite(void)
     ffd_params p;
     ffd_params_paper(&p);
     double q[6], pose[3], ref[3], v0[3] = {0, 0, 0}, w[3], cond, err[3];
-    sim_paper_q0(q);
+    paper_initial_q(q);
     ffd_gripper_pose(&p, q, pose);
     memcpy(ref, pose, sizeof ref);
     /* orientation error across +-pi is the short way round */
@@ -67,7 +67,7 @@ static void test_law_wrap_singular_nonfinite(void)
     /* the same with a looser limit passes */
     CHECK(fw_control_law(&p, q, pose, ref, v0, 1.0, 1, 2000.0, w, &cond, err) == FFD_OK);
     /* non-finite measurement */
-    sim_paper_q0(q);
+    paper_initial_q(q);
     pose[0] = NAN;
     CHECK(fw_control_law(&p, q, pose, ref, v0, 1.0, 1, 100.0, w, &cond, err) == FFD_NONFINITE);
     pose[0] = 1e308;
@@ -80,7 +80,7 @@ static void test_estimator(void)
     ffd_params p;
     ffd_params_paper(&p);
     double q[6], g[3];
-    sim_paper_q0(q);
+    paper_initial_q(q);
     ffd_gripper_pose(&p, q, g);
     fw_estimator e;
     memset(&e, 0, sizeof e);
@@ -153,7 +153,7 @@ static void test_drift_observer(void)
     ffd_params p;
     ffd_params_paper(&p);
     double q[6], g0[3];
-    sim_paper_q0(q);
+    paper_initial_q(q);
     ffd_gripper_pose(&p, q, g0);
     const double v[3] = {0.002, -0.0015, 0.0017}; /* m/s, m/s, rad/s */
     const double dt = 0.002, zero[3] = {0, 0, 0};
@@ -206,7 +206,7 @@ static void test_joint_decouple(void)
     ffd_params p;
     ffd_params_paper(&p);
     double q[6];
-    sim_paper_q0(q);
+    paper_initial_q(q);
     ffd_zero_momentum z;
     CHECK(ffd_zero_momentum_prepare(&p, q, &z) == FFD_OK);
     const double *H = z.joint_inertia, big[3] = {1e9, 1e9, 1e9};

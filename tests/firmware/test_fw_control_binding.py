@@ -10,16 +10,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from host import dynamics
+from hil.paths import SCENARIO
+from host import _shared, dynamics
+from host.plan import scenario
 
-shared = pytest.importorskip("host._shared")
-ffi: Any = shared.ffi
-lib: Any = shared.lib
+ffi: Any = _shared.ffi
+lib: Any = _shared.lib
 
-if not hasattr(lib, "fw_control_law"):
-    pytest.skip("host._shared built without firmware/control.h", allow_module_level=True)
-
-PAPER_Q0 = np.array([0.2, 0.7, 0.0, math.radians(80.50), math.radians(-119.51), math.radians(-51.00)])
+PAPER_Q0 = np.array(scenario.load(SCENARIO).q0)
 
 
 def wrap(a: float) -> float:

@@ -8,6 +8,7 @@
 #include "control.h"
 #include "ctest.h"
 #include "ffd.h"
+#include "paper.h"
 
 CTEST_STATE;
 
@@ -50,8 +51,8 @@ int main(void)
     /* On the arm itself: the inertia of each joint at the paper's start is what sets the gain. */
     ffd_params p;
     ffd_params_paper(&p);
-    const double d2r = 3.14159265358979323846 / 180.0;
-    const double q[6] = {0.2, 0.7, 0.0, 80.50 * d2r, -119.51 * d2r, -51.00 * d2r};
+    double q[6];
+    paper_initial_q(q);
     ffd_zero_momentum z;
     CHECK(ffd_zero_momentum_prepare(&p, q, &z) == FFD_OK);
     for (int j = 0; j < 3; j++) {

@@ -300,7 +300,7 @@ static void test_singular(void)
 static void test_joint_position(void)
 {
     double q0[6];
-    sim_paper_q0(q0);
+    paper_initial_q(q0);
     CHECK(sim_init(&s) == 0);
     s.cfg.joint[0].max_rad = q0[3] + 0.02;
     CHECK(sim_init_cfg(&s) == 0);

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from host import dynamics
 from host.errors import DynamicsError
+from host.plan import scenario
 
-PAPER_Q0 = np.array([0.2, 0.7, 0.0, math.radians(80.50), math.radians(-119.51), math.radians(-51.00)])
+PAPER_Q0 = np.array(scenario.load(Path(__file__).parents[2] / "scenarios" / "paper.toml").q0)
 
 
 def fk_numpy(p: dynamics.Params, q: np.ndarray) -> np.ndarray:

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include "ctest.h"
+#include "paper.h"
 #include "plant.h"
 
 CTEST_STATE;
@@ -88,8 +89,8 @@ static uint16_t emcy_code(int node)
 static void setup(void)
 {
     hilp_config_default(&cfg);
-    const double d2r = 3.14159265358979323846 / 180.0;
-    double q0[6] = {0.2, 0.7, 0.0, 80.50 * d2r, -119.51 * d2r, -51.00 * d2r};
+    double q0[6];
+    paper_initial_q(q0);
     CHECK(hilp_init(&plant, &cfg, q0) == FFD_OK);
     hilp_bus_default(&bus);
     for (int j = 0; j < 3; j++) /* cyclic synchronous torque, as the firmware's boot-up writes it */
@@ -168,8 +169,8 @@ static void test_boot_and_enable(void)
 static void test_refuse_and_silent(void)
 {
     hilp_config_default(&cfg);
-    const double d2r = 3.14159265358979323846 / 180.0;
-    double q0[6] = {0.2, 0.7, 0.0, 80.50 * d2r, -119.51 * d2r, -51.00 * d2r};
+    double q0[6];
+    paper_initial_q(q0);
     CHECK(hilp_init(&plant, &cfg, q0) == FFD_OK);
     hilp_bus_default(&bus);
     now = 0.0;

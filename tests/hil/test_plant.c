@@ -5,19 +5,12 @@
 #include <time.h>
 
 #include "ctest.h"
+#include "paper.h"
 #include "plant.h"
 
 CTEST_STATE;
 
 static const double PI = 3.14159265358979323846;
-
-/* The paper's initial configuration (section 4.2). */
-static void q_paper(double q[6])
-{
-    const double d2r = PI / 180.0;
-    double q0[6] = {0.2, 0.7, 0.0, 80.50 * d2r, -119.51 * d2r, -51.00 * d2r};
-    memcpy(q, q0, sizeof q0);
-}
 
 static void momentum(const hilp_config *c, const hilp_state *s, double lin[2], double *ang)
 {
@@ -44,7 +37,7 @@ static void test_config(void)
     CHECK(hilp_config_check(&b) == FFD_BAD_ARG);
     hilp_state s;
     double q[6];
-    q_paper(q);
+    paper_initial_q(q);
     CHECK(hilp_init(&s, &b, q) == FFD_BAD_ARG);
     CHECK(hilp_init(&s, &c, q) == FFD_OK);
     CHECK(s.inertia_min > 0.001 && s.inertia_min < 1.0);
@@ -106,7 +99,7 @@ static void test_rest_stays_at_rest(void)
     c.effects &= ~(unsigned)HILP_TILT;
     hilp_state s;
     double q[6];
-    q_paper(q);
+    paper_initial_q(q);
     CHECK(hilp_init(&s, &c, q) == FFD_OK);
     double zero[3] = {0, 0, 0};
     for (int i = 0; i < 500; i++)
@@ -126,7 +119,7 @@ static void test_momentum_conserved(void)
     c.effects &= ~(unsigned)HILP_TILT;
     hilp_state s;
     double q[6];
-    q_paper(q);
+    paper_initial_q(q);
     CHECK(hilp_init(&s, &c, q) == FFD_OK);
     double com0[2], com1[2];
     ffd_system_com(&c.body, s.q, com0);
@@ -159,7 +152,7 @@ static void test_tilt(void)
     c.effects = HILP_TILT;
     hilp_state s;
     double q[6];
-    q_paper(q);
+    paper_initial_q(q);
     CHECK(hilp_init(&s, &c, q) == FFD_OK);
     double zero[3] = {0, 0, 0};
     for (int k = 0; k < 1000; k++)
@@ -177,7 +170,7 @@ static void test_lag_and_limit(void)
     c.effects = HILP_CURRENT_LAG | HILP_TORQUE_LIMIT;
     hilp_state s;
     double q[6];
-    q_paper(q);
+    paper_initial_q(q);
     CHECK(hilp_init(&s, &c, q) == FFD_OK);
     double tau[3] = {1.0, -9.0, 0.0};
     CHECK(hilp_step(&s, &c, tau, 0.002) == FFD_OK);
@@ -206,7 +199,7 @@ static void test_friction_dissipates(void)
     c.effects = HILP_FRICTION;
     hilp_state s;
     double q[6];
-    q_paper(q);
+    paper_initial_q(q);
     CHECK(hilp_init(&s, &c, q) == FFD_OK);
     /* Joint rates with the chaser's zero-momentum reaction, so momentum is zero as in the rig. */
     double dth[3] = {0.2, -0.3, 0.1}, ch[3];
@@ -238,7 +231,7 @@ static void test_substeps(void)
     hilp_config c;
     hilp_config_default(&c);
     double q[6];
-    q_paper(q);
+    paper_initial_q(q);
     hilp_state a, b, f;
     CHECK(hilp_init(&a, &c, q) == FFD_OK);
     b = a;
@@ -265,7 +258,7 @@ static void test_sync(void)
     hilp_config c;
     hilp_config_default(&c);
     double q[6];
-    q_paper(q);
+    paper_initial_q(q);
     hilp_state s;
     CHECK(hilp_init(&s, &c, q) == FFD_OK);
     int16_t target[3] = {100, 100, 100}; /* 1 N m each */
@@ -297,7 +290,7 @@ static void bench(void)
     hilp_config c;
     hilp_config_default(&c);
     double q[6];
-    q_paper(q);
+    paper_initial_q(q);
     hilp_state s;
     hilp_init(&s, &c, q);
     int16_t target[3] = {20, -10, 5};
@@ -324,7 +317,7 @@ static void test_blocked_joint(void)
     c.effects &= ~(unsigned)HILP_TILT;
     hilp_state s;
     double q[6];
-    q_paper(q);
+    paper_initial_q(q);
     CHECK(hilp_init(&s, &c, q) == FFD_OK);
     double tau[3] = {0.3, -0.2, 0.1};
     for (int k = 0; k < 100; k++)

@@ -8,10 +8,11 @@ from typing import Any
 import pytest
 
 from hil import disturb, fwconf, plant
+from hil.paths import SCENARIO
 from host._shared import ffi, lib
+from host.plan import scenario
 
-D2R = math.pi / 180.0
-Q0 = [0.2, 0.7, 0.0, 80.50 * D2R, -119.51 * D2R, -51.00 * D2R]
+Q0 = list(scenario.load(SCENARIO).q0)
 
 
 def _plant(effects: int | None = None) -> tuple[Any, Any]:

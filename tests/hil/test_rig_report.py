@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import math
 import socket
 import struct
 import zlib
@@ -20,7 +19,7 @@ from hil.report import bus, compare, drill, judge, runfiles, summary, track
 from hil.sim import RECORD_FIELDS
 from host.plan import scenario
 
-Q0 = [0.2, 0.7, 0.0, math.radians(80.5), math.radians(-119.51), math.radians(-51.0)]
+Q0 = list(scenario.load(SCENARIO).q0)
 
 
 def test_stats_min_max_avg() -> None:

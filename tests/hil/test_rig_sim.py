@@ -14,12 +14,14 @@ import numpy as np
 import pytest
 
 from hil import fwconf, plant
+from hil.paths import SCENARIO
 from hil.report.runfiles import load_truth
 from hil.sim import Sim, Spec
 from host import dynamics
 from host._shared import ffi, lib
+from host.plan import scenario
 
-Q0 = [0.2, 0.7, 0.0, math.radians(80.5), math.radians(-119.51), math.radians(-51.0)]
+Q0 = list(scenario.load(SCENARIO).q0)
 
 
 class ScriptPort:

@@ -1,10 +1,11 @@
-/* testutil.h - helpers for the shared-dynamics C tests: a local PRNG, the paper's initial state, small vector ops. */
+/* testutil.h - helpers for the shared-dynamics C tests: a local PRNG, small vector ops (the paper's initial state: paper.h). */
 #ifndef TESTUTIL_H
 #define TESTUTIL_H
 #include <math.h>
 #include <stdint.h>
 
 #include "ffd.h"
+#include "paper.h"
 
 /* xorshift64*: deterministic, state owned by the caller. */
 static inline double rnd_uniform(uint64_t *s, double lo, double hi)
@@ -22,18 +23,6 @@ static inline void rnd_config(uint64_t *s, double q[6])
     q[1] = rnd_uniform(s, -1.0, 1.0);
     for (int i = 2; i < 6; i++)
         q[i] = rnd_uniform(s, -M_PI, M_PI);
-}
-
-/* Section 4.2: chaser CoM (0.2, 0.7) m, psi_ch = 0, theta = (80.50, -119.51, -51.00) deg. */
-static inline void paper_initial_q(double q[6])
-{
-    const double deg = M_PI / 180.0;
-    q[0] = 0.2;
-    q[1] = 0.7;
-    q[2] = 0.0;
-    q[3] = 80.50 * deg;
-    q[4] = -119.51 * deg;
-    q[5] = -51.00 * deg;
 }
 
 static inline double norm(int n, const double *v)

@@ -1,0 +1,18 @@
+/* paper.h - the paper's initial configuration (section 4.2, scenarios/paper.toml [initial]) for the C tests. */
+#ifndef TESTS_PAPER_H
+#define TESTS_PAPER_H
+
+/* q = (x_ch, y_ch, psi_ch, theta1..3): chaser CoM (0.2, 0.7) m, psi_ch = 0,
+ * theta = (80.50, -119.51, -51.00) deg. */
+static inline void paper_initial_q(double q[6])
+{
+    const double deg = 3.14159265358979323846 / 180.0;
+    q[0] = 0.2;
+    q[1] = 0.7;
+    q[2] = 0.0;
+    q[3] = 80.50 * deg;
+    q[4] = -119.51 * deg;
+    q[5] = -51.00 * deg;
+}
+
+#endif /* TESTS_PAPER_H */
