@@ -6,11 +6,12 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+from hil.vm import guestjob
 
 pytestmark = pytest.mark.hil
 
@@ -23,23 +24,9 @@ MARK = "DRIVES-VCAN-JSON: "
 def res() -> dict[str, Any]:
     mk = subprocess.run(["make", "-s", FW], cwd=REPO, capture_output=True, text=True, check=False)
     assert mk.returncode == 0, mk.stdout + mk.stderr
-    py = REPO / ".venv" / "bin" / "python"
-    cmd = [
-        str(REPO / "hil" / "vm" / "run-on-vcan"),
-        "--timeout",
-        os.environ.get("HIL_DRIVES_TIMEOUT", "1500"),
-        "--",
-        str(py if py.exists() else sys.executable),
-        "tests/drives/drives_vcan_guest.py",
-        "--fw",
-        str(REPO / FW),
-    ]
     # one vCPU (the default): with two, the TCG guest's clock ran ahead of the host's on a loaded machine
-    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
-    sys.stderr.write(r.stderr)
-    lines = [ln for ln in r.stdout.splitlines() if ln.startswith(MARK)]
-    assert lines, f"no result (rc {r.returncode}):\n{r.stdout}\n{r.stderr}"
-    out: dict[str, Any] = json.loads(lines[-1].removeprefix(MARK))
+    job = ["tests/drives/drives_vcan_guest.py", "--fw", str(REPO / FW)]
+    out, _ = guestjob.run_json(job, MARK, os.environ.get("HIL_DRIVES_TIMEOUT", "1500"))
     (REPO / "build" / "hil").mkdir(parents=True, exist_ok=True)
     (REPO / "build" / "hil" / "drives-vcan.json").write_text(json.dumps(out, indent=1))
     return out

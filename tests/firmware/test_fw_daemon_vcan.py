@@ -5,11 +5,12 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+from hil.vm import guestjob
 
 pytestmark = pytest.mark.hil
 
@@ -22,24 +23,8 @@ ARM = "build/arm/firmware/ovf-fw"
 def smoke() -> dict[str, Any]:
     mk = subprocess.run(["make", NATIVE, ARM], cwd=REPO, capture_output=True, text=True, check=False)
     assert mk.returncode == 0, mk.stdout + mk.stderr
-    py = REPO / ".venv" / "bin" / "python"
-    cmd = [
-        str(REPO / "hil" / "vm" / "run-on-vcan"),
-        "--timeout",
-        os.environ.get("HIL_FW_SMOKE_TIMEOUT", "600"),
-        "--",
-        str(py if py.exists() else sys.executable),
-        "tests/firmware/fw_daemon_smoke.py",
-        "--native",
-        NATIVE,
-        "--arm",
-        ARM,
-    ]
-    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
-    sys.stderr.write(r.stderr)
-    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("FW-SMOKE-JSON: ")]
-    assert lines, f"no result (rc {r.returncode}):\n{r.stdout}\n{r.stderr}"
-    res: dict[str, Any] = json.loads(lines[-1].removeprefix("FW-SMOKE-JSON: "))
+    job = ["tests/firmware/fw_daemon_smoke.py", "--native", NATIVE, "--arm", ARM]
+    res, _ = guestjob.run_json(job, "FW-SMOKE-JSON: ", os.environ.get("HIL_FW_SMOKE_TIMEOUT", "600"))
     return res
 
 

@@ -14,10 +14,10 @@ from typing import Any
 
 import pytest
 
-from hil.vm import initramfs, launcher
+from hil.vm import guestjob, initramfs, launcher
+from hil.vm.guestjob import RUN_ON_VCAN
 
 REPO = Path(__file__).resolve().parent.parent.parent
-RUN_ON_VCAN = REPO / "hil" / "vm" / "run-on-vcan"
 BUILD = REPO / "build"
 ARM_SMOKE = BUILD / "arm" / "hil" / "vm" / "cansmoke"
 NATIVE_SMOKE = BUILD / "native" / "hil" / "vm" / "cansmoke"
@@ -170,35 +170,12 @@ def smoke(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     # Run from a directory under /tmp: the guest has its own tmpfs there, so run-on-vcan must
     # share the cwd by itself; the result written there must come back.
     cwd = tmp_path_factory.mktemp("vcan-smoke")
-    py = REPO / ".venv" / "bin" / "python"
-    cmd = [
-        str(RUN_ON_VCAN),
-        "--timeout",
-        os.environ.get("HIL_VM_SMOKE_TIMEOUT", "300"),
-        "-e",
-        f"PYTHONPATH={REPO}",
-        "--",
-        str(py if py.exists() else sys.executable),
-        "-m",
-        "hil.vm.smoke_guest",
-        "--arm",
-        str(ARM_SMOKE),
-        "--native",
-        str(NATIVE_SMOKE),
-        "--out",
-        str(out_json),
-        "--out",
-        "smoke-result.json",
-        "--exit-code",
-        str(EXIT_CODE),
-    ]
+    job = ["-m", "hil.vm.smoke_guest", "--arm", str(ARM_SMOKE), "--native", str(NATIVE_SMOKE)]
+    job += ["--out", str(out_json), "--out", "smoke-result.json", "--exit-code", str(EXIT_CODE)]
     t0 = time.monotonic()
-    r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False)
+    timeout = os.environ.get("HIL_VM_SMOKE_TIMEOUT", "300")
+    res, r = guestjob.run_json(job, "SMOKE-JSON: ", timeout, cwd=cwd, options=("-e", f"PYTHONPATH={REPO}"))
     wall = time.monotonic() - t0
-    sys.stderr.write(r.stderr)
-    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("SMOKE-JSON: ")]
-    assert lines, f"no result from the smoke run (rc {r.returncode}):\n{r.stdout}\n{r.stderr}"
-    res: dict[str, Any] = json.loads(lines[-1].removeprefix("SMOKE-JSON: "))
     res["rc"] = r.returncode
     res["wall_s"] = round(wall, 2)
     res["out_json_exists"] = out_json.is_file()
