@@ -64,12 +64,18 @@ def test_c_plant_converges() -> None:
     assert max(abs(a - b) for a, b in zip(c, ref, strict=True)) < 1e-6
 
 
-def test_drive_sequence_through_cffi() -> None:
-    cfg, st = _plant()
+def _cst_bus() -> Any:
+    """The plant's bus, every drive in cyclic synchronous torque (the firmware's boot-up writes it by SDO)."""
     bus = ffi.new("hilp_bus *")
     lib.hilp_bus_default(bus)
-    for j in range(3):  # cyclic synchronous torque, as the firmware's boot-up writes it by SDO
+    for j in range(3):
         assert lib.hilp_drive_configure(ffi.addressof(bus.drive[j]), 0x6060, 0, 10) == 0
+    return bus
+
+
+def test_drive_sequence_through_cffi() -> None:
+    cfg, st = _plant()
+    bus = _cst_bus()
     out = ffi.new("hilp_frame[32]")
     status = ffi.new("ffd_status *")
     assert lib.hilp_bus_power_on(bus, 0.0, out, 32) == 3
@@ -101,10 +107,7 @@ def test_frame_is_a_struct_can_frame_and_pump_over_socketpair() -> None:
     assert ffi.sizeof("hilp_frame") == 16
     assert ffi.offsetof("hilp_frame", "data") == 8
     cfg, st = _plant()
-    bus = ffi.new("hilp_bus *")
-    lib.hilp_bus_default(bus)
-    for j in range(3):  # cyclic synchronous torque, as the firmware's boot-up writes it by SDO
-        assert lib.hilp_drive_configure(ffi.addressof(bus.drive[j]), 0x6060, 0, 10) == 0
+    bus = _cst_bus()
     out = ffi.new("hilp_frame[8]")
     status = ffi.new("ffd_status *")
     rng = ffi.new("uint64_t *", 1)
