@@ -188,31 +188,6 @@ enum cia402_state cia402_decode(uint16_t sw)
     return CIA402_UNKNOWN;
 }
 
-const char *cia402_state_name(enum cia402_state s)
-{
-    switch (s) {
-    case CIA402_NOT_READY:
-        return "not ready to switch on";
-    case CIA402_SWITCH_ON_DISABLED:
-        return "switch on disabled";
-    case CIA402_READY_TO_SWITCH_ON:
-        return "ready to switch on";
-    case CIA402_SWITCHED_ON:
-        return "switched on";
-    case CIA402_OPERATION_ENABLED:
-        return "operation enabled";
-    case CIA402_QUICK_STOP_ACTIVE:
-        return "quick stop active";
-    case CIA402_FAULT_REACTION_ACTIVE:
-        return "fault reaction active";
-    case CIA402_FAULT:
-        return "fault";
-    case CIA402_UNKNOWN:
-        break;
-    }
-    return "unknown";
-}
-
 uint16_t cia402_enable_controlword(enum cia402_state s)
 {
     switch (s) {

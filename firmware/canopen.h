@@ -120,7 +120,6 @@ uint8_t co_sync_counter_next(uint8_t previous, uint32_t periods, uint32_t overfl
 void co_heartbeat(uint8_t node, uint8_t state, struct fw_can_frame *f);
 
 enum cia402_state cia402_decode(uint16_t statusword);
-const char *cia402_state_name(enum cia402_state s);
 /* Controlword that moves a drive in state s one transition towards
  * Operation enabled (docs/can.md section 7); fault states get Disable voltage
  * (a fault needs the explicit reset). */

@@ -127,20 +127,6 @@ def mass_matrix(p: Params, q: npt.ArrayLike) -> Array:
     return out.reshape(6, 6)
 
 
-def coriolis(p: Params, q: npt.ArrayLike, qd: npt.ArrayLike) -> Array:
-    """C(q, qd) qd."""
-    out, buf = _out(6)
-    lib.ffd_coriolis(p.c, _in(q, 6, "q"), _in(qd, 6, "qd"), buf)
-    return out
-
-
-def forward_dynamics(p: Params, q: npt.ArrayLike, qd: npt.ArrayLike, Q: npt.ArrayLike) -> Array:
-    """qdd = M^-1 (Q - C qd), eq. (4)."""
-    out, buf = _out(6)
-    _check(lib.ffd_forward_dynamics(p.c, _in(q, 6, "q"), _in(qd, 6, "qd"), _in(Q, 6, "Q"), buf), "eq. (4)")
-    return out
-
-
 def rk4_step(
     p: Params,
     q: npt.ArrayLike,

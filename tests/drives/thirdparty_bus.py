@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -88,11 +88,3 @@ def close(rig: Rig) -> None:
         d.stop()
     rig.net.disconnect()
     rig.master.shutdown()
-
-
-def rig_fixture(units: dict[int, Units] | None = None) -> Iterator[Rig]:
-    rig = make_rig(units)
-    try:
-        yield rig
-    finally:
-        close(rig)
