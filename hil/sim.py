@@ -22,7 +22,7 @@ from hil.disturb import Disturbances
 from hil.vision import VisionSystem
 from host._shared import ffi, lib
 
-# One record per SYNC in truth.bin (float64 each), read back by hil/report.py; state{j} is the
+# One record per SYNC in truth.bin (float64 each), read back by hil/report; state{j} is the
 # drive's hilp_cia402 code (plant.state_name gives its name).
 RECORD_FIELDS = (
     ["k", "t", "tdev", "wall_lag"]

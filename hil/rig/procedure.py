@@ -1,6 +1,6 @@
 """What a flight does, per run kind: the lockstep schedule of holds and commands, or the real-time one.
 
-A new kind of run is one entry in PROCEDURES (and its judge in hil/report.py JUDGES)."""
+A new kind of run is one entry in PROCEDURES (and its judge in hil/report/judge.py JUDGES)."""
 
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ HOLD_START_S = 2.0
 HOLD_END_AFTER_S = 1.0  # track: after the trajectory's last sample + hold_after_end_s
 DRILL_RECORD_S = START_AT_S + 1.0 + 5.0 + AFTER_FAULT_S  # drills: enabling, fault, its bound, after
 LINK_RUNS = ("nominal-1", "drill-upload-cut")  # lockstep runs that upload and fetch the log over the link
-KINDS = ("track", "drill", "upload-cut")  # what a run does: hil/rig/procedure.py, judged by hil/report.py
+KINDS = ("track", "drill", "upload-cut")  # what a run does: hil/rig/procedure.py, judged by hil/report
 
 
 @dataclass
