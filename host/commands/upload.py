@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         )
         print(f"upload: {describe(prov, prov_source)}; {robot_note}", file=sys.stderr)
         prog = Progress("upload", quiet=args.quiet)
-        res = ops.upload(c, image, prog, prov.upload_fields())
+        res = ops.upload(c, image, prog, prov.upload_fields(), prog.working)
         prog.finish()
     if res.pending:
         print(

@@ -36,6 +36,13 @@ class Client:
         self.info: dict[str, Any] = {}
         self.window = 4
         self.retransmissions = 0
+        self.in_progress_answers = (
+            0  # IN_PROGRESS replies received: the firmware was still working on a request
+        )
+        self.last_in_progress: dict[str, Any] = {}
+        self.on_in_progress: Callable[[dict[str, Any]], None] | None = (
+            None  # called with each IN_PROGRESS's fields
+        )
 
     # -- timing ---------------------------------------------------------------
     def line_time(self, nbytes: int) -> float:
@@ -81,20 +88,34 @@ class Client:
 
     # -- single request -------------------------------------------------------------
     def _exchange(self, seq: int, frame: bytes, timeout: float, what: str) -> Reply:
-        for attempt in range(self.retries + 1):
-            if attempt:
-                self.retransmissions += 1
+        """The reply to one request, resent after each silent timeout; gives up after retries+1 timeouts
+        in a row without any answer. IN_PROGRESS (the firmware still working on it) is an answer: it restarts
+        the count, so the host waits as long as the firmware says it is working, however long that is."""
+        silent = sent = 0
+        self.last_in_progress = {}
+        while silent <= self.retries:
+            self.retransmissions += 1 if sent else 0
+            sent += 1
             self.t.write(frame)
             deadline = time.monotonic() + timeout
+            answered = False
             while True:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
                 for r in self.dec.feed(self.t.read(left)):
-                    if r.seq == seq and r.type != lib.LINK_T_RESYNC:
+                    if r.seq == seq and r.type == lib.LINK_T_IN_PROGRESS:
+                        answered = True
+                        self.in_progress_answers += 1
+                        self.last_in_progress = r.fields
+                        if self.on_in_progress:
+                            self.on_in_progress(r.fields)
+                        deadline = time.monotonic() + timeout  # ask again only after a silent timeout
+                    elif r.seq == seq and r.type != lib.LINK_T_RESYNC:
                         return r
-                    if r.type == lib.LINK_T_RESYNC and r.fields["expected"] == seq:
+                    elif r.type == lib.LINK_T_RESYNC and r.fields["expected"] == seq:
                         deadline = 0.0  # firmware missed it: resend now
+            silent = 0 if answered else silent + 1
         raise NoAnswerError(
             f"no answer to {what} from the firmware on {self.t.port} after {self.retries + 1} tries"
         )
@@ -161,6 +182,12 @@ class Client:
             if left > 0:
                 for r in self.dec.feed(self.t.read(min(left, 0.05))):
                     idx = (r.seq - s0) & 0xFFFF
+                    if r.type == lib.LINK_T_IN_PROGRESS:
+                        # still working on an earlier request: not processed, resent after the timeout;
+                        # an answer all the same, so it does not count towards giving up
+                        tries = 0
+                        deadline = time.monotonic() + self._timeout(sum(wire[base:nxt]))
+                        continue
                     if r.type == lib.LINK_T_RESYNC:
                         e = (r.fields["expected"] - s0) & 0xFFFF
                         if base <= e < nxt:

@@ -28,6 +28,11 @@ def error_name(code: int) -> str:
     return str(ffi.string(lib.link_error_name(code)).decode())
 
 
+def stage_name(stage: int) -> str:
+    """What a commit stage of IN_PROGRESS is doing, in words (link_stage_name, shared/link/link.h)."""
+    return str(ffi.string(lib.link_stage_name(stage)).decode())
+
+
 def type_name(t: int) -> str:
     return str(ffi.string(lib.link_type_name(t)).decode())
 

@@ -22,9 +22,6 @@ from host.link.transport import SerialTransport
 
 DEFAULT_PORT = env.DEFAULT_PORT
 DEFAULT_BAUD = env.DEFAULT_BAUD
-# Slowest expected storage on the board (SD card: write, fsync, read-back, validation):
-# sets the COMMIT timeout.
-COMMIT_BYTES_PER_S = 200_000
 
 
 def add_link_args(p: argparse.ArgumentParser) -> None:
@@ -80,10 +77,15 @@ class UploadResult:
 
 
 def upload(
-    c: Client, image: bytes, progress: Progress | None = None, meta: dict[str, bytes] | None = None
+    c: Client,
+    image: bytes,
+    progress: Progress | None = None,
+    meta: dict[str, bytes] | None = None,
+    working: Callable[[str, float], None] | None = None,
 ) -> UploadResult:
     """BEGIN (with the provenance fields in meta), pipelined CHUNKs, COMMIT (firmware validates + stores
-    atomically with its provenance), then read-back via STATUS."""
+    atomically with its provenance), then read-back via STATUS. working(stage, seconds) hears the
+    firmware's IN_PROGRESS answers while it stores the trajectory."""
     sha = framing.sha256(image)
     max_bytes = int(c.info.get("max_traj_bytes", len(image)))
     if len(image) > max_bytes:
@@ -104,17 +106,25 @@ def upload(
         raise
     want_id = int(lib.traj_id(image[32:64]))
     try:
-        # validation, write, fsync, read-back and rename of up to 4.8 MB on the board
-        r = c.request(
-            lambda s: framing.upload_commit(s, sha),
-            "UPLOAD_COMMIT",
-            extra_timeout=0.5 + len(image) / COMMIT_BYTES_PER_S,
-        )
+        # validation, write, fsync, read-back and rename: the firmware answers IN_PROGRESS meanwhile,
+        # however long its storage takes, so no timeout here guesses how fast that is
+        if working:
+            c.on_in_progress = lambda f: working(framing.stage_name(f["stage"]), f["elapsed_ms"] / 1000)
+        r = c.request(lambda s: framing.upload_commit(s, sha), "UPLOAD_COMMIT")
     except NoAnswerError:
+        last = c.last_in_progress
+        was = (
+            f" (it stopped answering while {framing.stage_name(last['stage'])}, "
+            f"{last['elapsed_ms'] / 1000:.1f} s into the commit)"
+            if last
+            else ""
+        )
         raise NoAnswerError(
-            f"no answer to UPLOAD_COMMIT on {c.t.port}: the firmware holds either its previous trajectory or "
-            f"the new one ({want_id:016x}), never a mix; check with `host status`"
+            f"no answer to UPLOAD_COMMIT on {c.t.port}{was}: the firmware holds either its previous "
+            f"trajectory or the new one ({want_id:016x}), never a mix; check with `host status`"
         ) from None
+    finally:
+        c.on_in_progress = None
     if r.type != lib.LINK_T_COMMITTED:
         raise ProtocolError(f"unexpected answer {r.name} to UPLOAD_COMMIT")
     if r.fields["sha"] != sha or r.fields["id"] != want_id or r.fields["bytes"] != len(image):
@@ -122,12 +132,7 @@ def upload(
             f"firmware committed id {r.fields['id']:016x} ({r.fields['bytes']} bytes), sent {want_id:016x} "
             f"({len(image)} bytes): run `host status` and upload again"
         )
-    # read-back: the control loop publishes the new image in its next status snapshot
-    deadline = time.monotonic() + 2.0
-    st = status(c)
-    while not (st["has_traj"] and st["traj_id"] == want_id) and time.monotonic() < deadline:
-        time.sleep(0.02)
-        st = status(c)
+    st = _read_back(c, want_id)
     taken_over = st["has_traj"] and st["traj_id"] == want_id and st["traj_sha"] == image[32:64]
     if not taken_over and st["state"] == lib.FW_STATE_BOOT:
         # stored and confirmed by COMMITTED (id + SHA-256); the loop takes images over once the drives are up
@@ -144,6 +149,29 @@ def upload(
                 f"read-back mismatch: the firmware stored the provenance {got}, sent {meta}: upload again"
             )
     return UploadResult(want_id, sha, st["traj_sha"], len(image), c.retransmissions)
+
+
+# Status snapshots of the control loop within which it shows an image it took over (it does at its next
+# idle cycle; the firmware already waits for that before COMMITTED); the wall bound guards a dead loop.
+READ_BACK_SNAPSHOTS = 4
+READ_BACK_GUARD_S = 30.0
+
+
+def _read_back(c: Client, want_id: int) -> dict[str, Any]:
+    """The status once the control loop shows trajectory want_id, is booting (it takes images over once
+    the drives are up), or has published READ_BACK_SNAPSHOTS snapshots without it: counted in the
+    loop's cycles, so a busy machine makes it slower, never wrong."""
+    st = status(c)
+    cycles, snapshots = st["cycles"], 0
+    guard = time.monotonic() + READ_BACK_GUARD_S
+    while not (st["has_traj"] and st["traj_id"] == want_id) and st["state"] != lib.FW_STATE_BOOT:
+        if st["cycles"] != cycles:
+            cycles, snapshots = st["cycles"], snapshots + 1
+        if snapshots >= READ_BACK_SNAPSHOTS or time.monotonic() > guard:
+            break
+        time.sleep(0.02)
+        st = status(c)
+    return st
 
 
 def _abort_quietly(c: Client) -> None:

@@ -31,6 +31,7 @@ class Progress:
         self.first = 0  # bytes already there when the transfer started (a resumed download)
         self.last_pct = -1
         self.last_draw = 0.0
+        self.last_stage = ""
 
     def __call__(self, done: int, total: int) -> None:
         if self.quiet or total <= 0:
@@ -50,6 +51,18 @@ class Progress:
         elif pct // 25 != self.last_pct // 25 or done == total:
             self.stream.write(text + "\n")
         self.last_pct = pct
+
+    def working(self, stage: str, elapsed_s: float) -> None:
+        """The firmware reports it is still working on a request (IN_PROGRESS): what, and for how long."""
+        if self.quiet:
+            return
+        text = f"{self.label}: firmware {stage} ({elapsed_s:.1f} s)"
+        if self.tty:
+            self.stream.write("\r" + text + "\x1b[K")
+            self.stream.flush()
+        elif stage != self.last_stage:
+            self.stream.write(text + "\n")
+        self.last_stage = stage
 
     def start(self, done: int) -> None:
         """The transfer begins at done bytes (a resumed download): rate and ETA count from there."""

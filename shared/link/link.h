@@ -25,7 +25,7 @@
 
 /* cffi:begin */
 enum {
-    LINK_PROTO_VERSION = 2,  /* 2: provenance metadata in BEGIN/STATUS, robot model in HELLO_REPLY */
+    LINK_PROTO_VERSION = 3,  /* 3: IN_PROGRESS while a commit is stored; 2: provenance, robot model */
     LINK_CHUNK_MAX = 1024,   /* trajectory / log bytes carried by one frame */
     LINK_MAX_PAYLOAD = 1032, /* largest message body (chunk: offset + len + data) */
     LINK_HDR_SIZE = 3,       /* type, seq */
@@ -87,7 +87,8 @@ enum {
     T(ERROR, 0x85, error)                                                                           \
     T(LOG_INFO_REPLY, 0x86, log_info)                                                               \
     T(DATA, 0x87, chunk)                                                                            \
-    T(RESYNC, 0x88, resync)           /* request out of order: resend from `expected` */
+    T(RESYNC, 0x88, resync)           /* request out of order: resend from `expected` */           \
+    T(IN_PROGRESS, 0x89, in_progress) /* still working on request `working_seq`: ask again later */
 
 /* B(member, struct type, fields); fields(S, A, x): S(x, kind, name) a scalar, A(x, kind, name, n) an array. */
 #define LINK_BODIES(B)                                                                             \
@@ -101,7 +102,8 @@ enum {
     B(error, link_error, LINK_F_ERROR)                                                             \
     B(log_info, link_log_info, LINK_F_LOG_INFO)                                                    \
     B(log_read, link_log_read, LINK_F_LOG_READ)                                                    \
-    B(resync, link_resync, LINK_F_RESYNC)
+    B(resync, link_resync, LINK_F_RESYNC)                                                          \
+    B(in_progress, link_in_progress, LINK_F_IN_PROGRESS)
 
 #define LINK_F_HELLO(S, A, x) S(x, U16, version) S(x, U32, nonce)
 #define LINK_F_HELLO_REPLY(S, A, x)                                                                \
@@ -155,10 +157,31 @@ enum {
 #define LINK_F_LOG_INFO(S, A, x) S(x, U32, size) S(x, U64, id) S(x, BOOL, complete)
 #define LINK_F_LOG_READ(S, A, x) S(x, U32, offset) S(x, RLEN, len)
 #define LINK_F_RESYNC(S, A, x) S(x, U16, expected)
+/* The answer to every request, new or repeated, that arrives while the firmware is still working on
+ * an earlier one (UPLOAD_COMMIT): that request is not processed; its final reply follows by itself
+ * (and to a retransmission) once the work is done. */
+#define LINK_F_IN_PROGRESS(S, A, x)                                                                       \
+    S(x, U16, working_seq)              /* seq of the request being worked on */                   \
+    S(x, U8, working_type)              /* its type (link_type) */                                 \
+    S(x, U8, stage)                     /* link_stage: what it is doing now */                      \
+    S(x, U32, elapsed_ms)               /* since that request arrived */
+
+/* X(NAME, code, text): the stages of a commit, reported by IN_PROGRESS (link_stage_name). */
+#define LINK_STAGES(X)                                                                             \
+    X(QUEUED, 0, "queued")                                                                         \
+    X(VALIDATE, 1, "validating the trajectory")                                                    \
+    X(META, 2, "storing its provenance")                                                           \
+    X(WRITE, 3, "writing the trajectory")                                                          \
+    X(SYNC, 4, "flushing it to storage (fsync)")                                                   \
+    X(VERIFY, 5, "reading it back")                                                                \
+    X(PUBLISH, 6, "replacing the stored trajectory")                                               \
+    X(TAKEOVER, 7, "handing it to the control loop")
 
 /* clang-format on */
 #define LINK_TYPE_ENUM_(NAME, code, body) LINK_T_##NAME = code,
 typedef enum { LINK_TYPES(LINK_TYPE_ENUM_) } link_type;
+#define LINK_STAGE_ENUM_(NAME, code, text) LINK_STAGE_##NAME = code,
+typedef enum { LINK_STAGES(LINK_STAGE_ENUM_) } link_stage;
 
 typedef enum {
     LINK_E_NONE = 0,
@@ -293,6 +316,8 @@ const char *link_type_name(int type);
 /* The body of a frame type, NULL for an unknown type. */
 const link_body *link_body_of(int type);
 const char *link_error_name(int code);
+/* What a commit stage (link_stage, IN_PROGRESS's `stage`) is doing, in words (never NULL). */
+const char *link_stage_name(int stage);
 
 /* --- sequencing on the firmware side (session.c) --- */
 void link_session_init(link_session *s);
@@ -300,7 +325,8 @@ void link_session_init(link_session *s);
  * new session (the caller aborts whatever the old one left half done). A
  * HELLO of another protocol version closes any session and opens none. */
 int link_session_classify(link_session *s, const link_msg *m);
-/* After processing a NEW request: advance and cache the encoded reply. */
+/* After processing a NEW request: advance and cache the encoded reply. A request whose work goes on
+ * after it was classified (answered IN_PROGRESS meanwhile) calls this once the work is done. */
 void link_session_store_reply(link_session *s, const uint8_t *frame, size_t len);
 /* cffi:end */
 

@@ -270,6 +270,18 @@ const char *link_type_name(int type)
     }
 }
 
+const char *link_stage_name(int stage)
+{
+    switch (stage) {
+#define STAGE_NAME_(NAME, code, text) \
+    case code:                        \
+        return text;
+        LINK_STAGES(STAGE_NAME_)
+    default:
+        return "working";
+    }
+}
+
 const char *link_error_name(int code)
 {
     switch (code) {

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import atexit
 import shutil
 import subprocess
-import time
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -26,6 +27,26 @@ def harnesses() -> dict[str, Path]:
     return {"native": NATIVE, "arm": ARM}
 
 
+_LIVE: set[subprocess.Popen[bytes]] = set()
+
+
+def _drain(proc: subprocess.Popen[bytes]) -> None:
+    """Reads the harness's stderr to its end (a full pipe would block it)."""
+    assert proc.stderr is not None
+    for _ in proc.stderr:
+        pass
+
+
+@atexit.register
+def _kill_leftovers() -> None:
+    """A harness left running by a failed test would reopen a reused pty name and answer another test."""
+    for p in list(_LIVE):
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        _LIVE.discard(p)
+
+
 class Firmware:
     """One harness process serving fw_path; its trajectory file and log folder live in work."""
 
@@ -35,12 +56,21 @@ class Firmware:
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self) -> Firmware:
+        """Starts the harness and returns once its link server says it is serving (signal handlers set,
+        the stored trajectory checked, the line open), however long a busy machine makes that take."""
         cmd = [str(self.exe), self.device, str(self.traj), str(self.work), *self.extra]
         if self.arm:
             assert QEMU, "qemu-arm not installed"
             cmd.insert(0, QEMU)
-        self.proc = subprocess.Popen(cmd, stderr=subprocess.DEVNULL)
-        time.sleep(0.5 if self.arm else 0.15)
+        self.proc = proc = subprocess.Popen(cmd, stderr=subprocess.PIPE)
+        _LIVE.add(proc)
+        assert proc.stderr is not None
+        for raw in proc.stderr:
+            if raw.startswith(b"link: serving"):
+                break
+        else:
+            raise AssertionError(f"fw_harness exited before it was ready (status {proc.wait()})")
+        threading.Thread(target=_drain, args=(proc,), daemon=True).start()
         return self
 
     def kill(self) -> None:
@@ -59,6 +89,13 @@ class Firmware:
 
     def stored(self) -> bytes | None:
         return self.traj.read_bytes() if self.traj.exists() else None
+
+
+@pytest.fixture(autouse=True)
+def _no_leftover_harness() -> Iterator[None]:
+    """Every harness a test started is gone after it, whether the test passed or not."""
+    yield
+    _kill_leftovers()
 
 
 @pytest.fixture

@@ -18,6 +18,10 @@
  * FAULT_BITS (e.g. 0x10) latches those faults at start-up (state FAULT until RESET);
  * "boot" instead keeps the loop in BOOT (drives not up: no image taken over)
  * until SIGUSR1: the test decides when the drives come up, not a clock.
+ * SIGUSR2 stalls the loop (no cycle, no snapshot) until the next SIGUSR2: a
+ * loop that does not run, for as long as the test needs it. The link
+ * server's "link: serving" line on stderr says the harness is ready (its
+ * signal handlers are set before): the tests wait for it, not for a time.
  * The RT thread is a stand-in for the daemon's control loop: it takes
  * commands from the mailbox, "flies" the active trajectory 20x faster than
  * real time, writes a telemetry CSV (reference plus a small deterministic
@@ -41,6 +45,7 @@ typedef struct {
 
 static volatile sig_atomic_t g_stop;
 static volatile sig_atomic_t g_drives_up;
+static volatile sig_atomic_t g_stalled;
 static struct fw_mailbox g_mb; /* test program: the daemon owns its mailbox the same way */
 
 static void on_signal(int sig)
@@ -54,6 +59,12 @@ static void on_drives_up(int sig)
 {
     (void)sig;
     g_drives_up = 1;
+}
+
+static void on_stall(int sig)
+{
+    (void)sig;
+    g_stalled = !g_stalled;
 }
 
 static void *rt_loop(void *arg)
@@ -73,6 +84,10 @@ static void *rt_loop(void *arg)
     char path[512] = "";
     const struct timespec tick = {0, 1000000L};
     while (!*a->stop && !fw_mailbox_exit_requested(mb)) {
+        if (g_stalled) {
+            nanosleep(&tick, NULL);
+            continue;
+        }
         if (st.state == FW_STATE_BOOT && g_drives_up) st.state = FW_STATE_IDLE;
         int idle = st.state == FW_STATE_IDLE || st.state == FW_STATE_FAULT;
         size_t len = 0;
@@ -195,6 +210,8 @@ int main(int argc, char **argv)
     sigaction(SIGINT, &sa, NULL);
     sa.sa_handler = on_drives_up;
     sigaction(SIGUSR1, &sa, NULL);
+    sa.sa_handler = on_stall;
+    sigaction(SIGUSR2, &sa, NULL);
     uint32_t faults = 0;
     int boot = argc > 5 && strcmp(argv[5], "boot") == 0;
     if (argc > 5 && !boot) faults = (uint32_t)strtoul(argv[5], NULL, 0);

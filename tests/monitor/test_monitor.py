@@ -12,6 +12,9 @@ from link.conftest import Firmware, firmware, harnesses, line  # noqa: F401 (fix
 from link.relay import Relay
 
 from host.cli import main
+from host.link import ops
+
+HANG_GUARD_S = 1200.0
 
 
 def refreshes(out: str) -> list[str]:
@@ -45,13 +48,16 @@ def test_monitor_follows_a_run_without_disturbing_it(
     joints = re.search(r"joints +theta1 ([-+\d.]+), theta2 ([-+\d.]+), theta3 ([-+\d.]+) deg", running[-1])
     assert joints is not None, running[-1]
     assert "torques    tau1 -, tau2 -, tau3 - N m" in running[-1]
-    # Not disturbed: the run completes and its log holds every sample.
-    deadline = time.monotonic() + 120.0
-    while time.monotonic() < deadline:
-        assert main(["monitor", "--port", port, "--count", "1"]) == 0
-        if "state      idle" in capsys.readouterr().out:
-            break
-        time.sleep(0.2)
+    # Not disturbed: the run completes and its log holds every sample. The harness flies 20 samples a
+    # cycle of its loop, so a busy machine makes the run last longer: wait for its end, not for a time
+    # (the guard only stops a hang).
+    guard = time.monotonic() + HANG_GUARD_S
+    with ops.session(port, 115200) as c:
+        while not ops.log_info(c)[2]:
+            assert time.monotonic() < guard, "the run did not end"
+            time.sleep(0.05)
+    assert main(["monitor", "--port", port, "--count", "1"]) == 0
+    assert "state      idle" in capsys.readouterr().out
     log = tmp_path / "run.csv"
     assert main(["log", "--port", port, "-o", str(log), "--quiet"]) == 0
     assert len([ln for ln in log.read_text().splitlines() if not ln.startswith("#")]) == rows.shape[0] + 1
