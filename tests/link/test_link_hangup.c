@@ -64,13 +64,14 @@ static int64_t cpu_ns(clockid_t clk)
     return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
 }
 
-/* Reads one reply frame from the master side (generous deadline: only a dead server misses it). */
-static int read_reply(int master, link_msg *out)
+/* The next reply frame from the master side within polls x 100 ms; 0, or -1 if none. Request frames are
+ * skipped: until the server has set the line raw, the pty's default echo returns what was written. */
+static int read_reply(int master, link_msg *out, int polls)
 {
     link_decoder d;
     link_frame f;
     link_decoder_init(&d);
-    for (int i = 0; i < 600; i++) {
+    for (int i = 0; i < polls; i++) {
         struct pollfd pfd = {master, POLLIN, 0};
         if (poll(&pfd, 1, 100) <= 0) continue;
         uint8_t buf[256];
@@ -79,7 +80,7 @@ static int read_reply(int master, link_msg *out)
             size_t used = 0;
             int st = link_decoder_feed(&d, buf + off, (size_t)k - off, &used, &f);
             off += used;
-            if (st == LINK_DEC_FRAME) return link_msg_decode(&f, out);
+            if (st == LINK_DEC_FRAME && f.type >= 0x80) return link_msg_decode(&f, out);
         }
     }
     return -1;
@@ -110,9 +111,16 @@ int main(void)
     m.u.hello.nonce = 7;
     uint8_t wire[LINK_MAX_ENCODED];
     size_t n = link_msg_encode(&m, wire, sizeof wire);
-    CHECK(n > 0 && write(master, wire, n) == (ssize_t)n);
+    CHECK(n > 0);
+    /* Resent like the host does until answered (a HELLO before the server opened the line and set it
+     * raw may be lost); generous: only a dead server misses every one. */
     link_msg reply;
-    CHECK(read_reply(master, &reply) == 0 && reply.type == LINK_T_HELLO_REPLY);
+    int answered = 0;
+    for (int i = 0; i < 300 && !answered; i++) {
+        CHECK(write(master, wire, n) == (ssize_t)n);
+        answered = read_reply(master, &reply, 2) == 0 && reply.type == LINK_T_HELLO_REPLY;
+    }
+    CHECK(answered);
 
     pid_t tid = __atomic_load_n(&a.tid, __ATOMIC_SEQ_CST);
     clockid_t clk;
