@@ -1,6 +1,6 @@
 /* drives.c - the rig's three drives and plant (hil/plant) as one C program on a vcan bus: starts the firmware, plays its drives, reports the SYNC/RPDO/TPDO exchange and the firmware's cost. */
 /*
- * Usage: armvm-drives IFACE CONFIG EDS SECONDS -- FIRMWARE [ARGS...]
+ * Usage: armvm-drives IFACE CONFIG EDS SECONDS [--busoff-after S] -- FIRMWARE [ARGS...]
  *
  * The bus partner of `make hil-armvm` (docs/hil.md, "ARM kernel guest"). Built for ARM it runs inside the
  * qemu-system-arm guest beside the natively running firmware; built for the host it runs the same
@@ -10,12 +10,16 @@
  * The plant's nominal time is the wall clock since power-on over the configured time dilation.
  * FIRMWARE runs with "--config CONFIG" appended for SECONDS of wall time, then gets SIGTERM; the
  * drives keep answering until it has exited. A second raw socket records every frame (kernel
- * receive time stamps) to count the exchange and time the SYNCs. Prints one line
+ * receive time stamps) to count the exchange and time the SYNCs. --busoff-after S: S seconds after
+ * all three drives went operational, one SocketCAN error frame "controller bus-off" (what a board's
+ * CAN controller driver sends, linux/can/error.h) goes on the bus: the firmware should latch
+ * FW_FAULT_CAN_BUS (its stop line names it). Prints one line
  * "ARMVM-JSON: {...}" on stdout; exit status 0 if the firmware booted the drives, ran the cyclic
  * SYNC/RPDO/TPDO exchange and stopped cleanly, else 1 (2: usage or set-up error).
  */
 #include <errno.h>
 #include <linux/can.h>
+#include <linux/can/error.h>
 #include <linux/can/raw.h>
 #include <net/if.h>
 #include <signal.h>
@@ -262,8 +266,14 @@ static double tv_s(struct timeval tv)
 
 int main(int argc, char **argv)
 {
-    if (argc < 7 || strcmp(argv[5], "--") != 0) {
-        fprintf(stderr, "usage: armvm-drives IFACE CONFIG EDS SECONDS -- FIRMWARE [ARGS...]\n");
+    int a_fw = 6;
+    double busoff_after = -1.0;
+    if (argc >= 8 && strcmp(argv[5], "--busoff-after") == 0) {
+        busoff_after = atof(argv[6]);
+        a_fw = 8;
+    }
+    if (argc < a_fw + 1 || strcmp(argv[a_fw - 1], "--") != 0) {
+        fprintf(stderr, "usage: armvm-drives IFACE CONFIG EDS SECONDS [--busoff-after S] -- FIRMWARE [ARGS...]\n");
         return 2;
     }
     const char *iface = argv[1], *conf_path = argv[2], *eds_path = argv[3];
@@ -312,7 +322,7 @@ int main(int argc, char **argv)
     char **fw_argv = calloc((size_t)argc, sizeof *fw_argv);
     if (!fw_argv) return 2;
     int k = 0;
-    for (int i = 6; i < argc; i++)
+    for (int i = a_fw; i < argc; i++)
         fw_argv[k++] = argv[i];
     fw_argv[k++] = "--config";
     fw_argv[k++] = (char *)conf_path;
@@ -338,6 +348,7 @@ int main(int argc, char **argv)
     int status = 0, exited = 0;
     struct rusage fw_ru;
     memset(&fw_ru, 0, sizeof fw_ru);
+    double t_busoff = -1.0;
     double t_term = 0.0, t_exit = 0.0, t_operational = -1.0, cpu_operational = -1.0, cpu_term = -1.0;
     long syncs_operational = 0, syncs_term = 0;
     for (;;) {
@@ -373,6 +384,16 @@ int main(int argc, char **argv)
             all = all && bus.drive[j].nmt == HILP_NMT_OPERATIONAL;
         }
         if (drain(mon, &t, &cfg) != 0) break;
+        if (busoff_after >= 0.0 && t_busoff < 0.0 && t_operational >= 0.0 && now_wall - t_operational >= busoff_after) {
+            struct can_frame ef;
+            memset(&ef, 0, sizeof ef);
+            ef.can_id = CAN_ERR_FLAG | CAN_ERR_BUSOFF;
+            ef.can_dlc = CAN_ERR_DLC;
+            if (send(fd, &ef, sizeof ef, 0) != (ssize_t)sizeof ef)
+                fprintf(stderr, "armvm-drives: send error frame: %s\n", strerror(errno));
+            else
+                t_busoff = now_wall;
+        }
         if (all && t_operational < 0.0) {
             t_operational = now_wall;
             cpu_operational = proc_cpu_s(pid);
@@ -413,10 +434,11 @@ int main(int argc, char **argv)
     int exchange = t.sync > 0 && plant_status == FFD_OK && pump_errors == 0 && t.ts_missing == 0;
     for (int j = 0; j < FW_NJ; j++)
         exchange = exchange && was_operational[j] && t.rpdo[j] > 0 && t.tpdo[j] > 0;
-    int ok = exchange && fw_rc == 0 && t_term > 0.0;
+    int ok = exchange && fw_rc == 0 && t_term > 0.0 && (busoff_after < 0.0 || t_busoff >= 0.0);
 
     printf("ARMVM-JSON: {\"ok\": %s, \"iface\": \"%s\", \"rate_hz\": %u, \"time_dilation\": %g, "
            "\"wall_period_ms\": %.3f, \"run_s\": %.3f, \"exit_after_sigterm_s\": %.3f, \"operational_after_s\": %.3f, "
+           "\"busoff_sent_at_s\": %.3f, "
            "\"fw_rc\": %d, \"fw_signal\": %d, \"fw_cpu_s\": %.3f, \"fw_cpu_us_per_sync\": %.1f, "
            "\"fw_user_s\": %.3f, \"fw_sys_s\": %.3f, \"fw_cpu_us_per_sync_operational\": %.1f, "
            "\"syncs_operational\": %ld, "
@@ -431,9 +453,9 @@ int main(int argc, char **argv)
            "\"drives_state_at_end\": [\"%s\", \"%s\", \"%s\"], \"plant_status\": %d, \"pump_errors\": %ld, "
            "\"sizeof_time_t\": %zu, \"sizeof_long\": %zu}\n",
            ok ? "true" : "false", iface, (unsigned)cfg.rate_hz, cfg.time_dilation, wall_period * 1e3, t_term,
-           t_exit - t_term, t_operational, fw_rc, fw_sig, fw_cpu, t.sync ? fw_cpu * 1e6 / (double)t.sync : 0.0,
-           tv_s(fw_ru.ru_utime), tv_s(fw_ru.ru_stime), steady_us, steady_syncs, fw_ru.ru_maxrss,
-           tv_s(self.ru_utime) + tv_s(self.ru_stime), t.sync, pumped_syncs,
+           t_exit - t_term, t_operational, t_busoff, fw_rc, fw_sig, fw_cpu,
+           t.sync ? fw_cpu * 1e6 / (double)t.sync : 0.0, tv_s(fw_ru.ru_utime), tv_s(fw_ru.ru_stime), steady_us,
+           steady_syncs, fw_ru.ru_maxrss, tv_s(self.ru_utime) + tv_s(self.ru_stime), t.sync, pumped_syncs,
            sync_span > 0.0 ? (double)(t.n_sync_t - 1) / sync_span : 0.0, q_min, q_med, q_p99, q_max, late, max_gap_at,
            t.rpdo[0], t.rpdo[1], t.rpdo[2], t.tpdo[0], t.tpdo[1], t.tpdo[2], t.nmt_start, t.sdo_req, t.sdo_resp,
            t.master_hb, t.drive_hb, t.emcy, t.other, was_operational[0], was_operational[1], was_operational[2],

@@ -27,6 +27,11 @@ QEMU_SYSTEM_ARM = "qemu-system-arm"
 # The guest's kernel modules: AF_CAN sockets and the virtual bus (dependencies from modules.dep).
 WANTED_MODULES = ("can", "can_raw", "vcan")
 MARK = "ARMVM-"
+STOP_LINE = (
+    r"ovf-fw: stopping \((\w+)\), (\d+) cycles, (\d+) overruns, faults (0x[0-9a-f]+) \(first ([^,\s]+)"
+)
+FW_FAULT_CAN_BUS = 1 << 2  # firmware/faults.h
+BUSOFF_AFTER_S = 3.0  # the drill's error frame, wall seconds after all drives went operational
 CLOCKSOURCE = "/sys/devices/system/clocksource/clocksource0/current_clocksource"
 
 
@@ -42,6 +47,7 @@ class Workload:
     dilation: float
     seconds: float
     bench_iters: int
+    drill_seconds: float
 
 
 def fw_conf(iface: str, w: Workload, eds: str, tmp: str) -> str:
@@ -58,7 +64,7 @@ def fw_conf(iface: str, w: Workload, eds: str, tmp: str) -> str:
 
 
 def job_script(cansmoke: str, drives: str, firmware: str, conf: str, eds: str, tmp: str, w: Workload) -> str:
-    """The job both guests run (sh): CAN round trip, the RK4 bench, the firmware against the drives."""
+    """The job both guests run (sh): CAN round trip, RK4 bench, the firmware against the drives, the drill."""
     return (
         "set -u\n"
         f"echo {MARK}CLOCKSOURCE: $(cat {CLOCKSOURCE})\n"
@@ -70,6 +76,9 @@ def job_script(cansmoke: str, drives: str, firmware: str, conf: str, eds: str, t
         f'echo "{MARK}STEP: firmware $(cut -d" " -f1 /proc/uptime) load $(cat /proc/loadavg)"\n'
         f"{drives} vcan0 {conf} {eds} {w.seconds} -- {firmware}\n"
         "rc=$?\n"
+        # The bus-off drill: a controller error frame the firmware must answer with FW_FAULT_CAN_BUS.
+        f'echo "{MARK}STEP: drill $(cut -d" " -f1 /proc/uptime)"\n'
+        f"{drives} vcan0 {conf} {eds} {w.drill_seconds} --busoff-after {BUSOFF_AFTER_S} -- {firmware}\n"
         f'echo "{MARK}STEP: done $(cut -d" " -f1 /proc/uptime) load $(cat /proc/loadavg)"\n'
         "exit $rc\n"
     )
@@ -160,22 +169,23 @@ def parse_console(text: str) -> dict[str, Any]:
     m = re.search(r"cansmoke: bench \d+ iterations ([0-9.]+) us/iter", text)
     if m:
         res["rk4_us_per_iter"] = float(m.group(1))
-    m = re.search(
-        r"ovf-fw: stopping \((\w+)\), (\d+) cycles, (\d+) overruns, faults (0x[0-9a-f]+) \(first ([^,\s]+)",
-        text,
-    )
-    if m:
-        res["fw_stop"] = {
-            "why": m.group(1),
-            "cycles": int(m.group(2)),
-            "overruns": int(m.group(3)),
-            "faults": m.group(4),
-            "first_fault": m.group(5),
-        }
+    run, _, drill = text.partition(f"{MARK}STEP: drill")
+    for key, part in (("", run), ("drill_", drill)):
+        m = re.search(STOP_LINE, part)
+        if m:
+            res[key + "fw_stop"] = {
+                "why": m.group(1),
+                "cycles": int(m.group(2)),
+                "overruns": int(m.group(3)),
+                "faults": m.group(4),
+                "first_fault": m.group(5),
+            }
+        for line in part.splitlines():
+            if "ARMVM-JSON: " in line:
+                res[key + "drives"] = json.loads(line.split("ARMVM-JSON: ", 1)[1])
+        res[key + "can_error_frames_unavailable"] = "CAN error frames unavailable" in part
     for line in text.splitlines():
-        if "ARMVM-JSON: " in line:
-            res["drives"] = json.loads(line.split("ARMVM-JSON: ", 1)[1])
-        elif line.startswith("ARMVM-STEP: "):
+        if line.startswith("ARMVM-STEP: "):
             res.setdefault("steps", []).append(line.removeprefix("ARMVM-STEP: ").strip())
         elif line.startswith("ARMVM-CLOCKSOURCE: "):
             res["guest_clocksource"] = line.split(": ", 1)[1].strip()
@@ -318,9 +328,16 @@ def run_x86(out: Path, w: Workload, timeout_s: float) -> dict[str, Any]:
     return res
 
 
-def verdict(res: dict[str, Any]) -> list[str]:
-    """What is wrong with a run ([] = it proved the exchange)."""
+def verdict(res: dict[str, Any], arm_kernel: bool) -> list[str]:
+    """What is wrong with a run ([] = it proved the exchange and, on an ARM kernel, the drill)."""
     bad = []
+    drill = res.get("drill_fw_stop") or {}
+    res["drill_busoff_detected"] = bool(int(drill.get("faults", "0x0"), 16) & FW_FAULT_CAN_BUS)
+    # On the ARM kernel the firmware must latch the bus-off; under qemu-user it cannot (reported).
+    if arm_kernel and not res["drill_busoff_detected"]:
+        bad.append("bus-off drill: the firmware did not latch FW_FAULT_CAN_BUS")
+    if not (res.get("drill_drives") or {}).get("ok"):
+        bad.append("bus-off drill: no exchange, no error frame sent or no clean stop")
     if not res.get("cansmoke_ok"):
         bad.append("cansmoke round trip missing")
     d = res.get("drives")
@@ -356,9 +373,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dilation", type=float, default=20.0, help="firmware time_dilation")
     ap.add_argument("--seconds", type=float, default=60.0, help="wall seconds the firmware runs")
     ap.add_argument("--bench", type=int, default=200000, help="RK4 iterations of the cansmoke bench")
+    ap.add_argument("--drill-seconds", type=float, default=30.0, help="wall seconds of the bus-off drill")
     ap.add_argument("--timeout", type=float, default=30 * 60.0, help="wall seconds for the whole boot")
     a = ap.parse_args(argv)
-    w = Workload(a.rate, a.dilation, a.seconds, a.bench)
+    w = Workload(a.rate, a.dilation, a.seconds, a.bench, a.drill_seconds)
     load0 = os.getloadavg()
     try:
         res = run_arm(a.out, w, a.timeout) if a.path == "arm" else run_x86(a.out, w, a.timeout)
@@ -367,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     res["workload"] = w.__dict__
     res["host_load_before"], res["host_load_after"] = load0, os.getloadavg()
-    res["problems"] = verdict(res)
+    res["problems"] = verdict(res, a.path == "arm")
     res["degraded"] = degraded(res)
     path = a.out / f"result-{a.path}.json"
     path.write_text(json.dumps(res, indent=1))

@@ -31,6 +31,7 @@ fi
 rm -rf "$PARTS/kernel" "$PARTS/busybox"
 dpkg-deb -x "$APT_DIR"/debs/linux-image-*.deb "$PARTS/kernel"
 dpkg-deb -x "$APT_DIR"/debs/busybox-static_*.deb "$PARTS/busybox"
+rm -f "$APT_DIR"/debs/*.deb "$APT_DIR"/cache/*.bin
 KVER=$(basename "$(ls -d "$PARTS"/kernel/lib/modules/*)")
 # The .deb carries no modules.dep (its postinst makes it): depmod reads the ARM modules fine.
 /sbin/depmod -b "$PARTS/kernel" "$KVER"
