@@ -1,4 +1,4 @@
-"""Entry point of `python -m hil.rig` (steps prepare | fly | fly-one | report | all)."""
+"""Entry point of `python -m hil.rig` (steps prepare | fly | report | all)."""
 
 import sys
 

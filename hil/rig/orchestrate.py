@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
+from types import FrameType
 
 from hil import hogs
-from hil.paths import REPO
 from hil.rig import procedure
 from hil.rig.flight import LOCKSTEP_NICE, Flight, initial_state
 from hil.rig.monitor import overload
@@ -21,7 +23,29 @@ from hil.rig.runs import DILATION, RunDef
 
 ATTEMPTS = 2  # a real-time run the machine did not keep up with (overload) is flown once more
 RETRY_DILATION = 1.5  # a real-time run the machine did not keep up with flies once more, this much slower
-STAGGER_S = 5.0  # between the start-ups of the parallel slots (imports, firmware boot, upload)
+STAGGER_S = 5.0  # at least this long between two start-ups of parallel slots (plant and firmware boot)
+# One attempt of a lockstep run takes ~30 s on an idle 2-core machine and was seen at ~300 s at load
+# ~18: one still going after this is hung. A real-time run's own waits (hil/rig/procedure.py) add at
+# most REALTIME_BUDGET_NOMINAL_S nominal seconds, dilated.
+ATTEMPT_BUDGET_S = 900.0
+REALTIME_BUDGET_NOMINAL_S = 120.0
+KILL_GRACE_S = 60.0  # a run over its budget: SIGTERM (its flight ends its processes), then SIGKILL
+
+
+def run_budget_s(rd: RunDef, dil: float) -> float:
+    """Wall seconds every attempt of a run may take together before the rig ends it as hung."""
+    if rd.clock == "lockstep":  # flown once
+        return ATTEMPT_BUDGET_S
+    return sum(
+        ATTEMPT_BUDGET_S + REALTIME_BUDGET_NOMINAL_S * dil * RETRY_DILATION**n for n in range(ATTEMPTS)
+    )
+
+
+def fly_budget_s(runs: list[RunDef], dil: float, parallel: int) -> float:
+    """Wall seconds the fly step may take: every run within its budget on `parallel` slots (the greedy
+    schedule's bound: the budgets' sum over the slots plus the longest), plus KILL_GRACE_S each."""
+    budgets = [run_budget_s(r, dil) + KILL_GRACE_S for r in runs] or [0.0]
+    return sum(budgets) / max(1, parallel) + max(budgets)
 
 
 def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int) -> int:
@@ -40,12 +64,24 @@ def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot:
         hogs.stop(busy)
 
 
+class RunTerminatedError(Exception):
+    """SIGTERM: the run went over its budget (run_slots)."""
+
+
+def _terminated(signum: int, _frame: FrameType | None) -> None:
+    raise RunTerminatedError(f"signal {signum}: the run went over its wall-clock budget")
+
+
 def attempt(fl: Flight, out: Path) -> int:
     """One attempt at the run; an error is recorded in its result (the report fails the rig)."""
     traj = out / TRAJ
     try:
         procedure.fly(fl, traj, out / TRAJ_ALT, initial_state(traj))
         return 0
+    except RunTerminatedError as e:  # no second attempt
+        fl.result["error"] = repr(e)
+        log(f"{fl.rd.name}: ERROR {e!r}")
+        raise
     except Exception as e:
         fl.result["error"] = repr(e)
         log(f"{fl.rd.name}: ERROR {e!r}")
@@ -98,50 +134,92 @@ def slot_ifaces(iface0: str, parallel: int) -> list[str]:
     return ifaces
 
 
-def slot_command(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int) -> list[str]:
-    """`python -m hil.rig fly-one` of a run in a slot (its RunDef in a file beside the runs)."""
-    spec = out / "runs" / f".{rd.name}.json"
-    spec.write_text(json.dumps(asdict(rd)))
-    return [
-        sys.executable, "-m", "hil.rig", "fly-one", "--out", str(out), "--run-spec", str(spec),
-        "--port-kind", port_kind, "--dilation", str(dil), "--iface", iface, "--slot", str(slot),
-    ]  # fmt: skip
+class Slot:
+    """A run flying in its process; ended with SIGTERM (then SIGKILL) once over its budget."""
+
+    def __init__(
+        self, p: multiprocessing.process.BaseProcess, rd: RunDef, t0: float, budget_s: float
+    ) -> None:
+        self.p, self.rd, self.t0, self.budget_s = p, rd, t0, budget_s
+        self.terminated_at: float | None = None
+
+    def done(self) -> bool:
+        if not self.p.is_alive():
+            self.p.join()
+            return True
+        now = time.monotonic()
+        if self.terminated_at is None and now - self.t0 > self.budget_s:
+            log(f"{self.rd.name}: still flying after its budget of {self.budget_s:.0f} s wall: ending it")
+            self.terminated_at = now
+            self.p.terminate()
+        elif self.terminated_at is not None and now - self.terminated_at > KILL_GRACE_S:
+            self.p.kill()
+        return False
+
+    @property
+    def failed(self) -> bool:
+        return self.p.exitcode != 0
+
+
+def slot_process(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int) -> Slot:
+    """fly_one of a run in a child forked from this process: the rig's modules are imported already
+    (in the TCG guest a fresh interpreter importing them costs ~7 s of CPU per run)."""
+    ctx = multiprocessing.get_context("fork")
+    sys.stdout.flush()
+    sys.stderr.flush()
+
+    def child() -> None:
+        signal.signal(signal.SIGTERM, _terminated)  # over its budget: the flight's clean-up still runs
+        sys.exit(fly_one(out, rd, port_kind, dil, iface, slot))
+
+    p = ctx.Process(target=child, name=rd.name, daemon=False)
+    p.start()
+    return Slot(p, rd, time.monotonic(), run_budget_s(rd, dil))
 
 
 def run_slots(
-    out: Path, runs: list[RunDef], port_kind: str, dil: float, ifaces: list[str]
+    out: Path, runs: list[RunDef], port_kind: str, dil: float, ifaces: list[str], slot_base: int = 0
 ) -> tuple[dict[str, float], int]:
-    """Every run in its own process, one per slot at a time; (wall s per run, failed processes)."""
+    """Every run in its own process, one per slot at a time, start-ups at least STAGGER_S apart;
+    (wall s per run, failed processes)."""
     pending = list(runs)
-    running: dict[int, tuple[subprocess.Popen[bytes], RunDef, float]] = {}
+    running: dict[int, Slot] = {}
     walls: dict[str, float] = {}
     errors = 0
+    last_start = -STAGGER_S
     while pending or running:
         for slot, iface in enumerate(ifaces):
-            if slot in running or not pending:
+            if slot in running or not pending or time.monotonic() - last_start < STAGGER_S:
                 continue
-            rd = pending.pop(0)
-            cmd = slot_command(out, rd, port_kind, dil, iface, slot)
-            running[slot] = (subprocess.Popen(cmd, cwd=REPO), rd, time.monotonic())
-            time.sleep(STAGGER_S)
-        for slot, (p, rd, ts) in list(running.items()):
-            if p.poll() is not None:
-                errors += p.returncode != 0
-                walls[rd.name] = round(time.monotonic() - ts, 1)
+            running[slot] = slot_process(out, pending.pop(0), port_kind, dil, iface, slot_base + slot)
+            last_start = time.monotonic()
+        for slot, sl in list(running.items()):
+            if sl.done():
+                errors += sl.failed
+                walls[sl.rd.name] = round(time.monotonic() - sl.t0, 1)
                 del running[slot]
-        time.sleep(0.5)
+        time.sleep(0.25)
     return walls, errors
 
 
-def fly_all(out: Path, runs: list[RunDef], port_kind: str, dilation: float | None, parallel: int) -> int:
-    """Every run, up to `parallel` at a time (each on its own vcan interface), one process per run."""
+def fly_all(
+    out: Path,
+    runs: list[RunDef],
+    port_kind: str,
+    dilation: float | None,
+    parallel: int,
+    slot_base: int = 0,
+    fly_json: str = "fly.json",
+) -> int:
+    """Every run, up to `parallel` at a time (each on its own vcan interface), one process per run;
+    slots numbered from slot_base (their UDP ports), the summary in out/fly_json."""
     mode = os.environ.get("RUN_ON_VCAN", "direct")
     dil = dilation if dilation is not None else DILATION.get(mode, DILATION["guest"])
     t0 = time.monotonic()
     ifaces = slot_ifaces(os.environ.get("RUN_ON_VCAN_IFACE", "vcan0"), parallel)
     log(f"{len(runs)} runs, {len(ifaces)} at a time on {', '.join(ifaces)} ({mode}, dilation {dil:g})")
     (out / "runs").mkdir(parents=True, exist_ok=True)
-    walls, errors = run_slots(out, runs, port_kind, dil, ifaces)
+    walls, errors = run_slots(out, runs, port_kind, dil, ifaces, slot_base)
     wall = time.monotonic() - t0
     fly = {
         "mode": mode,
@@ -152,6 +230,6 @@ def fly_all(out: Path, runs: list[RunDef], port_kind: str, dilation: float | Non
         "runs": [asdict(r) for r in runs],
         "errors": errors,
     }
-    (out / "fly.json").write_text(json.dumps(fly, indent=1))
+    (out / fly_json).write_text(json.dumps(fly, indent=1))
     log(f"flew {len(runs)} runs in {wall:.1f} s ({mode}, dilation {dil:g}, {len(ifaces)} in parallel)")
     return 0

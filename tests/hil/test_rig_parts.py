@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import json
 import os
 import sys
 import time
@@ -180,8 +181,86 @@ def test_selecting_runs_and_the_fly_command() -> None:
     assert [r.name for r in sel] == ["nominal-2", "drill-emcy"] and all(
         r.dist["coulomb_nm"] == 0.0 for r in sel
     )
-    cmd = cli.fly_command(a)
+    (g,) = cli.groups(a, sel)
+    cmd = cli.fly_command(a, g)
     assert cmd[cmd.index("--only") + 1] == "nominal-2,drill-emcy" and cmd[-2:] == ["--parallel", "3"]
+    assert g.nice is None and "--iface" not in cmd  # alone: no host priorities, the default bus
+
+
+def test_the_realtime_flight_flies_in_a_guest_of_its_own_ahead_of_the_lockstep_ones() -> None:
+    a = cli.parser().parse_args(["all"])
+    sel = cli.select_runs(a)
+    rt, ls = cli.groups(a, sel)
+    assert [r.name for r in rt.runs] == ["realtime-1"] and rt.parallel == 1
+    assert {r.name for r in ls.runs} == {r.name for r in sel} - {"realtime-1"} and ls.parallel == 3
+    assert rt.nice is not None and ls.nice is not None and rt.nice < 0 < ls.nice
+    rcmd, lcmd = cli.fly_command(a, rt), cli.fly_command(a, ls)
+    assert rcmd[rcmd.index("--only") + 1] == "realtime-1" and rcmd[rcmd.index("--smp") + 1] == "1"
+    # its own slot: a vcan interface, UDP port and summary file no lockstep slot uses (direct path)
+    assert rcmd[rcmd.index("--iface") + 1] == "vcan3" and rcmd[rcmd.index("--slot-base") + 1] == "3"
+    assert lcmd[lcmd.index("--slot-base") + 1] == "0" and "--iface" not in lcmd
+    assert rcmd[rcmd.index("--fly-json") + 1] != lcmd[lcmd.index("--fly-json") + 1]
+
+
+def test_guest_timeout_covers_every_run_in_its_budget(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The fly step's timeout follows the runs, not an idle machine: however the greedy slots fall, every
+    run using its whole budget still ends within it (at most ceil(n / slots) runs follow each other)."""
+    monkeypatch.delenv("RUN_ON_VCAN_TIMEOUT", raising=False)
+    a = cli.parser().parse_args(["all"])
+    for g in cli.groups(a, cli.select_runs(a)):
+        cmd = cli.fly_command(a, g)
+        timeout = float(cmd[cmd.index("--timeout") + 1])
+        worst = max(orchestrate.run_budget_s(r, runs.DILATION["guest"]) for r in g.runs)
+        rounds = -(-len(g.runs) // g.parallel)
+        assert timeout >= rounds * worst + cli.BOOT_BUDGET_S
+    lock = runs.RunDef("n", "track", 1)
+    assert orchestrate.run_budget_s(lock, 8.0) == orchestrate.run_budget_s(lock, 16.0)  # not dilated
+    real = runs.RunDef("r", "track", 1, clock="realtime")
+    assert orchestrate.run_budget_s(real, 16.0) > orchestrate.run_budget_s(real, 8.0)  # dilated
+    monkeypatch.setenv("RUN_ON_VCAN_TIMEOUT", "77")  # explicit: run-on-vcan's own option wins
+    assert "--timeout" not in cli.fly_command(a, cli.groups(a, cli.select_runs(a))[0])
+
+
+def _fake_fly_one(out: Path, rd: runs.RunDef, port_kind: str, dil: float, iface: str, slot: int) -> int:
+    """A run in a slot process: the drill named 'hang-*' never ends (but cleans up when ended)."""
+    try:
+        (out / f"{rd.name}.started").write_text(f"{iface} {slot}")
+        if rd.name.startswith("hang"):
+            time.sleep(600)
+        return 0 if rd.name.startswith("ok") else 3
+    finally:
+        (out / f"{rd.name}.cleaned").write_text("")
+
+
+def test_slots_fly_in_forked_processes_and_a_hung_run_is_ended(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(orchestrate, "fly_one", _fake_fly_one)
+    monkeypatch.setattr(orchestrate, "run_budget_s", lambda rd, dil: 1.0 if rd.name == "hang-1" else 3600.0)
+    monkeypatch.setattr(orchestrate, "KILL_GRACE_S", 3600.0)  # only SIGTERM can end it within the test
+    monkeypatch.setattr(orchestrate, "STAGGER_S", 0.0)
+    rds = [runs.RunDef(n, "track", 1) for n in ("ok-1", "bad-1", "hang-1", "ok-2")]
+    walls, errors = orchestrate.run_slots(tmp_path, rds, "raw", 1.0, ["vcanA", "vcanB"], slot_base=4)
+    assert errors == 2 and set(walls) == {r.name for r in rds}  # bad-1's status, hang-1 ended
+    assert walls["hang-1"] < 600  # ended by the rig, not by its own end; its clean-up ran (below)
+    assert all((tmp_path / f"{r.name}.cleaned").is_file() for r in rds)
+    assert (tmp_path / "ok-1.started").read_text() == "vcanA 4"
+    assert (tmp_path / "bad-1.started").read_text() == "vcanB 5"
+
+
+def test_fly_json_merges_the_groups_and_keeps_the_runs_of_a_group_that_did_not_fly(tmp_path: Path) -> None:
+    a = cli.parser().parse_args(["all", "-n", "2", "--no-drills", "--out", str(tmp_path)])
+    sel = cli.select_runs(a)
+    rt, ls = cli.groups(a, sel)
+    (tmp_path / ls.fly_json).write_text(
+        '{"mode": "guest", "dilation": 8.0, "parallel": 3, "wall_s": 50.0, "errors": 0, '
+        '"run_wall_s": {"nominal-1": 30.0}}'
+    )
+    cli.merge_fly(tmp_path, sel, [rt, ls], 60.0)
+    fly = json.loads((tmp_path / "fly.json").read_text())
+    assert [r["name"] for r in fly["runs"]] == [r.name for r in sel]  # realtime-1 too: judged, failed
+    assert fly["run_wall_s"] == {"nominal-1": 30.0} and fly["wall_s"] == 60.0 and fly["mode"] == "guest"
+    assert fly["groups"]["realtime"]["runs"] == ["realtime-1"]
 
 
 def test_rig_and_report_import_no_function_body_modules() -> None:
