@@ -70,20 +70,24 @@ class Monitor:
 def overload(result: dict[str, Any], run_dir: Path, kind: str, rc: int, dilation: float) -> str | None:
     """Why a real-time run failed for the machine rather than for the system under test, or None.
 
-    Faults latched before the start command (run_id 0: firmware idle, no physics) or, in a tracking
-    run, a communication fault (heartbeat, TPDO, overrun) while the plant process lagged the nominal
-    schedule by more than two wall-clock periods: the machine did not keep up with the dilation.
+    Faults latched before the start command (run_id 0: firmware idle, no physics), a bring-up that did
+    not reach IDLE while the plant lagged the nominal schedule by more than two wall-clock periods, or,
+    in a tracking run, a communication fault (heartbeat, TPDO, overrun) while it lagged so: the machine
+    did not keep up with the dilation.
     """
     st = result.get("status_end") or {}
     if rc != 0 and result.get("start_rc") not in (None, 0) and st.get("run_id", 1) == 0:
         return f"overload before the start (faults 0x{int(st.get('faults', 0)):x})"
-    if kind != "track" or not st:
-        return None
-    comm = int(st.get("faults", 0)) & COMM_FAULTS
     try:
         lag = float(json.loads((run_dir / "sim.json").read_text())["max_wall_lag_s"])
     except (OSError, ValueError, KeyError):
         return None
-    if comm and lag > 2.0 / HIL_RATE_HZ * dilation:
+    behind = lag > 2.0 / HIL_RATE_HZ * dilation
+    if rc != 0 and result.get("start_rc") is None and behind:  # the bring-up did not end in IDLE
+        return f"no start: the plant lagged {lag:.2f} s behind the wall clock during the bring-up"
+    if kind != "track" or not st:
+        return None
+    comm = int(st.get("faults", 0)) & COMM_FAULTS
+    if comm and behind:
         return f"communication fault 0x{comm:x} while the plant lagged {lag:.2f} s behind the wall clock"
     return None

@@ -17,7 +17,7 @@ from hil.disturb import NONE, SWITCHES, Disturbances
 from hil.paths import REPO
 from hil.ptylink import PtyLink
 from hil.report import judge
-from hil.rig import cli, config, procedure, runs
+from hil.rig import cli, config, monitor, orchestrate, procedure, runs
 
 
 def test_config_parse_comments_defaults_and_errors() -> None:
@@ -283,3 +283,13 @@ def test_rig_and_report_import_no_function_body_modules() -> None:
         for path in report_files
         for n in ast.walk(ast.parse(path.read_text()))
     )
+
+
+def test_a_real_time_bring_up_the_machine_did_not_keep_up_with_is_an_overload(tmp_path: Path) -> None:
+    """No IDLE while the plant lagged: the machine's fault (flown again, then degraded); else a failure."""
+    res = {"error": "RuntimeError('firmware never reached IDLE (drives not seen?)')", "events": []}
+    (tmp_path / "sim.json").write_text('{"max_wall_lag_s": 14.4}')
+    why = monitor.overload(res, tmp_path, "track", 1, 8.0)
+    assert why is not None and "bring-up" in why
+    (tmp_path / "sim.json").write_text('{"max_wall_lag_s": 0.05}')  # under two periods of 80 ms
+    assert monitor.overload(res, tmp_path, "track", 1, 8.0) is None
