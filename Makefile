@@ -28,6 +28,7 @@ LDLIBS       := -lm
 
 C_TESTS      :=
 BENCHES      :=
+TEST_GUEST   :=
 
 # $(eval $(call c_test,NAME,SOURCES,FLAGS,LIBS)): the C unit test NAME, appended to C_TESTS and
 # built as $(NATIVE)/tests/NAME and $(ARM)/tests/NAME from SOURCES (its .c files are compiled,
@@ -43,7 +44,7 @@ $$(ARM)/tests/$(1): $(2) $$(addprefix $$(ARM)/,$(4))
 	$$(ARM_CC) $$(ARM_CFLAGS) $(3) $$(filter %.c,$(2)) $$(addprefix $$(ARM)/,$(4)) $$(ARM_LDFLAGS) $$(LDLIBS) -o $$@
 endef
 
-.PHONY: all host firmware test test-busy hil-busy test-c test-c-native test-c-arm test-py lint format bench hil demo clean
+.PHONY: all host firmware test test-checks test-busy hil-busy test-c test-c-native test-c-arm test-py lint format bench hil demo clean
 
 all: host firmware
 
@@ -52,9 +53,17 @@ include tests/tests.mk
 # Every other component's fragment (host/host.mk, firmware/firmware.mk, hil/hil.mk, shared/link/link.mk, ...).
 include $(filter-out shared/shared.mk tests/tests.mk,$(sort $(wildcard */*.mk */*/*.mk)))
 
-# Fast layers first: C natively, C for ARM under qemu-arm, Python (lint, types, pytest), extra checks
-# of the components (TEST_EXTRA, e.g. a bounded fuzz run); the HIL rig (HIL_TEST) last.
-test: test-c lint test-py $(TEST_EXTRA) $(HIL_TEST)
+# Two phases. First every check but the HIL rig, TEST_JOBS at a time (make -j, each target's output
+# in one piece): the guest-bound ones (TEST_GUEST, e.g. the vcan checks in a TCG guest) start first,
+# pytest next (much of its time is waiting), then C natively and for ARM under qemu-arm, lint and types,
+# the components' extra checks (TEST_EXTRA, e.g. a bounded fuzz run). Then the HIL rig (HIL_TEST)
+# alone: its real-time flight is judged on a machine doing nothing else.
+TEST_JOBS ?= 3
+test:
+	$(MAKE) --no-print-directory -j$(TEST_JOBS) --output-sync=target test-checks
+	$(MAKE) --no-print-directory $(HIL_TEST)
+
+test-checks: $(TEST_GUEST) test-py test-c lint $(TEST_EXTRA)
 
 # The same with two CPU-hog processes running throughout (hil/hogs.py starts and kills them; at most 1 h).
 test-busy:
@@ -81,7 +90,8 @@ format:
 	$(VENV)/bin/clang-format -i $(C_SOURCES)
 	$(VENV)/bin/ruff format host hil campaign tests
 
-test-py: host
+# pytest runs beside other targets (make test): everything its tests build is built before it starts.
+test-py: host link-harness
 	$(VENV)/bin/pytest
 
 bench: $(BENCHES)

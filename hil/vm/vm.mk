@@ -20,5 +20,5 @@ hil-vm-initramfs:
 hil-vm-smoke: $(NATIVE)/hil/vm/cansmoke $(ARM)/hil/vm/cansmoke hil-vm-initramfs
 	$(PY) -m pytest -m hil -p no:cacheprovider tests/hil/test_vcan_guest.py -s
 
-# make test: the vcan smoke test runs just before the HIL rig (it proves the bus the rig stands on).
-TEST_EXTRA += hil-vm-smoke
+# make test: the vcan smoke test (it proves the bus the rig stands on) among the guest-bound checks.
+TEST_GUEST += hil-vm-smoke

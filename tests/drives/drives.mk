@@ -2,4 +2,4 @@
 .PHONY: drives-vcan
 drives-vcan: host $(NATIVE)/firmware/ovf-fw
 	$(PY) -m pytest -m hil -p no:cacheprovider tests/drives/test_drives_vcan.py
-TEST_EXTRA += drives-vcan
+TEST_GUEST += drives-vcan
