@@ -158,6 +158,7 @@ typedef struct {
     int circular[4]; /* psi_ch and the unlimited joints compare modulo a full turn */
     double psi_mid;  /* rad, chaser orientations sampled: psi_mid +- psi_half (the roots' span and 0.2 rad) */
     double psi_half;
+    int scored; /* start-tree nodes whose task metric is known (task_candidate) */
 } forest;
 
 static double *node_q(const forest *f, int id)
@@ -372,19 +373,88 @@ static int connect(const ovf_problem *pr, const ovf_rrt_config *cfg, forest *f, 
     return -1;
 }
 
+/* The task-space metric of a state: gripper distance to p_T plus 0.1 m/rad x orientation error. */
+static double task_metric(const ovf_problem *pr, const double q[6])
+{
+    double pose[3];
+    ffd_gripper_pose(&pr->params, q, pose);
+    return hypot(pr->target[0] - pose[0], pr->target[1] - pose[1]) +
+           0.1 * fabs(ffd_wrap_angle(pr->target[2] - pose[2]));
+}
+
+/* The start-tree node nearest the target pose not yet taken by a task step
+ * (metric[id] = INFINITY once taken); -1 when every node was. The metric of
+ * the nodes added since the last call is computed first. */
+static int task_candidate(const ovf_problem *pr, forest *f, double *metric)
+{
+    for (; f->scored < f->n[0]; f->scored++) {
+        metric[f->base[0] + f->scored] = task_metric(pr, node_q(f, f->base[0] + f->scored));
+    }
+    int best = -1;
+    for (int i = f->base[0]; i < f->base[0] + f->n[0]; i++) {
+        if (isfinite(metric[i]) && (best < 0 || metric[i] < metric[best])) {
+            best = i;
+        }
+    }
+    return best;
+}
+
+/* The task step: the start tree's node nearest the target pose moves one
+ * straight joint-space edge (at most cfg->step) along J_D^-1 of its pose
+ * error, the Newton step of eq. (10) towards p_T, psi_T; the node is not
+ * taken again. The edge is straight in joint space, so rebuilding the path
+ * from its waypoints integrates the same states. Returns the new node, -1. */
+static int task_step(const ovf_problem *pr, const ovf_rrt_config *cfg, forest *f, double *metric)
+{
+    const int from = task_candidate(pr, f, metric);
+    if (from < 0) {
+        return -1;
+    }
+    metric[from] = INFINITY;
+    double q[6], pose[3], d[3];
+    memcpy(q, node_q(f, from), sizeof q);
+    ffd_gripper_pose(&pr->params, q, pose);
+    const double e[3] = {pr->target[0] - pose[0], pr->target[1] - pose[1], ffd_wrap_angle(pr->target[2] - pose[2])};
+    ffd_zero_momentum z;
+    double JD[9];
+    if (ffd_zero_momentum_prepare(&pr->params, q, &z) != FFD_OK) {
+        return -1;
+    }
+    ffd_zero_momentum_dynamic_jacobian(&z, JD);
+    if (ffd_solve(3, JD, e, d) != FFD_OK || !ovf_finite(d, 3)) {
+        return -1;
+    }
+    const double len = norm3(d);
+    for (int j = 0; j < 3 && len > cfg->step; j++) {
+        d[j] *= cfg->step / len;
+    }
+    row_buf none = {NULL, 0, 0};
+    int total;
+    if (follow_edge(pr, cfg, q, d, &none, &total) == 0) {
+        return -1;
+    }
+    return add_node(f, 0, q, from);
+}
+
 /* RRT-Connect: the trees take turns; the one extended towards a sample is
- * followed by the other. Returns the chain length of the path, 0 when the
- * budget runs out. */
-static int grow(const ovf_problem *pr, const ovf_rrt_config *cfg, forest *f, rrt_state *st, int *chain,
+ * followed by the other. With probability task_bias the start tree's turn is
+ * a task step instead. Returns the chain length of the path, 0 when the
+ * budget runs out. metric (one double per node) is scratch. */
+static int grow(const ovf_problem *pr, const ovf_rrt_config *cfg, forest *f, rrt_state *st, int *chain, double *metric,
                 ovf_rrt_result *res)
 {
     unsigned long long rng = cfg->seed;
     for (int t = 0; res->iterations < cfg->max_iterations; t = 1 - t) {
         double x[4];
-        sample(pr, cfg, f, t, &rng, x);
         int arrived;
+        int id;
         res->iterations++;
-        const int id = extend(pr, cfg, f, t, nearest(f, t, x), &x[1], &arrived);
+        if (t == 0 && cfg->task_bias > 0.0 && uniform(&rng) < cfg->task_bias) {
+            id = task_step(pr, cfg, f, metric);
+        } else {
+            sample(pr, cfg, f, t, &rng, x);
+            id = extend(pr, cfg, f, t, nearest(f, t, x), &x[1], &arrived);
+        }
         if (id < 0) {
             continue;
         }
@@ -445,8 +515,67 @@ static int rrt_args_ok(const ovf_problem *pr, const ovf_rrt_config *cfg, const d
            ffd_params_check(&pr->params) == FFD_OK && ovf_finite(q0, 6) && state_free(pr, q0);
 }
 
+/* How far the chaser orientation at which the straight joint path from q0
+ * to the joints of goal configuration g arrives (zero momentum, steps of
+ * 0.1 rad, no collision check) lies from g's own: the nonholonomic mismatch
+ * a tree meeting near g would have to close. */
+static double arrival_mismatch(const ovf_problem *pr, const double q0[6], const double g[6])
+{
+    double d[3], q[6], qd[6];
+    joint_delta(pr, &q0[3], &g[3], d);
+    const int n = (int)fmax(1.0, ceil(norm3(d) / 0.1));
+    const double thd[3] = {d[0] / n, d[1] / n, d[2] / n};
+    memcpy(q, q0, sizeof q);
+    for (int k = 0; k < n; k++) {
+        if (!ovf_kin_step(&pr->params, q, qd, thd, 1.0)) {
+            return INFINITY;
+        }
+    }
+    return angle_gap(ffd_wrap_angle(q[2] - g[2]), 1);
+}
+
+/* Orders the n goal configurations (rows of 6) by arrival_mismatch, the
+ * first `keep` only (selection; score is n doubles of scratch). */
+static void order_roots(const ovf_problem *pr, const double q0[6], double *goals, int n, int keep, double *score)
+{
+    for (int i = 0; i < n; i++) {
+        score[i] = arrival_mismatch(pr, q0, &goals[6L * i]);
+    }
+    for (int i = 0; i < keep && i < n; i++) {
+        int best = i;
+        for (int k = i + 1; k < n; k++) {
+            best = score[k] < score[best] ? k : best;
+        }
+        double row[6];
+        memcpy(row, &goals[6L * i], sizeof row);
+        memcpy(&goals[6L * i], &goals[6L * best], sizeof row);
+        memcpy(&goals[6L * best], row, sizeof row);
+        const double s = score[i];
+        score[i] = score[best];
+        score[best] = s;
+    }
+}
+
+/* The goal configurations rooting the second tree, written at the start of
+ * its block; returns how many (res->goal says why none). */
+static int goal_roots(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], forest *f, double *score,
+                      ovf_rrt_result *res)
+{
+    const int roots = cfg->goal_roots < f->cap ? cfg->goal_roots : f->cap;
+    double *goals = node_q(f, f->base[1]);
+    if (cfg->root_candidates <= 0) {
+        ovf_goal_configs(pr, q0, cfg->goal_grid, cfg->goal_spacing, goals, roots, &res->goal);
+        return res->goal.written;
+    }
+    const int cand = cfg->root_candidates < f->cap ? cfg->root_candidates : f->cap;
+    ovf_goal_configs(pr, q0, cfg->goal_grid, cfg->goal_spacing / 6, goals, cand, &res->goal);
+    order_roots(pr, q0, goals, res->goal.written, roots, score);
+    return res->goal.written < roots ? res->goal.written : roots;
+}
+
 /* The two trees: the start tree rooted at q0, the goal tree at free goal configurations. 0 when there is none. */
-static int plant(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], forest *f, ovf_rrt_result *res)
+static int plant(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], forest *f, double *score,
+                 ovf_rrt_result *res)
 {
     f->cap = cfg->max_nodes / 2;
     f->base[0] = 0;
@@ -456,11 +585,10 @@ static int plant(const ovf_problem *pr, const ovf_rrt_config *cfg, const double 
         f->circular[1 + j] = unlimited(pr, j);
     }
     (void)add_node(f, 0, q0, -1);
-    const int roots = cfg->goal_roots < f->cap ? cfg->goal_roots : f->cap;
-    ovf_goal_configs(pr, q0, cfg->goal_grid, cfg->goal_spacing, node_q(f, f->base[1]), roots, &res->goal);
+    const int roots = goal_roots(pr, cfg, q0, f, score, res);
     f->psi_mid = ffd_wrap_angle(q0[2]);
     f->psi_half = 0.0;
-    for (int i = 0; i < res->goal.written; i++) {
+    for (int i = 0; i < roots; i++) {
         if (state_ok(pr, cfg, node_q(f, f->base[1] + i))) { /* moved down over dropped ones, wrapped */
             const int id = add_node(f, 1, node_q(f, f->base[1] + i), -1);
             f->psi_half = fmax(f->psi_half, angle_gap(node_q(f, id)[2] - f->psi_mid, 1));
@@ -480,8 +608,8 @@ ovf_outcome ovf_rrt_plan(const ovf_problem *pr, const ovf_rrt_config *cfg, const
     if (!rrt_args_ok(pr, cfg, q0, path_rows)) {
         return OVF_BAD_ARG;
     }
-    forest f = {nodes, parent, {0, 0}, {0, 0}, 0, {0, 0, 0, 0}, 0.0, 0.0};
-    if (!plant(pr, cfg, q0, &f, res)) {
+    forest f = {nodes, parent, {0, 0}, {0, 0}, 0, {0, 0, 0, 0}, 0.0, 0.0, 0};
+    if (!plant(pr, cfg, q0, &f, work, res)) {
         res->outcome = OVF_INFEASIBLE;
         return OVF_INFEASIBLE;
     }
@@ -490,7 +618,7 @@ ovf_outcome ovf_rrt_plan(const ovf_problem *pr, const ovf_rrt_config *cfg, const
     rrt_state st = {hypot(pr->target[0] - com[0], pr->target[1] - com[1]), INFINITY};
     res->outcome = OVF_BUDGET;
     int m = steers_home(pr, cfg, &f, 0, &st, res) ? join_branches(&f, 0, -1, chain) : 0;
-    m = m > 0 ? m : grow(pr, cfg, &f, &st, chain, res);
+    m = m > 0 ? m : grow(pr, cfg, &f, &st, chain, work, res); /* work: scratch until the shortcuts */
     res->nodes = f.n[0] + f.n[1];
     if (m == 0) {
         return OVF_BUDGET;

@@ -221,8 +221,12 @@ void ovf_goal_configs(const ovf_problem *pr, const double q0[6], int grid, int s
  * delta about its CoM); when that offsets the gripper by at most
  * connect_radius, the joint path through both branches is re-integrated from
  * q0 and the gripper steered straight to p_T, psi_T by J_D^-1 (eq. 10), the
- * goal region. The path found is shortcut (joint waypoints dropped, the rest
- * re-integrated). Deterministic under seed; bounded by max_iterations. */
+ * goal region. The goal roots can be ranked by how nearly the straight joint
+ * path from q0 arrives at their chaser orientation (root_candidates), the
+ * start tree biased to them (goal_bias) and grown by task steps along
+ * J_D^-1 towards the target pose (task_bias). The path found is shortcut
+ * (joint waypoints dropped, the rest re-integrated). Deterministic under
+ * seed; bounded by max_iterations. */
 typedef struct {
     unsigned long long seed;
     int max_iterations;    /* step budget: tree edges, both trees */
@@ -236,6 +240,11 @@ typedef struct {
     int goal_roots;        /* goal configurations rooting the second tree */
     int goal_spacing;      /* of every goal_spacing-th free grid orientation, nearest to q0's first */
     double cond_max;       /* largest condition number of J_D on the path (it is followed by J_D^-1) */
+    double task_bias;      /* fraction of the start tree's turns that take its node nearest the target pose
+                              (each node once) one edge along J_D^-1 of the pose error (eq. 10) */
+    int root_candidates;   /* 0: the goal roots as above; n: of the free goal configurations of every
+                              goal_spacing / 6-th grid orientation (up to n), the goal_roots whose chaser
+                              orientation the straight joint path from q0 arrives at most nearly */
 } ovf_rrt_config;
 
 typedef struct {

@@ -76,19 +76,24 @@ GOAL_GRID = 720
 # of both trees, edge length and checked sub-step (rad in joint space), the
 # fraction of the start tree's samples that are goal configurations, the
 # gripper offset (m) the straight approach to the goal closes and its step, shortcut
-# attempts, the goal configurations rooting the second tree, and the row
+# attempts, the goal configurations rooting the second tree, the share of
+# task steps, the goal configurations ranked for the roots, and the row
 # capacity of one path.
 FALLBACK_SEED = 1
 FALLBACK_SEEDS = 8
-FALLBACK_ITERATIONS = 12_000
+FALLBACK_ITERATIONS = 24_000
 FALLBACK_NODES = 20_000
 FALLBACK_STEP = 0.2
 FALLBACK_SUB_STEP = 0.02
-FALLBACK_GOAL_BIAS = 0.0
+FALLBACK_GOAL_BIAS = 0.1
 FALLBACK_CONNECT_RADIUS = 0.25
 FALLBACK_SHORTCUTS = 60
 FALLBACK_GOAL_ROOTS = 32
 FALLBACK_GOAL_SPACING = 30  # roots every 30th free grid orientation (15 deg), nearest the start's first
+FALLBACK_TASK_BIAS = 0.1  # share of the start tree's turns that are task steps (J_D^-1 towards the target)
+FALLBACK_ROOT_CANDIDATES = (
+    400  # goal configurations ranked by the chaser orientation a straight path arrives at
+)
 FALLBACK_COND_MAX = 100.0  # largest condition number of J_D along the path (OVF's paths: 10-55)
 FALLBACK_GOAL_STEP = (5e-3, 1e-2)  # m, rad: the steering's largest gripper step, as fine as an edge's check
 FALLBACK_PATH_ROWS = 100_000

@@ -32,6 +32,8 @@ def c_config(seed: int, iterations: int) -> object:
     cfg.goal_roots = config.FALLBACK_GOAL_ROOTS
     cfg.goal_spacing = config.FALLBACK_GOAL_SPACING
     cfg.cond_max = config.FALLBACK_COND_MAX
+    cfg.task_bias = config.FALLBACK_TASK_BIAS
+    cfg.root_candidates = config.FALLBACK_ROOT_CANDIDATES
     return cfg
 
 

@@ -186,20 +186,23 @@ static void test_torque_blocked(void)
  * margin: it reaches the target, every row is free, consecutive rows are
  * close, the system's centre of mass does not move (zero momentum from
  * rest), and a second run gives the same path. */
-static void test_fallback_plan(void)
+enum { FB_NODES = 4000, FB_ROWS = 20000 };
+
+static void fallback_case(const ovf_rrt_config *config)
 {
-    enum { NODES = 4000, ROWS = 20000 };
+    enum { NODES = FB_NODES, ROWS = FB_ROWS };
     static double nodes[NODES * 6], work[NODES * 6], path[ROWS * OVF_ROW], path2[ROWS * OVF_ROW];
     static int parent[NODES], chain[NODES];
+    const ovf_rrt_config cfg = *config;
     ovf_problem pr;
     paper_problem(&pr);
     for (int j = 0; j < 3; j++) {
         pr.shape.width[j] = 0.06;
     }
     pr.shape.margin = 0.03;
-    const ovf_rrt_config cfg = {5, 3000, NODES, 0.2, 0.02, 0.2, 0.25, 60, 720, 32, 4, 100.0};
     ovf_rrt_result res, res2;
     CHECK(ovf_rrt_plan(&pr, &cfg, Q0, nodes, parent, chain, work, path, ROWS, &res) == OVF_REACHED);
+    CHECK(res.iterations <= cfg.max_iterations);
     CHECK(res.rows > 10);
     double com0[2];
     ffd_system_com(&pr.params, Q0, com0);
@@ -227,6 +230,16 @@ static void test_fallback_plan(void)
     CHECK(hypot(last[6] - pr.target[0], last[7] - pr.target[1]) <= pr.tol_pos);
     CHECK(ovf_rrt_plan(&pr, &cfg, Q0, nodes, parent, chain, work, path2, ROWS, &res2) == OVF_REACHED);
     CHECK(res2.rows == res.rows && memcmp(path, path2, sizeof(double) * OVF_ROW * (size_t)res.rows) == 0);
+}
+
+/* As RRT-Connect alone, and with goal bias, task steps and the goal roots
+ * ranked by their arrival mismatch. */
+static void test_fallback_plan(void)
+{
+    const ovf_rrt_config plain = {5, 3000, FB_NODES, 0.2, 0.02, 0.2, 0.25, 60, 720, 32, 4, 100.0, 0.0, 0};
+    fallback_case(&plain);
+    const ovf_rrt_config biased = {5, 3000, FB_NODES, 0.2, 0.02, 0.2, 0.25, 60, 720, 32, 4, 100.0, 0.1, 400};
+    fallback_case(&biased);
 }
 
 /* The goal manifold of the paper scenario: every configuration written has

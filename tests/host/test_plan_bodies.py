@@ -150,6 +150,22 @@ def test_fallback_is_deterministic_and_keeps_zero_momentum() -> None:
     drift = max(float(np.hypot(*(dynamics.system_com(p, q) - com0))) for q in a.path[:, :6])
     assert drift < 1e-9
     assert a.clearances.collision(s.model()) is None
+    # Zero angular momentum from the mass matrix (independent of the planner's integration), with the
+    # rows as pseudo-time: central differences within each straight edge and steering step.
+    q = np.unwrap(a.path[:, :6], axis=0)
+    worst, scale = 0.0, 0.0
+    for i in range(1, len(q) - 1):
+        qd = (q[i + 1] - q[i - 1]) / 2.0
+        step_a, step_b = q[i] - q[i - 1], q[i + 1] - q[i]
+        if not np.allclose(step_a[3:], step_b[3:], atol=1e-12):
+            continue  # a corner between two edges: the central difference spans two directions
+        _, ang = dynamics.momentum(p, q[i], qd)
+        arm_only = qd.copy()
+        arm_only[:3] = 0.0
+        _, ang_fixed = dynamics.momentum(p, q[i], arm_only)
+        worst, scale = max(worst, abs(ang)), max(scale, abs(ang_fixed))
+    assert scale > 1e-3
+    assert worst < 1e-3 * scale
 
 
 def test_planner_fallback_only_and_failure_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
