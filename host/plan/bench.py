@@ -54,8 +54,9 @@ def _features(s: scenario.Scenario) -> str:
 
 def generated(n: int = GENERATED) -> int:
     """Plans n generated scenarios with every planner: success rate, median and p95 planning time
-    (wall clock and CPU time of this process, so the load of other processes shows), the infeasible
-    ones' refusals, and why auto fails where it fails."""
+    (wall clock and CPU time of this process, so the load of other processes shows), the same over
+    the successful runs (and their median CPU time), the infeasible ones' refusals, and why auto
+    fails where it fails."""
     scenarios = generate.scenarios(scenario.load(PAPER), n)
     kinds = [generate.kind(s) for s in scenarios]
     feasible = [i for i, k in enumerate(kinds) if k == "feasible"]
@@ -68,10 +69,10 @@ def generated(n: int = GENERATED) -> int:
     )
     print(
         f"  {'planner':<9} {'solved':>9} {'median':>10} {'p95':>10} {'cpu med':>10} {'cpu p95':>10} "
-        f"{'median ok':>10} {'p95 ok':>10} {'refused in':>10}"
+        f"{'median ok':>10} {'p95 ok':>10} {'cpu ok':>10} {'refused in':>10}"
     )
     for name in planner.PLANNERS[1:] + planner.PLANNERS[:1]:  # ovf, fallback, then auto
-        times, cpu, ok_times, refusals = [], [], [], []
+        times, cpu, ok_times, ok_cpu, refusals = [], [], [], [], []
         solved[name] = set()
         for i, s in enumerate(scenarios):
             t0, c0 = time.perf_counter(), time.process_time()
@@ -79,6 +80,7 @@ def generated(n: int = GENERATED) -> int:
                 planner.plan(s, planner=name)
                 solved[name].add(i)
                 ok_times.append(time.perf_counter() - t0)
+                ok_cpu.append(time.process_time() - c0)
             except HostError as e:
                 if name == "auto":
                     reasons[i] = str(e)
@@ -93,7 +95,7 @@ def generated(n: int = GENERATED) -> int:
             f"  {name:<9} {rate:>9} {_ms(_percentile(times, 50))} {_ms(_percentile(times, 95))} "
             f"{_ms(_percentile(cpu, 50))} {_ms(_percentile(cpu, 95))} "
             f"{_ms(_percentile(ok_times, 50))} {_ms(_percentile(ok_times, 95))} "
-            f"{_ms(max(refusals, default=0.0))}"
+            f"{_ms(_percentile(ok_cpu, 50))} {_ms(max(refusals, default=0.0))}"
         )
     wrong = sorted(i for i in solved["auto"] if kinds[i] != "feasible")
     missed = sorted((solved["ovf"] | solved["fallback"]) - solved["auto"])
