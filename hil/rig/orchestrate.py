@@ -24,10 +24,11 @@ from hil.rig.runs import DILATION, RunDef
 ATTEMPTS = 2  # a real-time run the machine did not keep up with (overload) is flown once more
 RETRY_DILATION = 1.5  # a real-time run the machine did not keep up with flies once more, this much slower
 STAGGER_S = 5.0  # at least this long between two start-ups of parallel slots (plant and firmware boot)
-# One attempt of a lockstep run takes ~30 s on an idle 2-core machine and was seen at ~300 s at load
-# ~18: one still going after this is hung. A real-time run's own waits (hil/rig/procedure.py) add at
-# most REALTIME_BUDGET_NOMINAL_S nominal seconds, dilated.
-ATTEMPT_BUDGET_S = 900.0
+# One attempt of a lockstep run takes ~30 s on an idle 2-core machine and was seen at ~500 s at load
+# ~30; one still going after this is hung. The margin: the guest's clock, which measures it, ran at
+# 0.45x the host's on a loaded machine (and ahead of it in tests/drives). A real-time run's own waits
+# (hil/rig/procedure.py) add at most REALTIME_BUDGET_NOMINAL_S nominal seconds, dilated.
+ATTEMPT_BUDGET_S = 1800.0
 REALTIME_BUDGET_NOMINAL_S = 120.0
 KILL_GRACE_S = 60.0  # a run over its budget: SIGTERM (its flight ends its processes), then SIGKILL
 
