@@ -16,9 +16,11 @@ hil-report: host
 # (the link run, uploading and fetching its log over the pty; a feed-forward-off run; the heartbeat
 # and vision drills, whose timeouts count nominal time) flown again beside two CPU-hog processes;
 # each must log byte for byte what the idle `make hil` logged in $(HIL_OUT) and get the same verdict.
+# The hogs' bound (2 h) is above the rig's own budget for these runs (docs/hil.md): a slow machine
+# gets a slow pass; a hung run is ended by the rig.
 HIL_BUSY_RUNS := nominal-1,ff-off-1,drill-heartbeat-stop,drill-vision-freeze
 hil-busy: host firmware
-	$(PY) -m hil.hogs 2 --timeout 1800 -- \
+	$(PY) -m hil.hogs 2 --timeout 7200 -- \
 	  $(PY) -m hil.rig all --out $(BUILD)/hil-busy --only $(HIL_BUSY_RUNS) --compare $(HIL_OUT)
 
 HIL_TEST := hil
