@@ -44,7 +44,7 @@ _Static_assert(sizeof(((link_hello_reply *)0)->robot) == sizeof(ffd_params), "HE
 enum {
     POLL_MS = 100,             /* exit request noticed within this */
     UPLOAD_IDLE_MS = 30000,    /* an upload without traffic for this long is dropped */
-    CMD_WAIT_MS = 1000,        /* wait for the RT loop to process start/stop/reset */
+    CMD_GUARD_MS = 10000,      /* a control loop that takes no command for this long is dead */
     TX_WAIT_MS = 2000,         /* give up writing a reply after this */
     TAKEOVER_SNAPSHOTS = 4,    /* status snapshots of the RT loop within which it shows a committed image */
     TAKEOVER_GUARD_MS = 10000, /* ... unless it is dead */
@@ -93,6 +93,12 @@ typedef struct {
     commit_job job;
     link_msg job_out; /* the worker's reply (the worker's until the job is done) */
     int commit_pending;
+    /* a command (start/stop/reset) posted to the RT loop and not taken yet: answered IN_PROGRESS too */
+    int cmd_pending;
+    uint32_t cmd_seq; /* fw_mailbox_post's */
+    uint8_t cmd_type; /* the request's link_type */
+    uint16_t cmd_req; /* the request's seq */
+    int64_t cmd_ms;   /* when it was posted */
     /* scratch */
     link_frame frame;
     link_msg in, out;
@@ -509,20 +515,28 @@ static void do_commit(server *s)
     s->commit_pending = 1;
 }
 
-/* IN_PROGRESS for request seq: the commit being worked on and its stage. Never cached: a retransmission
- * asks again. */
+/* IN_PROGRESS for request seq: the commit or command being worked on and its stage. Never cached: a
+ * retransmission asks again. */
 static void reply_in_progress(server *s, uint16_t seq)
 {
     commit_job *j = &s->job;
     memset(&s->out, 0, sizeof s->out);
     s->out.type = LINK_T_IN_PROGRESS;
     s->out.seq = seq;
-    job_lock(j);
-    s->out.u.in_progress.working_seq = j->seq;
-    s->out.u.in_progress.stage = j->stage;
-    int64_t elapsed = now_ms() - j->start_ms;
-    job_unlock(j);
-    s->out.u.in_progress.working_type = LINK_T_UPLOAD_COMMIT;
+    int64_t since = s->cmd_ms;
+    if (s->cmd_pending) {
+        s->out.u.in_progress.working_seq = s->cmd_req;
+        s->out.u.in_progress.working_type = s->cmd_type;
+        s->out.u.in_progress.stage = LINK_STAGE_COMMAND;
+    } else {
+        job_lock(j);
+        s->out.u.in_progress.working_seq = j->seq;
+        s->out.u.in_progress.stage = j->stage;
+        since = j->start_ms;
+        job_unlock(j);
+        s->out.u.in_progress.working_type = LINK_T_UPLOAD_COMMIT;
+    }
+    int64_t elapsed = now_ms() - since;
     s->out.u.in_progress.elapsed_ms = elapsed < 0 ? 0 : elapsed > UINT32_MAX ? UINT32_MAX : (uint32_t)elapsed;
     send_msg(s, 0);
 }
@@ -562,6 +576,9 @@ static const char *cmd_result_str(int32_t r)
     }
 }
 
+/* START / STOP / RESET: posted to the RT loop; the reply (command_collect) once the loop took it, the
+ * line answered IN_PROGRESS meanwhile: a loop that runs late (a busy machine, a slow simulator in
+ * lockstep) is waited for, only a dead one is reported. */
 static void do_command(server *s, enum fw_cmd cmd)
 {
     if (cmd == FW_CMD_START && s->up_active) {
@@ -569,16 +586,34 @@ static void do_command(server *s, enum fw_cmd cmd)
         return;
     }
     uint32_t seq = fw_mailbox_post(s->mb, cmd);
+    if (seq == 0) {
+        reply_error(&s->out, LINK_E_STATE, "the command could not be posted to the control loop");
+        return;
+    }
+    s->cmd_pending = 1;
+    s->cmd_seq = seq;
+    s->cmd_type = s->in.type;
+    s->cmd_req = s->in.seq;
+    s->cmd_ms = now_ms();
+}
+
+/* The command's reply once the RT loop took it (or is dead): sent and cached for its seq. */
+static void command_collect(server *s)
+{
     int32_t result = 0;
-    if (seq == 0 || fw_mailbox_wait(s->mb, seq, CMD_WAIT_MS, &result) != 0) {
-        reply_error(&s->out, LINK_E_STATE, "control loop did not take the command within %d ms", CMD_WAIT_MS);
-        return;
-    }
-    if (result != FW_CMD_OK) {
+    int taken = fw_mailbox_wait(s->mb, s->cmd_seq, 0, &result) == 0;
+    if (!taken && now_ms() - s->cmd_ms < CMD_GUARD_MS) return;
+    memset(&s->out, 0, sizeof s->out);
+    s->out.seq = s->cmd_req;
+    s->cmd_pending = 0;
+    if (!taken)
+        reply_error(&s->out, LINK_E_STATE, "control loop took no command for %d s: is it running?",
+                    CMD_GUARD_MS / 1000);
+    else if (result != FW_CMD_OK)
         reply_error(&s->out, LINK_E_STATE, "%s", cmd_result_str(result));
-        return;
-    }
-    s->out.type = LINK_T_OK;
+    else
+        s->out.type = LINK_T_OK;
+    send_msg(s, 1);
 }
 
 static int log_size(const char *path, uint32_t *size)
@@ -695,14 +730,14 @@ static void on_frame(server *s)
         return;
     }
     s->last_rx_ms = now_ms();
-    if (s->commit_pending) { /* nothing is processed meanwhile; the commit's reply follows by itself */
+    if (s->commit_pending || s->cmd_pending) { /* nothing is processed meanwhile; its reply follows */
         reply_in_progress(s, s->in.seq);
         return;
     }
     switch (link_session_classify(&s->sess, &s->in)) {
     case LINK_SEQ_NEW:
         process(s);
-        if (s->commit_pending)
+        if (s->commit_pending || s->cmd_pending)
             reply_in_progress(s, s->in.seq); /* at once: the host waits as long as the firmware says it works */
         else
             send_msg(s, 1);
@@ -793,13 +828,14 @@ int link_server_run(const char *serial_device, struct fw_mailbox *mb, const char
     const struct timespec backoff = {0, POLL_MS * 1000000L};
     while (!fw_mailbox_exit_requested(mb)) {
         if (s.commit_pending) commit_collect(&s);
+        if (s.cmd_pending) command_collect(&s);
         if (s.fd < 0) { /* hung up: try the device again every POLL_MS (USB re-plugged, gadget reconnected) */
             nanosleep(&backoff, NULL);
             s.fd = fw_seam_serial_open(serial_device, 1);
             if (s.fd >= 0) link_decoder_init(&s.dec); /* a frame cut by the hang-up is not continued */
             continue;
         }
-        long k = fw_seam_serial_read(s.fd, rx, sizeof rx, s.commit_pending ? JOB_POLL_MS : POLL_MS);
+        long k = fw_seam_serial_read(s.fd, rx, sizeof rx, s.commit_pending || s.cmd_pending ? JOB_POLL_MS : POLL_MS);
         if (s.up_active && now_ms() - s.last_rx_ms > UPLOAD_IDLE_MS)
             upload_drop(&s); /* host vanished mid-upload: the stored trajectory was never touched */
         if (k == FW_SERIAL_HANGUP) {

@@ -185,8 +185,9 @@ def _abort_quietly(c: Client) -> None:
 
 
 def command(c: Client, t: int, what: str) -> None:
-    """START / STOP / RESET: the firmware answers once its control loop took the command."""
-    c.request(lambda s: framing.simple(t, s), what, extra_timeout=1.5)
+    """START / STOP / RESET: the firmware answers once its control loop took the command (IN_PROGRESS
+    until then, however late the loop runs)."""
+    c.request(lambda s: framing.simple(t, s), what)
 
 
 # Log reads per pipelined batch: after each, the bytes so far are on disk, so a broken download resumes there.

@@ -158,15 +158,16 @@ enum {
 #define LINK_F_LOG_READ(S, A, x) S(x, U32, offset) S(x, RLEN, len)
 #define LINK_F_RESYNC(S, A, x) S(x, U16, expected)
 /* The answer to every request, new or repeated, that arrives while the firmware is still working on
- * an earlier one (UPLOAD_COMMIT): that request is not processed; its final reply follows by itself
- * (and to a retransmission) once the work is done. */
-#define LINK_F_IN_PROGRESS(S, A, x)                                                                       \
+ * an earlier one (UPLOAD_COMMIT; START, STOP, RESET until the control loop took them): that request
+ * is not processed; the earlier one's reply follows by itself (and to a retransmission) once done. */
+#define LINK_F_IN_PROGRESS(S, A, x)                                                                \
     S(x, U16, working_seq)              /* seq of the request being worked on */                   \
     S(x, U8, working_type)              /* its type (link_type) */                                 \
-    S(x, U8, stage)                     /* link_stage: what it is doing now */                      \
+    S(x, U8, stage)                     /* link_stage: what it is doing now */                     \
     S(x, U32, elapsed_ms)               /* since that request arrived */
 
-/* X(NAME, code, text): the stages of a commit, reported by IN_PROGRESS (link_stage_name). */
+/* X(NAME, code, text): the stages of a commit, and a command's wait, reported by IN_PROGRESS
+ * (link_stage_name). */
 #define LINK_STAGES(X)                                                                             \
     X(QUEUED, 0, "queued")                                                                         \
     X(VALIDATE, 1, "validating the trajectory")                                                    \
@@ -175,7 +176,8 @@ enum {
     X(SYNC, 4, "flushing it to storage (fsync)")                                                   \
     X(VERIFY, 5, "reading it back")                                                                \
     X(PUBLISH, 6, "replacing the stored trajectory")                                               \
-    X(TAKEOVER, 7, "handing it to the control loop")
+    X(TAKEOVER, 7, "handing it to the control loop")                                               \
+    X(COMMAND, 8, "waiting for the control loop to take the command") /* START, STOP, RESET */
 
 /* clang-format on */
 #define LINK_TYPE_ENUM_(NAME, code, body) LINK_T_##NAME = code,

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import atexit
+import queue
 import shutil
+import signal
 import subprocess
 import threading
 from collections.abc import Iterator
@@ -30,11 +32,14 @@ def harnesses() -> dict[str, Path]:
 _LIVE: set[subprocess.Popen[bytes]] = set()
 
 
-def _drain(proc: subprocess.Popen[bytes]) -> None:
-    """Reads the harness's stderr to its end (a full pipe would block it)."""
+HANG_GUARD_S = 600.0  # waits for the harness's events fail only after this: a hang, not a slow machine
+
+
+def _drain(proc: subprocess.Popen[bytes], lines: queue.Queue[bytes]) -> None:
+    """Reads the harness's stderr to its end (a full pipe would block it), handing on its lines."""
     assert proc.stderr is not None
-    for _ in proc.stderr:
-        pass
+    for raw in proc.stderr:
+        lines.put(raw)
 
 
 @atexit.register
@@ -70,8 +75,21 @@ class Firmware:
                 break
         else:
             raise AssertionError(f"fw_harness exited before it was ready (status {proc.wait()})")
-        threading.Thread(target=_drain, args=(proc,), daemon=True).start()
+        self.lines: queue.Queue[bytes] = queue.Queue()
+        threading.Thread(target=_drain, args=(proc, self.lines), daemon=True).start()
         return self
+
+    def stall(self) -> None:
+        """Stalls the harness's control loop (SIGUSR2); returns once the loop says it is stalled."""
+        assert self.proc is not None
+        self.proc.send_signal(signal.SIGUSR2)
+        while not self.lines.get(timeout=HANG_GUARD_S).startswith(b"fw_harness: loop stalled"):
+            pass
+
+    def resume(self) -> None:
+        """Lets the stalled loop run again."""
+        assert self.proc is not None
+        self.proc.send_signal(signal.SIGUSR2)
 
     def kill(self) -> None:
         if self.proc and self.proc.poll() is None:

@@ -19,7 +19,8 @@
  * "boot" instead keeps the loop in BOOT (drives not up: no image taken over)
  * until SIGUSR1: the test decides when the drives come up, not a clock.
  * SIGUSR2 stalls the loop (no cycle, no snapshot) until the next SIGUSR2: a
- * loop that does not run, for as long as the test needs it. The link
+ * loop that does not run, for as long as the test needs it; it says
+ * "fw_harness: loop stalled" on stderr once it is. The link
  * server's "link: serving" line on stderr says the harness is ready (its
  * signal handlers are set before): the tests wait for it, not for a time.
  * The RT thread is a stand-in for the daemon's control loop: it takes
@@ -80,14 +81,18 @@ static void *rt_loop(void *arg)
     st.state = a->faults ? FW_STATE_FAULT : a->boot ? FW_STATE_BOOT : FW_STATE_IDLE;
     fw_mailbox_rt_set_state(mb, (enum fw_state)st.state);
     uint32_t done = 0, sample = 0;
+    int stalled = 0;
     FILE *log = NULL;
     char path[512] = "";
     const struct timespec tick = {0, 1000000L};
     while (!*a->stop && !fw_mailbox_exit_requested(mb)) {
         if (g_stalled) {
+            if (!stalled) fprintf(stderr, "fw_harness: loop stalled\n"); /* the test waits for this line */
+            stalled = 1;
             nanosleep(&tick, NULL);
             continue;
         }
+        stalled = 0;
         if (st.state == FW_STATE_BOOT && g_drives_up) st.state = FW_STATE_IDLE;
         int idle = st.state == FW_STATE_IDLE || st.state == FW_STATE_FAULT;
         size_t len = 0;

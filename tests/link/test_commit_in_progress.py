@@ -3,7 +3,6 @@ IN_PROGRESS, and gives up only once it stops answering (simulated time; then the
 
 from __future__ import annotations
 
-import signal
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -132,8 +131,6 @@ def test_retransmitted_commits_are_answered_in_progress_while_storing(
     again; the test lets the loop run again only after three such answers, one of them from the wait
     for the loop, then COMMITTED follows."""
     image = trajcsv.encode_image(trajgen.table(2.0), 500)
-    assert firmware.proc is not None
-    proc = firmware.proc
     seen: list[tuple[str, float]] = []
     released: list[bool] = []
 
@@ -141,12 +138,12 @@ def test_retransmitted_commits_are_answered_in_progress_while_storing(
         seen.append((stage, seconds))
         if len(seen) >= 3 and stage == framing.stage_name(lib.LINK_STAGE_TAKEOVER) and not released:
             released.append(True)
-            proc.send_signal(signal.SIGUSR2)  # the loop runs again: it takes the image over
+            firmware.resume()  # the loop runs again: it takes the image over
 
     with ops.session(line.host_path, 115200, retries=200) as c:
         while ops.status(c)["state"] != lib.FW_STATE_IDLE:  # the loop's first snapshot
             pass
-        proc.send_signal(signal.SIGUSR2)
+        firmware.stall()
         c.base_timeout = 0.05  # resend often: every resend during the commit must get IN_PROGRESS
         res = ops.upload(c, image, working=working)
         assert firmware.stored() == image and not res.pending
@@ -157,3 +154,31 @@ def test_retransmitted_commits_are_answered_in_progress_while_storing(
         st = ops.status(c)  # the session goes on normally after the commit
         tid, _ = trajcsv.image_id(image)
         assert st["has_traj"] and st["traj_id"] == tid and st["state"] == lib.FW_STATE_IDLE
+
+
+def test_a_command_is_answered_in_progress_until_the_loop_takes_it(
+    firmware: Firmware, line: Relay, tmp_path: Path
+) -> None:
+    """START with the control loop stalled: the firmware answers each resend IN_PROGRESS (waiting for
+    the loop) instead of giving up after a fixed time; the test lets the loop run after three such
+    answers; START is then answered OK, and the run was started once."""
+    image = trajcsv.encode_image(trajgen.table(0.5), 500)
+    seen: list[dict[str, int]] = []
+
+    def working(fields: dict[str, int]) -> None:
+        seen.append(dict(fields))
+        if len(seen) == 3:
+            firmware.resume()  # the loop runs again and takes the command
+
+    with ops.session(line.host_path, 115200, retries=200) as c:
+        ops.upload(c, image)
+        firmware.stall()
+        c.base_timeout = 0.05
+        c.on_in_progress = working
+        ops.command(c, lib.LINK_T_START, "START")
+        c.on_in_progress = None
+        assert len(seen) >= 3
+        assert {(f["working_type"], f["stage"]) for f in seen} == {(lib.LINK_T_START, lib.LINK_STAGE_COMMAND)}
+        while not ops.log_info(c)[2]:  # the run's end (the harness flies it in a few cycles)
+            pass
+        assert ops.status(c)["run_id"] == 1  # started once, however often START was resent

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import random
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -71,9 +70,8 @@ def _one_kill(
         except LinkError:
             pass  # the firmware was killed under it: expected
 
-    assert fw.proc is not None
     if kind == 3:
-        fw.proc.send_signal(signal.SIGUSR2)  # stall the loop: the commit waits for the takeover
+        fw.stall()  # the commit waits for the loop to take the image over
     th = threading.Thread(target=upload)
     th.start()
     if kind == 0:
