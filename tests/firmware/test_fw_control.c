@@ -203,12 +203,8 @@ static void test_drift_observer(void)
  * reported per joint; a bad inertia leaves tau = u. */
 static void test_joint_decouple(void)
 {
-    ffd_params p;
-    ffd_params_paper(&p);
-    double q[6];
-    paper_initial_q(q);
     ffd_zero_momentum z;
-    CHECK(ffd_zero_momentum_prepare(&p, q, &z) == FFD_OK);
+    CHECK(paper_initial_context(&z) == FFD_OK);
     const double *H = z.joint_inertia, big[3] = {1e9, 1e9, 1e9};
     CHECK(fabs(H[1]) > 0.2 * H[0]); /* the paper's arm is strongly coupled */
     double d[3] = {0.7, -0.4, 0.2}, tau[3], acc[3], Hinv[9], cond;

@@ -49,12 +49,8 @@ int main(void)
     CHECK(fw_joint_damping(kp, kd, -1.0, FW_JOINT_ZETA_MIN) == kd);
     CHECK(fw_joint_damping(kp, kd, 0.0, FW_JOINT_ZETA_MIN) == kd);
     /* On the arm itself: the inertia of each joint at the paper's start is what sets the gain. */
-    ffd_params p;
-    ffd_params_paper(&p);
-    double q[6];
-    paper_initial_q(q);
     ffd_zero_momentum z;
-    CHECK(ffd_zero_momentum_prepare(&p, q, &z) == FFD_OK);
+    CHECK(paper_initial_context(&z) == FFD_OK);
     for (int j = 0; j < 3; j++) {
         double H = z.joint_inertia[4 * j], k = fw_joint_damping(kp, kd, H, FW_JOINT_ZETA_MIN);
         CHECK(overshoot(H, kp, k) <= 0.05);
