@@ -7,6 +7,7 @@ import json
 import os
 import random
 import signal
+import socket
 import struct
 import sys
 import time
@@ -17,7 +18,7 @@ from types import FrameType
 from typing import Any
 
 from hil import fwconf, plant
-from hil.canbus import Port, RawPort, open_port
+from hil.canbus import CAN_EFF_FLAG, CAN_RTR_FLAG, Port, RawPort, open_port
 from hil.disturb import Disturbances
 from hil.vision import VisionSystem
 from host._shared import ffi, lib
@@ -48,6 +49,7 @@ HOLD_COMMAND = "command"  # the rig's answer to a hold when it sent a link comma
 # SDO responses (the loss model is that of the PDOs and the heartbeats, docs/hil.md)
 UNLOST_FUNCTIONS = (0x080, 0x580)
 MAX_TICK_FRAMES = 256  # frames of one firmware tick the plant takes at most (the firmware sends <= 24)
+ALL_DATA_FRAMES = struct.pack("=II", 0, CAN_EFF_FLAG | CAN_RTR_FLAG)  # can_filter: id 0, mask EFF|RTR
 
 
 def tick_digest(ids: list[int]) -> int:
@@ -201,6 +203,11 @@ class Sim:
         self.pinned_cpu: int | None = None
         if spec.lockstep and self.raw is None:
             raise ValueError("lockstep needs the raw CAN port (port_kind raw)")
+        if spec.lockstep and port is None:
+            # every standard data frame: the tick end counts every frame the firmware sent, so the
+            # plant must see them all, whatever ids the firmware uses (the drives ignore the others)
+            assert self.raw is not None
+            self.raw.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, ALL_DATA_FRAMES)
 
     def lose(self) -> bool:
         p = self.dist.frame_loss
