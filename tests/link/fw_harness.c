@@ -228,6 +228,11 @@ int main(int argc, char **argv)
         perror("pthread_create");
         return 1;
     }
+    /* The link server starts once the loop has published its first snapshot: before that the status
+     * reads as a daemon booting, and a test that uploaded then would see a loop that takes nothing. */
+    const struct timespec ms = {0, 1000000L};
+    for (struct fw_status first; fw_mailbox_status(&g_mb, &first), first.cycles == 0 && !g_stop;)
+        nanosleep(&ms, NULL);
     /* the link thread is the main thread here */
     int rc = link_server_run(argv[1], &g_mb, argv[2]);
     fw_mailbox_request_exit(&g_mb);
