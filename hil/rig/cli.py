@@ -112,6 +112,14 @@ def groups(a: argparse.Namespace, runs: list[RunDef]) -> list[Group]:
     return out + ([Group("lockstep", ls, a.parallel, 0, LOCKSTEP_HOST_NICE if both else None)] if ls else [])
 
 
+def shares(out: Path) -> list[str]:
+    """The guest's writable shares: the build dir (the firmware's and the plant's builds, the default)
+    and --out when it lies elsewhere (the guest sees the host read-only and /tmp as its own tmpfs)."""
+    build = REPO / "build"
+    out = out.resolve()
+    return [] if out.is_relative_to(build) else ["--rw", str(build), "--rw", str(out)]
+
+
 def fly_command(a: argparse.Namespace, g: Group) -> list[str]:
     """The fly step of a group on vcan: one run-on-vcan invocation, its timeout the runs' budget."""
     cmd = [str(REPO / "hil" / "vm" / "run-on-vcan")] + ([f"--{a.mode}"] if a.mode else [])
@@ -119,6 +127,7 @@ def fly_command(a: argparse.Namespace, g: Group) -> list[str]:
         cmd += ["--iface", f"vcan{g.slot_base}"]
     if g.name == "realtime":
         cmd += ["--smp", "1"]  # one vCPU: the firmware's and the plant's wake-ups on one guest clock
+    cmd += shares(Path(a.out))
     if "RUN_ON_VCAN_TIMEOUT" not in os.environ:
         dil = a.dilation if a.dilation is not None else max(DILATION.values())
         cmd += ["--timeout", f"{BOOT_BUDGET_S + fly_budget_s(g.runs, dil, g.parallel):.0f}"]

@@ -187,6 +187,17 @@ def test_selecting_runs_and_the_fly_command() -> None:
     assert g.nice is None and "--iface" not in cmd  # alone: no host priorities, the default bus
 
 
+def test_an_out_dir_outside_the_build_dir_is_shared_into_the_guest(tmp_path: Path) -> None:
+    """The guest sees the host read-only and /tmp as its own tmpfs: --out elsewhere must be a writable
+    share beside the build dir (run-on-vcan's --rw replaces its default), or the fly step finds nothing."""
+    a = cli.parser().parse_args(["all", "--only", "nominal-2", "--out", str(tmp_path / "rig")])
+    cmd = cli.fly_command(a, cli.groups(a, cli.select_runs(a))[0])
+    rw = [cmd[i + 1] for i, c in enumerate(cmd[: cmd.index("--")]) if c == "--rw"]
+    assert rw == [str(REPO / "build"), str((tmp_path / "rig").resolve())]
+    b = cli.parser().parse_args(["all", "--only", "nominal-2"])
+    assert "--rw" not in cli.fly_command(b, cli.groups(b, cli.select_runs(b))[0])  # the default share
+
+
 def test_the_realtime_flight_flies_in_a_guest_of_its_own_ahead_of_the_lockstep_ones() -> None:
     a = cli.parser().parse_args(["all"])
     sel = cli.select_runs(a)
