@@ -121,6 +121,8 @@ static void begin_checks(struct fw_core *c, uint64_t now)
     for (int j = 0; j < FW_NJ; j++) {
         memset(&c->drive[j].sdo, 0, sizeof c->drive[j].sdo); /* a stale transfer's answer is ignored */
         c->drive[j].check = FW_CHECK_MODE;
+        c->drive[j].check_tries = 0;
+        c->drive[j].check_again = 0;
         check_request(c, j, now);
     }
 }
@@ -156,6 +158,7 @@ static void check_result(struct fw_core *c, int j, enum co_sdo_result r, uint64_
         }
     }
     d->check++;
+    d->check_tries = 0;
     if (d->check != FW_CHECK_DONE) check_request(c, j, now);
 }
 
@@ -168,16 +171,26 @@ static void check_frame(struct fw_core *c, int j, const struct fw_can_frame *f, 
     if (r != CO_SDO_BUSY && c->state == FW_STATE_ENABLING) check_result(c, j, r, now);
 }
 
-/* ENABLING: no answer within the SDO timeout ends the transfer with an abort (latched). */
+/* ENABLING: no answer within the SDO timeout aborts the transfer; it is tried CO_BOOT_SDO_TRIES times,
+ * as in the boot-up (the abort goes out this cycle, the request again the next), then latched. */
 static void check_timeouts(struct fw_core *c, uint64_t now)
 {
     for (int j = 0; j < FW_NJ; j++) {
         struct fw_drive *d = &c->drive[j];
         int have_tx = 0;
         if (d->check == FW_CHECK_DONE) continue;
+        if (d->check_again) {
+            d->check_again = 0;
+            check_request(c, j, now);
+            continue;
+        }
         enum co_sdo_result r = co_sdo_tick(&d->sdo, now, &d->sdo_tx, &have_tx);
         d->sdo_tx_due |= have_tx;
-        if (r == CO_SDO_ABORTED) check_result(c, j, r, now);
+        if (r != CO_SDO_ABORTED) continue;
+        if (++d->check_tries < CO_BOOT_SDO_TRIES)
+            d->check_again = 1;
+        else
+            check_result(c, j, r, now);
     }
 }
 

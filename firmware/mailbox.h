@@ -26,7 +26,8 @@
  *    fw_mailbox_traj_spare() returns NULL (errno EBUSY) unless the RT loop is
  *    idle or faulted, and the RT loop only takes a new image over while idle.
  *  - The link thread returns from link_server_run() soon (< 200 ms) after
- *    fw_mailbox_exit_requested() becomes 1.
+ *    fw_mailbox_exit_requested() becomes 1, except that a commit already being
+ *    stored is finished first (a trajectory is never left half written).
  */
 
 #define FW_VERSION "ovf-fw 0.1.0"

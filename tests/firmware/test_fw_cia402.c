@@ -226,7 +226,7 @@ static struct fw_can_frame *sdo_answer(uint32_t node)
 }
 
 /* Before enable, by SDO: 0x6061 must be 10 (CST), 0x6076 the configured rated torque; a drive that
- * does not answer aborts the check after the SDO timeout. Nothing but Disable voltage is sent. */
+ * does not answer aborts the check after CO_BOOT_SDO_TRIES SDO timeouts. Nothing but Disable voltage is sent. */
 static void test_checks_before_enable(void)
 {
     for (int variant = 0; variant < 3; variant++) {
@@ -237,7 +237,7 @@ static void test_checks_before_enable(void)
         if (variant == 1) s.cfg.joint[0].rated_torque_mNm = 120.0; /* the drive says 100 */
         sim_command(&s, FW_CMD_START);
         int k, enabled = 0;
-        for (k = 0; k < 100 && !s.core.faults && s.core.state != FW_STATE_RUNNING; k++) {
+        for (k = 0; k < 400 && !s.core.faults && s.core.state != FW_STATE_RUNNING; k++) {
             struct fw_can_frame *a = sdo_answer(2);
             if (variant == 0 && a && a->data[1] == 0x61 && a->data[2] == 0x60) a->data[4] = 8; /* 0x6061 = CSP */
             if (variant == 2)
@@ -256,7 +256,8 @@ static void test_checks_before_enable(void)
             CHECK(s.core.first_fault == FW_FAULT_DRIVE_CONFIG && s.core.fault_node == 1 && s.core.fault_code == 100);
         if (variant == 2) {
             CHECK(s.core.first_fault == FW_FAULT_DRIVE_MODE && s.core.fault_node == 3);
-            CHECK(s.core.fault_code == CO_SDO_ABORT_TIMEOUT && k == 51); /* 100 ms SDO timeout */
+            /* 3 tries of the 100 ms SDO timeout (50 cycles each, the next request a cycle after the abort) */
+            CHECK(s.core.fault_code == CO_SDO_ABORT_TIMEOUT && k == 153);
         }
         printf("check before enable (%s): fault %s node %u code 0x%x after %d cycles\n",
                variant == 0   ? "0x6061 = 8"
@@ -265,6 +266,29 @@ static void test_checks_before_enable(void)
                fw_fault_name(s.core.first_fault), s.core.fault_node, s.core.fault_code, k);
         sim_free(&s);
     }
+}
+
+/* One lost SDO answer before enable is tried again, not a fault: the drive is enabled and runs. */
+static void test_check_answer_lost_once(void)
+{
+    CHECK(sim_init(&s) == 0);
+    const double d[3] = {0.05, 0.0, 0.0};
+    CHECK(sim_make_traj(&s, 2.0, d) == 0);
+    CHECK(sim_run_until(&s, FW_STATE_IDLE, 2000) >= 0);
+    sim_command(&s, FW_CMD_START);
+    int lost = 0, k;
+    for (k = 0; k < 400 && !s.core.faults && s.core.state != FW_STATE_RUNNING; k++) {
+        struct fw_can_frame *a = sdo_answer(3);
+        if (a && !lost) {
+            a->id = 0x7FF; /* node 3's first answer never arrives */
+            lost = 1;
+        }
+        sim_step(&s);
+    }
+    CHECK(lost && s.core.faults == 0 && s.core.state == FW_STATE_RUNNING);
+    CHECK(k > 51); /* it waited for the SDO timeout (50 cycles) before the request went out again */
+    printf("check before enable, one answer lost: RUNNING after %d cycles\n", k);
+    sim_free(&s);
 }
 
 static void test_drive_leaves_operation(void)
@@ -310,5 +334,6 @@ int main(void)
     test_sync_counter();
     test_drive_not_in_torque_mode();
     test_checks_before_enable();
+    test_check_answer_lost_once();
     return CTEST_END("test_fw_cia402");
 }
