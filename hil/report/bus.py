@@ -71,8 +71,10 @@ def sync_latency(run_dir: Path) -> dict[str, Any]:
     ix, tr = load_truth(run_dir)
     sim = load_sim(run_dir)
     pw = float(sim["period_s"]) * float(sim["dilation"])
-    k = tr[:, ix["k"]]
-    arrival = tr[:, ix["wall_lag"]] + (k - k[0]) * pw
+    # the plant's wall_lag is the arrival against its device clock tdev (hil/sim.py on_sync), which
+    # follows the periods its drives counted: the arrival itself is the lag plus tdev's wall time
+    tdev = tr[:, ix["tdev"]]
+    arrival = tr[:, ix["wall_lag"]] + (tdev - tdev[0]) * float(sim["dilation"])
     if len(arrival) < 2:
         return {"error": "fewer than two SYNCs recorded"}
     rel = arrival - arrival[0]
@@ -101,15 +103,20 @@ def sync_latency(run_dir: Path) -> dict[str, Any]:
 
 
 def judge_realtime(entry: dict[str, Any], rd: Path) -> None:
-    """The real-time flight is graded on an idle machine only: a skipped tick sends no SYNC, and the
-    plant then no longer flies the firmware's physics. Under load it is reported as degraded."""
+    """The real-time flight, already judged as a tracking run. A skipped tick costs latency, not wrong
+    physics (the SYNC counter advances the plant by the periods that passed, checked in sync_counter),
+    so a flight with overruns that meets the criteria passes, its overruns reported. One that misses
+    them after overruns is reported as degraded, not failed: the machine did not keep the period, and
+    the late torques are its doing as much as the firmware's. Without overruns a miss is a failure."""
     entry["latency"] = sync_latency(rd)
     skipped = entry["latency"].get("skipped_ticks", 0)
-    if entry["overruns_in_run"] or entry["overruns"] or skipped:
-        entry["realtime"] = (
-            f"degraded: {entry['overruns']} overruns ({entry['overruns_in_run']} in the run), "
-            f"{skipped} ticks without SYNC: the machine did not keep the period; not graded"
-        )
-        entry["ok"] = not entry["error"]
-    else:
+    missed = (
+        f"{entry['overruns']} overruns ({entry['overruns_in_run']} in the run), {skipped} ticks without SYNC"
+    )
+    if not (entry["overruns_in_run"] or entry["overruns"] or skipped):
         entry["realtime"] = "graded: no overruns"
+    elif entry.get("ok"):
+        entry["realtime"] = f"graded: {missed}, within the criteria"
+    else:
+        entry["realtime"] = f"degraded: {missed}: the machine did not keep the period; not graded"
+        entry["ok"] = not entry["error"]

@@ -22,7 +22,7 @@ CRITERIA = {
     "clearance_applies_to": "every tracking run",
     "drills": "quick stop / zero torque within bound_cycles, stays safe, expected fault; invalid if a fault "
     "latched before the injection",
-    "realtime": "graded as a tracking run without overruns, else reported as degraded",
+    "realtime": "graded as a tracking run; a miss after overruns is reported as degraded",
     "reproducibility": "a run flown beside CPU hogs logs byte for byte what its twin logged",
     "sync_counter": "the plant advanced on each SYNC by the periods its drives counted (CiA 301 counter)",
     "can_log": "every run's bus in candump -L format (can.log) with NMT, SYNC, RPDO and TPDO frames and "

@@ -117,7 +117,8 @@ def test_sync_latency_from_the_plants_arrival_times(tmp_path: Path) -> None:
     rows, t = [], 0.0
     for k in range(1, 41):
         t = (k - 1 + (1 if k > skip else 0)) * pw + late.get(k, 0.0)
-        rows.append({"k": float(k), "wall_lag": t - (k - 1) * pw})
+        # no SYNC counter: the plant's device clock takes one period per SYNC
+        rows.append({"k": float(k), "tdev": (k - 1) * 0.01, "wall_lag": t - (k - 1) * pw})
     write_truth(tmp_path, rows, k_inj=1)
     sim = json.loads((tmp_path / "sim.json").read_text()) | {"dilation": 4.0}
     (tmp_path / "sim.json").write_text(json.dumps(sim))
@@ -129,11 +130,12 @@ def test_sync_latency_from_the_plants_arrival_times(tmp_path: Path) -> None:
 
 def counted_run(tmp: Path, steps: list[int], overflow: int = 240, pw: float = 0.04) -> dict[str, Any]:
     """A real-time run whose SYNC k advanced the plant steps[k - 1] periods, each SYNC arriving on time
-    (the firmware's tick n at n pw; wall_lag is the arrival against k - 1 periods)."""
+    (the firmware's tick n at n pw; the plant's device clock tdev follows the counted periods, and
+    wall_lag is the arrival against it, as hil/sim.py records them)."""
     rows, n = [], 0
     for k, step in enumerate(steps, start=1):
         n += step
-        rows.append({"k": float(k), "t": n * 0.01, "wall_lag": (n - k) * pw})
+        rows.append({"k": float(k), "t": n * 0.01, "tdev": n * 0.01, "wall_lag": 0.0})
     write_truth(tmp, rows, k_inj=1)
     jumps = [s for s in steps if s > 1]
     sim: dict[str, Any] = json.loads((tmp / "sim.json").read_text()) | {
@@ -178,6 +180,27 @@ def test_sync_latency_takes_the_skipped_ticks_from_the_counter(tmp_path: Path) -
     # from arrival times alone the late SYNC looks like a skipped tick, and every later one a period late
     alone = bus.sync_latency(tmp_path)
     assert alone["skipped_ticks_from"] == "SYNC arrival times" and alone["median_ms"] == pytest.approx(40.0)
+
+
+def test_a_real_time_flight_with_overruns_is_graded_and_degraded_only_when_it_misses(tmp_path: Path) -> None:
+    """A skipped tick costs latency, not physics: overruns and the criteria met pass (the overruns
+    reported); overruns and a miss are the machine's (degraded, not failed); no overruns and a miss fail."""
+    counted_run(tmp_path, [1] * 19 + [2] + [1] * 20)
+    for overruns, judged_ok, ok, verdict in (
+        (1, True, True, "graded: 1 overruns"),
+        (1, False, True, "degraded: 1 overruns"),
+        (0, False, False, "graded: no overruns"),
+    ):
+        e: dict[str, Any] = {
+            "overruns": overruns,
+            "overruns_in_run": overruns,
+            "ok": judged_ok,
+            "error": None,
+        }
+        if overruns == 0:
+            counted_run(tmp_path, [1] * 40)  # no tick skipped either
+        bus.judge_realtime(e, tmp_path)
+        assert e["ok"] is ok and e["realtime"].startswith(verdict), e["realtime"]
 
 
 CANDUMP_LINES = [
