@@ -83,10 +83,10 @@ struct fw_drive {
     struct cia402_drive cia;
     struct co_sdo_client sdo; /* the checks before enable (docs/can.md section 7) */
     uint8_t sdo_buf[4];
-    int check;      /* next object to check before enable, FW_CHECK_DONE when passed */
+    int check;       /* next object to check before enable, FW_CHECK_DONE when passed */
     int check_tries; /* transfers of that check that timed out (a lost frame is not a failure) */
     int check_again; /* the timed-out check's request goes out next cycle, after its abort */
-    int sdo_tx_due; /* sdo_tx goes out with this cycle's frames */
+    int sdo_tx_due;  /* sdo_tx goes out with this cycle's frames */
     struct fw_can_frame sdo_tx;
     struct co_boot_plan plan; /* the boot-up's steps (boot.h): identity, configuration, read-back */
     struct co_boot boot;
