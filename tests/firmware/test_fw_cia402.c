@@ -180,12 +180,18 @@ static void csp_drive_2(void)
         if (s.pending[i].id == s.cfg.joint[1].tpdo_cob_id) s.pending[i].data[1] &= (uint8_t)~0x10u;
 }
 
-static void test_drive_not_in_torque_mode(void)
+/* Booted to IDLE with a 2 s gripper move of 5 cm in x stored: where each check before enable starts. */
+static void start_with_a_small_move(void)
 {
     CHECK(sim_init(&s) == 0);
     const double d[3] = {0.05, 0.0, 0.0};
     CHECK(sim_make_traj(&s, 2.0, d) == 0);
     CHECK(sim_run_until(&s, FW_STATE_IDLE, 2000) >= 0);
+}
+
+static void test_drive_not_in_torque_mode(void)
+{
+    start_with_a_small_move();
     /* at enable: never RUNNING, no torque ever sent; the fault names the drive */
     sim_command(&s, FW_CMD_START);
     int k, torque = 0;
@@ -230,10 +236,7 @@ static struct fw_can_frame *sdo_answer(uint32_t node)
 static void test_checks_before_enable(void)
 {
     for (int variant = 0; variant < 3; variant++) {
-        CHECK(sim_init(&s) == 0);
-        const double d[3] = {0.05, 0.0, 0.0};
-        CHECK(sim_make_traj(&s, 2.0, d) == 0);
-        CHECK(sim_run_until(&s, FW_STATE_IDLE, 2000) >= 0);
+        start_with_a_small_move();
         if (variant == 1) s.cfg.joint[0].rated_torque_mNm = 120.0; /* the drive says 100 */
         sim_command(&s, FW_CMD_START);
         int k, enabled = 0;
@@ -271,10 +274,7 @@ static void test_checks_before_enable(void)
 /* One lost SDO answer before enable is tried again, not a fault: the drive is enabled and runs. */
 static void test_check_answer_lost_once(void)
 {
-    CHECK(sim_init(&s) == 0);
-    const double d[3] = {0.05, 0.0, 0.0};
-    CHECK(sim_make_traj(&s, 2.0, d) == 0);
-    CHECK(sim_run_until(&s, FW_STATE_IDLE, 2000) >= 0);
+    start_with_a_small_move();
     sim_command(&s, FW_CMD_START);
     int lost = 0, k;
     for (k = 0; k < 400 && !s.core.faults && s.core.state != FW_STATE_RUNNING; k++) {
