@@ -16,11 +16,12 @@ from host.link.errors import NoAnswerError
 from link import trajgen
 from link.conftest import Firmware
 from link.relay import Relay
+from link.simclock import SimClockLine
 
 SHA = bytes(range(32))
 
 
-class SimCommit:
+class SimCommit(SimClockLine):
     """A firmware in simulated time that stores a commit for `work_s` seconds: the COMMIT and every
     retransmission of it meanwhile are answered IN_PROGRESS (the stage advancing), then COMMITTED is
     sent by itself (and answers every later retransmission). It dies at `dies_at` s if given: silent
@@ -29,9 +30,8 @@ class SimCommit:
     def __init__(self, work_s: float, dies_at: float | None = None, lose_final: bool = False) -> None:
         self.work_s, self.dies_at, self.lose_final = work_s, dies_at, lose_final
         self.port, self.baud, self.latency = "sim", 921600, 0.002
-        self.now = 0.0
+        super().__init__()
         self.dec = framing.Decoder()
-        self.down: list[tuple[float, bytes]] = []
         self.commit_at: float | None = None
         self.commit_seq = 0
         self.commits_received = 0
@@ -76,15 +76,6 @@ class SimCommit:
                 raise AssertionError(f"unexpected request {r.name}")
             self.down.append((self.now + self.latency, reply))
             self.down.sort(key=lambda d: d[0])
-
-    def read(self, timeout: float) -> bytes:
-        ready = [d for d in self.down if d[0] <= self.now + timeout]
-        if not ready:
-            self.now += timeout
-            return b""
-        self.now = max(self.now, ready[0][0])
-        self.down.remove(ready[0])
-        return ready[0][1]
 
 
 def _client(line: SimCommit, monkeypatch: pytest.MonkeyPatch, retries: int) -> Client:

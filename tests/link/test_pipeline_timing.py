@@ -13,9 +13,10 @@ from host._shared import lib
 from host.link import client as client_mod
 from host.link import framing, ops
 from host.link.client import Client
+from link.simclock import SimClockLine
 
 
-class SimLine:
+class SimLine(SimClockLine):
     """A full-duplex line at `baud` (10 bits a byte) to a firmware that answers every request the
     moment it arrives, in sequence order like link_session (a repeat gets the cached last reply, a
     gap a RESYNC), and serves LOG_READ from `log`; the clock advances only as the host waits."""
@@ -23,10 +24,9 @@ class SimLine:
     def __init__(self, baud: int, log: bytes, stall_at: int = -1, stall_s: float = 0.0) -> None:
         self.baud, self.log, self.port = baud, log, "sim"
         self.stall_at, self.stall_s, self.replies = stall_at, stall_s, 0  # one pause of the firmware
-        self.now = 0.0
+        super().__init__()
         self.up_free = self.down_free = 0.0
         self.dec = framing.Decoder()
-        self.down: list[tuple[float, bytes]] = []  # (time the reply's last byte arrives, bytes)
         self.expected: int | None = None
         self.cached = b""
         self.frames_sent = 0
@@ -67,15 +67,6 @@ class SimLine:
             begin = max(self.up_free, self.down_free)
             self.down_free = begin + self._t(len(reply))
             self.down.append((self.down_free, reply))
-
-    def read(self, timeout: float) -> bytes:
-        ready = [d for d in self.down if d[0] <= self.now + timeout]
-        if not ready:
-            self.now += timeout
-            return b""
-        self.now = max(self.now, ready[0][0])
-        self.down.remove(ready[0])
-        return ready[0][1]
 
 
 @pytest.mark.parametrize("baud", [115200, 921600])
