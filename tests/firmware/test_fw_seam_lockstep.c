@@ -88,21 +88,36 @@ static void test_refused_off_virtual_can(void)
     CHECK(s.lockstep == 0);
 }
 
-static void test_ticks_follow_the_releases(void)
+/* A lockstep seam at 100 Hz whose bus is a socket pair (the simulator's end: sim_can) and whose
+ * vision socket the simulator reaches from sim_udp. */
+static void open_lockstep_seam(struct fw_seam *s)
 {
     int sv[2];
     CHECK(socketpair(AF_UNIX, SOCK_DGRAM, 0, sv) == 0);
     sim_can = sv[1];
-    struct fw_seam s;
-    memset(&s, 0, sizeof s);
-    s.can_fd = sv[0];
-    CHECK(fw_seam_udp_open(&s, "127.0.0.1", 0, "0.0.0.0", 0) == 0);
+    memset(s, 0, sizeof *s);
+    s->can_fd = sv[0];
+    CHECK(fw_seam_udp_open(s, "127.0.0.1", 0, "0.0.0.0", 0) == 0);
     socklen_t sl = sizeof fw_udp;
-    CHECK(getsockname(s.udp_fd, (struct sockaddr *)&fw_udp, &sl) == 0);
+    CHECK(getsockname(s->udp_fd, (struct sockaddr *)&fw_udp, &sl) == 0);
     sim_udp = socket(AF_INET, SOCK_DGRAM, 0);
     CHECK(sim_udp >= 0);
-    s.lockstep = 1; /* what fw_seam_lockstep_enable sets on a vcan interface */
-    CHECK(fw_seam_clock_start(&s, 100, 1.0) == 0);
+    s->lockstep = 1; /* what fw_seam_lockstep_enable sets on a vcan interface */
+    CHECK(fw_seam_clock_start(s, 100, 1.0) == 0);
+}
+
+/* The simulator's ends, after the seam's close (which sends the last tick end to sim_can). */
+static void close_sim_ends(void)
+{
+    (void)close(sim_can);
+    (void)close(sim_udp);
+    sim_can = sim_udp = -1;
+}
+
+static void test_ticks_follow_the_releases(void)
+{
+    struct fw_seam s;
+    open_lockstep_seam(&s);
     struct fw_can_frame f[8];
     struct fw_dgram g[4];
     uint64_t now = 0;
@@ -174,29 +189,20 @@ static void test_ticks_follow_the_releases(void)
     CHECK(cf.can_id == 0x201);
     fw_seam_close(&s);
     expect_tick_end(6, 1, fw_seam_lockstep_digest(0, 0x201));
-    (void)close(sim_can);
-    (void)close(sim_udp);
+    close_sim_ends();
 }
 
 static void test_a_release_for_the_wrong_tick_fails_the_clock(void)
 {
-    int sv[2];
-    CHECK(socketpair(AF_UNIX, SOCK_DGRAM, 0, sv) == 0);
-    sim_can = sv[1];
     struct fw_seam s;
-    memset(&s, 0, sizeof s);
-    s.can_fd = sv[0];
-    CHECK(fw_seam_udp_open(&s, "127.0.0.1", 0, "0.0.0.0", 0) == 0);
-    s.lockstep = 1;
-    CHECK(fw_seam_clock_start(&s, 100, 1.0) == 0);
+    open_lockstep_seam(&s);
     uint64_t now = 0;
     CHECK(tick(&s, &now) == 0);
     send_release(9, 0, 0, 0);
     CHECK(tick(&s, &now) == -1);
     expect_tick_end(1, 0, 0);
     fw_seam_close(&s);
-    (void)close(sim_can);
-    (void)close(sim_udp);
+    close_sim_ends();
 }
 
 int main(void)
