@@ -19,6 +19,7 @@ REPO = Path(__file__).resolve().parents[2]
 EDS = REPO / "drives" / "ovf-drive.eds"
 FW_CONF = REPO / "firmware" / "ovf-fw.conf"
 _channels = itertools.count()
+QUIET_S = 0.05  # frames(): the bus is quiet after this long without a frame
 
 
 def wait_until(cond: Callable[[], bool], timeout: float = 10.0) -> bool:
@@ -55,10 +56,15 @@ class Rig:
         self.master.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
 
     def frames(self, timeout: float = 0.2) -> list[tuple[int, bytes]]:
-        out = []
-        while (m := self.master.recv(timeout)) is not None:
+        """Every frame until the bus has been quiet for QUIET_S (the first awaited up to timeout s).
+        Heartbeats are returned but do not count as traffic: a producer time near QUIET_S (e.g.
+        0x1017 = 50 ms) would otherwise keep the bus from ever being quiet."""
+        out: list[tuple[int, bytes]] = []
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0 and (m := self.master.recv(left)) is not None:
             out.append((m.arbitration_id, bytes(m.data)))
-            timeout = 0.05
+            if not 0x701 <= m.arbitration_id <= 0x77F:
+                deadline = time.monotonic() + QUIET_S
         self.log.extend(out)
         return out
 
