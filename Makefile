@@ -91,8 +91,11 @@ format:
 	$(VENV)/bin/ruff format host hil campaign tests
 
 # pytest runs beside other targets (make test): everything its tests build is built before it starts.
-test-py: host link-harness
-	$(VENV)/bin/pytest
+# PYTEST_JOBS worker processes (pytest-xdist) take the tests as they free up: most of the tests' time is
+# spent waiting on a pty, a bus or a child process, not on a CPU.
+PYTEST_JOBS ?= 3
+test-py: host link-harness $(CAMPAIGN_BIN)
+	$(VENV)/bin/pytest -n $(PYTEST_JOBS) --dist worksteal
 
 bench: $(BENCHES)
 
