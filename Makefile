@@ -17,8 +17,11 @@ VENV         ?= .venv
 PY           := $(VENV)/bin/python
 
 WARN         := -std=c11 -Wall -Wextra -Werror -Wshadow -Wdouble-promotion -Wstrict-prototypes
+# Every compile writes the headers it read beside its output (x.o -> x.d, a test program -> NAME.d);
+# the end of this file reads them back, so editing a header rebuilds what includes it.
+DEPFLAGS     := -MMD -MP
 # 64-bit off_t on 32-bit ARM too (telemetry logs and trajectories are sized with stat()).
-CFLAGS_BASE  := $(WARN) -O2 -g -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE -D_FILE_OFFSET_BITS=64
+CFLAGS_BASE  := $(WARN) $(DEPFLAGS) -O2 -g -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE -D_FILE_OFFSET_BITS=64
 NATIVE_CFLAGS := $(CFLAGS_BASE) -fPIC
 # ATSAMA5D36: Cortex-A5 with NEON/VFPv4, hard float ABI. Static, so the same
 # binary runs on the board, under qemu-arm on a PC and inside the HIL guest.
@@ -30,18 +33,38 @@ C_TESTS      :=
 BENCHES      :=
 TEST_GUEST   :=
 
-# $(eval $(call c_test,NAME,SOURCES,FLAGS,LIBS)): the C unit test NAME, appended to C_TESTS and
-# built as $(NATIVE)/tests/NAME and $(ARM)/tests/NAME from SOURCES (its .c files are compiled,
-# every file is a prerequisite) with FLAGS, linked with LIBS named inside each build tree
-# (e.g. libffd.a for $(NATIVE)/libffd.a and $(ARM)/libffd.a).
+# $(eval $(call c_objs,TREE,COMPILE,SRCDIR,OBJDIR)): TREE/OBJDIR/NAME.o from SRCDIR/NAME.c with COMPILE
+# (the compiler and its flags).
+define c_objs
+$(1)/$(4)/%.o: $(3)/%.c
+	@mkdir -p $$(@D)
+	$(2) -c $$< -o $$@
+endef
+
+# $(eval $(call c_lib,SRCDIR,OBJDIR,LIB,SOURCES,FLAGS)): SOURCES (files of SRCDIR) compiled with FLAGS
+# into the archive LIB, named inside each build tree ($(NATIVE)/LIB and $(ARM)/LIB, objects in OBJDIR);
+# every other file of SRCDIR compiles the same way into OBJDIR.
+define c_lib
+$(call c_objs,$$(NATIVE),$$(CC) $$(NATIVE_CFLAGS) $(5),$(1),$(2))
+$(call c_objs,$$(ARM),$$(ARM_CC) $$(ARM_CFLAGS) $(5),$(1),$(2))
+$$(NATIVE)/$(3): $$(patsubst $(1)/%.c,$$(NATIVE)/$(2)/%.o,$(4))
+	rm -f $$@ && ar rcs $$@ $$^
+$$(ARM)/$(3): $$(patsubst $(1)/%.c,$$(ARM)/$(2)/%.o,$(4))
+	rm -f $$@ && $$(CROSS_COMPILE)ar rcs $$@ $$^
+endef
+
+# $(eval $(call c_test,NAME,SOURCE,FLAGS,LIBS)): the C unit test NAME, appended to C_TESTS and
+# built as $(NATIVE)/tests/NAME and $(ARM)/tests/NAME from its one .c file SOURCE with FLAGS, linked
+# with LIBS named inside each build tree (e.g. libffd.a for $(NATIVE)/libffd.a and $(ARM)/libffd.a).
 define c_test
+$(if $(word 2,$(2)),$(error c_test $(1): one source file, not "$(2)"))
 C_TESTS += $(1)
 $$(NATIVE)/tests/$(1): $(2) $$(addprefix $$(NATIVE)/,$(4))
 	@mkdir -p $$(@D)
-	$$(CC) $$(NATIVE_CFLAGS) $(3) $$(filter %.c,$(2)) $$(addprefix $$(NATIVE)/,$(4)) $$(LDLIBS) -o $$@
+	$$(CC) $$(NATIVE_CFLAGS) $(3) $(2) $$(addprefix $$(NATIVE)/,$(4)) $$(LDLIBS) -o $$@
 $$(ARM)/tests/$(1): $(2) $$(addprefix $$(ARM)/,$(4))
 	@mkdir -p $$(@D)
-	$$(ARM_CC) $$(ARM_CFLAGS) $(3) $$(filter %.c,$(2)) $$(addprefix $$(ARM)/,$(4)) $$(ARM_LDFLAGS) $$(LDLIBS) -o $$@
+	$$(ARM_CC) $$(ARM_CFLAGS) $(3) $(2) $$(addprefix $$(ARM)/,$(4)) $$(ARM_LDFLAGS) $$(LDLIBS) -o $$@
 endef
 
 .PHONY: all host firmware test test-checks test-busy hil-busy test-c test-c-native test-c-arm test-py lint format bench hil demo clean
@@ -101,3 +124,6 @@ bench: $(BENCHES)
 
 clean:
 	rm -rf $(BUILD) host/_shared*.so
+
+# The header dependencies of the last builds (DEPFLAGS).
+-include $(shell find $(NATIVE) $(ARM) $(FUZZ_DIR) -name 'corpus-*' -prune -o -name '*.d' -type f -print 2>/dev/null)

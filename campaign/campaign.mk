@@ -1,15 +1,13 @@
 # campaign.mk - the Monte Carlo campaign (campaign/): the plant's truth tests, the native driver, `make campaign`, its bench and CI check.
 # (campaign/ sorts before firmware/ and hil/: their libraries are named by path, their variables are not set yet.)
-$(eval $(call c_test,test_mismatch,tests/campaign/test_mismatch.c tests/ctest.h hil/plant/mismatch.h hil/plant/plant.h,-Ishared -Ihil/plant -Itests,hil/plant/libhilplant.a libffd.a))
+$(eval $(call c_test,test_mismatch,tests/campaign/test_mismatch.c,-Ishared -Ihil/plant -Itests,hil/plant/libhilplant.a libffd.a))
 
 # The native driver: the firmware's own core (libfw.a, unchanged) against the plant and its drives.
 CAMPAIGN_BIN := $(NATIVE)/campaign/campaign-run
 CAMPAIGN_SRC := campaign/run.c campaign/main.c
 CAMPAIGN_LIBS := $(NATIVE)/firmware/libfw.a $(NATIVE)/hil/plant/libhilplant.a $(NATIVE)/libffd.a
 
-$(NATIVE)/campaign/%.o: campaign/%.c campaign/campaign.h $(wildcard firmware/*.h) $(wildcard hil/plant/*.h) shared/ffd.h
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -Ishared -Ifirmware -Ihil/plant -Icampaign -c $< -o $@
+$(eval $(call c_objs,$(NATIVE),$(CC) $(NATIVE_CFLAGS) -Ishared -Ifirmware -Ihil/plant -Icampaign,campaign,campaign))
 
 $(CAMPAIGN_BIN): $(patsubst campaign/%.c,$(NATIVE)/campaign/%.o,$(CAMPAIGN_SRC)) $(CAMPAIGN_LIBS)
 	$(CC) $(filter %.o,$^) $(CAMPAIGN_LIBS) $(LDLIBS) -pthread -o $@

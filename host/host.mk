@@ -1,5 +1,5 @@
 # host.mk - builds the cffi extension host._shared (shared C math and host C helpers) into the venv's package.
-HOST_EXT_DEPS := host/_ffi_build.py $(SHARED_SRC) $(SHARED_HDR) $(wildcard host/chelper/*.[ch]) \
+HOST_EXT_DEPS := host/_ffi_build.py $(wildcard shared/*.[ch]) $(wildcard host/chelper/*.[ch]) \
                  $(wildcard shared/link/*.[ch]) $(wildcard firmware/*.[ch]) $(wildcard hil/plant/*.[ch])
 HOST_EXT_STAMP := $(BUILD)/cffi/.stamp
 

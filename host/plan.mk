@@ -15,7 +15,5 @@ bench-plan: host
 	$(PY) -m host.plan.bench
 
 # C unit test of the planner core, natively and for ARM (qemu-arm) with the shared library.
-OVF_SRC := $(sort $(wildcard host/chelper/*.c))
-OVF_HDR := $(wildcard host/chelper/*.h)
-$(eval $(call c_test,test_ovf,tests/host/test_ovf.c $(OVF_SRC) $(OVF_HDR) tests/ctest.h,\
-  -Ishared -Ihost/chelper -Itests,libffd.a))
+$(eval $(call c_lib,host/chelper,host/chelper,host/chelper/libovf.a,$(wildcard host/chelper/*.c),-Ishared -Ihost/chelper))
+$(eval $(call c_test,test_ovf,tests/host/test_ovf.c,-Ishared -Ihost/chelper -Itests,host/chelper/libovf.a libffd.a))

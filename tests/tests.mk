@@ -1,7 +1,6 @@
 # tests.mk - C unit tests of shared/: each tests/shared/test_NAME.c is one program, built natively and for ARM.
 SHARED_TESTS := $(patsubst tests/shared/%.c,%,$(wildcard tests/shared/test_*.c))
-$(foreach t,$(SHARED_TESTS),$(eval $(call c_test,$(t),tests/shared/$(t).c tests/ctest.h tests/shared/testutil.h,\
-  -Ishared -Itests,libffd.a)))
+$(foreach t,$(SHARED_TESTS),$(eval $(call c_test,$(t),tests/shared/$(t).c,-Ishared -Itests,libffd.a)))
 
 # Benchmark: one RK4 step natively in C and through the cffi binding, measured in one run.
 BENCHES += bench-shared

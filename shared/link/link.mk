@@ -1,11 +1,8 @@
 # link.mk - the serial link: protocol library, firmware-side test harness, C tests, fuzzers and the upload bench.
 LINK_SRC     := $(wildcard shared/link/*.c)
-LINK_HDR     := shared/link/link.h
 # The firmware's own objects for the link server, its store and the serial seam (firmware/firmware.mk builds them,
-# with the firmware's flags); mailbox, traj and faults come from its libfw.a.
-LINK_FW_HDR  := $(wildcard firmware/*.h) $(LINK_HDR)
-LINK_TESTS   := $(patsubst tests/link/%.c,%,$(wildcard tests/link/test_link_*.c))
-C_TESTS      += $(LINK_TESTS)
+# with the firmware's flags); mailbox, traj and faults come from its libfw.a. Named inside each build tree.
+LINK_FW_OBJ  := firmware/link_server.o firmware/store.o firmware/seam_linux.o firmware/libfw.a
 BENCHES      += bench-upload
 TEST_EXTRA   += fuzz-link-ci
 
@@ -13,55 +10,42 @@ NATIVE_LIBLINK := $(NATIVE)/liblink.a
 ARM_LIBLINK    := $(ARM)/liblink.a
 LINK_HARNESS_NATIVE := $(NATIVE)/link/fw_harness
 LINK_HARNESS_ARM    := $(ARM)/link/fw_harness
+$(eval $(call c_lib,shared/link,link,liblink.a,$(LINK_SRC),-Ishared/link))
 
-$(NATIVE)/link/%.o: shared/link/%.c $(LINK_HDR)
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -Ishared/link -c $< -o $@
+LINK_FW_NATIVE_OBJ := $(addprefix $(NATIVE)/,$(LINK_FW_OBJ))
+LINK_FW_ARM_OBJ    := $(addprefix $(ARM)/,$(LINK_FW_OBJ))
 
-$(ARM)/link/%.o: shared/link/%.c $(LINK_HDR)
-	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) -Ishared/link -c $< -o $@
-
-$(NATIVE_LIBLINK): $(patsubst shared/link/%.c,$(NATIVE)/link/%.o,$(LINK_SRC))
-	rm -f $@ && ar rcs $@ $^
-
-$(ARM_LIBLINK): $(patsubst shared/link/%.c,$(ARM)/link/%.o,$(LINK_SRC))
-	rm -f $@ && $(CROSS_COMPILE)ar rcs $@ $^
-
-LINK_FW_NATIVE_OBJ := $(NATIVE)/firmware/link_server.o $(NATIVE)/firmware/store.o $(NATIVE)/firmware/seam_linux.o $(FW_NATIVE_LIB)
-LINK_FW_ARM_OBJ    := $(ARM)/firmware/link_server.o $(ARM)/firmware/store.o $(ARM)/firmware/seam_linux.o $(FW_ARM_LIB)
-
-$(LINK_HARNESS_NATIVE): tests/link/fw_harness.c $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(NATIVE_LIBFFD) $(LINK_FW_HDR)
+$(LINK_HARNESS_NATIVE): tests/link/fw_harness.c $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(NATIVE_LIBFFD)
 	@mkdir -p $(@D)
 	$(CC) $(NATIVE_CFLAGS) -pthread -Ishared $< $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
 
-$(LINK_HARNESS_ARM): tests/link/fw_harness.c $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(ARM_LIBFFD) $(LINK_FW_HDR)
+$(LINK_HARNESS_ARM): tests/link/fw_harness.c $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(ARM_LIBFFD)
 	@mkdir -p $(@D)
 	$(ARM_CC) $(ARM_CFLAGS) -pthread -Ishared $< $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
 
 link-harness: $(LINK_HARNESS_NATIVE) $(LINK_HARNESS_ARM)
 
 # C unit tests: tests/link/test_link_NAME.c, linked with the protocol and the firmware's store/traj.
-$(NATIVE)/tests/test_link_%: tests/link/test_link_%.c tests/ctest.h $(NATIVE_LIBLINK) $(LINK_FW_NATIVE_OBJ)
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -pthread -Ishared -Itests $< $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+$(foreach t,$(patsubst tests/link/%.c,%,$(wildcard tests/link/test_link_*.c)),\
+  $(eval $(call c_test,$(t),tests/link/$(t).c,-pthread -Ishared -Itests,$(LINK_FW_OBJ) liblink.a libffd.a)))
 
-$(ARM)/tests/test_link_%: tests/link/test_link_%.c tests/ctest.h $(ARM_LIBLINK) $(LINK_FW_ARM_OBJ)
-	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) -pthread -Ishared -Itests $< $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
-
-# Fuzzers: libFuzzer + ASan + UBSan on the frame decoder, the message parser and the sequencing.
+# Fuzzers: libFuzzer + ASan + UBSan on the frame decoder, the message parser and the sequencing. Their objects
+# (those of tests/fuzz/fuzz.mk too) are compiled from any source of the tree into FUZZ_DIR/obj.
 FUZZ_CC      ?= clang
 FUZZ_DIR     := $(BUILD)/fuzz
-FUZZ_CFLAGS  := -std=c11 -g -O1 -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE \
-                -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined -Ishared/link
+FUZZ_CFLAGS  := -std=c11 $(DEPFLAGS) -g -O1 -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE \
+                -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined -Ishared -Ishared/link -Ifirmware
 FUZZERS      := $(patsubst tests/link/fuzz_%.c,%,$(wildcard tests/link/fuzz_*.c))
 FUZZ_SECONDS ?= 300
 FUZZ_CI_SECONDS ?= 8
 
-$(FUZZ_DIR)/fuzz_%: tests/link/fuzz_%.c $(LINK_SRC) $(LINK_HDR)
+.PRECIOUS: $(FUZZ_DIR)/obj/%.o
+$(FUZZ_DIR)/obj/%.o: %.c
 	@mkdir -p $(@D)
-	$(FUZZ_CC) $(FUZZ_CFLAGS) $< $(LINK_SRC) -o $@
+	$(FUZZ_CC) $(FUZZ_CFLAGS) -c $< -o $@
+
+$(FUZZ_DIR)/fuzz_%: $(FUZZ_DIR)/obj/tests/link/fuzz_%.o $(patsubst %.c,$(FUZZ_DIR)/obj/%.o,$(LINK_SRC))
+	$(FUZZ_CC) $(FUZZ_CFLAGS) $^ -o $@
 
 # Long run (documented in docs/link.md): make fuzz FUZZ_SECONDS=3600
 fuzz: $(addprefix $(FUZZ_DIR)/fuzz_,$(FUZZERS))

@@ -1,13 +1,11 @@
 # fuzz.mk - libFuzzer targets of the firmware's parsers (config, vision) and the store's crash-state test.
 FW_FUZZERS      := $(patsubst tests/fuzz/fuzz_%.c,%,$(wildcard tests/fuzz/fuzz_*.c))
 FW_FUZZ_SRC     := firmware/keys.c firmware/config.c firmware/vision.c $(wildcard shared/*.c)
-FW_FUZZ_CFLAGS  := -std=c11 -g -O1 -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE \
-                   -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined -Ishared -Ifirmware
 TEST_EXTRA      += fuzz-fw-ci
 
-$(FUZZ_DIR)/fw_fuzz_%: tests/fuzz/fuzz_%.c $(FW_FUZZ_SRC) $(FW_HDR)
-	@mkdir -p $(@D)
-	$(FUZZ_CC) $(FW_FUZZ_CFLAGS) $< $(FW_FUZZ_SRC) -lm -o $@
+# Objects from FUZZ_DIR/obj (shared/link/link.mk: FUZZ_CFLAGS and its rule).
+$(FUZZ_DIR)/fw_fuzz_%: $(FUZZ_DIR)/obj/tests/fuzz/fuzz_%.o $(patsubst %.c,$(FUZZ_DIR)/obj/%.o,$(FW_FUZZ_SRC))
+	$(FUZZ_CC) $(FUZZ_CFLAGS) $^ -lm -o $@
 
 # Long run: make fuzz-fw FUZZ_SECONDS=3600 (figures in docs/firmware.md, "Tests").
 fuzz-fw: $(addprefix $(FUZZ_DIR)/fw_fuzz_,$(FW_FUZZERS))
@@ -26,11 +24,4 @@ fuzz-fw-ci: $(addprefix $(FUZZ_DIR)/fw_fuzz_,$(FW_FUZZERS))
 .PHONY: fuzz-fw fuzz-fw-ci
 
 # Crash consistency of the trajectory store: every crash state of its recorded calls (C test, native and ARM).
-C_TESTS += test_store_crash
-$(NATIVE)/tests/test_store_crash: tests/fuzz/test_store_crash.c tests/ctest.h $(NATIVE)/firmware/store.o
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -Ifirmware -Itests $< $(NATIVE)/firmware/store.o $(LDLIBS) -o $@
-
-$(ARM)/tests/test_store_crash: tests/fuzz/test_store_crash.c tests/ctest.h $(ARM)/firmware/store.o
-	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) -Ifirmware -Itests $< $(ARM)/firmware/store.o $(ARM_LDFLAGS) $(LDLIBS) -o $@
+$(eval $(call c_test,test_store_crash,tests/fuzz/test_store_crash.c,-Ifirmware -Itests,firmware/store.o))

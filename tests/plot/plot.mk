@@ -1,7 +1,7 @@
 # plot.mk - fw_fly: the firmware's control core flying a trajectory image against the HIL plant, writing real telemetry logs for the plot tests.
 FW_FLY := $(NATIVE)/tests/plot/fw_fly
 
-$(FW_FLY): tests/plot/fw_fly.c $(wildcard tests/firmware/*.h) $(FW_NATIVE_LIB) $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD)
+$(FW_FLY): tests/plot/fw_fly.c $(FW_NATIVE_LIB) $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD)
 	@mkdir -p $(@D)
 	$(CC) $(NATIVE_CFLAGS) $(FW_TEST_CFLAGS) $< $(FW_NATIVE_LIB) $(NATIVE_LIBPLANT) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
 
