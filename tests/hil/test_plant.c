@@ -17,6 +17,16 @@ static void momentum(const hilp_config *c, const hilp_state *s, double lin[2], d
     ffd_momentum(&c->body, s->q, s->qd, lin, ang);
 }
 
+/* The default plant with only the given effects (HILP_ALL_EFFECTS: all of them), at rest at the
+ * paper's initial configuration q. */
+static void start(hilp_config *c, hilp_state *s, double q[6], unsigned effects)
+{
+    hilp_config_default(c);
+    c->effects = effects;
+    paper_initial_q(q);
+    CHECK(hilp_init(s, c, q) == FFD_OK);
+}
+
 static void test_config(void)
 {
     hilp_config c;
@@ -95,12 +105,9 @@ static void test_encoder(void)
 static void test_rest_stays_at_rest(void)
 {
     hilp_config c;
-    hilp_config_default(&c);
-    c.effects &= ~(unsigned)HILP_TILT;
     hilp_state s;
     double q[6];
-    paper_initial_q(q);
-    CHECK(hilp_init(&s, &c, q) == FFD_OK);
+    start(&c, &s, q, HILP_ALL_EFFECTS & ~(unsigned)HILP_TILT);
     double zero[3] = {0, 0, 0};
     for (int i = 0; i < 500; i++)
         CHECK(hilp_step(&s, &c, zero, 0.002) == FFD_OK);
@@ -115,12 +122,9 @@ static void test_rest_stays_at_rest(void)
 static void test_momentum_conserved(void)
 {
     hilp_config c;
-    hilp_config_default(&c);
-    c.effects &= ~(unsigned)HILP_TILT;
     hilp_state s;
     double q[6];
-    paper_initial_q(q);
-    CHECK(hilp_init(&s, &c, q) == FFD_OK);
+    start(&c, &s, q, HILP_ALL_EFFECTS & ~(unsigned)HILP_TILT);
     double com0[2], com1[2];
     ffd_system_com(&c.body, s.q, com0);
     double worst = 0.0;
@@ -148,12 +152,9 @@ static void test_momentum_conserved(void)
 static void test_tilt(void)
 {
     hilp_config c;
-    hilp_config_default(&c);
-    c.effects = HILP_TILT;
     hilp_state s;
     double q[6];
-    paper_initial_q(q);
-    CHECK(hilp_init(&s, &c, q) == FFD_OK);
+    start(&c, &s, q, HILP_TILT);
     double zero[3] = {0, 0, 0};
     for (int k = 0; k < 1000; k++)
         hilp_step(&s, &c, zero, 0.002);
@@ -166,12 +167,9 @@ static void test_tilt(void)
 static void test_lag_and_limit(void)
 {
     hilp_config c;
-    hilp_config_default(&c);
-    c.effects = HILP_CURRENT_LAG | HILP_TORQUE_LIMIT;
     hilp_state s;
     double q[6];
-    paper_initial_q(q);
-    CHECK(hilp_init(&s, &c, q) == FFD_OK);
+    start(&c, &s, q, HILP_CURRENT_LAG | HILP_TORQUE_LIMIT);
     double tau[3] = {1.0, -9.0, 0.0};
     CHECK(hilp_step(&s, &c, tau, 0.002) == FFD_OK);
     CHECK_NEAR(s.tau[0], 1.0 - exp(-1.0), 1e-12);
@@ -195,12 +193,9 @@ static double kinetic(const hilp_config *c, const hilp_state *s)
 static void test_friction_dissipates(void)
 {
     hilp_config c;
-    hilp_config_default(&c);
-    c.effects = HILP_FRICTION;
     hilp_state s;
     double q[6];
-    paper_initial_q(q);
-    CHECK(hilp_init(&s, &c, q) == FFD_OK);
+    start(&c, &s, q, HILP_FRICTION);
     /* Joint rates with the chaser's zero-momentum reaction, so momentum is zero as in the rig. */
     double dth[3] = {0.2, -0.3, 0.1}, ch[3];
     CHECK(ffd_chaser_velocity(&c.body, s.q, dth, ch) == FFD_OK);
@@ -229,11 +224,9 @@ static void test_friction_dissipates(void)
 static void test_substeps(void)
 {
     hilp_config c;
-    hilp_config_default(&c);
-    double q[6];
-    paper_initial_q(q);
     hilp_state a, b, f;
-    CHECK(hilp_init(&a, &c, q) == FFD_OK);
+    double q[6];
+    start(&c, &a, q, HILP_ALL_EFFECTS);
     b = a;
     double tau[3] = {0.05, -0.03, 0.02};
     for (int k = 0; k < 250; k++) {
@@ -256,11 +249,9 @@ static void test_substeps(void)
 static void test_sync(void)
 {
     hilp_config c;
-    hilp_config_default(&c);
-    double q[6];
-    paper_initial_q(q);
     hilp_state s;
-    CHECK(hilp_init(&s, &c, q) == FFD_OK);
+    double q[6];
+    start(&c, &s, q, HILP_ALL_EFFECTS);
     int16_t target[3] = {100, 100, 100}; /* 1 N m each */
     int enabled[3] = {1, 0, 1};
     int32_t pos[3], pos2[3];
@@ -288,11 +279,9 @@ static void test_sync(void)
 static void bench(void)
 {
     hilp_config c;
-    hilp_config_default(&c);
-    double q[6];
-    paper_initial_q(q);
     hilp_state s;
-    hilp_init(&s, &c, q);
+    double q[6];
+    start(&c, &s, q, HILP_ALL_EFFECTS);
     int16_t target[3] = {20, -10, 5};
     int enabled[3] = {1, 1, 1};
     int32_t pos[3];
@@ -313,12 +302,9 @@ static void bench(void)
 static void test_blocked_joint(void)
 {
     hilp_config c;
-    hilp_config_default(&c);
-    c.effects &= ~(unsigned)HILP_TILT;
     hilp_state s;
     double q[6];
-    paper_initial_q(q);
-    CHECK(hilp_init(&s, &c, q) == FFD_OK);
+    start(&c, &s, q, HILP_ALL_EFFECTS & ~(unsigned)HILP_TILT);
     double tau[3] = {0.3, -0.2, 0.1};
     for (int k = 0; k < 100; k++)
         CHECK(hilp_step(&s, &c, tau, 0.002) == FFD_OK);
