@@ -74,6 +74,30 @@ static int setup_run(void)
     return r == 0 && s.core.state == FW_STATE_RUNNING ? 0 : -1;
 }
 
+/* A frame from the bus while running: the fault (first) in the same cycle. */
+static void frame_fault(struct fw_can_frame f, uint32_t bit, const char *name, const char *what)
+{
+    s.inject[s.ninject++] = f;
+    int k = react(bit, 10);
+    CHECK(k == 0 && s.core.first_fault == bit);
+    report(name, k, what);
+}
+
+/* A vision fix showing the cause (*offset = value) while running: the fault (first) at that fix,
+ * latched until reset after the cause is gone. */
+static void vision_fault(double *offset, double value, uint32_t bit, const char *name, const char *what)
+{
+    CHECK(setup_run() == 0);
+    *offset = value;
+    force_vision();
+    int k = react(bit, 10);
+    CHECK(k == 0 && s.core.first_fault == bit);
+    report(name, k, what);
+    *offset = 0.0;
+    check_latched_and_reset(bit, name);
+    sim_free(&s);
+}
+
 static void test_emcy(void)
 {
     CHECK(setup_run() == 0);
@@ -86,11 +110,8 @@ static void test_emcy(void)
     f.data[0] = 0x10;
     f.data[1] = 0x23; /* 0x2310 continuous over-current */
     f.data[2] = 0x03;
-    s.inject[s.ninject++] = f;
-    int k = react(FW_FAULT_EMCY, 10);
-    CHECK(k == 0);
-    CHECK(s.core.first_fault == FW_FAULT_EMCY && s.core.fault_node == 2 && s.core.fault_code == 0x2310);
-    report("emcy", k, "EMCY 0x2310 from node 2, same cycle");
+    frame_fault(f, FW_FAULT_EMCY, "emcy", "EMCY 0x2310 from node 2, same cycle");
+    CHECK(s.core.fault_node == 2 && s.core.fault_code == 0x2310);
     check_latched_and_reset(FW_FAULT_EMCY, "emcy");
     sim_free(&s);
 }
@@ -116,10 +137,8 @@ static void test_heartbeat(void)
     /* boot-up message (drive reset) while running: immediate */
     CHECK(setup_run() == 0);
     struct fw_can_frame f = {0x700 + 3, 1, 0, {0x00, 0, 0, 0, 0, 0, 0, 0}};
-    s.inject[s.ninject++] = f;
-    k = react(FW_FAULT_HEARTBEAT, 10);
-    CHECK(k == 0 && s.core.fault_node == 3 && s.core.fault_code == 0);
-    report("heartbeat-bootup", k, "boot-up / non-operational heartbeat, same cycle");
+    frame_fault(f, FW_FAULT_HEARTBEAT, "heartbeat-bootup", "boot-up / non-operational heartbeat, same cycle");
+    CHECK(s.core.fault_node == 3 && s.core.fault_code == 0);
     check_latched_and_reset(FW_FAULT_HEARTBEAT, "heartbeat-bootup");
     sim_free(&s);
 }
@@ -134,19 +153,13 @@ static void test_can_bus(void)
         sim_step(&s);
     CHECK(s.core.faults == 0);
     f.data[1] = FW_CAN_ERR_CRTL_TX_PASSIVE;
-    s.inject[s.ninject++] = f;
-    int k = react(FW_FAULT_CAN_BUS, 10);
-    CHECK(k == 0);
-    report("can_bus-passive", k, "error frame CRTL TX_PASSIVE, same cycle");
+    frame_fault(f, FW_FAULT_CAN_BUS, "can_bus-passive", "error frame CRTL TX_PASSIVE, same cycle");
     check_latched_and_reset(FW_FAULT_CAN_BUS, "can passive");
     sim_free(&s);
 
     CHECK(setup_run() == 0);
     struct fw_can_frame b = {FW_CAN_ERR_BUSOFF, 8, FW_CAN_ERROR, {0}};
-    s.inject[s.ninject++] = b;
-    k = react(FW_FAULT_CAN_BUS, 10);
-    CHECK(k == 0);
-    report("can_bus-off", k, "error frame BUSOFF, same cycle");
+    frame_fault(b, FW_FAULT_CAN_BUS, "can_bus-off", "error frame BUSOFF, same cycle");
     check_latched_and_reset(FW_FAULT_CAN_BUS, "can busoff");
     sim_free(&s);
 }
@@ -255,17 +268,9 @@ static void test_vision_rejects(void)
 
 static void test_nonfinite(void)
 {
-    CHECK(setup_run() == 0);
     /* The whole scene seen at x = 1e308: finite on the wire and consistent
      * with the encoders, but g_c * error overflows in eq. (23). */
-    s.vision_scene_offset[0] = 1e308;
-    force_vision();
-    int k = react(FW_FAULT_NONFINITE, 10);
-    CHECK(k == 0 && s.core.first_fault == FW_FAULT_NONFINITE);
-    report("nonfinite", k, "overflow in eq. (23), same cycle");
-    s.vision_scene_offset[0] = 0.0;
-    check_latched_and_reset(FW_FAULT_NONFINITE, "nonfinite");
-    sim_free(&s);
+    vision_fault(&s.vision_scene_offset[0], 1e308, FW_FAULT_NONFINITE, "nonfinite", "overflow in eq. (23), same cycle");
 }
 
 static void test_singular(void)
@@ -355,15 +360,9 @@ static void test_torque(void)
 
 static void test_tracking(void)
 {
-    CHECK(setup_run() == 0);
-    s.vision_scene_offset[0] = 0.15; /* arm seen 15 cm off the reference, consistent with its encoders */
-    force_vision();
-    int k = react(FW_FAULT_TRACKING, 10);
-    CHECK(k == 0 && s.core.first_fault == FW_FAULT_TRACKING);
-    report("tracking", k, "gripper error > tracking_pos_max_m, same cycle");
-    s.vision_scene_offset[0] = 0.0;
-    check_latched_and_reset(FW_FAULT_TRACKING, "tracking");
-    sim_free(&s);
+    /* arm seen 15 cm off the reference, consistent with its encoders */
+    vision_fault(&s.vision_scene_offset[0], 0.15, FW_FAULT_TRACKING, "tracking",
+                 "gripper error > tracking_pos_max_m, same cycle");
 
     /* joint tracking: theta_set - theta beyond joint track_max_rad */
     CHECK(sim_init(&s) == 0);
@@ -371,7 +370,7 @@ static void test_tracking(void)
     CHECK(sim_init_cfg(&s) == 0);
     CHECK(sim_boot_and_run(&s) == 0);
     s.d[2].blocked = 1;
-    for (k = 0; k < 3000 && !s.core.faults; k++)
+    for (int k = 0; k < 3000 && !s.core.faults; k++)
         sim_step(&s);
     CHECK(s.core.first_fault == FW_FAULT_TRACKING && s.core.fault_code == 3 && sim_outputs_safe(&s));
     sim_free(&s);
@@ -381,15 +380,8 @@ static void test_encoder(void)
 {
     /* The seen gripper off the forward kinematics of the encoders (from the
      * seen chaser pose) by more than encoder_vision_max_m: fault at that fix. */
-    CHECK(setup_run() == 0);
-    s.vision_gripper_offset[1] = 0.012;
-    force_vision();
-    int k = react(FW_FAULT_ENCODER, 10);
-    CHECK(k == 0 && s.core.first_fault == FW_FAULT_ENCODER);
-    report("encoder", k, "vision gripper 12 mm off FK(encoders), same cycle as the fix");
-    s.vision_gripper_offset[1] = 0.0;
-    check_latched_and_reset(FW_FAULT_ENCODER, "encoder");
-    sim_free(&s);
+    vision_fault(&s.vision_gripper_offset[1], 0.012, FW_FAULT_ENCODER, "encoder",
+                 "vision gripper 12 mm off FK(encoders), same cycle as the fix");
 
     /* Below the limit (vision noise, latency) nothing happens. */
     CHECK(setup_run() == 0);
@@ -407,7 +399,7 @@ static void test_encoder(void)
     for (int i = 0; i < 20; i++)
         sim_step(&s);
     s.d[1].stuck = 1;
-    k = react(FW_FAULT_ENCODER, 3000);
+    int k = react(FW_FAULT_ENCODER, 3000);
     CHECK(k > 0 && s.core.first_fault == FW_FAULT_ENCODER);
     report("encoder-stuck", k, "joint 2 encoder stuck on a moving arm, until the mismatch passes 10 mm");
     double g[3];
