@@ -21,12 +21,10 @@
 #include <linux/can.h>
 #include <linux/can/error.h>
 #include <linux/can/raw.h>
-#include <net/if.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/ioctl.h>
 #include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/time.h>
@@ -35,6 +33,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "../vm/canraw.h"
 #include "config.h"
 #include "plant.h"
 
@@ -47,40 +46,6 @@ struct tally {
     long n_sync_t;
     long ts_missing; /* frames without a time stamp */
 };
-
-static double mono_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
-}
-
-static int open_bound(const char *iface)
-{
-    int s = socket(PF_CAN, SOCK_RAW, CAN_RAW);
-    if (s < 0) {
-        fprintf(stderr, "armvm-drives: socket(PF_CAN): %s\n", strerror(errno));
-        return -1;
-    }
-    struct ifreq ifr;
-    memset(&ifr, 0, sizeof ifr);
-    strncpy(ifr.ifr_name, iface, IFNAMSIZ - 1);
-    struct sockaddr_can addr;
-    memset(&addr, 0, sizeof addr);
-    if (ioctl(s, SIOCGIFINDEX, &ifr) < 0) {
-        fprintf(stderr, "armvm-drives: %s: %s\n", iface, strerror(errno));
-        close(s);
-        return -1;
-    }
-    addr.can_family = AF_CAN;
-    addr.can_ifindex = ifr.ifr_ifindex;
-    if (bind(s, (struct sockaddr *)&addr, sizeof addr) < 0) {
-        fprintf(stderr, "armvm-drives: bind %s: %s\n", iface, strerror(errno));
-        close(s);
-        return -1;
-    }
-    return s;
-}
 
 static int configure(hilp_drive_emu *d, uint16_t index, uint8_t sub, int64_t value)
 {
@@ -298,7 +263,7 @@ int main(int argc, char **argv)
     struct tally t;
     memset(&t, 0, sizeof t);
     t.sync_t = malloc(sizeof(double) * MAX_SYNCS);
-    int fd = open_bound(iface), mon = open_bound(iface);
+    int fd = canraw_open("armvm-drives", iface), mon = canraw_open("armvm-drives", iface);
     int on = 1, rcvbuf = 4 << 20;
     if (!t.sync_t || fd < 0 || mon < 0 || setsockopt(mon, SOL_SOCKET, SO_TIMESTAMP, &on, sizeof on) != 0) {
         fprintf(stderr, "armvm-drives: cannot open the bus sockets\n");
@@ -310,7 +275,7 @@ int main(int argc, char **argv)
     const double wall_period = period * dilation;
     int timeout_ms = (int)(wall_period * 1e3 / 2.0);
     if (timeout_ms < 1) timeout_ms = 1;
-    const double t0 = mono_s();
+    const double t0 = canraw_now_s();
     hilp_frame out[32];
     int n_out = hilp_bus_power_on(&bus, 0.0, out, 32);
     for (int i = 0; i < n_out; i++)
@@ -352,7 +317,7 @@ int main(int argc, char **argv)
     double t_term = 0.0, t_exit = 0.0, t_operational = -1.0, cpu_operational = -1.0, cpu_term = -1.0;
     long syncs_operational = 0, syncs_term = 0;
     for (;;) {
-        double now_wall = mono_s() - t0;
+        double now_wall = canraw_now_s() - t0;
         if (!exited && t_term == 0.0 && now_wall >= seconds) {
             cpu_term = proc_cpu_s(pid);
             syncs_term = t.sync;

@@ -8,54 +8,20 @@
 #include <errno.h>
 #include <linux/can.h>
 #include <linux/can/raw.h>
-#include <net/if.h>
 #include <poll.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/ioctl.h>
 #include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
-}
-
-static int open_bound(const char *iface)
-{
-    int s = socket(PF_CAN, SOCK_RAW, CAN_RAW);
-    if (s < 0) {
-        fprintf(stderr, "cansmoke: socket(PF_CAN): %s\n", strerror(errno));
-        return -1;
-    }
-    struct ifreq ifr;
-    memset(&ifr, 0, sizeof ifr);
-    strncpy(ifr.ifr_name, iface, IFNAMSIZ - 1);
-    if (ioctl(s, SIOCGIFINDEX, &ifr) < 0) {
-        fprintf(stderr, "cansmoke: %s: %s\n", iface, strerror(errno));
-        close(s);
-        return -1;
-    }
-    struct sockaddr_can addr;
-    memset(&addr, 0, sizeof addr);
-    addr.can_family = AF_CAN;
-    addr.can_ifindex = ifr.ifr_ifindex;
-    if (bind(s, (struct sockaddr *)&addr, sizeof addr) < 0) {
-        fprintf(stderr, "cansmoke: bind %s: %s\n", iface, strerror(errno));
-        close(s);
-        return -1;
-    }
-    return s;
-}
+#include "canraw.h"
 
 static int roundtrip(const char *iface)
 {
-    int tx = open_bound(iface);
-    int rx = open_bound(iface);
+    int tx = canraw_open("cansmoke", iface);
+    int rx = canraw_open("cansmoke", iface);
     if (tx < 0 || rx < 0) return 1;
     /* Only our frame: the rig may run other traffic on the same bus. */
     struct can_filter flt = {.can_id = 0x123, .can_mask = CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG};
@@ -68,7 +34,7 @@ static int roundtrip(const char *iface)
     const unsigned char payload[8] = {0xDE, 0xAD, 0xBE, 0xEF, 0x01, 0x02, 0x03, 0x04};
     memcpy(out.data, payload, sizeof payload);
 
-    double t0 = now_s();
+    double t0 = canraw_now_s();
     if (write(tx, &out, sizeof out) != (ssize_t)sizeof out) {
         fprintf(stderr, "cansmoke: write: %s\n", strerror(errno));
         return 1;
@@ -84,7 +50,7 @@ static int roundtrip(const char *iface)
         fprintf(stderr, "cansmoke: read: %s\n", strerror(errno));
         return 1;
     }
-    double dt = now_s() - t0;
+    double dt = canraw_now_s() - t0;
     if (in.can_id != out.can_id || in.can_dlc != out.can_dlc || memcmp(in.data, out.data, 8) != 0) {
         fprintf(stderr, "cansmoke: frame came back different (id %03X dlc %u)\n", (unsigned)in.can_id,
                 (unsigned)in.can_dlc);
@@ -115,10 +81,10 @@ static int bench(long n)
 {
     volatile double h = 1e-3;
     double x = 1.0, v = 0.0;
-    double t0 = now_s();
+    double t0 = canraw_now_s();
     for (long i = 0; i < n; i++)
         rk4(&x, &v, h);
-    double dt = now_s() - t0;
+    double dt = canraw_now_s() - t0;
     printf("cansmoke: bench %ld iterations %.4f us/iter (x=%.6f)\n", n, dt * 1e6 / (double)n, x);
     return 0;
 }
