@@ -3,13 +3,9 @@
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import select
-import struct
-import termios
 import threading
-import time
 import tty
 
 
@@ -32,7 +28,6 @@ class PtyLink:
         self._budget: int | None = None
         self.cut = False
         self.bytes_to_fw = 0
-        self.bytes_to_host = 0
         self._stop = False
         self._thread = threading.Thread(target=self._run, name="ptylink", daemon=True)
         self._thread.start()
@@ -66,26 +61,7 @@ class PtyLink:
                     self.bytes_to_fw += len(data)
                     self._write_all(self._m_fw, data)
                 else:
-                    self.bytes_to_host += len(data)
                     self._write_all(self._m_host, data)
-
-    def _unread(self) -> int:
-        """Bytes on the cable not yet read: by this thread from the host's side, by the firmware."""
-        n = 0
-        for fd in (self._m_host, self._s_fw):
-            with contextlib.suppress(OSError):
-                n += struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
-        return n
-
-    def wait_read(self, sent_before: int, timeout_s: float) -> bool:
-        """Until more than sent_before bytes went to the firmware and it has read all of them (a
-        request is then with its link thread); False after timeout_s."""
-        t_end = time.monotonic() + timeout_s
-        while time.monotonic() < t_end:
-            if self.bytes_to_fw > sent_before and not self._unread():
-                return True
-            time.sleep(0.005)
-        return False
 
     @staticmethod
     def _write_all(fd: int, data: bytes) -> None:
