@@ -84,10 +84,6 @@ def test_upload_to_arm_build_under_qemu(
         fw.stop()
 
 
-def _bad_csv(tmp_path: Path, rows: np.ndarray, name: str) -> Path:
-    return trajgen.write(tmp_path / f"{name}.csv", rows)
-
-
 def test_csv_rejected_before_sending(
     firmware: Firmware, line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
