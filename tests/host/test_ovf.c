@@ -6,6 +6,7 @@
 #include "ctest.h"
 #include "ffd.h"
 #include "ovf.h"
+#include "paper.h"
 
 CTEST_STATE;
 
@@ -41,7 +42,8 @@ static void paper_problem(ovf_problem *pr)
     }
 }
 
-static const double Q0[6] = {0.2, 0.7, 0.0, 80.50 * PI / 180.0, -119.51 * PI / 180.0, -51.00 * PI / 180.0};
+/* The paper's initial configuration (paper_initial_q, set by main). */
+static double q0[6];
 
 static void test_gamma(void)
 {
@@ -60,7 +62,7 @@ static void test_free_space_rates(void)
     paper_problem(&pr);
     pr.shape.n_obstacles = 0;
     double pose[3];
-    ffd_gripper_pose(&pr.params, Q0, pose);
+    ffd_gripper_pose(&pr.params, q0, pose);
     pr.target[0] = pose[0] + 0.2;
     pr.target[1] = pose[1] + 0.1;
     pr.target[2] = pose[2] - 0.3;
@@ -68,8 +70,8 @@ static void test_free_space_rates(void)
     const int gamma[8] = {1, 1, 1, 1, 1, 1, 1, 1};
     double thd[3], JD[9];
     ovf_forces f;
-    CHECK(ovf_desired_rates(&pr, gamma, Q0, thd, &f) == FFD_OK);
-    CHECK(ffd_dynamic_jacobian(&pr.params, Q0, JD) == FFD_OK);
+    CHECK(ovf_desired_rates(&pr, gamma, q0, thd, &f) == FFD_OK);
+    CHECK(ffd_dynamic_jacobian(&pr.params, q0, JD) == FFD_OK);
     const double e = hypot(0.2, 0.1);
     const double mag = 100.0 * (exp(-70.0 * e) + 2.5);
     const double expect[3] = {1e-3 * mag * 0.2 / e, 1e-3 * mag * 0.1 / e, -1e-3 * 100.0 * (exp(-70.0 * 0.3) + 2.5)};
@@ -89,7 +91,7 @@ static void test_paper_plan(void)
     int gamma[8] = {1, 1, 1, 1, 1, 1, 1, 1};
     gamma[0] = ovf_gamma(1, 1);
     ovf_result res;
-    const ovf_outcome out = ovf_plan(&pr, gamma, Q0, path, 12000 + 1, &res);
+    const ovf_outcome out = ovf_plan(&pr, gamma, q0, path, 12000 + 1, &res);
     CHECK(out == OVF_REACHED);
     CHECK(res.min_clearance > 0.002);
     CHECK(hypot(res.final_err[0], res.final_err[1]) <= 1e-4);
@@ -107,7 +109,7 @@ static void test_paper_plan(void)
     CHECK(over > 0 && below == 0);
     /* Zero momentum along the path: the system CoM does not move. */
     double c0[2], c1[2];
-    ffd_system_com(&pr.params, Q0, c0);
+    ffd_system_com(&pr.params, q0, c0);
     ffd_system_com(&pr.params, &path[(long)OVF_ROW * res.steps], c1);
     CHECK_NEAR(c1[0], c0[0], 1e-9);
     CHECK_NEAR(c1[1], c0[1], 1e-9);
@@ -123,7 +125,7 @@ static void test_collision_detected(void)
     pr.k.da = 0.0;
     pr.max_steps = 2000;
     double pose[3];
-    ffd_gripper_pose(&pr.params, Q0, pose);
+    ffd_gripper_pose(&pr.params, q0, pose);
     pr.shape.obstacles[0].center[0] = pose[0] + 0.15;
     pr.shape.obstacles[0].center[1] = pose[1];
     pr.shape.obstacles[0].width = 0.05;
@@ -132,9 +134,9 @@ static void test_collision_detected(void)
     pr.target[1] = pose[1];
     const int gamma[8] = {-1, 1, 1, 1, 1, 1, 1, 1};
     ovf_result res;
-    CHECK(ovf_plan(&pr, gamma, Q0, path, 2000 + 1, &res) == OVF_COLLISION);
+    CHECK(ovf_plan(&pr, gamma, q0, path, 2000 + 1, &res) == OVF_COLLISION);
     CHECK(res.min_clearance <= 0.0);
-    CHECK(ovf_plan(&pr, gamma, Q0, path, 10, &res) == OVF_BAD_ARG); /* path too short for the budget */
+    CHECK(ovf_plan(&pr, gamma, q0, path, 10, &res) == OVF_BAD_ARG); /* path too short for the budget */
 }
 
 /* The paper scenario with 6 cm links and a 3 cm margin. At the start the
@@ -155,22 +157,22 @@ static void test_torque_blocked(void)
     const int gamma[8] = {-1, 1, 1, 1, 1, 1, 1, 1};
     double thd[3];
     ovf_forces f;
-    CHECK(ovf_desired_rates(&pr, gamma, Q0, thd, &f) == FFD_OK);
+    CHECK(ovf_desired_rates(&pr, gamma, q0, thd, &f) == FFD_OK);
     CHECK(f.attraction_off && f.FA[0] == 0.0 && f.FA[1] == 0.0 && f.FA[2] == 0.0);
     pr.torque_blocked = 1;
-    CHECK(ovf_desired_rates(&pr, gamma, Q0, thd, &f) == FFD_OK);
+    CHECK(ovf_desired_rates(&pr, gamma, q0, thd, &f) == FFD_OK);
     CHECK(f.attraction_off && f.FA[0] == 0.0 && f.FA[1] == 0.0);
     /* Start psi_g = psi_T exactly: no torque there either; turn the target by 0.2 rad. */
     pr.target[2] += 0.2;
-    CHECK(ovf_desired_rates(&pr, gamma, Q0, thd, &f) == FFD_OK);
+    CHECK(ovf_desired_rates(&pr, gamma, q0, thd, &f) == FFD_OK);
     CHECK(f.attraction_off && f.FA[2] > 0.0);
     pr.target[2] -= 0.2;
 
     ovf_result res;
     pr.torque_blocked = 0;
-    CHECK(ovf_plan(&pr, gamma, Q0, path, 12000 + 1, &res) != OVF_REACHED);
+    CHECK(ovf_plan(&pr, gamma, q0, path, 12000 + 1, &res) != OVF_REACHED);
     pr.torque_blocked = 1;
-    CHECK(ovf_plan(&pr, gamma, Q0, path, 12000 + 1, &res) == OVF_REACHED);
+    CHECK(ovf_plan(&pr, gamma, q0, path, 12000 + 1, &res) == OVF_REACHED);
     CHECK(hypot(res.final_err[0], res.final_err[1]) <= 1e-4);
     int clear = 0;
     for (int r = 0; r <= res.steps; r++) {
@@ -201,11 +203,11 @@ static void fallback_case(const ovf_rrt_config *config)
     }
     pr.shape.margin = 0.03;
     ovf_rrt_result res, res2;
-    CHECK(ovf_rrt_plan(&pr, &cfg, Q0, nodes, parent, chain, work, path, ROWS, &res) == OVF_REACHED);
+    CHECK(ovf_rrt_plan(&pr, &cfg, q0, nodes, parent, chain, work, path, ROWS, &res) == OVF_REACHED);
     CHECK(res.iterations <= cfg.max_iterations);
     CHECK(res.rows > 10);
     double com0[2];
-    ffd_system_com(&pr.params, Q0, com0);
+    ffd_system_com(&pr.params, q0, com0);
     double drift = 0.0, jump = 0.0;
     int free_rows = 0;
     for (int r = 0; r < res.rows; r++) {
@@ -228,7 +230,7 @@ static void fallback_case(const ovf_rrt_config *config)
     CHECK(jump <= 0.02 + 1e-12);
     const double *last = &path[(long)OVF_ROW * (res.rows - 1)];
     CHECK(hypot(last[6] - pr.target[0], last[7] - pr.target[1]) <= pr.tol_pos);
-    CHECK(ovf_rrt_plan(&pr, &cfg, Q0, nodes, parent, chain, work, path2, ROWS, &res2) == OVF_REACHED);
+    CHECK(ovf_rrt_plan(&pr, &cfg, q0, nodes, parent, chain, work, path2, ROWS, &res2) == OVF_REACHED);
     CHECK(res2.rows == res.rows && memcmp(path, path2, sizeof(double) * OVF_ROW * (size_t)res.rows) == 0);
 }
 
@@ -253,10 +255,10 @@ static void test_goal_manifold(void)
     ovf_problem pr;
     paper_problem(&pr);
     ovf_goal_result res;
-    ovf_goal_configs(&pr, Q0, 720, 1, goals, CAP, &res);
+    ovf_goal_configs(&pr, q0, 720, 1, goals, CAP, &res);
     CHECK(res.status == OVF_GOAL_OK && res.written == CAP && res.feasible >= CAP);
     double com0[2];
-    ffd_system_com(&pr.params, Q0, com0);
+    ffd_system_com(&pr.params, q0, com0);
     for (int i = 0; i < res.written; i++) {
         double pose[3], com[2];
         ffd_gripper_pose(&pr.params, &goals[6 * i], pose);
@@ -266,13 +268,13 @@ static void test_goal_manifold(void)
         CHECK(hypot(com[0] - com0[0], com[1] - com0[1]) < 1e-9);
     }
     pr.target[0] = 2.3;
-    ovf_goal_configs(&pr, Q0, 720, 1, NULL, 0, &res);
+    ovf_goal_configs(&pr, q0, 720, 1, NULL, 0, &res);
     CHECK(res.status == OVF_GOAL_OUT_OF_REACH && res.need > res.reach_max);
     pr.target[0] = 1.35;
     pr.shape.obstacles[0].center[0] = 1.35;
     pr.shape.obstacles[0].center[1] = 0.7; /* across link 3, which hangs above the gripper */
     pr.shape.obstacles[0].height = 0.05;
-    ovf_goal_configs(&pr, Q0, 720, 1, NULL, 0, &res);
+    ovf_goal_configs(&pr, q0, 720, 1, NULL, 0, &res);
     CHECK(res.status == OVF_GOAL_LINK3 && res.obstacle == 0);
 }
 
@@ -292,9 +294,9 @@ static void test_joint_stops(void)
     }
     const int gamma[8] = {-1, 1, 1, 1, 1, 1, 1, 1};
     ovf_result res;
-    CHECK(ovf_plan(&pr, gamma, Q0, path, ROWS, &res) == OVF_JOINT_LIMIT && res.limit_joint == 1);
+    CHECK(ovf_plan(&pr, gamma, q0, path, ROWS, &res) == OVF_JOINT_LIMIT && res.limit_joint == 1);
     pr.joint_band = 0.1;
-    CHECK(ovf_plan(&pr, gamma, Q0, path, ROWS, &res) == OVF_REACHED);
+    CHECK(ovf_plan(&pr, gamma, q0, path, ROWS, &res) == OVF_REACHED);
     int inside = 1;
     for (int r = 0; r <= res.steps; r++) {
         for (int j = 0; j < 3; j++) {
@@ -307,6 +309,7 @@ static void test_joint_stops(void)
 
 int main(void)
 {
+    paper_initial_q(q0);
     test_gamma();
     test_free_space_rates();
     test_paper_plan();

@@ -7,10 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.paths import SCENARIO
 from host import dynamics
+from host.link.columns import CSV_HEADER
+from host.plan import scenario
 
-HEADER = "t,x,y,psi,theta1,theta2,theta3,x_ch,y_ch,psi_ch"
-Q0 = (0.2, 0.7, 0.0, math.radians(80.50), math.radians(-119.51), math.radians(-51.00))
+Q0 = scenario.load(SCENARIO).q0  # the paper's initial configuration
 
 
 def table(duration: float = 2.0, rate: int = 500, amplitude: float = 0.2, phase: float = 0.0) -> np.ndarray:
@@ -33,6 +35,6 @@ def table(duration: float = 2.0, rate: int = 500, amplitude: float = 0.2, phase:
 
 
 def write(path: Path, rows: np.ndarray) -> Path:
-    lines = [HEADER] + [f"{r[0]:.9f}," + ",".join(f"{v:.12g}" for v in r[1:]) for r in rows]
+    lines = [CSV_HEADER] + [f"{r[0]:.9f}," + ",".join(f"{v:.12g}" for v in r[1:]) for r in rows]
     path.write_text("\n".join(lines) + "\n")
     return path
