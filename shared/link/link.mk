@@ -47,20 +47,22 @@ $(FUZZ_DIR)/obj/%.o: %.c
 $(FUZZ_DIR)/fuzz_%: $(FUZZ_DIR)/obj/tests/link/fuzz_%.o $(patsubst %.c,$(FUZZ_DIR)/obj/%.o,$(LINK_SRC))
 	$(FUZZ_CC) $(FUZZ_CFLAGS) $^ -o $@
 
+# $(call fuzz_each,PREFIX,NAMES,MAX_LEN,SECONDS[,ci]): the recipe that runs every fuzzer FUZZ_DIR/PREFIXNAME of
+# NAMES for SECONDS on its corpus; with ci its output goes to a log, of which only the tail is shown.
+define fuzz_each
+@set -e; for f in $(2); do mkdir -p $(FUZZ_DIR)/corpus-$(1)$$f; echo "== $(1)$$f $(4) s$(if $(5), (CI))"; \
+  $(FUZZ_DIR)/$(1)$$f -max_total_time=$(4) -max_len=$(3) -print_final_stats=1 -artifact_prefix=$(FUZZ_DIR)/crash-$(1)$$f- \
+    $(FUZZ_DIR)/corpus-$(1)$$f $(if $(5),>$(FUZZ_DIR)/ci-$(1)$$f.log 2>&1 \
+    || { tail -n 40 $(FUZZ_DIR)/ci-$(1)$$f.log; exit 1; }; tail -n 3 $(FUZZ_DIR)/ci-$(1)$$f.log); done
+endef
+
 # Long run (documented in docs/link.md): make fuzz FUZZ_SECONDS=3600
 fuzz: $(addprefix $(FUZZ_DIR)/fuzz_,$(FUZZERS))
-	@set -e; for f in $(FUZZERS); do mkdir -p $(FUZZ_DIR)/corpus-$$f; \
-	  echo "== fuzz_$$f $(FUZZ_SECONDS) s"; \
-	  $(FUZZ_DIR)/fuzz_$$f -max_total_time=$(FUZZ_SECONDS) -max_len=2200 -print_final_stats=1 \
-	    -artifact_prefix=$(FUZZ_DIR)/crash-$$f- $(FUZZ_DIR)/corpus-$$f; done
+	$(call fuzz_each,fuzz_,$(FUZZERS),2200,$(FUZZ_SECONDS))
 
 # Bounded run for CI (make test): a few seconds per fuzzer.
 fuzz-link-ci: $(addprefix $(FUZZ_DIR)/fuzz_,$(FUZZERS))
-	@set -e; for f in $(FUZZERS); do mkdir -p $(FUZZ_DIR)/corpus-$$f; \
-	  echo "== fuzz_$$f $(FUZZ_CI_SECONDS) s (CI)"; \
-	  $(FUZZ_DIR)/fuzz_$$f -max_total_time=$(FUZZ_CI_SECONDS) -max_len=2200 -print_final_stats=1 \
-	    -artifact_prefix=$(FUZZ_DIR)/crash-$$f- $(FUZZ_DIR)/corpus-$$f >$(FUZZ_DIR)/ci-$$f.log 2>&1 \
-	    || { tail -n 40 $(FUZZ_DIR)/ci-$$f.log; exit 1; }; tail -n 3 $(FUZZ_DIR)/ci-$$f.log; done
+	$(call fuzz_each,fuzz_,$(FUZZERS),2200,$(FUZZ_CI_SECONDS),ci)
 
 bench-upload: host $(LINK_HARNESS_NATIVE) $(LINK_HARNESS_ARM)
 	$(PY) tests/link/bench_upload.py --harness $(LINK_HARNESS_NATIVE) --arm $(LINK_HARNESS_ARM)

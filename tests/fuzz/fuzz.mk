@@ -9,17 +9,10 @@ $(FUZZ_DIR)/fw_fuzz_%: $(FUZZ_DIR)/obj/tests/fuzz/fuzz_%.o $(patsubst %.c,$(FUZZ
 
 # Long run: make fuzz-fw FUZZ_SECONDS=3600 (figures in docs/firmware.md, "Tests").
 fuzz-fw: $(addprefix $(FUZZ_DIR)/fw_fuzz_,$(FW_FUZZERS))
-	@set -e; for f in $(FW_FUZZERS); do mkdir -p $(FUZZ_DIR)/corpus-fw-$$f; \
-	  echo "== fw_fuzz_$$f $(FUZZ_SECONDS) s"; \
-	  $(FUZZ_DIR)/fw_fuzz_$$f -max_total_time=$(FUZZ_SECONDS) -max_len=4096 -print_final_stats=1 \
-	    -artifact_prefix=$(FUZZ_DIR)/crash-fw-$$f- $(FUZZ_DIR)/corpus-fw-$$f; done
+	$(call fuzz_each,fw_fuzz_,$(FW_FUZZERS),4096,$(FUZZ_SECONDS))
 
 fuzz-fw-ci: $(addprefix $(FUZZ_DIR)/fw_fuzz_,$(FW_FUZZERS))
-	@set -e; for f in $(FW_FUZZERS); do mkdir -p $(FUZZ_DIR)/corpus-fw-$$f; \
-	  echo "== fw_fuzz_$$f $(FUZZ_CI_SECONDS) s (CI)"; \
-	  $(FUZZ_DIR)/fw_fuzz_$$f -max_total_time=$(FUZZ_CI_SECONDS) -max_len=4096 -print_final_stats=1 \
-	    -artifact_prefix=$(FUZZ_DIR)/crash-fw-$$f- $(FUZZ_DIR)/corpus-fw-$$f >$(FUZZ_DIR)/ci-fw-$$f.log 2>&1 \
-	    || { tail -n 40 $(FUZZ_DIR)/ci-fw-$$f.log; exit 1; }; tail -n 3 $(FUZZ_DIR)/ci-fw-$$f.log; done
+	$(call fuzz_each,fw_fuzz_,$(FW_FUZZERS),4096,$(FUZZ_CI_SECONDS),ci)
 
 .PHONY: fuzz-fw fuzz-fw-ci
 
