@@ -69,21 +69,28 @@ class SimLine(SimClockLine):
             self.down.append((self.down_free, reply))
 
 
-@pytest.mark.parametrize("baud", [115200, 921600])
-def test_log_download_at_line_rate_needs_no_retransmission(
-    baud: int, monkeypatch: pytest.MonkeyPatch, tmp_path: Any
-) -> None:
-    log = bytes(range(256)) * 1200  # 300 kB: more than one batch of LOG_READs
-    line = SimLine(baud, log)
+LOG = bytes(range(256)) * 1200  # 300 kB: more than one batch of LOG_READs
+
+
+def download(line: SimLine, monkeypatch: pytest.MonkeyPatch, tmp_path: Any) -> Client:
+    """LOG downloaded over line in its simulated time, checked byte for byte; the client."""
     monkeypatch.setattr(client_mod, "time", SimpleNamespace(monotonic=lambda: line.now))
     c = Client(line, retries=8)
     c.connect()
     out = tmp_path / "run.csv"
     ops.download_log(c, out)
-    assert out.read_bytes() == log
-    assert c.retransmissions == 0
+    assert out.read_bytes() == LOG
+    return c
+
+
+@pytest.mark.parametrize("baud", [115200, 921600])
+def test_log_download_at_line_rate_needs_no_retransmission(
+    baud: int, monkeypatch: pytest.MonkeyPatch, tmp_path: Any
+) -> None:
+    line = SimLine(baud, LOG)
+    assert download(line, monkeypatch, tmp_path).retransmissions == 0
     # and at line rate: the simulated time is the bytes on the wire, within the framing overhead
-    assert line.now <= 1.05 * len(log) * 10.0 / baud + 0.5
+    assert line.now <= 1.05 * len(LOG) * 10.0 / baud + 0.5
 
 
 @pytest.mark.parametrize("baud", [115200, 921600])
@@ -92,12 +99,6 @@ def test_log_download_recovers_from_one_pause_without_flooding_the_line(
 ) -> None:
     """A pause of the firmware longer than the timeout: the host resends what is outstanding once;
     the repeated replies must not keep the line so busy that every later timeout fires too."""
-    log = bytes(range(256)) * 1200
-    line = SimLine(baud, log, stall_at=100, stall_s=1.0)
-    monkeypatch.setattr(client_mod, "time", SimpleNamespace(monotonic=lambda: line.now))
-    c = Client(line, retries=8)
-    c.connect()
-    out = tmp_path / "run.csv"
-    ops.download_log(c, out)
-    assert out.read_bytes() == log
+    line = SimLine(baud, LOG, stall_at=100, stall_s=1.0)
+    c = download(line, monkeypatch, tmp_path)
     assert c.retransmissions <= 2 * c.window  # one go-back (or two), not a collapse
