@@ -103,8 +103,7 @@ def test_latched_faults_fail_status_and_a_refused_start_names_the_state(
     tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    fw = Firmware(harnesses["native"], False, line.fw_path, tmp_path, ("500", "0x10")).start()
-    try:
+    with Firmware(harnesses["native"], False, line.fw_path, tmp_path, ("500", "0x10")):
         csv = trajgen.write(tmp_path / "t.csv", trajgen.table(0.5))
         assert main(["upload", str(csv), "--port", line.host_path, "--quiet"]) == 0
         capsys.readouterr()
@@ -115,8 +114,6 @@ def test_latched_faults_fail_status_and_a_refused_start_names_the_state(
         err = capsys.readouterr().err
         assert "refused START in state fault" in err and "vision" in err and "--reset-faults" in err, err
         assert err.count("\n") == 1
-    finally:
-        fw.stop()
 
 
 ROOT = Path(__file__).resolve().parents[2]

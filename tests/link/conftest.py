@@ -79,6 +79,12 @@ class Firmware:
         threading.Thread(target=_drain, args=(proc, self.lines), daemon=True).start()
         return self
 
+    def __enter__(self) -> Firmware:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
     def stall(self) -> None:
         """Stalls the harness's control loop (SIGUSR2); returns once the loop says it is stalled."""
         assert self.proc is not None

@@ -110,8 +110,7 @@ def test_stalled_peer_gives_clear_error(firmware: Firmware, line: Relay) -> None
 @pytest.mark.skipif(QEMU is None, reason="qemu-arm not installed")
 def test_arm_build_under_faults(harnesses: dict[str, Path], line: Relay, tmp_path: Path) -> None:
     """The cross-built link server under qemu-arm behind the same noisy line."""
-    fw = Firmware(harnesses["arm"], True, line.fw_path, tmp_path).start()
-    try:
+    with Firmware(harnesses["arm"], True, line.fw_path, tmp_path) as fw:
         images = [trajcsv.encode_image(trajgen.table(0.5, phase=0.2 * i), 500) for i in range(2)]
         _clean_upload(line, images[0])
         stored = 0
@@ -131,5 +130,3 @@ def test_arm_build_under_faults(harnesses: dict[str, Path], line: Relay, tmp_pat
             if fw.stored() != new:
                 _clean_upload(line, new)
         assert stored >= 2
-    finally:
-        fw.stop()

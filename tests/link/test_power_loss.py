@@ -125,8 +125,7 @@ def test_sigkill_during_upload_and_commit(harnesses: dict[str, Path], tmp_path: 
 
     outcomes = {"old": 0, "new": 0, "commit-window kills": 0, "event kills": 0}
     with Relay(baud=921600, turnaround=0.001) as line:
-        fw = Firmware(harnesses["native"], False, f"{line.fw_path}@921600", tmp_path).start()
-        try:
+        with Firmware(harnesses["native"], False, f"{line.fw_path}@921600", tmp_path) as fw:
             with ops.session(line.host_path, 921600) as c:
                 t0 = time.monotonic()
                 ops.upload(c, images[0], meta=metas[0])
@@ -135,7 +134,5 @@ def test_sigkill_during_upload_and_commit(harnesses: dict[str, Path], tmp_path: 
             for trial in range(TRIALS):
                 new = images[1] if current == images[0] else images[0]
                 current = _one_kill(trial, rng, fw, line, current, new, meta_of, full, outcomes)
-        finally:
-            fw.stop()
     print(f"power loss: {TRIALS} SIGKILLs, survivors {outcomes}")
     assert outcomes["old"] > 0 and outcomes["new"] > 0  # kills landed both before and after the rename

@@ -152,8 +152,7 @@ def test_robot_mismatch_refused_with_both_values(
     monkeypatch.setenv("FW_HARNESS_CONFIG", str(conf))
     work = tmp_path / "fw"
     work.mkdir()
-    fw = Firmware(harnesses["native"], False, line.fw_path, work).start()
-    try:
+    with Firmware(harnesses["native"], False, line.fw_path, work) as fw:
         sc = scenario_copy(tmp_path)
         csv, _ = planned_csv(tmp_path, sc)
         rc, out = _cli(capsys, "upload", str(csv), "--port", line.host_path, "--quiet")
@@ -173,8 +172,6 @@ def test_robot_mismatch_refused_with_both_values(
         rc, out = _cli(capsys, "upload", str(csv2), "--port", line.host_path, "--quiet")
         assert rc == 0 and "matches the firmware's" in out, out
         assert fw.stored() is not None
-    finally:
-        fw.stop()
 
 
 def test_changed_scenario_file_is_not_checked_silently(

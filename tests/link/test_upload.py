@@ -73,15 +73,12 @@ def test_upload_status_start_log(
 def test_upload_to_arm_build_under_qemu(
     harnesses: dict[str, Path], line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    fw = Firmware(harnesses["arm"], True, line.fw_path, tmp_path).start()
-    try:
+    with Firmware(harnesses["arm"], True, line.fw_path, tmp_path) as fw:
         rows = trajgen.table(1.0, phase=0.7)
         csv = trajgen.write(tmp_path / "t.csv", rows)
         rc, out = _upload_cli(csv, line.host_path, capsys)
         assert rc == 0, out
         assert fw.stored() == image_of(csv)
-    finally:
-        fw.stop()
 
 
 def test_csv_rejected_before_sending(
@@ -240,8 +237,7 @@ def test_no_session_leaks_tmp(firmware: Firmware, line: Relay, tmp_path: Path) -
 def test_latched_faults_block_start_until_reset(
     harnesses: dict[str, Path], line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    fw = Firmware(harnesses["native"], False, line.fw_path, tmp_path, ("500", "0x110")).start()
-    try:
+    with Firmware(harnesses["native"], False, line.fw_path, tmp_path, ("500", "0x110")):
         csv = trajgen.write(tmp_path / "t.csv", trajgen.table(0.5))
         rc, out = _upload_cli(csv, line.host_path, capsys)  # replacing is allowed while faulted
         assert rc == 0, out
@@ -258,8 +254,6 @@ def test_latched_faults_block_start_until_reset(
         assert main(["stop", "--port", line.host_path, "--reset-faults"]) == 0
         assert "state idle" in capsys.readouterr().out
         assert main(["start", "--port", line.host_path]) == 0
-    finally:
-        fw.stop()
 
 
 def test_firmware_refuses_protocol_violations(firmware: Firmware, line: Relay) -> None:
@@ -302,8 +296,7 @@ def test_upload_while_the_loop_boots(
     harnesses: dict[str, Path], line: Relay, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Drives not up yet: the image is stored and confirmed, and taken over by the loop once it is idle."""
-    fw = Firmware(harnesses["native"], False, line.fw_path, tmp_path, ("500", "boot")).start()
-    try:
+    with Firmware(harnesses["native"], False, line.fw_path, tmp_path, ("500", "boot")) as fw:
         csv = trajgen.write(tmp_path / "t.csv", trajgen.table(0.5))
         rc, out = _upload_cli(csv, line.host_path, capsys)
         assert rc == 0 and "still booting" in out, out
@@ -322,8 +315,6 @@ def test_upload_while_the_loop_boots(
                     break
                 time.sleep(0.01)
         assert st["traj_id"] == tid and st["state"] == lib.FW_STATE_IDLE, st
-    finally:
-        fw.stop()
 
 
 def test_largest_trajectory(firmware: Firmware, line: Relay) -> None:
