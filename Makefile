@@ -53,18 +53,23 @@ $$(ARM)/$(3): $$(patsubst $(1)/%.c,$$(ARM)/$(2)/%.o,$(4))
 	rm -f $$@ && $$(CROSS_COMPILE)ar rcs $$@ $$^
 endef
 
-# $(eval $(call c_test,NAME,SOURCE,FLAGS,LIBS)): the C unit test NAME, appended to C_TESTS and
-# built as $(NATIVE)/tests/NAME and $(ARM)/tests/NAME from its one .c file SOURCE with FLAGS, linked
-# with LIBS named inside each build tree (e.g. libffd.a for $(NATIVE)/libffd.a and $(ARM)/libffd.a).
-define c_test
-$(if $(word 2,$(2)),$(error c_test $(1): one source file, not "$(2)"))
-C_TESTS += $(1)
-$$(NATIVE)/tests/$(1): $(2) $$(addprefix $$(NATIVE)/,$(4))
+# $(eval $(call c_prog,PATH,SOURCE,FLAGS,LIBS)): the program $(NATIVE)/PATH and $(ARM)/PATH from its one .c file
+# SOURCE with FLAGS, linked with LIBS named inside each build tree (e.g. libffd.a for $(NATIVE)/libffd.a and
+# $(ARM)/libffd.a).
+define c_prog
+$(if $(word 2,$(2)),$(error $(1): one source file, not "$(2)"))
+$$(NATIVE)/$(1): $(2) $$(addprefix $$(NATIVE)/,$(4))
 	@mkdir -p $$(@D)
 	$$(CC) $$(NATIVE_CFLAGS) $(3) $(2) $$(addprefix $$(NATIVE)/,$(4)) $$(LDLIBS) -o $$@
-$$(ARM)/tests/$(1): $(2) $$(addprefix $$(ARM)/,$(4))
+$$(ARM)/$(1): $(2) $$(addprefix $$(ARM)/,$(4))
 	@mkdir -p $$(@D)
 	$$(ARM_CC) $$(ARM_CFLAGS) $(3) $(2) $$(addprefix $$(ARM)/,$(4)) $$(ARM_LDFLAGS) $$(LDLIBS) -o $$@
+endef
+
+# $(eval $(call c_test,NAME,SOURCE,FLAGS,LIBS)): the C unit test NAME (the program tests/NAME), appended to C_TESTS.
+define c_test
+C_TESTS += $(1)
+$(call c_prog,tests/$(1),$(2),$(3),$(4))
 endef
 
 .PHONY: all host firmware test test-checks test-busy hil-busy test-c test-c-native test-c-arm test-py lint format bench hil demo clean

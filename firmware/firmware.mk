@@ -35,11 +35,8 @@ firmware: $(FW_ARM_BIN) $(FW_NATIVE_BIN) $(ARM_LIBFFD) $(addprefix $(ARM)/tests/
 FW_BENCH_NATIVE := $(NATIVE)/firmware/bench_fw
 FW_BENCH_ARM    := $(ARM)/firmware/bench_fw
 
-$(FW_BENCH_NATIVE): tests/firmware/bench_fw.c $(FW_NATIVE_LIB) $(NATIVE)/hil/plant/libhilplant.a $(NATIVE_LIBFFD)
-	$(CC) $(NATIVE_CFLAGS) $(FW_TEST_CFLAGS) $< $(filter %.a,$^) $(LDLIBS) -o $@
-
-$(FW_BENCH_ARM): tests/firmware/bench_fw.c $(FW_ARM_LIB) $(ARM)/hil/plant/libhilplant.a $(ARM_LIBFFD)
-	$(ARM_CC) $(ARM_CFLAGS) $(FW_TEST_CFLAGS) $< $(filter %.a,$^) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+$(eval $(call c_prog,firmware/bench_fw,tests/firmware/bench_fw.c,$(FW_TEST_CFLAGS),\
+  firmware/libfw.a hil/plant/libhilplant.a libffd.a))
 
 bench-fw: $(FW_BENCH_NATIVE) $(FW_BENCH_ARM)
 	$(PY) tests/firmware/bench_fw.py --native $(FW_BENCH_NATIVE) --arm $(FW_BENCH_ARM) --qemu $(QEMU_ARM)

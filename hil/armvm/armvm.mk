@@ -6,14 +6,8 @@ ARMVM_CFLAGS := -Ishared -Ifirmware -Ihil/plant
 
 .PHONY: hil-armvm hil-armvm-compare
 
-# (Read before hil/plant/plant.mk: its library is named by path.)
-$(ARMVM_DRIVES_NATIVE): hil/armvm/drives.c $(FW_NATIVE_LIB) $(NATIVE)/hil/plant/libhilplant.a $(NATIVE_LIBFFD)
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) $(ARMVM_CFLAGS) $< $(filter %.a,$^) $(LDLIBS) -o $@
-
-$(ARMVM_DRIVES_ARM): hil/armvm/drives.c $(FW_ARM_LIB) $(ARM)/hil/plant/libhilplant.a $(ARM_LIBFFD)
-	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) $(ARMVM_CFLAGS) $< $(filter %.a,$^) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+$(eval $(call c_prog,hil/armvm/armvm-drives,hil/armvm/drives.c,$(ARMVM_CFLAGS),\
+  firmware/libfw.a hil/plant/libhilplant.a libffd.a))
 
 # One boot of the ARM guest: cansmoke, the RK4 bench, the firmware against the drives (docs/hil.md, "ARM kernel guest").
 # Needs `bash tools/setup.sh --armvm` once (qemu-system-arm, the armhf kernel and busybox); says so if not.

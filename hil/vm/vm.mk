@@ -4,13 +4,7 @@ RUN_ON_VCAN := hil/vm/run-on-vcan
 
 .PHONY: hil-vm-initramfs hil-vm-smoke
 
-$(NATIVE)/hil/vm/cansmoke: hil/vm/cansmoke.c
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) $< -o $@
-
-$(ARM)/hil/vm/cansmoke: hil/vm/cansmoke.c
-	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) $< $(ARM_LDFLAGS) -o $@
+$(eval $(call c_prog,hil/vm/cansmoke,hil/vm/cansmoke.c,,))
 
 # The builder caches by itself (rebuilds when init.sh, the modules, busybox or the kernel change).
 hil-vm-initramfs:

@@ -12,16 +12,7 @@ LINK_HARNESS_NATIVE := $(NATIVE)/link/fw_harness
 LINK_HARNESS_ARM    := $(ARM)/link/fw_harness
 $(eval $(call c_lib,shared/link,link,liblink.a,$(LINK_SRC),-Ishared/link))
 
-LINK_FW_NATIVE_OBJ := $(addprefix $(NATIVE)/,$(LINK_FW_OBJ))
-LINK_FW_ARM_OBJ    := $(addprefix $(ARM)/,$(LINK_FW_OBJ))
-
-$(LINK_HARNESS_NATIVE): tests/link/fw_harness.c $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(NATIVE_LIBFFD)
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -pthread -Ishared $< $(LINK_FW_NATIVE_OBJ) $(NATIVE_LIBLINK) $(NATIVE_LIBFFD) $(LDLIBS) -o $@
-
-$(LINK_HARNESS_ARM): tests/link/fw_harness.c $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(ARM_LIBFFD)
-	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_CFLAGS) -pthread -Ishared $< $(LINK_FW_ARM_OBJ) $(ARM_LIBLINK) $(ARM_LIBFFD) $(ARM_LDFLAGS) $(LDLIBS) -o $@
+$(eval $(call c_prog,link/fw_harness,tests/link/fw_harness.c,-pthread -Ishared,$(LINK_FW_OBJ) liblink.a libffd.a))
 
 link-harness: $(LINK_HARNESS_NATIVE) $(LINK_HARNESS_ARM)
 
