@@ -159,6 +159,7 @@ typedef struct {
     double psi_mid;  /* rad, chaser orientations sampled: psi_mid +- psi_half (the roots' span and 0.2 rad) */
     double psi_half;
     int scored; /* start-tree nodes whose task metric is known (task_candidate) */
+    int cycle;  /* first node of the joint-cycle vertices, after both trees (CYCLE_VERTICES - 1 of them) */
 } forest;
 
 static double *node_q(const forest *f, int id)
@@ -312,25 +313,265 @@ static int steers_home(const ovf_problem *pr, const ovf_rrt_config *cfg, const f
     return steer_to_goal(pr, cfg, q, &none);
 }
 
+/* Joint cycles: the chaser turns by the line integral of the 1-form omega(theta) . dtheta (zero
+ * angular momentum), so a closed joint path turns it by the curvature of omega over the area it
+ * encloses and leaves the joints where they were: the holonomy of the free-floating base. */
+enum { CYCLE_VERTICES = 16 };
+
+/* A polygonal joint cycle through th0: vertex k = th0 + r ((1 - cos phi_k) u + sin phi_k v), phi_k = 2 pi k / N. */
+typedef struct {
+    double th0[3];
+    double u[3];
+    double v[3];
+    double r;
+} joint_cycle;
+
+static void cycle_vertex(const joint_cycle *c, int k, double th[3])
+{
+    const double phi = 2.0 * RRT_PI * k / CYCLE_VERTICES;
+    for (int j = 0; j < 3; j++) {
+        th[j] = c->th0[j] + c->r * ((1.0 - cos(phi)) * c->u[j] + sin(phi) * c->v[j]);
+    }
+}
+
+/* omega(theta): the chaser's turn per radian of each joint under zero momentum. */
+static int turn_form(const ovf_problem *pr, const double th[3], double w[3])
+{
+    const double q[6] = {0.0, 0.0, 0.0, th[0], th[1], th[2]};
+    ffd_zero_momentum z;
+    if (ffd_zero_momentum_prepare(&pr->params, q, &z) != FFD_OK) {
+        return 0;
+    }
+    memcpy(w, &z.reaction[6], 3 * sizeof(double));
+    return ovf_finite(w, 3);
+}
+
+/* The curl (F_23, F_31, F_12) of omega at th by central differences: a small cycle of
+ * oriented area A n turns the chaser by about A (curl . n). */
+static int turn_curl(const ovf_problem *pr, const double th[3], double c[3])
+{
+    const double h = 1e-4;
+    double dw[3][3]; /* dw[i][j] = d omega_j / d theta_i */
+    for (int i = 0; i < 3; i++) {
+        double a[3], b[3], wa[3], wb[3];
+        memcpy(a, th, sizeof a);
+        memcpy(b, th, sizeof b);
+        a[i] += h;
+        b[i] -= h;
+        if (!turn_form(pr, a, wa) || !turn_form(pr, b, wb)) {
+            return 0;
+        }
+        for (int j = 0; j < 3; j++) {
+            dw[i][j] = (wa[j] - wb[j]) / (2.0 * h);
+        }
+    }
+    c[0] = dw[1][2] - dw[2][1];
+    c[1] = dw[2][0] - dw[0][2];
+    c[2] = dw[0][1] - dw[1][0];
+    return 1;
+}
+
+/* The chaser's turn over one traversal of c (3-point Gauss-Legendre on every side); NAN on failure. */
+static double cycle_turn(const ovf_problem *pr, const joint_cycle *c)
+{
+    static const double node[3] = {0.11270166537925831, 0.5, 0.88729833462074169};
+    static const double weight[3] = {5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0};
+    double a[3], sum = 0.0;
+    memcpy(a, c->th0, sizeof a);
+    for (int k = 1; k <= CYCLE_VERTICES; k++) {
+        double b[3];
+        cycle_vertex(c, k, b);
+        for (int g = 0; g < 3; g++) {
+            double x[3], w[3];
+            for (int j = 0; j < 3; j++) {
+                x[j] = a[j] + node[g] * (b[j] - a[j]);
+            }
+            if (!turn_form(pr, x, w)) {
+                return NAN;
+            }
+            sum += weight[g] * (w[0] * (b[0] - a[0]) + w[1] * (b[1] - a[1]) + w[2] * (b[2] - a[2]));
+        }
+        memcpy(a, b, sizeof a);
+    }
+    return sum;
+}
+
+/* Follows `rounds` traversals of c from q (updated) in checked sub-steps; 1 when every state is
+ * free. *substeps counts the sub-steps. */
+static int follow_cycle(const ovf_problem *pr, const ovf_rrt_config *cfg, double q[6], const joint_cycle *c, int rounds,
+                        long *substeps)
+{
+    row_buf none = {NULL, 0, 0};
+    for (int r = 0; r < rounds; r++) {
+        for (int k = 1; k <= CYCLE_VERTICES; k++) {
+            double th[3], d[3];
+            int total;
+            cycle_vertex(c, k, th);
+            joint_delta(pr, &q[3], th, d);
+            const int done = follow_edge(pr, cfg, q, d, &none, &total);
+            *substeps += done;
+            if (done != total) {
+                return 0;
+            }
+        }
+    }
+    return 1;
+}
+
+/* The radius of c for which `rounds` traversals turn the chaser by dpsi (secant from r = c->r,
+ * whose turn is h); 0 when it does not converge within the largest radius. */
+static int cycle_radius(const ovf_problem *pr, const ovf_rrt_config *cfg, joint_cycle *c, double h, int rounds,
+                        double dpsi)
+{
+    const double want = dpsi / rounds;
+    double r0 = c->r, h0 = h;
+    c->r = r0 * sqrt(want / h0);
+    for (int it = 0; it < 12; it++) {
+        const double hc = cycle_turn(pr, c);
+        if (!isfinite(hc)) {
+            return 0;
+        }
+        if (fabs(hc - want) * rounds <= 0.1 * cfg->cycle_tol) {
+            return 1;
+        }
+        const double slope = (hc - h0) / (c->r - r0);
+        double next = (fabs(slope) > 1e-12) ? c->r - (hc - want) / slope : c->r * sqrt(want / hc);
+        if (!(next > 0.0 && next <= 1.5 * cfg->cycle_radius)) {
+            return 0;
+        }
+        r0 = c->r;
+        h0 = hc;
+        c->r = next;
+    }
+    return 0;
+}
+
+/* A joint cycle at state q turning the chaser by dpsi in at most cfg->cycle_rounds traversals,
+ * every state free: the cycle's plane is normal to the curl of omega at q's joints (the most
+ * turn per area), placed on four sides of q in turn. 0 when none fits; *rounds gets the
+ * traversals. The work is charged to res->iterations (sub-steps per edge). */
+static int plan_cycle(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q[6], double dpsi,
+                      joint_cycle *out, int *rounds, ovf_rrt_result *res)
+{
+    double c[3];
+    if (!turn_curl(pr, &q[3], c) || !(norm3(c) > 1e-9)) {
+        return 0;
+    }
+    const double cn = norm3(c), n[3] = {c[0] / cn, c[1] / cn, c[2] / cn};
+    int axis = 0; /* the axis least aligned with the normal */
+    for (int j = 1; j < 3; j++) {
+        axis = fabs(n[j]) < fabs(n[axis]) ? j : axis;
+    }
+    double u[3] = {0.0, 0.0, 0.0}, v[3];
+    u[axis] = 1.0;
+    const double un = n[axis];
+    for (int j = 0; j < 3; j++) {
+        u[j] -= un * n[j];
+    }
+    const double ul = norm3(u);
+    for (int j = 0; j < 3; j++) {
+        u[j] /= ul;
+    }
+    v[0] = n[1] * u[2] - n[2] * u[1];
+    v[1] = n[2] * u[0] - n[0] * u[2];
+    v[2] = n[0] * u[1] - n[1] * u[0];
+    const int per_edge = (int)ceil(cfg->step / cfg->sub_step);
+    for (int side = 0; side < 4 && res->iterations < cfg->max_iterations; side++) {
+        const double ca = cos(0.5 * RRT_PI * side), sa = sin(0.5 * RRT_PI * side);
+        joint_cycle cy;
+        memcpy(cy.th0, &q[3], sizeof cy.th0);
+        for (int j = 0; j < 3; j++) {
+            cy.u[j] = ca * u[j] + sa * v[j];
+            cy.v[j] = -sa * u[j] + ca * v[j];
+        }
+        cy.r = cfg->cycle_radius;
+        double h = cycle_turn(pr, &cy);
+        if (!(isfinite(h) && fabs(h) > 1e-9)) {
+            continue;
+        }
+        if ((h > 0.0) != (dpsi > 0.0)) { /* the other way round */
+            for (int j = 0; j < 3; j++) {
+                cy.v[j] = -cy.v[j];
+            }
+            h = -h;
+        }
+        const int k = (int)ceil(fabs(dpsi) / fabs(h));
+        if (k > cfg->cycle_rounds || !cycle_radius(pr, cfg, &cy, h, k, dpsi)) {
+            continue;
+        }
+        double qc[6];
+        long substeps = 0;
+        memcpy(qc, q, sizeof qc);
+        const int free = follow_cycle(pr, cfg, qc, &cy, k, &substeps);
+        res->iterations += (int)((substeps + per_edge - 1) / per_edge);
+        if (free && fabs(ffd_wrap_angle(qc[2] - q[2] - dpsi)) <= cfg->cycle_tol) {
+            *out = cy;
+            *rounds = k;
+            return 1;
+        }
+    }
+    return 0;
+}
+
+/* Writes the cycle's vertices into the forest's cycle block and splices `rounds` traversals into
+ * chain after position k (chain[k] is the node the cycle starts and ends at). Returns the new
+ * length, 0 when the chain buffer is too small. */
+static int splice_cycle(const ovf_rrt_config *cfg, forest *f, int *chain, int m, int k, const joint_cycle *c,
+                        int rounds)
+{
+    const int add = rounds * CYCLE_VERTICES - 1;
+    if (m + add > cfg->max_nodes) {
+        return 0;
+    }
+    for (int i = 1; i < CYCLE_VERTICES; i++) {
+        double *x = node_q(f, f->cycle + i - 1);
+        memcpy(x, node_q(f, chain[k]), 6 * sizeof(double));
+        cycle_vertex(c, i, &x[3]);
+    }
+    memmove(&chain[k + 1 + add], &chain[k + 1], sizeof(int) * (size_t)(m - k - 1));
+    int w = k + 1;
+    for (int r = 0; r < rounds; r++) {
+        for (int i = 1; i < CYCLE_VERTICES; i++) {
+            chain[w++] = f->cycle + i - 1;
+        }
+        if (r + 1 < rounds) {
+            chain[w++] = chain[k];
+        }
+    }
+    return m + add;
+}
+
 /* Trees meeting at start-tree node a and goal-tree node g (same joint
  * values): a path when the chaser-orientation offset is small enough for
  * the goal region. Returns the chain length, 0 when not. */
-static int try_meeting(const ovf_problem *pr, const ovf_rrt_config *cfg, const forest *f, int a, int g,
-                       const rrt_state *st, int *chain, ovf_rrt_result *res)
+static int try_meeting(const ovf_problem *pr, const ovf_rrt_config *cfg, forest *f, int a, int g, const rrt_state *st,
+                       int *chain, ovf_rrt_result *res)
 {
     const double delta = angle_gap(node_q(f, a)[2] - node_q(f, g)[2], 1);
-    if (delta * (st->lever + 0.1) > cfg->connect_radius) {
-        return 0;
-    }
-    res->connections++;
-    const int m = join_branches(f, a, g, chain);
+    row_buf none = {NULL, 0, 0};
+    int m = join_branches(f, a, g, chain);
     int k = 0;
     while (chain[k] != a) {
         k++;
     }
     /* The start tree's branch is free as grown; the goal tree's branch, turned by delta, and the goal region are checked. */
-    row_buf none = {NULL, 0, 0};
-    return build_path(pr, cfg, node_q(f, a), f, chain, k, m, &none, NULL) ? m : 0;
+    if (delta * (st->lever + 0.1) <= cfg->connect_radius) {
+        res->connections++;
+        if (build_path(pr, cfg, node_q(f, a), f, chain, k, m, &none, NULL)) {
+            return m;
+        }
+    }
+    /* Else a joint cycle at a turns the chaser by the gap: the goal branch is then followed as grown. */
+    joint_cycle cy;
+    int rounds;
+    if (cfg->cycle_rounds <= 0 ||
+        !plan_cycle(pr, cfg, node_q(f, a), ffd_wrap_angle(node_q(f, g)[2] - node_q(f, a)[2]), &cy, &rounds, res)) {
+        return 0;
+    }
+    res->connections++;
+    res->cycles++;
+    m = splice_cycle(cfg, f, chain, m, k, &cy, rounds);
+    return m > 0 && build_path(pr, cfg, node_q(f, a), f, chain, k, m, &none, NULL) ? m : 0;
 }
 
 /* A sample (psi_ch, theta): with probability goal_bias for the start tree a
@@ -509,10 +750,13 @@ static int shortcut(const ovf_problem *pr, const ovf_rrt_config *cfg, const fore
 
 static int rrt_args_ok(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], int path_rows)
 {
-    return cfg->max_nodes >= 4 && path_rows >= 1 && cfg->step > 0.0 && cfg->sub_step > 0.0 && cfg->goal_grid >= 1 &&
-           cfg->goal_roots >= 1 && cfg->cond_max >= 1.0 && pr->step_pos > 0.0 && pr->step_ang > 0.0 &&
-           pr->shape.n_obstacles >= 0 && pr->shape.n_obstacles <= OVF_MAX_OBSTACLES &&
-           ffd_params_check(&pr->params) == FFD_OK && ovf_finite(q0, 6) && state_free(pr, q0);
+    const int reserve = cfg->cycle_rounds > 0 ? cfg->cycle_rounds * CYCLE_VERTICES : 0;
+    return cfg->max_nodes >= 4 + reserve && path_rows >= 1 && cfg->cycle_rounds >= 0 &&
+           (cfg->cycle_rounds == 0 || (cfg->cycle_radius > 0.0 && cfg->cycle_tol > 0.0)) && path_rows >= 1 &&
+           cfg->step > 0.0 && cfg->sub_step > 0.0 && cfg->goal_grid >= 1 && cfg->goal_roots >= 1 &&
+           cfg->cond_max >= 1.0 && pr->step_pos > 0.0 && pr->step_ang > 0.0 && pr->shape.n_obstacles >= 0 &&
+           pr->shape.n_obstacles <= OVF_MAX_OBSTACLES && ffd_params_check(&pr->params) == FFD_OK && ovf_finite(q0, 6) &&
+           state_free(pr, q0);
 }
 
 /* How far the chaser orientation at which the straight joint path from q0
@@ -577,9 +821,11 @@ static int goal_roots(const ovf_problem *pr, const ovf_rrt_config *cfg, const do
 static int plant(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], forest *f, double *score,
                  ovf_rrt_result *res)
 {
-    f->cap = cfg->max_nodes / 2;
+    const int reserve = cfg->cycle_rounds > 0 ? cfg->cycle_rounds * CYCLE_VERTICES : 0;
+    f->cap = (cfg->max_nodes - reserve) / 2;
     f->base[0] = 0;
     f->base[1] = f->cap;
+    f->cycle = 2 * f->cap;
     f->circular[0] = 1;
     for (int j = 0; j < 3; j++) {
         f->circular[1 + j] = unlimited(pr, j);
@@ -608,7 +854,7 @@ ovf_outcome ovf_rrt_plan(const ovf_problem *pr, const ovf_rrt_config *cfg, const
     if (!rrt_args_ok(pr, cfg, q0, path_rows)) {
         return OVF_BAD_ARG;
     }
-    forest f = {nodes, parent, {0, 0}, {0, 0}, 0, {0, 0, 0, 0}, 0.0, 0.0, 0};
+    forest f = {nodes, parent, {0, 0}, {0, 0}, 0, {0, 0, 0, 0}, 0.0, 0.0, 0, 0};
     if (!plant(pr, cfg, q0, &f, work, res)) {
         res->outcome = OVF_INFEASIBLE;
         return OVF_INFEASIBLE;

@@ -245,6 +245,11 @@ typedef struct {
     int root_candidates;   /* 0: the goal roots as above; n: of the free goal configurations of every
                               goal_spacing / 6-th grid orientation (up to n), the goal_roots whose chaser
                               orientation the straight joint path from q0 arrives at most nearly */
+    int cycle_rounds;      /* 0: off; n: where the trees meet with their chaser orientations apart, a joint
+                              cycle at the meeting (a closed joint path, plane normal to the curl of the
+                              zero-momentum 1-form, up to n traversals) turns the chaser by the gap */
+    double cycle_radius;   /* rad, largest radius of that cycle in joint space */
+    double cycle_tol;      /* rad, largest chaser-orientation gap left after the cycle */
 } ovf_rrt_config;
 
 typedef struct {
@@ -254,6 +259,7 @@ typedef struct {
     int rows;             /* rows written to path */
     int waypoints;        /* joint waypoints of the final path */
     int connections;      /* meetings of the trees tried as a path */
+    int cycles;           /* of them closed by a joint cycle */
     double best_pos_err;  /* m, closest gripper approach to p_T of the start tree */
     int best_node;        /* that node (its branch: parent) */
     ovf_clearances clear; /* along the final path */

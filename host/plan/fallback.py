@@ -34,6 +34,9 @@ def c_config(seed: int, iterations: int) -> object:
     cfg.cond_max = config.FALLBACK_COND_MAX
     cfg.task_bias = config.FALLBACK_TASK_BIAS
     cfg.root_candidates = config.FALLBACK_ROOT_CANDIDATES
+    cfg.cycle_rounds = config.FALLBACK_CYCLE_ROUNDS
+    cfg.cycle_radius = config.FALLBACK_CYCLE_RADIUS
+    cfg.cycle_tol = config.FALLBACK_CYCLE_TOL
     return cfg
 
 
@@ -131,7 +134,8 @@ def run(
             config.STEP_ANGLE,
             seed=seed,
             detail=(
-                f"{res.iterations} edges, {res.nodes} nodes, {res.connections} meetings, "
+                f"{res.iterations} edges, {res.nodes} nodes, {res.connections} meetings "
+                f"({res.cycles} closed by a joint cycle), "
                 f"{res.waypoints} waypoints"
             ),
             iterations=int(res.iterations),
