@@ -234,14 +234,18 @@ static void fallback_case(const ovf_rrt_config *config)
     CHECK(res2.rows == res.rows && memcmp(path, path2, sizeof(double) * OVF_ROW * (size_t)res.rows) == 0);
 }
 
-/* As RRT-Connect alone, and with goal bias, task steps and the goal roots
- * ranked by their arrival mismatch. */
+/* As RRT-Connect alone, with goal bias, task steps and the goal roots
+ * ranked by their arrival mismatch, and with joint cycles at the meetings. */
 static void test_fallback_plan(void)
 {
-    const ovf_rrt_config plain = {5, 3000, FB_NODES, 0.2, 0.02, 0.2, 0.25, 60, 720, 32, 4, 100.0, 0.0, 0};
+    const ovf_rrt_config plain = {5, 3000, FB_NODES, 0.2, 0.02, 0.2, 0.25, 60, 720, 32, 4, 100.0, 0.0, 0, 0, 0.0, 0.0};
     fallback_case(&plain);
-    const ovf_rrt_config biased = {5, 3000, FB_NODES, 0.2, 0.02, 0.2, 0.25, 60, 720, 32, 4, 100.0, 0.1, 400};
+    const ovf_rrt_config biased = {5,  3000, FB_NODES, 0.2, 0.02, 0.2, 0.25, 60, 720,
+                                   32, 4,    100.0,    0.1, 400,  0,   0.0,  0.0};
     fallback_case(&biased);
+    const ovf_rrt_config cycled = {5,  3000, FB_NODES, 0.2, 0.02, 0.2, 0.25, 60,  720,
+                                   32, 4,    100.0,    0.1, 400,  8,   0.6,  1e-6};
+    fallback_case(&cycled);
 }
 
 /* The goal manifold of the paper scenario: every configuration written has
