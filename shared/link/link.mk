@@ -6,8 +6,6 @@ LINK_FW_OBJ  := firmware/link_server.o firmware/store.o firmware/seam_linux.o fi
 BENCHES      += bench-upload
 TEST_EXTRA   += fuzz-link-ci
 
-NATIVE_LIBLINK := $(NATIVE)/liblink.a
-ARM_LIBLINK    := $(ARM)/liblink.a
 LINK_HARNESS_NATIVE := $(NATIVE)/link/fw_harness
 LINK_HARNESS_ARM    := $(ARM)/link/fw_harness
 $(eval $(call c_lib,shared/link,link,liblink.a,$(LINK_SRC),-Ishared/link))
