@@ -4,9 +4,7 @@ $(foreach t,$(SHARED_TESTS),$(eval $(call c_test,$(t),tests/shared/$(t).c,-Ishar
 
 # Benchmark: one RK4 step natively in C and through the cffi binding, measured in one run.
 BENCHES += bench-shared
-$(NATIVE)/bench/bench_rk4: tests/bench/bench_rk4.c $(NATIVE_LIBFFD)
-	@mkdir -p $(@D)
-	$(CC) $(NATIVE_CFLAGS) -Ishared $< $(NATIVE_LIBFFD) $(LDLIBS) -o $@
+$(eval $(call c_prog,bench/bench_rk4,tests/bench/bench_rk4.c,-Ishared,libffd.a))
 
 .PHONY: bench-shared
 bench-shared: $(NATIVE)/bench/bench_rk4 host
