@@ -111,41 +111,29 @@ static inline int sim_plant_init(struct sim *s)
     return s->plant_status == FFD_OK ? 0 : -1;
 }
 
-/* Config already in s->cfg (defaults unless the test changed it). */
+/* A fresh rig (drives powered off, the plant at rest at the paper's initial configuration, no
+ * trajectory) flying the configuration in s->cfg. */
 static inline int sim_init_cfg(struct sim *s)
 {
+    const struct fw_config cfg = s->cfg;
+    memset(s, 0, sizeof *s);
+    s->cfg = cfg;
     ffd_params_paper(&s->p);
     if (fw_core_init(&s->core, &s->cfg, &s->p) != 0) return -1;
     paper_initial_q(s->q);
-    memset(s->qd, 0, sizeof s->qd);
     for (int j = 0; j < FW_NJ; j++) {
         s->d[j] = (struct sim_drive){CIA402_NOT_READY, 0, 1, 1, 0, 0, 0, 0, CIA402_NOT_READY, 0};
     }
     if (sim_plant_init(s) != 0) return -1;
-    s->tick = 0;
     s->period_ns = 1000000000ull / s->cfg.rate_hz;
-    s->npending = s->ninject = 0;
     s->vision_enabled = 1;
     s->vision_period_ns = 10000000ull;
-    s->last_vision_ns = 0;
-    s->vision_seq = 0;
-    memset(s->vision_gripper_offset, 0, sizeof s->vision_gripper_offset);
-    memset(s->vision_scene_offset, 0, sizeof s->vision_scene_offset);
-    s->inject_dgram_on = 0;
-    s->cmd = FW_CMD_NONE;
-    s->cmd_seq = 0;
-    s->traj = NULL;
-    s->traj_len = 0;
-    s->traj_count = 0;
-    s->signal = 0;
-    s->tx_failed = 0;
-    s->overruns = 0;
     return 0;
 }
 
+/* The rig with the default configuration. */
 static inline int sim_init(struct sim *s)
 {
-    memset(s, 0, sizeof *s);
     fw_config_defaults(&s->cfg);
     return sim_init_cfg(s);
 }

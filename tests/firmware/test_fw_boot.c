@@ -210,7 +210,6 @@ static void test_dcf_refused(void)
 /* Identity (0x1000, 0x1018) against the configuration; 0 = not checked. */
 static void test_identity(void)
 {
-    memset(&s, 0, sizeof s);
     fw_config_defaults(&s.cfg);
     for (int j = 0; j < FW_NJ; j++) { /* the shipped EDS's identity */
         s.cfg.joint[j].device_type = 0x00020192;
@@ -220,7 +219,6 @@ static void test_identity(void)
     CHECK(sim_init_cfg(&s) == 0);
     CHECK(boot_to(FW_STATE_IDLE, 400));
     sim_free(&s);
-    memset(&s, 0, sizeof s);
     fw_config_defaults(&s.cfg);
     s.cfg.joint[0].vendor_id = 0x000000FB; /* another vendor's drive expected at node 1 */
     CHECK(sim_init_cfg(&s) == 0);
@@ -301,7 +299,6 @@ static void test_bootup_wait(void)
     CHECK(boot_to(FW_STATE_IDLE, 400) && s.core.faults == 0);
     sim_free(&s);
 
-    memset(&s, 0, sizeof s);
     fw_config_defaults(&s.cfg);
     s.cfg.nmt_reset_communication = 0;
     CHECK(sim_init_cfg(&s) == 0);

@@ -144,7 +144,6 @@ static void test_start_refusals(void)
  * 1, 2, .. overflow, 1, ..; a tick after missed ones advances it by the periods elapsed. */
 static void test_sync_counter(void)
 {
-    memset(&s, 0, sizeof s);
     fw_config_defaults(&s.cfg);
     s.cfg.sync_counter_overflow = 4;
     CHECK(sim_init_cfg(&s) == 0);
