@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import compileall
+import dataclasses
 import hashlib
 import shutil
 import sys
@@ -14,6 +15,7 @@ import numpy as np
 from hil.paths import FW_BIN, REPO, SCENARIO
 from hil.rig.runs import HIL_RATE_HZ
 from host import cli
+from host.link import provenance
 
 TRAJ = "traj.csv"  # the plan every run flies
 TRAJ_ALT = "traj-alt.csv"  # the upload-cut drill's second, slower trajectory
@@ -52,7 +54,8 @@ def freeze_firmware(out: Path) -> None:
 
 
 def write_slow_variant(src: Path, dst: Path, stretch: float) -> None:
-    """The same path flown `stretch` times slower (linear re-sampling): a different valid trajectory."""
+    """The same path flown `stretch` times slower (linear re-sampling): a different valid trajectory,
+    with a provenance sidecar of its own (the plan's scenario; its planner marked "slowed")."""
     a = np.loadtxt(src, delimiter=",", skiprows=1)
     t = a[:, 0]
     rate = round(1.0 / (t[1] - t[0]))
@@ -62,3 +65,8 @@ def write_slow_variant(src: Path, dst: Path, stretch: float) -> None:
     header = src.read_text().splitlines()[0]
     lines = [header] + [f"{r[0]:.9f}," + ",".join(f"{v:.12g}" for v in r[1:]) for r in np.column_stack(cols)]
     dst.write_text("\n".join(lines) + "\n")
+    prov, source = provenance.of_csv(src)
+    if not prov.known:
+        raise SystemExit(f"hil: {src} has no provenance ({source}): plan it with `host plan`")
+    slow = dataclasses.replace(prov, planner=f"{prov.planner} slowed {stretch:g}x")
+    provenance.sidecar(dst).write_text(slow.sidecar_text(dst.read_bytes()))

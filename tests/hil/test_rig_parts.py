@@ -17,7 +17,8 @@ from hil.disturb import NONE, SWITCHES, Disturbances
 from hil.paths import REPO
 from hil.ptylink import PtyLink
 from hil.report import judge
-from hil.rig import cli, config, monitor, orchestrate, procedure, runs
+from hil.rig import cli, config, monitor, orchestrate, prepare, procedure, runs
+from host.link import provenance
 
 
 def test_config_parse_comments_defaults_and_errors() -> None:
@@ -304,3 +305,23 @@ def test_a_real_time_bring_up_the_machine_did_not_keep_up_with_is_an_overload(tm
     assert why is not None and "bring-up" in why
     (tmp_path / "sim.json").write_text('{"max_wall_lag_s": 0.05}')  # under two periods of 80 ms
     assert monitor.overload(res, tmp_path, "track", 1, 8.0) is None
+
+
+def test_the_slower_second_trajectory_carries_the_plans_provenance(tmp_path: Path) -> None:
+    """traj-alt.csv gets a sidecar of its own bytes: `host upload` finds its provenance (the plan's
+    scenario, the planner marked slowed) instead of storing it with empty metadata."""
+    src, dst = tmp_path / "traj.csv", tmp_path / "traj-alt.csv"
+    rows = [f"{i / 100:.2f}," + ",".join(f"{0.1 * i + c:.3f}" for c in range(9)) for i in range(5)]
+    src.write_text("t,x,y,psi,theta1,theta2,theta3,x_ch,y_ch,psi_ch\n" + "\n".join(rows) + "\n")
+    plan = provenance.of_scenario(REPO / "scenarios" / "paper.toml", "9.9.9")
+    provenance.sidecar(src).write_text(plan.sidecar_text(src.read_bytes()))
+    prepare.write_slow_variant(src, dst, 1.25)
+    got, source = provenance.of_csv(dst)
+    assert source == str(provenance.sidecar(dst)) and len(dst.read_text().splitlines()) == 1 + 6
+    assert (got.scenario, got.scenario_sha) == (plan.scenario, plan.scenario_sha)
+    assert got.scenario_file == plan.scenario_file  # `host upload` checks the robot model against it
+    assert got.planner == "ovf-host 9.9.9 slowed 1.25x"
+    assert len(got.planner) <= provenance.TEXT_MAX["planner"]  # the link carries all of it
+    src.write_text(src.read_text() + "0.05,1,1,1,1,1,1,1,1,1\n")  # the plan's sidecar no longer matches
+    with pytest.raises(SystemExit, match="no provenance"):
+        prepare.write_slow_variant(src, dst, 1.25)
