@@ -65,6 +65,12 @@ def host_figures(out: Path, runs: list[dict[str, Any]]) -> dict[str, Any]:
     for old in fig_dir.glob("nominal*"):
         old.unlink()
     dst = fig_dir / "nominal.png"
+    print(
+        f"hil report: `host plot` of {len(logs)} nominal run logs (Figs. 2-5); its Table 2 is the firmware's "
+        "view (the gripper pose it logged from the camera and the encoders, at its last RUNNING row), not "
+        "the simulated truth",
+        flush=True,
+    )
     argv = ["plot", *map(str, logs), "--reference", str(out / "traj.csv"), "--scenario", str(SCENARIO)]
     rc = cli.main([*argv, "--figures", "2,3,4,5", "--dpi", FIGURE_DPI, "-o", str(dst)])
     paths = sorted(fig_dir.glob("nominal-fig*.png"))

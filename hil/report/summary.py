@@ -64,9 +64,17 @@ TABLE_ROWS = [
 ]  # fmt: skip
 
 
+# What the summary's tables measure, beside `host plot`'s Table 2 of the same runs (figures.py), which
+# is the firmware's view: the gripper pose it logged (camera and encoders) at its last RUNNING row.
+TRUTH_TITLE = (
+    "  Table 2 on the simulated truth (the plant's gripper at the end of the hold; `host plot`'s "
+    "Table 2 is the firmware's logged view):"
+)
+
+
 def table_lines(rep: dict[str, Any]) -> list[str]:
-    """The Table-2 summary of the graded runs, feed-forward on and off."""
-    lines: list[str] = []
+    """The Table-2 summary of the graded runs, feed-forward on and off, on the simulated truth."""
+    lines: list[str] = [TRUTH_TITLE] if any(t["n"] for t in rep["table2"].values() if "n" in t) else []
     for key, title in (("feedforward_on", "feed-forward on"), ("feedforward_off", "feed-forward off")):
         t = rep["table2"][key]
         if not t["n"]:
@@ -76,6 +84,21 @@ def table_lines(rep: dict[str, Any]) -> list[str]:
             lines.append(
                 f"    {label}" + "  ".join(f"{t[name][k] * scale:9.{digits}f}" for k in ("min", "max", "avg"))
             )
+    return lines
+
+
+def mismatch_lines(rep: dict[str, Any]) -> list[str]:
+    """The mismatch runs' final errors, on the true body their plant integrated."""
+    lines = []
+    for name, m in rep.get("mismatch", {}).items():
+        fe = m.get("final_error")
+        err = (
+            "no final error"
+            if not fe
+            else (f"X {fe['x_m'] * 1000:.3f} mm, Y {fe['y_m'] * 1000:.3f} mm, psi {fe['psi_deg']:.4f} deg")
+        )
+        verdict = "within target" if m.get("within_target") else "NOT within target"
+        lines.append(f"  {name}: final error on its true body (simulated truth) {err} -> {verdict}")
     return lines
 
 
@@ -140,6 +163,7 @@ def summary_text(rep: dict[str, Any]) -> str:
     lines = [
         "HIL report (build/hil/report.json)",
         *table_lines(rep),
+        *mismatch_lines(rep),
         *realtime_lines(rep),
         *comparison_lines(rep),
     ]

@@ -383,3 +383,26 @@ def test_a_lockstep_start_that_missed_its_tick_fails_the_run(tmp_path: Path) -> 
     rdef = {"name": "nominal-2", "kind": "track", "seed": 2, "feedforward": 1, "clock": "lockstep"}
     e = judge.judge_run(tmp_path, rdef, np.zeros((2, 10)), sc)
     assert not e["ok"] and "cycle 202, not at the tick after the hold (200 + 1)" in e["error"]
+
+
+def test_the_summary_says_its_final_errors_are_the_simulated_truth() -> None:
+    """The summary's tables are on the plant's truth; `host plot`'s Table 2 of the same logs is the
+    firmware's view: the printout says which is which."""
+    on = summary.table([{"metrics": {"final_error": {"x_m": 1e-4, "y_m": 2e-4, "psi_deg": 0.01},
+                                     "tracking": {"rms_pos_m": 1e-3, "max_pos_m": 2e-3},
+                                     "min_clearance_m": 8e-3, "chaser_drift": {"max_vs_planner_deg": 0.3}},
+                         "overruns": 0, "overruns_in_run": 0}])  # fmt: skip
+    off = summary.table([])
+    rep: dict[str, Any] = {"table2": {"feedforward_on": on, "feedforward_off": off, "paper": {}}}
+    lines = summary.table_lines(rep)
+    assert "simulated truth" in lines[0] and "firmware's logged view" in lines[0]
+    assert lines[1].startswith("  feed-forward on: 1 runs") and "0.1000" in lines[2]
+    rep["table2"]["feedforward_on"] = summary.table([])
+    assert summary.table_lines(rep) == []  # no graded run: no title over nothing
+    rep["mismatch"] = {
+        "mismatch-8": {"final_error": {"x_m": 1.5e-3, "y_m": 0.0, "psi_deg": 0.5}, "within_target": True},
+        "mismatch-13": {"final_error": None, "within_target": None},
+    }
+    m8, m13 = summary.mismatch_lines(rep)
+    assert "true body" in m8 and "X 1.500 mm" in m8 and m8.endswith("-> within target")
+    assert "no final error" in m13 and m13.endswith("NOT within target")
