@@ -229,178 +229,187 @@ static double tv_s(struct timeval tv)
     return (double)tv.tv_sec + (double)tv.tv_usec * 1e-6;
 }
 
-int main(int argc, char **argv)
+/* One run: the bus partner's drives and plant, the firmware child, and what was seen. */
+struct run {
+    const char *iface, *conf_path;
+    double seconds, busoff_after; /* wall s; the bus-off drill after all drives are operational (< 0: none) */
+    struct fw_config cfg;
+    hilp_bus bus;
+    hilp_config pc;
+    hilp_state ps;
+    struct tally t;
+    int fd, mon; /* the drives' socket, the monitor's */
+    pid_t pid;
+    double t0, wall_period;
+    ffd_status plant_status;
+    long pumped_syncs, pump_errors, syncs_operational, syncs_term;
+    int was_operational[FW_NJ], status;
+    struct rusage fw_ru;
+    double t_busoff, t_term, t_exit, t_operational, cpu_operational, cpu_term; /* wall s since t0; CPU s */
+};
+
+/* The configuration, the commissioned drives, the plant and the two sockets. 0, or 2 (said why). */
+static int set_up(struct run *r, const char *eds_path)
 {
-    int a_fw = 6;
-    double busoff_after = -1.0;
-    if (argc >= 8 && strcmp(argv[5], "--busoff-after") == 0) {
-        busoff_after = atof(argv[6]);
-        a_fw = 8;
-    }
-    if (argc < a_fw + 1 || strcmp(argv[a_fw - 1], "--") != 0) {
-        fprintf(stderr, "usage: armvm-drives IFACE CONFIG EDS SECONDS [--busoff-after S] -- FIRMWARE [ARGS...]\n");
-        return 2;
-    }
-    const char *iface = argv[1], *conf_path = argv[2], *eds_path = argv[3];
-    double seconds = atof(argv[4]);
-    static struct fw_config cfg;
     char err[256];
-    fw_config_defaults(&cfg);
-    if (fw_config_load(&cfg, conf_path, err, sizeof err) != 0) {
-        fprintf(stderr, "armvm-drives: %s: %s\n", conf_path, err);
+    fw_config_defaults(&r->cfg);
+    if (fw_config_load(&r->cfg, r->conf_path, err, sizeof err) != 0) {
+        fprintf(stderr, "armvm-drives: %s: %s\n", r->conf_path, err);
         return 2;
     }
     char *eds = read_file(eds_path);
-    static hilp_bus bus;
-    static hilp_config pc;
-    static hilp_state ps;
     const double q0[6] = {0.2, 0.7, 0.0, 1.405, -2.086, -0.890};
-    if (!eds || commission(&bus, &cfg, eds) != 0 || plant_config(&pc, &cfg) != 0 || hilp_init(&ps, &pc, q0) != FFD_OK) {
+    if (!eds || commission(&r->bus, &r->cfg, eds) != 0 || plant_config(&r->pc, &r->cfg) != 0 ||
+        hilp_init(&r->ps, &r->pc, q0) != FFD_OK) {
         fprintf(stderr, "armvm-drives: cannot set up the drives and the plant\n");
+        free(eds);
         return 2;
     }
     free(eds);
-    struct tally t;
-    memset(&t, 0, sizeof t);
-    t.sync_t = malloc(sizeof(double) * MAX_SYNCS);
-    int fd = canraw_open("armvm-drives", iface), mon = canraw_open("armvm-drives", iface);
+    r->t.sync_t = malloc(sizeof(double) * MAX_SYNCS);
+    r->fd = canraw_open("armvm-drives", r->iface);
+    r->mon = canraw_open("armvm-drives", r->iface);
     int on = 1, rcvbuf = 4 << 20;
-    if (!t.sync_t || fd < 0 || mon < 0 || setsockopt(mon, SOL_SOCKET, SO_TIMESTAMP, &on, sizeof on) != 0) {
+    if (!r->t.sync_t || r->fd < 0 || r->mon < 0 || setsockopt(r->mon, SOL_SOCKET, SO_TIMESTAMP, &on, sizeof on) != 0) {
         fprintf(stderr, "armvm-drives: cannot open the bus sockets\n");
         return 2;
     }
-    (void)setsockopt(mon, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf); /* capped by rmem_max: best effort */
+    (void)setsockopt(r->mon, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf); /* capped by rmem_max: best effort */
+    r->wall_period = (1.0 / (double)r->cfg.rate_hz) * r->cfg.time_dilation;  /* period x dilation */
+    return 0;
+}
 
-    const double period = 1.0 / (double)cfg.rate_hz, dilation = cfg.time_dilation;
-    const double wall_period = period * dilation;
-    int timeout_ms = (int)(wall_period * 1e3 / 2.0);
-    if (timeout_ms < 1) timeout_ms = 1;
-    const double t0 = canraw_now_s();
+/* The drives' boot-up messages, then FIRMWARE ARGS... --config CONFIG as a child. 0, or 2 (said why). */
+static int start_firmware(struct run *r, char **fw_args, int n_args)
+{
+    r->t0 = canraw_now_s();
     hilp_frame out[32];
-    int n_out = hilp_bus_power_on(&bus, 0.0, out, 32);
+    int n_out = hilp_bus_power_on(&r->bus, 0.0, out, 32);
     for (int i = 0; i < n_out; i++)
-        if (send(fd, &out[i], sizeof out[i], 0) != (ssize_t)sizeof out[i]) {
+        if (send(r->fd, &out[i], sizeof out[i], 0) != (ssize_t)sizeof out[i]) {
             fprintf(stderr, "armvm-drives: send boot-up: %s\n", strerror(errno));
             return 2;
         }
-
-    char **fw_argv = calloc((size_t)argc, sizeof *fw_argv);
+    char **fw_argv = calloc((size_t)n_args + 3, sizeof *fw_argv);
     if (!fw_argv) return 2;
-    int k = 0;
-    for (int i = a_fw; i < argc; i++)
-        fw_argv[k++] = argv[i];
-    fw_argv[k++] = "--config";
-    fw_argv[k++] = (char *)conf_path;
-    fw_argv[k] = NULL;
+    for (int i = 0; i < n_args; i++)
+        fw_argv[i] = fw_args[i];
+    fw_argv[n_args] = "--config";
+    fw_argv[n_args + 1] = (char *)r->conf_path;
     fflush(NULL);
-    pid_t pid = fork();
-    if (pid < 0) {
+    r->pid = fork();
+    if (r->pid < 0) {
         fprintf(stderr, "armvm-drives: fork: %s\n", strerror(errno));
+        free(fw_argv);
         return 2;
     }
-    if (pid == 0) {
-        close(fd);
-        close(mon);
+    if (r->pid == 0) {
+        close(r->fd);
+        close(r->mon);
         execvp(fw_argv[0], fw_argv);
         fprintf(stderr, "armvm-drives: exec %s: %s\n", fw_argv[0], strerror(errno));
         _exit(127);
     }
+    free(fw_argv);
+    return 0;
+}
 
+/* The drives answer the firmware until it has exited: SIGTERM after r->seconds, SIGKILL EXIT_GRACE_S later;
+ * the bus-off error frame if asked for; the monitor counts every frame. */
+static void fly(struct run *r)
+{
+    const double period = 1.0 / (double)r->cfg.rate_hz, dilation = r->cfg.time_dilation;
+    int timeout_ms = (int)(r->wall_period * 1e3 / 2.0);
+    if (timeout_ms < 1) timeout_ms = 1;
     uint64_t rng = 1;
-    ffd_status plant_status = FFD_OK;
-    long pumped_syncs = 0, pump_errors = 0;
-    int max_nmt[FW_NJ] = {0, 0, 0}, was_operational[FW_NJ] = {0, 0, 0};
-    int status = 0, exited = 0;
-    struct rusage fw_ru;
-    memset(&fw_ru, 0, sizeof fw_ru);
-    double t_busoff = -1.0;
-    double t_term = 0.0, t_exit = 0.0, t_operational = -1.0, cpu_operational = -1.0, cpu_term = -1.0;
-    long syncs_operational = 0, syncs_term = 0;
-    for (;;) {
-        double now_wall = canraw_now_s() - t0;
-        if (!exited && t_term == 0.0 && now_wall >= seconds) {
-            cpu_term = proc_cpu_s(pid);
-            syncs_term = t.sync;
-            (void)kill(pid, SIGTERM);
-            t_term = now_wall;
+    r->t_busoff = r->t_operational = r->cpu_operational = r->cpu_term = -1.0;
+    for (int exited = 0;;) {
+        double now_wall = canraw_now_s() - r->t0;
+        if (r->t_term == 0.0 && now_wall >= r->seconds) {
+            r->cpu_term = proc_cpu_s(r->pid);
+            r->syncs_term = r->t.sync;
+            (void)kill(r->pid, SIGTERM);
+            r->t_term = now_wall;
         }
-        if (!exited) {
-            pid_t w = wait4(pid, &status, WNOHANG, &fw_ru);
-            if (w == pid) {
-                exited = 1;
-                t_exit = now_wall;
-            }
+        if (wait4(r->pid, &r->status, WNOHANG, &r->fw_ru) == r->pid) exited = 1;
+        if (!exited && r->t_term > 0.0 && now_wall - r->t_term > EXIT_GRACE_S) {
+            (void)kill(r->pid, SIGKILL);
+            (void)wait4(r->pid, &r->status, 0, &r->fw_ru);
+            exited = 1;
         }
-        if (exited) break;
-        if (t_term > 0.0 && now_wall - t_term > EXIT_GRACE_S) {
-            (void)kill(pid, SIGKILL);
-            (void)wait4(pid, &status, 0, &fw_ru);
-            t_exit = now_wall;
+        if (exited) {
+            r->t_exit = now_wall;
             break;
         }
         ffd_status st = FFD_OK;
-        int r = hilp_bus_pump(fd, &bus, &ps, &pc, now_wall / dilation, period, timeout_ms, 0.0, &rng, &st);
-        if (r < 0) pump_errors++;
-        if (r > 0) pumped_syncs++;
-        if (st != FFD_OK && plant_status == FFD_OK) plant_status = st;
+        int rc = hilp_bus_pump(r->fd, &r->bus, &r->ps, &r->pc, now_wall / dilation, period, timeout_ms, 0.0, &rng, &st);
+        if (rc < 0) r->pump_errors++;
+        if (rc > 0) r->pumped_syncs++;
+        if (st != FFD_OK && r->plant_status == FFD_OK) r->plant_status = st;
         int all = 1;
         for (int j = 0; j < FW_NJ; j++) {
-            if (bus.drive[j].nmt == HILP_NMT_OPERATIONAL) was_operational[j] = 1;
-            all = all && bus.drive[j].nmt == HILP_NMT_OPERATIONAL;
+            if (r->bus.drive[j].nmt == HILP_NMT_OPERATIONAL) r->was_operational[j] = 1;
+            all = all && r->bus.drive[j].nmt == HILP_NMT_OPERATIONAL;
         }
-        if (drain(mon, &t, &cfg) != 0) break;
-        if (busoff_after >= 0.0 && t_busoff < 0.0 && t_operational >= 0.0 && now_wall - t_operational >= busoff_after) {
+        if (drain(r->mon, &r->t, &r->cfg) != 0) break;
+        if (r->busoff_after >= 0.0 && r->t_busoff < 0.0 && r->t_operational >= 0.0 &&
+            now_wall - r->t_operational >= r->busoff_after) {
             struct can_frame ef;
             memset(&ef, 0, sizeof ef);
             ef.can_id = CAN_ERR_FLAG | CAN_ERR_BUSOFF;
             ef.can_dlc = CAN_ERR_DLC;
-            if (send(fd, &ef, sizeof ef, 0) != (ssize_t)sizeof ef)
+            if (send(r->fd, &ef, sizeof ef, 0) != (ssize_t)sizeof ef)
                 fprintf(stderr, "armvm-drives: send error frame: %s\n", strerror(errno));
             else
-                t_busoff = now_wall;
+                r->t_busoff = now_wall;
         }
-        if (all && t_operational < 0.0) {
-            t_operational = now_wall;
-            cpu_operational = proc_cpu_s(pid);
-            syncs_operational = t.sync;
+        if (all && r->t_operational < 0.0) {
+            r->t_operational = now_wall;
+            r->cpu_operational = proc_cpu_s(r->pid);
+            r->syncs_operational = r->t.sync;
         }
     }
-    (void)drain(mon, &t, &cfg);
-    for (int j = 0; j < FW_NJ; j++)
-        max_nmt[j] = bus.drive[j].nmt;
+    (void)drain(r->mon, &r->t, &r->cfg);
+}
 
+/* The "ARMVM-JSON: {...}" line; 1 if the firmware booted the drives, ran the exchange and stopped cleanly,
+ * else 0 (-1: out of memory). */
+static int report(const struct run *r)
+{
+    const struct tally *t = &r->t;
     /* SYNC intervals on the bus (kernel time stamps), in units of the wall-clock period. */
-    long ni = t.n_sync_t > 1 ? t.n_sync_t - 1 : 0;
+    long ni = t->n_sync_t > 1 ? t->n_sync_t - 1 : 0;
     double *iv = malloc(sizeof(double) * (size_t)(ni > 0 ? ni : 1));
-    if (!iv) return 2;
+    if (!iv) return -1;
     for (long i = 0; i < ni; i++)
-        iv[i] = (t.sync_t[i + 1] - t.sync_t[i]) / wall_period;
+        iv[i] = (t->sync_t[i + 1] - t->sync_t[i]) / r->wall_period;
     long i_max = 0;
     for (long i = 1; i < ni; i++)
         if (iv[i] > iv[i_max]) i_max = i;
-    double max_gap_at = ni ? t.sync_t[i_max] - t.sync_t[0] : 0.0;
+    double max_gap_at = ni ? t->sync_t[i_max] - t->sync_t[0] : 0.0;
     qsort(iv, (size_t)ni, sizeof *iv, cmp_double);
     long late = 0;
     for (long i = 0; i < ni; i++)
         late += iv[i] > 1.5;
     double q_min = ni ? iv[0] : 0.0, q_med = ni ? iv[ni / 2] : 0.0, q_p99 = ni ? iv[(ni * 99) / 100] : 0.0,
            q_max = ni ? iv[ni - 1] : 0.0;
-    double sync_span = t.n_sync_t > 1 ? t.sync_t[t.n_sync_t - 1] - t.sync_t[0] : 0.0;
+    free(iv);
+    double sync_span = t->n_sync_t > 1 ? t->sync_t[t->n_sync_t - 1] - t->sync_t[0] : 0.0;
     struct rusage self;
     getrusage(RUSAGE_SELF, &self);
-    double fw_cpu = tv_s(fw_ru.ru_utime) + tv_s(fw_ru.ru_stime);
-    long steady_syncs = syncs_term - syncs_operational;
-    double steady_us = cpu_operational >= 0.0 && cpu_term >= 0.0 && steady_syncs > 0
-                           ? (cpu_term - cpu_operational) * 1e6 / (double)steady_syncs
+    double fw_cpu = tv_s(r->fw_ru.ru_utime) + tv_s(r->fw_ru.ru_stime);
+    long steady_syncs = r->syncs_term - r->syncs_operational;
+    double steady_us = r->cpu_operational >= 0.0 && r->cpu_term >= 0.0 && steady_syncs > 0
+                           ? (r->cpu_term - r->cpu_operational) * 1e6 / (double)steady_syncs
                            : -1.0;
-    int fw_rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    int fw_sig = WIFSIGNALED(status) ? WTERMSIG(status) : 0;
+    int fw_rc = WIFEXITED(r->status) ? WEXITSTATUS(r->status) : -1;
+    int fw_sig = WIFSIGNALED(r->status) ? WTERMSIG(r->status) : 0;
 
-    int exchange = t.sync > 0 && plant_status == FFD_OK && pump_errors == 0 && t.ts_missing == 0;
+    int exchange = t->sync > 0 && r->plant_status == FFD_OK && r->pump_errors == 0 && t->ts_missing == 0;
     for (int j = 0; j < FW_NJ; j++)
-        exchange = exchange && was_operational[j] && t.rpdo[j] > 0 && t.tpdo[j] > 0;
-    int ok = exchange && fw_rc == 0 && t_term > 0.0 && (busoff_after < 0.0 || t_busoff >= 0.0);
-
+        exchange = exchange && r->was_operational[j] && t->rpdo[j] > 0 && t->tpdo[j] > 0;
+    int ok = exchange && fw_rc == 0 && r->t_term > 0.0 && (r->busoff_after < 0.0 || r->t_busoff >= 0.0);
+    const hilp_drive_emu *d = r->bus.drive;
     printf("ARMVM-JSON: {\"ok\": %s, \"iface\": \"%s\", \"rate_hz\": %u, \"time_dilation\": %g, "
            "\"wall_period_ms\": %.3f, \"run_s\": %.3f, \"exit_after_sigterm_s\": %.3f, \"operational_after_s\": %.3f, "
            "\"busoff_sent_at_s\": %.3f, "
@@ -417,20 +426,41 @@ int main(int argc, char **argv)
            "\"drives_operational\": [%d, %d, %d], \"drives_nmt_at_end\": [%d, %d, %d], "
            "\"drives_state_at_end\": [\"%s\", \"%s\", \"%s\"], \"plant_status\": %d, \"pump_errors\": %ld, "
            "\"sizeof_time_t\": %zu, \"sizeof_long\": %zu}\n",
-           ok ? "true" : "false", iface, (unsigned)cfg.rate_hz, cfg.time_dilation, wall_period * 1e3, t_term,
-           t_exit - t_term, t_operational, t_busoff, fw_rc, fw_sig, fw_cpu,
-           t.sync ? fw_cpu * 1e6 / (double)t.sync : 0.0, tv_s(fw_ru.ru_utime), tv_s(fw_ru.ru_stime), steady_us,
-           steady_syncs, fw_ru.ru_maxrss, tv_s(self.ru_utime) + tv_s(self.ru_stime), t.sync, pumped_syncs,
-           sync_span > 0.0 ? (double)(t.n_sync_t - 1) / sync_span : 0.0, q_min, q_med, q_p99, q_max, late, max_gap_at,
-           t.rpdo[0], t.rpdo[1], t.rpdo[2], t.tpdo[0], t.tpdo[1], t.tpdo[2], t.nmt_start, t.sdo_req, t.sdo_resp,
-           t.master_hb, t.drive_hb, t.emcy, t.other, was_operational[0], was_operational[1], was_operational[2],
-           max_nmt[0], max_nmt[1], max_nmt[2], hilp_state_name(bus.drive[0].state), hilp_state_name(bus.drive[1].state),
-           hilp_state_name(bus.drive[2].state), (int)plant_status, pump_errors, sizeof(time_t), sizeof(long));
+           ok ? "true" : "false", r->iface, (unsigned)r->cfg.rate_hz, r->cfg.time_dilation, r->wall_period * 1e3,
+           r->t_term, r->t_exit - r->t_term, r->t_operational, r->t_busoff, fw_rc, fw_sig, fw_cpu,
+           t->sync ? fw_cpu * 1e6 / (double)t->sync : 0.0, tv_s(r->fw_ru.ru_utime), tv_s(r->fw_ru.ru_stime), steady_us,
+           steady_syncs, r->fw_ru.ru_maxrss, tv_s(self.ru_utime) + tv_s(self.ru_stime), t->sync, r->pumped_syncs,
+           sync_span > 0.0 ? (double)(t->n_sync_t - 1) / sync_span : 0.0, q_min, q_med, q_p99, q_max, late, max_gap_at,
+           t->rpdo[0], t->rpdo[1], t->rpdo[2], t->tpdo[0], t->tpdo[1], t->tpdo[2], t->nmt_start, t->sdo_req,
+           t->sdo_resp, t->master_hb, t->drive_hb, t->emcy, t->other, r->was_operational[0], r->was_operational[1],
+           r->was_operational[2], d[0].nmt, d[1].nmt, d[2].nmt, hilp_state_name(d[0].state),
+           hilp_state_name(d[1].state), hilp_state_name(d[2].state), (int)r->plant_status, r->pump_errors,
+           sizeof(time_t), sizeof(long));
     fflush(stdout);
-    free(iv);
-    free(t.sync_t);
-    free(fw_argv);
-    close(fd);
-    close(mon);
-    return ok ? 0 : 1;
+    return ok;
+}
+
+int main(int argc, char **argv)
+{
+    static struct run r; /* the bus and the plant are large */
+    int a_fw = 6;
+    r.busoff_after = -1.0;
+    if (argc >= 8 && strcmp(argv[5], "--busoff-after") == 0) {
+        r.busoff_after = atof(argv[6]);
+        a_fw = 8;
+    }
+    if (argc < a_fw + 1 || strcmp(argv[a_fw - 1], "--") != 0) {
+        fprintf(stderr, "usage: armvm-drives IFACE CONFIG EDS SECONDS [--busoff-after S] -- FIRMWARE [ARGS...]\n");
+        return 2;
+    }
+    r.iface = argv[1];
+    r.conf_path = argv[2];
+    r.seconds = atof(argv[4]);
+    if (set_up(&r, argv[3]) != 0 || start_firmware(&r, argv + a_fw, argc - a_fw) != 0) return 2;
+    fly(&r);
+    int ok = report(&r);
+    free(r.t.sync_t);
+    close(r.fd);
+    close(r.mon);
+    return ok < 0 ? 2 : ok ? 0 : 1;
 }
