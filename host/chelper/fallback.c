@@ -800,21 +800,57 @@ static void order_roots(const ovf_problem *pr, const double q0[6], double *goals
     }
 }
 
+/* det J_D at q: a continuous function of the joint angles alone (zero momentum is invariant under
+ * a rigid motion of the whole system), zero at a dynamic singularity; NAN on failure. */
+static double dynamic_det(const ovf_problem *pr, const double q[6])
+{
+    double J[9];
+    if (ffd_dynamic_jacobian(&pr->params, q, J) != FFD_OK) {
+        return NAN;
+    }
+    return J[0] * (J[4] * J[8] - J[5] * J[7]) - J[1] * (J[3] * J[8] - J[5] * J[6]) + J[2] * (J[3] * J[7] - J[4] * J[6]);
+}
+
+/* Moves to the front the n goal configurations (rows of 6) a path on which cond(J_D) <= cond_max
+ * can reach from q0 at all: state_ok, and det J_D of q0's sign (between opposite signs every
+ * path passes det J_D = 0). Returns how many. */
+static int reachable_goals(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], double *goals, int n)
+{
+    const double d0 = dynamic_det(pr, q0);
+    const int sided = state_ok(pr, cfg, q0) && isfinite(d0) && d0 != 0.0; /* else no side is known */
+    int kept = 0;
+    for (int i = 0; i < n; i++) {
+        const double *g = &goals[6L * i];
+        if (state_ok(pr, cfg, g) && (!sided || dynamic_det(pr, g) * d0 > 0.0)) {
+            memmove(&goals[6L * kept++], g, 6 * sizeof(double));
+        }
+    }
+    return kept;
+}
+
 /* The goal configurations rooting the second tree, written at the start of
- * its block; returns how many (res->goal says why none). */
+ * its block; returns how many (res->goal says why none; res->goals_apart
+ * counts those left out by reachable_goals). When none is left, every free
+ * orientation of the grid is checked before the answer is none. */
 static int goal_roots(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], forest *f, double *score,
                       ovf_rrt_result *res)
 {
     const int roots = cfg->goal_roots < f->cap ? cfg->goal_roots : f->cap;
     double *goals = node_q(f, f->base[1]);
-    if (cfg->root_candidates <= 0) {
-        ovf_goal_configs(pr, q0, cfg->goal_grid, cfg->goal_spacing, goals, roots, &res->goal);
-        return res->goal.written;
+    const int cand = cfg->root_candidates <= 0 ? roots : cfg->root_candidates < f->cap ? cfg->root_candidates : f->cap;
+    const int spacing = cfg->root_candidates <= 0 ? cfg->goal_spacing : cfg->goal_spacing / 6;
+    ovf_goal_configs(pr, q0, cfg->goal_grid, spacing, goals, cand, &res->goal);
+    int kept = reachable_goals(pr, cfg, q0, goals, res->goal.written);
+    if (kept == 0 && res->goal.status == OVF_GOAL_OK) {
+        ovf_goal_configs(pr, q0, cfg->goal_grid, 1, goals, f->cap, &res->goal);
+        kept = reachable_goals(pr, cfg, q0, goals, res->goal.written);
     }
-    const int cand = cfg->root_candidates < f->cap ? cfg->root_candidates : f->cap;
-    ovf_goal_configs(pr, q0, cfg->goal_grid, cfg->goal_spacing / 6, goals, cand, &res->goal);
-    order_roots(pr, q0, goals, res->goal.written, roots, score);
-    return res->goal.written < roots ? res->goal.written : roots;
+    res->goals_apart = res->goal.written - kept;
+    if (cfg->root_candidates <= 0) {
+        return kept;
+    }
+    order_roots(pr, q0, goals, kept, roots, score);
+    return kept < roots ? kept : roots;
 }
 
 /* The two trees: the start tree rooted at q0, the goal tree at free goal configurations. 0 when there is none. */

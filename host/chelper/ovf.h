@@ -262,6 +262,9 @@ typedef struct {
     int cycles;           /* of them closed by a joint cycle */
     double best_pos_err;  /* m, closest gripper approach to p_T of the start tree */
     int best_node;        /* that node (its branch: parent) */
+    int goals_apart;      /* free goal configurations checked and left out: cond(J_D) > cond_max there, or
+                             det J_D of the other sign than at q0 (a dynamic singularity between); with
+                             none left the outcome is OVF_INFEASIBLE although res.goal is OVF_GOAL_OK */
     ovf_clearances clear; /* along the final path */
     ovf_goal_result goal; /* the goal manifold */
 } ovf_rrt_result;

@@ -150,7 +150,20 @@ def run(
         plan_time=0.0,
         clearances=clear,
         collision_kind=None,
-        why=infeasible(s, res.goal) if res.outcome == lib.OVF_INFEASIBLE else "",
+        why=_unreachable(s, res) if res.outcome == lib.OVF_INFEASIBLE else "",
+    )
+
+
+def _unreachable(s: Scenario, res: Any) -> str:
+    """Why the fallback refused before any search: the goal manifold, else the dynamic singularity."""
+    why = infeasible(s, res.goal)
+    if why:
+        return why
+    return (
+        f"each of the {res.goals_apart} free arm configurations with the gripper at the target checked "
+        f"lies across a dynamic singularity from the start (det J_D of the other sign) or has "
+        f"cond(J_D) > {config.FALLBACK_COND_MAX:g}: every joint path to one passes a configuration "
+        f"where J_D, by which the reference is flown, cannot be inverted"
     )
 
 

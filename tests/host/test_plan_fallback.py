@@ -1,4 +1,5 @@
-"""The fallback planner where the trees meet with the chaser turned apart: a joint cycle closes the gap."""
+"""The fallback planner: a joint cycle closes the chaser-orientation gap where the trees meet, and a target
+across a dynamic singularity from the start is refused."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import numpy as np
 from plan_helpers import paper_data, write_scenario
 
 from host import dynamics
-from host.plan import collision, fallback, planner, scenario
+from host._shared import ffi, lib
+from host.plan import collision, config, fallback, ovf, planner, scenario
 
 
 def _under_the_obstacle(tmp_path: Path) -> scenario.Scenario:
@@ -60,3 +62,34 @@ def test_the_cycle_path_flies(tmp_path: Path) -> None:
     p = planner.plan(s, planner="fallback")
     assert p.attempt.setting.planner == "fallback"
     assert collision.path_clearances(s.params(), s.model(), p.flight.q).collision(s.model()) is None
+
+
+def _goal_configs(s: scenario.Scenario) -> np.ndarray:
+    """Every free configuration of the goal manifold on its grid (host/chelper/goal.c)."""
+    pr = ovf.make_problem(s, fallback.SETTING, 0, 0)
+    cap = 2 * config.GOAL_GRID
+    goals = np.zeros((cap, 6))
+    res = ffi.new("ovf_goal_result *")
+    q0 = np.ascontiguousarray(s.q0, dtype=np.float64)
+    lib.ovf_goal_configs(
+        pr, ffi.from_buffer("double[]", q0), config.GOAL_GRID, 1, ffi.from_buffer("double[]", goals), cap, res
+    )
+    return goals[: res.written]
+
+
+def test_a_target_across_a_dynamic_singularity_is_refused_before_any_search(tmp_path: Path) -> None:
+    """The gripper pointing down beside a bar: free configurations at the target exist, but at every
+    one det J_D has the other sign than at the start, so every joint path to one passes det J_D = 0."""
+    data = paper_data()
+    data["target"] = {"position": [0.6446, -0.0787], "orientation_deg": -120.88}
+    bar = {"center": [0.8634, 0.2391], "width": 0.1334, "height": 0.1847, "orientation_deg": 70.05}
+    data["obstacles"] = [bar]
+    s = scenario.load(write_scenario(tmp_path, data, "across"))
+    p = s.params()
+    goals = _goal_configs(s)
+    assert len(goals) > 0 and fallback.infeasible(s) == ""
+    start = np.linalg.det(dynamics.dynamic_jacobian(p, s.q0))
+    assert all(np.linalg.det(dynamics.dynamic_jacobian(p, g)) * start < 0.0 for g in goals)
+    a = fallback.run(s)
+    assert not a.reached and a.setting.iterations == 0
+    assert "dynamic singularity" in a.why and f"each of the {len(goals)} free" in a.why
