@@ -98,8 +98,8 @@ FALLBACK_COND_MAX = 100.0  # largest condition number of J_D along the path (OVF
 FALLBACK_GOAL_STEP = (5e-3, 1e-2)  # m, rad: the steering's largest gripper step, as fine as an edge's check
 FALLBACK_PATH_ROWS = 100_000
 # Joint cycles at a meeting of the trees (the chaser turns by the holonomy of a closed joint
-# path): at most this many traversals of a cycle of at most this radius (rad in joint space),
-# closing the chaser-orientation gap to within the tolerance (rad).
+# path): at most this many traversals of a cycle whose radius (rad in joint space) the secant
+# starts from and keeps below 1.5 times, closing the chaser-orientation gap to the tolerance (rad).
 FALLBACK_CYCLE_ROUNDS = 8
 FALLBACK_CYCLE_RADIUS = 0.6
 FALLBACK_CYCLE_TOL = 1e-6
