@@ -19,22 +19,21 @@ enum { OD_RO, OD_RW, OD_CONST };
 enum { OD_PDO = 1, OD_NODE = 2, OD_COMPUTED = 4 }; /* mappable; default + node id; value from the plant */
 
 /* CiA 301 SDO abort codes used here. */
-#define SDO_TOGGLE       0x05030000u
-#define SDO_TIMEOUT      0x05040000u
-#define SDO_BAD_COMMAND  0x05040001u
-#define SDO_UNSUPPORTED  0x06010000u
-#define SDO_READ_ONLY    0x06010002u
-#define SDO_NO_OBJECT    0x06020000u
-#define SDO_NO_MAP       0x06040041u
-#define SDO_MAP_LEN      0x06040042u
-#define SDO_TYPE_LEN     0x06070010u
-#define SDO_TOO_LONG     0x06070012u
-#define SDO_TOO_SHORT    0x06070013u
-#define SDO_NO_SUB       0x06090011u
-#define SDO_BAD_VALUE    0x06090030u
-#define SDO_VALUE_HIGH   0x06090031u
-#define SDO_VALUE_LOW    0x06090032u
-#define SDO_DEVICE_STATE 0x08000022u
+#define SDO_TOGGLE      0x05030000u
+#define SDO_TIMEOUT     0x05040000u
+#define SDO_BAD_COMMAND 0x05040001u
+#define SDO_UNSUPPORTED 0x06010000u
+#define SDO_READ_ONLY   0x06010002u
+#define SDO_NO_OBJECT   0x06020000u
+#define SDO_NO_MAP      0x06040041u
+#define SDO_MAP_LEN     0x06040042u
+#define SDO_TYPE_LEN    0x06070010u
+#define SDO_TOO_LONG    0x06070012u
+#define SDO_TOO_SHORT   0x06070013u
+#define SDO_NO_SUB      0x06090011u
+#define SDO_BAD_VALUE   0x06090030u
+#define SDO_VALUE_HIGH  0x06090031u
+#define SDO_VALUE_LOW   0x06090032u
 
 typedef struct {
     uint16_t index;

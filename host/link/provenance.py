@@ -25,8 +25,6 @@ CSV_SHA = "csv_sha256"
 # `host plan -o traj.csv` writes traj.csv (header and numbers only, so any CSV reader takes it) and
 # traj.csv.meta beside it (like the firmware's <traj_path>.meta).
 SIDECAR_SUFFIX = ".meta"
-# The run log's line naming the trajectory flown (the firmware's STATUS field name).
-TRAJ_SHA = "traj_sha"
 PREFIX = "# "
 
 
