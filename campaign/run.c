@@ -5,6 +5,7 @@
 #include <stdarg.h>
 #include <string.h>
 
+#include "commission.h"
 #include "core.h"
 #include "faults.h"
 #include "mailbox.h"
@@ -142,15 +143,7 @@ int cmp_run(const cmp_setup *s, uint64_t seed, cmp_result *r, FILE *path, int de
     /* Plant: the setup's effects, the firmware's drive scaling, then the truth. */
     hilp_config pc = s->plant;
     pc.body = cfg->robot;
-    for (int j = 0; j < 3; j++) {
-        const struct fw_joint_config *jc = &cfg->joint[j];
-        pc.drive[j] = (hilp_drive){jc->gear_ratio,
-                                   jc->rated_torque_mNm,
-                                   (int)jc->direction,
-                                   jc->encoder_counts_per_rev,
-                                   jc->encoder_offset_counts,
-                                   jc->velocity_lsb_rpm};
-    }
+    hilp_scale_from_fw(&pc, cfg);
     hilp_truth_apply(&r->truth, &pc);
     double sample0[TRAJ_COLUMNS], q0[6];
     traj_sample(s->traj, 0, sample0);
@@ -162,23 +155,9 @@ int cmp_run(const cmp_setup *s, uint64_t seed, cmp_result *r, FILE *path, int de
     if (ps != FFD_OK) return fail(err, err_cap, "campaign: plant config invalid or singular at q0 (%d)", (int)ps);
 
     hilp_bus bus;
-    hilp_bus_default(&bus);
-    uint32_t abort_code = 0;
-    for (int j = 0; j < 3; j++) {
-        /* Commissioned as the firmware's configuration describes the bus (node, SYNC, PDO COB-ids, the
-         * firmware's heartbeat consumed with 300 ms). */
-        const struct fw_joint_config *jc = &cfg->joint[j];
-        hilp_drive_emu *d = &bus.drive[j];
-        hilp_drive_init(d, (int)jc->node_id);
-        abort_code |= hilp_drive_configure(d, 0x1005, 0, cfg->sync_cob_id);
-        abort_code |= hilp_drive_configure(d, 0x1400, 1, jc->rpdo_cob_id);
-        abort_code |= hilp_drive_configure(d, 0x1800, 1, jc->tpdo_cob_id);
-        abort_code |= hilp_drive_configure(d, 0x1801, 1, jc->tpdo2_cob_id);
-        abort_code |= hilp_drive_configure(d, 0x1016, 1, (int64_t)((cfg->master_node_id << 16) | 300u));
-    }
-    if (abort_code)
-        return fail(err, err_cap, "campaign: the drives refuse the configuration's COB-ids (SDO abort 0x%08x)",
-                    abort_code);
+    char why[200];
+    if (hilp_commission_from_fw(&bus, cfg, NULL, why, sizeof why) != 0)
+        return fail(err, err_cap, "campaign: the drives refuse the configuration: %s", why);
 
     struct fw_core core;
     if (fw_core_init(&core, cfg, &cfg->robot) != 0) return fail(err, err_cap, "campaign: firmware config invalid");

@@ -2,7 +2,7 @@
 HIL_ARMVM_OUT := $(BUILD)/hil/armvm
 ARMVM_DRIVES_NATIVE := $(NATIVE)/hil/armvm/armvm-drives
 ARMVM_DRIVES_ARM := $(ARM)/hil/armvm/armvm-drives
-ARMVM_CFLAGS := -Ishared -Ifirmware -Ihil/plant
+ARMVM_CFLAGS := -Ishared -Ifirmware -Ihil/plant -Itests
 
 .PHONY: hil-armvm hil-armvm-compare
 

@@ -34,7 +34,9 @@
 #include <unistd.h>
 
 #include "../vm/canraw.h"
+#include "commission.h"
 #include "config.h"
+#include "paper.h"
 #include "plant.h"
 
 enum { MAX_SYNCS = 1 << 20, EDS_MAX = 1 << 18, EXIT_GRACE_S = 60 };
@@ -46,53 +48,6 @@ struct tally {
     long n_sync_t;
     long ts_missing; /* frames without a time stamp */
 };
-
-static int configure(hilp_drive_emu *d, uint16_t index, uint8_t sub, int64_t value)
-{
-    uint32_t abort_code = hilp_drive_configure(d, index, sub, value);
-    if (abort_code == 0) return 0;
-    fprintf(stderr, "armvm-drives: drive %d: 0x%04X sub %u = 0x%llx refused (SDO abort 0x%08X)\n", d->node_id,
-            (unsigned)index, (unsigned)sub, (long long)value, (unsigned)abort_code);
-    return -1;
-}
-
-/* The drives of the rig: EDS, then the firmware's node and COB-ids, SYNC counter and master heartbeat. */
-static int commission(hilp_bus *b, const struct fw_config *cfg, const char *eds_text)
-{
-    char err[200];
-    hilp_bus_default(b);
-    for (int j = 0; j < FW_NJ; j++) {
-        const struct fw_joint_config *jc = &cfg->joint[j];
-        hilp_drive_emu *d = &b->drive[j];
-        hilp_drive_init(d, (int)jc->node_id);
-        if (hilp_drive_load_dcf(d, eds_text, 1, err, sizeof err) < 0) {
-            fprintf(stderr, "armvm-drives: EDS: %s\n", err);
-            return -1;
-        }
-        int64_t consumer = d->od[hilp_od_slot(0x1016, 1)] & 0xFFFF; /* the drive's own time */
-        if (configure(d, 0x1005, 0, cfg->sync_cob_id) || configure(d, 0x1019, 0, cfg->sync_counter_overflow) ||
-            configure(d, 0x1400, 1, jc->rpdo_cob_id) || configure(d, 0x1800, 1, jc->tpdo_cob_id) ||
-            configure(d, 0x1801, 1, jc->tpdo2_cob_id) ||
-            configure(d, 0x1016, 1, (int64_t)cfg->master_node_id << 16 | consumer))
-            return -1;
-    }
-    return 0;
-}
-
-static int plant_config(hilp_config *c, const struct fw_config *cfg)
-{
-    hilp_config_default(c);
-    for (int j = 0; j < FW_NJ; j++) {
-        const struct fw_joint_config *jc = &cfg->joint[j];
-        c->drive[j].gear_ratio = jc->gear_ratio;
-        c->drive[j].rated_torque_mNm = jc->rated_torque_mNm;
-        c->drive[j].direction = jc->direction;
-        c->drive[j].counts_per_rev = jc->encoder_counts_per_rev;
-        c->drive[j].offset_counts = jc->encoder_offset_counts;
-        c->drive[j].velocity_lsb_rpm = jc->velocity_lsb_rpm;
-    }
-    return hilp_config_check(c) == FFD_OK ? 0 : -1;
-}
 
 static void classify(struct tally *t, const struct fw_config *cfg, const struct can_frame *f, double ts, int have_ts)
 {
@@ -258,14 +213,21 @@ static int set_up(struct run *r, const char *eds_path)
         return 2;
     }
     char *eds = read_file(eds_path);
-    const double q0[6] = {0.2, 0.7, 0.0, 1.405, -2.086, -0.890};
-    if (!eds || commission(&r->bus, &r->cfg, eds) != 0 || plant_config(&r->pc, &r->cfg) != 0 ||
-        hilp_init(&r->ps, &r->pc, q0) != FFD_OK) {
-        fprintf(stderr, "armvm-drives: cannot set up the drives and the plant\n");
-        free(eds);
+    if (!eds) return 2;
+    int bad = hilp_commission_from_fw(&r->bus, &r->cfg, eds, err, sizeof err);
+    free(eds);
+    if (bad) {
+        fprintf(stderr, "armvm-drives: %s\n", err);
         return 2;
     }
-    free(eds);
+    double q0[6];
+    paper_initial_q(q0);
+    hilp_config_default(&r->pc);
+    hilp_scale_from_fw(&r->pc, &r->cfg);
+    if (hilp_init(&r->ps, &r->pc, q0) != FFD_OK) {
+        fprintf(stderr, "armvm-drives: no plant from the configuration's drive scaling at the paper's initial q\n");
+        return 2;
+    }
     r->t.sync_t = malloc(sizeof(double) * MAX_SYNCS);
     r->fd = canraw_open("armvm-drives", r->iface);
     r->mon = canraw_open("armvm-drives", r->iface);

@@ -20,6 +20,7 @@
 #include <string.h>
 
 #include "canopen.h"
+#include "commission.h"
 #include "config.h"
 #include "core.h"
 #include "ffd.h"
@@ -85,28 +86,9 @@ static inline int sim_plant_init(struct sim *s)
     hilp_config *c = &s->plant_cfg;
     hilp_config_default(c);
     c->body = s->p;
-    hilp_bus_default(&s->bus);
-    uint32_t abort = 0;
-    for (int j = 0; j < FW_NJ; j++) {
-        const struct fw_joint_config *jc = &s->cfg.joint[j];
-        hilp_drive *dr = &c->drive[j];
-        dr->gear_ratio = jc->gear_ratio;
-        dr->rated_torque_mNm = jc->rated_torque_mNm;
-        dr->direction = jc->direction;
-        dr->counts_per_rev = jc->encoder_counts_per_rev;
-        dr->offset_counts = jc->encoder_offset_counts;
-        dr->velocity_lsb_rpm = jc->velocity_lsb_rpm;
-        /* commissioned like the firmware's configuration file describes the bus */
-        hilp_drive_emu *d = &s->bus.drive[j];
-        hilp_drive_init(d, (int)jc->node_id);
-        abort |= hilp_drive_configure(d, 0x1005, 0, s->cfg.sync_cob_id);
-        abort |= hilp_drive_configure(d, 0x1019, 0, s->cfg.sync_counter_overflow);
-        abort |= hilp_drive_configure(d, 0x1400, 1, jc->rpdo_cob_id);
-        abort |= hilp_drive_configure(d, 0x1800, 1, jc->tpdo_cob_id);
-        abort |= hilp_drive_configure(d, 0x1801, 1, jc->tpdo2_cob_id);
-        abort |= hilp_drive_configure(d, 0x1016, 1, (int64_t)((s->cfg.master_node_id << 16) | 300u));
-    }
-    if (abort) return -1;
+    hilp_scale_from_fw(c, &s->cfg);
+    char err[200];
+    if (hilp_commission_from_fw(&s->bus, &s->cfg, NULL, err, sizeof err) != 0) return -1;
     s->plant_status = hilp_init(&s->plant, c, s->q);
     return s->plant_status == FFD_OK ? 0 : -1;
 }
