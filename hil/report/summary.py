@@ -123,13 +123,18 @@ def realtime_lines(rep: dict[str, Any]) -> list[str]:
     return lines
 
 
+def hog_count(hogs: int) -> str:
+    """RunDef.hogs in words (-1: one per CPU, hil/hogs.py)."""
+    return "one CPU hog per CPU" if hogs < 0 else f"{hogs} CPU hog{'s' if hogs != 1 else ''}"
+
+
 def comparison_lines(rep: dict[str, Any]) -> list[str]:
     """The hogs' runs against their twins and, if asked for, this rig output against another."""
     lines = []
     for c in rep["reproducibility"]:
         same = {f: "identical" if c.get(f) else "DIFFERS" for f in ("truth.bin", "telemetry.csv")}
         lines.append(
-            f"  {c['run']} ({c['hogs']} hogs) vs {c['twin']}: truth.bin {same['truth.bin']}, "
+            f"  {c['run']} ({hog_count(c['hogs'])}) vs {c['twin']}: truth.bin {same['truth.bin']}, "
             f"telemetry.csv {same['telemetry.csv']}"
         )
     if "compared" in rep:

@@ -406,3 +406,8 @@ def test_the_summary_says_its_final_errors_are_the_simulated_truth() -> None:
     m8, m13 = summary.mismatch_lines(rep)
     assert "true body" in m8 and "X 1.500 mm" in m8 and m8.endswith("-> within target")
     assert "no final error" in m13 and m13.endswith("NOT within target")
+
+
+def test_the_hogs_of_a_reproducibility_twin_in_words() -> None:
+    assert summary.hog_count(-1) == "one CPU hog per CPU"  # RunDef.hogs -1, not "-1 hogs"
+    assert summary.hog_count(1) == "1 CPU hog" and summary.hog_count(2) == "2 CPU hogs"
