@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import random
+import select
 import signal
 import socket
 import struct
@@ -194,7 +195,12 @@ class Sim:
         self.raw = self.port.sock if isinstance(self.port, RawPort) else None
         self.inbufs = [ffi.buffer(self.inb + i, 16) for i in range(MAX_TICK_FRAMES + 1)]
         self.outbufs = [ffi.buffer(self.outb + i, 16) for i in range(32)]
-        self._timeout: float | None = None
+        # The raw socket stays blocking (no Python timeout: that polls before every call, sends too);
+        # recv reads without waiting first and polls only when nothing is queued.
+        self.waiter = select.poll()
+        if self.raw is not None:
+            self.raw.settimeout(None)
+            self.waiter.register(self.raw, select.POLLIN)
         self.tx_errors = 0
         self.holds = sorted(spec.holds)
         self.release_frames = 0  # frames and datagrams sent since the last release
@@ -239,7 +245,9 @@ class Sim:
             self.frames_out += 1
 
     def recv(self, timeout: float) -> int | None:
-        """Receives one frame into inb[n_in]; its COB-id, or None on timeout."""
+        """Receives one frame into inb[n_in]; its COB-id, or None when none came within timeout (s). A
+        frame already queued (in lockstep the usual case: the firmware sent its whole tick before the
+        plant runs) costs one system call; only an empty queue is waited on."""
         if self.raw is None:
             fr = self.port.recv(timeout)
             if fr is None:
@@ -249,13 +257,16 @@ class Sim:
             f.id, f.dlc = cob, len(data)
             ffi.memmove(f.data, data, len(data))
             return cob
-        if timeout != self._timeout:
-            self.raw.settimeout(timeout)
-            self._timeout = timeout
+        buf = self.inbufs[self.n_in]
         try:
-            self.raw.recv_into(self.inbufs[self.n_in], 16)
-        except (TimeoutError, BlockingIOError):
-            return None
+            self.raw.recv_into(buf, 16, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            if not self.waiter.poll(timeout * 1000.0):
+                return None
+            try:
+                self.raw.recv_into(buf, 16, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return None
         return int(self.inb[self.n_in].id) & 0x7FF
 
     def rx(self) -> None:
