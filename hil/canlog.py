@@ -53,7 +53,10 @@ def record(iface: str, path: Path) -> Recording:
     out: IO[bytes] = os.fdopen(fd, "wb")
     try:
         cmd = [exe, "-L", "-d", "-r", str(RCVBUF), iface]
-        return Recording(subprocess.Popen(cmd, stdout=out, stderr=subprocess.DEVNULL), Path(name), path)
+        # a batch task: the frames queue on its 8 MiB socket buffer and it takes them in bursts instead of
+        # preempting the flight's processes for every frame (the report fails a log that lost any)
+        rec = subprocess.Popen(cmd, stdout=out, stderr=subprocess.DEVNULL, preexec_fn=procs.batch)
+        return Recording(rec, Path(name), path)
     finally:
         out.close()  # the child holds its own descriptor
 

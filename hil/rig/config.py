@@ -36,6 +36,9 @@ def drive_identity(eds: Path = DRIVE_EDS) -> dict[str, int]:
     return {k: int(ini[s]["DefaultValue"], 0) for k, s in sections.items()}
 
 
+FW_RUNS = "fw-runs"  # in a run's directory: the firmware's run logs (its log_dir)
+
+
 def run_dir(out: Path, name: str) -> Path:
     """A run's directory: its config, the plant's truth, the firmware's log, result.json."""
     return out / "runs" / name
@@ -48,10 +51,17 @@ def base_config() -> dict[str, str]:
 
 
 def run_config(
-    rd: RunDef, rdir: Path, iface: str, slot: int, dilation: float, lockstep: bool
+    rd: RunDef,
+    rdir: Path,
+    iface: str,
+    slot: int,
+    dilation: float,
+    lockstep: bool,
+    log_dir: Path | None = None,
 ) -> dict[str, str]:
     """The keys of one run: the rig's rate, bus, port and storage, the HIL gains, and every key the
-    plant reads (fwconf.RIG_KEYS) written out, so that the plant and the firmware read the same numbers."""
+    plant reads (fwconf.RIG_KEYS) written out, so that the plant and the firmware read the same numbers.
+    log_dir: where the firmware writes its run logs (default rdir/fw-runs, where the rig keeps them)."""
     cfg = base_config()
     cfg.update(
         {
@@ -62,7 +72,7 @@ def run_config(
             "feedforward": str(rd.feedforward),
             "traj_path": str(rdir / "fw-store" / "trajectory.bin"),
             "vision_udp_port": str(VISION_PORT0 + slot),
-            "log_dir": str(rdir / "fw-runs"),
+            "log_dir": str(rdir / FW_RUNS if log_dir is None else log_dir),
             "serial_device": "",
             "lockstep": "1" if lockstep else "0",
             "sync_counter_overflow": str(SYNC_COUNTER_OVERFLOW),
@@ -82,9 +92,17 @@ def run_config(
     return cfg
 
 
-def write_config(rd: RunDef, rdir: Path, iface: str, slot: int, dilation: float, lockstep: bool) -> Path:
+def write_config(
+    rd: RunDef,
+    rdir: Path,
+    iface: str,
+    slot: int,
+    dilation: float,
+    lockstep: bool,
+    log_dir: Path | None = None,
+) -> Path:
     """rdir/ovf-fw.conf for the run (and its empty trajectory store)."""
-    cfg = run_config(rd, rdir, iface, slot, dilation, lockstep)
+    cfg = run_config(rd, rdir, iface, slot, dilation, lockstep, log_dir)
     (rdir / "fw-store").mkdir(parents=True, exist_ok=True)
     path = rdir / "ovf-fw.conf"
     path.write_text(fwconf.render(cfg, f"HIL run {rd.name} (written by hil/rig)"))

@@ -10,7 +10,7 @@ import select
 import shutil
 import signal
 import subprocess
-import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from hil import canlog, procs
+from hil import sim as plant_process
 from hil.disturb import Disturbances
 from hil.paths import FW_BIN, REPO, SCENARIO
 from hil.ptylink import PtyLink
@@ -53,20 +54,35 @@ def realtime_child() -> None:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
 
 
-def lockstep_child() -> None:
+def lockstep_child(cpu: int | None) -> None:
     """preexec_fn of a lockstep flight's plant and firmware: behind everything (their clock waits for
-    them; they share the CPUs with the hogs as equals)."""
+    them; they share the CPUs with the hogs as equals), on CPU cpu if given (both pin their sending
+    thread to the CPU they run on: the orchestrator spreads the runs over the CPUs), as batch tasks
+    (procs.batch: the side that sends a tick's frames runs on until it waits, the other then takes
+    them all at once)."""
     with contextlib.suppress(OSError):
         os.setpriority(os.PRIO_PROCESS, 0, LOCKSTEP_NICE)
+    procs.batch()
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
 
 
 class Flight:
     """Everything for one run: the config, the plant process, the firmware under qemu-arm, the link."""
 
     def __init__(
-        self, rd: RunDef, out: Path, mode: str, iface: str, dilation: float, port_kind: str, slot: int = 0
+        self,
+        rd: RunDef,
+        out: Path,
+        mode: str,
+        iface: str,
+        dilation: float,
+        port_kind: str,
+        slot: int = 0,
+        cpu: int | None = None,
     ) -> None:
         self.lockstep = rd.clock == "lockstep"
+        self.cpu = cpu if self.lockstep else None  # the CPU of the plant and the firmware (lockstep)
         self.rd, self.out, self.mode, self.iface, self.slot = rd, out, mode, iface, slot
         self.dilation = 1.0 if self.lockstep else dilation
         self.port_kind = port_kind
@@ -74,9 +90,12 @@ class Flight:
         shutil.rmtree(self.dir, ignore_errors=True)
         self.dir.mkdir(parents=True)
         self.link = PtyLink()
-        self.procs: list[subprocess.Popen[bytes]] = []
+        # The firmware's log_dir in the local temporary directory (tmpfs in the guest: its logger's writes
+        # stay off the 9p share), moved to the run's directory (config.FW_RUNS) when the flight ends.
+        self.fw_logs = Path(tempfile.mkdtemp(prefix=f"fw-runs-{rd.name}-"))
+        self.procs: list[procs.Proc] = []
         self.files: list[IO[bytes]] = []
-        self.sim: subprocess.Popen[bytes] | None = None
+        self.sim: procs.Forked | None = None
         self.fw: subprocess.Popen[bytes] | None = None
         self.bus_log: canlog.Recording | None = None
         self.result: dict[str, Any] = {
@@ -89,6 +108,7 @@ class Flight:
             "lockstep": self.lockstep,
             "dilation": self.dilation,
             "rate_hz": HIL_RATE_HZ,
+            "cpu": self.cpu,
             "events": [],
         }
         self.t0 = time.monotonic()
@@ -104,11 +124,16 @@ class Flight:
     # -- config and processes ---------------------------------------------------------------------
 
     def write_config(self) -> Path:
-        return config.write_config(self.rd, self.dir, self.iface, self.slot, self.dilation, self.lockstep)
+        return config.write_config(
+            self.rd, self.dir, self.iface, self.slot, self.dilation, self.lockstep, self.fw_logs
+        )
 
     def child(self) -> None:
         """preexec_fn of the plant and the firmware."""
-        (lockstep_child if self.lockstep else realtime_child)()
+        if self.lockstep:
+            lockstep_child(self.cpu)
+        else:
+            realtime_child()
 
     def start_bus_log(self) -> None:
         """can.log: every frame on the run's vcan, from before the plant starts to after the firmware ends.
@@ -140,14 +165,8 @@ class Flight:
         sp.write_text(json.dumps(spec, indent=1))
         err = (self.dir / "sim.err").open("wb")
         self.files.append(err)
-        p = subprocess.Popen(
-            [sys.executable, "-m", "hil.sim", str(sp)],
-            cwd=REPO,
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=err,
-            preexec_fn=self.child,
-        )
+        # `python -m hil.sim SPEC` forked from this process: the plant's modules are imported already
+        p = procs.Forked(lambda: plant_process.main([str(sp)]), err, REPO, self.child)
         self.procs.append(p)
         self.sim = p
         assert p.stdout is not None
@@ -303,7 +322,7 @@ class Flight:
 
     def own_log(self, note: str = "") -> bool:
         """The firmware's own run log from its log_dir (the file `host log` downloads)."""
-        own = sorted((self.dir / "fw-runs").glob("run-*.csv"))
+        own = sorted(self.fw_logs.glob("run-*.csv"))
         if not own:
             return False
         shutil.copyfile(own[-1], self.dir / "telemetry.csv")
@@ -355,6 +374,8 @@ class Flight:
     def close(self) -> None:
         self.monitor.stop()
         self.stop_processes()
+        with contextlib.suppress(OSError):
+            shutil.move(self.fw_logs, self.dir / config.FW_RUNS)
         self.result["fw_rc"] = None if self.fw is None else self.fw.returncode
         self.result["sim_rc"] = None if self.sim is None else self.sim.returncode
         self.link.close()

@@ -23,7 +23,9 @@ from hil.rig.runs import DILATION, RunDef
 
 ATTEMPTS = 2  # a real-time run the machine did not keep up with (overload) is flown once more
 RETRY_DILATION = 1.5  # a real-time run the machine did not keep up with flies once more, this much slower
-STAGGER_S = 5.0  # at least this long between two start-ups of parallel slots (plant and firmware boot)
+# At least this long between two start-ups of parallel slots when a real-time run is among them (its
+# clock does not wait for a plant and firmware booting beside it); lockstep start-ups are not spread.
+STAGGER_S = 5.0
 # One attempt of a lockstep run takes ~30 s on an idle 2-core machine and was seen at ~500 s at load
 # ~30; one still going after this is hung. The margin: the guest's clock, which measures it, ran at
 # 0.45x the host's on a loaded machine (and ahead of it in tests/drives). A real-time run's own waits
@@ -49,8 +51,9 @@ def fly_budget_s(runs: list[RunDef], dil: float, parallel: int) -> float:
     return sum(budgets) / max(1, parallel) + max(budgets)
 
 
-def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int) -> int:
-    """One run in this process (a slot of fly_all): its own vcan interface, UDP port and ptys."""
+def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int, cpu: int | None) -> int:
+    """One run in this process (a slot of fly_all): its own vcan interface, UDP port and ptys; a lockstep
+    run's plant and firmware on CPU cpu."""
     mode = os.environ.get("RUN_ON_VCAN", "direct")
     if os.geteuid() == 0:
         # `host upload` and the status polls must not starve a real-time flight: this process runs at
@@ -60,7 +63,7 @@ def fly_one(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot:
     if busy:
         log(f"{rd.name}: {len(busy)} CPU hog(s) beside this flight")
     try:
-        return fly_attempts(out, rd, port_kind, dil, iface, slot, mode)
+        return fly_attempts(out, rd, port_kind, dil, iface, slot, mode, cpu)
     finally:
         hogs.stop(busy)
 
@@ -91,11 +94,13 @@ def attempt(fl: Flight, out: Path) -> int:
         fl.close()
 
 
-def fly_attempts(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int, mode: str) -> int:
+def fly_attempts(
+    out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int, mode: str, cpu: int | None
+) -> int:
     """The run; once more if the machine did not keep up (a real-time run: slower)."""
     rc = 1
     for n in range(ATTEMPTS):
-        fl = Flight(rd, out, mode, iface, dil, port_kind, slot)
+        fl = Flight(rd, out, mode, iface, dil, port_kind, slot, cpu)
         fl.result["attempt"] = n + 1
         rc = attempt(fl, out)
         # lockstep flights do not depend on the machine: flown once
@@ -135,13 +140,26 @@ def slot_ifaces(iface0: str, parallel: int) -> list[str]:
     return ifaces
 
 
+def cpus() -> list[int]:
+    """The CPUs this process may run on."""
+    return sorted(os.sched_getaffinity(0))
+
+
+def place(cpus: list[int], flying: list[int | None]) -> int:
+    """The CPU for a lockstep run beside the runs flying on `flying` (None: not pinned): the one with
+    the fewest of them, the lowest of those. A lockstep run's plant and firmware pin their sending
+    threads to one CPU (docs/hil.md "Lockstep"); left to chance, two runs on one CPU of two can leave
+    the other idle for a whole flight."""
+    return min(cpus, key=lambda c: (flying.count(c), c))
+
+
 class Slot:
     """A run flying in its process; ended with SIGTERM (then SIGKILL) once over its budget."""
 
     def __init__(
-        self, p: multiprocessing.process.BaseProcess, rd: RunDef, t0: float, budget_s: float
+        self, p: multiprocessing.process.BaseProcess, rd: RunDef, t0: float, budget_s: float, cpu: int | None
     ) -> None:
-        self.p, self.rd, self.t0, self.budget_s = p, rd, t0, budget_s
+        self.p, self.rd, self.t0, self.budget_s, self.cpu = p, rd, t0, budget_s, cpu
         self.terminated_at: float | None = None
 
     def done(self) -> bool:
@@ -162,7 +180,9 @@ class Slot:
         return self.p.exitcode != 0
 
 
-def slot_process(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int) -> Slot:
+def slot_process(
+    out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, slot: int, cpu: int | None
+) -> Slot:
     """fly_one of a run in a child forked from this process: the rig's modules are imported already
     (in the TCG guest a fresh interpreter importing them costs ~7 s of CPU per run)."""
     ctx = multiprocessing.get_context("fork")
@@ -171,28 +191,34 @@ def slot_process(out: Path, rd: RunDef, port_kind: str, dil: float, iface: str, 
 
     def child() -> None:
         signal.signal(signal.SIGTERM, _terminated)  # over its budget: the flight's clean-up still runs
-        sys.exit(fly_one(out, rd, port_kind, dil, iface, slot))
+        sys.exit(fly_one(out, rd, port_kind, dil, iface, slot, cpu))
 
     p = ctx.Process(target=child, name=rd.name, daemon=False)
     p.start()
-    return Slot(p, rd, time.monotonic(), run_budget_s(rd, dil))
+    return Slot(p, rd, time.monotonic(), run_budget_s(rd, dil), cpu)
 
 
 def run_slots(
     out: Path, runs: list[RunDef], port_kind: str, dil: float, ifaces: list[str], slot_base: int = 0
 ) -> tuple[dict[str, float], int]:
-    """Every run in its own process, one per slot at a time, start-ups at least STAGGER_S apart;
-    (wall s per run, failed processes)."""
+    """Every run in its own process, one per slot at a time, each lockstep run on the least busy CPU,
+    start-ups at least STAGGER_S apart beside a real-time run; (wall s per run, failed processes)."""
     pending = list(runs)
     running: dict[int, Slot] = {}
     walls: dict[str, float] = {}
     errors = 0
     last_start = -STAGGER_S
+    mine = cpus()
     while pending or running:
         for slot, iface in enumerate(ifaces):
-            if slot in running or not pending or time.monotonic() - last_start < STAGGER_S:
+            if slot in running or not pending:
                 continue
-            running[slot] = slot_process(out, pending.pop(0), port_kind, dil, iface, slot_base + slot)
+            realtime = any(r.clock == "realtime" for r in [pending[0], *(s.rd for s in running.values())])
+            if realtime and time.monotonic() - last_start < STAGGER_S:
+                continue
+            rd = pending.pop(0)
+            cpu = place(mine, [s.cpu for s in running.values()]) if rd.clock == "lockstep" else None
+            running[slot] = slot_process(out, rd, port_kind, dil, iface, slot_base + slot, cpu)
             last_start = time.monotonic()
         for slot, sl in list(running.items()):
             if sl.done():

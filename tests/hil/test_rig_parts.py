@@ -5,6 +5,8 @@ from __future__ import annotations
 import ast
 import json
 import os
+import signal
+import subprocess
 import sys
 import time
 import tty
@@ -12,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from hil import fwconf
+from hil import fwconf, procs
 from hil.disturb import NONE, SWITCHES, Disturbances
 from hil.paths import REPO
 from hil.ptylink import PtyLink
@@ -233,10 +235,12 @@ def test_guest_timeout_covers_every_run_in_its_budget(monkeypatch: pytest.Monkey
     assert "--timeout" not in cli.fly_command(a, cli.groups(a, cli.select_runs(a))[0])
 
 
-def _fake_fly_one(out: Path, rd: runs.RunDef, port_kind: str, dil: float, iface: str, slot: int) -> int:
+def _fake_fly_one(
+    out: Path, rd: runs.RunDef, port_kind: str, dil: float, iface: str, slot: int, cpu: int | None
+) -> int:
     """A run in a slot process: the drill named 'hang-*' never ends (but cleans up when ended)."""
     try:
-        (out / f"{rd.name}.started").write_text(f"{iface} {slot}")
+        (out / f"{rd.name}.started").write_text(f"{iface} {slot} {cpu}")
         if rd.name.startswith("hang"):
             time.sleep(600)
         return 0 if rd.name.startswith("ok") else 3
@@ -250,14 +254,29 @@ def test_slots_fly_in_forked_processes_and_a_hung_run_is_ended(
     monkeypatch.setattr(orchestrate, "fly_one", _fake_fly_one)
     monkeypatch.setattr(orchestrate, "run_budget_s", lambda rd, dil: 1.0 if rd.name == "hang-1" else 3600.0)
     monkeypatch.setattr(orchestrate, "KILL_GRACE_S", 3600.0)  # only SIGTERM can end it within the test
-    monkeypatch.setattr(orchestrate, "STAGGER_S", 0.0)
+    monkeypatch.setattr(orchestrate, "STAGGER_S", 3600.0)  # lockstep start-ups are not spread
+    monkeypatch.setattr(orchestrate, "cpus", lambda: [2, 5])
     rds = [runs.RunDef(n, "track", 1) for n in ("ok-1", "bad-1", "hang-1", "ok-2")]
     walls, errors = orchestrate.run_slots(tmp_path, rds, "raw", 1.0, ["vcanA", "vcanB"], slot_base=4)
     assert errors == 2 and set(walls) == {r.name for r in rds}  # bad-1's status, hang-1 ended
     assert walls["hang-1"] < 600  # ended by the rig, not by its own end; its clean-up ran (below)
     assert all((tmp_path / f"{r.name}.cleaned").is_file() for r in rds)
-    assert (tmp_path / "ok-1.started").read_text() == "vcanA 4"
-    assert (tmp_path / "bad-1.started").read_text() == "vcanB 5"
+    assert (tmp_path / "ok-1.started").read_text() == "vcanA 4 2"
+    assert (tmp_path / "bad-1.started").read_text() == "vcanB 5 5"  # the CPU ok-1 does not fly on
+    real = [runs.RunDef("ok-3", "track", 1), runs.RunDef("rt-1", "track", 1, clock="realtime")]
+    monkeypatch.setattr(orchestrate, "STAGGER_S", 1.0)
+    t0 = time.monotonic()
+    orchestrate.run_slots(tmp_path, real, "raw", 1.0, ["vcanA", "vcanB"])
+    assert time.monotonic() - t0 >= 1.0  # beside a real-time run the start-ups are spread
+    assert (tmp_path / "rt-1.started").read_text().endswith(" None")  # a real-time run is not pinned
+
+
+def test_lockstep_runs_are_spread_over_the_cpus() -> None:
+    assert orchestrate.place([0, 1], []) == 0
+    assert orchestrate.place([0, 1], [0]) == 1
+    assert orchestrate.place([0, 1], [0, 1]) == 0
+    assert orchestrate.place([0, 1], [1, 1, 0]) == 0
+    assert orchestrate.place([3, 7], [None, 3]) == 7  # a run that is not pinned takes no CPU
 
 
 def test_fly_json_merges_the_groups_and_keeps_the_runs_of_a_group_that_did_not_fly(tmp_path: Path) -> None:
@@ -325,3 +344,39 @@ def test_the_slower_second_trajectory_carries_the_plans_provenance(tmp_path: Pat
     src.write_text(src.read_text() + "0.05,1,1,1,1,1,1,1,1,1\n")  # the plan's sidecar no longer matches
     with pytest.raises(SystemExit, match="no provenance"):
         prepare.write_slow_variant(src, dst, 1.25)
+
+
+def _echo() -> int:
+    line = sys.stdin.readline().strip()
+    print(f"got {line} in {os.getcwd()} with {os.environ.get('FORKED_MARK')}", flush=True)
+    return 7
+
+
+def _boom() -> int:
+    raise ValueError("boom")
+
+
+def _sleeper() -> int:
+    time.sleep(600)
+    return 0
+
+
+def test_a_forked_child_talks_over_pipes_and_ends_with_its_own_status(tmp_path: Path) -> None:
+    """The plant's process: a function forked from the rig (no exec), with pipes for its stdin and
+    stdout, its stderr a file, its own working directory and preexec; never back into the caller."""
+    parent = os.getpid()
+    with (tmp_path / "err").open("wb") as err:
+        p = procs.Forked(_echo, err, tmp_path, lambda: os.environ.__setitem__("FORKED_MARK", "set"))
+        assert os.getpid() == parent and "FORKED_MARK" not in os.environ
+        p.stdin.write(b"hello\n")
+        p.stdin.flush()
+        assert p.stdout.readline() == f"got hello in {tmp_path} with set\n".encode()
+        assert p.wait(60) == 7 and p.returncode == 7 and p.poll() == 7
+        q = procs.Forked(_boom, err, tmp_path)
+        assert q.wait(60) == 1 and os.getpid() == parent
+        r = procs.Forked(_sleeper, err, tmp_path)
+        with pytest.raises(subprocess.TimeoutExpired):
+            r.wait(0.2)
+        procs.terminate(r, 60)
+        assert r.returncode == -signal.SIGTERM
+    assert "ValueError: boom" in (tmp_path / "err").read_text()
