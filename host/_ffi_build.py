@@ -29,6 +29,7 @@ MODULES: list[tuple[str, list[str]]] = [
         ("firmware/control.h", "firmware/control.c"),
         ("hil/plant/plant.h", "hil/plant/*.c"),
         ("hil/plant/mismatch.h",),  # its source is among the plant's
+        ("hil/plant/commission.h",),  # so is this one's
     ]
 ]
 

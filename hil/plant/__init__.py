@@ -9,6 +9,7 @@ from typing import Any
 
 from hil import fwconf
 from hil.disturb import Disturbances
+from host import fwconfig
 from host._shared import ffi, lib
 
 
@@ -20,16 +21,8 @@ def config(dist: Disturbances | None = None, fw: dict[str, str] | None = None) -
     """
     c = ffi.new("hilp_config *")
     lib.hilp_config_default(c)
-    for j in range(3):
-        if fw is None:
-            break
-        k, dr = f"joint{j + 1}_", c.drive[j]
-        dr.gear_ratio = fwconf.num(fw, k + "gear_ratio")
-        dr.rated_torque_mNm = fwconf.num(fw, k + "rated_torque_mNm")
-        dr.direction = fwconf.integer(fw, k + "direction")
-        dr.counts_per_rev = fwconf.num(fw, k + "encoder_counts_per_rev")
-        dr.offset_counts = fwconf.num(fw, k + "encoder_offset_counts")
-        dr.velocity_lsb_rpm = fwconf.num(fw, k + "velocity_lsb_rpm")
+    if fw is not None:
+        lib.hilp_scale_from_fw(c, _fw_config(fw))
     if dist is not None:
         effects = 0
         if dist.current_lag_s > 0:
@@ -120,33 +113,18 @@ class Camera:
 EDS = Path(__file__).resolve().parents[2] / "drives" / "ovf-drive.eds"
 
 
-def _configure(d: Any, index: int, sub: int, value: int) -> None:
-    abort = lib.hilp_drive_configure(d, index, sub, value)
-    if abort:
-        raise ValueError(
-            f"drive {d.node_id}: 0x{index:04X} sub {sub} = {value:#x} refused (SDO abort 0x{abort:08X})"
-        )
+def _fw_config(fw: dict[str, str]) -> Any:
+    """The struct fw_config of fw (text values, as hil.fwconf reads them) by the firmware's parser."""
+    return fwconfig.parse(fwconf.render(fw, "rig"), "firmware configuration")
 
 
 def bus(fw: dict[str, str], eds: Path = EDS) -> Any:
     """A hilp_bus: three powered-off drives with the object dictionary of the EDS (or DCF) file eds,
-    commissioned with the node and COB-ids of the firmware configuration fw."""
+    commissioned as the firmware configuration fw describes the bus (hil/plant/commission.h)."""
     b = ffi.new("hilp_bus *")
-    lib.hilp_bus_default(b)
-    text = eds.read_bytes()
-    err = ffi.new("char[200]")
-    for j in range(3):
-        k, d = f"joint{j + 1}_", ffi.addressof(b.drive[j])
-        lib.hilp_drive_init(d, fwconf.integer(fw, k + "node_id"))
-        if lib.hilp_drive_load_dcf(d, text, 1, err, 200) < 0:
-            raise ValueError(f"{eds}: {ffi.string(err).decode()}")
-        _configure(d, 0x1005, 0, fwconf.integer(fw, "sync_cob_id"))
-        _configure(d, 0x1019, 0, fwconf.integer(fw, "sync_counter_overflow"))  # reads the counter
-        _configure(d, 0x1400, 1, fwconf.integer(fw, k + "rpdo_cob_id"))
-        _configure(d, 0x1800, 1, fwconf.integer(fw, k + "tpdo_cob_id"))
-        _configure(d, 0x1801, 1, fwconf.integer(fw, k + "tpdo2_cob_id"))
-        consumer = int(d.od[lib.hilp_od_slot(0x1016, 1)]) & 0xFFFF  # the drive's own time, 300 ms
-        _configure(d, 0x1016, 1, fwconf.integer(fw, "master_node_id") << 16 | consumer)
+    err = ffi.new("char[300]")
+    if lib.hilp_commission_from_fw(b, _fw_config(fw), ffi.new("char[]", eds.read_bytes()), err, 300) != 0:
+        raise ValueError(f"{eds}: {ffi.string(err).decode()}")
     return b
 
 
