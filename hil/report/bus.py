@@ -8,7 +8,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from hil import canlog, fwconf
+from hil import fwconf
+from hil.report import canlog
 from hil.report.runfiles import Array, load_sim, load_truth
 
 SYNC_COUNTER_KEYS = ("sync_periods", "sync_jumps", "sync_skipped", "sync_repeats")

@@ -15,7 +15,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from hil import report
 from hil.disturb import SWITCHES, Disturbances
 from hil.paths import OUT, REPO
 from hil.rig.config import run_dir
@@ -209,10 +208,18 @@ def merge_fly(out: Path, runs: list[RunDef], gs: list[Group], wall: float) -> No
 
 
 def step(*args: str, env: dict[str, str] | None = None) -> int:
-    """A step of `all` in its own process: this one only orchestrates, so nothing that a step loaded
-    (cffi modules, the compiler, matplotlib) is torn down here."""
-    cmd = list(args) if args[0] != "hil.rig" else [sys.executable, "-X", "faulthandler", "-m", *args]
+    """A step of `all` in its own process (`python -m MODULE ...` for a module of hil): this one only
+    orchestrates, so nothing that a step loaded (cffi modules, the compiler, matplotlib) is torn down
+    here."""
+    cmd = [sys.executable, "-X", "faulthandler", "-m", *args] if args[0].startswith("hil.") else list(args)
     return subprocess.run(cmd, cwd=REPO, check=False, env=env).returncode
+
+
+def report_step(out: Path, rig_wall_s: float | None, compare: Path | None) -> int:
+    """`python -m hil.report`: the report is a process of its own, so that the fly step, which runs in
+    the TCG guest, never imports it (nor python-can and the report's other modules: seconds there)."""
+    args = ["--out", str(out)] + ([] if rig_wall_s is None else ["--rig-wall", f"{rig_wall_s:.1f}"])
+    return step("hil.report", *args, *([] if compare is None else ["--compare", str(compare)]))
 
 
 def run_all(a: argparse.Namespace) -> int:
@@ -225,9 +232,7 @@ def run_all(a: argparse.Namespace) -> int:
     env = dict(os.environ)
     env.setdefault("RUN_ON_VCAN_SMP", "2")  # the lockstep runs fly in parallel: give their guest both vCPUs
     rc = fly_groups(a, select_runs(a), env)
-    wall = time.monotonic() - t0
-    compare = ["--compare", str(a.compare)] if a.compare is not None else []
-    rrc = step("hil.rig", "report", "--out", str(a.out), "--rig-wall", f"{wall:.1f}", *compare)
+    rrc = report_step(a.out, time.monotonic() - t0, a.compare)
     return rc or rrc
 
 
@@ -239,5 +244,5 @@ def main(argv: list[str] | None = None) -> int:
     if a.step == "fly":
         return fly_all(a.out, select_runs(a), a.port_kind, a.dilation, a.parallel, a.slot_base, a.fly_json)
     if a.step == "report":
-        return report.main(a.out, rig_wall_s=a.rig_wall, compare=a.compare)
+        return report_step(a.out, a.rig_wall, a.compare)
     return run_all(a)

@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hil import canlog, fwconf, vision
+from hil import fwconf, vision
 from hil.paths import SCENARIO
-from hil.report import bus, compare, drill, judge, runfiles, summary, track
+from hil.report import bus, canlog, compare, drill, judge, runfiles, summary, track
 from hil.sim import RECORD_FIELDS
 from host.plan import scenario
 
