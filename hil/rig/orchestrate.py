@@ -209,6 +209,7 @@ def run_slots(
     errors = 0
     last_start = -STAGGER_S
     mine = cpus()
+    t_begin = time.monotonic()
     while pending or running:
         for slot, iface in enumerate(ifaces):
             if slot in running or not pending:
@@ -220,10 +221,14 @@ def run_slots(
             cpu = place(mine, [s.cpu for s in running.values()]) if rd.clock == "lockstep" else None
             running[slot] = slot_process(out, rd, port_kind, dil, iface, slot_base + slot, cpu)
             last_start = time.monotonic()
+            on = "" if cpu is None else f" on CPU {cpu}"
+            log(f"{rd.name}: flies in slot {slot_base + slot}{on} (fly step +{last_start - t_begin:.1f} s)")
         for slot, sl in list(running.items()):
             if sl.done():
                 errors += sl.failed
                 walls[sl.rd.name] = round(time.monotonic() - sl.t0, 1)
+                since = time.monotonic() - t_begin
+                log(f"{sl.rd.name}: slot free after {walls[sl.rd.name]} s (fly step +{since:.1f} s)")
                 del running[slot]
         time.sleep(0.25)
     return walls, errors
