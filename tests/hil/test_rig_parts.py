@@ -69,7 +69,9 @@ def _open(path: str) -> int:
     return fd
 
 
-def _read(fd: int, n: int, timeout: float = 2.0) -> bytes:
+def _read(fd: int, n: int, timeout: float = 30.0) -> bytes:
+    """Up to n bytes, as soon as they are there; a short timeout only where nothing may arrive (a
+    busy machine can delay the cable's thread by seconds)."""
     got = b""
     t_end = time.monotonic() + timeout
     while len(got) < n and time.monotonic() < t_end:
@@ -90,7 +92,8 @@ def test_pty_cable_passes_bytes_both_ways_and_can_be_cut() -> None:
         assert _read(host, 5) == b"\x00ack\n"
         link.cut_after(10)
         os.write(host, b"0123456789abcdef")
-        assert _read(fw, 16, timeout=0.5) == b"0123456789"
+        assert _read(fw, 10) == b"0123456789"
+        assert _read(fw, 6, timeout=0.5) == b""  # the rest of the write is lost
         os.write(fw, b"lost")
         assert _read(host, 4, timeout=0.3) == b""
         link.reconnect()
