@@ -92,18 +92,9 @@ def run_config(
     return cfg
 
 
-def write_config(
-    rd: RunDef,
-    rdir: Path,
-    iface: str,
-    slot: int,
-    dilation: float,
-    lockstep: bool,
-    log_dir: Path | None = None,
-) -> Path:
-    """rdir/ovf-fw.conf for the run (and its empty trajectory store)."""
-    cfg = run_config(rd, rdir, iface, slot, dilation, lockstep, log_dir)
+def write_config(rdir: Path, name: str, cfg: dict[str, str]) -> Path:
+    """rdir/ovf-fw.conf holding cfg (run_config) for the run called name, and its empty trajectory store."""
     (rdir / "fw-store").mkdir(parents=True, exist_ok=True)
     path = rdir / "ovf-fw.conf"
-    path.write_text(fwconf.render(cfg, f"HIL run {rd.name} (written by hil/rig)"))
+    path.write_text(fwconf.render(cfg, f"HIL run {name} (written by hil/rig)"))
     return path

@@ -124,9 +124,10 @@ class Flight:
     # -- config and processes ---------------------------------------------------------------------
 
     def write_config(self) -> Path:
-        return config.write_config(
+        cfg = config.run_config(
             self.rd, self.dir, self.iface, self.slot, self.dilation, self.lockstep, self.fw_logs
         )
+        return config.write_config(self.dir, self.rd.name, cfg)
 
     def child(self) -> None:
         """preexec_fn of the plant and the firmware."""
