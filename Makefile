@@ -122,7 +122,7 @@ format:
 # PYTEST_JOBS worker processes (pytest-xdist) take the tests as they free up: most of the tests' time is
 # spent waiting on a pty, a bus or a child process, not on a CPU.
 PYTEST_JOBS ?= 3
-test-py: host link-harness $(CAMPAIGN_BIN)
+test-py: host link-harness
 	$(VENV)/bin/pytest -n $(PYTEST_JOBS) --dist worksteal
 
 bench: $(BENCHES)
