@@ -106,7 +106,7 @@ static void boot_event(struct fw_core *c, int j, enum co_boot_event ev, uint64_t
 
 /* Before enable, per drive by SDO (docs/can.md section 7): the mode 0x6061 is cyclic synchronous
  * torque, and the rated torque 0x6076 that the torque scaling uses is the configured one. */
-static const uint64_t sdo_timeout_ns = 100 * 1000000ull;
+static const uint64_t sdo_timeout_ns = CO_BOOT_SDO_TIMEOUT_MS * 1000000ull; /* as in the boot-up */
 
 static void check_request(struct fw_core *c, int j, uint64_t now)
 {
