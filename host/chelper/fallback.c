@@ -748,13 +748,18 @@ static int shortcut(const ovf_problem *pr, const ovf_rrt_config *cfg, const fore
     return m;
 }
 
+/* The nodes kept back for the joint cycles spliced in at meetings (none without cycles). */
+static int cycle_reserve(const ovf_rrt_config *cfg)
+{
+    return cfg->cycle_rounds > 0 ? cfg->cycle_rounds * CYCLE_VERTICES : 0;
+}
+
 static int rrt_args_ok(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], int path_rows)
 {
-    const int reserve = cfg->cycle_rounds > 0 ? cfg->cycle_rounds * CYCLE_VERTICES : 0;
-    return cfg->max_nodes >= 4 + reserve && path_rows >= 1 && cfg->cycle_rounds >= 0 &&
-           (cfg->cycle_rounds == 0 || (cfg->cycle_radius > 0.0 && cfg->cycle_tol > 0.0)) && path_rows >= 1 &&
-           cfg->step > 0.0 && cfg->sub_step > 0.0 && cfg->goal_grid >= 1 && cfg->goal_roots >= 1 &&
-           cfg->cond_max >= 1.0 && pr->step_pos > 0.0 && pr->step_ang > 0.0 && pr->shape.n_obstacles >= 0 &&
+    return cfg->max_nodes >= 4 + cycle_reserve(cfg) && path_rows >= 1 && cfg->cycle_rounds >= 0 &&
+           (cfg->cycle_rounds == 0 || (cfg->cycle_radius > 0.0 && cfg->cycle_tol > 0.0)) && cfg->step > 0.0 &&
+           cfg->sub_step > 0.0 && cfg->goal_grid >= 1 && cfg->goal_roots >= 1 && cfg->cond_max >= 1.0 &&
+           pr->step_pos > 0.0 && pr->step_ang > 0.0 && pr->shape.n_obstacles >= 0 &&
            pr->shape.n_obstacles <= OVF_MAX_OBSTACLES && ffd_params_check(&pr->params) == FFD_OK && ovf_finite(q0, 6) &&
            state_free(pr, q0);
 }
@@ -857,8 +862,7 @@ static int goal_roots(const ovf_problem *pr, const ovf_rrt_config *cfg, const do
 static int plant(const ovf_problem *pr, const ovf_rrt_config *cfg, const double q0[6], forest *f, double *score,
                  ovf_rrt_result *res)
 {
-    const int reserve = cfg->cycle_rounds > 0 ? cfg->cycle_rounds * CYCLE_VERTICES : 0;
-    f->cap = (cfg->max_nodes - reserve) / 2;
+    f->cap = (cfg->max_nodes - cycle_reserve(cfg)) / 2;
     f->base[0] = 0;
     f->base[1] = f->cap;
     f->cycle = 2 * f->cap;
