@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import socket
 import struct
 import threading
@@ -14,6 +13,7 @@ import pytest
 
 from hil import fwconf
 from hil.canbus import RawPort
+from hil.paths import SCENARIO
 from hil.report import load_truth
 from hil.sim import (
     LOCKSTEP_COB_ID,
@@ -26,8 +26,9 @@ from hil.sim import (
     Spec,
     tick_digest,
 )
+from host.plan import scenario
 
-Q0 = [0.2, 0.7, 0.0, math.radians(80.5), math.radians(-119.51), math.radians(-51.0)]
+Q0 = list(scenario.load(SCENARIO).q0)  # the paper's initial configuration
 FRAME = struct.Struct("=IB3x8s")  # struct can_frame
 SYNC, HB = 0x080, 0x77F
 
