@@ -27,9 +27,13 @@ class Port(Protocol):
 class RawPort:
     """A SocketCAN raw socket: one system call per frame, no per-frame objects (used in the guest)."""
 
-    def __init__(self, iface: str, ids: list[int]) -> None:
+    def __init__(self, iface: str, ids: list[int] | None) -> None:
+        """ids: the standard data frames received (None: every one)."""
         self.sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
-        filt = b"".join(_FILTER.pack(i, CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG) for i in ids)
+        if ids is None:
+            filt = _FILTER.pack(0, CAN_EFF_FLAG | CAN_RTR_FLAG)
+        else:
+            filt = b"".join(_FILTER.pack(i, CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG) for i in ids)
         self.sock.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, filt)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind((iface,))
@@ -62,14 +66,17 @@ class RawPort:
 class PythonCanPort:
     """The same over python-can's socketcan interface (the project's CAN library; about 10x the cost)."""
 
-    def __init__(self, iface: str, ids: list[int]) -> None:
+    def __init__(self, iface: str, ids: list[int] | None) -> None:
         import can
 
         self._can = can
         self.bus = can.Bus(
             interface="socketcan",
             channel=iface,
-            can_filters=[{"can_id": i, "can_mask": CAN_SFF_MASK, "extended": False} for i in ids],
+            can_filters=[
+                {"can_id": i, "can_mask": CAN_SFF_MASK if ids is not None else 0, "extended": False}
+                for i in (ids if ids is not None else [0])
+            ],
             receive_own_messages=False,
         )
         self.tx_errors = 0
@@ -92,7 +99,8 @@ class PythonCanPort:
         self.bus.shutdown()
 
 
-def open_port(kind: str, iface: str, ids: list[int]) -> Port:
+def open_port(kind: str, iface: str, ids: list[int] | None) -> Port:
+    """A port receiving the standard data frames of ids (None: every one)."""
     if kind == "raw":
         return RawPort(iface, ids)
     if kind == "python-can":

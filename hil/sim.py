@@ -19,7 +19,7 @@ from types import FrameType
 from typing import Any
 
 from hil import fwconf, plant
-from hil.canbus import CAN_EFF_FLAG, CAN_RTR_FLAG, Port, RawPort, open_port
+from hil.canbus import Port, RawPort, open_port
 from hil.disturb import Disturbances
 from hil.vision import VisionSystem
 from host._shared import ffi, lib
@@ -50,7 +50,6 @@ HOLD_COMMAND = "command"  # the rig's answer to a hold when it sent a link comma
 # SDO responses (the loss model is that of the PDOs and the heartbeats, docs/hil.md)
 UNLOST_FUNCTIONS = (0x080, 0x580)
 MAX_TICK_FRAMES = 256  # frames of one firmware tick the plant takes at most (the firmware sends <= 24)
-ALL_DATA_FRAMES = struct.pack("=II", 0, CAN_EFF_FLAG | CAN_RTR_FLAG)  # can_filter: id 0, mask EFF|RTR
 
 
 def tick_digest(ids: list[int]) -> int:
@@ -168,7 +167,10 @@ class Sim:
         # NMT, SYNC, the master's heartbeat, the RPDOs and the SDO requests (0x600 + node, CiA 301)
         sdo_rx = [0x600 + int(self.b.drive[j].node_id) for j in range(3)]
         ids = [0x000, self.sync_id, self.master_hb_id, *self.rpdo_ids, *sdo_rx, TICK_END_COB_ID]
-        self.port: Port = port if port is not None else open_port(spec.port_kind, spec.iface, ids)
+        # lockstep: every standard data frame: the tick end counts every frame the firmware sent, so the
+        # plant must see them all, whatever ids the firmware uses (the drives ignore the others)
+        rx = None if spec.lockstep else ids
+        self.port: Port = port if port is not None else open_port(spec.port_kind, spec.iface, rx)
         self.k = 0
         self.tdev = 0.0
         self.tau_cmd = [0.0, 0.0, 0.0]
@@ -209,11 +211,6 @@ class Sim:
         self.pinned_cpu: int | None = None
         if spec.lockstep and self.raw is None:
             raise ValueError("lockstep needs the raw CAN port (port_kind raw)")
-        if spec.lockstep and port is None:
-            # every standard data frame: the tick end counts every frame the firmware sent, so the
-            # plant must see them all, whatever ids the firmware uses (the drives ignore the others)
-            assert self.raw is not None
-            self.raw.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, ALL_DATA_FRAMES)
 
     def lose(self) -> bool:
         p = self.dist.frame_loss
