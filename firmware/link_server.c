@@ -105,6 +105,12 @@ typedef struct {
     uint8_t tx[LINK_MAX_ENCODED];
 } server;
 
+/* A commit or a command is being carried out: requests are answered IN_PROGRESS meanwhile. */
+static int job_pending(const server *s)
+{
+    return s->commit_pending || s->cmd_pending;
+}
+
 static int64_t now_ms(void)
 {
     struct timespec ts;
@@ -730,14 +736,14 @@ static void on_frame(server *s)
         return;
     }
     s->last_rx_ms = now_ms();
-    if (s->commit_pending || s->cmd_pending) { /* nothing is processed meanwhile; its reply follows */
+    if (job_pending(s)) { /* nothing is processed meanwhile; its reply follows */
         reply_in_progress(s, s->in.seq);
         return;
     }
     switch (link_session_classify(&s->sess, &s->in)) {
     case LINK_SEQ_NEW:
         process(s);
-        if (s->commit_pending || s->cmd_pending)
+        if (job_pending(s))
             reply_in_progress(s, s->in.seq); /* at once: the host waits as long as the firmware says it works */
         else
             send_msg(s, 1);
@@ -835,7 +841,7 @@ int link_server_run(const char *serial_device, struct fw_mailbox *mb, const char
             if (s.fd >= 0) link_decoder_init(&s.dec); /* a frame cut by the hang-up is not continued */
             continue;
         }
-        long k = fw_seam_serial_read(s.fd, rx, sizeof rx, s.commit_pending || s.cmd_pending ? JOB_POLL_MS : POLL_MS);
+        long k = fw_seam_serial_read(s.fd, rx, sizeof rx, job_pending(&s) ? JOB_POLL_MS : POLL_MS);
         if (s.up_active && now_ms() - s.last_rx_ms > UPLOAD_IDLE_MS)
             upload_drop(&s); /* host vanished mid-upload: the stored trajectory was never touched */
         if (k == FW_SERIAL_HANGUP) {
