@@ -131,6 +131,5 @@ def line() -> Iterator[Relay]:
 
 @pytest.fixture
 def firmware(harnesses: dict[str, Path], line: Relay, tmp_path: Path) -> Iterator[Firmware]:
-    fw = Firmware(harnesses["native"], False, line.fw_path, tmp_path).start()
-    yield fw
-    fw.stop()
+    with Firmware(harnesses["native"], False, line.fw_path, tmp_path) as fw:
+        yield fw
